@@ -1,0 +1,99 @@
+"""The problem: every constraint so far, kept compactly, and what follows from it.
+
+This is the notebook's Ω and ξ without the dense matrix: the prior on p_0, one
+motion per step, one row per sighting. From it come the information itself
+(sparse) and the whole trajectory given the landmarks.
+
+Trajectory: with the landmarks fixed at their estimate m_l, the poses' part of
+Ω μ = ξ is tridiagonal, since a sighting ``l - p_k = d`` (weight w) becomes the
+unary term ``w (p_k - (m_l - d))²``. At the joint mode, each block is the mode of
+its conditional, so solving that system (O(N)) gives the exact poses.
+"""
+
+from __future__ import annotations
+
+from array import array
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import lapack
+
+
+class Constraints:
+    def __init__(self, start: tuple[float, float], prior_weight: float = 1.0) -> None:
+        self.start = start
+        self.prior_weight = prior_weight
+        # motion k: p_{k+1} - p_k = (dx, dy), weight w
+        self.motion_dx, self.motion_dy, self.motion_w = array("d"), array("d"), array("d")
+        # sighting: landmark index j (0-based) - p_k = (dx, dy), weight w
+        self.sight_pose, self.sight_landmark = array("q"), array("q")
+        self.sight_dx, self.sight_dy, self.sight_w = array("d"), array("d"), array("d")
+
+    @property
+    def steps(self) -> int:
+        return len(self.motion_w)
+
+    def add_sighting(self, pose: int, landmark: int, dx: float, dy: float, weight: float) -> None:
+        self.sight_pose.append(pose)
+        self.sight_landmark.append(landmark)
+        self.sight_dx.append(dx)
+        self.sight_dy.append(dy)
+        self.sight_w.append(weight)
+
+    def add_motion(self, dx: float, dy: float, weight: float) -> None:
+        self.motion_dx.append(dx)
+        self.motion_dy.append(dy)
+        self.motion_w.append(weight)
+
+    def _arrays(self):
+        f = np.frombuffer
+        motion = f(self.motion_w), np.column_stack((f(self.motion_dx), f(self.motion_dy)))
+        sight = (
+            f(self.sight_pose, dtype=np.int64),
+            f(self.sight_landmark, dtype=np.int64),
+            f(self.sight_w),
+            np.column_stack((f(self.sight_dx), f(self.sight_dy))),
+        )
+        return motion, sight
+
+    def poses(self, landmarks: np.ndarray) -> np.ndarray:
+        """(N, 2): the joint mode of all poses given the landmarks at theirs."""
+        (w, d), (k, j, sw, sd) = self._arrays()
+        n = self.steps + 1
+        diag = np.zeros(n)
+        rhs = np.zeros((n, 2))
+        diag[0] = self.prior_weight
+        rhs[0] = np.multiply(self.prior_weight, self.start)
+        diag[:-1] += w
+        diag[1:] += w
+        wd = w[:, None] * d
+        rhs[:-1] -= wd
+        rhs[1:] += wd
+        if len(k):
+            diag += np.bincount(k, weights=sw, minlength=n)
+            target = sw[:, None] * (landmarks[j] - sd)
+            rhs[:, 0] += np.bincount(k, weights=target[:, 0], minlength=n)
+            rhs[:, 1] += np.bincount(k, weights=target[:, 1], minlength=n)
+        *_, solution, info = lapack.dptsv(diag, -w, rhs)
+        if info != 0:  # cannot happen for a chain pinned at p_0; say so if it does
+            raise np.linalg.LinAlgError(f"tridiagonal pose system is singular (info={info})")
+        return solution
+
+    def information(self, landmarks: int) -> tuple[sp.csr_matrix, np.ndarray]:
+        """(Ω, ξ) in the notebook's interleaved layout x0, y0, ..., then landmarks."""
+        (w, d), (k, j, sw, sd) = self._arrays()
+        n = self.steps + 1
+        size = n + landmarks
+        pose = np.arange(n - 1)
+        lm = n + j
+        rows = np.concatenate(([0], pose, pose + 1, pose, pose + 1, k, lm, k, lm))
+        cols = np.concatenate(([0], pose, pose + 1, pose + 1, pose, k, lm, lm, k))
+        vals = np.concatenate(([self.prior_weight], w, w, -w, -w, sw, sw, -sw, -sw))
+        omega = sp.coo_matrix((vals, (rows, cols)), shape=(size, size)).tocsr()
+        xi = np.zeros((size, 2))
+        xi[0] = np.multiply(self.prior_weight, self.start)
+        np.add.at(xi, pose, -w[:, None] * d)
+        np.add.at(xi, pose + 1, w[:, None] * d)
+        np.add.at(xi, k, -sw[:, None] * sd)
+        np.add.at(xi, lm, sw[:, None] * sd)
+        return sp.kron(omega, sp.identity(2), format="csr"), xi.ravel()

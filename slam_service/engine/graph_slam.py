@@ -1,0 +1,101 @@
+"""Online Graph SLAM: the notebook's μ = Ω⁻¹ξ, exact after every step.
+
+The state is two things: the constraints so far (the problem) and the frontier,
+the exact Gaussian over the newest pose and the landmarks (the solver's state).
+A step costs what its sightings touch, not what the map holds in poses; the
+whole trajectory is recovered on demand from a tridiagonal system.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+import scipy.sparse as sp
+
+from .constraints import Constraints
+from .frontier import Frontier
+from .model import LandmarkId, Settings
+
+PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
+
+
+class GraphSLAM:
+    """Incremental, exact Graph SLAM over points (no heading).
+
+    >>> slam = GraphSLAM(world_size=100.0, motion_noise=2.0, measurement_noise=2.0)
+    >>> slam.step([(1, 19.46, 23.84)], (-12.26, -15.80))
+    (37.74, 34.2)
+    """
+
+    def __init__(
+        self,
+        world_size: float = 100.0,
+        motion_noise: float = 2.0,
+        measurement_noise: float = 2.0,
+        *,
+        initial_pose: tuple[float, float] | None = None,
+        noise_model: str = "seed",
+    ) -> None:
+        self.settings = Settings(world_size, motion_noise, measurement_noise, initial_pose, noise_model)
+        self._constraints = Constraints(self.settings.start, PRIOR_WEIGHT)
+        self._frontier = Frontier(self.settings.start, 1.0 / PRIOR_WEIGHT)
+        self._index: dict[LandmarkId, int] = {}  # landmark id -> 0-based landmark index
+        self._ids: list[LandmarkId] = []
+
+    @property
+    def steps(self) -> int:
+        return self._constraints.steps
+
+    @property
+    def landmark_ids(self) -> list[LandmarkId]:
+        """Landmark ids in the order they were first seen."""
+        return list(self._ids)
+
+    def step(
+        self,
+        measurements: Iterable,
+        motion: tuple[float, float],
+        motion_noise: float | None = None,
+    ) -> tuple[float, float]:
+        """Apply step k (sightings at p_k, then the motion to p_{k+1}); return p_{k+1}.
+
+        Raises :class:`~slam_service.engine.InvalidInput` (a ValueError) naming the
+        bad field, before anything changes.
+        """
+        step = self.settings.parse_step(measurements, motion, motion_noise)
+        frontier, constraints, index = self._frontier, self._constraints, self._index
+        k = constraints.steps
+        seen, z, variance = [], [], []
+        for m in step.measurements:
+            j = index.get(m.landmark)
+            if j is None:
+                j = index[m.landmark] = len(self._ids)
+                self._ids.append(m.landmark)
+                frontier.add_landmark(m.dx, m.dy, m.variance)
+            else:
+                seen.append(j + 1)
+                z.append((m.dx, m.dy))
+                variance.append(m.variance)
+            constraints.add_sighting(k, j, m.dx, m.dy, 1.0 / m.variance)
+        if seen:
+            frontier.observe(np.array(seen), np.array(z), np.array(variance))
+        frontier.move(step.dx, step.dy, step.variance)
+        constraints.add_motion(step.dx, step.dy, 1.0 / step.variance)
+        return frontier.pose()
+
+    def poses(self) -> np.ndarray:
+        """Every pose's estimate, shape (steps + 1, 2), in step order."""
+        return self._constraints.poses(self._frontier.mean[1:])
+
+    def landmarks(self) -> dict[LandmarkId, tuple[float, float]]:
+        """Landmark id -> estimate (x, y)."""
+        return dict(zip(self._ids, map(tuple, self._frontier.mean[1:].tolist())))
+
+    def mu(self) -> np.ndarray:
+        """μ in the notebook's layout: x0, y0, x1, y1, ..., then landmarks by first sighting."""
+        return np.concatenate((self.poses().ravel(), self._frontier.mean[1:].ravel()))
+
+    def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
+        """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""
+        return self._constraints.information(len(self._ids))
