@@ -77,13 +77,22 @@ def make_data(
     measurement_noise: float = 2.0,
     distance: float = 20.0,
     seed: int | None = 0,
+    max_tries: int = 1000,
 ) -> World:
     """The notebook's ``make_data``: N - 1 sense-then-move steps describing N poses.
 
-    Starts over (new robot, new landmarks) until every landmark has been seen once.
+    Starts over (new robot, new landmarks) until every landmark has been seen once;
+    the notebook loops forever when that cannot happen (N = 1, a tiny range), so
+    this gives up after ``max_tries`` worlds with a ValueError.
     """
+    if N < 1:
+        raise ValueError(f"N must be at least 1, got {N}")
+    # From any point the farthest corner is at least half the diagonal away, so a
+    # shorter step always has some heading that stays inside; a longer one may not.
+    if not 0.0 <= distance < world_size / math.sqrt(2.0):
+        raise ValueError(f"distance must be in [0, world_size/sqrt(2)), got {distance}")
     rng = random.Random(seed)
-    while True:
+    for _ in range(max_tries):
         robot = Robot(world_size, measurement_range, motion_noise, measurement_noise, rng)
         robot.make_landmarks(num_landmarks)
         seen = [False] * num_landmarks
@@ -102,3 +111,6 @@ def make_data(
             poses.append((robot.x, robot.y))
         if all(seen):
             return World(data, robot.landmarks, poses, world_size)
+    raise ValueError(
+        f"no world in {max_tries} tries had every landmark seen: take more steps or a longer range"
+    )
