@@ -1,0 +1,82 @@
+"""Recorded runs for ``slam-drive --replay``: the notebook's ``data`` list, or JSON lines.
+
+Either way a run becomes a list of step bodies as the service takes them
+(``{"measurements": [...], "motion": [dx, dy]}``, without ``seq``), plus the
+session settings the file carries, if any.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+StepBody = dict[str, Any]
+
+
+class RecordingError(ValueError):
+    """The file is neither format; the message says where it went wrong."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    steps: list[StepBody]
+    # Settings for POST /sessions from the file's header; empty for a bare data list.
+    settings: dict[str, Any] = field(default_factory=dict)
+    name: str | None = None
+
+
+def steps_from_data(data: list[Any]) -> list[StepBody]:
+    """The notebook's ``[[measurements, [dx, dy]], ...]`` as step bodies."""
+    steps = []
+    for i, entry in enumerate(data):
+        if not isinstance(entry, list) or len(entry) != 2:
+            raise RecordingError(f"data[{i}] must be [measurements, [dx, dy]], got {entry!r:.80}")
+        measurements, motion = entry
+        steps.append({"measurements": measurements, "motion": motion})
+    return steps
+
+
+def _header_settings(header: dict[str, Any]) -> dict[str, Any]:
+    """The header's noises are standard deviations, hence the gaussian noise model."""
+    settings: dict[str, Any] = {"noise_model": "gaussian"}
+    for key in ("motion_noise", "measurement_noise", "initial_pose", "world_size"):
+        if key in header:
+            settings[key] = header[key]
+    return settings
+
+
+def _load_lines(text: str, path: Path) -> Recording:
+    lines = [(n, line) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+    records = []
+    for n, line in lines:
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError as exc:
+            raise RecordingError(f"{path}:{n}: not JSON ({exc.msg})") from None
+    header, body = records[0], records[1:]
+    if not isinstance(header, dict) or "measurements" in header:
+        raise RecordingError(f"{path}:1: the first line must be the header (its settings)")
+    for (n, _), step in zip(lines[1:], body):
+        if not isinstance(step, dict) or "measurements" not in step or "motion" not in step:
+            raise RecordingError(f"{path}:{n}: a step must have measurements and motion")
+    if "steps" in header and header["steps"] != len(body):
+        raise RecordingError(f"{path}: the header says {header['steps']} steps, the file has {len(body)}")
+    return Recording(body, _header_settings(header), header.get("name"))
+
+
+def load(path: str | Path) -> Recording:
+    """A recording from ``path``: a JSON list (notebook ``data``) or JSON lines with a header."""
+    path = Path(path)
+    text = path.read_text()
+    start = text.lstrip()[:1]
+    if start == "[":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise RecordingError(f"{path}: not a JSON list ({exc.msg}, line {exc.lineno})") from None
+        return Recording(steps_from_data(data), name=path.stem)
+    if start == "{":
+        return _load_lines(text, path)
+    raise RecordingError(f"{path}: expected a JSON list or JSON lines starting with a header")

@@ -1,0 +1,94 @@
+"""What a run reconstructed, next to the truth when there is one: numbers and print-outs.
+
+RMSE here is the root of the mean *squared distance* (x and y error together) over
+the poses, or over the landmarks both the truth and the estimate have.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+Point = tuple[float, float]
+
+
+def rmse(truth: Iterable[Point], estimate: Iterable[Point]) -> float:
+    squared = [(tx - ex) ** 2 + (ty - ey) ** 2 for (tx, ty), (ex, ey) in zip(truth, estimate, strict=True)]
+    return math.sqrt(sum(squared) / len(squared)) if squared else math.nan
+
+
+def id_order(ident: str) -> tuple[int, int | str]:
+    """Numeric ids in numeric order ("2" before "10"), then the others by name."""
+    return (0, int(ident)) if ident.lstrip("-").isdigit() else (1, ident)
+
+
+@dataclass(frozen=True)
+class Result:
+    session: str
+    estimated_poses: list[Point]
+    estimated_landmarks: dict[str, Point]
+    true_poses: list[Point] | None = None  # None when replaying without ground truth
+    true_landmarks: dict[str, Point] | None = None
+
+    def landmark_ids(self) -> list[str]:
+        ids = set(self.estimated_landmarks) | set(self.true_landmarks or {})
+        return sorted(ids, key=id_order)
+
+    @property
+    def pose_rmse(self) -> float | None:
+        if self.true_poses is None:
+            return None
+        return rmse(self.true_poses, self.estimated_poses)
+
+    @property
+    def landmark_rmse(self) -> float | None:
+        if self.true_landmarks is None:
+            return None
+        both = [i for i in self.landmark_ids() if i in self.true_landmarks and i in self.estimated_landmarks]
+        return rmse([self.true_landmarks[i] for i in both], [self.estimated_landmarks[i] for i in both])
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--report`` document; ground-truth fields are null without ground truth."""
+        return {
+            "session": self.session,
+            "true_poses": self.true_poses,
+            "estimated_poses": self.estimated_poses,
+            "true_landmarks": self.true_landmarks,
+            "estimated_landmarks": self.estimated_landmarks,
+            "pose_rmse": self.pose_rmse,
+            "landmark_rmse": self.landmark_rmse,
+        }
+
+
+def _pair(point: Point | None) -> str:
+    return "[" + ", ".join("%.3f" % v for v in point) + "]" if point is not None else "-"
+
+
+def notebook_printout(result: Result) -> str:
+    """The notebook's ``print_all``: every pose, then every landmark, pairs to 3 decimals."""
+    lines = ["", "Estimated Poses:"]
+    lines += [_pair(p) for p in result.estimated_poses]
+    lines += ["", "Estimated Landmarks:"]
+    lines += [_pair(result.estimated_landmarks[i]) for i in result.landmark_ids() if i in result.estimated_landmarks]
+    return "\n".join(lines)
+
+
+def summary(result: Result) -> str:
+    """Landmarks true vs estimated, the final pose, the RMSEs; then the notebook's print-out."""
+    truth = result.true_landmarks or {}
+    rows = [f"session {result.session}: {len(result.estimated_poses)} poses, "
+            f"{len(result.estimated_landmarks)} landmarks", ""]
+    rows.append(f"{'landmark':>10}  {'true':>18}  {'estimated':>18}  {'error':>7}")
+    for ident in result.landmark_ids():
+        true, est = truth.get(ident), result.estimated_landmarks.get(ident)
+        error = math.dist(true, est) if true is not None and est is not None else None
+        rows.append(f"{ident:>10}  {_pair(true):>18}  {_pair(est):>18}  "
+                    f"{'-' if error is None else f'{error:.3f}':>7}")
+    rows.append("")
+    final_true = result.true_poses[-1] if result.true_poses else None
+    rows.append(f"final pose: estimated {_pair(result.estimated_poses[-1])}"
+                + (f", true {_pair(final_true)}" if final_true is not None else ""))
+    if result.pose_rmse is not None:
+        rows.append(f"pose RMSE {result.pose_rmse:.3f}, landmark RMSE {result.landmark_rmse:.3f}")
+    return "\n".join(rows) + "\n" + notebook_printout(result)
