@@ -1,0 +1,42 @@
+"""The FastAPI application: settings and store in, routes and error answers on."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+from typing import AsyncIterator
+
+from fastapi import FastAPI
+
+from .. import __version__
+from ..config import Config
+from ..sessions import Registry
+from ..store import SQLiteStore, Store
+from . import errors
+from .routes import router
+
+DESCRIPTION = """Online Graph SLAM: one sense-plus-move step per POST, the exact estimate back.
+
+Create a session, then POST its steps with `seq` 0, 1, 2, ... Every acknowledged
+step is in the database before the answer, so a retry after a lost answer or a
+crash is safe: the same `seq` with the same step gets the same answer again.
+"""
+
+
+def create_app(config: Config | None = None, store: Store | None = None) -> FastAPI:
+    """The app; it opens the SQLite store at ``config.db`` unless given a ``store``."""
+    config = config or Config.from_env()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        opened = store or SQLiteStore(config.db, config.sync)
+        app.state.config = config
+        app.state.registry = Registry(opened)
+        try:
+            yield
+        finally:
+            opened.close()
+
+    app = FastAPI(title="slam-service", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    errors.install(app)
+    app.include_router(router)
+    return app

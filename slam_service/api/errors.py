@@ -1,0 +1,60 @@
+"""Each failure a caller can act on, as its HTTP status and a body naming the cause."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from ..engine import InvalidInput
+from ..sessions import SeqConflict, SessionNotFound, TooLarge
+from ..store import StoreError
+
+
+def _field(loc: tuple) -> str:
+    """("body", "measurements", 0, 1) -> "measurements[0][1]"."""
+    parts = [str(p) for p in loc[1:]] if loc and loc[0] in ("body", "query", "path") else [str(p) for p in loc]
+    name = ""
+    for part in parts:
+        name += f"[{part}]" if part.isdigit() else (f".{part}" if name else part)
+    return name or "body"
+
+
+async def _invalid_request(request: Request, error: RequestValidationError) -> JSONResponse:
+    problems = [
+        f"body is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
+        else f"{_field(tuple(e['loc']))}: {e['msg']}"
+        for e in error.errors()
+    ]
+    return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
+
+
+async def _invalid_input(request: Request, error: InvalidInput) -> JSONResponse:
+    return JSONResponse({"detail": str(error)}, status_code=422)
+
+
+async def _not_found(request: Request, error: SessionNotFound) -> JSONResponse:
+    return JSONResponse({"detail": str(error)}, status_code=404)
+
+
+async def _conflict(request: Request, error: SeqConflict) -> JSONResponse:
+    body = {"detail": str(error), "seq": error.seq, "expected_seq": error.expected_seq}
+    return JSONResponse(body, status_code=409)
+
+
+async def _too_large(request: Request, error: TooLarge) -> JSONResponse:
+    return JSONResponse({"detail": str(error)}, status_code=413)
+
+
+async def _store_failed(request: Request, error: StoreError) -> JSONResponse:
+    # Nothing was acknowledged: the client may retry the same seq.
+    return JSONResponse({"detail": f"storage failed: {error}"}, status_code=503)
+
+
+def install(app: FastAPI) -> None:
+    app.add_exception_handler(RequestValidationError, _invalid_request)  # type: ignore[arg-type]
+    app.add_exception_handler(InvalidInput, _invalid_input)  # type: ignore[arg-type]
+    app.add_exception_handler(SessionNotFound, _not_found)  # type: ignore[arg-type]
+    app.add_exception_handler(SeqConflict, _conflict)  # type: ignore[arg-type]
+    app.add_exception_handler(TooLarge, _too_large)  # type: ignore[arg-type]
+    app.add_exception_handler(StoreError, _store_failed)  # type: ignore[arg-type]

@@ -1,0 +1,165 @@
+"""The HTTP interface. Each route validates, calls the registry, and answers.
+
+Answers are built as plain dicts and sent as JSONResponse: the models in
+``schemas`` document them, but validating our own output again on every step
+would cost more than the step.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Body, Depends, Query, Response
+from fastapi.responses import JSONResponse
+
+from .. import __version__
+from ..config import Config
+from ..engine import InvalidInput, Settings
+from ..sessions import Estimate, LiveSession, Registry, StepResult
+from ..steps import StepBody
+from ..store import SessionRecord
+from . import deps
+from .schemas import (
+    DATA_EXAMPLE,
+    Conflict,
+    EstimateOut,
+    Health,
+    InformationOut,
+    Problem,
+    SessionDetail,
+    SessionIn,
+    SessionOut,
+    StepIn,
+    StepOut,
+)
+
+router = APIRouter()
+
+NOT_FOUND = {404: {"model": Problem, "description": "no such session"}}
+INVALID = {422: {"model": Problem, "description": "bad input; the message names the field"}}
+
+
+def _session(record: SessionRecord) -> dict[str, Any]:
+    return {"id": record.id, "name": record.name, "created_at": record.created_at, **json.loads(record.settings)}
+
+
+def _detail(live: LiveSession, steps: int, landmarks: int) -> dict[str, Any]:
+    counts = {"steps": steps, "poses": steps + 1, "landmarks": landmarks}
+    return {**_session(live.record), "counts": counts}
+
+
+def _estimate(estimate: Estimate) -> dict[str, Any]:
+    return {"steps": estimate.steps, "poses": estimate.poses.tolist(), "landmarks": estimate.landmarks}
+
+
+def _step(result: StepResult) -> dict[str, Any]:
+    body: dict[str, Any] = {"seq": result.seq, "pose": result.pose, "landmarks": result.landmarks}
+    if result.poses is not None:
+        body["poses"] = result.poses.tolist()
+    return body
+
+
+@router.get("/healthz", response_model=Health, tags=["service"])
+async def healthz() -> dict[str, str]:
+    return {"status": "ok", "version": __version__}
+
+
+@router.post("/sessions", status_code=201, response_model=SessionDetail, responses=INVALID, tags=["sessions"])
+def create_session(body: SessionIn, registry: Registry = Depends(deps.registry)) -> JSONResponse:
+    settings = Settings(
+        body.world_size, body.motion_noise, body.measurement_noise, body.initial_pose, body.noise_model
+    )
+    live = registry.create(settings, body.name)
+    return JSONResponse(_detail(live, 0, 0), status_code=201)
+
+
+@router.get("/sessions", response_model=list[SessionOut], tags=["sessions"])
+def list_sessions(registry: Registry = Depends(deps.registry)) -> JSONResponse:
+    return JSONResponse([_session(record) for record in registry.records()])
+
+
+@router.get("/sessions/{session_id}", response_model=SessionDetail, responses=NOT_FOUND, tags=["sessions"])
+def get_session(session_id: str, registry: Registry = Depends(deps.registry)) -> JSONResponse:
+    live = registry.get(session_id)
+    counts = live.counts()
+    return JSONResponse(_detail(live, counts.steps, counts.landmarks))
+
+
+@router.delete("/sessions/{session_id}", status_code=204, responses=NOT_FOUND, tags=["sessions"])
+def delete_session(session_id: str, registry: Registry = Depends(deps.registry)) -> Response:
+    registry.delete(session_id)
+    return Response(status_code=204)
+
+
+@router.post(
+    "/sessions/{session_id}/steps",
+    response_model=StepOut,
+    response_model_exclude_none=True,
+    responses={**NOT_FOUND, **INVALID, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}},
+    tags=["steps"],
+)
+def post_step(
+    session_id: str,
+    body: StepIn,
+    include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
+    registry: Registry = Depends(deps.registry),
+) -> JSONResponse:
+    """Apply one step (sense at the current pose, then move); answer with the estimate.
+
+    A retry (a seq already applied, with the same step) gets the first answer again.
+    """
+    live = registry.get(session_id)
+    step = StepBody.parse(live.settings, body.measurements, body.motion, body.motion_noise)
+    return JSONResponse(_step(live.step(body.seq, step, include_poses=include == "poses")))
+
+
+@router.post(
+    "/sessions/{session_id}/data",
+    response_model=EstimateOut,
+    responses={**NOT_FOUND, **INVALID},
+    tags=["steps"],
+)
+def post_data(
+    session_id: str,
+    data: list[Any] = Body(
+        description="the notebook's data: [[measurements, [dx, dy]], ...]", examples=[DATA_EXAMPLE]
+    ),
+    registry: Registry = Depends(deps.registry),
+) -> JSONResponse:
+    """Append all the steps of a data list at once, all or none."""
+    live = registry.get(session_id)
+    steps = []
+    for i, entry in enumerate(data):
+        if not isinstance(entry, list) or len(entry) != 2:
+            raise InvalidInput(f"data[{i}] must be [measurements, [dx, dy]], got {entry!r}")
+        try:
+            steps.append(StepBody.parse(live.settings, *entry))
+        except InvalidInput as error:
+            raise InvalidInput(f"data[{i}].{error}") from None
+    return JSONResponse(_estimate(live.append(steps)))
+
+
+@router.get(
+    "/sessions/{session_id}/estimate", response_model=EstimateOut, responses=NOT_FOUND, tags=["steps"]
+)
+def get_estimate(session_id: str, registry: Registry = Depends(deps.registry)) -> JSONResponse:
+    return JSONResponse(_estimate(registry.get(session_id).estimate()))
+
+
+@router.get(
+    "/sessions/{session_id}/information",
+    response_model=InformationOut,
+    responses={**NOT_FOUND, 413: {"model": Problem, "description": "too large to send dense"}},
+    tags=["steps"],
+)
+def get_information(
+    session_id: str,
+    registry: Registry = Depends(deps.registry),
+    config: Config = Depends(deps.config),
+) -> JSONResponse:
+    """Ω and ξ in the notebook's layout, for sessions small enough to draw."""
+    live = registry.get(session_id)
+    omega, xi, ids = live.information(config.information_limit)
+    return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})

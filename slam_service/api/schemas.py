@@ -1,0 +1,103 @@
+"""The wire format: request and response bodies as the OpenAPI page shows them.
+
+Requests are checked here only for their shape; every value inside a step or a
+session's settings is checked by the engine's own rules (one set of rules and
+messages for every entry point), so the step fields accept any JSON here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Pair = list[float]
+
+STEP_EXAMPLE = {"seq": 0, "measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]}
+DATA_EXAMPLE = [
+    [[[1, 19.46, 23.84], [2, -13.20, 11.71]], [-12.26, -15.80]],
+    [[[1, 31.50, 39.10]], [-12.26, -15.80]],
+]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")  # a misspelt field is an error, not a silent default
+
+
+class SessionIn(Strict):
+    world_size: Any = Field(100.0, description="side of the square world; p0 defaults to its centre")
+    motion_noise: Any = Field(2.0, description="noise of a motion unless the step gives its own")
+    measurement_noise: Any = Field(2.0, description="noise of a sighting unless it gives its own")
+    noise_model: Any = Field("seed", description='"seed": weight 1/noise (the notebook); "gaussian": 1/σ²')
+    initial_pose: Any = Field(None, description="[x, y] of p0, pinned with weight 1")
+    name: str | None = Field(None, max_length=200)
+
+    model_config = ConfigDict(
+        json_schema_extra={"examples": [{"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}]}
+    )
+
+
+class StepIn(Strict):
+    seq: int | None = Field(None, ge=0, description="the step's index from 0; omit to append")
+    measurements: Any = Field(
+        description="[[landmark_id, dx, dy], ...] sensed at the current pose, landmark minus robot; "
+        "an optional fourth element is that sighting's own noise"
+    )
+    motion: Any = Field(description="[dx, dy], the move from the current pose to the next")
+    motion_noise: Any = Field(None, description="this motion's own noise")
+
+    model_config = ConfigDict(json_schema_extra={"examples": [STEP_EXAMPLE]})
+
+
+class Counts(BaseModel):
+    steps: int
+    poses: int
+    landmarks: int
+
+
+class SessionOut(BaseModel):
+    id: str
+    name: str | None
+    created_at: float
+    world_size: float
+    motion_noise: float
+    measurement_noise: float
+    noise_model: str
+    initial_pose: Pair
+
+
+class SessionDetail(SessionOut):
+    counts: Counts
+
+
+class StepOut(BaseModel):
+    seq: int
+    pose: Pair = Field(description="the newest pose, the one this step's motion created")
+    landmarks: dict[str, Pair]
+    poses: list[Pair] | None = Field(None, description="the whole trajectory, with ?include=poses")
+
+
+class EstimateOut(BaseModel):
+    steps: int
+    poses: list[Pair]
+    landmarks: dict[str, Pair]
+
+
+class InformationOut(BaseModel):
+    omega: list[list[float]] = Field(description="Ω, dense, x0, y0, x1, y1, ..., then landmarks")
+    xi: list[float]
+    landmark_ids: list[str] = Field(description="the landmarks' order in Ω and ξ")
+
+
+class Problem(BaseModel):
+    detail: str
+
+
+class Conflict(Problem):
+    seq: int
+    expected_seq: int
+
+
+class Health(BaseModel):
+    status: str
+    version: str

@@ -1,0 +1,68 @@
+"""``slam-service``: serve the API with uvicorn on one SQLite file."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import sys
+
+import uvicorn
+from fastapi import FastAPI
+
+from .api import create_app
+from .config import Config, ConfigError
+from .store import SQLiteStore, StoreError
+from .store.sqlite import SYNC_MODES
+
+
+def serve(app: FastAPI, host: str, port: int, *, access_log: bool = False, name: str = "slam-service") -> None:
+    """Serve ``app`` until SIGTERM or Ctrl-C, printing the address first.
+
+    The socket is bound here, so ``port`` 0 picks a free port and the printed
+    address is the real one (tests and benchmarks start it that way).
+    """
+    family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+    sock = socket.create_server((host, port), family=family)
+    bound = sock.getsockname()[1]
+    shown = f"[{host}]" if family == socket.AF_INET6 else host
+    print(f"{name}: serving on http://{shown}:{bound}", flush=True)
+    # One process: sessions live in its memory. uvicorn stops gracefully on SIGTERM and SIGINT.
+    server = uvicorn.Server(uvicorn.Config(app, access_log=access_log, log_level="warning"))
+    # After its graceful shutdown uvicorn raises the signal again with the handler
+    # found before it; make that handler SIGINT's, so both end here with status 0.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        server.run(sockets=[sock])
+    except KeyboardInterrupt:
+        pass
+    print(f"{name}: stopped", flush=True)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="slam-service",
+        description="Online Graph SLAM over HTTP. Flags win over SLAM_HOST, SLAM_PORT, SLAM_DB, SLAM_SYNC.",
+    )
+    p.add_argument("--host", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="port (default 8000; 0 picks a free one)")
+    p.add_argument("--db", help="SQLite file holding the sessions (default slam.db)")
+    p.add_argument("--sync", choices=sorted(SYNC_MODES), help="full: fsync every step before answering")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        config = Config.from_env(host=args.host, port=args.port, db=args.db, sync=args.sync)
+        store = SQLiteStore(config.db, config.sync)
+    except (ConfigError, StoreError) as error:
+        print(f"slam-service: {error}", file=sys.stderr)
+        return 2
+    print(f"slam-service: sessions in {config.db} (sync {config.sync})", flush=True)
+    serve(create_app(config, store), config.host, config.port, access_log=config.access_log)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

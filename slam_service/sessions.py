@@ -1,0 +1,203 @@
+"""The live sessions: one engine per session, rebuilt from the store on first use.
+
+Order of a step: validate (done by :class:`StepBody`), commit to the store, then
+apply to the engine. So the engine never holds a step the store lacks, and a
+crash between commit and answer leaves a stored step that the client's retry
+finds. Each session has its own lock, so steps to one session apply one at a
+time in order while different sessions proceed in parallel.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from .engine import GraphSLAM, Settings
+from .steps import StepBody, replay
+from .store import SeqTaken, SessionRecord, Store
+
+
+class SessionNotFound(LookupError):
+    def __init__(self, session_id: str) -> None:
+        super().__init__(f"no session {session_id!r}")
+        self.session_id = session_id
+
+
+class SeqConflict(Exception):
+    """A step's seq is ahead of the session, or names a stored step with another body."""
+
+    def __init__(self, seq: int, expected_seq: int, reason: str) -> None:
+        super().__init__(f"seq {seq} {reason}; the session takes seq {expected_seq} next")
+        self.seq = seq
+        self.expected_seq = expected_seq
+
+
+class TooLarge(Exception):
+    def __init__(self, size: int, limit: int) -> None:
+        super().__init__(
+            f"the session has {size} poses plus landmarks; dense Ω and ξ are served up to {limit}"
+        )
+        self.size = size
+        self.limit = limit
+
+
+@dataclass(frozen=True)
+class Estimate:
+    steps: int
+    poses: np.ndarray  # (steps + 1, 2)
+    landmarks: dict[str, tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    seq: int
+    pose: tuple[float, float]
+    landmarks: dict[str, tuple[float, float]]
+    poses: np.ndarray | None  # only when asked for
+
+
+@dataclass(frozen=True)
+class Counts:
+    steps: int
+    landmarks: int
+
+
+def _result(slam: GraphSLAM, pose: tuple[float, float], seq: int, include_poses: bool) -> StepResult:
+    return StepResult(seq, pose, slam.landmarks(), slam.poses() if include_poses else None)
+
+
+class LiveSession:
+    def __init__(self, record: SessionRecord, store: Store, slam: GraphSLAM | None = None) -> None:
+        self.record = record
+        self.settings = Settings(**json.loads(record.settings))
+        self._store = store
+        self._lock = threading.Lock()
+        self._slam = slam  # None until first use, and after a failure: then rebuilt from the store
+        # The newest pose as step() returned it, so that a retry of the last step
+        # answers with the very same floats (poses()[-1] comes from another solve).
+        self._pose = self.settings.start
+        self._deleted = False
+
+    @property
+    def id(self) -> str:
+        return self.record.id
+
+    def _engine(self) -> GraphSLAM:
+        """The engine, replayed from the store if needed. Call with the lock held."""
+        if self._deleted:
+            raise SessionNotFound(self.id)
+        if self._slam is None:
+            self._slam, self._pose = replay(self.settings, self._store.load_steps(self.id))
+        return self._slam
+
+    def _append(self, slam: GraphSLAM, bodies: Sequence[StepBody]) -> None:
+        """Commit, then apply. Call with the lock held."""
+        first = slam.steps
+        try:
+            self._store.append_steps(self.id, first, [body.to_json() for body in bodies])
+        except SeqTaken:
+            self._slam = None  # another writer got there first: our engine is stale
+            raise SeqConflict(first, self._engine().steps, "is already taken") from None
+        try:
+            for body in bodies:
+                self._pose = body.apply(slam)
+        except BaseException:
+            self._slam = None  # the store holds steps this engine may lack: rebuild on next use
+            raise
+
+    def step(self, seq: int | None, body: StepBody, include_poses: bool = False) -> StepResult:
+        with self._lock:
+            slam = self._engine()
+            n = slam.steps
+            if seq is None or seq == n:
+                self._append(slam, [body])
+                return _result(slam, self._pose, n, include_poses)
+            if seq > n:
+                raise SeqConflict(seq, n, "is ahead of the session")
+            stored = self._store.get_step(self.id, seq)
+            if stored is None or StepBody.from_json(stored) != body:
+                raise SeqConflict(seq, n, "is taken by a different step")
+            if seq == n - 1:
+                return _result(slam, self._pose, seq, include_poses)
+        # A retry of an older step: its answer was a function of steps 0..seq only
+        # and the engine is deterministic, so replaying them gives it again exactly.
+        prefix = self._store.load_steps(self.id, seq + 1)
+        if len(prefix) != seq + 1:
+            raise SessionNotFound(self.id)  # deleted meanwhile
+        return _result(*replay(self.settings, prefix), seq, include_poses)
+
+    def append(self, bodies: Sequence[StepBody]) -> Estimate:
+        with self._lock:
+            slam = self._engine()
+            self._append(slam, bodies)
+            return Estimate(slam.steps, slam.poses(), slam.landmarks())
+
+    def estimate(self) -> Estimate:
+        with self._lock:
+            slam = self._engine()
+            return Estimate(slam.steps, slam.poses(), slam.landmarks())
+
+    def counts(self) -> Counts:
+        with self._lock:
+            slam = self._engine()
+            return Counts(slam.steps, len(slam.landmark_ids))
+
+    def information(self, limit: int) -> tuple[sp.csr_matrix, np.ndarray, list[str]]:
+        """(Ω, ξ, landmark ids in their order), unless the session is above ``limit``."""
+        with self._lock:
+            slam = self._engine()
+            size = slam.steps + 1 + len(slam.landmark_ids)
+            if size > limit:
+                raise TooLarge(size, limit)
+            return (*slam.information(), slam.landmark_ids)
+
+    def delete(self) -> None:
+        with self._lock:
+            self._store.delete_session(self.id)
+            self._deleted = True
+            self._slam = None
+
+
+class Registry:
+    """Session id -> live session, loaded lazily so that a restart costs nothing up front."""
+
+    def __init__(self, store: Store) -> None:
+        self._store = store
+        self._lock = threading.Lock()
+        self._live: dict[str, LiveSession] = {}
+
+    def create(self, settings: Settings, name: str | None = None) -> LiveSession:
+        record = SessionRecord(uuid.uuid4().hex, name, json.dumps(asdict(settings)), time.time())
+        self._store.create_session(record)
+        live = LiveSession(record, self._store, replay(settings, [])[0])
+        with self._lock:
+            self._live[record.id] = live
+        return live
+
+    def get(self, session_id: str) -> LiveSession:
+        with self._lock:
+            live = self._live.get(session_id)
+            if live is None:
+                record = self._store.get_session(session_id)
+                if record is None:
+                    raise SessionNotFound(session_id)
+                # Only the record is read here; the replay happens under the
+                # session's own lock, so loading one session blocks no other.
+                live = self._live[session_id] = LiveSession(record, self._store)
+            return live
+
+    def records(self) -> list[SessionRecord]:
+        return self._store.list_sessions()
+
+    def delete(self, session_id: str) -> None:
+        live = self.get(session_id)
+        live.delete()
+        with self._lock:
+            self._live.pop(session_id, None)

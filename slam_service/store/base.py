@@ -1,0 +1,70 @@
+"""The storage interface the service needs, and nothing more.
+
+A session is its settings plus an append-only list of steps; the estimate is
+never stored, because the engine rebuilds it exactly by replaying the steps.
+A step is kept as the service's normalized JSON text, opaque to the store, so a
+backend for another database (PostgreSQL for several replicas) implements these
+few methods and touches neither the engine nor the routes.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Sequence
+
+
+class StoreError(RuntimeError):
+    """The database could not do what was asked (I/O error, locked, corrupt)."""
+
+
+class SeqTaken(StoreError):
+    """Another writer already stored a step at this index: the caller's view is stale."""
+
+    def __init__(self, session_id: str, seq: int) -> None:
+        super().__init__(f"session {session_id}: step {seq} is already stored")
+        self.session_id = session_id
+        self.seq = seq
+
+
+@dataclass(frozen=True)
+class SessionRecord:
+    id: str
+    name: str | None
+    settings: str  # the session's settings as JSON text, owned by the service
+    created_at: float  # seconds since the epoch
+
+
+class Store(ABC):
+    """Sessions and their steps. Every write is durable when the call returns."""
+
+    @abstractmethod
+    def create_session(self, record: SessionRecord) -> None: ...
+
+    @abstractmethod
+    def get_session(self, session_id: str) -> SessionRecord | None: ...
+
+    @abstractmethod
+    def list_sessions(self) -> list[SessionRecord]:
+        """All sessions, oldest first."""
+
+    @abstractmethod
+    def delete_session(self, session_id: str) -> bool:
+        """Remove the session and its steps; False if there was none."""
+
+    @abstractmethod
+    def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str]) -> None:
+        """Store ``steps`` at ``first_seq``, ``first_seq + 1``, ... all or none.
+
+        Raises :class:`SeqTaken` if one of those indices is already stored.
+        """
+
+    @abstractmethod
+    def get_step(self, session_id: str, seq: int) -> str | None: ...
+
+    @abstractmethod
+    def load_steps(self, session_id: str, stop: int | None = None) -> list[str]:
+        """Steps ``0 .. stop - 1`` (all if ``stop`` is None), in order."""
+
+    @abstractmethod
+    def close(self) -> None: ...
