@@ -1,0 +1,33 @@
+# slam-service: the HTTP service on SQLite, for the official python:3.11-slim.
+# Build:  docker build -t slam-service .
+# Run:    see "Running in a container" in README.md.
+
+# Build stage: install the package and its dependencies into a virtual
+# environment, so the runtime stage gets them without pip caches or sources.
+FROM python:3.11-slim AS build
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+RUN python -m venv /opt/venv
+WORKDIR /src
+COPY . .
+RUN /opt/venv/bin/python -m pip install .
+
+FROM python:3.11-slim
+ENV PATH=/opt/venv/bin:$PATH \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    SLAM_HOST=0.0.0.0 \
+    SLAM_PORT=8000 \
+    SLAM_DB=/data/slam.db
+# A fixed uid, so that a host directory mounted at /data can be given to it.
+RUN groupadd --gid 10001 slam \
+ && useradd --uid 10001 --gid slam --no-create-home --home-dir /nonexistent --shell /usr/sbin/nologin slam \
+ && mkdir /data && chown slam:slam /data
+COPY --from=build /opt/venv /opt/venv
+# A named volume is first filled from here, so it starts owned by slam.
+VOLUME /data
+USER slam
+EXPOSE 8000
+# slim has no curl: ask /healthz with Python, on the port the service uses.
+HEALTHCHECK --interval=10s --timeout=3s --start-period=10s --retries=3 \
+  CMD ["python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:%s/healthz' % os.environ.get('SLAM_PORT', '8000'), timeout=2)"]
+ENTRYPOINT ["slam-service"]
