@@ -1,92 +1,192 @@
 """The frontier: the exact Gaussian over the newest pose and every landmark.
 
 Eliminating every past pose from Ω μ = ξ leaves the marginal over
-``f = (p_t, l_1, ..., l_L)``. It is kept in moment form, a mean ``m`` (one column
-per axis) and one covariance Σ shared by both axes, because each kind of
-constraint is then cheap and exact (a Kalman filter on a linear model is the
-batch solution, not an approximation of it):
+``f = (p_t, l_1, ..., l_L)``. A Kalman filter on it is exact for this linear
+model (it *is* the batch solution, not an approximation of it), but a re-sighting
+updates the whole covariance, O(L²). So the frontier is kept in two parts:
 
-- motion ``p_{t+1} = p_t + u`` (variance q): ``m_p += u``, ``Σ_pp += q``; the old
-  pose is marginalized for free, since p_{t+1} inherits p_t's correlations.
-- a first sighting ``l = p_t + z`` (variance r): a new row, a copy of the pose's,
-  with ``Σ_ll = Σ_pp + r``.
-- a re-sighting ``l_j - p_t = z`` (variance r), with h = e_j - e_p:
-  ``g = Σ h``, ``s = hᵀ g + r``, ``m += g (z - hᵀ m) / s``, ``Σ -= g gᵀ / s``.
-  Several at once are one rank-k update with ``S = H Σ Hᵀ + R``.
+- the **prior** N(m₀, Σ₀) over f as it was at the last *fold*;
+- the **active** Gaussian N(μ_a, P) over the variables touched since then: the
+  newest pose, the pose at the fold (p₀ below), and every landmark sighted since.
 
-Index 0 is the pose, landmark i (in order of first sighting) is index i + 1.
+Every constraint since the fold involves active variables only, so the passive
+ones (b) still follow the prior's conditional given the old active ones (a):
+
+    b | a  ~  N(m₀_b + C (a - m₀_a), ...),   C = Σ₀[b, a] Σ₀[a, a]⁻¹
+
+which gives the mean of any landmark, exactly, in O(|a|). A passive landmark
+that is sighted again joins the active set with its joint computed from that
+conditional. When the active set grows past a bound, it is folded back into the
+prior with one rank-|a| update, ``Σ₀ ← Σ₀ - C (Σ₀[a,a] - P[a,a]) Cᵀ``: one pass
+over the O(L²) matrix for many sightings instead of one per sighting.
+
+Index 0 of the prior is the pose; landmark i (0-based, by first sighting) is i + 1.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 
-_ROWS = 512  # rows per block of a rank-k update, so no temporary is n x n
+from .gaussian import Gaussian
+
+ACTIVE_LIMIT = 256  # active variables before a fold; trades O(|a|²) steps against O(L²|a|) folds
+_ROWS = 512  # rows per block of the fold's update, so no temporary is L x L
 
 
 class Frontier:
-    def __init__(self, pose: tuple[float, float], variance: float) -> None:
-        self._capacity = 16
-        self._cov = np.zeros((self._capacity, self._capacity))
-        self._mean = np.zeros((self._capacity, 2))
-        self._cov[0, 0] = variance
-        self._mean[0] = pose
-        self.size = 1  # 1 + number of landmarks
+    def __init__(self, pose: tuple[float, float], variance: float, active_limit: int = ACTIVE_LIMIT):
+        self.active_limit = active_limit
+        self._m0 = np.zeros((16, 2))
+        self._s0 = np.zeros((16, 16))
+        self._m0[0] = pose
+        self._s0[0, 0] = variance
+        self._folded = 1  # variables in the prior: the pose and landmarks 0 .. folded - 2
+        self._landmarks = 0
+        self._anchor_rows = self._anchor_inv = np.empty((0, 0))
+        self.active = Gaussian()
+        self._begin()
 
-    @property
-    def mean(self) -> np.ndarray:
-        """(1 + L, 2) view: row 0 the newest pose, then the landmarks."""
-        return self._mean[: self.size]
+    # -- the active set ---------------------------------------------------------
 
-    @property
-    def cov(self) -> np.ndarray:
-        """(1 + L, 1 + L) view of Σ, shared by the x and y axes."""
-        return self._cov[: self.size, : self.size]
+    def _begin(self) -> None:
+        """Active = (p_t, p₀), the same variable twice until the first motion."""
+        m, s = self._m0[0], self._s0[0, 0]
+        self.active.clear()
+        self.active.append(m, np.empty(0), s)
+        self.active.append(m, np.array([s]), s)
+        self._anchor = [0]  # prior indices of the old variables in the active set ...
+        self._anchor_at = [1]  # ... and their positions in it
+        room = self.active_limit + 1
+        if self._anchor_rows.shape != (room, len(self._s0)):
+            self._anchor_rows = np.empty((room, len(self._s0)))  # Σ₀[anchor, :], row by row
+            self._anchor_inv = np.empty((room, room))  # Σ₀[anchor, anchor]⁻¹, leading block
+        self._anchor_rows[0] = self._s0[0]
+        self._anchor_inv[0, 0] = 1.0 / s
+        self._at: dict[int, int] = {}  # landmark -> position in the active set
 
     def pose(self) -> tuple[float, float]:
-        x, y = self._mean[0]
+        x, y = self.active.mean[0]
         return float(x), float(y)
 
     def move(self, dx: float, dy: float, variance: float) -> None:
-        self._mean[0, 0] += dx
-        self._mean[0, 1] += dy
-        self._cov[0, 0] += variance
+        """p_{t+1} = p_t + (dx, dy): the old pose is marginalized for free."""
+        self.active.shift(0, dx, dy, variance)
 
-    def add_landmark(self, dx: float, dy: float, variance: float) -> int:
-        """A landmark first seen now at ``p_t + (dx, dy)``; returns its index."""
-        n = self.size
-        if n == self._capacity:
-            self._grow()
-        cov = self._cov
-        cov[n, :n] = cov[0, :n]
-        cov[:n, n] = cov[:n, 0]
-        cov[n, n] = cov[0, 0] + variance
-        self._mean[n, 0] = self._mean[0, 0] + dx
-        self._mean[n, 1] = self._mean[0, 1] + dy
-        self.size = n + 1
-        return n
+    def new_landmark(self, dx: float, dy: float, variance: float) -> int:
+        """A first sighting ``l = p_t + (dx, dy)``; returns the landmark's index."""
+        a = self.active
+        mean = a.mean[0] + (dx, dy)
+        self._at[self._landmarks] = a.append(mean, a.cov[0], a.cov[0, 0] + variance)
+        self._landmarks += 1
+        return self._landmarks - 1
 
-    def observe(self, index: np.ndarray, z: np.ndarray, variance: np.ndarray) -> None:
-        """Re-sightings ``l_index - p_t = z`` (k of them, one rank-k update)."""
-        n = self.size
-        cov, mean = self._cov[:n, :n], self._mean[:n]
-        g = cov[index] - cov[0]  # rows of H Σ (Σ is symmetric), k x n
-        s = g[:, index] - g[:, :1]  # H Σ Hᵀ
-        s[np.diag_indices_from(s)] += variance
-        innovation = z - (mean[index] - mean[0])
-        if len(index) == 1:
-            gain = g / s[0, 0]  # 1 x n
-        else:
-            gain = cho_solve(cho_factor(s, check_finite=False), g, check_finite=False)
-        mean += gain.T @ innovation
+    def position(self, landmark: int) -> int:
+        """The landmark's position in the active set, activating it if it is passive."""
+        at = self._at.get(landmark)
+        if at is None:
+            at = self._at[landmark] = self._activate(landmark + 1)
+        return at
+
+    def observe(self, positions: list[int], z: list[tuple[float, float]], variance: list[float]) -> None:
+        """Re-sightings ``l - p_t = z`` of active landmarks (positions in the active set)."""
+        self.active.observe(np.array(positions), np.array(z), np.array(variance))
+
+    def _activate(self, i: int) -> int:
+        """Bring prior variable i into the active set with its exact joint.
+
+        With c = Σ₀[i, a] Σ₀[a, a]⁻¹: mean m₀_i + c (μ_a - m₀_a), covariance with
+        the active set c P[a, :], variance Σ₀_ii - c Σ₀[a, i] + c P[a, a] cᵀ.
+        """
+        a, anchor, at = self.active, self._anchor, self._anchor_at
+        k = len(anchor)
+        prior_row = self._s0[i]  # Σ₀ is symmetric: a row is a column, and contiguous
+        b = prior_row[anchor]
+        c = b @ self._anchor_inv[:k, :k]
+        conditional = prior_row[i] - c @ b
+        mean = self._m0[i] + c @ (a.mean[at] - self._m0[anchor])
+        spread = np.zeros(a.size)  # c scattered over the active set: one contiguous matvec
+        spread[at] = c
+        row = spread @ a.cov
+        position = a.append(mean, row, conditional + row[at] @ c)
+        # Σ₀[anchor, anchor]⁻¹ grown by one row and column (the bordering formula)
+        if k == len(self._anchor_inv):
+            self._anchor_inv = _grown(self._anchor_inv, (2 * k, 2 * k))
+            self._anchor_rows = _grown(self._anchor_rows, (2 * k, self._anchor_rows.shape[1]))
+        inv = self._anchor_inv
+        inv[:k, :k] += np.multiply.outer(c / conditional, c)
+        inv[:k, k] = inv[k, :k] = -c / conditional
+        inv[k, k] = 1.0 / conditional
+        self._anchor_rows[k] = prior_row
+        anchor.append(i)
+        at.append(position)
+        return position
+
+    # -- the whole frontier ------------------------------------------------------
+
+    def _gain(self) -> np.ndarray:
+        """C = Σ₀[:, a] Σ₀[a, a]⁻¹ over the prior's variables (rows of a are e_a)."""
+        k = len(self._anchor)
+        return self._anchor_rows[:k, : self._folded].T @ self._anchor_inv[:k, :k]
+
+    def landmark_means(self) -> np.ndarray:
+        """(L, 2): every landmark's mean, passive ones from the conditional on a."""
+        n = self._folded
+        a, anchor = self.active, self._anchor
+        k = len(anchor)
+        shift = self._anchor_inv[:k, :k] @ (a.mean[self._anchor_at] - self._m0[anchor])
+        means = np.empty((self._landmarks, 2))
+        means[: n - 1] = self._m0[1:n] + self._anchor_rows[:k, 1:n].T @ shift
+        for landmark, at in self._at.items():
+            means[landmark] = a.mean[at]
+        return means
+
+    def fold_if_full(self) -> None:
+        if self.active.size > self.active_limit:
+            self.fold()
+
+    def fold(self) -> None:
+        """Fold the active set into the prior; it then holds the whole frontier at t."""
+        a, n = self.active, self._folded
+        at, anchor = np.array(self._anchor_at), np.array(self._anchor)
+        c = self._gain()
+        p_aa = a.cov[np.ix_(at, at)]
+        m0, s0 = self._m0, self._s0
+        m0[:n] += c @ (a.mean[at] - m0[anchor])
+        cd = c @ (s0[np.ix_(anchor, anchor)] - p_aa)
+        block = s0[:n, :n]
         for r in range(0, n, _ROWS):
-            cov[r : r + _ROWS] -= gain[:, r : r + _ROWS].T @ g
+            block[r : r + _ROWS] -= cd[r : r + _ROWS] @ c.T
+        # the pose and the landmarks first seen since the last fold join the prior
+        fresh = np.arange(n - 1, self._landmarks)
+        moved = np.concatenate(([0], [self._at[int(j)] for j in fresh])).astype(int)
+        total = self._landmarks + 1
+        self._reserve(total)
+        m0, s0 = self._m0, self._s0
+        slots = np.concatenate(([0], fresh + 1))
+        cross = c @ a.cov[np.ix_(at, moved)]  # old variables x moved ones
+        s0[:n, slots] = cross
+        s0[slots, :n] = cross.T
+        s0[np.ix_(slots, slots)] = a.cov[np.ix_(moved, moved)]
+        m0[slots] = a.mean[moved]
+        self._folded = total
+        self._begin()
 
-    def _grow(self) -> None:
-        capacity = 2 * self._capacity
-        cov = np.zeros((capacity, capacity))
-        cov[: self.size, : self.size] = self.cov
-        mean = np.zeros((capacity, 2))
-        mean[: self.size] = self.mean
-        self._cov, self._mean, self._capacity = cov, mean, capacity
+    def _reserve(self, size: int) -> None:
+        capacity = self._s0.shape[0]
+        if size <= capacity:
+            return
+        while capacity < size:
+            capacity *= 2
+        n = self._folded
+        m0 = np.zeros((capacity, 2))
+        m0[:n] = self._m0[:n]
+        s0 = np.zeros((capacity, capacity))
+        s0[:n, :n] = self._s0[:n, :n]
+        self._m0, self._s0 = m0, s0
+
+
+def _grown(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A larger array with ``array`` in its leading block."""
+    grown = np.empty(shape)
+    grown[: array.shape[0], : array.shape[1]] = array
+    return grown

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .constraints import Constraints
-from .frontier import Frontier
+from .frontier import ACTIVE_LIMIT, Frontier
 from .model import LandmarkId, Settings
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
@@ -36,10 +36,12 @@ class GraphSLAM:
         *,
         initial_pose: tuple[float, float] | None = None,
         noise_model: str = "seed",
+        active_limit: int = ACTIVE_LIMIT,
     ) -> None:
+        """``active_limit`` tunes the solver's speed (see :mod:`.frontier`), never its answer."""
         self.settings = Settings(world_size, motion_noise, measurement_noise, initial_pose, noise_model)
         self._constraints = Constraints(self.settings.start, PRIOR_WEIGHT)
-        self._frontier = Frontier(self.settings.start, 1.0 / PRIOR_WEIGHT)
+        self._frontier = Frontier(self.settings.start, 1.0 / PRIOR_WEIGHT, active_limit)
         self._index: dict[LandmarkId, int] = {}  # landmark id -> 0-based landmark index
         self._ids: list[LandmarkId] = []
 
@@ -70,31 +72,33 @@ class GraphSLAM:
         for m in step.measurements:
             j = index.get(m.landmark)
             if j is None:
-                j = index[m.landmark] = len(self._ids)
+                j = index[m.landmark] = frontier.new_landmark(m.dx, m.dy, m.variance)
                 self._ids.append(m.landmark)
-                frontier.add_landmark(m.dx, m.dy, m.variance)
             else:
-                seen.append(j + 1)
+                seen.append(frontier.position(j))
                 z.append((m.dx, m.dy))
                 variance.append(m.variance)
             constraints.add_sighting(k, j, m.dx, m.dy, 1.0 / m.variance)
         if seen:
-            frontier.observe(np.array(seen), np.array(z), np.array(variance))
+            frontier.observe(seen, z, variance)
         frontier.move(step.dx, step.dy, step.variance)
+        frontier.fold_if_full()
         constraints.add_motion(step.dx, step.dy, 1.0 / step.variance)
         return frontier.pose()
 
     def poses(self) -> np.ndarray:
         """Every pose's estimate, shape (steps + 1, 2), in step order."""
-        return self._constraints.poses(self._frontier.mean[1:])
+        return self._constraints.poses(self._frontier.landmark_means())
 
     def landmarks(self) -> dict[LandmarkId, tuple[float, float]]:
         """Landmark id -> estimate (x, y)."""
-        return dict(zip(self._ids, map(tuple, self._frontier.mean[1:].tolist())))
+        return dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist())))
 
     def mu(self) -> np.ndarray:
         """μ in the notebook's layout: x0, y0, x1, y1, ..., then landmarks by first sighting."""
-        return np.concatenate((self.poses().ravel(), self._frontier.mean[1:].ravel()))
+        landmarks = self._frontier.landmark_means()
+        poses = self._constraints.poses(landmarks)
+        return np.concatenate((poses.ravel(), landmarks.ravel()))
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
         """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""

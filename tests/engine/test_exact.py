@@ -1,0 +1,115 @@
+"""The online estimate is the batch estimate, after every step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from clients.robot import make_data
+from slam_service.engine import GraphSLAM
+
+from .reference import dense_solve, sparse_solve
+
+
+def assert_matches(slam: GraphSLAM, data, world_size, tol=1e-9, **model):
+    """poses(), landmarks() and the newest pose against a sparse batch solve."""
+    start = slam.settings.start
+    poses, landmarks = sparse_solve(data, start, slam.settings.motion_noise,
+                                    slam.settings.measurement_noise, slam.settings.noise_model)
+    scale = tol * world_size
+    np.testing.assert_allclose(slam.poses(), poses, rtol=0, atol=scale)
+    estimate = slam.landmarks()
+    assert estimate.keys() == landmarks.keys()
+    for ident, value in landmarks.items():
+        np.testing.assert_allclose(estimate[ident], value, rtol=0, atol=scale)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_notebook_world_matches_the_dense_notebook_solve_after_every_step(seed):
+    world = make_data(20, 5, 100.0, 50.0, 2.0, 2.0, 20.0, seed=seed)
+    slam = GraphSLAM(world_size=100.0, motion_noise=2.0, measurement_noise=2.0)
+    for t, (measurements, motion) in enumerate(world.data):
+        newest = slam.step(measurements, motion)
+        if not any(m for m, _ in world.data[: t + 1]):
+            continue  # no landmark yet: the dense Ω of the notebook would be singular
+        mu, omega, xi, ids = dense_solve(world.data[: t + 1], (50.0, 50.0), 2.0, 2.0)
+        assert ids == slam.landmark_ids
+        np.testing.assert_allclose(slam.mu(), mu, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(newest, mu[2 * (t + 1) : 2 * (t + 2)], rtol=0, atol=1e-7)
+        dense_omega, engine_xi = slam.information()
+        np.testing.assert_array_equal(dense_omega.toarray(), omega)
+        np.testing.assert_allclose(engine_xi, xi, rtol=0, atol=1e-12)
+
+
+def test_mu_layout_is_poses_then_landmarks_by_first_sighting():
+    slam = GraphSLAM(world_size=10.0, motion_noise=1.0, measurement_noise=1.0)
+    slam.step([("b", 1.0, 0.0)], (1.0, 0.0))
+    slam.step([("a", 0.0, 2.0), ("b", 0.0, 0.0)], (1.0, 0.0))
+    mu = slam.mu()
+    assert slam.landmark_ids == ["b", "a"]
+    assert mu.shape == (2 * (3 + 2),)
+    np.testing.assert_allclose(mu[:6], slam.poses().ravel())
+    np.testing.assert_allclose(mu[6:8], slam.landmarks()["b"])
+    np.testing.assert_allclose(mu[8:10], slam.landmarks()["a"])
+    np.testing.assert_allclose(mu[:2], (5.0, 5.0))  # p_0 pinned at the centre
+
+
+ids = st.one_of(st.integers(0, 6), st.sampled_from(["north", "tree 7", "5"]))
+numbers = st.floats(-60.0, 60.0, allow_nan=False)
+noises = st.floats(0.05, 5.0)
+measurement = st.one_of(
+    st.tuples(ids, numbers, numbers),
+    st.tuples(ids, numbers, numbers, noises),
+)
+step = st.tuples(
+    st.lists(measurement, max_size=4),
+    st.tuples(numbers, numbers),
+    st.one_of(st.none(), noises),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    steps=st.lists(step, min_size=1, max_size=30),
+    noise_model=st.sampled_from(["seed", "gaussian"]),
+    active_limit=st.sampled_from([2, 3, 5, 256]),
+    motion_noise=noises,
+    measurement_noise=noises,
+)
+def test_random_worlds_match_a_sparse_batch_solve_after_every_step(
+    steps, noise_model, active_limit, motion_noise, measurement_noise
+):
+    slam = GraphSLAM(world_size=100.0, motion_noise=motion_noise, measurement_noise=measurement_noise,
+                     noise_model=noise_model, active_limit=active_limit)
+    data = []
+    for measurements, motion, own_noise in steps:
+        newest = slam.step(measurements, motion, motion_noise=own_noise)
+        data.append((measurements, motion, own_noise))
+        assert_matches(slam, data, 100.0)
+        np.testing.assert_allclose(newest, slam.poses()[-1], rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("active_limit", [8, 256])
+def test_a_large_world_matches_a_sparse_batch_solve(active_limit):
+    world = make_data(2001, 200, 450.0, 50.0, 2.0, 2.0, 20.0, seed=7)
+    slam = GraphSLAM(world_size=450.0, active_limit=active_limit)
+    for t, (measurements, motion) in enumerate(world.data):
+        slam.step(measurements, motion)
+        if t in (99, 999):
+            assert_matches(slam, world.data[: t + 1], 450.0)
+    assert_matches(slam, world.data, 450.0)
+
+
+def test_victoria_park_matches_a_sparse_batch_solve(victoria_park):
+    header, steps = victoria_park
+    slam = GraphSLAM(world_size=1.0, motion_noise=header["motion_noise"],
+                     measurement_noise=header["measurement_noise"],
+                     initial_pose=header["initial_pose"], noise_model="gaussian")
+    data = [(s["measurements"], s["motion"]) for s in steps]
+    for measurements, motion in data:
+        slam.step(measurements, motion)
+    extent = np.ptp(slam.poses(), axis=0).max()  # the data set has no world size: use the map's
+    assert extent > 100.0
+    assert_matches(slam, data, extent)
