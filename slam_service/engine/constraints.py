@@ -81,6 +81,11 @@ class Constraints:
 
     def information(self, landmarks: int) -> tuple[sp.csr_matrix, np.ndarray]:
         """(Ω, ξ) in the notebook's interleaved layout x0, y0, ..., then landmarks."""
+        omega, xi = self.axis_information(landmarks)
+        return sp.kron(omega, sp.identity(2), format="csr"), xi.ravel()
+
+    def axis_information(self, landmarks: int) -> tuple[sp.csr_matrix, np.ndarray]:
+        """(Ω, ξ) of one axis: poses then landmarks; ξ has a column per axis."""
         (w, d), (k, j, sw, sd) = self._arrays()
         n = self.steps + 1
         size = n + landmarks
@@ -96,4 +101,4 @@ class Constraints:
         np.add.at(xi, pose + 1, w[:, None] * d)
         np.add.at(xi, k, -sw[:, None] * sd)
         np.add.at(xi, lm, sw[:, None] * sd)
-        return sp.kron(omega, sp.identity(2), format="csr"), xi.ravel()
+        return omega, xi

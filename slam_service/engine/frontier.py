@@ -140,6 +140,25 @@ class Frontier:
             means[landmark] = a.mean[at]
         return means
 
+    def landmark_variances(self) -> np.ndarray:
+        """(L,): every landmark's marginal variance (per axis; the axes share it).
+
+        Passive: ``Σ₀_ii - c_i (Σ₀[a,a] - P[a,a]) c_iᵀ``, the prior's less what the
+        data since the fold took from the old active variables.
+        """
+        n, a = self._folded, self.active
+        at, anchor = np.array(self._anchor_at), np.array(self._anchor)
+        c = self._gain()[1:]
+        taken = self._s0[np.ix_(anchor, anchor)] - a.cov[np.ix_(at, at)]
+        variances = np.empty(self._landmarks)
+        variances[: n - 1] = np.diagonal(self._s0)[1:n] - np.einsum("ij,ij->i", c @ taken, c)
+        for landmark, position in self._at.items():
+            variances[landmark] = a.cov[position, position]
+        return variances
+
+    def pose_variance(self) -> float:
+        return float(self.active.cov[0, 0])
+
     def fold_if_full(self) -> None:
         if self.active.size > self.active_limit:
             self.fold()

@@ -12,6 +12,7 @@ from typing import Iterable
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .constraints import Constraints
 from .frontier import ACTIVE_LIMIT, Frontier
@@ -99,6 +100,30 @@ class GraphSLAM:
         landmarks = self._frontier.landmark_means()
         poses = self._constraints.poses(landmarks)
         return np.concatenate((poses.ravel(), landmarks.ravel()))
+
+    def pose_covariance(self, k: int = -1) -> np.ndarray:
+        """The exact 2x2 marginal covariance of pose k (default: the newest).
+
+        The newest pose's comes from the frontier in O(1); a past pose's is
+        ``(Ω⁻¹)_kk I₂``, from a sparse factorization of Ω (once per call).
+        """
+        n = self.steps + 1
+        if not -n <= k < n:
+            raise IndexError(f"pose {k} out of range: the session has {n} poses")
+        k %= n
+        if k == n - 1:
+            variance = self._frontier.pose_variance()
+        else:
+            omega, _ = self._constraints.axis_information(len(self._ids))
+            unit = np.zeros(omega.shape[0])
+            unit[k] = 1.0
+            variance = float(spla.splu(omega.tocsc()).solve(unit)[k])
+        return variance * np.eye(2)
+
+    def landmark_covariances(self) -> dict[LandmarkId, np.ndarray]:
+        """Landmark id -> its exact 2x2 marginal covariance (σ² I₂: the axes share Ω)."""
+        eye = np.eye(2)
+        return {i: v * eye for i, v in zip(self._ids, self._frontier.landmark_variances().tolist())}
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
         """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""

@@ -113,3 +113,21 @@ def test_victoria_park_matches_a_sparse_batch_solve(victoria_park):
     extent = np.ptp(slam.poses(), axis=0).max()  # the data set has no world size: use the map's
     assert extent > 100.0
     assert_matches(slam, data, extent)
+
+
+@pytest.mark.parametrize("active_limit", [3, 256])
+def test_covariances_are_the_dense_inverse_of_omega(active_limit):
+    world = make_data(60, 12, 150.0, 40.0, 2.0, 1.0, 15.0, seed=4)
+    slam = GraphSLAM(world_size=150.0, motion_noise=2.0, measurement_noise=1.0, active_limit=active_limit)
+    for t, (measurements, motion) in enumerate(world.data):
+        slam.step(measurements, motion)
+        if t % 10 == 9 and slam.landmark_ids:
+            _, omega, _, ids = dense_solve(world.data[: t + 1], (75.0, 75.0), 2.0, 1.0)
+            sigma = np.linalg.inv(omega)
+            n = t + 2
+            np.testing.assert_allclose(slam.pose_covariance(), sigma[2 * n - 2 : 2 * n, 2 * n - 2 : 2 * n], atol=1e-9)
+            np.testing.assert_allclose(slam.pose_covariance(3), sigma[6:8, 6:8], atol=1e-9)
+            covariances = slam.landmark_covariances()
+            for i, ident in enumerate(ids):
+                block = sigma[2 * (n + i) : 2 * (n + i) + 2, 2 * (n + i) : 2 * (n + i) + 2]
+                np.testing.assert_allclose(covariances[ident], block, atol=1e-9)
