@@ -22,8 +22,13 @@ def serve(app: FastAPI, host: str, port: int, *, access_log: bool = False, name:
     The socket is bound here, so ``port`` 0 picks a free port and the printed
     address is the real one (tests and benchmarks start it that way).
     """
-    family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
-    sock = socket.create_server((host, port), family=family)
+    family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+    # proto must say TCP: asyncio sets TCP_NODELAY only on such sockets, and
+    # without it every answer waits out a delayed ACK (40 ms on Linux).
+    sock = socket.socket(family, kind, proto or socket.IPPROTO_TCP)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # restart on the same port at once
+    sock.bind(address)
+    sock.listen(2048)
     bound = sock.getsockname()[1]
     shown = f"[{host}]" if family == socket.AF_INET6 else host
     print(f"{name}: serving on http://{shown}:{bound}", flush=True)
