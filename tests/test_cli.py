@@ -1,0 +1,37 @@
+"""The slam-service command as a process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+
+import httpx
+
+from slam_service.testing import slam_service_command
+
+
+def test_sigterm_and_ctrl_c_stop_it_cleanly(service):
+    svc = service()
+    assert svc.stop() == 0
+    svc.start()
+    assert svc._signal(signal.SIGINT) == 0
+    assert svc.output().count("slam-service: stopped") == 2
+
+
+def test_flags_win_over_the_environment(service, tmp_path):
+    svc = service(db_path=tmp_path / "flag.db", env={"SLAM_DB": str(tmp_path / "env.db"), "SLAM_SYNC": "full"})
+    httpx.post(f"{svc.url}/sessions", json={})
+    assert "sessions in " + str(tmp_path / "flag.db") + " (sync full)" in svc.output()
+    assert (tmp_path / "flag.db").exists() and not (tmp_path / "env.db").exists()
+
+
+def test_bad_settings_exit_2_with_a_message(tmp_path):
+    bad = [
+        (slam_service_command(tmp_path / "no" / "dir" / "slam.db"), {}, "cannot open"),
+        (slam_service_command(tmp_path / "slam.db"), {"SLAM_SYNC": "sometimes"}, "SLAM_SYNC"),
+    ]
+    for argv, env, message in bad:
+        done = subprocess.run([*argv, "--port", "0"], env={**os.environ, **env},
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and message in done.stderr, done.stderr

@@ -1,0 +1,104 @@
+"""The live sessions over a real SQLite file: commit, then apply, and rebuild by replay."""
+
+from __future__ import annotations
+
+import pytest
+
+from clients.robot import make_data
+from slam_service.engine import Settings
+from slam_service.sessions import Registry, SeqConflict, SessionNotFound
+from slam_service.steps import StepBody
+from slam_service.store import SQLiteStore, StoreError
+
+SETTINGS = Settings(100.0, 2.0, 2.0)
+
+
+def bodies(n: int, seed: int = 4) -> list[StepBody]:
+    data = make_data(N=n + 1, num_landmarks=5, seed=seed).data
+    return [StepBody.parse(SETTINGS, measurements, motion) for measurements, motion in data]
+
+
+class FailingStore(SQLiteStore):
+    """A real SQLite store whose next append fails, as a full disk would."""
+
+    fail_next = False
+
+    def append_steps(self, session_id, first_seq, steps):
+        if self.fail_next:
+            self.fail_next = False
+            raise StoreError("disk full")
+        super().append_steps(session_id, first_seq, steps)
+
+
+def test_a_failed_commit_applies_nothing(tmp_path):
+    store = FailingStore(tmp_path / "slam.db")
+    live = Registry(store).create(SETTINGS)
+    steps = bodies(3)
+    live.step(0, steps[0])
+    before = live.estimate()
+    store.fail_next = True
+    with pytest.raises(StoreError):
+        live.step(1, steps[1])
+    after = live.estimate()
+    assert after.steps == 1 and (after.poses == before.poses).all() and after.landmarks == before.landmarks
+    assert live.step(1, steps[1]).seq == 1  # the same seq goes through once the store works
+
+
+def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path, monkeypatch):
+    steps = bodies(4)
+    reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
+    expected = [reference.step(seq, body) for seq, body in enumerate(steps)]
+
+    live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SETTINGS)
+    live.step(0, steps[0])
+    live.step(1, steps[1])
+    apply = StepBody.apply
+
+    def fail_once(self, slam):
+        monkeypatch.setattr(StepBody, "apply", apply)
+        raise MemoryError
+
+    monkeypatch.setattr(StepBody, "apply", fail_once)
+    with pytest.raises(MemoryError):
+        live.step(2, steps[2])  # committed, then the engine failed
+    assert live.counts().steps == 3  # the engine was rebuilt from the store, step 2 included
+    assert live.step(2, steps[2]) == expected[2]  # so the client's retry is answered
+    assert live.step(3, steps[3]) == expected[3]
+
+
+def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
+    path = tmp_path / "slam.db"
+    first = Registry(SQLiteStore(path))
+    live = first.create(SETTINGS)
+    answers = [live.step(seq, body, include_poses=True) for seq, body in enumerate(bodies(30))]
+
+    again = Registry(SQLiteStore(path)).get(live.id)
+    assert again._slam is None  # nothing replayed until it is used
+    estimate, expected = again.estimate(), live.estimate()
+    assert (estimate.poses == expected.poses).all() and estimate.landmarks == expected.landmarks
+    for seq in (0, 17, 29):  # retries of old and newest steps, answered by replay
+        retry = again.step(seq, bodies(30)[seq], include_poses=True)
+        assert retry.pose == answers[seq].pose and retry.landmarks == answers[seq].landmarks
+        assert (retry.poses == answers[seq].poses).all()
+
+
+def test_seq_rules(tmp_path):
+    live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SETTINGS)
+    one, two = bodies(2)
+    live.step(None, one)
+    with pytest.raises(SeqConflict) as ahead:
+        live.step(2, two)
+    with pytest.raises(SeqConflict) as taken:
+        live.step(0, two)
+    assert ahead.value.expected_seq == taken.value.expected_seq == 1
+    assert live.step(None, two).seq == 1
+
+
+def test_a_deleted_session_is_gone_for_everyone(tmp_path):
+    registry = Registry(SQLiteStore(tmp_path / "slam.db"))
+    live = registry.create(SETTINGS)
+    registry.delete(live.id)
+    with pytest.raises(SessionNotFound):
+        live.step(0, bodies(1)[0])  # a request that held the session before the delete
+    with pytest.raises(SessionNotFound):
+        registry.get(live.id)
