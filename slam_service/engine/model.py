@@ -42,6 +42,10 @@ class Step(NamedTuple):
 
 def number(value: object, field: str) -> float:
     """``value`` as a finite float, or InvalidInput naming ``field``."""
+    if type(value) is float:  # the common case, without the slower ABC check below
+        if value - value == 0.0:  # false for nan and ±inf
+            return value
+        raise InvalidInput(f"{field} must be finite, got {value!r}")
     if isinstance(value, bool) or not isinstance(value, Real):
         raise InvalidInput(f"{field} must be a number, got {value!r}")
     result = float(value)
