@@ -53,6 +53,15 @@ class Estimate:
     steps: int
     poses: np.ndarray  # (steps + 1, 2)
     landmarks: dict[str, tuple[float, float]]
+    covariance: Covariance | None = None  # only when asked for
+
+
+@dataclass(frozen=True)
+class Covariance:
+    """Exact 2x2 marginals: the newest pose's and each landmark's."""
+
+    pose: np.ndarray
+    landmarks: dict[str, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -112,8 +121,20 @@ class LiveSession:
             self._slam = None  # the store holds steps this engine may lack: rebuild on next use
             raise
 
-    def step(self, seq: int | None, body: StepBody, include_poses: bool = False) -> StepResult:
-        with self._lock:
+    def step(
+        self, seq: int | None, body: StepBody, include_poses: bool = False, *, wait: bool = True
+    ) -> StepResult | None:
+        """Apply the step at ``seq`` (None: the next), or answer its retry.
+
+        With ``wait=False`` only the quick case is done: the engine loaded, no
+        other request on this session, ``seq`` the next index. Otherwise it
+        returns None having done nothing, and the caller calls again, waiting.
+        """
+        if not self._lock.acquire(blocking=wait):
+            return None
+        try:
+            if not wait and (self._slam is None or seq not in (None, self._slam.steps)):
+                return None
             slam = self._engine()
             n = slam.steps
             if seq is None or seq == n:
@@ -126,6 +147,8 @@ class LiveSession:
                 raise SeqConflict(seq, n, "is taken by a different step")
             if seq == n - 1:
                 return _result(slam, self._pose, seq, include_poses)
+        finally:
+            self._lock.release()
         # A retry of an older step: its answer was a function of steps 0..seq only
         # and the engine is deterministic, so replaying them gives it again exactly.
         prefix = self._store.load_steps(self.id, seq + 1)
@@ -139,10 +162,11 @@ class LiveSession:
             self._append(slam, bodies)
             return Estimate(slam.steps, slam.poses(), slam.landmarks())
 
-    def estimate(self) -> Estimate:
+    def estimate(self, covariance: bool = False) -> Estimate:
         with self._lock:
             slam = self._engine()
-            return Estimate(slam.steps, slam.poses(), slam.landmarks())
+            marginals = Covariance(slam.pose_covariance(), slam.landmark_covariances()) if covariance else None
+            return Estimate(slam.steps, slam.poses(), slam.landmarks(), marginals)
 
     def counts(self) -> Counts:
         with self._lock:
@@ -192,6 +216,10 @@ class Registry:
                 # session's own lock, so loading one session blocks no other.
                 live = self._live[session_id] = LiveSession(record, self._store)
             return live
+
+    @property
+    def quick_commits(self) -> bool:
+        return self._store.quick_commits
 
     def records(self) -> list[SessionRecord]:
         return self._store.list_sessions()

@@ -12,6 +12,7 @@ from typing import Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Body, Depends, Query, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from .. import __version__
@@ -51,7 +52,11 @@ def _detail(live: LiveSession, steps: int, landmarks: int) -> dict[str, Any]:
 
 
 def _estimate(estimate: Estimate) -> dict[str, Any]:
-    return {"steps": estimate.steps, "poses": estimate.poses.tolist(), "landmarks": estimate.landmarks}
+    body = {"steps": estimate.steps, "poses": estimate.poses.tolist(), "landmarks": estimate.landmarks}
+    if estimate.covariance is not None:
+        landmarks = {i: c.tolist() for i, c in estimate.covariance.landmarks.items()}
+        body["covariance"] = {"pose": estimate.covariance.pose.tolist(), "landmarks": landmarks}
+    return body
 
 
 def _step(result: StepResult) -> dict[str, Any]:
@@ -100,7 +105,7 @@ def delete_session(session_id: str, registry: Registry = Depends(deps.registry))
     responses={**NOT_FOUND, **INVALID, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}},
     tags=["steps"],
 )
-def post_step(
+async def post_step(
     session_id: str,
     body: StepIn,
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
@@ -112,7 +117,14 @@ def post_step(
     """
     live = registry.get(session_id)
     step = StepBody.parse(live.settings, body.measurements, body.motion, body.motion_noise)
-    return JSONResponse(_step(live.step(body.seq, step, include_poses=include == "poses")))
+    poses = include == "poses"
+    # The usual step costs a fraction of a millisecond: done here, on the event
+    # loop, it saves the trip to the thread pool, which costs as much again.
+    # Anything that could block (a replay, a busy session, a slow commit) goes there.
+    result = live.step(body.seq, step, poses, wait=False) if registry.quick_commits else None
+    if result is None:
+        result = await run_in_threadpool(live.step, body.seq, step, poses)
+    return JSONResponse(_step(result))  # type: ignore[arg-type]
 
 
 @router.post(
@@ -142,10 +154,18 @@ def post_data(
 
 
 @router.get(
-    "/sessions/{session_id}/estimate", response_model=EstimateOut, responses=NOT_FOUND, tags=["steps"]
+    "/sessions/{session_id}/estimate",
+    response_model=EstimateOut,
+    response_model_exclude_none=True,
+    responses=NOT_FOUND,
+    tags=["steps"],
 )
-def get_estimate(session_id: str, registry: Registry = Depends(deps.registry)) -> JSONResponse:
-    return JSONResponse(_estimate(registry.get(session_id).estimate()))
+def get_estimate(
+    session_id: str,
+    covariance: bool = Query(False, description="add the exact 2x2 covariances of the newest pose and landmarks"),
+    registry: Registry = Depends(deps.registry),
+) -> JSONResponse:
+    return JSONResponse(_estimate(registry.get(session_id).estimate(covariance)))
 
 
 @router.get(

@@ -77,10 +77,16 @@ class StepOut(BaseModel):
     poses: list[Pair] | None = Field(None, description="the whole trajectory, with ?include=poses")
 
 
+class CovarianceOut(BaseModel):
+    pose: list[Pair] = Field(description="the newest pose's 2x2 marginal covariance")
+    landmarks: dict[str, list[Pair]] = Field(description="each landmark's 2x2 marginal covariance")
+
+
 class EstimateOut(BaseModel):
     steps: int
     poses: list[Pair]
     landmarks: dict[str, Pair]
+    covariance: CovarianceOut | None = Field(None, description="with ?covariance=true")
 
 
 class InformationOut(BaseModel):
