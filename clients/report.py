@@ -76,15 +76,18 @@ def notebook_printout(result: Result) -> str:
 
 def summary(result: Result) -> str:
     """Landmarks true vs estimated, the final pose, the RMSEs; then the notebook's print-out."""
-    truth = result.true_landmarks or {}
+    truth = result.true_landmarks
     rows = [f"session {result.session}: {len(result.estimated_poses)} poses, "
             f"{len(result.estimated_landmarks)} landmarks", ""]
-    rows.append(f"{'landmark':>10}  {'true':>18}  {'estimated':>18}  {'error':>7}")
-    for ident in result.landmark_ids():
-        true, est = truth.get(ident), result.estimated_landmarks.get(ident)
-        error = math.dist(true, est) if true is not None and est is not None else None
-        rows.append(f"{ident:>10}  {_pair(true):>18}  {_pair(est):>18}  "
-                    f"{'-' if error is None else f'{error:.3f}':>7}")
+    if truth is None:
+        rows.append(f"{'landmark':>10}  {'estimated':>18}")
+        rows += [f"{i:>10}  {_pair(result.estimated_landmarks[i]):>18}" for i in result.landmark_ids()]
+    else:
+        rows.append(f"{'landmark':>10}  {'true':>18}  {'estimated':>18}  {'error':>7}")
+        for ident in result.landmark_ids():
+            true, est = truth.get(ident), result.estimated_landmarks.get(ident)
+            error = f"{math.dist(true, est):.3f}" if true is not None and est is not None else "-"
+            rows.append(f"{ident:>10}  {_pair(true):>18}  {_pair(est):>18}  {error:>7}")
     rows.append("")
     final_true = result.true_poses[-1] if result.true_poses else None
     rows.append(f"final pose: estimated {_pair(result.estimated_poses[-1])}"

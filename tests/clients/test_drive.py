@@ -1,0 +1,150 @@
+"""``slam-drive`` end to end against a real ``slam-service`` process on loopback."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from clients.drive import run
+from clients.robot import make_data
+from slam_service.engine import GraphSLAM
+
+VICTORIA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "victoria_park_linear.jsonl"
+
+
+def drive(*argv: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = run(list(argv), out=out, err=err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def report(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def test_the_notebook_world_reconstructs_unmirrored(service, tmp_path):
+    url = service().url
+    for seed in range(4):
+        path = tmp_path / f"report-{seed}.json"
+        code, out, _ = drive("--url", url, "--seed", str(seed), "--report", str(path))
+        assert code == 0
+        r = report(path)
+        assert len(r["true_poses"]) == len(r["estimated_poses"]) == 20
+        assert r["landmark_rmse"] < 2 * 2.0
+        for ident, (tx, ty) in r["true_landmarks"].items():
+            ex, ey = r["estimated_landmarks"][ident]
+            # a mirror through the centre would put it near (100 - tx, 100 - ty)
+            assert math.dist((ex, ey), (tx, ty)) < math.dist((ex, ey), (100 - tx, 100 - ty))
+        fx, fy = r["estimated_poses"][-1]
+        assert 0 <= fx <= 100 and 0 <= fy <= 100
+        lines = out.splitlines()
+        poses = lines[lines.index("Estimated Poses:") + 1 : lines.index("Estimated Landmarks:") - 1]
+        assert poses == ["[%.3f, %.3f]" % tuple(p) for p in r["estimated_poses"]]
+        assert f"landmark RMSE {r['landmark_rmse']:.3f}" in out
+
+
+def reference(world, settings: dict) -> tuple[list, dict]:
+    """The same run through the engine in this process, uninterrupted."""
+    slam = GraphSLAM(**settings)
+    for measurements, motion in world.data:
+        slam.step(measurements, motion)
+    return slam.poses().tolist(), {str(k): list(v) for k, v in slam.landmarks().items()}
+
+
+def test_a_long_run_survives_a_crash_and_restart_of_the_service(service, tmp_path):
+    svc = service()
+    path = tmp_path / "report.json"
+    result: list = []
+    args = ["--url", svc.url, "--steps", "2000", "--seed", "3", "--report", str(path), "--retry-for", "60"]
+    driver = threading.Thread(target=lambda: result.append(drive(*args)), daemon=True)
+    driver.start()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # wait for the middle of the run, then crash the service
+        sessions = httpx.get(f"{svc.url}/sessions", timeout=5).json()
+        if sessions and httpx.get(f"{svc.url}/sessions/{sessions[0]['id']}", timeout=5).json()["counts"]["steps"] >= 1000:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail("the run never reached step 1000")
+    svc.kill()
+    svc.restart()  # same port, same database
+    driver.join(timeout=120)
+    assert not driver.is_alive()
+    code, _, err = result[0]
+    assert code == 0, err
+    assert "requests retried" in err  # it did go through the crash
+    r = report(path)
+    poses, landmarks = reference(make_data(2001, seed=3), dict(world_size=100.0, motion_noise=2.0, measurement_noise=2.0))
+    assert len(r["estimated_poses"]) == 2001
+    np.testing.assert_allclose(r["estimated_poses"], poses, rtol=0, atol=1e-9)
+    assert r["estimated_landmarks"].keys() == landmarks.keys()
+    for ident in landmarks:
+        np.testing.assert_allclose(r["estimated_landmarks"][ident], landmarks[ident], rtol=0, atol=1e-9)
+
+
+def test_replay_of_a_notebook_data_list_matches_the_simulated_run(service, tmp_path):
+    url = service().url
+    data = tmp_path / "data.json"
+    data.write_text(json.dumps(make_data(seed=5).data))
+    simulated, replayed = tmp_path / "sim.json", tmp_path / "replay.json"
+    assert drive("--url", url, "--seed", "5", "--report", str(simulated))[0] == 0
+    code, out, _ = drive("--url", url, "--replay", str(data), "--report", str(replayed))
+    assert code == 0
+    sim, rep = report(simulated), report(replayed)
+    assert rep["estimated_poses"] == sim["estimated_poses"]
+    assert rep["estimated_landmarks"] == sim["estimated_landmarks"]
+    assert rep["true_poses"] is None and rep["landmark_rmse"] is None
+    assert "Estimated Landmarks:" in out and "RMSE" not in out
+
+
+@pytest.mark.skipif(not VICTORIA.exists(), reason="../shared/data is not beside the repo")
+def test_replay_of_victoria_park_completes(service, tmp_path):
+    svc = service()
+    path = tmp_path / "vp.json"
+    code, out, err = drive("--url", svc.url, "--replay", str(VICTORIA), "--report", str(path))
+    assert code == 0, err
+    r = report(path)
+    assert len(r["estimated_poses"]) == 6969
+    assert len(r["estimated_landmarks"]) == 151
+    assert r["estimated_poses"][0] == pytest.approx([0.0, 0.0], abs=0.5)  # the header's initial pose
+    session = httpx.get(f"{svc.url}/sessions/{r['session']}", timeout=5).json()
+    assert session["noise_model"] == "gaussian"
+    assert session["counts"]["steps"] == 6968
+
+
+def test_the_plot_is_written(service, tmp_path):
+    pytest.importorskip("matplotlib")
+    path = tmp_path / "world.png"
+    code, _, _ = drive("--url", service().url, "--plot", str(path))
+    assert code == 0
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_rejected_step_fails_the_run(service, tmp_path):
+    data = tmp_path / "bad.json"
+    data.write_text(json.dumps([[[[0, 1.0, 2.0]], [1.0, 1.0]], [[[0, 1.0]], [1.0, 1.0]]]))
+    code, out, err = drive("--url", service().url, "--replay", str(data))
+    assert code == 1
+    assert "measurements[0]" in err and "1 of 2 steps acknowledged" in err
+    assert out == ""
+
+
+def test_no_service_no_success(tmp_path):
+    code, out, err = drive("--url", "http://127.0.0.1:9", "--retry-for", "0.2")
+    assert code == 1 and "no answer" in err and out == ""
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    assert drive("--replay", str(tmp_path / "missing.json"))[0] == 2
+    assert drive("--distance", "500")[0] == 2
+    with pytest.raises(SystemExit) as exit_:
+        drive("--motion-noise", "0")
+    assert exit_.value.code == 2
