@@ -121,11 +121,20 @@ def test_replay_of_victoria_park_completes(service, tmp_path):
 
 
 def test_the_plot_is_written(service, tmp_path):
-    pytest.importorskip("matplotlib")
+    image = pytest.importorskip("matplotlib.image")
+    from matplotlib.colors import to_rgb
     path = tmp_path / "world.png"
     code, _, _ = drive("--url", service().url, "--plot", str(path))
     assert code == 0
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rgb = np.asarray(image.imread(path))[..., :3]
+
+    def share(colour: str) -> float:
+        return float(np.mean(np.all(np.abs(rgb - to_rgb(colour)) < 0.06, axis=-1)))
+
+    # as the notebook: a grey world, a red robot, purple landmarks
+    assert share("#EAEAF2") > 0.2
+    assert share("red") > 0.0002 and share("purple") > 0.0002  # some hundred pixels each
 
 
 def test_a_rejected_step_fails_the_run(service, tmp_path):
