@@ -38,6 +38,10 @@ class SessionRecord:
 class Store(ABC):
     """Sessions and their steps. Every write is durable when the call returns."""
 
+    #: A commit is quick enough to make on the event loop (no fsync, no network
+    #: round trip); otherwise the service commits from its thread pool.
+    quick_commits: bool = False
+
     @abstractmethod
     def create_session(self, record: SessionRecord) -> None: ...
 

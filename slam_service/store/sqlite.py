@@ -46,6 +46,7 @@ class SQLiteStore(Store):
             raise ValueError(f"sync must be one of {', '.join(SYNC_MODES)}, got {sync!r}")
         self.path = Path(path)
         self.sync = sync
+        self.quick_commits = sync == "normal"  # a WAL commit without fsync is a write() or two
         self._lock = threading.Lock()
         try:
             self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
