@@ -52,25 +52,25 @@ def parser() -> argparse.ArgumentParser:
         "(defaults: the notebook's world), or replay a recorded run.",
     )
     p.add_argument("--url", default=os.environ.get("SLAM_URL", "http://127.0.0.1:8000"),
-                   help="the service (env SLAM_URL; default %(default)s)")
-    p.add_argument("--api-key", default=os.environ.get("SLAM_API_KEY"),
+                   help="the service (env SLAM_URL) (%(default)s)")
+    p.add_argument("--api-key", metavar="KEY", default=os.environ.get("SLAM_API_KEY"),
                    help="sent as 'Authorization: Bearer KEY' (env SLAM_API_KEY)")
-    p.add_argument("--steps", type=int, default=19, help="steps to post; poses = steps + 1 (default 19)")
-    p.add_argument("--landmarks", type=int, default=5)
-    p.add_argument("--world-size", type=positive, default=100.0)
-    p.add_argument("--range", type=positive, default=50.0, help="measurement range (a square window)")
-    p.add_argument("--motion-noise", type=positive, default=2.0)
-    p.add_argument("--measurement-noise", type=positive, default=2.0)
-    p.add_argument("--distance", type=float, default=20.0, help="length of each commanded move")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=19, help="steps to post; poses = steps + 1 (%(default)s)")
+    p.add_argument("--landmarks", type=int, default=5, help="landmarks in the world (%(default)s)")
+    p.add_argument("--world-size", type=positive, default=100.0, help="side of the square world (%(default)s)")
+    p.add_argument("--range", type=positive, default=50.0, help="measurement range (a square window) (%(default)s)")
+    p.add_argument("--motion-noise", type=positive, default=2.0, help="uniform in [-noise, noise) per axis (%(default)s)")
+    p.add_argument("--measurement-noise", type=positive, default=2.0, help="uniform in [-noise, noise) per axis (%(default)s)")
+    p.add_argument("--distance", type=float, default=20.0, help="length of each commanded move (%(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="the simulated world's random seed (%(default)s)")
     p.add_argument("--replay", metavar="FILE",
                    help="send a recorded run instead: the notebook's data list as JSON (settings "
                    "from the flags above), or JSON lines whose header gives the settings")
     p.add_argument("--report", metavar="FILE", help="write the result as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the world (needs matplotlib)")
-    p.add_argument("--timeout", type=positive, default=10.0, help="seconds per request")
-    p.add_argument("--retry-for", type=positive, default=60.0,
-                   help="seconds to keep retrying one request (a restart of the service)")
+    p.add_argument("--timeout", type=positive, default=10.0, metavar="SECONDS", help="per request (%(default)s)")
+    p.add_argument("--retry-for", type=positive, default=60.0, metavar="SECONDS",
+                   help="how long to keep retrying one request (through a restart of the service) (%(default)s)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: on a terminal, for long runs)")
     return p
