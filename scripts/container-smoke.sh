@@ -85,9 +85,12 @@ if ! engine image inspect "$BASE_IMAGE" >/dev/null 2>&1; then
 fi
 timed "built $image" build
 
-# slam-drive from the venv we run in, the checkout's .venv, or a new one here.
-slam_drive=$(command -v slam-drive || true)
-if [ -z "$slam_drive" ] && [ -x "$repo/.venv/bin/slam-drive" ]; then slam_drive=$repo/.venv/bin/slam-drive; fi
+# slam-drive of this checkout: from the venv we run in (CI's), the checkout's
+# .venv, or a new venv here.
+slam_drive=
+for venv in "${VIRTUAL_ENV:-}" "$repo/.venv"; do
+  if [ -n "$venv" ] && [ -x "$venv/bin/slam-drive" ]; then slam_drive=$venv/bin/slam-drive && break; fi
+done
 if [ -z "$slam_drive" ]; then
   timed "installed the checkout into a temporary venv, for slam-drive" \
     bash -c 'python3 -m venv "$1" && "$1/bin/python" -m pip install -q "$2"' _ "$work/venv" "$repo"
@@ -118,3 +121,4 @@ assert before["steps"] == 20, f"expected 20 steps, the service has {before['step
 assert after == before, f"the estimate changed across the restart:\nbefore {before}\nafter  {after}"
 PY
 say "PASSED: the estimate after 20 steps survived the restart exactly"
+echo "container-smoke: 1 passed, 0 failed"  # the closing line CI reads
