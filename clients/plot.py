@@ -80,12 +80,12 @@ def draw(result: Result, path: str | Path, *, world_size: float | None = None) -
     if result.estimated_landmarks:
         lx, ly = zip(*result.estimated_landmarks.values())
         ax.scatter(lx, ly, marker="x", s=110, linewidths=2, color="tab:green", label="estimated landmarks")
-    robot = dict(ms=16, mfc="none", mec="red", mew=3)
+    # the robot where it truly is, as the notebook drew it; else where it is thought to be
+    robot, label = ((result.true_poses[-1], "robot (final pose)") if result.true_poses
+                    else (result.estimated_poses[-1], "robot (estimated final pose)"))
+    ax.plot(*robot, "o", ms=16, mfc="none", mec="red", mew=3, label=label)
     if result.true_poses:
-        ax.plot(*result.true_poses[-1], "o", label="robot (final pose)", **robot)
         ax.plot(*result.estimated_poses[-1], "o", ms=8, color="red", alpha=0.5, label="estimated final pose")
-    else:
-        ax.plot(*result.estimated_poses[-1], "o", label="robot (estimated final pose)", **robot)
 
     ax.set_title(f"session {result.session}: {len(result.estimated_poses)} poses, "
                  f"{len(result.estimated_landmarks)} landmarks")

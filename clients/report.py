@@ -77,8 +77,10 @@ def notebook_printout(result: Result) -> str:
 def summary(result: Result) -> str:
     """Landmarks true vs estimated, the final pose, the RMSEs; then the notebook's print-out."""
     truth = result.true_landmarks
-    rows = [f"session {result.session}: {len(result.estimated_poses)} poses, "
-            f"{len(result.estimated_landmarks)} landmarks", ""]
+    rows = [
+        f"session {result.session}: {len(result.estimated_poses)} poses, {len(result.estimated_landmarks)} landmarks",
+        "",
+    ]
     if truth is None:
         rows.append(f"{'landmark':>10}  {'estimated':>18}")
         rows += [f"{i:>10}  {_pair(result.estimated_landmarks[i]):>18}" for i in result.landmark_ids()]

@@ -109,7 +109,7 @@ def test_replay_of_a_notebook_data_list_matches_the_simulated_run(service, tmp_p
 def test_replay_of_victoria_park_completes(service, tmp_path):
     svc = service()
     path = tmp_path / "vp.json"
-    code, out, err = drive("--url", svc.url, "--replay", str(VICTORIA), "--report", str(path))
+    code, _, err = drive("--url", svc.url, "--replay", str(VICTORIA), "--report", str(path))
     assert code == 0, err
     r = report(path)
     assert len(r["estimated_poses"]) == 6969
