@@ -144,8 +144,12 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
         for note in getattr(exc, "__notes__", []):
             print(f"slam-drive: {note}", file=err)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C: a line, not a traceback; the session stays as it is
+        print("slam-drive: interrupted", file=err)
+        return 130
     elapsed = time.monotonic() - started
-    print(f"slam-drive: {len(plan.steps)} steps acknowledged in {elapsed:.2f} s"
+    per_step = f" ({elapsed / len(plan.steps) * 1000:.1f} ms a step)" if plan.steps else ""
+    print(f"slam-drive: {len(plan.steps)} steps acknowledged in {elapsed:.2f} s{per_step}"
           f"{f', {retried} requests retried' if retried else ''}", file=err)
     print(summary(result), file=out)
     if args.report:

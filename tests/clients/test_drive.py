@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 import pytest
 
-from clients.drive import run
+from clients.drive import parser, run
 from clients.robot import make_data
 from slam_service.engine import GraphSLAM
 
@@ -157,3 +157,11 @@ def test_bad_arguments_exit_2(tmp_path):
     with pytest.raises(SystemExit) as exit_:
         drive("--motion-noise", "0")
     assert exit_.value.code == 2
+
+
+def test_api_key_comes_from_the_flag_or_the_environment(monkeypatch):
+    monkeypatch.setenv("SLAM_API_KEY", "from-env")
+    assert parser().parse_args([]).api_key == "from-env"
+    assert parser().parse_args(["--api-key", "from-flag"]).api_key == "from-flag"
+    monkeypatch.delenv("SLAM_API_KEY")
+    assert parser().parse_args([]).api_key is None
