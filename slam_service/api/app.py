@@ -13,6 +13,7 @@ from ..sessions import Registry
 from ..store import SQLiteStore, Store
 from . import errors
 from .routes import router
+from .view import router as view_router
 
 DESCRIPTION = """Online Graph SLAM: one sense-plus-move step per POST, the exact estimate back.
 
@@ -39,4 +40,5 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
     app = FastAPI(title="slam-service", version=__version__, description=DESCRIPTION, lifespan=lifespan)
     errors.install(app)
     app.include_router(router)
+    app.include_router(view_router)
     return app

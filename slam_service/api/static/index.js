@@ -1,0 +1,27 @@
+// GET /: every session the key may see, each linking to its map.
+import { getJSON } from "./api.js";
+
+function row(session) {
+  const tr = document.createElement("tr");
+  const link = document.createElement("a");
+  link.href = `sessions/${encodeURIComponent(session.id)}/view`;
+  link.textContent = session.name ?? "(unnamed)";
+  const cells = [
+    link,
+    session.id,
+    new Date(session.created_at * 1000).toLocaleString(),
+    `world ${session.world_size}, noise ${session.motion_noise} / ${session.measurement_noise} (${session.noise_model})`,
+  ];
+  for (const content of cells) tr.insertCell().append(content);
+  tr.dataset.session = session.id;
+  return tr;
+}
+
+const status = document.getElementById("status");
+try {
+  const sessions = await getJSON("sessions");
+  document.querySelector("#sessions tbody").replaceChildren(...sessions.map(row));
+  status.textContent = `${sessions.length} session${sessions.length === 1 ? "" : "s"}`;
+} catch (error) {
+  status.textContent = `could not list the sessions: ${error.message}`;
+}

@@ -1,0 +1,193 @@
+"""The map pages in a real browser (Debian's chromium, driven by Playwright) against a real service.
+
+Skipped only off CI when chromium or Playwright is missing; in CI (CI set) that fails.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import httpx
+import pytest
+
+from clients.robot import make_data
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+SECRET = "view-test-secret"
+AUTH = {"Authorization": f"Bearer {SECRET}"}
+SCREENSHOT_COPY = Path("/tmp/view.png")  # for a person to look at after a run
+CHI2_95 = 5.991464547107979
+WAIT_MS = 20_000
+
+
+def _missing() -> str | None:
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "playwright is not installed (pip install playwright)"
+    if not os.access(CHROMIUM, os.X_OK):
+        return f"{CHROMIUM} is missing (apt-get install -y chromium)"
+    return None
+
+
+@pytest.fixture
+def browser(tmp_path):
+    missing = _missing()
+    if missing:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the browser test: {missing}")
+        pytest.skip(missing)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        context = playwright.chromium.launch_persistent_context(
+            tmp_path / "profile", executable_path=CHROMIUM, headless=True, args=ARGS,
+            viewport={"width": 1300, "height": 900},
+        )
+        context.set_default_timeout(WAIT_MS)
+        try:
+            yield context
+        finally:
+            context.close()
+
+
+@pytest.fixture
+def svc(service):
+    # Keys are configured so that the pages are tested as they will run on a network.
+    return service(env={"SLAM_API_KEYS": f"viewer:{SECRET}"})
+
+
+def open_page(browser, url: str, errors: list[str]):
+    page = browser.new_page()
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.on("console", lambda message: message.type == "error" and errors.append(message.text))
+    page.goto(url)
+    return page
+
+
+def new_session(http: httpx.Client, name: str) -> str:
+    answer = http.post("/sessions", json={"world_size": 100.0, "name": name}, headers=AUTH)
+    assert answer.status_code == 201, answer.text
+    return answer.json()["id"]
+
+
+def post(http: httpx.Client, path: str, body) -> dict:
+    answer = http.post(path, json=body, headers=AUTH)
+    assert answer.status_code == 200, answer.text
+    return answer.json()
+
+
+def drawn_landmarks(page) -> dict[str, float]:
+    """landmark id -> the x radius of its ellipse, as drawn."""
+    return page.eval_on_selector_all(
+        "[data-landmark]", "gs => Object.fromEntries(gs.map(g => [g.dataset.landmark, +g.querySelector('ellipse').getAttribute('rx')]))"
+    )
+
+
+def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
+    world = make_data(N=20, num_landmarks=5, seed=4)
+    errors: list[str] = []
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "notebook world")
+        post(http, f"/sessions/{sid}/data", world.data[:8])
+        page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
+        page.wait_for_selector('#trajectory[data-poses="9"]')
+        first = http.get(f"/sessions/{sid}/estimate?covariance=true", headers=AUTH).json()
+        assert set(drawn_landmarks(page)) == set(first["landmarks"])
+
+        for seq, (measurements, motion) in enumerate(world.data[8:], start=8):
+            post(http, f"/sessions/{sid}/steps", {"seq": seq, "measurements": measurements, "motion": motion})
+        page.wait_for_selector('#trajectory[data-poses="20"]')
+        final = http.get(f"/sessions/{sid}/estimate?covariance=true", headers=AUTH).json()
+
+    drawn = drawn_landmarks(page)
+    assert len(drawn) == len(final["landmarks"]) == 5 and set(drawn) == set(final["landmarks"])
+    for ident, radius in drawn.items():  # each ellipse is the 95% region of the service's covariance
+        variance = final["covariance"]["landmarks"][ident][0][0]
+        assert radius == pytest.approx(math.sqrt(CHI2_95 * variance), rel=1e-6)
+    x, y = map(float, page.get_attribute("#robot", "data-pose").split())
+    assert (x, y) == pytest.approx(tuple(final["poses"][-1]), abs=1e-9)
+    # 20 poses and 5 landmarks: small enough for Ω and ξ, 50 variables each, with their values
+    page.wait_for_selector('#omega[data-rows="50"][data-annotated="true"]')
+    assert page.get_attribute("#xi", "data-rows") == "50"
+    assert page.text_content("#status") == "live"
+
+    shot = page.screenshot(path=tmp_path / "view.png", full_page=True)
+    SCREENSHOT_COPY.write_bytes(shot)
+    assert errors == []
+
+
+def test_the_list_links_to_each_sessions_map(browser, svc):
+    errors: list[str] = []
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        ids = {new_session(http, name): name for name in ("first robot", "second robot")}
+        second = next(sid for sid, name in ids.items() if name == "second robot")
+        post(http, f"/sessions/{second}/data", make_data(N=6, num_landmarks=2, seed=1).data)
+    page = open_page(browser, f"{svc.url}/", errors)
+    page.wait_for_selector("tr[data-session]")
+    assert set(page.eval_on_selector_all("tr[data-session]", "rows => rows.map(r => r.dataset.session)")) == set(ids)
+    page.click("text=second robot")
+    page.wait_for_selector('#trajectory[data-poses="6"]')
+    assert page.url == f"{svc.url}/sessions/{second}/view"
+    assert page.text_content("#title") == "second robot"
+    assert errors == []
+
+
+def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
+    """Until the service checks keys itself, the browser's router plays its part: 401 without the key."""
+    seen: list[tuple[str, str | None]] = []
+
+    def gate(route):
+        request = route.request
+        seen.append((request.url, request.headers.get("authorization")))
+        if request.headers.get("authorization") != f"Bearer {SECRET}":
+            return route.fulfill(status=401, json={"detail": "missing or wrong access key"})
+        return route.continue_()
+
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "keyed")
+        post(http, f"/sessions/{sid}/data", make_data(N=5, num_landmarks=2, seed=2).data)
+    browser.route(lambda url: url.startswith(f"{svc.url}/sessions") and not url.endswith("/view"), gate)
+    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [])
+    page.wait_for_selector("#key-form:not([hidden])")
+    assert "needs an access key" in page.text_content("#key-form")
+    page.fill("#key-form input", "a wrong key")
+    page.click("#key-form button")
+    page.wait_for_selector("#key-form:not([hidden]) >> text=refused")
+    page.fill("#key-form input", SECRET)
+    page.click("#key-form button")
+    page.wait_for_selector('#trajectory[data-poses="5"]')
+    assert page.is_hidden("#key-form")
+
+    assert seen and all(SECRET not in url and "wrong" not in url for url, _ in seen)
+    assert seen[0][1] is None  # the first request went without a key: the page held none
+    assert seen[-1][1] == f"Bearer {SECRET}"
+
+
+def test_a_missing_session_says_so(browser, svc):
+    page = open_page(browser, f"{svc.url}/sessions/no-such-session/view", [])
+    page.wait_for_selector("#status.error")
+    assert "no such session" in page.text_content("#status")
+
+
+def test_the_pages_are_served_without_a_key_and_hold_no_data(svc):
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "private name")
+        for path in ("/", f"/sessions/{sid}/view", "/static/view.js", "/static/style.css"):
+            answer = http.get(path)
+            assert answer.status_code == 200, path
+            assert sid not in answer.text and "private name" not in answer.text
+        assert http.get("/static/../routes.py").status_code == 404
+        assert http.get("/static/view.html").status_code == 404  # pages only at their own addresses
