@@ -68,12 +68,14 @@ def draw(result: Result, path: str | Path, *, world_size: float | None = None) -
     ax.grid(which="major", ls="-", lw=1.5, color="white")
     ax.set_axisbelow(True)
 
-    dots = 5 if len(result.estimated_poses) <= 200 else 0  # a dot per pose while they are few
+    # while poses are few, a dot for each; when many, thin lines that leave the landmarks visible
+    few = len(result.estimated_poses) <= 200
+    lw, ms = (1.2, 5) if few else (0.5, 0)
     if result.true_poses:
         tx, ty = zip(*result.true_poses)
-        ax.plot(tx, ty, ".-", color="0.35", lw=1.2, ms=dots, label="true trajectory")
+        ax.plot(tx, ty, ".-", color="0.35", lw=lw, ms=ms, label="true trajectory")
     ex, ey = zip(*result.estimated_poses)
-    ax.plot(ex, ey, ".--", color="tab:blue", lw=1.2, ms=dots, label="estimated trajectory")
+    ax.plot(ex, ey, ".--", color="tab:blue", lw=lw, ms=ms, label="estimated trajectory")
     if result.true_landmarks:
         lx, ly = zip(*result.true_landmarks.values())
         ax.scatter(lx, ly, marker="x", s=160, linewidths=2.5, color="purple", label="true landmarks")
