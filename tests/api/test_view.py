@@ -13,54 +13,23 @@ import httpx
 import pytest
 
 from clients.robot import make_data
+from tests.browser import chromium, missing
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 SECRET = "view-test-secret"
 AUTH = {"Authorization": f"Bearer {SECRET}"}
 SCREENSHOT_COPY = Path("/tmp/view.png")  # for a person to look at after a run
 CHI2_95 = 5.991464547107979
-WAIT_MS = 20_000
-
-
-def _missing() -> str | None:
-    try:
-        import playwright.sync_api  # noqa: F401
-    except ImportError:
-        return "playwright is not installed (pip install playwright)"
-    if not os.access(CHROMIUM, os.X_OK):
-        return f"{CHROMIUM} is missing (apt-get install -y chromium)"
-    return None
 
 
 @pytest.fixture
 def browser(tmp_path):
-    missing = _missing()
-    if missing:
+    why = missing()
+    if why:
         if os.environ.get("CI"):
-            pytest.fail(f"CI must run the browser test: {missing}")
-        pytest.skip(missing)
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        context = playwright.chromium.launch_persistent_context(
-            tmp_path / "profile", executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1300, "height": 900},
-        )
-        context.set_default_timeout(WAIT_MS)
-        try:
-            yield context
-        finally:
-            context.close()
+            pytest.fail(f"CI must run the browser test: {why}")
+        pytest.skip(why)
+    with chromium(tmp_path / "profile") as context:
+        yield context
 
 
 @pytest.fixture
@@ -69,8 +38,11 @@ def svc(service):
     return service(env={"SLAM_API_KEYS": f"viewer:{SECRET}"})
 
 
-def open_page(browser, url: str, errors: list[str]):
+def open_page(browser, url: str, errors: list[str], key: str | None = SECRET):
+    """The page as a user sees it who gave ``key`` earlier in this tab (None: who gave none)."""
     page = browser.new_page()
+    if key:
+        page.add_init_script(f"sessionStorage.setItem('slam-service-key', {key!r})")
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.on("console", lambda message: message.type == "error" and errors.append(message.text))
     page.goto(url)
@@ -160,7 +132,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
         sid = new_session(http, "keyed")
         post(http, f"/sessions/{sid}/data", make_data(N=5, num_landmarks=2, seed=2).data)
     browser.route(lambda url: url.startswith(f"{svc.url}/sessions") and not url.endswith("/view"), gate)
-    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [])
+    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [], key=None)
     page.wait_for_selector("#key-form:not([hidden])")
     assert "needs an access key" in page.text_content("#key-form")
     page.fill("#key-form input", "a wrong key")

@@ -6,6 +6,9 @@
 const SVG = "http://www.w3.org/2000/svg";
 // 95% of a 2-D Gaussian lies within this squared Mahalanobis distance (χ², 2 dof).
 const CHI2_95 = 5.991464547107979;
+const RECENT = 50; // poses drawn bold at the trajectory's end, to see where the robot is going
+
+const pathThrough = (points) => "M" + points.map(([x, y]) => `${x.toFixed(2)} ${(-y).toFixed(2)}`).join("L");
 
 function element(name, attributes = {}, parent = null) {
   const node = document.createElementNS(SVG, name);
@@ -43,6 +46,7 @@ export class MapView {
     this.box = [0, 0, worldSize, worldSize]; // only grows, so the view never jumps back and forth
     this.landmarks = new Map(); // id -> its <g>
     this.trajectory = svg.querySelector("#trajectory");
+    this.recent = svg.querySelector("#recent");
     this.layer = svg.querySelector("#landmarks");
     this.robot = svg.querySelector("#robot");
     this.drawGrid();
@@ -93,8 +97,11 @@ export class MapView {
 
   draw({ poses, landmarks, covariance }) {
     this.fit([...poses, ...Object.values(landmarks)]);
-    this.trajectory.setAttribute("d", "M" + poses.map(([x, y]) => `${x.toFixed(2)} ${(-y).toFixed(2)}`).join("L"));
+    this.trajectory.setAttribute("d", pathThrough(poses));
     this.trajectory.dataset.poses = poses.length;
+    // Thousands of overlapping segments read as a density when each is faint.
+    this.trajectory.style.strokeOpacity = Math.min(0.55, 12 / Math.sqrt(poses.length));
+    this.recent.setAttribute("d", pathThrough(poses.slice(-RECENT)));
     const u = this.unit();
     for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id], u);
     const [x, y] = poses[poses.length - 1];
