@@ -148,6 +148,18 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
     assert seen[-1][1] == f"Bearer {SECRET}"
 
 
+def test_a_session_too_large_for_dense_omega_says_so(browser, service):
+    svc = service(env={"SLAM_API_KEYS": f"viewer:{SECRET}", "SLAM_INFORMATION_LIMIT": "10"})
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "too large")
+        post(http, f"/sessions/{sid}/data", make_data(N=12, num_landmarks=2, seed=5).data)
+    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [])
+    page.wait_for_selector('#trajectory[data-poses="12"]')
+    page.wait_for_selector("#information:not([hidden])")
+    assert "Not drawn" in page.text_content("#information .note") and "up to 10" in page.text_content("#information")
+    assert page.is_hidden("#omega") and page.is_hidden("#xi")
+
+
 def test_a_missing_session_says_so(browser, svc):
     page = open_page(browser, f"{svc.url}/sessions/no-such-session/view", [])
     page.wait_for_selector("#status.error")

@@ -54,7 +54,9 @@ async function showInformation() {
     return true;
   } catch (error) {
     if (error.status !== 413) throw error;
-    section.hidden = true;
+    section.querySelector(".note").textContent = `Not drawn: ${error.detail}.`;
+    section.querySelector(".heatmaps").hidden = true;
+    section.hidden = false;
     return false;
   }
 }
