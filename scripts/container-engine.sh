@@ -9,7 +9,7 @@ if docker info >/dev/null 2>&1; then
 else
   ENGINE=podman
   if ! command -v podman >/dev/null || ! [ -x /usr/sbin/runc ]; then
-    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q podman runc
+    timeout 600 apt-get update -qq && DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -qq podman runc >/dev/null
   fi
   # runc, cgroupfs, the host's network: the settings that work on the
   # project's machines (no systemd there), in one file.

@@ -3,9 +3,10 @@
 # volume, drive 20 steps into it with slam-drive, replace the container by a
 # new one on the same volume, and check that the estimate survived exactly.
 # Removes what it made (container, image, volume, a stand-in base), also on
-# failure. Traffic stays on loopback: the container shares the host's network
+# failure; docker keeps its build cache, as after any build. Traffic stays on loopback: the container shares the host's network
 # and the service binds 127.0.0.1. Every wait has a time limit.
 set -euo pipefail
+began=$SECONDS
 repo=$(cd "$(dirname "$0")/.." && pwd)
 . "$repo/scripts/container-engine.sh"
 
@@ -16,7 +17,6 @@ volume=slam-$tag
 work=$(mktemp -d)
 made_base=
 
-began=$SECONDS
 say() { printf 'container-smoke [%3ds] %s\n' $((SECONDS - began)) "$*"; }
 timed() {  # timed LABEL COMMAND...: run it, print how long it took
   local label=$1 t=$SECONDS
@@ -78,7 +78,7 @@ get() {  # get PATH: the service's answer
   python3 -c 'import sys, urllib.request; print(urllib.request.urlopen(sys.argv[1], timeout=10).read().decode())' "$url$1"
 }
 
-say "engine: $ENGINE"
+say "engine: $ENGINE, ready"
 if ! engine image inspect "$BASE_IMAGE" >/dev/null 2>&1; then
   timed "made a stand-in $BASE_IMAGE (none here, no registry)" timeout 600 bash "$repo/scripts/make-standin-base.sh"
   made_base=1
@@ -93,7 +93,7 @@ for venv in "${VIRTUAL_ENV:-}" "$repo/.venv"; do
 done
 if [ -z "$slam_drive" ]; then
   timed "installed the checkout into a temporary venv, for slam-drive" \
-    bash -c 'python3 -m venv "$1" && "$1/bin/python" -m pip install -q "$2"' _ "$work/venv" "$repo"
+    bash -c 'python3 -m venv "$1" && "$1/bin/python" -m pip install -qq "$2"' _ "$work/venv" "$repo"
   slam_drive=$work/venv/bin/slam-drive
 fi
 

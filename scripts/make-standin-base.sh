@@ -5,7 +5,7 @@
 set -euo pipefail
 . "$(dirname "$0")/container-engine.sh"
 
-command -v debootstrap >/dev/null || { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap; }
+command -v debootstrap >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 root=$work/root
