@@ -228,3 +228,17 @@ def test_the_docs_examples_work(http):
     data = spec["paths"]["/sessions/{session_id}/data"]["post"]["requestBody"]["content"]["application/json"]
     example = data["schema"]["examples"][0]
     assert http.post(f"/sessions/{sid}/data", json=example).json()["steps"] == 1 + len(example)
+
+
+def test_with_sync_full_steps_retries_and_conflicts_behave_the_same(service):
+    """SLAM_SYNC=full commits from the thread pool, not the event loop: the same answers."""
+    full, normal = service(env={"SLAM_SYNC": "full"}), service()
+    answers = []
+    for svc in (full, normal):
+        with httpx.Client(base_url=svc.url) as http:
+            sid = new_session(http)
+            first = [http.post(f"/sessions/{sid}/steps", json={"seq": s, **STEP}).json() for s in range(3)]
+            assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEP}).json() == first[1]
+            assert http.post(f"/sessions/{sid}/steps", json={"seq": 5, **STEP}).json()["expected_seq"] == 3
+            answers.append(first)
+    assert answers[0] == answers[1]
