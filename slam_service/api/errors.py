@@ -13,10 +13,9 @@ from ..store import StoreError
 
 def _field(loc: tuple) -> str:
     """("body", "measurements", 0, 1) -> "measurements[0][1]"."""
-    parts = [str(p) for p in loc[1:]] if loc and loc[0] in ("body", "query", "path") else [str(p) for p in loc]
     name = ""
-    for part in parts:
-        name += f"[{part}]" if part.isdigit() else (f".{part}" if name else part)
+    for part in loc[1:] if loc[:1] in (("body",), ("query",), ("path",)) else loc:
+        name += f"[{part}]" if isinstance(part, int) else (f".{part}" if name else str(part))
     return name or "body"
 
 
