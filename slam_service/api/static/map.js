@@ -18,7 +18,7 @@ function element(name, attributes = {}, parent = null) {
 }
 
 // The 95% ellipse of a 2x2 covariance [[a, b], [b, c]]: radii and rotation (degrees, y up).
-export function ellipse95([[a, b], [, c]]) {
+function ellipse95([[a, b], [, c]]) {
   const mean = (a + c) / 2;
   const spread = Math.hypot((a - c) / 2, b);
   const radius = (variance) => Math.sqrt(CHI2_95 * Math.max(variance, 0));
