@@ -1,5 +1,5 @@
 # slam-service: the HTTP service on SQLite, for the official python:3.11-slim.
-# Build:  docker build -t slam-service .
+# Build:  docker build --network=host -t slam-service .
 # Run:    see "Running in a container" in README.md.
 
 # Build stage: install the package and its dependencies into a virtual
