@@ -63,6 +63,8 @@ class Frontier:
         self._anchor_rows[0] = self._s0[0]
         self._anchor_inv[0, 0] = 1.0 / s
         self._at: dict[int, int] = {}  # landmark -> position in the active set
+        self._active_landmarks: list[int] = []  # the same pairs, as two lists for numpy
+        self._active_positions: list[int] = []
 
     def pose(self) -> tuple[float, float]:
         x, y = self.active.mean[0]
@@ -76,7 +78,7 @@ class Frontier:
         """A first sighting ``l = p_t + (dx, dy)``; returns the landmark's index."""
         a = self.active
         mean = a.mean[0] + (dx, dy)
-        self._at[self._landmarks] = a.append(mean, a.cov[0], a.cov[0, 0] + variance)
+        self._enter(self._landmarks, a.append(mean, a.cov[0], a.cov[0, 0] + variance))
         self._landmarks += 1
         return self._landmarks - 1
 
@@ -84,8 +86,14 @@ class Frontier:
         """The landmark's position in the active set, activating it if it is passive."""
         at = self._at.get(landmark)
         if at is None:
-            at = self._at[landmark] = self._activate(landmark + 1)
+            at = self._activate(landmark + 1)
+            self._enter(landmark, at)
         return at
+
+    def _enter(self, landmark: int, position: int) -> None:
+        self._at[landmark] = position
+        self._active_landmarks.append(landmark)
+        self._active_positions.append(position)
 
     def observe(self, positions: list[int], z: list[tuple[float, float]], variance: list[float]) -> None:
         """Re-sightings ``l - p_t = z`` of active landmarks (positions in the active set)."""
@@ -136,8 +144,7 @@ class Frontier:
         shift = self._anchor_inv[:k, :k] @ (a.mean[self._anchor_at] - self._m0[anchor])
         means = np.empty((self._landmarks, 2))
         means[: n - 1] = self._m0[1:n] + self._anchor_rows[:k, 1:n].T @ shift
-        for landmark, at in self._at.items():
-            means[landmark] = a.mean[at]
+        means[self._active_landmarks] = a.mean[self._active_positions]
         return means
 
     def landmark_variances(self) -> np.ndarray:
@@ -152,8 +159,8 @@ class Frontier:
         taken = self._s0[np.ix_(anchor, anchor)] - a.cov[np.ix_(at, at)]
         variances = np.empty(self._landmarks)
         variances[: n - 1] = np.diagonal(self._s0)[1:n] - np.einsum("ij,ij->i", c @ taken, c)
-        for landmark, position in self._at.items():
-            variances[landmark] = a.cov[position, position]
+        positions = self._active_positions
+        variances[self._active_landmarks] = a.cov[positions, positions]
         return variances
 
     def pose_variance(self) -> float:
