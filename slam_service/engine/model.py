@@ -48,7 +48,10 @@ def number(value: object, field: str) -> float:
         raise InvalidInput(f"{field} must be finite, got {value!r}")
     if isinstance(value, bool) or not isinstance(value, Real):
         raise InvalidInput(f"{field} must be a number, got {value!r}")
-    result = float(value)
+    try:
+        result = float(value)
+    except OverflowError:  # an int beyond a double's range (JSON allows any number of digits)
+        raise InvalidInput(f"{field} must be finite, got an integer beyond a double's range") from None
     if not math.isfinite(result):
         raise InvalidInput(f"{field} must be finite, got {result!r}")
     return result
@@ -66,6 +69,11 @@ def landmark_id(value: object, field: str) -> LandmarkId:
     if isinstance(value, str):
         if not value:
             raise InvalidInput(f"{field} must not be empty")
+        if not value.isascii():
+            try:  # JSON can spell a lone surrogate ("\ud800"), which no answer could encode
+                value.encode("utf-8")
+            except UnicodeEncodeError:
+                raise InvalidInput(f"{field} must be valid Unicode text, got {value!r}") from None
         return value
     if isinstance(value, Integral) and not isinstance(value, bool):
         return int(value)
