@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException
 
 from ..engine import InvalidInput
 from ..sessions import SeqConflict, SessionNotFound, TooLarge
@@ -45,9 +47,21 @@ async def _too_large(request: Request, error: TooLarge) -> JSONResponse:
     return JSONResponse({"detail": str(error)}, status_code=413)
 
 
+async def _undecodable(request: Request, error: HTTPException) -> JSONResponse:
+    # FastAPI answers a body it cannot decode at all (not UTF-8, nested too deep, an
+    # integer of thousands of digits) with a bare 400; it is malformed JSON like any other.
+    if error.status_code == 400 and error.__cause__ is not None:
+        return JSONResponse({"detail": f"body is not valid JSON: {error.__cause__}"}, status_code=422)
+    return await http_exception_handler(request, error)
+
+
+STORAGE_RETRY_AFTER = "5"  # seconds; a full or read-only disk takes someone's action
+
+
 async def _store_failed(request: Request, error: StoreError) -> JSONResponse:
     # Nothing was acknowledged: the client may retry the same seq.
-    return JSONResponse({"detail": f"storage failed: {error}"}, status_code=503)
+    detail = f"storage failed: {error}; nothing was changed, send the same request again later"
+    return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": STORAGE_RETRY_AFTER})
 
 
 def install(app: FastAPI) -> None:
@@ -57,3 +71,4 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(SeqConflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(TooLarge, _too_large)  # type: ignore[arg-type]
     app.add_exception_handler(StoreError, _store_failed)  # type: ignore[arg-type]
+    app.add_exception_handler(HTTPException, _undecodable)  # type: ignore[arg-type]

@@ -38,7 +38,8 @@ class SessionIn(Strict):
 
 
 class StepIn(Strict):
-    seq: int | None = Field(None, ge=0, description="the step's index from 0; omit to append")
+    # strict: "1" or true as a seq is a client's mistake, not step 1
+    seq: int | None = Field(None, ge=0, strict=True, description="the step's index from 0; omit to append")
     measurements: Any = Field(
         description="[[landmark_id, dx, dy], ...] sensed at the current pose, landmark minus robot; "
         "an optional fourth element is that sighting's own noise"
