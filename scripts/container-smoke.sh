@@ -35,7 +35,8 @@ cleanup() {
   engine rm -f -v "$name" >/dev/null 2>&1
   engine volume rm -f "$volume" >/dev/null 2>&1
   engine rmi -f "$image" >/dev/null 2>&1
-  [ -z "$made_base" ] || engine rmi -f "$BASE_IMAGE" >/dev/null 2>&1
+  # Not forced: what another run built on it (or runs from it) is left alone.
+  [ -z "$made_base" ] || engine rmi "$BASE_IMAGE" >/dev/null 2>&1
   rm -rf "$work"
   say "removed what it made"
   exit "$status"
