@@ -27,7 +27,8 @@ COPY --from=build /opt/venv /opt/venv
 VOLUME /data
 USER slam
 EXPOSE 8000
-# slim has no curl: ask /healthz with Python, on the port the service uses.
+# slim has no curl: ask /healthz with Python, on loopback and the port the
+# service uses (it listens on 0.0.0.0 or 127.0.0.1).
 HEALTHCHECK --interval=10s --timeout=3s --start-period=10s --retries=3 \
   CMD ["python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:%s/healthz' % os.environ.get('SLAM_PORT', '8000'), timeout=2)"]
 ENTRYPOINT ["slam-service"]
