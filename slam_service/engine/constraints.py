@@ -74,6 +74,8 @@ class Constraints:
             target = sw[:, None] * (landmarks[j] - sd)
             rhs[:, 0] += np.bincount(k, weights=target[:, 0], minlength=n)
             rhs[:, 1] += np.bincount(k, weights=target[:, 1], minlength=n)
+        if n == 1:  # no motion yet; dptsv wants at least one off-diagonal entry
+            return rhs / diag[:, None]
         *_, solution, info = lapack.dptsv(diag, -w, rhs)
         if info != 0:  # cannot happen for a chain pinned at p_0; say so if it does
             raise np.linalg.LinAlgError(f"tridiagonal pose system is singular (info={info})")
