@@ -10,6 +10,7 @@ import sys
 import uvicorn
 from fastapi import FastAPI
 
+from .access import is_loopback
 from .api import create_app
 from .config import Config, ConfigError
 from .store import SQLiteStore, StoreError
@@ -33,7 +34,11 @@ def serve(app: FastAPI, host: str, port: int, *, access_log: bool = False, name:
     shown = f"[{host}]" if family == socket.AF_INET6 else host
     print(f"{name}: serving on http://{shown}:{bound}", flush=True)
     # One process: sessions live in its memory. uvicorn stops gracefully on SIGTERM and SIGINT.
-    server = uvicorn.Server(uvicorn.Config(app, access_log=access_log, log_level="warning"))
+    # A connection idle between requests is closed after 5 s; on SIGTERM, requests
+    # still running after 10 s are cut off, so that a stalled client cannot hold up a stop.
+    server = uvicorn.Server(uvicorn.Config(
+        app, access_log=access_log, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10
+    ))
     # After its graceful shutdown uvicorn raises the signal again with the handler
     # found before it; make that handler SIGINT's, so both end here with status 0.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
@@ -56,15 +61,33 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def refusal(config: Config) -> str | None:
+    """Why the service must not listen as configured: open, beyond loopback, not on purpose."""
+    if config.keys.open and not config.allow_open and not is_loopback(config.host):
+        return (
+            f"refusing to listen on {config.host} with no API keys: anyone who reaches it could read and "
+            "change every session. Set SLAM_API_KEYS=tenant:secret,... or, to run open on purpose, "
+            "SLAM_ALLOW_OPEN=1."
+        )
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         config = Config.from_env(host=args.host, port=args.port, db=args.db, sync=args.sync)
+        refused = refusal(config)
+        if refused:
+            raise ConfigError(refused)
         store = SQLiteStore(config.db, config.sync)
     except (ConfigError, StoreError) as error:
         print(f"slam-service: {error}", file=sys.stderr)
         return 2
     print(f"slam-service: sessions in {config.db} (sync {config.sync})", flush=True)
+    if config.keys.open:
+        print(f"slam-service: no API keys (SLAM_API_KEYS): open to anyone who reaches {config.host}", flush=True)
+    else:
+        print(f"slam-service: API keys of {len(config.keys.tenants)} tenants required", flush=True)
     serve(create_app(config, store), config.host, config.port, access_log=config.access_log)
     return 0
 

@@ -1,11 +1,16 @@
-"""The service's settings: defaults, then the environment (SLAM_*), then flags."""
+"""The service's settings: defaults, then the environment (SLAM_*), then flags.
+
+Each field, and each field of :class:`Limits`, is read from ``SLAM_<FIELD>``.
+"""
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Mapping
 
+from .access import BadKeys, Keys
+from .limits import Limits
 from .store.sqlite import SYNC_MODES
 
 
@@ -21,6 +26,11 @@ class Config:
     sync: str = "normal"  # "full": fsync every step before answering
     information_limit: int = 200  # poses + landmarks above which /information answers 413
     access_log: bool = False  # one log line per request costs more than a step does
+    api_keys: str = field(default="", repr=False)  # "tenant:secret,...": never shown
+    allow_open: bool = False  # without keys, listen beyond loopback all the same
+    lock_timeout: float = 10.0  # seconds a request waits for a busy session before a 503
+    body_timeout: float = 30.0  # seconds a request's body may take to arrive before a 408
+    limits: Limits = Limits()
 
     def __post_init__(self) -> None:
         if self.sync not in SYNC_MODES:
@@ -31,17 +41,41 @@ class Config:
             raise ConfigError(
                 f"information_limit (SLAM_INFORMATION_LIMIT) must be positive, got {self.information_limit}"
             )
+        for name in ("lock_timeout", "body_timeout"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} (SLAM_{name.upper()}) must be positive, got {getattr(self, name)}")
+        self.keys  # refuse unreadable keys at start, not at the first request
+
+    @property
+    def keys(self) -> Keys:
+        try:
+            return Keys.parse(self.api_keys)
+        except BadKeys as error:
+            raise ConfigError(f"SLAM_API_KEYS: {error}") from None
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] = os.environ, **overrides: object) -> Config:
         """Settings from ``SLAM_<NAME>`` variables; ``overrides`` that are not None win."""
-        values: dict[str, object] = {}
-        for field in fields(cls):
-            raw = environ.get(f"SLAM_{field.name.upper()}")
-            if raw is not None:
-                values[field.name] = _convert(field.name, field.type, raw)
+        values = _read(cls, environ)
+        values.pop("limits", None)
+        limits = _read(Limits, environ)
+        try:
+            values["limits"] = Limits(**limits)  # type: ignore[arg-type]
+        except ValueError as error:
+            name = str(error).split()[0]
+            raise ConfigError(f"SLAM_{name.upper()}: {error}") from None
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)  # type: ignore[arg-type]
+
+
+def _read(kind: type, environ: Mapping[str, str]) -> dict[str, object]:
+    """The fields of ``kind`` that ``SLAM_<FIELD>`` variables set."""
+    values: dict[str, object] = {}
+    for each in fields(kind):
+        raw = environ.get(f"SLAM_{each.name.upper()}")
+        if raw is not None:
+            values[each.name] = _convert(each.name, each.type, raw)
+    return values
 
 
 def _convert(name: str, kind: object, raw: str) -> object:
@@ -51,6 +85,11 @@ def _convert(name: str, kind: object, raw: str) -> object:
             return int(raw)
         except ValueError:
             raise ConfigError(f"{env} must be an integer, got {raw!r}") from None
+    if kind in (float, "float"):
+        try:
+            return float(raw)
+        except ValueError:
+            raise ConfigError(f"{env} must be a number, got {raw!r}") from None
     if kind in (bool, "bool"):
         if raw.lower() in ("1", "true", "yes", "on"):
             return True

@@ -4,7 +4,12 @@ Order of a step: validate (done by :class:`StepBody`), commit to the store, then
 apply to the engine. So the engine never holds a step the store lacks, and a
 crash between commit and answer leaves a stored step that the client's retry
 finds. Each session has its own lock, so steps to one session apply one at a
-time in order while different sessions proceed in parallel.
+time in order while different sessions proceed in parallel. A request waits for
+that lock a bounded time (a 503 then), and its body has been read and validated
+before it asks: a slow client holds no lock.
+
+A session belongs to the tenant whose key created it; to any other it does not
+exist.
 """
 
 from __future__ import annotations
@@ -13,13 +18,16 @@ import json
 import threading
 import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
+from .access import OPEN
 from .engine import GraphSLAM, Settings
+from .limits import Limits
 from .steps import StepBody, replay
 from .store import SeqTaken, SessionRecord, Store
 
@@ -37,6 +45,14 @@ class SeqConflict(Exception):
         super().__init__(f"seq {seq} {reason}; the session takes seq {expected_seq} next")
         self.seq = seq
         self.expected_seq = expected_seq
+
+
+class SessionBusy(Exception):
+    """The session's lock was not free within the wait allowed; nothing was done."""
+
+    def __init__(self, session_id: str, waited: float) -> None:
+        super().__init__(f"session {session_id!r} is busy: not free within {waited:g} s; try again")
+        self.session_id = session_id
 
 
 class TooLarge(Exception):
@@ -83,11 +99,21 @@ def _result(slam: GraphSLAM, pose: tuple[float, float], seq: int, include_poses:
 
 
 class LiveSession:
-    def __init__(self, record: SessionRecord, store: Store, slam: GraphSLAM | None = None) -> None:
+    def __init__(
+        self,
+        record: SessionRecord,
+        store: Store,
+        slam: GraphSLAM | None = None,
+        *,
+        limits: Limits = Limits(),
+        lock_timeout: float = 10.0,
+    ) -> None:
         self.record = record
         self.settings = Settings(**json.loads(record.settings))
         self._store = store
+        self._limits = limits
         self._lock = threading.Lock()
+        self._lock_timeout = lock_timeout
         self._slam = slam  # None until first use, and after a failure: then rebuilt from the store
         # The newest pose as step() returned it, so that a retry of the last step
         # answers with the very same floats (poses()[-1] comes from another solve).
@@ -98,6 +124,15 @@ class LiveSession:
     def id(self) -> str:
         return self.record.id
 
+    @contextmanager
+    def _locked(self) -> Iterator[None]:
+        if not self._lock.acquire(timeout=self._lock_timeout):
+            raise SessionBusy(self.id, self._lock_timeout)
+        try:
+            yield
+        finally:
+            self._lock.release()
+
     def _engine(self) -> GraphSLAM:
         """The engine, replayed from the store if needed. Call with the lock held."""
         if self._deleted:
@@ -107,8 +142,9 @@ class LiveSession:
         return self._slam
 
     def _append(self, slam: GraphSLAM, bodies: Sequence[StepBody]) -> None:
-        """Commit, then apply. Call with the lock held."""
+        """Check the limits, commit, then apply. Call with the lock held."""
         first = slam.steps
+        self._limits.growth(first + 1, slam.landmark_ids, bodies)
         try:
             self._store.append_steps(self.id, first, [body.to_json() for body in bodies])
         except SeqTaken:
@@ -130,8 +166,11 @@ class LiveSession:
         other request on this session, ``seq`` the next index. Otherwise it
         returns None having done nothing, and the caller calls again, waiting.
         """
-        if not self._lock.acquire(blocking=wait):
-            return None
+        if not wait:
+            if not self._lock.acquire(blocking=False):
+                return None
+        elif not self._lock.acquire(timeout=self._lock_timeout):
+            raise SessionBusy(self.id, self._lock_timeout)
         try:
             if not wait and (self._slam is None or seq not in (None, self._slam.steps)):
                 return None
@@ -157,25 +196,25 @@ class LiveSession:
         return _result(*replay(self.settings, prefix), seq, include_poses)
 
     def append(self, bodies: Sequence[StepBody]) -> Estimate:
-        with self._lock:
+        with self._locked():
             slam = self._engine()
             self._append(slam, bodies)
             return Estimate(slam.steps, slam.poses(), slam.landmarks())
 
     def estimate(self, covariance: bool = False) -> Estimate:
-        with self._lock:
+        with self._locked():
             slam = self._engine()
             marginals = Covariance(slam.pose_covariance(), slam.landmark_covariances()) if covariance else None
             return Estimate(slam.steps, slam.poses(), slam.landmarks(), marginals)
 
     def counts(self) -> Counts:
-        with self._lock:
+        with self._locked():
             slam = self._engine()
             return Counts(slam.steps, len(slam.landmark_ids))
 
     def information(self, limit: int) -> tuple[sp.csr_matrix, np.ndarray, list[str]]:
         """(Ω, ξ, landmark ids in their order), unless the session is above ``limit``."""
-        with self._lock:
+        with self._locked():
             slam = self._engine()
             size = slam.steps + 1 + len(slam.landmark_ids)
             if size > limit:
@@ -183,7 +222,7 @@ class LiveSession:
             return (*slam.information(), slam.landmark_ids)
 
     def delete(self) -> None:
-        with self._lock:
+        with self._locked():
             self._store.delete_session(self.id)
             self._deleted = True
             self._slam = None
@@ -192,20 +231,26 @@ class LiveSession:
 class Registry:
     """Session id -> live session, loaded lazily so that a restart costs nothing up front."""
 
-    def __init__(self, store: Store) -> None:
+    def __init__(self, store: Store, limits: Limits = Limits(), lock_timeout: float = 10.0) -> None:
         self._store = store
+        self._limits = limits
+        self._lock_timeout = lock_timeout
         self._lock = threading.Lock()
         self._live: dict[str, LiveSession] = {}
 
-    def create(self, settings: Settings, name: str | None = None) -> LiveSession:
-        record = SessionRecord(uuid.uuid4().hex, name, json.dumps(asdict(settings)), time.time())
-        self._store.create_session(record)
-        live = LiveSession(record, self._store, replay(settings, [])[0])
-        with self._lock:
-            self._live[record.id] = live
+    def _session(self, record: SessionRecord, slam: GraphSLAM | None = None) -> LiveSession:
+        return LiveSession(record, self._store, slam, limits=self._limits, lock_timeout=self._lock_timeout)
+
+    def create(self, settings: Settings, name: str | None = None, tenant: str = OPEN) -> LiveSession:
+        self._limits.settings(settings)
+        record = SessionRecord(uuid.uuid4().hex, name, json.dumps(asdict(settings)), time.time(), tenant)
+        with self._lock:  # so that two creates cannot both take a tenant's last session
+            self._limits.sessions(self._store.count_sessions(tenant))
+            self._store.create_session(record)
+            live = self._live[record.id] = self._session(record, replay(settings, [])[0])
         return live
 
-    def get(self, session_id: str) -> LiveSession:
+    def get(self, session_id: str, tenant: str = OPEN) -> LiveSession:
         with self._lock:
             live = self._live.get(session_id)
             if live is None:
@@ -214,18 +259,24 @@ class Registry:
                     raise SessionNotFound(session_id)
                 # Only the record is read here; the replay happens under the
                 # session's own lock, so loading one session blocks no other.
-                live = self._live[session_id] = LiveSession(record, self._store)
-            return live
+                live = self._live[session_id] = self._session(record)
+        if live.record.tenant != tenant:
+            raise SessionNotFound(session_id)  # the very answer for one that does not exist
+        return live
 
     @property
     def quick_commits(self) -> bool:
         return self._store.quick_commits
 
-    def records(self) -> list[SessionRecord]:
-        return self._store.list_sessions()
+    def records(self, tenant: str = OPEN) -> list[SessionRecord]:
+        return self._store.list_sessions(tenant)
 
-    def delete(self, session_id: str) -> None:
-        live = self.get(session_id)
+    def count(self) -> int:
+        """Sessions of every tenant."""
+        return self._store.count_sessions()
+
+    def delete(self, session_id: str, tenant: str = OPEN) -> None:
+        live = self.get(session_id, tenant)
         live.delete()
         with self._lock:
             self._live.pop(session_id, None)

@@ -11,7 +11,7 @@ from .. import __version__
 from ..config import Config
 from ..sessions import Registry
 from ..store import SQLiteStore, Store
-from . import errors
+from . import bodies, errors
 from .routes import router
 from .view import router as view_router
 
@@ -31,7 +31,8 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         opened = store or SQLiteStore(config.db, config.sync)
         app.state.config = config
-        app.state.registry = Registry(opened)
+        app.state.keys = config.keys
+        app.state.registry = Registry(opened, config.limits, config.lock_timeout)
         try:
             yield
         finally:
@@ -39,6 +40,7 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
 
     app = FastAPI(title="slam-service", version=__version__, description=DESCRIPTION, lifespan=lifespan)
     errors.install(app)
+    bodies.install(app, config.limits, config.body_timeout)
     app.include_router(router)
     app.include_router(view_router)
     return app

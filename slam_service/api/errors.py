@@ -8,9 +8,19 @@ from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
+from ..access import Unauthorized
 from ..engine import InvalidInput
-from ..sessions import SeqConflict, SessionNotFound, TooLarge
+from ..limits import LimitExceeded
+from ..sessions import SeqConflict, SessionBusy, SessionNotFound, TooLarge
 from ..store import StoreError
+
+RETRY_AFTER = "1"  # seconds; a busy session is usually free again within a step or two
+
+
+def rejected(request: Request, limit: str, status: int, message: str) -> JSONResponse:
+    """A limit's answer, which names it; the request's log line and metrics say which too."""
+    request.scope.setdefault("state", {})["rejected"] = limit
+    return JSONResponse({"detail": message, "limit": f"SLAM_{limit.upper()}"}, status_code=status)
 
 
 def _field(loc: tuple) -> str:
@@ -47,6 +57,18 @@ async def _too_large(request: Request, error: TooLarge) -> JSONResponse:
     return JSONResponse({"detail": str(error)}, status_code=413)
 
 
+async def _unauthorized(request: Request, error: Unauthorized) -> JSONResponse:
+    return JSONResponse({"detail": str(error)}, status_code=401, headers={"WWW-Authenticate": "Bearer"})
+
+
+async def _limit(request: Request, error: LimitExceeded) -> JSONResponse:
+    return rejected(request, error.limit, error.status, str(error))
+
+
+async def _busy(request: Request, error: SessionBusy) -> JSONResponse:
+    return JSONResponse({"detail": str(error)}, status_code=503, headers={"Retry-After": RETRY_AFTER})
+
+
 async def _undecodable(request: Request, error: HTTPException) -> JSONResponse:
     # FastAPI answers a body it cannot decode at all (not UTF-8, nested too deep, an
     # integer of thousands of digits) with a bare 400; it is malformed JSON like any other.
@@ -72,3 +94,6 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(TooLarge, _too_large)  # type: ignore[arg-type]
     app.add_exception_handler(StoreError, _store_failed)  # type: ignore[arg-type]
     app.add_exception_handler(HTTPException, _undecodable)  # type: ignore[arg-type]
+    app.add_exception_handler(Unauthorized, _unauthorized)  # type: ignore[arg-type]
+    app.add_exception_handler(LimitExceeded, _limit)  # type: ignore[arg-type]
+    app.add_exception_handler(SessionBusy, _busy)  # type: ignore[arg-type]

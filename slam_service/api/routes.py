@@ -18,8 +18,8 @@ from fastapi.responses import JSONResponse
 from .. import __version__
 from ..config import Config
 from ..engine import InvalidInput, Settings
+from ..limits import Limits
 from ..sessions import Estimate, LiveSession, Registry, StepResult
-from ..steps import StepBody
 from ..store import SessionRecord
 from . import deps
 from .schemas import (
@@ -28,6 +28,7 @@ from .schemas import (
     EstimateOut,
     Health,
     InformationOut,
+    Limited,
     Problem,
     SessionDetail,
     SessionIn,
@@ -38,8 +39,15 @@ from .schemas import (
 
 router = APIRouter()
 
-NOT_FOUND = {404: {"model": Problem, "description": "no such session"}}
+# Every data route: its key, and the limits every request is under (body size, a busy session).
+GUARDED = {
+    401: {"model": Problem, "description": "no API key, or one that is not accepted"},
+    413: {"model": Limited, "description": "the body is above SLAM_MAX_BODY_BYTES, or another size limit"},
+    503: {"model": Problem, "description": "the session is busy (Retry-After), or storage failed; retry"},
+}
+NOT_FOUND = {**GUARDED, 404: {"model": Problem, "description": "no such session (or another key's)"}}
 INVALID = {422: {"model": Problem, "description": "bad input; the message names the field"}}
+QUOTA = {429: {"model": Limited, "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS or _SESSIONS"}}
 
 
 def _session(record: SessionRecord) -> dict[str, Any]:
@@ -71,30 +79,39 @@ async def healthz() -> dict[str, str]:
     return {"status": "ok", "version": __version__}
 
 
-@router.post("/sessions", status_code=201, response_model=SessionDetail, responses=INVALID, tags=["sessions"])
-def create_session(body: SessionIn, registry: Registry = Depends(deps.registry)) -> JSONResponse:
+@router.post(
+    "/sessions", status_code=201, response_model=SessionDetail, responses={**GUARDED, **INVALID, **QUOTA},
+    tags=["sessions"],
+)
+def create_session(
+    body: SessionIn, registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)
+) -> JSONResponse:
     settings = Settings(
         body.world_size, body.motion_noise, body.measurement_noise, body.initial_pose, body.noise_model
     )
-    live = registry.create(settings, body.name)
+    live = registry.create(settings, body.name, tenant)
     return JSONResponse(_detail(live, 0, 0), status_code=201)
 
 
-@router.get("/sessions", response_model=list[SessionOut], tags=["sessions"])
-def list_sessions(registry: Registry = Depends(deps.registry)) -> JSONResponse:
-    return JSONResponse([_session(record) for record in registry.records()])
+@router.get("/sessions", response_model=list[SessionOut], responses=GUARDED, tags=["sessions"])
+def list_sessions(registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)) -> JSONResponse:
+    return JSONResponse([_session(record) for record in registry.records(tenant)])
 
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail, responses=NOT_FOUND, tags=["sessions"])
-def get_session(session_id: str, registry: Registry = Depends(deps.registry)) -> JSONResponse:
-    live = registry.get(session_id)
+def get_session(
+    session_id: str, registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)
+) -> JSONResponse:
+    live = registry.get(session_id, tenant)
     counts = live.counts()
     return JSONResponse(_detail(live, counts.steps, counts.landmarks))
 
 
 @router.delete("/sessions/{session_id}", status_code=204, responses=NOT_FOUND, tags=["sessions"])
-def delete_session(session_id: str, registry: Registry = Depends(deps.registry)) -> Response:
-    registry.delete(session_id)
+def delete_session(
+    session_id: str, registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)
+) -> Response:
+    registry.delete(session_id, tenant)
     return Response(status_code=204)
 
 
@@ -102,7 +119,9 @@ def delete_session(session_id: str, registry: Registry = Depends(deps.registry))
     "/sessions/{session_id}/steps",
     response_model=StepOut,
     response_model_exclude_none=True,
-    responses={**NOT_FOUND, **INVALID, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}},
+    responses={
+        **NOT_FOUND, **INVALID, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
+    },
     tags=["steps"],
 )
 async def post_step(
@@ -110,13 +129,15 @@ async def post_step(
     body: StepIn,
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
     registry: Registry = Depends(deps.registry),
+    limits: Limits = Depends(deps.limits),
+    tenant: str = Depends(deps.tenant),
 ) -> JSONResponse:
     """Apply one step (sense at the current pose, then move); answer with the estimate.
 
     A retry (a seq already applied, with the same step) gets the first answer again.
     """
-    live = registry.get(session_id)
-    step = StepBody.parse(live.settings, body.measurements, body.motion, body.motion_noise)
+    live = registry.get(session_id, tenant)
+    step = limits.step(live.settings, body.measurements, body.motion, body.motion_noise)
     poses = include == "poses"
     # The usual step costs a fraction of a millisecond: done here, on the event
     # loop, it saves the trip to the thread pool, which costs as much again.
@@ -130,7 +151,7 @@ async def post_step(
 @router.post(
     "/sessions/{session_id}/data",
     response_model=EstimateOut,
-    responses={**NOT_FOUND, **INVALID},
+    responses={**NOT_FOUND, **INVALID, **QUOTA},
     tags=["steps"],
 )
 def post_data(
@@ -139,15 +160,18 @@ def post_data(
         description="the notebook's data: [[measurements, [dx, dy]], ...]", examples=[DATA_EXAMPLE]
     ),
     registry: Registry = Depends(deps.registry),
+    limits: Limits = Depends(deps.limits),
+    tenant: str = Depends(deps.tenant),
 ) -> JSONResponse:
     """Append all the steps of a data list at once, all or none."""
-    live = registry.get(session_id)
+    live = registry.get(session_id, tenant)
+    limits.too_large("max_data_steps", "steps in a data request", len(data))
     steps = []
     for i, entry in enumerate(data):
         if not isinstance(entry, list) or len(entry) != 2:
             raise InvalidInput(f"data[{i}] must be [measurements, [dx, dy]], got {entry!r}")
         try:
-            steps.append(StepBody.parse(live.settings, *entry))
+            steps.append(limits.step(live.settings, *entry))
         except InvalidInput as error:
             raise InvalidInput(f"data[{i}].{error}") from None
     return JSONResponse(_estimate(live.append(steps)))
@@ -164,22 +188,24 @@ def get_estimate(
     session_id: str,
     covariance: bool = Query(False, description="add the exact 2x2 covariances of the newest pose and landmarks"),
     registry: Registry = Depends(deps.registry),
+    tenant: str = Depends(deps.tenant),
 ) -> JSONResponse:
-    return JSONResponse(_estimate(registry.get(session_id).estimate(covariance)))
+    return JSONResponse(_estimate(registry.get(session_id, tenant).estimate(covariance)))
 
 
 @router.get(
     "/sessions/{session_id}/information",
     response_model=InformationOut,
-    responses={**NOT_FOUND, 413: {"model": Problem, "description": "too large to send dense"}},
+    responses={**NOT_FOUND, 413: {"model": Problem, "description": "too large to send dense, or the body too large"}},
     tags=["steps"],
 )
 def get_information(
     session_id: str,
     registry: Registry = Depends(deps.registry),
     config: Config = Depends(deps.config),
+    tenant: str = Depends(deps.tenant),
 ) -> JSONResponse:
     """Ω and ξ in the notebook's layout, for sessions small enough to draw."""
-    live = registry.get(session_id)
+    live = registry.get(session_id, tenant)
     omega, xi, ids = live.information(config.information_limit)
     return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})

@@ -100,6 +100,10 @@ class Problem(BaseModel):
     detail: str
 
 
+class Limited(Problem):
+    limit: str = Field(description="the variable that sets the limit, e.g. SLAM_MAX_MEASUREMENTS")
+
+
 class Conflict(Problem):
     seq: int
     expected_seq: int

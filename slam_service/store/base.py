@@ -33,6 +33,7 @@ class SessionRecord:
     name: str | None
     settings: str  # the session's settings as JSON text, owned by the service
     created_at: float  # seconds since the epoch
+    tenant: str = ""  # whose key created it; "" while the service runs without keys
 
 
 class Store(ABC):
@@ -49,8 +50,12 @@ class Store(ABC):
     def get_session(self, session_id: str) -> SessionRecord | None: ...
 
     @abstractmethod
-    def list_sessions(self) -> list[SessionRecord]:
-        """All sessions, oldest first."""
+    def list_sessions(self, tenant: str) -> list[SessionRecord]:
+        """The tenant's sessions, oldest first."""
+
+    @abstractmethod
+    def count_sessions(self, tenant: str | None = None) -> int:
+        """How many sessions the tenant has (None: all tenants)."""
 
     @abstractmethod
     def delete_session(self, session_id: str) -> bool:

@@ -23,7 +23,8 @@ CREATE TABLE IF NOT EXISTS sessions (
     id TEXT PRIMARY KEY,
     name TEXT,
     settings TEXT NOT NULL,
-    created_at REAL NOT NULL
+    created_at REAL NOT NULL,
+    tenant TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS steps (
     session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
@@ -32,6 +33,10 @@ CREATE TABLE IF NOT EXISTS steps (
     PRIMARY KEY (session_id, seq)
 ) WITHOUT ROWID;
 """
+# Files made before sessions had a tenant: theirs become the open service's ("").
+MIGRATION = "ALTER TABLE sessions ADD COLUMN tenant TEXT NOT NULL DEFAULT ''"
+INDEXES = "CREATE INDEX IF NOT EXISTS sessions_by_tenant ON sessions (tenant, created_at, id)"
+COLUMNS = "id, name, settings, created_at, tenant"
 
 
 class SQLiteStore(Store):
@@ -54,6 +59,9 @@ class SQLiteStore(Store):
             self._db.execute(f"PRAGMA synchronous={SYNC_MODES[sync]}")
             self._db.execute("PRAGMA foreign_keys=ON")
             self._db.executescript(SCHEMA)
+            if "tenant" not in {row[1] for row in self._db.execute("PRAGMA table_info(sessions)")}:
+                self._db.execute(MIGRATION)
+            self._db.execute(INDEXES)
         except sqlite3.Error as error:
             raise StoreError(f"cannot open {self.path}: {error}") from error
 
@@ -83,19 +91,24 @@ class SQLiteStore(Store):
     def create_session(self, record: SessionRecord) -> None:
         with self._transaction() as db:
             db.execute(
-                "INSERT INTO sessions (id, name, settings, created_at) VALUES (?, ?, ?, ?)",
-                (record.id, record.name, record.settings, record.created_at),
+                f"INSERT INTO sessions ({COLUMNS}) VALUES (?, ?, ?, ?, ?)",
+                (record.id, record.name, record.settings, record.created_at, record.tenant),
             )
 
     def get_session(self, session_id: str) -> SessionRecord | None:
-        rows = self._query(
-            "SELECT id, name, settings, created_at FROM sessions WHERE id = ?", (session_id,)
-        )
+        rows = self._query(f"SELECT {COLUMNS} FROM sessions WHERE id = ?", (session_id,))
         return SessionRecord(*rows[0]) if rows else None
 
-    def list_sessions(self) -> list[SessionRecord]:
-        rows = self._query("SELECT id, name, settings, created_at FROM sessions ORDER BY created_at, id")
+    def list_sessions(self, tenant: str) -> list[SessionRecord]:
+        rows = self._query(
+            f"SELECT {COLUMNS} FROM sessions WHERE tenant = ? ORDER BY created_at, id", (tenant,)
+        )
         return [SessionRecord(*row) for row in rows]
+
+    def count_sessions(self, tenant: str | None = None) -> int:
+        if tenant is None:
+            return self._query("SELECT count(*) FROM sessions")[0][0]
+        return self._query("SELECT count(*) FROM sessions WHERE tenant = ?", (tenant,))[0][0]
 
     def delete_session(self, session_id: str) -> bool:
         with self._transaction() as db:

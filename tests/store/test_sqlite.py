@@ -25,7 +25,7 @@ def test_sessions_are_created_listed_and_deleted_with_their_steps(store):
     store.create_session(record("a", 3.0))
     store.append_steps("b", 0, ["s0", "s1"])
     assert store.get_session("b") == record("b", 2.0)
-    assert [r.id for r in store.list_sessions()] == ["b", "a"]  # oldest first
+    assert [r.id for r in store.list_sessions("")] == ["b", "a"]  # oldest first
     assert store.delete_session("b") is True
     assert store.delete_session("b") is False
     assert store.get_session("b") is None and store.load_steps("b") == []
@@ -78,3 +78,31 @@ def test_bad_sync_and_unopenable_files_are_errors(tmp_path):
         SQLiteStore(tmp_path / "slam.db", "sometimes")
     with pytest.raises(StoreError, match="cannot open"):
         SQLiteStore(tmp_path / "no" / "such" / "dir" / "slam.db")
+
+
+def test_each_tenant_lists_and_counts_only_its_own_sessions(store):
+    store.create_session(record("a"))
+    store.create_session(SessionRecord("t1", None, "{}", 2.0, tenant="alice"))
+    store.create_session(SessionRecord("t2", None, "{}", 3.0, tenant="alice"))
+    assert [r.id for r in store.list_sessions("alice")] == ["t1", "t2"]
+    assert [r.id for r in store.list_sessions("")] == ["a"] and store.list_sessions("bob") == []
+    assert store.get_session("t1").tenant == "alice"
+    assert (store.count_sessions("alice"), store.count_sessions("bob"), store.count_sessions()) == (2, 0, 3)
+
+
+def test_a_file_from_before_tenants_is_migrated_and_its_sessions_are_the_open_services(tmp_path):
+    path = tmp_path / "old.db"
+    old = sqlite3.connect(path)
+    old.executescript(
+        "CREATE TABLE sessions (id TEXT PRIMARY KEY, name TEXT, settings TEXT NOT NULL, created_at REAL NOT NULL);"
+        "INSERT INTO sessions VALUES ('s', 'old', '{}', 1.0);"
+    )
+    old.close()
+    store = SQLiteStore(path)
+    try:
+        assert store.list_sessions("") == [SessionRecord("s", "old", "{}", 1.0, "")]
+        store.create_session(SessionRecord("n", None, "{}", 2.0, tenant="alice"))
+        assert [r.id for r in store.list_sessions("alice")] == ["n"]
+    finally:
+        store.close()
+    SQLiteStore(path).close()  # opening a migrated file again changes nothing

@@ -1,0 +1,81 @@
+"""Request bodies within SLAM_MAX_BODY_BYTES and SLAM_BODY_TIMEOUT, as ASGI middleware.
+
+A ``Content-Length`` above the limit is answered at once, before a byte of the
+body is read; a body that turns out longer than it said (or is chunked) is cut
+off at the limit. A body that stops arriving gets ``408``. Either way the
+route never runs, so no session's lock is ever taken for it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from fastapi import FastAPI, HTTPException
+from fastapi.responses import JSONResponse
+from starlette.requests import Request
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from ..limits import LimitExceeded, Limits
+from .errors import rejected
+
+
+class BodyTooLarge(HTTPException):
+    """Raised from inside ``receive``: FastAPI passes an HTTPException on from its body reading."""
+
+    def __init__(self, error: LimitExceeded) -> None:
+        super().__init__(413, str(error))
+        self.limit = error.limit
+
+
+async def _too_large(request: Request, error: BodyTooLarge) -> JSONResponse:
+    return rejected(request, error.limit, 413, error.detail)
+
+
+def install(app: FastAPI, limits: Limits, timeout: float) -> None:
+    app.add_middleware(BodyLimit, limits=limits, timeout=timeout)
+    app.add_exception_handler(BodyTooLarge, _too_large)  # type: ignore[arg-type]
+
+
+class BodyLimit:
+    def __init__(self, app: ASGIApp, limits: Limits, timeout: float) -> None:
+        self.app = app
+        self.limits = limits
+        self.timeout = timeout
+
+    def _over(self, size: int) -> LimitExceeded | None:
+        try:
+            self.limits.too_large("max_body_bytes", "bytes in the request body", size)
+        except LimitExceeded as error:
+            return error
+        return None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope["headers"]).get(b"content-length", b"")
+        over = self._over(int(declared)) if declared.isdigit() else None
+        if over is not None:
+            await rejected(Request(scope), over.limit, 413, str(over))(scope, receive, send)
+            return
+        received = 0
+        complete = False
+
+        async def limited() -> Message:
+            nonlocal received, complete
+            if complete:  # after the body, receive() only waits for a disconnect: no deadline then
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), self.timeout)
+            except asyncio.TimeoutError:
+                scope.setdefault("state", {})["rejected"] = "body_timeout"
+                raise HTTPException(408, f"the body did not arrive within {self.timeout:g} s (SLAM_BODY_TIMEOUT)")
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                complete = not message.get("more_body", False)
+                error = self._over(received)
+                if error is not None:
+                    raise BodyTooLarge(error)
+            return message
+
+        await self.app(scope, limited, send)

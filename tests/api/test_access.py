@@ -1,0 +1,173 @@
+"""API keys through a real slam-service process: tenants, rotation, 401s, open mode."""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+
+import httpx
+import pytest
+
+from clients.drive import run
+from slam_service import access
+from slam_service.access import Keys, Unauthorized
+from slam_service.cli import refusal
+from slam_service.config import Config, ConfigError
+from slam_service.testing import SlamService, slam_service_command
+
+ALICE, ALICE_NEW, BOB = "alice-secret-1", "alice-secret-2", "bob-secret"
+KEYS = f"alice:{ALICE}, alice:{ALICE_NEW}, bob:{BOB}"
+STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
+
+
+def auth(secret: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {secret}"}
+
+
+@pytest.fixture(scope="module")
+def keyed(tmp_path_factory):
+    svc = SlamService(tmp_path_factory.mktemp("access") / "slam.db", env={"SLAM_API_KEYS": KEYS})
+    yield svc
+    svc.kill()
+    svc.log.unlink(missing_ok=True)
+
+
+@pytest.fixture
+def alice(keyed):
+    with httpx.Client(base_url=keyed.url, headers=auth(ALICE), timeout=30.0) as client:
+        yield client
+
+
+@pytest.fixture
+def bob(keyed):
+    with httpx.Client(base_url=keyed.url, headers=auth(BOB), timeout=30.0) as client:
+        yield client
+
+
+def new_session(client: httpx.Client) -> str:
+    created = client.post("/sessions", json={"name": "mine"})
+    assert created.status_code == 201, created.text
+    return created.json()["id"]
+
+
+@pytest.mark.parametrize("headers", [
+    {}, auth("wrong"), auth(ALICE + "x"), auth(ALICE[:-1]), {"Authorization": ALICE},
+    {"Authorization": f"Basic {ALICE}"}, {"Authorization": "Bearer"},
+])
+def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed, alice, headers):
+    sid = new_session(alice)
+    requests = [("GET", "/sessions"), ("POST", "/sessions"), ("GET", f"/sessions/{sid}"),
+                ("DELETE", f"/sessions/{sid}"), ("POST", f"/sessions/{sid}/steps"),
+                ("POST", f"/sessions/{sid}/data"), ("GET", f"/sessions/{sid}/estimate"),
+                ("GET", f"/sessions/{sid}/information")]
+    for method, path in requests:
+        answer = httpx.request(method, keyed.url + path, headers=headers, json={})
+        assert answer.status_code == 401, (method, path, answer.text)
+        assert answer.headers["WWW-Authenticate"] == "Bearer" and "key" in answer.json()["detail"]
+    assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 0
+
+
+def test_what_holds_no_data_needs_no_key(keyed, alice):
+    sid = new_session(alice)
+    for path in ["/healthz", "/docs", "/openapi.json", "/", f"/sessions/{sid}/view", "/static/api.js"]:
+        assert httpx.get(keyed.url + path).status_code == 200, path
+    scheme = httpx.get(keyed.url + "/openapi.json").json()["components"]["securitySchemes"]
+    assert scheme == {"HTTPBearer": {"type": "http", "scheme": "bearer",
+                                     "description": "a secret of SLAM_API_KEYS, unless the service runs open"}}
+
+
+def test_another_tenants_session_does_not_exist_for_it(alice, bob):
+    sid = new_session(alice)
+    assert alice.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
+    before = alice.get(f"/sessions/{sid}/estimate").json()
+    missing = bob.get("/sessions/0123456789abcdef0123456789abcdef")
+    attempts = [bob.get(f"/sessions/{sid}"), bob.get(f"/sessions/{sid}/estimate"),
+                bob.get(f"/sessions/{sid}/information"), bob.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEP}),
+                bob.post(f"/sessions/{sid}/steps", json=STEP), bob.post(f"/sessions/{sid}/data", json=[]),
+                bob.delete(f"/sessions/{sid}")]
+    for answer in attempts:
+        assert answer.status_code == 404, answer.text
+        # the very answer a session that never existed gets, but for its id
+        assert answer.json() == {"detail": missing.json()["detail"].replace("0123456789abcdef" * 2, sid)}
+    assert sid not in [s["id"] for s in bob.get("/sessions").json()]
+    assert sid in [s["id"] for s in alice.get("/sessions").json()]
+    assert alice.get(f"/sessions/{sid}/estimate").json() == before
+    theirs = new_session(bob)
+    assert alice.get(f"/sessions/{theirs}").status_code == 404
+    assert theirs not in [s["id"] for s in alice.get("/sessions").json()]
+
+
+def test_a_tenants_secrets_are_one_tenant_so_a_secret_can_be_rotated(keyed, alice):
+    sid = new_session(alice)
+    with httpx.Client(base_url=keyed.url, headers=auth(ALICE_NEW), timeout=30.0) as rotated:
+        assert rotated.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
+        assert sid in [s["id"] for s in rotated.get("/sessions").json()]
+        assert rotated.delete(f"/sessions/{sid}").status_code == 204
+    assert alice.get(f"/sessions/{sid}").status_code == 404
+
+
+def test_slam_drive_with_a_key_drives_its_tenants_session(keyed, alice, bob):
+    out, err = io.StringIO(), io.StringIO()
+    assert run(["--url", keyed.url, "--steps", "5", "--api-key", ALICE_NEW], out=out, err=err) == 0, err.getvalue()
+    sid = out.getvalue().split()[1].rstrip(":")
+    assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 5
+    assert bob.get(f"/sessions/{sid}").status_code == 404
+    assert run(["--url", keyed.url, "--steps", "5"], out=out, err=err) == 1
+    assert "401" in err.getvalue() or "key" in err.getvalue()
+
+
+def test_the_process_never_prints_a_secret(keyed, alice):
+    new_session(alice)
+    httpx.get(keyed.url + "/sessions", headers=auth("a-wrong-secret"))
+    printed = keyed.output()
+    assert "API keys of 2 tenants required" in printed
+    for secret in (ALICE, ALICE_NEW, BOB, "a-wrong-secret"):
+        assert secret not in printed
+    assert ALICE not in repr(Config(api_keys=KEYS)) and ALICE not in repr(Config(api_keys=KEYS).keys)
+
+
+def test_every_secret_is_compared_in_constant_time(monkeypatch):
+    compared = []
+
+    def compare_digest(a, b):
+        compared.append(b)
+        return a == b
+
+    monkeypatch.setattr(access.hmac, "compare_digest", compare_digest)
+    keys = Keys.parse(KEYS)
+    compared.clear()
+    assert keys.tenant(f"Bearer {ALICE}") == "alice"
+    assert compared == [ALICE.encode(), ALICE_NEW.encode(), BOB.encode()]  # not stopping at the match
+    with pytest.raises(Unauthorized):
+        keys.tenant("Bearer nobody")
+
+
+@pytest.mark.parametrize("text", ["alice", "alice:", ":secret", "a:s,b:s"])
+def test_unreadable_keys_are_refused_without_showing_a_secret(text):
+    with pytest.raises(ConfigError, match="SLAM_API_KEYS") as error:
+        Config.from_env({"SLAM_API_KEYS": text})
+    assert "secret" not in str(error.value).replace("tenant:secret", "").replace("a secret", "")
+
+
+def test_open_mode_listens_beyond_loopback_only_when_told_to():
+    assert refusal(Config(host="127.0.0.1")) is None and refusal(Config(host="localhost")) is None
+    assert refusal(Config(host="::1")) is None
+    for host in ("0.0.0.0", "::", "192.0.2.1"):
+        assert "SLAM_ALLOW_OPEN=1" in refusal(Config(host=host))
+        assert refusal(Config(host=host, allow_open=True)) is None
+        assert refusal(Config(host=host, api_keys="alice:s")) is None
+
+
+def test_the_command_refuses_0_0_0_0_without_keys_and_says_why(tmp_path):
+    argv = [*slam_service_command(tmp_path / "slam.db"), "--host", "0.0.0.0", "--port", "0"]
+    done = subprocess.run(argv, env={**os.environ, "SLAM_API_KEYS": ""}, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "SLAM_ALLOW_OPEN=1" in done.stderr and "SLAM_API_KEYS" in done.stderr
+    assert not (tmp_path / "slam.db").exists()
+
+
+def test_open_on_loopback_says_so_and_serves_without_a_key(service):
+    svc = service()
+    assert "no API keys (SLAM_API_KEYS): open to anyone who reaches 127.0.0.1" in svc.output()
+    assert httpx.post(f"{svc.url}/sessions", json={}).status_code == 201
+    assert httpx.get(f"{svc.url}/sessions", headers=auth("anything")).status_code == 200
