@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -273,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peers", default="ours,iSAM2,notebook")
     parser.add_argument("--budget", type=float, default=300.0, help="seconds per peer and workload")
     args = parser.parse_args(argv)
+    threadpool_limits(1, "blas")  # as the service runs the engine (see slam_service/cli.py)
     peers = args.peers.split(",")
     if "iSAM2" in peers:
         try:

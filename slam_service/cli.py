@@ -9,6 +9,7 @@ import sys
 
 import uvicorn
 from fastapi import FastAPI
+from threadpoolctl import threadpool_limits
 
 from .access import is_loopback
 from .api import create_app
@@ -83,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, StoreError) as error:
         print(f"slam-service: {error}", file=sys.stderr)
         return 2
+    # The engine's matrices are small: BLAS threads only contend with the server's
+    # own, and on a loaded machine a step waits for a descheduled BLAS thread.
+    threadpool_limits(1, "blas")
     print(f"slam-service: sessions in {config.db} (sync {config.sync})", flush=True)
     if config.keys.open:
         print(f"slam-service: no API keys (SLAM_API_KEYS): open to anyone who reaches {config.host}", flush=True)

@@ -20,6 +20,11 @@ conditional. When the active set grows past a bound, it is folded back into the
 prior with one rank-|a| update, ``Σ₀ ← Σ₀ - C (Σ₀[a,a] - P[a,a]) Cᵀ``: one pass
 over the O(L²) matrix for many sightings instead of one per sighting.
 
+That update is ``Rᵀ M R`` with R = Σ₀[a, :] and M = Σ₀[a,a]⁻¹ D Σ₀[a,a]⁻¹, and it
+is spread over the next steps (``FOLD_STEPS``) a block of rows at a time, so no
+step pays for a whole pass: a row of the new prior that is still owed its share
+is corrected when it is read, in O(L |a|).
+
 Index 0 of the prior is the pose; landmark i (0-based, by first sighting) is i + 1.
 """
 
@@ -30,7 +35,7 @@ import numpy as np
 from .gaussian import Gaussian
 
 ACTIVE_LIMIT = 256  # active variables before a fold; trades O(|a|²) steps against O(L²|a|) folds
-_ROWS = 512  # rows per block of the fold's update, so no temporary is L x L
+FOLD_STEPS = 64  # steps over which a fold's O(L²|a|) update is spread; less than a window lasts
 
 
 class Frontier:
@@ -43,6 +48,7 @@ class Frontier:
         self._folded = 1  # variables in the prior: the pose and landmarks 0 .. folded - 2
         self._landmarks = 0
         self._anchor_rows = self._anchor_inv = np.empty((0, 0))
+        self._owed: _Owed | None = None  # the part of the last fold not yet applied to Σ₀
         self.active = Gaussian()
         self._begin()
 
@@ -107,7 +113,7 @@ class Frontier:
         """
         a, anchor, at = self.active, self._anchor, self._anchor_at
         k = len(anchor)
-        prior_row = self._s0[i]  # Σ₀ is symmetric: a row is a column, and contiguous
+        prior_row = self._prior_row(i)  # Σ₀ is symmetric: a row is a column, and contiguous
         b = prior_row[anchor]
         c = b @ self._anchor_inv[:k, :k]
         conditional = prior_row[i] - c @ b
@@ -156,9 +162,12 @@ class Frontier:
         n, a = self._folded, self.active
         at, anchor = np.array(self._anchor_at), np.array(self._anchor)
         c = self._gain()[1:]
-        taken = self._s0[np.ix_(anchor, anchor)] - a.cov[np.ix_(at, at)]
+        taken = self._anchor_block() - a.cov[np.ix_(at, at)]
+        diagonal = np.diagonal(self._s0)[:n].copy()
+        if self._owed is not None:
+            self._owed.correct_diagonal(diagonal)
         variances = np.empty(self._landmarks)
-        variances[: n - 1] = np.diagonal(self._s0)[1:n] - np.einsum("ij,ij->i", c @ taken, c)
+        variances[: n - 1] = diagonal[1:] - np.einsum("ij,ij->i", c @ taken, c)
         positions = self._active_positions
         variances[self._active_landmarks] = a.cov[positions, positions]
         return variances
@@ -166,22 +175,38 @@ class Frontier:
     def pose_variance(self) -> float:
         return float(self.active.cov[0, 0])
 
-    def fold_if_full(self) -> None:
+    def _prior_row(self, i: int) -> np.ndarray:
+        row = self._s0[i]
+        return row if self._owed is None else self._owed.correct_row(i, row)
+
+    def _anchor_block(self) -> np.ndarray:
+        """Σ₀[a, a], from the anchors' rows (which are already corrected)."""
+        return self._anchor_rows[: len(self._anchor)][:, self._anchor]
+
+    def maintain(self) -> None:
+        """After each step: pay a share of the fold owed, or fold a full active set."""
+        if self._owed is not None:
+            if self._owed.apply(self._s0, self._owed.rows_per_step):
+                self._owed = None
         if self.active.size > self.active_limit:
             self.fold()
 
     def fold(self) -> None:
-        """Fold the active set into the prior; it then holds the whole frontier at t."""
-        a, n = self.active, self._folded
+        """Fold the active set into the prior; it then holds the whole frontier at t.
+
+        With R = Σ₀[a, :] and W = Σ₀[a,a]⁻¹, the gain is C = Rᵀ W. The means and the
+        rows of the variables that join the prior are set now, in O(L |a|); the
+        update ``Σ₀ -= Rᵀ M R`` of the old block is owed and paid by later steps.
+        """
+        if self._owed is not None:
+            self._owed.apply(self._s0, len(self._s0))
+            self._owed = None
+        a, n, k = self.active, self._folded, len(self._anchor)
         at, anchor = np.array(self._anchor_at), np.array(self._anchor)
-        c = self._gain()
-        p_aa = a.cov[np.ix_(at, at)]
-        m0, s0 = self._m0, self._s0
-        m0[:n] += c @ (a.mean[at] - m0[anchor])
-        cd = c @ (s0[np.ix_(anchor, anchor)] - p_aa)
-        block = s0[:n, :n]
-        for r in range(0, n, _ROWS):
-            block[r : r + _ROWS] -= cd[r : r + _ROWS] @ c.T
+        rows = self._anchor_rows[:k, :n].copy()
+        inv = self._anchor_inv[:k, :k]
+        self._m0[:n] += rows.T @ (inv @ (a.mean[at] - self._m0[anchor]))
+        owed = _Owed(rows, inv @ (self._anchor_block() - a.cov[np.ix_(at, at)]) @ inv, n)
         # the pose and the landmarks first seen since the last fold join the prior
         fresh = np.arange(n - 1, self._landmarks)
         moved = np.concatenate(([0], [self._at[int(j)] for j in fresh])).astype(int)
@@ -189,12 +214,13 @@ class Frontier:
         self._reserve(total)
         m0, s0 = self._m0, self._s0
         slots = np.concatenate(([0], fresh + 1))
-        cross = c @ a.cov[np.ix_(at, moved)]  # old variables x moved ones
+        cross = rows.T @ (inv @ a.cov[np.ix_(at, moved)])  # old variables x moved ones
         s0[:n, slots] = cross
         s0[slots, :n] = cross.T
         s0[np.ix_(slots, slots)] = a.cov[np.ix_(moved, moved)]
         m0[slots] = a.mean[moved]
         self._folded = total
+        self._owed = owed if n > 1 else None
         self._begin()
 
     def _reserve(self, size: int) -> None:
@@ -209,6 +235,47 @@ class Frontier:
         s0 = np.zeros((capacity, capacity))
         s0[:n, :n] = self._s0[:n, :n]
         self._m0, self._s0 = m0, s0
+
+
+class _Owed:
+    """``Σ₀[1:n, 1:n] -= Rᵀ M R``, applied a block of rows at a time.
+
+    Row and column 0 are left out: the fold gave them to the new pose.
+    """
+
+    def __init__(self, rows: np.ndarray, middle: np.ndarray, n: int) -> None:
+        self.rows = np.ascontiguousarray(rows[:, 1:n])  # R without column 0, contiguous for BLAS
+        self.middle, self.n = middle, n
+        self.next = 1  # rows below this one have been paid
+        self.rows_per_step = -(-(n - 1) // FOLD_STEPS)
+
+    def _share(self, i: slice | int) -> np.ndarray:
+        """(Rᵀ M R)[i, 1:n]; ``i`` counts from 1, as Σ₀'s rows do."""
+        if isinstance(i, slice):
+            i = slice(i.start - 1, i.stop - 1)
+        else:
+            i -= 1
+        return (self.rows[:, i].T @ self.middle) @ self.rows
+
+    def correct_row(self, i: int, row: np.ndarray) -> np.ndarray:
+        if i < self.next or i >= self.n:
+            return row
+        row = row.copy()
+        row[1 : self.n] -= self._share(i)
+        return row
+
+    def correct_diagonal(self, diagonal: np.ndarray) -> None:
+        """``diagonal`` holds Σ₀'s first n diagonal entries; correct the unpaid ones."""
+        owed = self.rows[:, self.next - 1 :]
+        diagonal[self.next : self.n] -= np.einsum("ki,kl,li->i", owed, self.middle, owed)
+
+    def apply(self, s0: np.ndarray, count: int) -> bool:
+        """Pay up to ``count`` more rows; True once all are paid."""
+        stop = min(self.next + count, self.n)
+        if stop > self.next:
+            s0[self.next : stop, 1 : self.n] -= self._share(slice(self.next, stop))
+            self.next = stop
+        return self.next >= self.n
 
 
 def _grown(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

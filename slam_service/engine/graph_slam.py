@@ -83,7 +83,7 @@ class GraphSLAM:
         if seen:
             frontier.observe(seen, z, variance)
         frontier.move(step.dx, step.dy, step.variance)
-        frontier.fold_if_full()
+        frontier.maintain()
         constraints.add_motion(step.dx, step.dy, 1.0 / step.variance)
         return frontier.pose()
 
