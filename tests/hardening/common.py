@@ -16,13 +16,27 @@ def steps_of(data: list) -> list[dict]:
     return [{"measurements": measurements, "motion": motion} for measurements, motion in data]
 
 
-def reference_estimate(steps: list[dict]) -> dict:
-    """``GET /estimate`` as it must read after ``steps``: an engine fed them here, in the test."""
-    slam = GraphSLAM(**SETTINGS)
-    for step in steps:
-        slam.step(step["measurements"], step["motion"])
-    landmarks = {str(i): list(xy) for i, xy in slam.landmarks().items()}
-    return {"steps": slam.steps, "poses": slam.poses().tolist(), "landmarks": landmarks}
+class Reference:
+    """An engine fed the same steps here, in the test: what the service must answer, exactly."""
+
+    def __init__(self, steps: list[dict]) -> None:
+        self.steps = steps
+        self.answers = []  # each step's answer, as POST /steps gives it
+        slam = GraphSLAM(**SETTINGS)
+        for seq, step in enumerate(steps):
+            pose = slam.step(step["measurements"], step["motion"])
+            self.answers.append({"seq": seq, "pose": list(pose), "landmarks": _landmarks(slam)})
+
+    def estimate(self, count: int | None = None) -> dict:
+        """``GET /estimate`` after the first ``count`` steps (all by default)."""
+        slam = GraphSLAM(**SETTINGS)
+        for step in self.steps[:count]:
+            slam.step(step["measurements"], step["motion"])
+        return {"steps": slam.steps, "poses": slam.poses().tolist(), "landmarks": _landmarks(slam)}
+
+
+def _landmarks(slam: GraphSLAM) -> dict[str, list[float]]:
+    return {str(i): list(xy) for i, xy in slam.landmarks().items()}
 
 
 def new_session(http: httpx.Client) -> str:
