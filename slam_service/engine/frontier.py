@@ -203,7 +203,7 @@ class Frontier:
             self._owed = None
         a, n, k = self.active, self._folded, len(self._anchor)
         at, anchor = np.array(self._anchor_at), np.array(self._anchor)
-        rows = self._anchor_rows[:k, :n].copy()
+        rows = self._anchor_rows[:k, :n]  # read before _begin() reuses the buffer
         inv = self._anchor_inv[:k, :k]
         self._m0[:n] += rows.T @ (inv @ (a.mean[at] - self._m0[anchor]))
         owed = _Owed(rows, inv @ (self._anchor_block() - a.cov[np.ix_(at, at)]) @ inv, n)
@@ -244,7 +244,7 @@ class _Owed:
     """
 
     def __init__(self, rows: np.ndarray, middle: np.ndarray, n: int) -> None:
-        self.rows = np.ascontiguousarray(rows[:, 1:n])  # R without column 0, contiguous for BLAS
+        self.rows = rows[:, 1:n].copy()  # R without column 0: a contiguous copy of its own
         self.middle, self.n = middle, n
         self.next = 1  # rows below this one have been paid
         self.rows_per_step = -(-(n - 1) // FOLD_STEPS)
