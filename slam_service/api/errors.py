@@ -81,8 +81,10 @@ STORAGE_RETRY_AFTER = "5"  # seconds; a full or read-only disk takes someone's a
 
 
 async def _store_failed(request: Request, error: StoreError) -> JSONResponse:
-    # Nothing was acknowledged: the client may retry the same seq.
-    detail = f"storage failed: {error}; nothing was changed, send the same request again later"
+    # Nothing was acknowledged: the client may retry the same seq. SQLite's own words,
+    # without the store's (which name the file: the server's business, not the client's).
+    cause = error.__cause__ or error
+    detail = f"storage failed: {cause}; nothing was changed, send the same request again later"
     return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": STORAGE_RETRY_AFTER})
 
 
