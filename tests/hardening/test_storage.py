@@ -1,0 +1,119 @@
+"""The disk full under the database, or the database made read-only, while the service runs.
+
+Both as root, as CI runs: a full disk is a small tmpfs mounted under the
+database, grown again to recover; read-only is ``chattr +i`` on the database and
+its WAL (root writes through ``chmod 0444``, not through the immutable flag).
+Every write is then a 503 with ``Retry-After`` that changes nothing, reads go on,
+and once the disk is back the robot's same seq is taken and it goes on; a kill -9
+and restart afterwards shows that every acknowledged step was on the disk.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import httpx
+import pytest
+
+from clients.robot import make_data
+
+from .common import SETTINGS, Reference, new_session, post_until_acknowledged, steps_of
+
+STEPS = steps_of(make_data(N=601, num_landmarks=12, seed=8).data)
+REFERENCE = Reference(STEPS)
+
+
+def run_or_skip(*argv: str) -> None:
+    """Run a root tool; without it (or without root) skip, except in CI, where that is a failure."""
+    done = subprocess.run(argv, capture_output=True, text=True)
+    if done.returncode != 0:
+        message = f"{' '.join(argv)}: {done.stderr.strip()}"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+@contextmanager
+def small_disk(where: Path, size: str) -> Iterator[Path]:
+    where.mkdir()
+    run_or_skip("mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where))
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=True)  # lazy: a killed server's files may linger
+
+
+@contextmanager
+def immutable(*paths: Path) -> Iterator[None]:
+    # not the -shm file: SQLite maps it into memory, and a write to it would be a SIGBUS
+    run_or_skip("chattr", "+i", *map(str, paths))
+    try:
+        yield
+    finally:
+        subprocess.run(["chattr", "-i", *map(str, paths)], check=True)
+
+
+def post_step(http: httpx.Client, sid: str, seq: int) -> httpx.Response:
+    return http.post(f"/sessions/{sid}/steps", json={"seq": seq, **STEPS[seq]})
+
+
+def assert_every_write_refused(http: httpx.Client, sid: str, acknowledged: int) -> None:
+    """A 503 that says so for each writing route, and the session as it was."""
+    writes = [
+        post_step(http, sid, acknowledged),
+        http.post(f"/sessions/{sid}/data", json=[[m, d] for m, d in (s.values() for s in STEPS[acknowledged:][:2])]),
+        http.post("/sessions", json=SETTINGS),
+        http.delete(f"/sessions/{sid}"),
+    ]
+    for answer in writes:
+        assert answer.status_code == 503, f"{answer.request.method} {answer.request.url.path}: {answer.status_code} {answer.text}"
+        assert "storage failed" in answer.json()["detail"] and answer.headers["retry-after"].isdigit()
+    assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == acknowledged
+    assert http.get(f"/sessions/{sid}/estimate").json() == REFERENCE.estimate(acknowledged)
+    assert [s["id"] for s in http.get("/sessions").json()] == [sid]
+
+
+def assert_recovers(svc, sid: str, acknowledged: int, more: int) -> None:
+    """The robot sends the refused seq again and goes on; after a kill -9 all of it is still there."""
+    with httpx.Client(base_url=svc.url, timeout=10.0) as http:
+        for seq in range(acknowledged, acknowledged + more):
+            assert post_until_acknowledged(http, sid, seq, STEPS[seq], time.monotonic() + 30.0) == REFERENCE.answers[seq]
+    svc.kill()
+    svc.start()
+    estimate = httpx.get(f"{svc.url}/sessions/{sid}/estimate", timeout=10.0).json()
+    assert estimate == REFERENCE.estimate(acknowledged + more)
+
+
+def test_a_full_disk_is_a_503_that_loses_nothing_and_passes(service, tmp_path):
+    with small_disk(tmp_path / "disk", "192k") as disk:
+        svc = service(db_path=disk / "slam.db")
+        with httpx.Client(base_url=svc.url, timeout=10.0) as http:
+            sid = new_session(http)
+            acknowledged = 0
+            while (answer := post_step(http, sid, acknowledged)).status_code == 200:
+                assert answer.json() == REFERENCE.answers[acknowledged]
+                acknowledged += 1
+                assert acknowledged < len(STEPS) - 50, "the disk never filled up"
+            assert answer.status_code == 503, answer.text
+            assert "full" in answer.json()["detail"]
+            assert_every_write_refused(http, sid, acknowledged)
+        subprocess.run(["mount", "-o", "remount,size=8m", str(disk)], check=True)
+        assert_recovers(svc, sid, acknowledged, 40)
+        svc.kill()
+
+
+def test_a_read_only_database_is_a_503_until_it_is_writable_again(service):
+    svc = service()
+    with httpx.Client(base_url=svc.url, timeout=10.0) as http:
+        sid = new_session(http)
+        for seq in range(10):
+            assert post_step(http, sid, seq).json() == REFERENCE.answers[seq]
+        with immutable(svc.db, svc.db.with_name(svc.db.name + "-wal")):
+            assert_every_write_refused(http, sid, 10)
+            assert_every_write_refused(http, sid, 10)  # and again: a failure leaves no half-open transaction
+    assert_recovers(svc, sid, 10, 20)
