@@ -45,8 +45,10 @@ GUARDED = {
     413: {"model": Limited, "description": "the body is above SLAM_MAX_BODY_BYTES, or another size limit"},
     503: {"model": Problem, "description": "the session is busy (Retry-After), or storage failed; retry"},
 }
-NOT_FOUND = {**GUARDED, 404: {"model": Problem, "description": "no such session (or another key's)"}}
 INVALID = {422: {"model": Problem, "description": "bad input; the message names the field"}}
+# A route under a session has a path parameter, so FastAPI documents a 422 for it
+# anyway, with its own body (a list); ours is a Problem.
+NOT_FOUND = {**GUARDED, **INVALID, 404: {"model": Problem, "description": "no such session (or another key's)"}}
 QUOTA = {429: {"model": Limited, "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS or _SESSIONS"}}
 
 
