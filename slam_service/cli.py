@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import socket
 import sys
@@ -18,7 +19,7 @@ from .store import SQLiteStore, StoreError
 from .store.sqlite import SYNC_MODES
 
 
-def serve(app: FastAPI, host: str, port: int, *, access_log: bool = False, name: str = "slam-service") -> None:
+def serve(app: FastAPI, host: str, port: int, *, name: str = "slam-service") -> None:
     """Serve ``app`` until SIGTERM or Ctrl-C, printing the address first.
 
     The socket is bound here, so ``port`` 0 picks a free port and the printed
@@ -38,7 +39,7 @@ def serve(app: FastAPI, host: str, port: int, *, access_log: bool = False, name:
     # A connection idle between requests is closed after 5 s; on SIGTERM, requests
     # still running after 10 s are cut off, so that a stalled client cannot hold up a stop.
     server = uvicorn.Server(uvicorn.Config(
-        app, access_log=access_log, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10
+        app, access_log=False, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10
     ))
     # After its graceful shutdown uvicorn raises the signal again with the handler
     # found before it; make that handler SIGINT's, so both end here with status 0.
@@ -60,6 +61,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--db", help="SQLite file holding the sessions (default slam.db)")
     p.add_argument("--sync", choices=sorted(SYNC_MODES), help="full: fsync every step before answering")
     return p
+
+
+def log_requests_to_stderr() -> None:
+    """The request log (SLAM_ACCESS_LOG) as bare JSON lines on stderr; uvicorn's own access log stays off."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    requests = logging.getLogger("slam_service.requests")
+    requests.addHandler(handler)
+    requests.setLevel(logging.INFO)
+    requests.propagate = False
 
 
 def refusal(config: Config) -> str | None:
@@ -92,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"slam-service: no API keys (SLAM_API_KEYS): open to anyone who reaches {config.host}", flush=True)
     else:
         print(f"slam-service: API keys of {len(config.keys.tenants)} tenants required", flush=True)
-    serve(create_app(config, store), config.host, config.port, access_log=config.access_log)
+    log_requests_to_stderr()
+    serve(create_app(config, store), config.host, config.port)
     return 0
 
 

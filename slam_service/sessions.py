@@ -28,6 +28,7 @@ import scipy.sparse as sp
 from .access import OPEN
 from .engine import GraphSLAM, Settings
 from .limits import Limits
+from .metrics import Metrics
 from .steps import StepBody, replay
 from .store import SeqTaken, SessionRecord, Store
 
@@ -107,11 +108,13 @@ class LiveSession:
         *,
         limits: Limits = Limits(),
         lock_timeout: float = 10.0,
+        metrics: Metrics | None = None,
     ) -> None:
         self.record = record
         self.settings = Settings(**json.loads(record.settings))
         self._store = store
         self._limits = limits
+        self._metrics = metrics or Metrics()
         self._lock = threading.Lock()
         self._lock_timeout = lock_timeout
         self._slam = slam  # None until first use, and after a failure: then rebuilt from the store
@@ -156,6 +159,8 @@ class LiveSession:
         except BaseException:
             self._slam = None  # the store holds steps this engine may lack: rebuild on next use
             raise
+        finally:
+            self._metrics.applied(len(bodies))  # stored, so applied now or on the rebuild
 
     def step(
         self, seq: int | None, body: StepBody, include_poses: bool = False, *, wait: bool = True
@@ -231,15 +236,20 @@ class LiveSession:
 class Registry:
     """Session id -> live session, loaded lazily so that a restart costs nothing up front."""
 
-    def __init__(self, store: Store, limits: Limits = Limits(), lock_timeout: float = 10.0) -> None:
+    def __init__(
+        self, store: Store, limits: Limits = Limits(), lock_timeout: float = 10.0, metrics: Metrics | None = None
+    ) -> None:
         self._store = store
         self._limits = limits
         self._lock_timeout = lock_timeout
+        self.metrics = metrics or Metrics()
         self._lock = threading.Lock()
         self._live: dict[str, LiveSession] = {}
 
     def _session(self, record: SessionRecord, slam: GraphSLAM | None = None) -> LiveSession:
-        return LiveSession(record, self._store, slam, limits=self._limits, lock_timeout=self._lock_timeout)
+        return LiveSession(
+            record, self._store, slam, limits=self._limits, lock_timeout=self._lock_timeout, metrics=self.metrics
+        )
 
     def create(self, settings: Settings, name: str | None = None, tenant: str = OPEN) -> LiveSession:
         self._limits.settings(settings)

@@ -9,9 +9,11 @@ from fastapi import FastAPI
 
 from .. import __version__
 from ..config import Config
+from ..metrics import Metrics
 from ..sessions import Registry
 from ..store import SQLiteStore, Store
 from . import bodies, errors
+from .observe import Observe
 from .routes import router
 from .view import router as view_router
 
@@ -26,13 +28,14 @@ crash is safe: the same `seq` with the same step gets the same answer again.
 def create_app(config: Config | None = None, store: Store | None = None) -> FastAPI:
     """The app; it opens the SQLite store at ``config.db`` unless given a ``store``."""
     config = config or Config.from_env()
+    metrics = Metrics()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         opened = store or SQLiteStore(config.db, config.sync)
         app.state.config = config
         app.state.keys = config.keys
-        app.state.registry = Registry(opened, config.limits, config.lock_timeout)
+        app.state.registry = Registry(opened, config.limits, config.lock_timeout, metrics)
         try:
             yield
         finally:
@@ -41,6 +44,7 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
     app = FastAPI(title="slam-service", version=__version__, description=DESCRIPTION, lifespan=lifespan)
     errors.install(app)
     bodies.install(app, config.limits, config.body_timeout)
+    app.add_middleware(Observe, metrics=metrics, access_log=config.access_log)  # outermost: sees every answer
     app.include_router(router)
     app.include_router(view_router)
     return app

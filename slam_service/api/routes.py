@@ -13,7 +13,7 @@ from typing import Any, Literal
 import numpy as np
 from fastapi import APIRouter, Body, Depends, Query, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, PlainTextResponse
 
 from .. import __version__
 from ..config import Config
@@ -79,6 +79,15 @@ def _step(result: StepResult) -> dict[str, Any]:
 @router.get("/healthz", response_model=Health, tags=["service"])
 async def healthz() -> dict[str, str]:
     return {"status": "ok", "version": __version__}
+
+
+@router.get("/metrics", response_class=PlainTextResponse, tags=["service"])
+def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
+    """Prometheus's text format: sessions, steps applied, step latency, requests and refusals by reason.
+
+    No key: counts and durations only, no session, id or tenant.
+    """
+    return PlainTextResponse(registry.metrics.render(registry.count()), media_type="text/plain; version=0.0.4")
 
 
 @router.post(

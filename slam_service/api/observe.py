@@ -1,0 +1,54 @@
+"""Every request counted in the metrics and, with SLAM_ACCESS_LOG, logged as one JSON line.
+
+The line holds the method, the route's template (the raw path only when no route
+matched), the status, the duration, the tenant and the limit that refused it:
+never a header, so never a key.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from ..metrics import Metrics
+
+log = logging.getLogger("slam_service.requests")
+UNMATCHED = "(unmatched)"  # the route label of a request no route took, so labels stay few
+
+
+class Observe:
+    def __init__(self, app: ASGIApp, metrics: Metrics, access_log: bool) -> None:
+        self.app = app
+        self.metrics = metrics
+        self.access_log = access_log
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = time.perf_counter()
+        status = 500  # if the app raises, the server answers 500 outside of here
+
+        async def sending(message: Message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, sending)
+        finally:
+            seconds = time.perf_counter() - started
+            route = getattr(scope.get("route"), "path", None)
+            state = scope.get("state", {})
+            limit = state.get("rejected")
+            self.metrics.request(scope["method"], route or UNMATCHED, status, seconds, limit)
+            if self.access_log:
+                line = {"method": scope["method"], "path": route or scope["path"], "status": status,
+                        "ms": round(seconds * 1000, 3), "tenant": state.get("tenant")}
+                if limit:
+                    line["limit"] = f"SLAM_{limit.upper()}"
+                log.info(json.dumps(line, separators=(",", ":")))

@@ -1,0 +1,91 @@
+"""GET /metrics and the request log through a real slam-service process, after known traffic."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import httpx
+import pytest
+
+SECRET, OTHER = "metrics-secret-1", "metrics-secret-2"
+STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
+SAMPLE = re.compile(r'^([a-z_]+)(\{(?:[a-z_]+="[^"]*",?)*\})? (\S+)$')
+
+
+def samples(text: str) -> dict[str, float]:
+    """``name{labels}`` -> value; every line must be a comment or a well-formed sample."""
+    found = {}
+    for line in text.splitlines():
+        if line.startswith("#"):
+            assert re.match(r"^# (HELP|TYPE) slam_[a-z_]+ ", line), line
+            continue
+        match = SAMPLE.match(line)
+        assert match, line
+        found[match.group(1) + (match.group(2) or "")] = float(match.group(3))
+    return found
+
+
+@pytest.fixture
+def traffic(service):
+    """A service with two tenants after a known mix of answers."""
+    svc = service(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
+    with httpx.Client(base_url=svc.url, headers={"Authorization": f"Bearer {SECRET}"}, timeout=30.0) as http:
+        sid = http.post("/sessions", json={}).json()["id"]
+        for seq in range(3):
+            assert http.post(f"/sessions/{sid}/steps", json={"seq": seq, **STEP}).status_code == 200
+        assert http.post(f"/sessions/{sid}/steps", json={"seq": 2, **STEP}).status_code == 200  # a retry
+        assert http.post(f"/sessions/{sid}/data", json=[[STEP["measurements"], STEP["motion"]]] * 2).status_code == 200
+        too_many = {"seq": 5, "measurements": STEP["measurements"] * 3, "motion": [0, 0]}
+        assert http.post(f"/sessions/{sid}/steps", json=too_many).status_code == 413
+        assert http.post(f"/sessions/{sid}/steps", json={"seq": 5, "measurements": [], "motion": [1e300, 0]}).status_code == 422
+        assert http.get(f"/sessions/{sid}", headers={"Authorization": f"Bearer {OTHER}"}).status_code == 404
+        assert http.get("/sessions", headers={"Authorization": "Bearer wrong-secret"}).status_code == 401
+        assert http.get("/no/such/route").status_code == 404
+    yield svc, sid
+
+
+def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
+    svc, _ = traffic
+    answer = httpx.get(f"{svc.url}/metrics")  # no key: counts only
+    assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/plain; version=0.0.4")
+    found = samples(answer.text)
+    assert found["slam_sessions"] == 1
+    assert found["slam_steps_applied_total"] == 5  # 3 steps and 2 by /data; the retry is not one
+    assert found["slam_step_duration_seconds_count"] == 4  # every POST .../steps answered 200, retry too
+    assert found['slam_step_duration_seconds_bucket{le="+Inf"}'] == 4 and found["slam_step_duration_seconds_sum"] > 0
+    buckets = [v for k, v in found.items() if k.startswith("slam_step_duration_seconds_bucket")]
+    assert buckets == sorted(buckets)  # cumulative
+    assert found['slam_rejected_requests_total{status="413",reason="SLAM_MAX_MEASUREMENTS"}'] == 1
+    assert found['slam_rejected_requests_total{status="422",reason="unprocessable_entity"}'] == 1
+    assert found['slam_rejected_requests_total{status="404",reason="not_found"}'] == 2
+    assert found['slam_rejected_requests_total{status="401",reason="unauthorized"}'] == 1
+    assert found['slam_requests_total{method="POST",route="/sessions/{session_id}/steps",status="200"}'] == 4
+    assert found['slam_requests_total{method="GET",route="(unmatched)",status="404"}'] == 1
+    assert SECRET not in answer.text and traffic[1] not in answer.text  # no key, no session id
+
+
+def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic):
+    svc, sid = traffic
+    lines = [json.loads(line) for line in svc.output().splitlines() if line.startswith("{")]
+    healthz = [line for line in lines if line["path"] == "/healthz"]  # the fixture's wait for the start
+    assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines[len(healthz):]] == [
+        ("POST", "/sessions", 201, "one"),
+        *[("POST", "/sessions/{session_id}/steps", 200, "one")] * 4,
+        ("POST", "/sessions/{session_id}/data", 200, "one"),
+        ("POST", "/sessions/{session_id}/steps", 413, "one"),
+        ("POST", "/sessions/{session_id}/steps", 422, "one"),
+        ("GET", "/sessions/{session_id}", 404, "two"),
+        ("GET", "/sessions", 401, None),
+        ("GET", "/no/such/route", 404, None),
+    ]
+    assert all(line["ms"] >= 0 for line in lines) and lines[len(healthz) + 6]["limit"] == "SLAM_MAX_MEASUREMENTS"
+    for secret in (SECRET, OTHER, "wrong-secret"):
+        assert secret not in svc.output()
+    assert sid not in svc.output()  # templates, not paths
+
+
+def test_the_request_log_can_be_turned_off(service):
+    svc = service(env={"SLAM_ACCESS_LOG": "0"})
+    httpx.get(f"{svc.url}/sessions")
+    assert not [line for line in svc.output().splitlines() if line.startswith("{")]
