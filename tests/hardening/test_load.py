@@ -1,6 +1,6 @@
 """A bounded load test on loopback: 50 sessions driven at once, 200 steps each, some sent twice.
 
-One asyncio client with a connection per session. About one step in ten is
+One asyncio client, with a connection per session. About one step in ten is
 retried (the same seq and body) after its answer, and one in fifty is sent twice
 at once: each must get the first answer again, byte for byte. At the end every
 session holds exactly its 200 steps and the estimate an engine fed them here
@@ -10,6 +10,7 @@ gives. The throughput is printed, never asserted.
 from __future__ import annotations
 
 import asyncio
+import json
 import random
 import time
 
@@ -24,33 +25,63 @@ STEPS = 200
 SEED = 50
 
 
-async def drive(http: httpx.AsyncClient, steps: list[dict], rng: random.Random) -> tuple[str, int]:
+class Connection:
+    """One keep-alive HTTP/1.1 connection, with as little client as a load test can have.
+
+    httpx's asyncio client spends about twice the service's CPU time per request,
+    so on 2 cores the throughput would measure the client, not the service.
+    """
+
+    def __init__(self, url: str) -> None:
+        self.host, port = url.removeprefix("http://").split(":")
+        self.port = int(port)
+
+    async def __aenter__(self) -> "Connection":
+        self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.writer.close()
+
+    async def post(self, path: str, body: dict) -> tuple[int, bytes]:
+        content = json.dumps(body).encode()
+        head = f"POST {path} HTTP/1.1\r\nHost: {self.host}\r\nContent-Type: application/json\r\n"
+        self.writer.write(f"{head}Content-Length: {len(content)}\r\n\r\n".encode() + content)
+        lines = (await self.reader.readuntil(b"\r\n\r\n")).split(b"\r\n")
+        length = next(int(line.split(b":")[1]) for line in lines if line.lower().startswith(b"content-length:"))
+        return int(lines[0].split()[1]), await self.reader.readexactly(length)
+
+
+async def drive(url: str, steps: list[dict], rng: random.Random) -> tuple[str, int]:
     """Create a session and post its steps in order; returns (its id, how many requests were retries)."""
-    created = await http.post("/sessions", json=SETTINGS)
-    assert created.status_code == 201, created.text
-    sid = created.json()["id"]
-    retries = 0
-    for seq, step in enumerate(steps):
-        body = {"seq": seq, **step}
-        chance = rng.random()
-        copies = 2 if chance < 0.02 else 1  # sent twice at once: a client that timed out and sent again
-        answers = await asyncio.gather(*(http.post(f"/sessions/{sid}/steps", json=body) for _ in range(copies)))
-        if chance > 0.9:  # sent again after its answer: the answer was lost on the way
-            answers.append(await http.post(f"/sessions/{sid}/steps", json=body))
-        retries += len(answers) - 1
-        assert {a.status_code for a in answers} == {200}, [a.text for a in answers]
-        assert len({a.content for a in answers}) == 1, f"seq {seq}: a retry answered otherwise"
-        assert answers[0].json()["seq"] == seq
+    async with Connection(url) as http:
+        status, created = await http.post("/sessions", SETTINGS)
+        assert status == 201, created
+        sid = json.loads(created)["id"]
+        retries = 0
+        for seq, step in enumerate(steps):
+            body = {"seq": seq, **step}
+            path = f"/sessions/{sid}/steps"
+            chance = rng.random()
+            if chance < 0.02:  # sent twice at once: a client that timed out and sent it again
+                async with Connection(url) as again:  # made here: uvicorn closes a connection idle for 5 s
+                    answers = list(await asyncio.gather(http.post(path, body), again.post(path, body)))
+            else:
+                answers = [await http.post(path, body)]
+            if chance > 0.9:  # sent again after its answer: the answer was lost on the way
+                answers.append(await http.post(path, body))
+            retries += len(answers) - 1
+            assert {status for status, _ in answers} == {200}, answers
+            assert len({content for _, content in answers}) == 1, f"seq {seq}: a retry answered otherwise"
+            assert json.loads(answers[0][1])["seq"] == seq
     return sid, retries
 
 
 async def drive_all(url: str, worlds: list[list[dict]]) -> tuple[list[tuple[str, int]], float]:
     rng = random.Random(SEED)
-    limits = httpx.Limits(max_connections=2 * SESSIONS, max_keepalive_connections=2 * SESSIONS)
-    async with httpx.AsyncClient(base_url=url, timeout=60.0, limits=limits) as http:
-        started = time.perf_counter()
-        driven = await asyncio.gather(*(drive(http, steps, random.Random(rng.random())) for steps in worlds))
-        return driven, time.perf_counter() - started
+    started = time.perf_counter()
+    driven = await asyncio.gather(*(drive(url, steps, random.Random(rng.random())) for steps in worlds))
+    return driven, time.perf_counter() - started
 
 
 def test_fifty_sessions_in_parallel_lose_and_double_nothing(service, figure):
