@@ -8,7 +8,7 @@ is stored. Numbers too large to be a world are a ``422`` naming the field.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Hashable, Sequence
 
 from .engine import InvalidInput, Settings
 from .steps import StepBody
@@ -81,7 +81,7 @@ class Limits:
         if count >= self.max_sessions:
             raise LimitExceeded("max_sessions", 429, f"the key's tenant has {count} sessions, the limit")
 
-    def growth(self, poses: int, known: Sequence[str], bodies: Sequence[StepBody]) -> None:
+    def growth(self, poses: int, known: Sequence[Hashable], bodies: Sequence[StepBody]) -> None:
         """429 if appending ``bodies`` would take a session of ``poses`` past its poses or landmarks."""
         after = poses + len(bodies)
         if after > self.max_poses:

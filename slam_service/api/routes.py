@@ -40,16 +40,16 @@ from .schemas import (
 router = APIRouter()
 
 # Every data route: its key, and the limits every request is under (body size, a busy session).
-GUARDED = {
+GUARDED: dict[int | str, dict[str, Any]] = {
     401: {"model": Problem, "description": "no API key, or one that is not accepted"},
     413: {"model": Limited, "description": "the body is above SLAM_MAX_BODY_BYTES, or another size limit"},
     503: {"model": Problem, "description": "the session is busy (Retry-After), or storage failed; retry"},
 }
-INVALID = {422: {"model": Problem, "description": "bad input; the message names the field"}}
+INVALID: dict[int | str, dict[str, Any]] = {422: {"model": Problem, "description": "bad input; the message names the field"}}
 # A route under a session has a path parameter, so FastAPI documents a 422 for it
 # anyway, with its own body (a list); ours is a Problem.
-NOT_FOUND = {**GUARDED, **INVALID, 404: {"model": Problem, "description": "no such session (or another key's)"}}
-QUOTA = {429: {"model": Limited, "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS or _SESSIONS"}}
+NOT_FOUND: dict[int | str, dict[str, Any]] = {**GUARDED, **INVALID, 404: {"model": Problem, "description": "no such session (or another key's)"}}
+QUOTA: dict[int | str, dict[str, Any]] = {429: {"model": Limited, "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS or _SESSIONS"}}
 
 
 def _session(record: SessionRecord) -> dict[str, Any]:
