@@ -1,10 +1,11 @@
 """A table of bad requests against a real slam-service: each a documented 4xx, none changes anything.
 
 Every field of every route gets the wrong type, NaN, ±Infinity, numbers beyond a
-double (1e400, a 400-digit integer), negative and zero where a value must be
-positive, empty, too long, too many, missing, and an extra field; every body gets
-malformed JSON, raw ``NaN``/``Infinity`` as its whole text, and the wrong content
-type; then unknown routes and wrong methods. After each, the session's estimate,
+double (1e400, a 400-digit integer) and beyond any world (1e300), negative, zero
+and tiny where a value must be positive, empty, too long, too many, missing, and
+an extra field; every body gets malformed JSON, raw ``NaN``/``Infinity`` as its
+whole text, more than 4 MiB, and the wrong content type; then unknown routes and
+wrong methods. After each, the session's estimate,
 its step count and the list of sessions are as before.
 """
 
@@ -49,8 +50,10 @@ def encode(value: object) -> bytes:
 HUGE = {"1e400": Raw("1e400"), "-1e400": Raw("-1e400"), "400-digit int": Raw("1" + "0" * 400)}
 NOT_FINITE = {"NaN": NAN, "Infinity": INF, "-Infinity": -INF, **HUGE}
 NOT_A_NUMBER = {"string": "1.0", "object": {"x": 1}, "list": [1.0], "bool": True}
-NUMBER = {**NOT_A_NUMBER, **NOT_FINITE}
+NUMBER = {**NOT_A_NUMBER, **NOT_FINITE, "1e300": 1e300}  # 1e300: finite, but no world (SLAM_MAX_COORDINATE)
 POSITIVE = {**NUMBER, "negative": -1.0, "zero": 0}
+NOISE = {**POSITIVE, "1e-300": 1e-300}  # a weight of 1e300 would swamp every other (SLAM_MIN_NOISE)
+BIG_BODY = b"[" + b" " * (4 * 1024 * 1024) + b"]"  # above SLAM_MAX_BODY_BYTES, 4 MiB
 LANDMARK_ID = {
     "empty": "", "float": 1.5, "bool": True, "null": None, "list": [1], "object": {}, "NaN": NAN,
     "too long": "x" * 129, "lone surrogate": "\ud800",
@@ -91,8 +94,9 @@ def field_cases(route: str, path: str, base: dict, field: str, values: dict, nam
 
 def session_cases():
     route, path = "create session", "/sessions"
-    for field in ("world_size", "motion_noise", "measurement_noise"):
-        yield from field_cases(route, path, SETTINGS, field, {**POSITIVE, "null": None})
+    yield from field_cases(route, path, SETTINGS, "world_size", {**POSITIVE, "null": None})
+    for field in ("motion_noise", "measurement_noise"):
+        yield from field_cases(route, path, SETTINGS, field, {**NOISE, "null": None})
     models = {"unknown": "laplace", "empty": "", "number": 1, "list": ["seed"], "null": None}
     yield from field_cases(route, path, SETTINGS, "noise_model", models)
     yield from field_cases(route, path, SETTINGS, "initial_pose", {**PAIR, "nested": [[1.0], [2.0]]})
@@ -117,7 +121,7 @@ def step_cases():
     for label, value in LANDMARK_ID.items():
         body = {**STEP, "measurements": [[1, 1.0, 2.0], [value, 1.0, 2.0]]}
         yield Case(f"{route} measurements[1][0]: {label}", "POST", path, encode(body), names="measurements[1][0]")
-    for index, values in ((1, NUMBER), (2, NUMBER), (3, POSITIVE)):
+    for index, values in ((1, NUMBER), (2, NUMBER), (3, NOISE)):
         for label, value in values.items():
             item: list = [1, 1.0, 2.0, 1.0]
             item[index] = value
@@ -129,7 +133,9 @@ def step_cases():
             motion = [1.0, 1.0]
             motion[i] = value
             yield Case(f"{route} motion[{i}]: {label}", "POST", path, encode({**STEP, "motion": motion}), names=f"motion[{i}]")
-    yield from field_cases(route, path, STEP, "motion_noise", POSITIVE)
+    yield from field_cases(route, path, STEP, "motion_noise", NOISE)
+    many = {**STEP, "measurements": [[i, 1.0, 1.0] for i in range(1001)]}
+    yield Case(f"{route} measurements: too many (1001)", "POST", path, encode(many), 413, "SLAM_MAX_MEASUREMENTS")
     yield from field_cases(route, path, STEP, "moton_noise", {"extra field": 1.0})
     for label, include in {"unknown": "everything", "empty": "", "twice, one bad": "poses&include=x"}.items():
         yield Case(f"{route} ?include: {label}", "POST", f"{path}?include={include}", encode(STEP), names="include")
@@ -147,6 +153,8 @@ def data_cases():
     for label, entry in entries.items():
         # the bad entry after a good one: the good one must not be stored either (all or none)
         yield Case(f"{route} data[1]: {label}", "POST", path, encode([good, entry]), names="data[1]")
+    many = [[[], [1.0, 1.0]]] * 10_001
+    yield Case(f"{route}: too many steps (10001)", "POST", path, encode(many), 413, "SLAM_MAX_DATA_STEPS")
     yield from body_cases(route, path, [{}, 1, "x", None])
 
 
@@ -156,6 +164,7 @@ def body_cases(route: str, path: str, not_the_type: list):
         yield Case(f"{route} body: {json.dumps(value)}", "POST", path, encode(value), names="body")
     for label, text in BODY_TEXTS.items():
         yield Case(f"{route} body: {label}", "POST", path, text, names="body")
+    yield Case(f"{route} body: above 4 MiB", "POST", path, BIG_BODY, 413, "SLAM_MAX_BODY_BYTES")
     valid = encode(STEP if "steps" in path else [] if "data" in path else SETTINGS)
     for label, kind in WRONG_TYPES.items():
         yield Case(f"{route} content type: {label}", "POST", path, valid, names="body", content_type=kind)
