@@ -19,7 +19,9 @@ from .store import SQLiteStore, StoreError
 from .store.sqlite import SYNC_MODES
 
 
-def serve(app: FastAPI, host: str, port: int, *, name: str = "slam-service") -> None:
+def serve(
+    app: FastAPI, host: str, port: int, *, name: str = "slam-service", max_connections: int | None = None
+) -> None:
     """Serve ``app`` until SIGTERM or Ctrl-C, printing the address first.
 
     The socket is bound here, so ``port`` 0 picks a free port and the printed
@@ -37,9 +39,11 @@ def serve(app: FastAPI, host: str, port: int, *, name: str = "slam-service") -> 
     print(f"{name}: serving on http://{shown}:{bound}", flush=True)
     # One process: sessions live in its memory. uvicorn stops gracefully on SIGTERM and SIGINT.
     # A connection idle between requests is closed after 5 s; on SIGTERM, requests
-    # still running after 10 s are cut off, so that a stalled client cannot hold up a stop.
+    # still running after 10 s are cut off, so that a stalled client cannot hold up a stop;
+    # beyond max_connections at once (stalled ones too) uvicorn answers 503.
     server = uvicorn.Server(uvicorn.Config(
-        app, access_log=False, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10
+        app, access_log=False, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10,
+        limit_concurrency=max_connections,
     ))
     # After its graceful shutdown uvicorn raises the signal again with the handler
     # found before it; make that handler SIGINT's, so both end here with status 0.
@@ -104,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"slam-service: API keys of {len(config.keys.tenants)} tenants required", flush=True)
     log_requests_to_stderr()
-    serve(create_app(config, store), config.host, config.port)
+    serve(create_app(config, store), config.host, config.port, max_connections=config.max_connections)
     return 0
 
 

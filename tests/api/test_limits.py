@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import socket
+import time
 from http.client import HTTPResponse
 
 import httpx
@@ -181,3 +182,11 @@ def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(tmp_path):
             assert answer.status_code == 503 and answer.headers["Retry-After"] == "1", answer.text
             assert "busy" in answer.json()["detail"]
         assert client.post(f"/sessions/{sid}/steps", json={"seq": 0, **step(1)}).json()["seq"] == 0
+
+
+def test_connections_beyond_the_limit_are_503(service):
+    svc = service(env={"SLAM_MAX_CONNECTIONS": "2"})
+    with socket.create_connection(("127.0.0.1", svc.port)), socket.create_connection(("127.0.0.1", svc.port)):
+        assert httpx.get(f"{svc.url}/healthz").status_code == 503
+    # once the server has seen them close (a moment after), it serves again
+    assert any(httpx.get(f"{svc.url}/healthz").status_code == 200 or time.sleep(0.05) for _ in range(100))
