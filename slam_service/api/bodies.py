@@ -9,6 +9,7 @@ route never runs, so no session's lock is ever taken for it.
 from __future__ import annotations
 
 import asyncio
+import time
 
 from fastapi import FastAPI, HTTPException
 from fastapi.responses import JSONResponse
@@ -60,13 +61,14 @@ class BodyLimit:
             return
         received = 0
         complete = False
+        deadline = time.monotonic() + self.timeout  # for the whole body, so that a trickle is cut off too
 
         async def limited() -> Message:
             nonlocal received, complete
             if complete:  # after the body, receive() only waits for a disconnect: no deadline then
                 return await receive()
             try:
-                message = await asyncio.wait_for(receive(), self.timeout)
+                message = await asyncio.wait_for(receive(), max(0.0, deadline - time.monotonic()))
             except asyncio.TimeoutError:
                 scope.setdefault("state", {})["rejected"] = "body_timeout"
                 raise HTTPException(408, f"the body did not arrive within {self.timeout:g} s (SLAM_BODY_TIMEOUT)")

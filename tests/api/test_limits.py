@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import select
 import socket
 import time
 from http.client import HTTPResponse
@@ -157,10 +158,13 @@ def test_settings_too_large_for_a_world_are_422_naming_the_field(http, field, se
 def test_a_stalled_body_is_408_and_holds_no_lock_meanwhile(http, sid, limited):
     with socket.create_connection(("127.0.0.1", limited.port), timeout=30) as stalled:
         head = (f"POST /sessions/{sid}/steps HTTP/1.1\r\nHost: x\r\nAuthorization: {http.headers['Authorization']}\r\n"
-                "Content-Type: application/json\r\nContent-Length: 100\r\n\r\n")
+                "Content-Type: application/json\r\nContent-Length: 1900\r\n\r\n")
         stalled.sendall(head.encode() + b'{"seq": 1, ')
         # the same session takes a step while that request waits for the rest of its body
         assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **step(1)}).status_code == 200
+        # a trickle, each byte well within the time: the deadline is for the whole body
+        answered = [select.select([stalled], [], [], 0.05)[0] or stalled.sendall(b" ") for _ in range(200)]
+        assert any(answered)
         answer = HTTPResponse(stalled)
         answer.begin()
         assert answer.status == 408 and "SLAM_BODY_TIMEOUT" in json.load(answer)["detail"]
