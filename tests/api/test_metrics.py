@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 
 import httpx
 import pytest
@@ -65,9 +66,22 @@ def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
     assert SECRET not in answer.text and traffic[1] not in answer.text  # no key, no session id
 
 
+def log_lines(svc, until: str) -> list[dict]:
+    """The JSON lines the server printed, once the one with path ``until`` is there.
+
+    A line is written just after its answer is sent, so the last may lag a moment behind.
+    """
+    for _ in range(100):
+        lines = [json.loads(line) for line in svc.output().splitlines() if line.startswith("{")]
+        if lines and lines[-1]["path"] == until:
+            return lines
+        time.sleep(0.05)
+    raise AssertionError(f"no log line for {until}:\n{svc.output()}")
+
+
 def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic):
     svc, sid = traffic
-    lines = [json.loads(line) for line in svc.output().splitlines() if line.startswith("{")]
+    lines = log_lines(svc, until="/no/such/route")
     healthz = [line for line in lines if line["path"] == "/healthz"]  # the fixture's wait for the start
     assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines[len(healthz):]] == [
         ("POST", "/sessions", 201, "one"),
