@@ -1,8 +1,8 @@
 """Every request counted in the metrics and, with SLAM_ACCESS_LOG, logged as one JSON line.
 
-The line holds the method, the route's template (the raw path only when no route
-matched), the status, the duration, the tenant and the limit that refused it:
-never a header, so never a key.
+The line holds the time, the method, the route's template, the status, the
+duration, the tenant and the limit that refused it: never a header or a raw path
+(a client could put anything there, a key too), so never a key.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from ..metrics import Metrics
 
 log = logging.getLogger("slam_service.requests")
-UNMATCHED = "(unmatched)"  # the route label of a request no route took, so labels stay few
+UNMATCHED = "(unmatched)"  # the route of a request no route took (or refused before routing)
 
 
 class Observe:
@@ -42,12 +42,12 @@ class Observe:
             await self.app(scope, receive, sending)
         finally:
             seconds = time.perf_counter() - started
-            route = getattr(scope.get("route"), "path", None)
+            route = getattr(scope.get("route"), "path", UNMATCHED)
             state = scope.get("state", {})
             limit = state.get("rejected")
-            self.metrics.request(scope["method"], route or UNMATCHED, status, seconds, limit)
+            self.metrics.request(scope["method"], route, status, seconds, limit)
             if self.access_log:
-                line = {"method": scope["method"], "path": route or scope["path"], "status": status,
+                line = {"time": round(time.time(), 3), "method": scope["method"], "path": route, "status": status,
                         "ms": round(seconds * 1000, 3), "tenant": state.get("tenant")}
                 if limit:
                     line["limit"] = f"SLAM_{limit.upper()}"

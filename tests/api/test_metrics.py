@@ -81,7 +81,7 @@ def log_lines(svc, until: str) -> list[dict]:
 
 def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic):
     svc, sid = traffic
-    lines = log_lines(svc, until="/no/such/route")
+    lines = log_lines(svc, until="(unmatched)")
     healthz = [line for line in lines if line["path"] == "/healthz"]  # the fixture's wait for the start
     assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines[len(healthz):]] == [
         ("POST", "/sessions", 201, "one"),
@@ -91,12 +91,13 @@ def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
         ("POST", "/sessions/{session_id}/steps", 422, "one"),
         ("GET", "/sessions/{session_id}", 404, "two"),
         ("GET", "/sessions", 401, None),
-        ("GET", "/no/such/route", 404, None),
+        ("GET", "(unmatched)", 404, None),
     ]
     assert all(line["ms"] >= 0 for line in lines) and lines[len(healthz) + 6]["limit"] == "SLAM_MAX_MEASUREMENTS"
     for secret in (SECRET, OTHER, "wrong-secret"):
         assert secret not in svc.output()
-    assert sid not in svc.output()  # templates, not paths
+    assert sid not in svc.output() and "/no/such/route" not in svc.output()  # templates, not paths
+    assert all(abs(line["time"] - lines[-1]["time"]) < 600 for line in lines)
 
 
 def test_the_request_log_can_be_turned_off(service):
