@@ -11,6 +11,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..limits import Limits
+from ..steps import MAX_LANDMARK_ID
+
 Pair = list[float]
 
 STEP_EXAMPLE = {"seq": 0, "measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]}
@@ -20,16 +23,40 @@ DATA_EXAMPLE = [
 ]
 
 
+# What the engine and the limits accept, written out for the document (the default
+# limits; SLAM_MAX_* may set others). They check it, not pydantic: one set of
+# messages for every entry point.
+_LIMITS = Limits()
+COORDINATE = {"type": "number", "minimum": -_LIMITS.max_coordinate, "maximum": _LIMITS.max_coordinate}
+NOISE = {"type": "number", "minimum": _LIMITS.min_noise, "maximum": _LIMITS.max_noise}
+XY = {"type": "array", "prefixItems": [COORDINATE, COORDINATE], "minItems": 2, "maxItems": 2}
+LANDMARK_ID = {"anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1, "maxLength": MAX_LANDMARK_ID}]}
+MEASUREMENT = {
+    "type": "array", "prefixItems": [LANDMARK_ID, COORDINATE, COORDINATE, NOISE], "minItems": 3, "maxItems": 4
+}
+MEASUREMENTS = {"type": "array", "items": MEASUREMENT, "maxItems": _LIMITS.max_measurements}
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")  # a misspelt field is an error, not a silent default
 
 
 class SessionIn(Strict):
-    world_size: Any = Field(100.0, description="side of the square world; p0 defaults to its centre")
-    motion_noise: Any = Field(2.0, description="noise of a motion unless the step gives its own")
-    measurement_noise: Any = Field(2.0, description="noise of a sighting unless it gives its own")
-    noise_model: Any = Field("seed", description='"seed": weight 1/noise (the notebook); "gaussian": 1/σ²')
-    initial_pose: Any = Field(None, description="[x, y] of p0, pinned with weight 1")
+    world_size: Any = Field(
+        100.0, description="side of the square world; p0 defaults to its centre",
+        json_schema_extra={"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate},
+    )
+    motion_noise: Any = Field(2.0, description="noise of a motion unless the step gives its own", json_schema_extra=NOISE)
+    measurement_noise: Any = Field(
+        2.0, description="noise of a sighting unless it gives its own", json_schema_extra=NOISE
+    )
+    noise_model: Any = Field(
+        "seed", description='"seed": weight 1/noise (the notebook); "gaussian": 1/σ²',
+        json_schema_extra={"enum": ["seed", "gaussian"]},
+    )
+    initial_pose: Any = Field(
+        None, description="[x, y] of p0, pinned with weight 1", json_schema_extra={"anyOf": [XY, {"type": "null"}]}
+    )
     name: str | None = Field(None, max_length=200)
 
     model_config = ConfigDict(
@@ -42,10 +69,13 @@ class StepIn(Strict):
     seq: int | None = Field(None, ge=0, strict=True, description="the step's index from 0; omit to append")
     measurements: Any = Field(
         description="[[landmark_id, dx, dy], ...] sensed at the current pose, landmark minus robot; "
-        "an optional fourth element is that sighting's own noise"
+        "an optional fourth element is that sighting's own noise",
+        json_schema_extra=MEASUREMENTS,
     )
-    motion: Any = Field(description="[dx, dy], the move from the current pose to the next")
-    motion_noise: Any = Field(None, description="this motion's own noise")
+    motion: Any = Field(description="[dx, dy], the move from the current pose to the next", json_schema_extra=XY)
+    motion_noise: Any = Field(
+        None, description="this motion's own noise", json_schema_extra={"anyOf": [NOISE, {"type": "null"}]}
+    )
 
     model_config = ConfigDict(json_schema_extra={"examples": [STEP_EXAMPLE]})
 

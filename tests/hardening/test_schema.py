@@ -2,12 +2,14 @@
 
 For every operation it generates requests from the schema, valid and not, and
 checks each answer: never a 5xx, a status code the schema lists, and a body and
-content type that match it. A path with a session id gets, every other time, a
-real session (made for that request, one step in), so that the bodies reach the
+content type that match it. A path with a session id gets a real session (made
+for that request, one step in) three times in four, so that the bodies reach the
 engine's checks and not only a 404.
 """
 
 from __future__ import annotations
+
+import zlib
 
 import httpx
 import pytest
@@ -65,6 +67,6 @@ def a_real_session(url: str) -> str:
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 def test_every_answer_matches_the_openapi_document(case, server):
     params = case.path_parameters or {}
-    if "session_id" in params and len(str(params["session_id"])) % 2 == 0:
+    if "session_id" in params and zlib.crc32(str(params["session_id"]).encode()) % 4:
         params["session_id"] = a_real_session(server.url)
     case.call_and_validate(base_url=server.url, checks=CHECKS)
