@@ -8,15 +8,16 @@ Point2 variables, BetweenFactorPoint2, relinearization off, asked for the newest
 pose after every step, as ours is) and the notebook's dense solve repeated after
 every step. A peer that exceeds ``--budget`` seconds on a workload is stopped
 there and reported with the steps it did. Peak memory is the process's resident
-set above what it held when the run began, sampled every millisecond.
+set above what it held when the run began (the kernel's high-water mark).
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import math
+import os
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,29 +147,26 @@ PEERS = {"ours": ours, "iSAM2": isam2, "notebook": notebook}
 # -- measuring -----------------------------------------------------------------
 
 
-def rss() -> int:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * 4096
+def _status(field: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) * 1024
+    raise KeyError(field)
 
 
 class PeakMemory:
-    """Highest resident set above the start, sampled in a thread (C++ peers included)."""
+    """Highest resident set above the start (C++ peers included), from the kernel's
+    own high-water mark, reset at the start: no sampling thread to disturb timings."""
 
     def __enter__(self):
-        self.base = self.peak = rss()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
-        self._thread.start()
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # reset VmHWM to the current resident set
+        self.base = _status("VmRSS")
         return self
 
-    def _sample(self):
-        while not self._stop.wait(0.001):
-            self.peak = max(self.peak, rss())
-
     def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        self.peak = max(self.peak, rss())
+        self.peak = _status("VmHWM")
 
     @property
     def megabytes(self) -> float:
@@ -193,6 +191,7 @@ class Result:
 
 def run(peer: str, w: Workload, budget: float) -> Result:
     times, last, final = [], None, None
+    gc.collect()  # no peer pays for the garbage of the one before
     with PeakMemory() as memory:
         start = time.perf_counter()
         steps = PEERS[peer](w)
@@ -274,6 +273,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peers", default="ours,iSAM2,notebook")
     parser.add_argument("--budget", type=float, default=300.0, help="seconds per peer and workload")
     args = parser.parse_args(argv)
+    if "MALLOC_MMAP_THRESHOLD_" not in os.environ:
+        # glibc raises its mmap threshold as big blocks are freed, after which large
+        # arrays come from a heap a previous peer left resident and are not seen in
+        # the resident set; a fixed threshold keeps each peer's large blocks visible.
+        os.environ["MALLOC_MMAP_THRESHOLD_"] = str(128 * 1024)
+        os.execv(sys.executable, [sys.executable, __file__, *(argv if argv is not None else sys.argv[1:])])
     threadpool_limits(1, "blas")  # as the service runs the engine (see slam_service/cli.py)
     peers = args.peers.split(",")
     if "iSAM2" in peers:
