@@ -20,7 +20,8 @@ conditional. When the active set grows past a bound, it is folded back into the
 prior with one rank-|a| update, ``Σ₀ ← Σ₀ - C (Σ₀[a,a] - P[a,a]) Cᵀ``: one pass
 over the O(L²) matrix for many sightings instead of one per sighting.
 
-That update is ``Rᵀ M R`` with R = Σ₀[a, :] and M = Σ₀[a,a]⁻¹ D Σ₀[a,a]⁻¹, and it
+That update is ``Rᵀ M R`` with R = Σ₀[a, :], D = Σ₀[a,a] - P[a,a] (what the data
+since the fold took from the old active variables) and M = Σ₀[a,a]⁻¹ D Σ₀[a,a]⁻¹; it
 is spread over the next steps (``FOLD_STEPS``) a block of rows at a time, so no
 step pays for a whole pass: a row of the new prior that is still owed its share
 is corrected when it is read, in O(L |a|).
