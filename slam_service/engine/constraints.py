@@ -46,7 +46,9 @@ class Constraints:
         self.motion_w.append(weight)
 
     def _arrays(self):
-        f = np.frombuffer
+        # copies, not views: a view exported from an array.array forbids appending to it
+        # for as long as the view lives (an exception's traceback can keep it alive)
+        f = np.array
         motion = f(self.motion_w), np.column_stack((f(self.motion_dx), f(self.motion_dy)))
         sight = (
             f(self.sight_pose, dtype=np.int64),

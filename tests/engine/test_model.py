@@ -88,3 +88,15 @@ def test_string_and_int_ids_are_distinct_landmarks_in_the_engine():
     slam = GraphSLAM()
     slam.step([(5, 1.0, 1.0), ("5", 2.0, 2.0)], (0.0, 0.0))
     assert slam.landmark_ids == [5, "5"]
+
+
+def test_a_session_with_no_step_has_its_first_pose_and_nothing_else():
+    slam = GraphSLAM(world_size=10.0)
+    np.testing.assert_array_equal(slam.poses(), [[5.0, 5.0]])
+    assert slam.landmarks() == {}
+    np.testing.assert_array_equal(slam.mu(), [5.0, 5.0])
+    omega, xi = slam.information()
+    np.testing.assert_array_equal(omega.toarray(), np.eye(2))
+    np.testing.assert_array_equal(xi, [5.0, 5.0])
+    np.testing.assert_array_equal(slam.pose_covariance(), np.eye(2))
+    assert slam.step([], (1.0, 0.0)) == (6.0, 5.0)
