@@ -30,7 +30,7 @@ from .engine import GraphSLAM, Settings
 from .limits import Limits
 from .metrics import Metrics
 from .steps import StepBody, replay
-from .store import SeqTaken, SessionRecord, Store
+from .store import SeqTaken, SessionRecord, Store, StoreBusy
 
 
 class SessionNotFound(LookupError):
@@ -144,12 +144,12 @@ class LiveSession:
             self._slam, self._pose = replay(self.settings, self._store.load_steps(self.id))
         return self._slam
 
-    def _append(self, slam: GraphSLAM, bodies: Sequence[StepBody]) -> None:
+    def _append(self, slam: GraphSLAM, bodies: Sequence[StepBody], wait: bool = True) -> None:
         """Check the limits, commit, then apply. Call with the lock held."""
         first = slam.steps
         self._limits.growth(first + 1, slam.landmark_ids, bodies)
         try:
-            self._store.append_steps(self.id, first, [body.to_json() for body in bodies])
+            self._store.append_steps(self.id, first, [body.to_json() for body in bodies], wait=wait)
         except SeqTaken:
             self._slam = None  # another writer got there first: our engine is stale
             raise SeqConflict(first, self._engine().steps, "is already taken") from None
@@ -182,7 +182,10 @@ class LiveSession:
             slam = self._engine()
             n = slam.steps
             if seq is None or seq == n:
-                self._append(slam, [body])
+                try:
+                    self._append(slam, [body], wait)
+                except StoreBusy:  # only without wait: nothing done, and the caller comes back waiting
+                    return None
                 return _result(slam, self._pose, n, include_poses)
             if seq > n:
                 raise SeqConflict(seq, n, "is ahead of the session")

@@ -18,6 +18,10 @@ class StoreError(RuntimeError):
     """The database could not do what was asked (I/O error, locked, corrupt)."""
 
 
+class StoreBusy(StoreError):
+    """``append_steps(wait=False)`` could not commit at once; nothing was stored."""
+
+
 class SeqTaken(StoreError):
     """Another writer already stored a step at this index: the caller's view is stale."""
 
@@ -62,10 +66,13 @@ class Store(ABC):
         """Remove the session and its steps; False if there was none."""
 
     @abstractmethod
-    def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str]) -> None:
+    def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str], *, wait: bool = True) -> None:
         """Store ``steps`` at ``first_seq``, ``first_seq + 1``, ... all or none.
 
-        Raises :class:`SeqTaken` if one of those indices is already stored.
+        Raises :class:`SeqTaken` if one of those indices is already stored. With
+        ``wait=False`` (a commit on the event loop) it raises :class:`StoreBusy`
+        rather than wait for the database (another thread's commit, another
+        process's lock).
         """
 
     @abstractmethod

@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Iterator, Sequence
 from contextlib import contextmanager
 
-from .base import SeqTaken, SessionRecord, Store, StoreError
+from .base import SeqTaken, SessionRecord, Store, StoreBusy, StoreError
 
 SYNC_MODES = {"normal": "NORMAL", "full": "FULL"}
+BUSY_TIMEOUT_MS = 5000  # how long a write waits for another process's lock: sqlite3.connect's default
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS sessions (
@@ -66,10 +67,12 @@ class SQLiteStore(Store):
             raise StoreError(f"cannot open {self.path}: {error}") from error
 
     @contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Connection]:
-        with self._lock:
+    def _transaction(self, wait: bool = True) -> Iterator[sqlite3.Connection]:
+        if not self._lock.acquire(blocking=wait):
+            raise StoreBusy(f"{self.path}: another commit is under way")
+        try:
             try:
-                self._db.execute("BEGIN IMMEDIATE")
+                self._begin(wait)
                 try:
                     yield self._db
                 except BaseException:
@@ -80,6 +83,24 @@ class SQLiteStore(Store):
                 raise
             except sqlite3.Error as error:
                 raise StoreError(f"{self.path}: {error}") from error
+        finally:
+            self._lock.release()
+
+    def _begin(self, wait: bool) -> None:
+        if wait:
+            self._db.execute("BEGIN IMMEDIATE")
+            return
+        # On the event loop: a database locked by another process (a backup, an
+        # operator's sqlite3) must not hold up every request for BUSY_TIMEOUT_MS.
+        self._db.execute("PRAGMA busy_timeout=0")
+        try:
+            self._db.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as error:
+            if error.sqlite_errorcode & 0xFF == sqlite3.SQLITE_BUSY:
+                raise StoreBusy(f"{self.path}: {error}") from error
+            raise
+        finally:
+            self._db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
 
     def _query(self, sql: str, params: tuple = ()) -> list[tuple]:
         with self._lock:
@@ -114,10 +135,10 @@ class SQLiteStore(Store):
         with self._transaction() as db:
             return db.execute("DELETE FROM sessions WHERE id = ?", (session_id,)).rowcount > 0
 
-    def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str]) -> None:
+    def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str], *, wait: bool = True) -> None:
         rows = [(session_id, first_seq + i, body) for i, body in enumerate(steps)]
         try:
-            with self._transaction() as db:
+            with self._transaction(wait) as db:
                 db.executemany("INSERT INTO steps (session_id, seq, body) VALUES (?, ?, ?)", rows)
         except sqlite3.IntegrityError as error:
             if "FOREIGN KEY" in str(error):
