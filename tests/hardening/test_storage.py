@@ -11,7 +11,9 @@ and restart afterwards shows that every acknowledged step was on the disk.
 from __future__ import annotations
 
 import os
+import sqlite3
 import subprocess
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -118,3 +120,33 @@ def test_a_read_only_database_is_a_503_until_it_is_writable_again(service, sync)
             assert_every_write_refused(http, sid, 10)
             assert_every_write_refused(http, sid, 10)  # and again: a failure leaves no half-open transaction
     assert_recovers(svc, sid, 10, 20)
+
+
+def test_a_database_locked_by_another_process_holds_up_no_other_request(service):
+    """A backup or an operator's sqlite3 holding the write lock: the step waits for it, the service does not."""
+    svc = service()
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid, another = new_session(http), new_session(http)
+        assert post_step(http, sid, 0).json() == REFERENCE.answers[0]
+        other = sqlite3.connect(svc.db, isolation_level=None)
+        other.execute("BEGIN IMMEDIATE")  # the write lock, held
+        answered = threading.Event()
+        answers: list[httpx.Response] = []
+
+        def step() -> None:
+            answers.append(post_step(httpx.Client(base_url=svc.url, timeout=30.0), sid, 1))
+            answered.set()
+
+        sender = threading.Thread(target=step)
+        sender.start()
+        time.sleep(0.3)  # so that the step is in the service, waiting; it may wait 5 s, and passes either way
+        try:
+            # while the step waits for the lock, the service answers others (its own session's wait behind it)
+            assert http.get("/healthz").status_code == 200
+            assert http.get(f"/sessions/{another}/estimate").json() == REFERENCE.estimate(0)
+            assert not answered.is_set(), f"the step did not wait for the lock: {answers[0].text}"
+        finally:
+            other.execute("ROLLBACK")
+            other.close()
+        sender.join()
+        assert answers[0].status_code == 200 and answers[0].json() == REFERENCE.answers[1]
