@@ -5,7 +5,8 @@ database, grown again to recover; read-only is ``chattr +i`` on the database and
 its WAL (root writes through ``chmod 0444``, not through the immutable flag).
 Every write is then a 503 with ``Retry-After`` that changes nothing, reads go on,
 and once the disk is back the robot's same seq is taken and it goes on; a kill -9
-and restart afterwards shows that every acknowledged step was on the disk.
+and restart afterwards shows that every acknowledged step was on the disk. And a
+database locked by another process makes its step wait, but no other request.
 """
 
 from __future__ import annotations
