@@ -2,7 +2,8 @@
 
 Both as root, as CI runs: a full disk is a small tmpfs mounted under the
 database, grown again to recover; read-only is ``chattr +i`` on the database and
-its WAL (root writes through ``chmod 0444``, not through the immutable flag).
+its WAL (root writes through ``chmod 0444``, not through the immutable flag), on
+a filesystem where that stops a file already open (ext4 does, tmpfs does not).
 Every write is then a 503 with ``Retry-After`` that changes nothing, reads go on,
 and once the disk is back the robot's same seq is taken and it goes on; a kill -9
 and restart afterwards shows that every acknowledged step was on the disk. And a
@@ -12,8 +13,10 @@ database locked by another process makes its step wait, but no other request.
 from __future__ import annotations
 
 import os
+import shutil
 import sqlite3
 import subprocess
+import tempfile
 import threading
 import time
 from contextlib import contextmanager
@@ -31,14 +34,23 @@ STEPS = steps_of(make_data(N=601, num_landmarks=12, seed=8).data)
 REFERENCE = Reference(STEPS)
 
 
+def succeeds(*argv: str) -> bool:
+    try:
+        return subprocess.run(argv, capture_output=True).returncode == 0
+    except FileNotFoundError:  # the tool is not installed
+        return False
+
+
 def run_or_skip(*argv: str) -> None:
     """Run a root tool; without it (or without root) skip, except in CI, where that is a failure."""
-    done = subprocess.run(argv, capture_output=True, text=True)
-    if done.returncode != 0:
-        message = f"{' '.join(argv)}: {done.stderr.strip()}"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+    if not succeeds(*argv):
+        unavailable(f"{' '.join(argv)} failed (root, and a filesystem that allows it, are needed)")
+
+
+def unavailable(message: str) -> None:
+    if os.environ.get("CI"):
+        pytest.fail(message)
+    pytest.skip(message)
 
 
 @contextmanager
@@ -59,6 +71,35 @@ def immutable(*paths: Path) -> Iterator[None]:
         yield
     finally:
         subprocess.run(["chattr", "-i", *map(str, paths)], check=True)
+
+
+def stops_open_files(where: Path) -> bool:
+    """Whether ``chattr +i`` here stops writes through a file already open, as ext4's does (tmpfs's does not)."""
+    probe = where / "probe"
+    with probe.open("wb", buffering=0) as handle:
+        if not succeeds("chattr", "+i", str(probe)):
+            return False
+        try:
+            handle.write(b"x")
+        except PermissionError:
+            return True
+        finally:
+            subprocess.run(["chattr", "-i", str(probe)], check=True)
+    return False
+
+
+@pytest.fixture
+def immutable_capable(tmp_path: Path) -> Iterator[Path]:
+    """A directory where ``chattr +i`` makes a database read-only: in tmp_path, or in the checkout."""
+    for parent in (tmp_path, Path(__file__).parent):  # the checkout: where /tmp is a tmpfs
+        where = Path(tempfile.mkdtemp(prefix=".immutable-", dir=parent))
+        if stops_open_files(where):
+            break
+        shutil.rmtree(where)
+    else:
+        unavailable("no filesystem here where chattr +i stops writes to a file already open")
+    yield where
+    shutil.rmtree(where)
 
 
 def post_step(http: httpx.Client, sid: str, seq: int) -> httpx.Response:
@@ -111,8 +152,8 @@ def test_a_full_disk_is_a_503_that_loses_nothing_and_passes(service, tmp_path):
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])  # full: steps commit from the thread pool, not the event loop
-def test_a_read_only_database_is_a_503_until_it_is_writable_again(service, sync):
-    svc = service(args=("--sync", sync))
+def test_a_read_only_database_is_a_503_until_it_is_writable_again(service, immutable_capable, sync):
+    svc = service(db_path=immutable_capable / "slam.db", args=("--sync", sync))
     with httpx.Client(base_url=svc.url, timeout=10.0) as http:
         sid = new_session(http)
         for seq in range(10):
