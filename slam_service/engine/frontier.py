@@ -204,10 +204,10 @@ class Frontier:
             self._owed = None
         a, n, k = self.active, self._folded, len(self._anchor)
         at, anchor = np.array(self._anchor_at), np.array(self._anchor)
-        rows = self._anchor_rows[:k, :n]  # read before _begin() reuses the buffer
-        inv = self._anchor_inv[:k, :k]
+        rows = self._anchor_rows[:k, :n].copy()  # R, kept: _begin() reuses the buffer
+        inv = self._anchor_inv[:k, :k].copy()
         self._m0[:n] += rows.T @ (inv @ (a.mean[at] - self._m0[anchor]))
-        owed = _Owed(rows, inv @ (self._anchor_block() - a.cov[np.ix_(at, at)]) @ inv, n)
+        owed = _Owed(rows, inv, self._anchor_block() - a.cov[np.ix_(at, at)])
         # the pose and the landmarks first seen since the last fold join the prior
         fresh = np.arange(n - 1, self._landmarks)
         moved = np.concatenate(([0], [self._at[int(j)] for j in fresh])).astype(int)
@@ -241,14 +241,23 @@ class Frontier:
 class _Owed:
     """``Σ₀[1:n, 1:n] -= Rᵀ M R``, applied a block of rows at a time.
 
-    Row and column 0 are left out: the fold gave them to the new pose.
+    Row and column 0 are left out: the fold gave them to the new pose. M = W D W
+    is formed on first use, so that the fold's own step does not pay for it too.
     """
 
-    def __init__(self, rows: np.ndarray, middle: np.ndarray, n: int) -> None:
-        self.rows = rows[:, 1:n].copy()  # R without column 0: a contiguous copy of its own
-        self.middle, self.n = middle, n
+    def __init__(self, rows: np.ndarray, inv: np.ndarray, taken: np.ndarray) -> None:
+        self.n = rows.shape[1]
+        self.rows = rows[:, 1:]  # R without column 0; unit stride within a row, as BLAS takes it
+        self._inv, self._taken = inv, taken
+        self._middle: np.ndarray | None = None
         self.next = 1  # rows below this one have been paid
-        self.rows_per_step = -(-(n - 1) // FOLD_STEPS)
+        self.rows_per_step = -(-(self.n - 1) // FOLD_STEPS)
+
+    @property
+    def middle(self) -> np.ndarray:
+        if self._middle is None:
+            self._middle = self._inv @ self._taken @ self._inv
+        return self._middle
 
     def _share(self, i: slice | int) -> np.ndarray:
         """(Rᵀ M R)[i, 1:n]; ``i`` counts from 1, as Σ₀'s rows do."""
