@@ -118,20 +118,18 @@ def test_the_list_links_to_each_sessions_map(browser, svc):
 
 
 def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
-    """Until the service checks keys itself, the browser's router plays its part: 401 without the key."""
+    """The service refuses the page's data requests without the key; the router only watches."""
     seen: list[tuple[str, str | None]] = []
 
-    def gate(route):
+    def watch(route):
         request = route.request
         seen.append((request.url, request.headers.get("authorization")))
-        if request.headers.get("authorization") != f"Bearer {SECRET}":
-            return route.fulfill(status=401, json={"detail": "missing or wrong access key"})
         return route.continue_()
 
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         sid = new_session(http, "keyed")
         post(http, f"/sessions/{sid}/data", make_data(N=5, num_landmarks=2, seed=2).data)
-    browser.route(lambda url: url.startswith(f"{svc.url}/sessions") and not url.endswith("/view"), gate)
+    browser.route(lambda url: url.startswith(f"{svc.url}/sessions") and not url.endswith("/view"), watch)
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [], key=None)
     page.wait_for_selector("#key-form:not([hidden])")
     assert "needs an access key" in page.text_content("#key-form")
