@@ -35,8 +35,8 @@ import numpy as np
 
 from .gaussian import Gaussian
 
-ACTIVE_LIMIT = 256  # active variables before a fold; trades O(|a|²) steps against O(L²|a|) folds
-FOLD_STEPS = 64  # steps over which a fold's O(L²|a|) update is spread; less than a window lasts
+ACTIVE_LIMIT = 128  # active variables before a fold; trades O(|a|²) steps against O(L²|a|) folds
+FOLD_STEPS = 48  # steps over which a fold's O(L²|a|) update is spread; less than a window lasts
 
 
 class Frontier:
