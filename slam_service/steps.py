@@ -9,9 +9,11 @@ stored step can be applied again on replay.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .engine import GraphSLAM, InvalidInput, Settings
+from .engine.model import Measurement as Parsed
+from .engine.model import Step
 
 MAX_LANDMARK_ID = 128  # characters; ids are keys in every answer, so keep them short
 
@@ -23,6 +25,8 @@ class StepBody:
     measurements: tuple[Measurement, ...]
     motion: tuple[float, float]
     motion_noise: float | None = None
+    # the engine's own parse of it, so that applying it does not validate it again
+    parsed: Step | None = field(default=None, compare=False, repr=False)
 
     @classmethod
     def parse(
@@ -30,7 +34,7 @@ class StepBody:
     ) -> StepBody:
         """Validate with the engine's own rules, then normalize; InvalidInput names the field."""
         step = settings.parse_step(measurements, motion, motion_noise)
-        normalized = []
+        normalized, engine = [], []
         for i, (raw, parsed) in enumerate(zip(measurements, step.measurements)):  # type: ignore[call-overload]
             ident = str(parsed.landmark)
             if len(ident) > MAX_LANDMARK_ID:
@@ -40,8 +44,9 @@ class StepBody:
                 )
             noise = (float(raw[3]),) if len(raw) == 4 else ()
             normalized.append((ident, parsed.dx, parsed.dy, *noise))
+            engine.append(Parsed(ident, parsed.dx, parsed.dy, parsed.variance))
         noise = None if motion_noise is None else float(motion_noise)  # type: ignore[arg-type]
-        return cls(tuple(normalized), (step.dx, step.dy), noise)
+        return cls(tuple(normalized), (step.dx, step.dy), noise, step._replace(measurements=tuple(engine)))
 
     def to_json(self) -> str:
         return json.dumps([self.measurements, self.motion, self.motion_noise], separators=(",", ":"))
@@ -52,6 +57,8 @@ class StepBody:
         return cls(tuple(map(tuple, measurements)), tuple(motion), motion_noise)  # type: ignore[arg-type]
 
     def apply(self, slam: GraphSLAM) -> tuple[float, float]:
+        if self.parsed is not None:
+            return slam.apply(self.parsed)
         return slam.step(self.measurements, self.motion, self.motion_noise)
 
 

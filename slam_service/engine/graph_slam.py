@@ -16,7 +16,7 @@ import scipy.sparse.linalg as spla
 
 from .constraints import Constraints
 from .frontier import ACTIVE_LIMIT, Frontier
-from .model import LandmarkId, Settings
+from .model import LandmarkId, Settings, Step
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
 
@@ -66,7 +66,10 @@ class GraphSLAM:
         Raises :class:`~slam_service.engine.InvalidInput` (a ValueError) naming the
         bad field, before anything changes.
         """
-        step = self.settings.parse_step(measurements, motion, motion_noise)
+        return self.apply(self.settings.parse_step(measurements, motion, motion_noise))
+
+    def apply(self, step: Step) -> tuple[float, float]:
+        """Apply a step already validated by ``settings.parse_step``; return p_{k+1}."""
         frontier, constraints, index = self._frontier, self._constraints, self._index
         k = constraints.steps
         seen, z, variance = [], [], []
