@@ -168,11 +168,12 @@ class LiveSession:
         """Apply the step at ``seq`` (None: the next), or answer its retry.
 
         With ``wait=False`` only the quick case is done: the engine loaded, no
-        other request on this session, ``seq`` the next index. Otherwise it
-        returns None having done nothing, and the caller calls again, waiting.
+        other request on this session, ``seq`` the next index, a store whose
+        commits do not wait for the disk. Otherwise it returns None having done
+        nothing, and the caller calls again, waiting.
         """
         if not wait:
-            if not self._lock.acquire(blocking=False):
+            if not self._store.quick_commits or not self._lock.acquire(blocking=False):
                 return None
         elif not self._lock.acquire(timeout=self._lock_timeout):
             raise SessionBusy(self.id, self._lock_timeout)
@@ -243,7 +244,7 @@ class Registry:
         self, store: Store, limits: Limits = Limits(), lock_timeout: float = 10.0, metrics: Metrics | None = None
     ) -> None:
         self._store = store
-        self._limits = limits
+        self.limits = limits
         self._lock_timeout = lock_timeout
         self.metrics = metrics or Metrics()
         self._lock = threading.Lock()
@@ -251,14 +252,14 @@ class Registry:
 
     def _session(self, record: SessionRecord, slam: GraphSLAM | None = None) -> LiveSession:
         return LiveSession(
-            record, self._store, slam, limits=self._limits, lock_timeout=self._lock_timeout, metrics=self.metrics
+            record, self._store, slam, limits=self.limits, lock_timeout=self._lock_timeout, metrics=self.metrics
         )
 
     def create(self, settings: Settings, name: str | None = None, tenant: str = OPEN) -> LiveSession:
-        self._limits.settings(settings)
+        self.limits.settings(settings)
         record = SessionRecord(uuid.uuid4().hex, name, json.dumps(asdict(settings)), time.time(), tenant)
         with self._lock:  # so that two creates cannot both take a tenant's last session
-            self._limits.sessions(self._store.count_sessions(tenant))
+            self.limits.sessions(self._store.count_sessions(tenant))
             self._store.create_session(record)
             live = self._live[record.id] = self._session(record, replay(settings, [])[0])
         return live
@@ -277,9 +278,8 @@ class Registry:
             raise SessionNotFound(session_id)  # the very answer for one that does not exist
         return live
 
-    @property
-    def quick_commits(self) -> bool:
-        return self._store.quick_commits
+    def of(self, tenant: str) -> TenantSessions:
+        return TenantSessions(self, tenant)
 
     def records(self, tenant: str = OPEN) -> list[SessionRecord]:
         return self._store.list_sessions(tenant)
@@ -293,3 +293,27 @@ class Registry:
         live.delete()
         with self._lock:
             self._live.pop(session_id, None)
+
+
+@dataclass(frozen=True)
+class TenantSessions:
+    """The sessions a request may reach: those of its key's tenant."""
+
+    registry: Registry
+    tenant: str
+
+    @property
+    def limits(self) -> Limits:
+        return self.registry.limits
+
+    def create(self, settings: Settings, name: str | None = None) -> LiveSession:
+        return self.registry.create(settings, name, self.tenant)
+
+    def get(self, session_id: str) -> LiveSession:
+        return self.registry.get(session_id, self.tenant)
+
+    def records(self) -> list[SessionRecord]:
+        return self.registry.records(self.tenant)
+
+    def delete(self, session_id: str) -> None:
+        self.registry.delete(session_id, self.tenant)

@@ -9,7 +9,6 @@ route never runs, so no session's lock is ever taken for it.
 from __future__ import annotations
 
 import asyncio
-import time
 
 from fastapi import FastAPI, HTTPException
 from fastapi.responses import JSONResponse
@@ -61,15 +60,18 @@ class BodyLimit:
             return
         received = 0
         complete = False
-        deadline = time.monotonic() + self.timeout  # for the whole body, so that a trickle is cut off too
+        # for the whole body, so that a trickle is cut off too; the loop's clock, as timeout_at reads it
+        deadline = asyncio.get_running_loop().time() + self.timeout
 
         async def limited() -> Message:
             nonlocal received, complete
             if complete:  # after the body, receive() only waits for a disconnect: no deadline then
                 return await receive()
             try:
-                message = await asyncio.wait_for(receive(), max(0.0, deadline - time.monotonic()))
-            except asyncio.TimeoutError:
+                # timeout_at, not wait_for: wait_for wraps receive() in a task of its own, on every body
+                async with asyncio.timeout_at(deadline):
+                    message = await receive()
+            except TimeoutError:
                 scope.setdefault("state", {})["rejected"] = "body_timeout"
                 raise HTTPException(408, f"the body did not arrive within {self.timeout:g} s (SLAM_BODY_TIMEOUT)")
             if message["type"] == "http.request":

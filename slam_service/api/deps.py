@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import Depends, Request
+from fastapi import Request
 from fastapi.security import HTTPBearer
 
 from ..config import Config
-from ..limits import Limits
-from ..sessions import Registry
-
-# Only for the OpenAPI document (the "Authorize" button of /docs); Keys reads the header.
-_bearer = HTTPBearer(auto_error=False, description="a secret of SLAM_API_KEYS, unless the service runs open")
+from ..sessions import Registry, TenantSessions
 
 
 # async: a plain attribute read, so it need not cost a trip to the thread pool
@@ -22,12 +18,19 @@ async def config(request: Request) -> Config:
     return request.app.state.config
 
 
-async def limits(request: Request) -> Limits:
-    return request.app.state.config.limits
+class Key(HTTPBearer):
+    """The request's API key as the OpenAPI document shows it (the "Authorize" button of
+    /docs), checked by the service's own Keys: one dependency for the key and the
+    sessions it reaches, since every dependency costs each request its resolution.
+    """
+
+    async def __call__(self, request: Request) -> TenantSessions:  # type: ignore[override]
+        """The sessions of the key's tenant (401 without a key); the open service's with no keys configured."""
+        tenant = request.app.state.keys.tenant(request.headers.get("authorization"))
+        request.state.tenant = tenant  # for the request's log line
+        return request.app.state.registry.of(tenant)
 
 
-async def tenant(request: Request, _: object = Depends(_bearer)) -> str:
-    """The tenant of the request's key (401 without one); the open service's with no keys configured."""
-    found = request.app.state.keys.tenant(request.headers.get("authorization"))
-    request.state.tenant = found  # for the request's log line
-    return found
+sessions = Key(
+    scheme_name="HTTPBearer", auto_error=False, description="a secret of SLAM_API_KEYS, unless the service runs open"
+)

@@ -1,4 +1,4 @@
-"""The HTTP interface. Each route validates, calls the registry, and answers.
+"""The HTTP interface. Each route validates, calls the sessions of its key, and answers.
 
 Answers are built as plain dicts and sent as JSONResponse: the models in
 ``schemas`` document them, but validating our own output again on every step
@@ -18,8 +18,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 from .. import __version__
 from ..config import Config
 from ..engine import InvalidInput, Settings
-from ..limits import Limits
-from ..sessions import Estimate, LiveSession, Registry, StepResult
+from ..sessions import Estimate, LiveSession, Registry, StepResult, TenantSessions
 from ..store import SessionRecord
 from . import deps
 from .schemas import (
@@ -95,34 +94,34 @@ def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
     tags=["sessions"],
 )
 def create_session(
-    body: SessionIn, registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)
+    body: SessionIn, sessions: TenantSessions = Depends(deps.sessions)
 ) -> JSONResponse:
     settings = Settings(
         body.world_size, body.motion_noise, body.measurement_noise, body.initial_pose, body.noise_model
     )
-    live = registry.create(settings, body.name, tenant)
+    live = sessions.create(settings, body.name)
     return JSONResponse(_detail(live, 0, 0), status_code=201)
 
 
 @router.get("/sessions", response_model=list[SessionOut], responses=GUARDED, tags=["sessions"])
-def list_sessions(registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)) -> JSONResponse:
-    return JSONResponse([_session(record) for record in registry.records(tenant)])
+def list_sessions(sessions: TenantSessions = Depends(deps.sessions)) -> JSONResponse:
+    return JSONResponse([_session(record) for record in sessions.records()])
 
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail, responses=NOT_FOUND, tags=["sessions"])
 def get_session(
-    session_id: str, registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)
+    session_id: str, sessions: TenantSessions = Depends(deps.sessions)
 ) -> JSONResponse:
-    live = registry.get(session_id, tenant)
+    live = sessions.get(session_id)
     counts = live.counts()
     return JSONResponse(_detail(live, counts.steps, counts.landmarks))
 
 
 @router.delete("/sessions/{session_id}", status_code=204, responses=NOT_FOUND, tags=["sessions"])
 def delete_session(
-    session_id: str, registry: Registry = Depends(deps.registry), tenant: str = Depends(deps.tenant)
+    session_id: str, sessions: TenantSessions = Depends(deps.sessions)
 ) -> Response:
-    registry.delete(session_id, tenant)
+    sessions.delete(session_id)
     return Response(status_code=204)
 
 
@@ -139,21 +138,19 @@ async def post_step(
     session_id: str,
     body: StepIn,
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
-    registry: Registry = Depends(deps.registry),
-    limits: Limits = Depends(deps.limits),
-    tenant: str = Depends(deps.tenant),
+    sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
     """Apply one step (sense at the current pose, then move); answer with the estimate.
 
     A retry (a seq already applied, with the same step) gets the first answer again.
     """
-    live = registry.get(session_id, tenant)
-    step = limits.step(live.settings, body.measurements, body.motion, body.motion_noise)
+    live = sessions.get(session_id)
+    step = sessions.limits.step(live.settings, body.measurements, body.motion, body.motion_noise)
     poses = include == "poses"
     # The usual step costs a fraction of a millisecond: done here, on the event
     # loop, it saves the trip to the thread pool, which costs as much again.
     # Anything that could block (a replay, a busy session, a slow commit) goes there.
-    result = live.step(body.seq, step, poses, wait=False) if registry.quick_commits else None
+    result = live.step(body.seq, step, poses, wait=False)
     if result is None:
         result = await run_in_threadpool(live.step, body.seq, step, poses)
     return JSONResponse(_step(result))  # type: ignore[arg-type]
@@ -170,19 +167,17 @@ def post_data(
     data: list[Any] = Body(
         description="the notebook's data: [[measurements, [dx, dy]], ...]", examples=[DATA_EXAMPLE]
     ),
-    registry: Registry = Depends(deps.registry),
-    limits: Limits = Depends(deps.limits),
-    tenant: str = Depends(deps.tenant),
+    sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
     """Append all the steps of a data list at once, all or none."""
-    live = registry.get(session_id, tenant)
-    limits.too_large("max_data_steps", "steps in a data request", len(data))
+    live = sessions.get(session_id)
+    sessions.limits.too_large("max_data_steps", "steps in a data request", len(data))
     steps = []
     for i, entry in enumerate(data):
         if not isinstance(entry, list) or len(entry) != 2:
             raise InvalidInput(f"data[{i}] must be [measurements, [dx, dy]], got {entry!r}")
         try:
-            steps.append(limits.step(live.settings, *entry))
+            steps.append(sessions.limits.step(live.settings, *entry))
         except InvalidInput as error:
             raise InvalidInput(f"data[{i}].{error}") from None
     return JSONResponse(_estimate(live.append(steps)))
@@ -198,10 +193,9 @@ def post_data(
 def get_estimate(
     session_id: str,
     covariance: bool = Query(False, description="add the exact 2x2 covariances of the newest pose and landmarks"),
-    registry: Registry = Depends(deps.registry),
-    tenant: str = Depends(deps.tenant),
+    sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
-    return JSONResponse(_estimate(registry.get(session_id, tenant).estimate(covariance)))
+    return JSONResponse(_estimate(sessions.get(session_id).estimate(covariance)))
 
 
 @router.get(
@@ -212,11 +206,10 @@ def get_estimate(
 )
 def get_information(
     session_id: str,
-    registry: Registry = Depends(deps.registry),
     config: Config = Depends(deps.config),
-    tenant: str = Depends(deps.tenant),
+    sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
     """Ω and ξ in the notebook's layout, for sessions small enough to draw."""
-    live = registry.get(session_id, tenant)
+    live = sessions.get(session_id)
     omega, xi, ids = live.information(config.information_limit)
     return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})

@@ -8,16 +8,21 @@ either; ``"normal"`` leaves that to checkpoints.
 
 from __future__ import annotations
 
+import itertools
 import sqlite3
 import threading
+import time
 from pathlib import Path
-from typing import Iterator, Sequence
-from contextlib import contextmanager
+from typing import Callable, Sequence, TypeVar
 
 from .base import SeqTaken, SessionRecord, Store, StoreBusy, StoreError
 
 SYNC_MODES = {"normal": "NORMAL", "full": "FULL"}
-BUSY_TIMEOUT_MS = 5000  # how long a write waits for another process's lock: sqlite3.connect's default
+# How long a call waits for another process's lock (a backup, an operator's
+# sqlite3): sqlite3.connect's default. The wait is ours rather than SQLite's
+# busy_timeout, so that a call on the event loop can decline to wait at all.
+BUSY_TIMEOUT = 5.0
+BUSY_PAUSES = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05)  # seconds; the last repeats, as SQLite's own handler
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS sessions (
@@ -38,6 +43,7 @@ CREATE TABLE IF NOT EXISTS steps (
 MIGRATION = "ALTER TABLE sessions ADD COLUMN tenant TEXT NOT NULL DEFAULT ''"
 INDEXES = "CREATE INDEX IF NOT EXISTS sessions_by_tenant ON sessions (tenant, created_at, id)"
 COLUMNS = "id, name, settings, created_at, tenant"
+T = TypeVar("T")
 
 
 class SQLiteStore(Store):
@@ -59,6 +65,7 @@ class SQLiteStore(Store):
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute(f"PRAGMA synchronous={SYNC_MODES[sync]}")
             self._db.execute("PRAGMA foreign_keys=ON")
+            self._db.execute("PRAGMA busy_timeout=0")  # see BUSY_TIMEOUT
             self._db.executescript(SCHEMA)
             if "tenant" not in {row[1] for row in self._db.execute("PRAGMA table_info(sessions)")}:
                 self._db.execute(MIGRATION)
@@ -66,55 +73,60 @@ class SQLiteStore(Store):
         except sqlite3.Error as error:
             raise StoreError(f"cannot open {self.path}: {error}") from error
 
-    @contextmanager
-    def _transaction(self, wait: bool = True) -> Iterator[sqlite3.Connection]:
+    def _run(self, work: Callable[[sqlite3.Connection], T], wait: bool = True) -> T:
+        """``work(db)`` under the connection's lock, again while another process holds the database's.
+
+        Without ``wait`` (on the event loop) it waits for neither lock: StoreBusy.
+        """
         if not self._lock.acquire(blocking=wait):
             raise StoreBusy(f"{self.path}: another commit is under way")
         try:
-            try:
-                self._begin(wait)
+            deadline = time.monotonic() + BUSY_TIMEOUT
+            attempt = 0
+            while True:
                 try:
-                    yield self._db
-                except BaseException:
-                    self._db.execute("ROLLBACK")
+                    return work(self._db)
+                except sqlite3.IntegrityError:
                     raise
-                self._db.execute("COMMIT")
-            except sqlite3.IntegrityError:
-                raise
-            except sqlite3.Error as error:
-                raise StoreError(f"{self.path}: {error}") from error
+                except sqlite3.OperationalError as error:
+                    if error.sqlite_errorcode & 0xFF != sqlite3.SQLITE_BUSY:
+                        raise StoreError(f"{self.path}: {error}") from error
+                    if not wait:
+                        raise StoreBusy(f"{self.path}: {error}") from error
+                    pause = BUSY_PAUSES[min(attempt, len(BUSY_PAUSES) - 1)]
+                    if time.monotonic() + pause > deadline:
+                        raise StoreError(f"{self.path}: {error} for {BUSY_TIMEOUT:g} s") from error
+                    time.sleep(pause)
+                    attempt += 1
+                except sqlite3.Error as error:
+                    raise StoreError(f"{self.path}: {error}") from error
         finally:
             self._lock.release()
 
-    def _begin(self, wait: bool) -> None:
-        if wait:
-            self._db.execute("BEGIN IMMEDIATE")
-            return
-        # On the event loop: a database locked by another process (a backup, an
-        # operator's sqlite3) must not hold up every request for BUSY_TIMEOUT_MS.
-        self._db.execute("PRAGMA busy_timeout=0")
-        try:
-            self._db.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as error:
-            if error.sqlite_errorcode & 0xFF == sqlite3.SQLITE_BUSY:
-                raise StoreBusy(f"{self.path}: {error}") from error
-            raise
-        finally:
-            self._db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+    def _write(self, sql: str, rows: Sequence[tuple], wait: bool = True) -> int:
+        """Run ``sql`` for every row, all or none; the number of rows it changed."""
+
+        def write(db: sqlite3.Connection) -> int:
+            if len(rows) == 1:  # one statement is a transaction of its own: no BEGIN and COMMIT to pay for
+                return db.execute(sql, rows[0]).rowcount
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                changed = db.executemany(sql, rows).rowcount
+                db.execute("COMMIT")
+            except BaseException:
+                if db.in_transaction:  # SQLite may have rolled it back itself (a full disk)
+                    db.execute("ROLLBACK")
+                raise
+            return changed
+
+        return self._run(write, wait)
 
     def _query(self, sql: str, params: tuple = ()) -> list[tuple]:
-        with self._lock:
-            try:
-                return self._db.execute(sql, params).fetchall()
-            except sqlite3.Error as error:
-                raise StoreError(f"{self.path}: {error}") from error
+        return self._run(lambda db: db.execute(sql, params).fetchall())
 
     def create_session(self, record: SessionRecord) -> None:
-        with self._transaction() as db:
-            db.execute(
-                f"INSERT INTO sessions ({COLUMNS}) VALUES (?, ?, ?, ?, ?)",
-                (record.id, record.name, record.settings, record.created_at, record.tenant),
-            )
+        row = (record.id, record.name, record.settings, record.created_at, record.tenant)
+        self._write(f"INSERT INTO sessions ({COLUMNS}) VALUES (?, ?, ?, ?, ?)", [row])
 
     def get_session(self, session_id: str) -> SessionRecord | None:
         rows = self._query(f"SELECT {COLUMNS} FROM sessions WHERE id = ?", (session_id,))
@@ -132,14 +144,12 @@ class SQLiteStore(Store):
         return self._query("SELECT count(*) FROM sessions WHERE tenant = ?", (tenant,))[0][0]
 
     def delete_session(self, session_id: str) -> bool:
-        with self._transaction() as db:
-            return db.execute("DELETE FROM sessions WHERE id = ?", (session_id,)).rowcount > 0
+        return self._write("DELETE FROM sessions WHERE id = ?", [(session_id,)]) > 0  # its steps by cascade
 
     def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str], *, wait: bool = True) -> None:
         rows = [(session_id, first_seq + i, body) for i, body in enumerate(steps)]
         try:
-            with self._transaction(wait) as db:
-                db.executemany("INSERT INTO steps (session_id, seq, body) VALUES (?, ?, ?)", rows)
+            self._write("INSERT INTO steps (session_id, seq, body) VALUES (?, ?, ?)", rows, wait)
         except sqlite3.IntegrityError as error:
             if "FOREIGN KEY" in str(error):
                 raise StoreError(f"session {session_id} does not exist") from error
