@@ -25,6 +25,14 @@ crash is safe: the same `seq` with the same step gets the same answer again.
 """
 
 
+# The order /docs shows them in (else the order of first use, and the step route comes first).
+TAGS = [
+    {"name": "sessions", "description": "one session per robot: its settings, its counts"},
+    {"name": "steps", "description": "a session's steps in, its estimate (μ = Ω⁻¹ξ) out"},
+    {"name": "service", "description": "health and metrics"},
+]
+
+
 def create_app(config: Config | None = None, store: Store | None = None) -> FastAPI:
     """The app; it opens the SQLite store at ``config.db`` unless given a ``store``."""
     config = config or Config.from_env()
@@ -41,7 +49,9 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
         finally:
             opened.close()
 
-    app = FastAPI(title="slam-service", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(
+        title="slam-service", version=__version__, description=DESCRIPTION, openapi_tags=TAGS, lifespan=lifespan
+    )
     errors.install(app)
     bodies.install(app, config.limits, config.body_timeout)
     app.add_middleware(Observe, metrics=metrics, access_log=config.access_log)  # outermost: sees every answer

@@ -75,6 +75,38 @@ def _step(result: StepResult) -> dict[str, Any]:
     return body
 
 
+# The hot route first: a request is matched against the routes in order.
+@router.post(
+    "/sessions/{session_id}/steps",
+    response_model=StepOut,
+    response_model_exclude_none=True,
+    responses={
+        **NOT_FOUND, **INVALID, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
+    },
+    tags=["steps"],
+)
+async def post_step(
+    session_id: str,
+    body: StepIn,
+    include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
+    sessions: TenantSessions = Depends(deps.sessions),
+) -> JSONResponse:
+    """Apply one step (sense at the current pose, then move); answer with the estimate.
+
+    A retry (a seq already applied, with the same step) gets the first answer again.
+    """
+    live = sessions.get(session_id)
+    step = sessions.limits.step(live.settings, body.measurements, body.motion, body.motion_noise)
+    poses = include == "poses"
+    # The usual step costs a fraction of a millisecond: done here, on the event
+    # loop, it saves the trip to the thread pool, which costs as much again.
+    # Anything that could block (a replay, a busy session, a slow commit) goes there.
+    result = live.step(body.seq, step, poses, wait=False)
+    if result is None:
+        result = await run_in_threadpool(live.step, body.seq, step, poses)
+    return JSONResponse(_step(result))  # type: ignore[arg-type]
+
+
 @router.get("/healthz", response_model=Health, tags=["service"])
 async def healthz() -> dict[str, str]:
     return {"status": "ok", "version": __version__}
@@ -123,37 +155,6 @@ def delete_session(
 ) -> Response:
     sessions.delete(session_id)
     return Response(status_code=204)
-
-
-@router.post(
-    "/sessions/{session_id}/steps",
-    response_model=StepOut,
-    response_model_exclude_none=True,
-    responses={
-        **NOT_FOUND, **INVALID, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
-    },
-    tags=["steps"],
-)
-async def post_step(
-    session_id: str,
-    body: StepIn,
-    include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
-    sessions: TenantSessions = Depends(deps.sessions),
-) -> JSONResponse:
-    """Apply one step (sense at the current pose, then move); answer with the estimate.
-
-    A retry (a seq already applied, with the same step) gets the first answer again.
-    """
-    live = sessions.get(session_id)
-    step = sessions.limits.step(live.settings, body.measurements, body.motion, body.motion_noise)
-    poses = include == "poses"
-    # The usual step costs a fraction of a millisecond: done here, on the event
-    # loop, it saves the trip to the thread pool, which costs as much again.
-    # Anything that could block (a replay, a busy session, a slow commit) goes there.
-    result = live.step(body.seq, step, poses, wait=False)
-    if result is None:
-        result = await run_in_threadpool(live.step, body.seq, step, poses)
-    return JSONResponse(_step(result))  # type: ignore[arg-type]
 
 
 @router.post(
