@@ -184,13 +184,15 @@ class Frontier:
         """Σ₀[a, a], from the anchors' rows (which are already corrected)."""
         return self._anchor_rows[: len(self._anchor)][:, self._anchor]
 
-    def maintain(self) -> None:
-        """After each step: pay a share of the fold owed, or fold a full active set."""
+    def maintain(self) -> bool:
+        """After each step: pay a share of the fold owed, or fold a full active set (then True)."""
         if self._owed is not None:
             if self._owed.apply(self._s0, self._owed.rows_per_step):
                 self._owed = None
         if self.active.size > self.active_limit:
             self.fold()
+            return True
+        return False
 
     def fold(self) -> None:
         """Fold the active set into the prior; it then holds the whole frontier at t.

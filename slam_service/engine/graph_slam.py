@@ -45,6 +45,9 @@ class GraphSLAM:
         self._frontier = Frontier(self.settings.start, 1.0 / PRIOR_WEIGHT, active_limit)
         self._index: dict[LandmarkId, int] = {}  # landmark id -> 0-based landmark index
         self._ids: list[LandmarkId] = []
+        # landmarks() as last computed; a motion alone moves no landmark, so a step
+        # without sightings keeps it (unless it folds: then its floats are recomputed)
+        self._estimates: dict[LandmarkId, tuple[float, float]] | None = {}
 
     @property
     def steps(self) -> int:
@@ -86,7 +89,8 @@ class GraphSLAM:
         if seen:
             frontier.observe(seen, z, variance)
         frontier.move(step.dx, step.dy, step.variance)
-        frontier.maintain()
+        if frontier.maintain() or step.measurements:
+            self._estimates = None
         constraints.add_motion(step.dx, step.dy, 1.0 / step.variance)
         return frontier.pose()
 
@@ -96,7 +100,9 @@ class GraphSLAM:
 
     def landmarks(self) -> dict[LandmarkId, tuple[float, float]]:
         """Landmark id -> estimate (x, y)."""
-        return dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist())))
+        if self._estimates is None:
+            self._estimates = dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist())))
+        return dict(self._estimates)  # a copy: the caller may change it
 
     def mu(self) -> np.ndarray:
         """μ in the notebook's layout: x0, y0, x1, y1, ..., then landmarks by first sighting."""
