@@ -70,8 +70,9 @@ class Frontier:
         self._anchor_rows[0] = self._s0[0]
         self._anchor_inv[0, 0] = 1.0 / s
         self._at: dict[int, int] = {}  # landmark -> position in the active set
-        self._active_landmarks: list[int] = []  # the same pairs, as two lists for numpy
+        self._active_landmarks: list[int] = []  # the same pairs, as two lists ...
         self._active_positions: list[int] = []
+        self._active_arrays: tuple[np.ndarray, np.ndarray] | None = None  # ... and as index arrays, once asked
 
     def pose(self) -> tuple[float, float]:
         x, y = self.active.mean[0]
@@ -101,10 +102,18 @@ class Frontier:
         self._at[landmark] = position
         self._active_landmarks.append(landmark)
         self._active_positions.append(position)
+        self._active_arrays = None
+
+    def _active_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """The active landmarks and their positions in the active set, as index arrays."""
+        if self._active_arrays is None:
+            self._active_arrays = (np.array(self._active_landmarks, dtype=np.intp),
+                                   np.array(self._active_positions, dtype=np.intp))
+        return self._active_arrays
 
     def observe(self, positions: list[int], z: list[tuple[float, float]], variance: list[float]) -> None:
         """Re-sightings ``l - p_t = z`` of active landmarks (positions in the active set)."""
-        self.active.observe(np.array(positions), np.array(z), np.array(variance))
+        self.active.observe(positions, z, variance)
 
     def _activate(self, i: int) -> int:
         """Bring prior variable i into the active set with its exact joint.
@@ -151,7 +160,8 @@ class Frontier:
         shift = self._anchor_inv[:k, :k] @ (a.mean[self._anchor_at] - self._m0[anchor])
         means = np.empty((self._landmarks, 2))
         means[: n - 1] = self._m0[1:n] + self._anchor_rows[:k, 1:n].T @ shift
-        means[self._active_landmarks] = a.mean[self._active_positions]
+        landmarks, positions = self._active_index()
+        means[landmarks] = a.mean[positions]
         return means
 
     def landmark_variances(self) -> np.ndarray:
@@ -169,8 +179,8 @@ class Frontier:
             self._owed.correct_diagonal(diagonal)
         variances = np.empty(self._landmarks)
         variances[: n - 1] = diagonal[1:] - np.einsum("ij,ij->i", c @ taken, c)
-        positions = self._active_positions
-        variances[self._active_landmarks] = a.cov[positions, positions]
+        landmarks, positions = self._active_index()
+        variances[landmarks] = a.cov[positions, positions]
         return variances
 
     def pose_variance(self) -> float:

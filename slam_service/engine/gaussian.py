@@ -48,15 +48,24 @@ class Gaussian:
         self._mean[i, 1] += dy
         self._cov[i, i] += variance
 
-    def observe(self, index: np.ndarray, z: np.ndarray, variance: np.ndarray) -> None:
-        """Condition on ``v_index - v_0 = z`` (k rows of z, k variances)."""
+    def observe(self, index: list[int], z: list[tuple[float, float]], variance: list[float]) -> None:
+        """Condition on ``v_index - v_0 = z`` (k indices, k rows of z, k variances)."""
         cov, mean = self.cov, self.mean
-        g = cov[index] - cov[0]  # H P, k x n (P is symmetric)
-        s = g[:, index] - g[:, :1]  # H P Hᵀ
-        s.flat[:: len(index) + 1] += variance
-        innovation = z - (mean[index] - mean[0])
+        if len(index) == 1:  # the usual sighting: a rank-one update, in vectors and scalars only
+            (i,), ((zx, zy),), (r,) = index, z, variance
+            g = cov[i] - cov[0]  # h P
+            s = g[i] - g[0] + r  # h P hᵀ + r
+            gain = g / s
+            mean += np.multiply.outer(gain, (zx - (mean[i, 0] - mean[0, 0]), zy - (mean[i, 1] - mean[0, 1])))
+            cov -= np.multiply.outer(gain, g)
+            return
+        at = np.array(index)
+        g = cov[at] - cov[0]  # H P, k x n (P is symmetric)
+        S = g[:, at] - g[:, :1]  # H P Hᵀ
+        S.flat[:: len(at) + 1] += variance
+        innovation = np.array(z) - (mean[at] - mean[0])
         # k is small: invert S directly rather than through a threaded LAPACK solve
-        gain = g / s[0, 0] if len(index) == 1 else np.linalg.inv(s) @ g
+        gain = np.linalg.inv(S) @ g
         mean += gain.T @ innovation
         cov -= gain.T @ g
 
