@@ -85,8 +85,8 @@ class Frontier:
     def new_landmark(self, dx: float, dy: float, variance: float) -> int:
         """A first sighting ``l = p_t + (dx, dy)``; returns the landmark's index."""
         a = self.active
-        mean = a.mean[0] + (dx, dy)
-        self._enter(self._landmarks, a.append(mean, a.cov[0], a.cov[0, 0] + variance))
+        mean, row = a.mean[0] + (dx, dy), a.row(0)
+        self._enter(self._landmarks, a.append(mean, row, row[0] + variance))
         self._landmarks += 1
         return self._landmarks - 1
 
@@ -130,7 +130,7 @@ class Frontier:
         mean = self._m0[i] + c @ (a.mean[at] - self._m0[anchor])
         spread = np.zeros(a.size)  # c scattered over the active set: one contiguous matvec
         spread[at] = c
-        row = spread @ a.cov
+        row = a.dot(spread)
         position = a.append(mean, row, conditional + row[at] @ c)
         # Σ₀[anchor, anchor]⁻¹ grown by one row and column (the bordering formula)
         if k == len(self._anchor_inv):
@@ -173,18 +173,19 @@ class Frontier:
         n, a = self._folded, self.active
         at, anchor = np.array(self._anchor_at), np.array(self._anchor)
         c = self._gain()[1:]
-        taken = self._anchor_block() - a.cov[np.ix_(at, at)]
+        cov = a.cov
+        taken = self._anchor_block() - cov[np.ix_(at, at)]
         diagonal = np.diagonal(self._s0)[:n].copy()
         if self._owed is not None:
             self._owed.correct_diagonal(diagonal)
         variances = np.empty(self._landmarks)
         variances[: n - 1] = diagonal[1:] - np.einsum("ij,ij->i", c @ taken, c)
         landmarks, positions = self._active_index()
-        variances[landmarks] = a.cov[positions, positions]
+        variances[landmarks] = cov[positions, positions]
         return variances
 
     def pose_variance(self) -> float:
-        return float(self.active.cov[0, 0])
+        return float(self.active.row(0)[0])
 
     def _prior_row(self, i: int) -> np.ndarray:
         row = self._s0[i]
@@ -215,6 +216,7 @@ class Frontier:
             self._owed.apply(self._s0, len(self._s0))
             self._owed = None
         a, n, k = self.active, self._folded, len(self._anchor)
+        a.apply_updates()  # so that a.cov below is P itself
         at, anchor = np.array(self._anchor_at), np.array(self._anchor)
         rows = self._anchor_rows[:k, :n].copy()  # R, kept: _begin() reuses the buffer
         inv = self._anchor_inv[:k, :k].copy()

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from clients.robot import make_data
 from slam_service.engine import GraphSLAM
+from slam_service.engine.gaussian import RANK
 
 from .reference import dense_solve, sparse_solve
 
@@ -100,6 +101,30 @@ def test_a_large_world_matches_a_sparse_batch_solve(active_limit):
         if t in (99, 999):
             assert_matches(slam, world.data[: t + 1], 450.0)
     assert_matches(slam, world.data, 450.0)
+
+
+@pytest.mark.parametrize("active_limit", [8, 256])
+def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(active_limit):
+    """Every landmark in range of every pose: a step's re-sightings outnumber gaussian.RANK."""
+    world = make_data(12, 3 * RANK, 100.0, 200.0, 2.0, 2.0, 20.0, seed=5)
+    assert max(len(m) for m, _ in world.data) > RANK
+    slam = GraphSLAM(world_size=100.0, active_limit=active_limit)
+    for t, (measurements, motion) in enumerate(world.data):
+        slam.step(measurements, motion)
+        mu, *_ = dense_solve(world.data[: t + 1], (50.0, 50.0), 2.0, 2.0)
+        np.testing.assert_allclose(slam.mu(), mu, rtol=0, atol=1e-7)
+
+
+def test_reading_the_estimate_or_covariances_changes_no_later_float():
+    """The service rebuilds a session by replaying its steps, and a replay reads nothing in between."""
+    world = make_data(300, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=8)
+    quiet, read = GraphSLAM(world_size=200.0, active_limit=16), GraphSLAM(world_size=200.0, active_limit=16)
+    for t, (measurements, motion) in enumerate(world.data):
+        assert quiet.step(measurements, motion) == read.step(measurements, motion)
+        if t % 7 == 3:
+            read.poses(), read.landmark_covariances(), read.pose_covariance(), read.mu()
+        assert quiet.landmarks() == read.landmarks()
+    assert (quiet.poses() == read.poses()).all()
 
 
 def test_victoria_park_matches_a_sparse_batch_solve(victoria_park):
