@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import signal
 import socket
 import sys
@@ -67,16 +66,6 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def log_requests_to_stderr() -> None:
-    """The request log (SLAM_ACCESS_LOG) as bare JSON lines on stderr; uvicorn's own access log stays off."""
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(message)s"))
-    requests = logging.getLogger("slam_service.requests")
-    requests.addHandler(handler)
-    requests.setLevel(logging.INFO)
-    requests.propagate = False
-
-
 def refusal(config: Config) -> str | None:
     """Why the service must not listen as configured: open, beyond loopback, not on purpose."""
     if config.keys.open and not config.allow_open and not is_loopback(config.host):
@@ -107,7 +96,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"slam-service: no API keys (SLAM_API_KEYS): open to anyone who reaches {config.host}", flush=True)
     else:
         print(f"slam-service: API keys of {len(config.keys.tenants)} tenants required", flush=True)
-    log_requests_to_stderr()
     serve(create_app(config, store), config.host, config.port, max_connections=config.max_connections)
     return 0
 

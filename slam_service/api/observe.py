@@ -3,19 +3,22 @@
 The line holds the time, the method, the route's template, the status, the
 duration, the tenant and the limit that refused it: never a header or a raw path
 (a client could put anything there, a key too), so never a key.
+
+It is written straight to stderr, which Python line-buffers (one write a line):
+the logging module's record and handler cost about as much as the engine's whole step.
 """
 
 from __future__ import annotations
 
 import json
-import logging
+import sys
 import time
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from ..metrics import Metrics
 
-log = logging.getLogger("slam_service.requests")
+_encode = json.JSONEncoder(separators=(",", ":")).encode  # one encoder: json.dumps with options makes one a call
 UNMATCHED = "(unmatched)"  # the route of a request no route took (or refused before routing)
 
 
@@ -51,4 +54,4 @@ class Observe:
                         "ms": round(seconds * 1000, 3), "tenant": state.get("tenant")}
                 if limit:
                     line["limit"] = f"SLAM_{limit.upper()}"
-                log.info(json.dumps(line, separators=(",", ":")))
+                sys.stderr.write(_encode(line) + "\n")

@@ -75,8 +75,8 @@ class Frontier:
         self._active_arrays: tuple[np.ndarray, np.ndarray] | None = None  # ... and as index arrays, once asked
 
     def pose(self) -> tuple[float, float]:
-        x, y = self.active.mean[0]
-        return float(x), float(y)
+        x, y = self.active.mean[0].tolist()
+        return x, y
 
     def move(self, dx: float, dy: float, variance: float) -> None:
         """p_{t+1} = p_t + (dx, dy): the old pose is marginalized for free."""

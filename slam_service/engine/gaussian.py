@@ -102,10 +102,14 @@ class Gaussian:
             self.apply_updates()
         if k == 1:  # the usual sighting: a rank-one update, in vectors and scalars only
             (i,), ((zx, zy),), (r,) = index, z, variance
-            g = self.row(i) - self.row(0)  # h P
-            s = g[i] - g[0] + r  # h P hᵀ + r
+            n, rank = self.size, self._rank
+            g = self._cov[i, :n] - self._cov[0, :n]  # h P = P[i] - P[0]
+            if rank:
+                g -= self._v[:n, :rank] @ (self._u[i, :rank] - self._u[0, :rank])
+            s = g.item(i) - g.item(0) + r  # h P hᵀ + r
             gain = g / s
-            mean += np.multiply.outer(gain, (zx - (mean[i, 0] - mean[0, 0]), zy - (mean[i, 1] - mean[0, 1])))
+            (xi, yi), (x0, y0) = mean[i].tolist(), mean[0].tolist()
+            mean += np.multiply.outer(gain, (zx - (xi - x0), zy - (yi - y0)))
             self._collect(gain[:, None], g[:, None])
             return
         at = np.array(index)
