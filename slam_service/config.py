@@ -25,7 +25,7 @@ class Config:
     db: str = "slam.db"
     sync: str = "normal"  # "full": fsync every step before answering
     information_limit: int = 200  # poses + landmarks above which /information answers 413
-    access_log: bool = True  # one JSON line per request; off saves about 0.1 ms a request
+    access_log: bool = True  # one JSON line per request on stderr; off saves one write and about 5 µs a request
     api_keys: str = field(default="", repr=False)  # "tenant:secret,...": never shown
     allow_open: bool = False  # without keys, listen beyond loopback all the same
     lock_timeout: float = 10.0  # seconds a request waits for a busy session before a 503
