@@ -171,7 +171,7 @@ class Frontier:
         data since the fold took from the old active variables.
         """
         n, a = self._folded, self.active
-        at, anchor = np.array(self._anchor_at), np.array(self._anchor)
+        at = np.array(self._anchor_at)
         c = self._gain()[1:]
         cov = a.cov
         taken = self._anchor_block() - cov[np.ix_(at, at)]

@@ -8,7 +8,6 @@ either; ``"normal"`` leaves that to checkpoints.
 
 from __future__ import annotations
 
-import itertools
 import sqlite3
 import threading
 import time
