@@ -102,10 +102,7 @@ class Gaussian:
             self.apply_updates()
         if k == 1:  # the usual sighting: a rank-one update, in vectors and scalars only
             (i,), ((zx, zy),), (r,) = index, z, variance
-            n, rank = self.size, self._rank
-            g = self._cov[i, :n] - self._cov[0, :n]  # h P = P[i] - P[0]
-            if rank:
-                g -= self._v[:n, :rank] @ (self._u[i, :rank] - self._u[0, :rank])
+            g = self.row(i) - self.row(0)  # h P
             s = g.item(i) - g.item(0) + r  # h P hᵀ + r
             gain = g / s
             (xi, yi), (x0, y0) = mean[i].tolist(), mean[0].tolist()
