@@ -13,15 +13,13 @@ import ipaddress
 import socket
 from dataclasses import dataclass
 
+from .errors import Unauthorized
+
 OPEN = ""  # the tenant of every request while no key is configured
 
 
 class BadKeys(ValueError):
     """SLAM_API_KEYS cannot be read; the message says which entry, never its secret."""
-
-
-class Unauthorized(Exception):
-    """No secret was sent, or one that is not configured."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +41,8 @@ class Keys:
             if any(hmac.compare_digest(secret.encode(), known) for _, known in pairs):
                 raise BadKeys(f"entry {number} repeats a secret already given")
             pairs.append((tenant.strip(), secret.encode()))
+        if not pairs:  # set, but to blanks: a typo must not open the service to everyone
+            raise BadKeys("is set but holds no tenant:secret entry; unset it to run without keys")
         return cls(tuple(pairs))
 
     @property

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import signal
 import socket
 import sys
@@ -26,12 +27,21 @@ def serve(
     The socket is bound here, so ``port`` 0 picks a free port and the printed
     address is the real one (tests and benchmarks start it that way).
     """
-    family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+    except socket.gaierror as error:
+        raise ConfigError(f"cannot listen on {host!r}: {error.strerror}") from None
     # proto must say TCP: asyncio sets TCP_NODELAY only on such sockets, and
     # without it every answer waits out a delayed ACK (40 ms on Linux).
     sock = socket.socket(family, kind, proto or socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # restart on the same port at once
-    sock.bind(address)
+    try:
+        sock.bind(address)
+    except OSError as error:
+        sock.close()
+        if error.errno == errno.EADDRINUSE:
+            raise ConfigError(f"port {port} on {host} is in use: stop what holds it, or choose another with --port") from None
+        raise ConfigError(f"cannot listen on {host}:{port}: {error.strerror}") from None
     sock.listen(2048)
     bound = sock.getsockname()[1]
     shown = f"[{host}]" if family == socket.AF_INET6 else host
@@ -95,8 +105,14 @@ def main(argv: list[str] | None = None) -> int:
     if config.keys.open:
         print(f"slam-service: no API keys (SLAM_API_KEYS): open to anyone who reaches {config.host}", flush=True)
     else:
-        print(f"slam-service: API keys of {len(config.keys.tenants)} tenants required", flush=True)
-    serve(create_app(config, store), config.host, config.port, max_connections=config.max_connections)
+        tenants = len(config.keys.tenants)
+        print(f"slam-service: API keys of {tenants} tenant{'s' if tenants != 1 else ''} required", flush=True)
+    try:
+        serve(create_app(config, store), config.host, config.port, max_connections=config.max_connections)
+    except ConfigError as error:
+        store.close()
+        print(f"slam-service: {error}", file=sys.stderr)
+        return 2
     return 0
 
 

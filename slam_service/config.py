@@ -26,7 +26,8 @@ class Config:
     sync: str = "normal"  # "full": fsync every step before answering
     information_limit: int = 200  # poses + landmarks above which /information answers 413
     access_log: bool = True  # one JSON line per request on stderr; off saves one write and about 5 µs a request
-    api_keys: str = field(default="", repr=False)  # "tenant:secret,...": never shown
+    # "tenant:secret,...", never shown; unset or empty: open; blanks alone are refused (a typo must not open it)
+    api_keys: str = field(default="", repr=False)
     allow_open: bool = False  # without keys, listen beyond loopback all the same
     lock_timeout: float = 10.0  # seconds a request waits for a busy session before a 503
     body_timeout: float = 30.0  # seconds a request's body may take to arrive before a 408
@@ -49,6 +50,8 @@ class Config:
 
     @property
     def keys(self) -> Keys:
+        if not self.api_keys:
+            return Keys()
         try:
             return Keys.parse(self.api_keys)
         except BadKeys as error:

@@ -5,17 +5,18 @@ from __future__ import annotations
 import pytest
 
 from clients.robot import make_data
-from slam_service.engine import Settings
-from slam_service.sessions import Registry, SeqConflict, SessionNotFound
-from slam_service.steps import StepBody
+from slam_service.engine import parse_settings
+from slam_service.engine.point import PointSLAM
+from slam_service.errors import SeqConflict, SessionNotFound
+from slam_service.sessions import Registry
 from slam_service.store import SQLiteStore, StoreError
 
-SETTINGS = Settings(100.0, 2.0, 2.0)
+SETTINGS = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
 
 
-def bodies(n: int, seed: int = 4) -> list[StepBody]:
+def bodies(n: int, seed: int = 4) -> list:
     data = make_data(N=n + 1, num_landmarks=5, seed=seed).data
-    return [StepBody.parse(SETTINGS, measurements, motion) for measurements, motion in data]
+    return [SETTINGS.parse_step({"measurements": measurements, "motion": motion}) for measurements, motion in data]
 
 
 class FailingStore(SQLiteStore):
@@ -23,11 +24,11 @@ class FailingStore(SQLiteStore):
 
     fail_next = False
 
-    def append_steps(self, session_id, first_seq, steps, *, wait=True):
+    def append_steps(self, session_id, first_seq, steps):
         if self.fail_next:
             self.fail_next = False
             raise StoreError("disk full")
-        super().append_steps(session_id, first_seq, steps, wait=wait)
+        super().append_steps(session_id, first_seq, steps)
 
 
 def test_a_failed_commit_applies_nothing(tmp_path):
@@ -52,13 +53,13 @@ def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SETTINGS)
     live.step(0, steps[0])
     live.step(1, steps[1])
-    apply = StepBody.apply
+    apply = PointSLAM.apply
 
-    def fail_once(self, slam):
-        monkeypatch.setattr(StepBody, "apply", apply)
+    def fail_once(self, step):
+        monkeypatch.setattr(PointSLAM, "apply", apply)
         raise MemoryError
 
-    monkeypatch.setattr(StepBody, "apply", fail_once)
+    monkeypatch.setattr(PointSLAM, "apply", fail_once)
     with pytest.raises(MemoryError):
         live.step(2, steps[2])  # committed, then the engine failed
     assert live.counts().steps == 3  # the engine was rebuilt from the store, step 2 included
@@ -73,7 +74,7 @@ def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
     answers = [live.step(seq, body, include_poses=True) for seq, body in enumerate(bodies(30))]
 
     again = Registry(SQLiteStore(path)).get(live.id)
-    assert again._slam is None  # nothing replayed until it is used
+    assert not again.loaded  # nothing replayed until it is used
     estimate, expected = again.estimate(), live.estimate()
     assert (estimate.poses == expected.poses).all() and estimate.landmarks == expected.landmarks
     for seq in (0, 17, 29):  # retries of old and newest steps, answered by replay

@@ -54,7 +54,8 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
     )
     errors.install(app)
     bodies.install(app, config.limits, config.body_timeout)
-    app.add_middleware(Observe, metrics=metrics, access_log=config.access_log)  # outermost: sees every answer
+    # outermost: sees every answer
+    app.add_middleware(Observe, metrics=metrics, access_log=config.access_log, routes=app.router.routes)
     app.include_router(router)
     app.include_router(view_router)
     return app

@@ -4,36 +4,26 @@ A ``Content-Length`` above the limit is answered at once, before a byte of the
 body is read; a body that turns out longer than it said (or is chunked) is cut
 off at the limit. A body that stops arriving gets ``408``. Either way the
 route never runs, so no session's lock is ever taken for it.
+
+An error raised inside ``receive`` reaches FastAPI's body reading, which passes
+it on as the cause of a 400; :mod:`.errors` answers that cause.
 """
 
 from __future__ import annotations
 
 import asyncio
 
-from fastapi import FastAPI, HTTPException
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from ..limits import LimitExceeded, Limits
-from .errors import rejected
-
-
-class BodyTooLarge(HTTPException):
-    """Raised from inside ``receive``: FastAPI passes an HTTPException on from its body reading."""
-
-    def __init__(self, error: LimitExceeded) -> None:
-        super().__init__(413, str(error))
-        self.limit = error.limit
-
-
-async def _too_large(request: Request, error: BodyTooLarge) -> JSONResponse:
-    return rejected(request, error.limit, 413, error.detail)
+from ..errors import BodyTimeout, LimitExceeded
+from ..limits import Limits
+from .errors import problem
 
 
 def install(app: FastAPI, limits: Limits, timeout: float) -> None:
     app.add_middleware(BodyLimit, limits=limits, timeout=timeout)
-    app.add_exception_handler(BodyTooLarge, _too_large)  # type: ignore[arg-type]
 
 
 class BodyLimit:
@@ -56,7 +46,7 @@ class BodyLimit:
         declared = dict(scope["headers"]).get(b"content-length", b"")
         over = self._over(int(declared)) if declared.isdigit() else None
         if over is not None:
-            await rejected(Request(scope), over.limit, 413, str(over))(scope, receive, send)
+            await problem(Request(scope), over)(scope, receive, send)
             return
         received = 0
         complete = False
@@ -72,14 +62,13 @@ class BodyLimit:
                 async with asyncio.timeout_at(deadline):
                     message = await receive()
             except TimeoutError:
-                scope.setdefault("state", {})["rejected"] = "body_timeout"
-                raise HTTPException(408, f"the body did not arrive within {self.timeout:g} s (SLAM_BODY_TIMEOUT)")
+                raise BodyTimeout("body_timeout", f"the body did not arrive within {self.timeout:g} s") from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 complete = not message.get("more_body", False)
                 error = self._over(received)
                 if error is not None:
-                    raise BodyTooLarge(error)
+                    raise error
             return message
 
         await self.app(scope, limited, send)

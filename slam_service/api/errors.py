@@ -1,26 +1,81 @@
-"""Each failure a caller can act on, as its HTTP status and a body naming the cause."""
+"""Every error as its HTTP status and a Problem body: ``{"detail", "code", ...}``.
+
+The one place that knows HTTP statuses: each :class:`~slam_service.errors.SlamError`
+code maps to one here. FastAPI's own failures (a body that is not JSON, a shape
+pydantic refuses, an unknown route) are answered in the same form.
+"""
 
 from __future__ import annotations
 
+from http import HTTPStatus
+
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
-from ..access import Unauthorized
-from ..engine import InvalidInput
-from ..limits import LimitExceeded
-from ..sessions import SeqConflict, SessionBusy, SessionNotFound, TooLarge
-from ..store import StoreError
+from ..errors import (
+    CODES,
+    BodyTimeout,
+    InvalidInput,
+    LimitExceeded,
+    QuotaExceeded,
+    SeqConflict,
+    SessionBusy,
+    SessionNotFound,
+    SlamError,
+    StorageUnavailable,
+    Unauthorized,
+    UnsupportedMediaType,
+)
+
+STATUS: dict[type[SlamError], int] = {
+    InvalidInput: 422,
+    UnsupportedMediaType: 415,
+    Unauthorized: 401,
+    SessionNotFound: 404,
+    SeqConflict: 409,
+    LimitExceeded: 413,
+    QuotaExceeded: 429,
+    BodyTimeout: 408,
+    SessionBusy: 503,
+    StorageUnavailable: 503,
+}
+assert set(STATUS) == set(CODES), "every error has its status"
 
 RETRY_AFTER = "1"  # seconds; a busy session is usually free again within a step or two
+STORAGE_RETRY_AFTER = "5"  # seconds; a full or read-only disk takes someone's action
+HEADERS: dict[type[SlamError], dict[str, str]] = {
+    Unauthorized: {"WWW-Authenticate": "Bearer"},
+    SessionBusy: {"Retry-After": RETRY_AFTER},
+    StorageUnavailable: {"Retry-After": STORAGE_RETRY_AFTER},
+}
+# The codes of FastAPI's own answers (an unknown route, a wrong method), by status.
+HTTP_CODES = {status: HTTPStatus(status).phrase.lower().replace(" ", "_") for status in (404, 405)}
+ALL_CODES = sorted({kind.code for kind in CODES} | set(HTTP_CODES.values()))
+JSON_TYPES = ("application/json",)
 
 
-def rejected(request: Request, limit: str, status: int, message: str) -> JSONResponse:
-    """A limit's answer, which names it; the request's log line and metrics say which too."""
-    request.scope.setdefault("state", {})["rejected"] = limit
-    return JSONResponse({"detail": message, "limit": f"SLAM_{limit.upper()}"}, status_code=status)
+def _kind(error: SlamError) -> type[SlamError]:
+    return next(kind for kind in type(error).__mro__ if kind in STATUS)  # type: ignore[misc]
+
+
+def problem(request: Request, error: SlamError) -> JSONResponse:
+    """The answer to ``error``; a limit's is noted for the request's log line and metrics."""
+    kind = _kind(error)
+    if isinstance(error, LimitExceeded):
+        request.scope.setdefault("state", {})["rejected"] = error.limit
+    body = {"detail": detail(error), "code": error.code, **error.fields()}
+    return JSONResponse(body, status_code=STATUS[kind], headers=HEADERS.get(kind))
+
+
+def detail(error: SlamError) -> str:
+    if isinstance(error, StorageUnavailable):
+        # Nothing was acknowledged: the client may retry the same seq. The database's own
+        # words, without the store's (which name the file: the server's business, not the client's).
+        cause = error.__cause__ or error
+        return f"storage failed: {cause}; nothing was changed, send the same request again later"
+    return str(error)
 
 
 def _field(loc: tuple) -> str:
@@ -31,71 +86,44 @@ def _field(loc: tuple) -> str:
     return name or "body"
 
 
+def _is_json(content_type: str) -> bool:
+    media = content_type.split(";")[0].strip().lower()
+    return media in JSON_TYPES or media.endswith("+json")
+
+
 async def _invalid_request(request: Request, error: RequestValidationError) -> JSONResponse:
+    content_type = request.headers.get("content-type")
+    if content_type and not _is_json(content_type) and any(e["loc"][:1] == ("body",) for e in error.errors()):
+        return problem(request, UnsupportedMediaType(
+            f"send the body as JSON with the header 'content-type: application/json' (it came as {content_type!r})"
+        ))
     problems = [
         f"body is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
         else f"{_field(tuple(e['loc']))}: {e['msg']}"
         for e in error.errors()
     ]
-    return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
+    return problem(request, InvalidInput("; ".join(problems)))
 
 
-async def _invalid_input(request: Request, error: InvalidInput) -> JSONResponse:
-    return JSONResponse({"detail": str(error)}, status_code=422)
+async def _slam_error(request: Request, error: SlamError) -> JSONResponse:
+    return problem(request, error)
 
 
-async def _not_found(request: Request, error: SessionNotFound) -> JSONResponse:
-    return JSONResponse({"detail": str(error)}, status_code=404)
-
-
-async def _conflict(request: Request, error: SeqConflict) -> JSONResponse:
-    body = {"detail": str(error), "seq": error.seq, "expected_seq": error.expected_seq}
-    return JSONResponse(body, status_code=409)
-
-
-async def _too_large(request: Request, error: TooLarge) -> JSONResponse:
-    return JSONResponse({"detail": str(error)}, status_code=413)
-
-
-async def _unauthorized(request: Request, error: Unauthorized) -> JSONResponse:
-    return JSONResponse({"detail": str(error)}, status_code=401, headers={"WWW-Authenticate": "Bearer"})
-
-
-async def _limit(request: Request, error: LimitExceeded) -> JSONResponse:
-    return rejected(request, error.limit, error.status, str(error))
-
-
-async def _busy(request: Request, error: SessionBusy) -> JSONResponse:
-    return JSONResponse({"detail": str(error)}, status_code=503, headers={"Retry-After": RETRY_AFTER})
-
-
-async def _undecodable(request: Request, error: HTTPException) -> JSONResponse:
+async def _http_error(request: Request, error: HTTPException) -> JSONResponse:
     # FastAPI answers a body it cannot decode at all (not UTF-8, nested too deep, an
     # integer of thousands of digits) with a bare 400; it is malformed JSON like any other.
-    if error.status_code == 400 and error.__cause__ is not None:
-        return JSONResponse({"detail": f"body is not valid JSON: {error.__cause__}"}, status_code=422)
-    return await http_exception_handler(request, error)
-
-
-STORAGE_RETRY_AFTER = "5"  # seconds; a full or read-only disk takes someone's action
-
-
-async def _store_failed(request: Request, error: StoreError) -> JSONResponse:
-    # Nothing was acknowledged: the client may retry the same seq. SQLite's own words,
-    # without the store's (which name the file: the server's business, not the client's).
-    cause = error.__cause__ or error
-    detail = f"storage failed: {cause}; nothing was changed, send the same request again later"
-    return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": STORAGE_RETRY_AFTER})
+    cause = error.__cause__
+    if isinstance(cause, SlamError):  # raised inside the body's reading (bodies.py)
+        return problem(request, cause)
+    if error.status_code == 400 and cause is not None:
+        return problem(request, InvalidInput(f"body is not valid JSON: {cause}"))
+    code = HTTP_CODES.get(error.status_code, HTTPStatus(error.status_code).phrase.lower().replace(" ", "_"))
+    return JSONResponse(
+        {"detail": error.detail, "code": code}, status_code=error.status_code, headers=getattr(error, "headers", None)
+    )
 
 
 def install(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _invalid_request)  # type: ignore[arg-type]
-    app.add_exception_handler(InvalidInput, _invalid_input)  # type: ignore[arg-type]
-    app.add_exception_handler(SessionNotFound, _not_found)  # type: ignore[arg-type]
-    app.add_exception_handler(SeqConflict, _conflict)  # type: ignore[arg-type]
-    app.add_exception_handler(TooLarge, _too_large)  # type: ignore[arg-type]
-    app.add_exception_handler(StoreError, _store_failed)  # type: ignore[arg-type]
-    app.add_exception_handler(HTTPException, _undecodable)  # type: ignore[arg-type]
-    app.add_exception_handler(Unauthorized, _unauthorized)  # type: ignore[arg-type]
-    app.add_exception_handler(LimitExceeded, _limit)  # type: ignore[arg-type]
-    app.add_exception_handler(SessionBusy, _busy)  # type: ignore[arg-type]
+    app.add_exception_handler(SlamError, _slam_error)  # type: ignore[arg-type]
+    app.add_exception_handler(HTTPException, _http_error)  # type: ignore[arg-type]

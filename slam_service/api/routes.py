@@ -7,17 +7,15 @@ would cost more than the step.
 
 from __future__ import annotations
 
-import json
 from typing import Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Body, Depends, Query, Response
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from .. import __version__
 from ..config import Config
-from ..engine import InvalidInput, Settings
+from ..errors import InvalidInput
 from ..sessions import Estimate, LiveSession, Registry, StepResult, TenantSessions
 from ..store import SessionRecord
 from . import deps
@@ -51,13 +49,13 @@ NOT_FOUND: dict[int | str, dict[str, Any]] = {**GUARDED, **INVALID, 404: {"model
 QUOTA: dict[int | str, dict[str, Any]] = {429: {"model": Limited, "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS or _SESSIONS"}}
 
 
-def _session(record: SessionRecord) -> dict[str, Any]:
-    return {"id": record.id, "name": record.name, "created_at": record.created_at, **json.loads(record.settings)}
+def _session(record: SessionRecord, settings: dict[str, Any]) -> dict[str, Any]:
+    return {"id": record.id, "name": record.name, "created_at": record.created_at, **settings}
 
 
 def _detail(live: LiveSession, steps: int, landmarks: int) -> dict[str, Any]:
     counts = {"steps": steps, "poses": steps + 1, "landmarks": landmarks}
-    return {**_session(live.record), "counts": counts}
+    return {**_session(live.record, live.model.to_dict()), "counts": counts}
 
 
 def _estimate(estimate: Estimate) -> dict[str, Any]:
@@ -85,7 +83,7 @@ def _step(result: StepResult) -> dict[str, Any]:
     },
     tags=["steps"],
 )
-async def post_step(
+def post_step(
     session_id: str,
     body: StepIn,
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
@@ -95,16 +93,10 @@ async def post_step(
 
     A retry (a seq already applied, with the same step) gets the first answer again.
     """
-    live = sessions.get(session_id)
-    step = sessions.limits.step(live.settings, body.measurements, body.motion, body.motion_noise)
-    poses = include == "poses"
-    # The usual step costs a fraction of a millisecond: done here, on the event
-    # loop, it saves the trip to the thread pool, which costs as much again.
-    # Anything that could block (a replay, a busy session, a slow commit) goes there.
-    result = live.step(body.seq, step, poses, wait=False)
-    if result is None:
-        result = await run_in_threadpool(live.step, body.seq, step, poses)
-    return JSONResponse(_step(result))  # type: ignore[arg-type]
+    # A plain def, so FastAPI runs it in its thread pool: a step may wait for the
+    # session's lock, a replay or a commit, and the event loop must not.
+    raw = body.model_dump(exclude={"seq"}, exclude_unset=True)
+    return JSONResponse(_step(sessions.step(session_id, body.seq, raw, include == "poses")))
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])
@@ -128,16 +120,13 @@ def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
 def create_session(
     body: SessionIn, sessions: TenantSessions = Depends(deps.sessions)
 ) -> JSONResponse:
-    settings = Settings(
-        body.world_size, body.motion_noise, body.measurement_noise, body.initial_pose, body.noise_model
-    )
-    live = sessions.create(settings, body.name)
+    live = sessions.create(body.model_dump(exclude={"name"}, exclude_unset=True), body.name)
     return JSONResponse(_detail(live, 0, 0), status_code=201)
 
 
 @router.get("/sessions", response_model=list[SessionOut], responses=GUARDED, tags=["sessions"])
 def list_sessions(sessions: TenantSessions = Depends(deps.sessions)) -> JSONResponse:
-    return JSONResponse([_session(record) for record in sessions.records()])
+    return JSONResponse([_session(listed.record, listed.settings) for listed in sessions.records()])
 
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail, responses=NOT_FOUND, tags=["sessions"])
@@ -177,8 +166,9 @@ def post_data(
     for i, entry in enumerate(data):
         if not isinstance(entry, list) or len(entry) != 2:
             raise InvalidInput(f"data[{i}] must be [measurements, [dx, dy]], got {entry!r}")
+        measurements, motion = entry
         try:
-            steps.append(sessions.limits.step(live.settings, *entry))
+            steps.append(live.parse_step({"measurements": measurements, "motion": motion}))
         except InvalidInput as error:
             raise InvalidInput(f"data[{i}].{error}") from None
     return JSONResponse(_estimate(live.append(steps)))

@@ -7,12 +7,13 @@ messages for every entry point), so the step fields accept any JSON here.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..engine.model import MAX_LANDMARK_ID
 from ..limits import Limits
-from ..steps import MAX_LANDMARK_ID
+from .errors import ALL_CODES
 
 Pair = list[float]
 
@@ -42,6 +43,7 @@ class Strict(BaseModel):
 
 
 class SessionIn(Strict):
+    model: Literal["point"] = Field("point", description="the notebook's model: points, world-frame (dx, dy)")
     world_size: Any = Field(
         100.0, description="side of the square world; p0 defaults to its centre",
         json_schema_extra={"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate},
@@ -90,6 +92,7 @@ class SessionOut(BaseModel):
     id: str
     name: str | None
     created_at: float
+    model: Literal["point"]
     world_size: float
     motion_noise: float
     measurement_noise: float
@@ -127,7 +130,8 @@ class InformationOut(BaseModel):
 
 
 class Problem(BaseModel):
-    detail: str
+    detail: str = Field(description="what went wrong, for people: it names the field or the limit")
+    code: str = Field(description="what went wrong, for programs: stable across releases", json_schema_extra={"enum": ALL_CODES})
 
 
 class Limited(Problem):

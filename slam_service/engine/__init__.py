@@ -1,6 +1,13 @@
-"""The engine: the notebook's Graph SLAM, online and exact. Pure mathematics, no I/O."""
+"""The engine: pure mathematics, no I/O. One interface (:mod:`.interface`) for every model.
+
+- ``point``: the notebook's Graph SLAM, online and exact (:class:`GraphSLAM`).
+"""
 
 from .graph_slam import GraphSLAM
-from .model import NOISE_MODELS, InvalidInput, Settings
+from .interface import SLAM, Model, create, parse_settings
+from .model import NOISE_MODELS, UNBOUNDED, Bounds, InvalidInput, Settings
 
-__all__ = ["GraphSLAM", "InvalidInput", "NOISE_MODELS", "Settings"]
+__all__ = [
+    "Bounds", "GraphSLAM", "InvalidInput", "Model", "NOISE_MODELS", "SLAM", "Settings", "UNBOUNDED", "create",
+    "parse_settings",
+]

@@ -96,7 +96,15 @@ class GraphSLAM:
 
     def poses(self) -> np.ndarray:
         """Every pose's estimate, shape (steps + 1, 2), in step order."""
-        return self._constraints.poses(self._frontier.landmark_means())
+        return self._trajectory(self._frontier.landmark_means())
+
+    def _trajectory(self, landmarks: np.ndarray) -> np.ndarray:
+        poses = self._constraints.poses(landmarks)
+        # The newest pose as the frontier holds it (and step() returned it): the
+        # tridiagonal solve gives the same value up to its last bit, and one
+        # estimate must not be answered as two.
+        poses[-1] = self._frontier.pose()
+        return poses
 
     def landmarks(self) -> dict[LandmarkId, tuple[float, float]]:
         """Landmark id -> estimate (x, y)."""
@@ -107,8 +115,7 @@ class GraphSLAM:
     def mu(self) -> np.ndarray:
         """μ in the notebook's layout: x0, y0, x1, y1, ..., then landmarks by first sighting."""
         landmarks = self._frontier.landmark_means()
-        poses = self._constraints.poses(landmarks)
-        return np.concatenate((poses.ravel(), landmarks.ravel()))
+        return np.concatenate((self._trajectory(landmarks).ravel(), landmarks.ravel()))
 
     def pose_covariance(self, k: int = -1) -> np.ndarray:
         """The exact 2x2 marginal covariance of pose k (default: the newest).

@@ -12,18 +12,50 @@ service above them) rejects the same things with the same words.
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from numbers import Integral, Real
-from typing import Hashable, NamedTuple
+from typing import Any, Hashable, Mapping, NamedTuple
+
+from ..errors import InvalidInput
 
 NOISE_MODELS = ("seed", "gaussian")
+MAX_LANDMARK_ID = 128  # characters; ids are keys in every answer, so keep them short
 
 LandmarkId = Hashable  # an int or a non-empty str
 
 
-class InvalidInput(ValueError):
-    """A setting or step the model cannot take; the message names the field."""
+@dataclass(frozen=True)
+class Bounds:
+    """How large a coordinate and how small or large a noise may be, beyond finite and positive.
+
+    The engine takes any finite number; a service sets bounds so that no value
+    can swamp the others, and ``note`` names where they come from in messages.
+    """
+
+    max_coordinate: float = math.inf
+    min_noise: float = 0.0
+    max_noise: float = math.inf
+    coordinate_note: str = ""
+    noise_note: str = ""
+
+    def coordinate(self, value: float, field: str) -> float:
+        if abs(value) > self.max_coordinate:
+            raise InvalidInput(
+                f"{field} must be at most {self.max_coordinate:g} in magnitude{self.coordinate_note}, got {value!r}"
+            )
+        return value
+
+    def noise(self, value: float, field: str) -> float:
+        if not self.min_noise <= value <= self.max_noise:
+            raise InvalidInput(
+                f"{field} must be between {self.min_noise:g} and {self.max_noise:g}{self.noise_note}, got {value!r}"
+            )
+        return value
+
+
+UNBOUNDED = Bounds()
 
 
 class Measurement(NamedTuple):
@@ -31,6 +63,7 @@ class Measurement(NamedTuple):
     dx: float
     dy: float
     variance: float  # 1 / weight
+    noise: float | None = None  # as the step gave it; None: the session's
 
 
 class Step(NamedTuple):
@@ -38,6 +71,17 @@ class Step(NamedTuple):
     dx: float
     dy: float
     variance: float  # of the motion, 1 / weight
+    noise: float | None = None  # the motion's own, as given; None: the session's
+
+    @property
+    def landmarks(self) -> set[LandmarkId]:
+        return {m.landmark for m in self.measurements}
+
+    def to_json(self) -> str:
+        """The step as the service stores it: ``[measurements, [dx, dy], motion_noise]``."""
+        measurements = [[m.landmark, m.dx, m.dy] if m.noise is None else [m.landmark, m.dx, m.dy, m.noise]
+                        for m in self.measurements]
+        return json.dumps([measurements, [self.dx, self.dy], self.noise], separators=(",", ":"))
 
 
 def number(value: object, field: str) -> float:
@@ -69,6 +113,8 @@ def landmark_id(value: object, field: str) -> LandmarkId:
     if isinstance(value, str):
         if not value:
             raise InvalidInput(f"{field} must not be empty")
+        if len(value) > MAX_LANDMARK_ID:
+            raise InvalidInput(f"{field} must have at most {MAX_LANDMARK_ID} characters, got {len(value)}")
         if not value.isascii():
             try:  # JSON can spell a lone surrogate ("\ud800"), which no answer could encode
                 value.encode("utf-8")
@@ -92,6 +138,9 @@ def pair(value: object, field: str) -> tuple[float, float]:
         raise InvalidInput(f"{field} must have 2 elements [x, y], got {len(value)}")  # type: ignore[arg-type]
     x, y = value  # type: ignore[misc]
     return number(x, f"{field}[0]"), number(y, f"{field}[1]")
+
+
+SETTINGS_FIELDS = ("world_size", "motion_noise", "measurement_noise", "initial_pose", "noise_model")
 
 
 @dataclass(frozen=True)
@@ -122,6 +171,26 @@ class Settings:
         pose = (centre, centre) if self.initial_pose is None else pair(self.initial_pose, "initial_pose")
         object.__setattr__(self, "initial_pose", pose)
 
+    @classmethod
+    def parse(cls, raw: Mapping[str, Any], bounds: Bounds = UNBOUNDED) -> Settings:
+        """Settings from a mapping of :data:`SETTINGS_FIELDS` (absent: the default), within ``bounds``."""
+        unknown = sorted(set(raw) - set(SETTINGS_FIELDS))
+        if unknown:
+            raise InvalidInput(f"{unknown[0]} is not a setting of the point model (it takes {', '.join(SETTINGS_FIELDS)})")
+        settings = cls(**{k: v for k, v in raw.items() if v is not None})
+        bounds.coordinate(settings.world_size, "world_size")
+        for i, value in enumerate(settings.start):
+            bounds.coordinate(value, f"initial_pose[{i}]")
+        bounds.noise(settings.motion_noise, "motion_noise")
+        bounds.noise(settings.measurement_noise, "measurement_noise")
+        return settings
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON-able values, every default filled in; ``parse`` takes them back."""
+        values = asdict(self)
+        values["initial_pose"] = list(self.start)
+        return values
+
     @property
     def start(self) -> tuple[float, float]:
         """p_0, pinned here with weight 1 (as in the notebook)."""
@@ -131,35 +200,54 @@ class Settings:
         return noise if self.noise_model == "seed" else noise * noise
 
     def parse_step(
-        self, measurements: object, motion: object, motion_noise: object = None
+        self,
+        measurements: object,
+        motion: object,
+        motion_noise: object = None,
+        *,
+        bounds: Bounds = UNBOUNDED,
+        text_ids: bool = False,
     ) -> Step:
-        """Validate a whole step before anything is applied; InvalidInput names the field."""
+        """Validate a whole step before anything is applied; InvalidInput names the field.
+
+        One pass: every value is checked (finite, positive, within ``bounds``) and
+        normalized (floats; with ``text_ids`` landmark ids as str, so that 5 and "5"
+        are one landmark) as it is read.
+        """
         if not is_list(measurements):
             raise InvalidInput(f"measurements must be a list, got {measurements!r}")
         default = self.variance(self.measurement_noise)
         parsed = []
-        for i, item in enumerate(measurements):
+        for i, item in enumerate(measurements):  # type: ignore[arg-type]
             field = f"measurements[{i}]"
             if not is_list(item):
                 raise InvalidInput(f"{field} must be [id, dx, dy] or [id, dx, dy, noise], got {item!r}")
+            noise: float | None = None
             if len(item) == 3:
                 ident, dx, dy = item
                 variance = default
             elif len(item) == 4:
-                ident, dx, dy, noise = item
-                variance = self.variance(positive(noise, f"{field}[3] (noise)"))
+                ident, dx, dy, given = item
+                noise = bounds.noise(positive(given, f"{field}[3] (noise)"), f"{field}[3] (noise)")
+                variance = self.variance(noise)
             else:
                 raise InvalidInput(
                     f"{field} must have 3 or 4 elements [id, dx, dy(, noise)], got {len(item)}"
                 )
+            landmark = landmark_id(ident, f"{field}[0] (landmark id)")
+            if text_ids and not isinstance(landmark, str):
+                landmark = landmark_id(str(landmark), f"{field}[0] (landmark id)")
             parsed.append(
                 Measurement(
-                    landmark_id(ident, f"{field}[0] (landmark id)"),
-                    number(dx, f"{field}[1] (dx)"),
-                    number(dy, f"{field}[2] (dy)"),
+                    landmark,
+                    bounds.coordinate(number(dx, f"{field}[1] (dx)"), f"{field}[1] (dx)"),
+                    bounds.coordinate(number(dy, f"{field}[2] (dy)"), f"{field}[2] (dy)"),
                     variance,
+                    noise,
                 )
             )
         mdx, mdy = pair(motion, "motion")
-        noise = self.motion_noise if motion_noise is None else positive(motion_noise, "motion_noise")
-        return Step(tuple(parsed), mdx, mdy, self.variance(noise))
+        bounds.coordinate(mdx, "motion[0]")
+        bounds.coordinate(mdy, "motion[1]")
+        own = None if motion_noise is None else bounds.noise(positive(motion_noise, "motion_noise"), "motion_noise")
+        return Step(tuple(parsed), mdx, mdy, self.variance(self.motion_noise if own is None else own), own)

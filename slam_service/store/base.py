@@ -13,8 +13,10 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Sequence
 
+from ..errors import StorageUnavailable
 
-class StoreError(RuntimeError):
+
+class StoreError(StorageUnavailable):
     """The database could not do what was asked (I/O error, locked, corrupt)."""
 
 

@@ -8,8 +8,7 @@ import time
 import httpx
 
 from clients.robot import make_data
-from slam_service.engine import Settings
-from slam_service.steps import StepBody
+from slam_service.engine import parse_settings
 from slam_service.store import SQLiteStore
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
@@ -96,8 +95,8 @@ def test_a_step_committed_just_before_the_crash_answers_its_retry(service):
     svc.kill()
     # What the service had committed when it died: the last step, written as it writes it.
     store = SQLiteStore(svc.db)
-    body = StepBody.parse(Settings(**SETTINGS), steps[-1]["measurements"], steps[-1]["motion"])
-    store.append_steps(sid, len(steps) - 1, [body.to_json()])
+    step = parse_settings(SETTINGS).parse_step(steps[-1])
+    store.append_steps(sid, len(steps) - 1, [step.to_json()])
     store.close()
     svc.restart()
 

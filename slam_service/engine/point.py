@@ -1,0 +1,96 @@
+"""The notebook's point model behind the common interface (:mod:`.interface`).
+
+:class:`GraphSLAM` keeps its own interface (positional steps, ids as given);
+here steps are objects as ``POST /steps`` takes them, and landmark ids are text,
+so that 5 and "5" are one landmark.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Mapping
+
+import numpy as np
+import scipy.sparse as sp
+
+from .graph_slam import GraphSLAM
+from .interface import step_fields
+from .model import UNBOUNDED, Bounds, Settings, Step
+
+STEP_FIELDS = ("measurements", "motion", "motion_noise")
+
+
+class PointModel:
+    name = "point"
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+
+    @classmethod
+    def parse(cls, raw: Mapping[str, Any], bounds: Bounds = UNBOUNDED) -> PointModel:
+        return cls(Settings.parse(raw, bounds))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, PointModel) and other.settings == self.settings
+
+    def __hash__(self) -> int:
+        return hash(self.settings)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.name, **self.settings.to_dict()}
+
+    def parse_step(self, raw: Mapping[str, Any], bounds: Bounds = UNBOUNDED) -> Step:
+        raw = step_fields(raw, STEP_FIELDS, ("measurements", "motion"))
+        return self.settings.parse_step(
+            raw["measurements"], raw["motion"], raw.get("motion_noise"), bounds=bounds, text_ids=True
+        )
+
+    def decode_step(self, text: str) -> Step:
+        measurements, motion, motion_noise = json.loads(text)
+        return self.settings.parse_step(measurements, motion, motion_noise, text_ids=True)
+
+    def new(self) -> PointSLAM:
+        return PointSLAM(self)
+
+
+class PointSLAM:
+    """:class:`GraphSLAM` with steps as objects and ids as text."""
+
+    def __init__(self, model: PointModel) -> None:
+        s = model.settings
+        self.model = model
+        self.graph = GraphSLAM(
+            s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose, noise_model=s.noise_model
+        )
+
+    @property
+    def steps(self) -> int:
+        return self.graph.steps
+
+    @property
+    def landmark_ids(self) -> list[str]:
+        return self.graph.landmark_ids  # type: ignore[return-value]  # text: every step came through parse_step
+
+    def apply(self, step: Step) -> tuple[float, float]:
+        return self.graph.apply(step)
+
+    def step(self, raw: Mapping[str, Any]) -> tuple[float, float]:
+        return self.graph.apply(self.model.parse_step(raw))
+
+    def poses(self) -> np.ndarray:
+        return self.graph.poses()
+
+    def landmarks(self) -> dict[str, tuple[float, float]]:
+        return self.graph.landmarks()  # type: ignore[return-value]
+
+    def pose_covariance(self) -> np.ndarray:
+        return self.graph.pose_covariance()
+
+    def landmark_covariances(self) -> dict[str, np.ndarray]:
+        return self.graph.landmark_covariances()  # type: ignore[return-value]
+
+    def loop_closures(self) -> list[tuple[int, int]]:
+        return []  # the point model has none: revisiting is re-sighting a landmark
+
+    def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
+        return self.graph.information()
