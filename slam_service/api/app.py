@@ -54,8 +54,7 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
     )
     errors.install(app)
     bodies.install(app, config.limits, config.body_timeout)
-    # outermost: sees every answer
-    app.add_middleware(Observe, metrics=metrics, access_log=config.access_log, routes=app.router.routes)
+    app.add_middleware(Observe, metrics=metrics, access_log=config.access_log)  # outermost: sees every answer
     app.include_router(router)
     app.include_router(view_router)
     return app

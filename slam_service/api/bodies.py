@@ -1,9 +1,10 @@
 """Request bodies within SLAM_MAX_BODY_BYTES and SLAM_BODY_TIMEOUT, as ASGI middleware.
 
-A ``Content-Length`` above the limit is answered at once, before a byte of the
-body is read; a body that turns out longer than it said (or is chunked) is cut
-off at the limit. A body that stops arriving gets ``408``. Either way the
-route never runs, so no session's lock is ever taken for it.
+A ``Content-Length`` above the limit is refused at the first read, before a
+byte of the body is taken; a body that turns out longer than it said (or is
+chunked) is cut off at the limit. A body that stops arriving gets ``408``.
+Either way the route's function never runs, so no session's lock is ever taken
+for it; but routing has happened, so the request's log line names its route.
 
 An error raised inside ``receive`` reaches FastAPI's body reading, which passes
 it on as the cause of a 400; :mod:`.errors` answers that cause.
@@ -14,12 +15,10 @@ from __future__ import annotations
 import asyncio
 
 from fastapi import FastAPI
-from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from ..errors import BodyTimeout, LimitExceeded
 from ..limits import Limits
-from .errors import problem
 
 
 def install(app: FastAPI, limits: Limits, timeout: float) -> None:
@@ -45,9 +44,6 @@ class BodyLimit:
             return
         declared = dict(scope["headers"]).get(b"content-length", b"")
         over = self._over(int(declared)) if declared.isdigit() else None
-        if over is not None:
-            await problem(Request(scope), over)(scope, receive, send)
-            return
         received = 0
         complete = False
         # for the whole body, so that a trickle is cut off too; the loop's clock, as timeout_at reads it
@@ -55,6 +51,8 @@ class BodyLimit:
 
         async def limited() -> Message:
             nonlocal received, complete
+            if over is not None:
+                raise over
             if complete:  # after the body, receive() only waits for a disconnect: no deadline then
                 return await receive()
             try:

@@ -93,9 +93,10 @@ def _is_json(content_type: str) -> bool:
 
 async def _invalid_request(request: Request, error: RequestValidationError) -> JSONResponse:
     content_type = request.headers.get("content-type")
-    if content_type and not _is_json(content_type) and any(e["loc"][:1] == ("body",) for e in error.errors()):
+    if not _is_json(content_type or "") and any(e["loc"][:1] == ("body",) for e in error.errors()):
+        came = f"it came as {content_type!r}" if content_type else "it came with none"
         return problem(request, UnsupportedMediaType(
-            f"send the body as JSON with the header 'content-type: application/json' (it came as {content_type!r})"
+            f"send the body as JSON with the header 'content-type: application/json' ({came})"
         ))
     problems = [
         f"body is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"

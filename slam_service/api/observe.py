@@ -14,7 +14,6 @@ import json
 import sys
 import time
 
-from starlette.routing import BaseRoute, Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from ..metrics import Metrics
@@ -23,25 +22,11 @@ _encode = json.JSONEncoder(separators=(",", ":")).encode  # one encoder: json.du
 UNMATCHED = "(unmatched)"  # the route of a request no route took (or refused before routing)
 
 
-def template(scope: Scope, routes: list[BaseRoute]) -> str:
-    """The template of the route that takes ``scope``: FastAPI's routes note it in the scope; the
-    others (/docs, /openapi.json) do not, nor a request answered before routing (a body over its limit).
-    """
-    route = scope.get("route")
-    if route is not None:
-        return route.path  # type: ignore[no-any-return]
-    for candidate in routes:
-        if candidate.matches(scope)[0] is Match.FULL:
-            return getattr(candidate, "path", UNMATCHED)
-    return UNMATCHED
-
-
 class Observe:
-    def __init__(self, app: ASGIApp, metrics: Metrics, access_log: bool, routes: list[BaseRoute]) -> None:
+    def __init__(self, app: ASGIApp, metrics: Metrics, access_log: bool) -> None:
         self.app = app
         self.metrics = metrics
         self.access_log = access_log
-        self.routes = routes  # the app's, looked up only for a request that no FastAPI route noted
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -60,7 +45,7 @@ class Observe:
             await self.app(scope, receive, sending)
         finally:
             seconds = time.perf_counter() - started
-            route = template(scope, self.routes)
+            route = getattr(scope.get("route"), "path", UNMATCHED)
             state = scope.get("state", {})
             limit = state.get("rejected")
             self.metrics.request(scope["method"], route, status, seconds, limit)

@@ -43,6 +43,9 @@ GUARDED: dict[int | str, dict[str, Any]] = {
     503: {"model": Problem, "description": "the session is busy (Retry-After), or storage failed; retry"},
 }
 INVALID: dict[int | str, dict[str, Any]] = {422: {"model": Problem, "description": "bad input; the message names the field"}}
+BODY: dict[int | str, dict[str, Any]] = {
+    415: {"model": Problem, "description": "the body was not sent as JSON (content-type: application/json)"}
+}
 # A route under a session has a path parameter, so FastAPI documents a 422 for it
 # anyway, with its own body (a list); ours is a Problem.
 NOT_FOUND: dict[int | str, dict[str, Any]] = {**GUARDED, **INVALID, 404: {"model": Problem, "description": "no such session (or another key's)"}}
@@ -79,7 +82,7 @@ def _step(result: StepResult) -> dict[str, Any]:
     response_model=StepOut,
     response_model_exclude_none=True,
     responses={
-        **NOT_FOUND, **INVALID, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
+        **NOT_FOUND, **BODY, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
     },
     tags=["steps"],
 )
@@ -114,7 +117,7 @@ def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
 
 
 @router.post(
-    "/sessions", status_code=201, response_model=SessionDetail, responses={**GUARDED, **INVALID, **QUOTA},
+    "/sessions", status_code=201, response_model=SessionDetail, responses={**GUARDED, **INVALID, **BODY, **QUOTA},
     tags=["sessions"],
 )
 def create_session(
@@ -149,7 +152,7 @@ def delete_session(
 @router.post(
     "/sessions/{session_id}/data",
     response_model=EstimateOut,
-    responses={**NOT_FOUND, **INVALID, **QUOTA},
+    responses={**NOT_FOUND, **BODY, **QUOTA},
     tags=["steps"],
 )
 def post_data(
@@ -192,7 +195,7 @@ def get_estimate(
 @router.get(
     "/sessions/{session_id}/information",
     response_model=InformationOut,
-    responses={**NOT_FOUND, 413: {"model": Problem, "description": "too large to send dense, or the body too large"}},
+    responses={**NOT_FOUND, 413: {"model": Limited, "description": "too large to send dense (SLAM_INFORMATION_LIMIT)"}},
     tags=["steps"],
 )
 def get_information(

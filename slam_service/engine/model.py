@@ -177,7 +177,7 @@ class Settings:
         unknown = sorted(set(raw) - set(SETTINGS_FIELDS))
         if unknown:
             raise InvalidInput(f"{unknown[0]} is not a setting of the point model (it takes {', '.join(SETTINGS_FIELDS)})")
-        settings = cls(**{k: v for k, v in raw.items() if v is not None})
+        settings = cls(**raw)
         bounds.coordinate(settings.world_size, "world_size")
         for i, value in enumerate(settings.start):
             bounds.coordinate(value, f"initial_pose[{i}]")

@@ -167,7 +167,8 @@ def body_cases(route: str, path: str, not_the_type: list):
     yield Case(f"{route} body: above 4 MiB", "POST", path, BIG_BODY, 413, "SLAM_MAX_BODY_BYTES")
     valid = encode(STEP if "steps" in path else [] if "data" in path else SETTINGS)
     for label, kind in WRONG_TYPES.items():
-        yield Case(f"{route} content type: {label}", "POST", path, valid, names="body", content_type=kind)
+        yield Case(f"{route} content type: {label}", "POST", path, valid, 415, "content-type: application/json",
+                   content_type=kind)
 
 
 def query_and_route_cases():
@@ -205,9 +206,11 @@ def problem(http: httpx.Client, sid: str, case: Case) -> str | None:
     headers = {"content-type": case.content_type} if case.body is not None else {}
     answer = http.request(case.method, case.path.format(sid=sid), content=case.body, headers=headers)
     try:
-        detail = answer.json()["detail"]
+        detail, code = answer.json()["detail"], answer.json()["code"]
     except (ValueError, KeyError, TypeError):
-        return f"{answer.status_code}, no JSON detail: {answer.text[:200]!r}"
+        return f"{answer.status_code}, no JSON detail and code: {answer.text[:200]!r}"
+    if not isinstance(code, str) or not code:
+        return f"no code: {code!r}"
     if answer.status_code != case.status:
         return f"{answer.status_code} (not {case.status}): {detail}"[:300]
     if not isinstance(detail, str) or not detail:
