@@ -78,10 +78,16 @@ def detail(error: SlamError) -> str:
     return str(error)
 
 
+MODEL_TAGS = ("point", "se2")  # pydantic names the union member a body was read as; the field is what matters
+
+
 def _field(loc: tuple) -> str:
-    """("body", "measurements", 0, 1) -> "measurements[0][1]"."""
+    """("body", "measurements", 0, 1) -> "measurements[0][1]"; ("body", "se2", "robust") -> "robust"."""
     name = ""
-    for part in loc[1:] if loc[:1] in (("body",), ("query",), ("path",)) else loc:
+    parts = loc[1:] if loc[:1] in (("body",), ("query",), ("path",)) else loc
+    if loc[:1] == ("body",) and parts[:1] and parts[0] in MODEL_TAGS:
+        parts = parts[1:]
+    for part in parts:
         name += f"[{part}]" if isinstance(part, int) else (f".{part}" if name else str(part))
     return name or "body"
 

@@ -7,21 +7,25 @@ messages for every entry point), so the step fields accept any JSON here.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from ..engine.model import MAX_LANDMARK_ID
 from ..limits import Limits
 from .errors import ALL_CODES
 
 Pair = list[float]
+Pose = list[float]  # [x, y] (point) or [x, y, θ] (SE(2))
 
 STEP_EXAMPLE = {"seq": 0, "measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]}
+SE2_STEP_EXAMPLE = {"seq": 0, "measurements": [[7, 12.1, 0.42]], "loop_closures": [], "motion": [1.0, 0.0, 0.05]}
 DATA_EXAMPLE = [
     [[[1, 19.46, 23.84], [2, -13.20, 11.71]], [-12.26, -15.80]],
     [[[1, 31.50, 39.10]], [-12.26, -15.80]],
 ]
+SESSION_EXAMPLE = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
+SE2_SESSION_EXAMPLE = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05]}
 
 
 # What the engine and the limits accept, written out for the document (the default
@@ -30,20 +34,48 @@ DATA_EXAMPLE = [
 _LIMITS = Limits()
 COORDINATE = {"type": "number", "minimum": -_LIMITS.max_coordinate, "maximum": _LIMITS.max_coordinate}
 NOISE = {"type": "number", "minimum": _LIMITS.min_noise, "maximum": _LIMITS.max_noise}
-XY = {"type": "array", "prefixItems": [COORDINATE, COORDINATE], "minItems": 2, "maxItems": 2}
+ANGLE = {"type": "number", "description": "radians, any finite value (wrapped to (-π, π])"}
+INDEX = {"type": "integer", "minimum": 0}
+
+
+def _tuple(*items: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "prefixItems": list(items), "minItems": len(items), "maxItems": len(items)}
+
+
+XY = _tuple(COORDINATE, COORDINATE)
+XYT = _tuple(COORDINATE, COORDINATE, ANGLE)
+SIGMAS3 = _tuple(NOISE, NOISE, NOISE)
+SIGMAS2 = _tuple(NOISE, NOISE)
 LANDMARK_ID = {"anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1, "maxLength": MAX_LANDMARK_ID}]}
-MEASUREMENT = {
-    "type": "array", "prefixItems": [LANDMARK_ID, COORDINATE, COORDINATE, NOISE], "minItems": 3, "maxItems": 4
+POINT_MEASUREMENT = {
+    "type": "array", "prefixItems": [LANDMARK_ID, COORDINATE, COORDINATE, NOISE], "minItems": 3, "maxItems": 4,
+    "description": "point model: [landmark_id, dx, dy] or with its own noise [.., noise]",
 }
-MEASUREMENTS = {"type": "array", "items": MEASUREMENT, "maxItems": _LIMITS.max_measurements}
+SE2_MEASUREMENT = {
+    "type": "array", "prefixItems": [LANDMARK_ID, {**COORDINATE, "minimum": 0}, ANGLE, NOISE, NOISE],
+    "minItems": 3, "maxItems": 5,
+    "description": "SE(2): [landmark_id, range, bearing] or with its own sigmas [.., σrange, σbearing]",
+}
+LOOP_CLOSURE = {
+    "type": "array", "prefixItems": [INDEX, COORDINATE, COORDINATE, ANGLE, NOISE, NOISE, NOISE],
+    "minItems": 4, "maxItems": 7,
+    "description": "[j, dx, dy, dθ]: this pose in the frame of pose j < k; or with its own sigmas [.., σx, σy, σθ]",
+}
+
+
+def _measurements(item: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "items": item, "maxItems": _LIMITS.max_measurements}
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")  # a misspelt field is an error, not a silent default
 
 
-class SessionIn(Strict):
-    model: Literal["point"] = Field("point", description="the notebook's model: points, world-frame (dx, dy)")
+class PointSessionIn(Strict):
+    """The notebook's model: points without a heading, motions and sightings as world-frame (dx, dy)."""
+
+    # Any: an unknown model is read as this one's and refused by the engine, which names the models it has
+    model: Any = Field("point", description="the default", json_schema_extra={"const": "point"})
     world_size: Any = Field(
         100.0, description="side of the square world; p0 defaults to its centre",
         json_schema_extra={"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate},
@@ -61,25 +93,76 @@ class SessionIn(Strict):
     )
     name: str | None = Field(None, max_length=200)
 
-    model_config = ConfigDict(
-        json_schema_extra={"examples": [{"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}]}
+    model_config = ConfigDict(json_schema_extra={"examples": [SESSION_EXAMPLE]})
+
+
+class SE2SessionIn(Strict):
+    """Poses with a heading: odometry in the robot's frame, range-bearing sightings, loop closures.
+    Noises are standard deviations, diagonal."""
+
+    model: Literal["se2"]
+    initial_pose: Any = Field(None, description="[x, y, θ] of p0 (default [0, 0, 0])",
+                              json_schema_extra={"anyOf": [XYT, {"type": "null"}]})
+    prior_noise: Any = Field(None, description="[σx, σy, σθ] of the prior on p0 (default 1e-3 each)",
+                             json_schema_extra={"anyOf": [SIGMAS3, {"type": "null"}]})
+    motion_noise: Any = Field(None, description="[σx, σy, σθ] of odometry (default [0.1, 0.1, 0.02])",
+                              json_schema_extra={"anyOf": [SIGMAS3, {"type": "null"}]})
+    measurement_noise: Any = Field(None, description="[σrange, σbearing] of a sighting (default [0.5, 0.05])",
+                                   json_schema_extra={"anyOf": [SIGMAS2, {"type": "null"}]})
+    loop_closure_noise: Any = Field(None, description="[σx, σy, σθ] of a loop closure (default: motion_noise)",
+                                    json_schema_extra={"anyOf": [SIGMAS3, {"type": "null"}]})
+    robust: Any = Field(
+        None, description="a robust kernel for sightings and loop closures, as GTSAM's noiseModel.Robust",
+        json_schema_extra={"anyOf": [{"type": "object", "additionalProperties": False, "required": ["kernel", "scale"],
+                                      "properties": {"kernel": {"enum": ["huber", "cauchy"]},
+                                                     "scale": {"type": "number", "exclusiveMinimum": 0}}},
+                                     {"type": "null"}]},
     )
+    world_size: Any = Field(None, description="optional: the map's first frame; the map fits the data",
+                            json_schema_extra={"anyOf": [{"type": "number", "exclusiveMinimum": 0}, {"type": "null"}]})
+    name: str | None = Field(None, max_length=200)
+
+    model_config = ConfigDict(json_schema_extra={"examples": [SE2_SESSION_EXAMPLE]})
+
+
+def _model_of(value: Any) -> str:
+    """The session's model: its ``"model"``, "point" when absent (as before there were models)."""
+    if isinstance(value, dict):
+        return "se2" if value.get("model") == "se2" else "point"
+    return getattr(value, "model", "point")
+
+
+SessionIn = Annotated[
+    Annotated[PointSessionIn, Tag("point")] | Annotated[SE2SessionIn, Tag("se2")], Discriminator(_model_of)
+]
 
 
 class StepIn(Strict):
+    """One step of either model: the session's model says which shapes it takes."""
+
     # strict: "1" or true as a seq is a client's mistake, not step 1
     seq: int | None = Field(None, ge=0, strict=True, description="the step's index from 0; omit to append")
     measurements: Any = Field(
-        description="[[landmark_id, dx, dy], ...] sensed at the current pose, landmark minus robot; "
-        "an optional fourth element is that sighting's own noise",
-        json_schema_extra=MEASUREMENTS,
+        None,
+        description="sensed at the current pose. Point model (required): [[landmark_id, dx, dy], ...], landmark "
+        "minus robot; SE(2): [[landmark_id, range, bearing], ...], bearing from the heading, counter-clockwise",
+        json_schema_extra={"anyOf": [_measurements(POINT_MEASUREMENT), _measurements(SE2_MEASUREMENT)]},
     )
-    motion: Any = Field(description="[dx, dy], the move from the current pose to the next", json_schema_extra=XY)
+    loop_closures: Any = Field(
+        None, description="SE(2) only: [[j, dx, dy, dθ], ...], this pose in the frame of an earlier pose j",
+        json_schema_extra={"type": "array", "items": LOOP_CLOSURE},
+    )
+    motion: Any = Field(
+        description="the move to the next pose. Point: [dx, dy] in the world's frame; SE(2): [dx, dy, dθ] in the "
+        "robot's (x forward, y left)",
+        json_schema_extra={"anyOf": [XY, XYT]},
+    )
     motion_noise: Any = Field(
-        None, description="this motion's own noise", json_schema_extra={"anyOf": [NOISE, {"type": "null"}]}
+        None, description="this motion's own noise: a number (point) or [σx, σy, σθ] (SE(2))",
+        json_schema_extra={"anyOf": [NOISE, SIGMAS3, {"type": "null"}]},
     )
 
-    model_config = ConfigDict(json_schema_extra={"examples": [STEP_EXAMPLE]})
+    model_config = ConfigDict(json_schema_extra={"examples": [STEP_EXAMPLE, SE2_STEP_EXAMPLE]})
 
 
 class Counts(BaseModel):
@@ -88,10 +171,13 @@ class Counts(BaseModel):
     landmarks: int
 
 
-class SessionOut(BaseModel):
+class Listed(BaseModel):
     id: str
     name: str | None
     created_at: float
+
+
+class PointSessionOut(Listed):
     model: Literal["point"]
     world_size: float
     motion_noise: float
@@ -100,26 +186,55 @@ class SessionOut(BaseModel):
     initial_pose: Pair
 
 
-class SessionDetail(SessionOut):
+class Robust(BaseModel):
+    kernel: Literal["huber", "cauchy"]
+    scale: float
+
+
+class SE2SessionOut(Listed):
+    model: Literal["se2"]
+    initial_pose: Pose
+    prior_noise: list[float]
+    motion_noise: list[float]
+    measurement_noise: list[float]
+    loop_closure_noise: list[float]
+    robust: Robust | None
+    world_size: float | None
+
+
+SessionOut = Annotated[PointSessionOut | SE2SessionOut, Field(discriminator="model")]
+
+
+class PointSessionDetail(PointSessionOut):
     counts: Counts
+
+
+class SE2SessionDetail(SE2SessionOut):
+    counts: Counts
+
+
+SessionDetail = Annotated[PointSessionDetail | SE2SessionDetail, Field(discriminator="model")]
 
 
 class StepOut(BaseModel):
     seq: int
-    pose: Pair = Field(description="the newest pose, the one this step's motion created")
-    landmarks: dict[str, Pair]
-    poses: list[Pair] | None = Field(None, description="the whole trajectory, with ?include=poses")
+    pose: Pose = Field(description="the newest pose, the one this step's motion created: [x, y] or [x, y, θ]")
+    landmarks: dict[str, Pair] | None = Field(
+        None, description="every landmark (the default), those sighted in the step, or none: ?landmarks="
+    )
+    poses: list[Pose] | None = Field(None, description="the whole trajectory, with ?include=poses")
 
 
 class CovarianceOut(BaseModel):
-    pose: list[Pair] = Field(description="the newest pose's 2x2 marginal covariance")
+    pose: list[list[float]] = Field(description="the newest pose's marginal covariance: 2x2 (point) or 3x3 (SE(2))")
     landmarks: dict[str, list[Pair]] = Field(description="each landmark's 2x2 marginal covariance")
 
 
 class EstimateOut(BaseModel):
     steps: int
-    poses: list[Pair]
+    poses: list[Pose]
     landmarks: dict[str, Pair]
+    loop_closures: list[list[int]] | None = Field(None, description="SE(2): [j, k] for each loop closure")
     covariance: CovarianceOut | None = Field(None, description="with ?covariance=true")
 
 
