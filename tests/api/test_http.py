@@ -222,7 +222,7 @@ def test_the_docs_examples_work(http):
     spec = http.get("/openapi.json").json()
     assert http.get("/docs").status_code == 200
     schemas = spec["components"]["schemas"]
-    sid = http.post("/sessions", json=schemas["SessionIn"]["examples"][0]).json()["id"]
+    sid = http.post("/sessions", json=schemas["PointSessionIn"]["examples"][0]).json()["id"]
     step = http.post(f"/sessions/{sid}/steps", json=schemas["StepIn"]["examples"][0])
     assert step.status_code == 200 and step.json()["seq"] == 0
     data = spec["paths"]["/sessions/{session_id}/data"]["post"]["requestBody"]["content"]["application/json"]
