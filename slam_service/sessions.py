@@ -24,7 +24,7 @@ import uuid
 from collections import defaultdict
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Iterator, Literal, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -36,6 +36,9 @@ from .errors import LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
 from .limits import Limits
 from .metrics import Metrics
 from .store import SeqTaken, SessionRecord, Store
+
+
+Landmarks = Literal["all", "sighted", "none"]  # which landmarks an answer to new steps carries
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ class Covariance:
 class Estimate:
     steps: int
     poses: np.ndarray  # (steps + 1, 2) or (steps + 1, 3)
-    landmarks: dict[str, tuple[float, float]]
+    landmarks: dict[str, tuple[float, float]] | None  # None: not asked for
     loop_closures: list[tuple[int, int]]
     covariance: Covariance | None = None  # only when asked for
 
@@ -59,7 +62,7 @@ class Estimate:
 class StepResult:
     seq: int
     pose: tuple[float, ...]
-    landmarks: dict[str, tuple[float, float]]
+    landmarks: dict[str, tuple[float, float]] | None  # None: not asked for
     poses: np.ndarray | None  # only when asked for
 
 
@@ -89,12 +92,23 @@ def replay(model: Model, texts: Sequence[str]) -> tuple[SLAM, tuple[float, ...] 
     return slam, pose
 
 
-def _result(slam: SLAM, pose: tuple[float, ...], seq: int, include_poses: bool) -> StepResult:
-    return StepResult(seq, pose, slam.landmarks(), slam.poses() if include_poses else None)
+def _landmarks(slam: SLAM, which: Landmarks, steps: Sequence[Step]) -> dict[str, tuple[float, float]] | None:
+    if which == "none":
+        return None
+    every = slam.landmarks()
+    if which == "all":
+        return every
+    return {i: every[i] for i in sorted(set().union(*(step.landmarks for step in steps)))}
 
 
-def _estimate(slam: SLAM, covariance: Covariance | None = None) -> Estimate:
-    return Estimate(slam.steps, slam.poses(), slam.landmarks(), slam.loop_closures(), covariance)
+def _result(slam: SLAM, pose: tuple[float, ...], seq: int, step: Step, which: Landmarks, poses: bool) -> StepResult:
+    return StepResult(seq, pose, _landmarks(slam, which, [step]), slam.poses() if poses else None)
+
+
+def _estimate(
+    slam: SLAM, covariance: Covariance | None = None, which: Landmarks = "all", steps: Sequence[Step] = ()
+) -> Estimate:
+    return Estimate(slam.steps, slam.poses(), _landmarks(slam, which, steps), slam.loop_closures(), covariance)
 
 
 class LiveSession:
@@ -170,7 +184,9 @@ class LiveSession:
         finally:
             self._metrics.applied(len(steps))  # stored, so applied now or on the rebuild
 
-    def step(self, seq: int | None, step: Step, include_poses: bool = False) -> StepResult:
+    def step(
+        self, seq: int | None, step: Step, include_poses: bool = False, landmarks: Landmarks = "all"
+    ) -> StepResult:
         """Apply the step at ``seq`` (None: the next), or answer its retry."""
         with self.locked():
             slam = self._engine()
@@ -178,7 +194,7 @@ class LiveSession:
             if seq is None or seq == n:
                 self._append(slam, [step])
                 assert self._pose is not None
-                return _result(slam, self._pose, n, include_poses)
+                return _result(slam, self._pose, n, step, landmarks, include_poses)
             if seq > n:
                 raise SeqConflict(seq, n, "is ahead of the session")
             stored = self._store.get_step(self.id, seq)
@@ -186,7 +202,7 @@ class LiveSession:
                 raise SeqConflict(seq, n, "is taken by a different step")
             if seq == n - 1:
                 assert self._pose is not None
-                return _result(slam, self._pose, seq, include_poses)
+                return _result(slam, self._pose, seq, step, landmarks, include_poses)
         # A retry of an older step: its answer was a function of steps 0..seq only
         # and the engine is deterministic, so replaying them gives it again exactly.
         prefix = self._store.load_steps(self.id, seq + 1)
@@ -194,13 +210,13 @@ class LiveSession:
             raise SessionNotFound(self.id)  # deleted meanwhile
         old, pose = replay(self.model, prefix)
         assert pose is not None
-        return _result(old, pose, seq, include_poses)
+        return _result(old, pose, seq, step, landmarks, include_poses)
 
-    def append(self, steps: Sequence[Step]) -> Estimate:
+    def append(self, steps: Sequence[Step], landmarks: Landmarks = "all") -> Estimate:
         with self.locked():
             slam = self._engine()
             self._append(slam, steps)
-            return _estimate(slam)
+            return _estimate(slam, None, landmarks, steps)
 
     def estimate(self, covariance: bool = False) -> Estimate:
         with self.locked():
@@ -322,9 +338,11 @@ class TenantSessions:
     def get(self, session_id: str) -> LiveSession:
         return self.registry.get(session_id, self.tenant)
 
-    def step(self, session_id: str, seq: int | None, raw: Mapping[str, Any], include_poses: bool) -> StepResult:
+    def step(
+        self, session_id: str, seq: int | None, raw: Mapping[str, Any], include_poses: bool, landmarks: Landmarks
+    ) -> StepResult:
         live = self.get(session_id)
-        return live.step(seq, live.parse_step(raw), include_poses)
+        return live.step(seq, live.parse_step(raw), include_poses, landmarks)
 
     def records(self) -> list[Listed]:
         return self.registry.records(self.tenant)

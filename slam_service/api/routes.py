@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 from .. import __version__
 from ..config import Config
 from ..errors import InvalidInput
-from ..sessions import Estimate, LiveSession, Registry, StepResult, TenantSessions
+from ..sessions import Estimate, Landmarks, LiveSession, Registry, StepResult, TenantSessions
 from ..store import SessionRecord
 from . import deps
 from .schemas import (
@@ -61,8 +61,15 @@ def _detail(live: LiveSession, steps: int, landmarks: int) -> dict[str, Any]:
     return {**_session(live.record, live.model.to_dict()), "counts": counts}
 
 
-def _estimate(estimate: Estimate) -> dict[str, Any]:
-    body = {"steps": estimate.steps, "poses": estimate.poses.tolist(), "landmarks": estimate.landmarks}
+LANDMARKS = Query("all", description="which landmarks the answer carries: all, those sighted in the new steps, none")
+
+
+def _estimate(estimate: Estimate, loop_closures: bool) -> dict[str, Any]:
+    body: dict[str, Any] = {"steps": estimate.steps, "poses": estimate.poses.tolist()}
+    if estimate.landmarks is not None:
+        body["landmarks"] = estimate.landmarks
+    if loop_closures:
+        body["loop_closures"] = [list(pair) for pair in estimate.loop_closures]
     if estimate.covariance is not None:
         landmarks = {i: c.tolist() for i, c in estimate.covariance.landmarks.items()}
         body["covariance"] = {"pose": estimate.covariance.pose.tolist(), "landmarks": landmarks}
@@ -70,7 +77,9 @@ def _estimate(estimate: Estimate) -> dict[str, Any]:
 
 
 def _step(result: StepResult) -> dict[str, Any]:
-    body: dict[str, Any] = {"seq": result.seq, "pose": result.pose, "landmarks": result.landmarks}
+    body: dict[str, Any] = {"seq": result.seq, "pose": result.pose}
+    if result.landmarks is not None:
+        body["landmarks"] = result.landmarks
     if result.poses is not None:
         body["poses"] = result.poses.tolist()
     return body
@@ -90,6 +99,7 @@ def post_step(
     session_id: str,
     body: StepIn,
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
+    landmarks: Landmarks = LANDMARKS,
     sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
     """Apply one step (sense at the current pose, then move); answer with the estimate.
@@ -99,7 +109,7 @@ def post_step(
     # A plain def, so FastAPI runs it in its thread pool: a step may wait for the
     # session's lock, a replay or a commit, and the event loop must not.
     raw = body.model_dump(exclude={"seq"}, exclude_unset=True)
-    return JSONResponse(_step(sessions.step(session_id, body.seq, raw, include == "poses")))
+    return JSONResponse(_step(sessions.step(session_id, body.seq, raw, include == "poses", landmarks)))
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])
@@ -158,8 +168,11 @@ def delete_session(
 def post_data(
     session_id: str,
     data: list[Any] = Body(
-        description="the notebook's data: [[measurements, [dx, dy]], ...]", examples=[DATA_EXAMPLE]
+        description="the notebook's data, [[measurements, [dx, dy]], ...], or a list of step objects as "
+        "POST /steps takes them (without seq), for either model",
+        examples=[DATA_EXAMPLE],
     ),
+    landmarks: Landmarks = LANDMARKS,
     sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
     """Append all the steps of a data list at once, all or none."""
@@ -167,14 +180,15 @@ def post_data(
     sessions.limits.too_large("max_data_steps", "steps in a data request", len(data))
     steps = []
     for i, entry in enumerate(data):
-        if not isinstance(entry, list) or len(entry) != 2:
-            raise InvalidInput(f"data[{i}] must be [measurements, [dx, dy]], got {entry!r}")
-        measurements, motion = entry
+        if isinstance(entry, list) and len(entry) == 2:
+            entry = {"measurements": entry[0], "motion": entry[1]}
+        elif not isinstance(entry, dict):
+            raise InvalidInput(f"data[{i}] must be [measurements, [dx, dy]] or a step object, got {entry!r}")
         try:
-            steps.append(live.parse_step({"measurements": measurements, "motion": motion}))
+            steps.append(live.parse_step(entry))
         except InvalidInput as error:
             raise InvalidInput(f"data[{i}].{error}") from None
-    return JSONResponse(_estimate(live.append(steps)))
+    return JSONResponse(_estimate(live.append(steps, landmarks), live.model.closes_loops))
 
 
 @router.get(
@@ -189,7 +203,8 @@ def get_estimate(
     covariance: bool = Query(False, description="add the exact 2x2 covariances of the newest pose and landmarks"),
     sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
-    return JSONResponse(_estimate(sessions.get(session_id).estimate(covariance)))
+    live = sessions.get(session_id)
+    return JSONResponse(_estimate(live.estimate(covariance), live.model.closes_loops))
 
 
 @router.get(

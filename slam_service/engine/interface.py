@@ -73,6 +73,7 @@ class Model(Protocol):
     """A model with its settings fixed: parses steps, makes engines."""
 
     name: str
+    closes_loops: bool  # whether its steps may carry loop closures (pose to pose)
 
     def to_dict(self) -> dict[str, Any]:
         """The settings, canonical and JSON-able, ``"model"`` included; :func:`parse_settings` takes them back."""

@@ -22,6 +22,7 @@ STEP_FIELDS = ("measurements", "motion", "motion_noise")
 
 class PointModel:
     name = "point"
+    closes_loops = False  # revisiting is re-sighting a landmark
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
