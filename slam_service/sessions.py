@@ -205,7 +205,7 @@ class LiveSession:
                 return _result(slam, self._pose, seq, step, landmarks, include_poses)
         # A retry of an older step: its answer was a function of steps 0..seq only
         # and the engine is deterministic, so replaying them gives it again exactly.
-        prefix = self._store.load_steps(self.id, seq + 1)
+        prefix = self._store.load_steps(self.id, stop=seq + 1)
         if len(prefix) != seq + 1:
             raise SessionNotFound(self.id)  # deleted meanwhile
         old, pose = replay(self.model, prefix)
