@@ -1,6 +1,42 @@
-"""Where sessions and their steps are kept: an interface and its SQLite implementation."""
+"""Where sessions and their steps are kept: an interface, SQLite for one process, PostgreSQL for replicas."""
 
-from .base import SeqTaken, SessionRecord, Store, StoreBusy, StoreError
+from __future__ import annotations
+
+from pathlib import Path
+
+from .base import (
+    SYNC_MODES,
+    KeyedRequest,
+    SeqTaken,
+    SessionMissing,
+    SessionRecord,
+    Snapshot,
+    Store,
+    StoreError,
+)
 from .sqlite import SQLiteStore
 
-__all__ = ["SeqTaken", "SessionRecord", "SQLiteStore", "Store", "StoreBusy", "StoreError"]
+POSTGRES_SCHEMES = ("postgresql://", "postgres://")
+
+
+def open_store(target: str | Path, sync: str = "normal") -> Store:
+    """The store at ``target``: a ``postgresql://`` URL, else the path of a SQLite file."""
+    if str(target).startswith(POSTGRES_SCHEMES):
+        from .postgres import PostgresStore  # psycopg is loaded only by those who use it
+
+        return PostgresStore(str(target), sync)
+    return SQLiteStore(target, sync)
+
+
+__all__ = [
+    "KeyedRequest",
+    "SeqTaken",
+    "SessionMissing",
+    "SessionRecord",
+    "Snapshot",
+    "SQLiteStore",
+    "Store",
+    "StoreError",
+    "SYNC_MODES",
+    "open_store",
+]

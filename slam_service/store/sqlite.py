@@ -1,48 +1,105 @@
-"""The store in one SQLite file, in WAL mode.
+"""The store in one SQLite file, in WAL mode, for one process.
 
 A commit in WAL mode has reached the operating system before it returns, so a
 ``kill -9`` of the service loses nothing acknowledged. ``sync="full"`` also
 fsyncs the WAL on every commit (synchronous=FULL), so that a power cut does not
 either; ``"normal"`` leaves that to checkpoints.
+
+One process at a time: a second service on the same file would keep engines
+that miss the first one's steps and deletes. So the store holds an OS lock on a
+file beside the database (``slam.db.lock``) for its life and a second process
+is refused with the first one's pid; the kernel drops the lock when the holder
+dies, even by ``kill -9``. Several replicas need PostgreSQL.
 """
 
 from __future__ import annotations
 
+import fcntl
+import os
 import sqlite3
 import threading
-import time
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
 
-from .base import SeqTaken, SessionRecord, Store, StoreBusy, StoreError
+from .base import SYNC_MODES, KeyedRequest, SeqTaken, SessionMissing, SessionRecord, Snapshot, Store, StoreError
 
-SYNC_MODES = {"normal": "NORMAL", "full": "FULL"}
-# How long a call waits for another process's lock (a backup, an operator's
-# sqlite3): sqlite3.connect's default. The wait is ours rather than SQLite's
-# busy_timeout, so that a call on the event loop can decline to wait at all.
-BUSY_TIMEOUT = 5.0
-BUSY_PAUSES = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05)  # seconds; the last repeats, as SQLite's own handler
+__all__ = ["SQLiteStore", "SYNC_MODES"]
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS sessions (
-    id TEXT PRIMARY KEY,
-    name TEXT,
-    settings TEXT NOT NULL,
-    created_at REAL NOT NULL,
-    tenant TEXT NOT NULL DEFAULT ''
-);
-CREATE TABLE IF NOT EXISTS steps (
-    session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
-    seq INTEGER NOT NULL,
-    body TEXT NOT NULL,
-    PRIMARY KEY (session_id, seq)
-) WITHOUT ROWID;
-"""
-# Files made before sessions had a tenant: theirs become the open service's ("").
-MIGRATION = "ALTER TABLE sessions ADD COLUMN tenant TEXT NOT NULL DEFAULT ''"
-INDEXES = "CREATE INDEX IF NOT EXISTS sessions_by_tenant ON sessions (tenant, created_at, id)"
+SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
+# How long a call waits for a lock held by a connection outside the service (a
+# backup, an operator's sqlite3): sqlite3.connect's default.
+BUSY_TIMEOUT_MS = 5000
+
 COLUMNS = "id, name, settings, created_at, tenant"
 T = TypeVar("T")
+
+
+def _tenants(db: sqlite3.Connection) -> None:
+    """Schema 1, the one main had before versions: sessions with a tenant, and steps.
+
+    A file from before tenants gets the column: its sessions become the open
+    service's (""). A file that has all of it is left as it is.
+    """
+    db.execute("CREATE TABLE IF NOT EXISTS sessions (id TEXT PRIMARY KEY, name TEXT, settings TEXT NOT NULL, "
+               "created_at REAL NOT NULL, tenant TEXT NOT NULL DEFAULT '')")
+    if "tenant" not in {row[1] for row in db.execute("PRAGMA table_info(sessions)")}:
+        db.execute("ALTER TABLE sessions ADD COLUMN tenant TEXT NOT NULL DEFAULT ''")
+    db.execute("CREATE TABLE IF NOT EXISTS steps (session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE, "
+               "seq INTEGER NOT NULL, body TEXT NOT NULL, PRIMARY KEY (session_id, seq)) WITHOUT ROWID")
+    db.execute("CREATE INDEX IF NOT EXISTS sessions_by_tenant ON sessions (tenant, created_at, id)")
+
+
+def _keys_and_snapshots(db: sqlite3.Connection) -> None:
+    """Schema 2: idempotency keys and engine snapshots, both deleted with their session."""
+    db.execute("CREATE TABLE requests (tenant TEXT NOT NULL, key TEXT NOT NULL, "
+               "session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE, first_seq INTEGER, "
+               "count INTEGER NOT NULL, PRIMARY KEY (tenant, key)) WITHOUT ROWID")
+    db.execute("CREATE INDEX requests_by_session ON requests (session_id)")  # for the cascade
+    db.execute("CREATE TABLE snapshots (session_id TEXT PRIMARY KEY REFERENCES sessions(id) ON DELETE CASCADE, "
+               "seq INTEGER NOT NULL, version TEXT NOT NULL, blob BLOB NOT NULL)")
+
+
+# MIGRATIONS[v] takes a file at schema version v to v + 1; PRAGMA user_version holds v.
+MIGRATIONS: list[Callable[[sqlite3.Connection], None]] = [_tenants, _keys_and_snapshots]
+SCHEMA_VERSION = len(MIGRATIONS)
+
+
+class _ProcessLock:
+    """An exclusive ``flock`` on ``<db>.lock``, shared by the stores of this process on that file."""
+
+    _held: dict[Path, tuple[int, int]] = {}  # lock file -> (descriptor, stores holding it)
+    _guard = threading.Lock()
+
+    def __init__(self, database: Path) -> None:
+        self.path = database.with_name(database.name + ".lock").resolve()
+        with self._guard:
+            fd, holders = self._held.get(self.path, (-1, 0))
+            if not holders:
+                fd = self._acquire()
+            self._held[self.path] = (fd, holders + 1)
+
+    def _acquire(self) -> int:
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise StoreError(
+                f"{self.path.with_suffix('')} is in use by another slam-service (pid {holder}, "
+                f"holding {self.path}); one process per SQLite file: stop it, or run replicas on PostgreSQL"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        return fd
+
+    def release(self) -> None:
+        with self._guard:
+            fd, holders = self._held.pop(self.path)
+            if holders > 1:
+                self._held[self.path] = (fd, holders - 1)
+            else:
+                os.close(fd)  # the kernel drops the flock with the last descriptor
 
 
 class SQLiteStore(Store):
@@ -52,80 +109,115 @@ class SQLiteStore(Store):
     connection makes that explicit and keeps every commit short.
     """
 
+    exclusive = True
+
     def __init__(self, path: str | Path, sync: str = "normal") -> None:
         if sync not in SYNC_MODES:
             raise ValueError(f"sync must be one of {', '.join(SYNC_MODES)}, got {sync!r}")
         self.path = Path(path)
         self.sync = sync
-        self.quick_commits = sync == "normal"  # a WAL commit without fsync is a write() or two
         self._lock = threading.Lock()
+        try:
+            self._process_lock = _ProcessLock(self.path)
+        except OSError as error:
+            raise StoreError(f"cannot open {self.path}: {error}") from error
         try:
             self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
             self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute(f"PRAGMA synchronous={SYNC_MODES[sync]}")
+            self._db.execute(f"PRAGMA synchronous={SYNCHRONOUS[sync]}")
             self._db.execute("PRAGMA foreign_keys=ON")
-            self._db.execute("PRAGMA busy_timeout=0")  # see BUSY_TIMEOUT
-            self._db.executescript(SCHEMA)
-            if "tenant" not in {row[1] for row in self._db.execute("PRAGMA table_info(sessions)")}:
-                self._db.execute(MIGRATION)
-            self._db.execute(INDEXES)
+            self._db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+            self._migrate()
         except sqlite3.Error as error:
+            self._process_lock.release()
             raise StoreError(f"cannot open {self.path}: {error}") from error
+        except StoreError:
+            self._process_lock.release()
+            raise
 
-    def _run(self, work: Callable[[sqlite3.Connection], T], wait: bool = True) -> T:
-        """``work(db)`` under the connection's lock, again while another process holds the database's.
-
-        Without ``wait`` (on the event loop) it waits for neither lock: StoreBusy.
-        """
-        if not self._lock.acquire(blocking=wait):
-            raise StoreBusy(f"{self.path}: another commit is under way")
+    def _migrate(self) -> None:
+        version = self._db.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            raise StoreError(
+                f"cannot open {self.path}: its schema is version {version}, made by a newer slam-service "
+                f"(this one knows up to {SCHEMA_VERSION})"
+            )
+        if version == SCHEMA_VERSION:
+            return
+        self._db.execute("BEGIN IMMEDIATE")  # DDL is transactional in SQLite: all the steps or none
         try:
-            deadline = time.monotonic() + BUSY_TIMEOUT
-            attempt = 0
-            while True:
-                try:
-                    return work(self._db)
-                except sqlite3.IntegrityError:
-                    raise
-                except sqlite3.OperationalError as error:
-                    if error.sqlite_errorcode & 0xFF != sqlite3.SQLITE_BUSY:
-                        raise StoreError(f"{self.path}: {error}") from error
-                    if not wait:
-                        raise StoreBusy(f"{self.path}: {error}") from error
-                    pause = BUSY_PAUSES[min(attempt, len(BUSY_PAUSES) - 1)]
-                    if time.monotonic() + pause > deadline:
-                        raise StoreError(f"{self.path}: {error} for {BUSY_TIMEOUT:g} s") from error
-                    time.sleep(pause)
-                    attempt += 1
-                except sqlite3.Error as error:
-                    raise StoreError(f"{self.path}: {error}") from error
-        finally:
-            self._lock.release()
+            for migrate in MIGRATIONS[version:]:
+                migrate(self._db)
+            self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+            self._db.execute("COMMIT")
+        except BaseException:
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
+            raise
 
-    def _write(self, sql: str, rows: Sequence[tuple], wait: bool = True) -> int:
-        """Run ``sql`` for every row, all or none; the number of rows it changed."""
+    def _run(self, work: Callable[[sqlite3.Connection], T]) -> T:
+        """``work(db)`` under the connection's lock; SQLite's errors as StoreError, IntegrityError as is."""
+        with self._lock:
+            try:
+                return work(self._db)
+            except sqlite3.IntegrityError:
+                raise
+            except sqlite3.Error as error:
+                raise StoreError(f"{self.path}: {error}") from error
 
-        def write(db: sqlite3.Connection) -> int:
-            if len(rows) == 1:  # one statement is a transaction of its own: no BEGIN and COMMIT to pay for
-                return db.execute(sql, rows[0]).rowcount
+    def _transaction(self, work: Callable[[sqlite3.Connection], T]) -> T:
+        """``work(db)`` in one write transaction: all of it or none."""
+
+        def atomically(db: sqlite3.Connection) -> T:
             db.execute("BEGIN IMMEDIATE")
             try:
-                changed = db.executemany(sql, rows).rowcount
+                result = work(db)
                 db.execute("COMMIT")
             except BaseException:
                 if db.in_transaction:  # SQLite may have rolled it back itself (a full disk)
                     db.execute("ROLLBACK")
                 raise
-            return changed
+            return result
 
-        return self._run(write, wait)
+        return self._run(atomically)
 
     def _query(self, sql: str, params: tuple = ()) -> list[tuple]:
         return self._run(lambda db: db.execute(sql, params).fetchall())
 
-    def create_session(self, record: SessionRecord) -> None:
+    @staticmethod
+    def _find(db: sqlite3.Connection, tenant: str, key: str) -> KeyedRequest | None:
+        row = db.execute(
+            "SELECT session_id, first_seq, count FROM requests WHERE tenant = ? AND key = ?", (tenant, key)
+        ).fetchone()
+        return KeyedRequest(*row) if row else None
+
+    def _require(self, db: sqlite3.Connection, session_id: str) -> str:
+        """The session's tenant; SessionMissing if there is no such session."""
+        row = db.execute("SELECT tenant FROM sessions WHERE id = ?", (session_id,)).fetchone()
+        if row is None:
+            raise SessionMissing(session_id)
+        return row[0]
+
+    def create_session(self, record: SessionRecord, idempotency_key: str | None = None) -> KeyedRequest | None:
         row = (record.id, record.name, record.settings, record.created_at, record.tenant)
-        self._write(f"INSERT INTO sessions ({COLUMNS}) VALUES (?, ?, ?, ?, ?)", [row])
+        insert = f"INSERT INTO sessions ({COLUMNS}) VALUES (?, ?, ?, ?, ?)"
+        key = idempotency_key
+
+        def create(db: sqlite3.Connection) -> KeyedRequest | None:
+            earlier = self._find(db, record.tenant, key) if key is not None else None
+            if earlier is None:
+                db.execute(insert, row)
+                if key is not None:
+                    db.execute(
+                        "INSERT INTO requests (tenant, key, session_id, first_seq, count) VALUES (?, ?, ?, NULL, 0)",
+                        (record.tenant, key, record.id),
+                    )
+            return earlier
+
+        try:
+            return (self._run if key is None else self._transaction)(create)
+        except sqlite3.IntegrityError:
+            raise ValueError(f"a session {record.id!r} exists already") from None
 
     def get_session(self, session_id: str) -> SessionRecord | None:
         rows = self._query(f"SELECT {COLUMNS} FROM sessions WHERE id = ?", (session_id,))
@@ -143,28 +235,106 @@ class SQLiteStore(Store):
         return self._query("SELECT count(*) FROM sessions WHERE tenant = ?", (tenant,))[0][0]
 
     def delete_session(self, session_id: str) -> bool:
-        return self._write("DELETE FROM sessions WHERE id = ?", [(session_id,)]) > 0  # its steps by cascade
+        # Its steps, keys and snapshot by cascade.
+        return self._run(lambda db: db.execute("DELETE FROM sessions WHERE id = ?", (session_id,)).rowcount) > 0
 
-    def append_steps(self, session_id: str, first_seq: int, steps: Sequence[str], *, wait: bool = True) -> None:
+    def find_request(self, tenant: str, idempotency_key: str) -> KeyedRequest | None:
+        return self._run(lambda db: self._find(db, tenant, idempotency_key))
+
+    def append_steps(
+        self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
+    ) -> KeyedRequest | None:
+        if first_seq < 0 or not steps:
+            raise ValueError(f"append_steps needs first_seq >= 0 and a step, got {first_seq} and {len(steps)}")
         rows = [(session_id, first_seq + i, body) for i, body in enumerate(steps)]
-        try:
-            self._write("INSERT INTO steps (session_id, seq, body) VALUES (?, ?, ?)", rows, wait)
-        except sqlite3.IntegrityError as error:
-            if "FOREIGN KEY" in str(error):
-                raise StoreError(f"session {session_id} does not exist") from error
-            raise SeqTaken(session_id, first_seq) from error
+        key = idempotency_key
+
+        def insert(db: sqlite3.Connection) -> None:
+            # The first step only after step first_seq - 1 (no gap), and only into a session (the foreign key).
+            try:
+                placed = db.execute(INSERT_AFTER, (*rows[0], first_seq, session_id, first_seq - 1)).rowcount
+                db.executemany("INSERT INTO steps (session_id, seq, body) VALUES (?, ?, ?)", rows[1:])
+            except sqlite3.IntegrityError as error:
+                if "FOREIGN KEY" in str(error):
+                    raise SessionMissing(session_id) from None
+                raise SeqTaken(session_id, first_seq) from None
+            if not placed:
+                self._require(db, session_id)
+                raise ValueError(f"session {session_id}: step {first_seq - 1} is not stored, so {first_seq} cannot be")
+
+        def append_keyed(db: sqlite3.Connection) -> KeyedRequest | None:
+            tenant = self._require(db, session_id)
+            earlier = self._find(db, tenant, key) if key is not None else None
+            if earlier is None:
+                insert(db)
+                db.execute(
+                    "INSERT INTO requests (tenant, key, session_id, first_seq, count) VALUES (?, ?, ?, ?, ?)",
+                    (tenant, key, session_id, first_seq, len(steps)),
+                )
+            return earlier
+
+        if key is not None:
+            return self._transaction(append_keyed)
+        # One step is one statement, a transaction of its own: no BEGIN and COMMIT to pay for.
+        (self._run if len(rows) == 1 else self._transaction)(insert)
+        return None
 
     def get_step(self, session_id: str, seq: int) -> str | None:
-        rows = self._query("SELECT body FROM steps WHERE session_id = ? AND seq = ?", (session_id, seq))
-        return rows[0][0] if rows else None
+        def get(db: sqlite3.Connection) -> str | None:
+            row = db.execute("SELECT body FROM steps WHERE session_id = ? AND seq = ?", (session_id, seq)).fetchone()
+            if row is None:
+                self._require(db, session_id)
+            return row[0] if row else None
 
-    def load_steps(self, session_id: str, stop: int | None = None) -> list[str]:
-        limit = -1 if stop is None else stop  # LIMIT -1: no limit
-        rows = self._query(
-            "SELECT body FROM steps WHERE session_id = ? ORDER BY seq LIMIT ?", (session_id, limit)
-        )
-        return [row[0] for row in rows]
+        return self._run(get)
+
+    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[str]:
+        def load(db: sqlite3.Connection) -> list[str]:
+            rows = db.execute(
+                "SELECT body FROM steps WHERE session_id = ? AND seq >= ? AND seq < ? ORDER BY seq",
+                (session_id, start, 2**63 - 1 if stop is None else stop),
+            ).fetchall()
+            if not rows:  # an empty answer: is the session there at all?
+                self._require(db, session_id)
+            return [row[0] for row in rows]
+
+        return self._run(load)
+
+    def count_steps(self, session_id: str) -> int:
+        def count(db: sqlite3.Connection) -> int:
+            # Steps are 0 .. n - 1 without a gap (append_steps refuses one): the next seq is max + 1,
+            # read from the end of the primary key rather than counted.
+            last = db.execute("SELECT max(seq) FROM steps WHERE session_id = ?", (session_id,)).fetchone()[0]
+            if last is None:
+                self._require(db, session_id)
+                return 0
+            return last + 1
+
+        return self._run(count)
+
+    def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
+        try:
+            self._run(lambda db: db.execute(UPSERT_SNAPSHOT, (session_id, seq, version, blob)))
+        except sqlite3.IntegrityError:
+            raise SessionMissing(session_id) from None
+
+    def latest_snapshot(self, session_id: str) -> Snapshot | None:
+        rows = self._query("SELECT seq, version, blob FROM snapshots WHERE session_id = ?", (session_id,))
+        return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
 
     def close(self) -> None:
         with self._lock:
             self._db.close()
+        self._process_lock.release()
+
+
+INSERT_AFTER = (
+    "INSERT INTO steps (session_id, seq, body) SELECT ?, ?, ? "
+    "WHERE ? = 0 OR EXISTS (SELECT 1 FROM steps WHERE session_id = ? AND seq = ?)"
+)
+# One snapshot a session: a later one of the same version, or any of another version, replaces it.
+UPSERT_SNAPSHOT = (
+    "INSERT INTO snapshots (session_id, seq, version, blob) VALUES (?, ?, ?, ?) "
+    "ON CONFLICT (session_id) DO UPDATE SET seq = excluded.seq, version = excluded.version, blob = excluded.blob "
+    "WHERE snapshots.version <> excluded.version OR snapshots.seq <= excluded.seq"
+)

@@ -1,0 +1,345 @@
+"""The store in PostgreSQL, for any number of replicas of the service on one database.
+
+Replicas share nothing but the database, so the database arbitrates: the
+primary key (session, seq) lets exactly one writer store a step at an index and
+the others get :class:`SeqTaken`; the foreign key from steps, keys and
+snapshots to their session makes a step for a session deleted by another
+replica a :class:`SessionMissing`, and the delete cascade removes them with it.
+
+Every commit waits for the server's WAL flush (``synchronous_commit=on``,
+whatever the server's default), so a crash of the server loses nothing
+acknowledged; ``sync`` changes nothing here, as the server's own ``fsync``
+settings decide about power cuts.
+
+A lost connection or a server that is down is a :class:`StoreError` at once (the
+service answers 503): every wait is bounded (connecting, waiting for a pooled
+connection, a statement, an unanswered TCP send), and after a connection error
+the pool's idle connections are checked in the background, so the pool is
+whole again soon after the server is back.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, Callable, Sequence, TypeVar
+
+import psycopg
+from psycopg import errors
+from psycopg_pool import ConnectionPool
+
+from .base import SYNC_MODES, KeyedRequest, SeqTaken, SessionMissing, SessionRecord, Snapshot, Store, StoreError
+
+T = TypeVar("T")
+COLUMNS = "id, name, settings, created_at, tenant"
+
+# The schema, one entry a version: SCHEMA[v] takes a database at version v to v + 1.
+SCHEMA = [
+    """
+    CREATE TABLE sessions (
+        id text PRIMARY KEY,
+        name text,
+        settings text NOT NULL,
+        created_at double precision NOT NULL,
+        tenant text NOT NULL DEFAULT ''
+    );
+    CREATE INDEX sessions_by_tenant ON sessions (tenant, created_at, id);
+    CREATE TABLE steps (
+        session_id text NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+        seq integer NOT NULL,
+        body text NOT NULL,
+        PRIMARY KEY (session_id, seq)
+    );
+    CREATE TABLE requests (
+        tenant text NOT NULL,
+        key text NOT NULL,
+        session_id text NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+        first_seq integer,
+        count integer NOT NULL,
+        PRIMARY KEY (tenant, key)
+    );
+    CREATE INDEX requests_by_session ON requests (session_id);
+    CREATE TABLE snapshots (
+        session_id text PRIMARY KEY REFERENCES sessions (id) ON DELETE CASCADE,
+        seq integer NOT NULL,
+        version text NOT NULL,
+        blob bytea NOT NULL
+    );
+    """,
+]
+SCHEMA_VERSION = len(SCHEMA)
+# Replicas starting together take turns at the schema (any constant both agree on).
+MIGRATION_LOCK = 0x534C414D  # "SLAM"
+
+# The first step only after step first_seq - 1 (no gap); the foreign key refuses a missing session.
+INSERT_STEPS = """
+    INSERT INTO steps (session_id, seq, body)
+    SELECT %(session)s, %(first)s::integer + t.n - 1, t.body
+    FROM unnest(%(bodies)s::text[]) WITH ORDINALITY AS t (body, n)
+    WHERE %(first)s::integer = 0
+       OR EXISTS (SELECT 1 FROM steps WHERE session_id = %(session)s AND seq = %(first)s::integer - 1)
+"""
+# One snapshot a session: a later one of the same version, or any of another version, replaces it.
+UPSERT_SNAPSHOT = """
+    INSERT INTO snapshots (session_id, seq, version, blob) VALUES (%s, %s, %s, %s)
+    ON CONFLICT (session_id) DO UPDATE SET seq = excluded.seq, version = excluded.version, blob = excluded.blob
+    WHERE snapshots.version <> excluded.version OR snapshots.seq <= excluded.seq
+"""
+
+
+class PostgresStore(Store):
+    """A pool of connections to one PostgreSQL database, shared by the service's threads."""
+
+    exclusive = False
+
+    def __init__(
+        self,
+        url: str,
+        sync: str = "normal",
+        *,
+        pool_size: int = 8,
+        timeout: float = 5.0,
+        statement_timeout: float = 10.0,
+    ) -> None:
+        """``timeout``: seconds to connect or to wait for a pooled connection; ``statement_timeout``: a statement."""
+        if sync not in SYNC_MODES:
+            raise ValueError(f"sync must be one of {', '.join(SYNC_MODES)}, got {sync!r}")
+        self.url = url
+        self.sync = sync
+        self._statement_ms = round(statement_timeout * 1000)
+        self._checking = threading.Lock()  # one background check of the pool at a time
+        self._pool = ConnectionPool(
+            url,
+            min_size=1,
+            max_size=pool_size,
+            timeout=timeout,
+            open=False,
+            name="slam-store",
+            configure=self._configure,
+            kwargs={
+                "autocommit": True,  # a statement is its own transaction unless we open one
+                "connect_timeout": max(2, round(timeout)),  # libpq takes whole seconds, at least 2
+                # An unacknowledged send (a cut cable) fails after this many ms rather than TCP's ~15 min,
+                # and an idle connection is probed, so a dead peer is found.
+                "tcp_user_timeout": round(statement_timeout * 1000),
+                "keepalives": 1,
+                "keepalives_idle": 10,
+                "keepalives_interval": 2,
+                "keepalives_count": 3,
+            },
+        )
+        try:
+            self._pool.open(wait=True, timeout=timeout)
+            self._migrate()
+        except psycopg.Error as error:
+            self._pool.close()
+            raise StoreError(f"cannot open {self._where()}: {error}") from error
+        except BaseException:
+            self._pool.close()
+            raise
+
+    def _where(self) -> str:
+        """The database's address without a password."""
+        info = psycopg.conninfo.conninfo_to_dict(self.url)
+        return f"postgresql://{info.get('user', '')}@{info.get('host', '')}:{info.get('port', '')}/{info.get('dbname', '')}"
+
+    def _configure(self, conn: psycopg.Connection) -> None:
+        conn.execute(f"SET statement_timeout = {self._statement_ms}")
+        conn.execute("SET synchronous_commit = on")
+
+    def _migrate(self) -> None:
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute("SELECT pg_advisory_xact_lock(%s)", (MIGRATION_LOCK,))
+            conn.execute("CREATE TABLE IF NOT EXISTS slam_schema (version integer NOT NULL)")
+            row = conn.execute("SELECT version FROM slam_schema").fetchone()
+            version = row[0] if row else 0
+            if version > SCHEMA_VERSION:
+                raise StoreError(
+                    f"cannot open {self._where()}: its schema is version {version}, made by a newer "
+                    f"slam-service (this one knows up to {SCHEMA_VERSION})"
+                )
+            for script in SCHEMA[version:]:
+                conn.execute(script)
+            if row is None:
+                conn.execute("INSERT INTO slam_schema (version) VALUES (%s)", (SCHEMA_VERSION,))
+            elif version < SCHEMA_VERSION:
+                conn.execute("UPDATE slam_schema SET version = %s", (SCHEMA_VERSION,))
+
+    def _run(self, work: Callable[[psycopg.Connection], T]) -> T:
+        """``work(conn)`` on a pooled connection; the database's failures as StoreError.
+
+        Integrity errors go to the caller, which knows what they mean.
+        """
+        try:
+            with self._pool.connection() as conn:
+                return work(conn)
+        except psycopg.IntegrityError:
+            raise
+        except psycopg.OperationalError as error:  # connection lost, server down, timeouts, pool exhausted
+            self._check_pool()
+            raise StoreError(f"{self._where()}: {error}") from error
+        except psycopg.Error as error:
+            raise StoreError(f"{self._where()}: {error}") from error
+
+    def _check_pool(self) -> None:
+        """Replace the pool's broken idle connections, in the background: the caller answers at once."""
+        if not self._checking.acquire(blocking=False):
+            return
+
+        def check() -> None:
+            try:
+                self._pool.check()
+            except Exception:  # the server still down: the next failure checks again
+                pass
+            finally:
+                self._checking.release()
+
+        threading.Thread(target=check, name="slam-store-check", daemon=True).start()
+
+    def _rows(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[tuple[Any, ...]]:
+        return self._run(lambda conn: conn.execute(sql, params).fetchall())
+
+    @staticmethod
+    def _exists(conn: psycopg.Connection, session_id: str) -> None:
+        if conn.execute("SELECT 1 FROM sessions WHERE id = %s", (session_id,)).fetchone() is None:
+            raise SessionMissing(session_id)
+
+    def create_session(self, record: SessionRecord, idempotency_key: str | None = None) -> KeyedRequest | None:
+        row = (record.id, record.name, record.settings, record.created_at, record.tenant)
+        insert = f"INSERT INTO sessions ({COLUMNS}) VALUES (%s, %s, %s, %s, %s)"
+
+        def create(conn: psycopg.Connection) -> None:
+            with conn.transaction():
+                conn.execute(insert, row)
+                if idempotency_key is not None:
+                    conn.execute(
+                        "INSERT INTO requests (tenant, key, session_id, first_seq, count) VALUES (%s, %s, %s, NULL, 0)",
+                        (record.tenant, idempotency_key, record.id),
+                    )
+
+        try:
+            self._run(create)
+            return None
+        except errors.UniqueViolation as error:
+            if idempotency_key is None or error.diag.constraint_name != "requests_pkey":
+                raise ValueError(f"a session {record.id!r} exists already") from None
+        # The key was used first, perhaps by another replica at this very moment (its insert held ours
+        # until it committed); the whole transaction was rolled back, so nothing of ours is stored.
+        earlier = self.find_request(record.tenant, idempotency_key)
+        if earlier is None:  # used, and its session deleted since: nobody holds the key now
+            raise StoreError("an idempotency key's session was deleted during this request; send it again")
+        return earlier
+
+    def get_session(self, session_id: str) -> SessionRecord | None:
+        rows = self._rows(f"SELECT {COLUMNS} FROM sessions WHERE id = %s", (session_id,))
+        return SessionRecord(*rows[0]) if rows else None
+
+    def list_sessions(self, tenant: str) -> list[SessionRecord]:
+        rows = self._rows(f"SELECT {COLUMNS} FROM sessions WHERE tenant = %s ORDER BY created_at, id", (tenant,))
+        return [SessionRecord(*row) for row in rows]
+
+    def count_sessions(self, tenant: str | None = None) -> int:
+        if tenant is None:
+            return self._rows("SELECT count(*) FROM sessions")[0][0]
+        return self._rows("SELECT count(*) FROM sessions WHERE tenant = %s", (tenant,))[0][0]
+
+    def delete_session(self, session_id: str) -> bool:
+        # Its steps, keys and snapshot by cascade.
+        return self._run(lambda conn: conn.execute("DELETE FROM sessions WHERE id = %s", (session_id,)).rowcount) > 0
+
+    def find_request(self, tenant: str, idempotency_key: str) -> KeyedRequest | None:
+        rows = self._rows(
+            "SELECT session_id, first_seq, count FROM requests WHERE tenant = %s AND key = %s",
+            (tenant, idempotency_key),
+        )
+        return KeyedRequest(*rows[0]) if rows else None
+
+    def append_steps(
+        self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
+    ) -> KeyedRequest | None:
+        if first_seq < 0 or not steps:
+            raise ValueError(f"append_steps needs first_seq >= 0 and a step, got {first_seq} and {len(steps)}")
+        params = {"session": session_id, "first": first_seq, "bodies": list(steps)}
+
+        def insert(conn: psycopg.Connection) -> None:
+            if not conn.execute(INSERT_STEPS, params).rowcount:
+                self._exists(conn, session_id)
+                raise ValueError(f"session {session_id}: step {first_seq - 1} is not stored, so {first_seq} cannot be")
+
+        def append_keyed(conn: psycopg.Connection) -> KeyedRequest | None:
+            with conn.transaction():
+                # The key first: a second replica with the same key waits here for the first to commit.
+                claimed = conn.execute(
+                    "INSERT INTO requests (tenant, key, session_id, first_seq, count) "
+                    "SELECT tenant, %s, id, %s, %s FROM sessions WHERE id = %s "
+                    "ON CONFLICT (tenant, key) DO NOTHING",
+                    (idempotency_key, first_seq, len(steps), session_id),
+                ).rowcount
+                if claimed:
+                    insert(conn)
+                    return None
+                earlier = conn.execute(
+                    "SELECT r.session_id, r.first_seq, r.count FROM sessions s "
+                    "JOIN requests r ON r.tenant = s.tenant AND r.key = %s WHERE s.id = %s",
+                    (idempotency_key, session_id),
+                ).fetchone()
+                if earlier is None:
+                    self._exists(conn, session_id)
+                    raise StoreError("an idempotency key's session was deleted during this request; send it again")
+                return KeyedRequest(*earlier)
+
+        try:
+            if idempotency_key is None:
+                self._run(insert)
+                return None
+            return self._run(append_keyed)
+        except errors.UniqueViolation:
+            raise SeqTaken(session_id, first_seq) from None
+        except errors.ForeignKeyViolation:
+            raise SessionMissing(session_id) from None
+
+    def get_step(self, session_id: str, seq: int) -> str | None:
+        def get(conn: psycopg.Connection) -> str | None:
+            row = conn.execute("SELECT body FROM steps WHERE session_id = %s AND seq = %s", (session_id, seq)).fetchone()
+            if row is None:
+                self._exists(conn, session_id)
+                return None
+            return row[0]
+
+        return self._run(get)
+
+    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[str]:
+        def load(conn: psycopg.Connection) -> list[str]:
+            rows = conn.execute(
+                "SELECT body FROM steps WHERE session_id = %s AND seq >= %s AND seq < %s ORDER BY seq",
+                (session_id, start, 2**31 - 1 if stop is None else stop),
+            ).fetchall()
+            if not rows:  # an empty answer: is the session there at all?
+                self._exists(conn, session_id)
+            return [row[0] for row in rows]
+
+        return self._run(load)
+
+    def count_steps(self, session_id: str) -> int:
+        def count(conn: psycopg.Connection) -> int:
+            # Steps are 0 .. n - 1 without a gap (append_steps refuses one): the next seq is max + 1,
+            # read from the end of the primary key rather than counted.
+            last = conn.execute("SELECT max(seq) FROM steps WHERE session_id = %s", (session_id,)).fetchone()
+            if last is None or last[0] is None:
+                self._exists(conn, session_id)
+                return 0
+            return last[0] + 1
+
+        return self._run(count)
+
+    def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
+        try:
+            self._run(lambda conn: conn.execute(UPSERT_SNAPSHOT, (session_id, seq, version, blob)))
+        except errors.ForeignKeyViolation:
+            raise SessionMissing(session_id) from None
+
+    def latest_snapshot(self, session_id: str) -> Snapshot | None:
+        rows = self._rows("SELECT seq, version, blob FROM snapshots WHERE session_id = %s", (session_id,))
+        return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
+
+    def close(self) -> None:
+        self._pool.close()
