@@ -1,75 +1,72 @@
-"""The SQLite store on a real file."""
+"""What only the SQLite store does: WAL and sync modes, old files migrated, one process per file."""
 
 from __future__ import annotations
 
+import os
+import signal
 import sqlite3
+import subprocess
+import sys
+import textwrap
 
 import pytest
 
-from slam_service.store import SeqTaken, SessionRecord, SQLiteStore, StoreError
+from slam_service.store import SessionMissing, SessionRecord, SQLiteStore, StoreError
+
+# The schemas of files made before versions, written out as those versions' code wrote them.
+BEFORE_TENANTS = """
+CREATE TABLE sessions (id TEXT PRIMARY KEY, name TEXT, settings TEXT NOT NULL, created_at REAL NOT NULL);
+CREATE TABLE steps (
+    session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    seq INTEGER NOT NULL,
+    body TEXT NOT NULL,
+    PRIMARY KEY (session_id, seq)
+) WITHOUT ROWID;
+INSERT INTO sessions VALUES ('s', 'old', '{}', 1.0);
+INSERT INTO steps VALUES ('s', 0, 'a'), ('s', 1, 'b');
+"""
+WITH_TENANTS = """
+CREATE TABLE IF NOT EXISTS sessions (
+    id TEXT PRIMARY KEY,
+    name TEXT,
+    settings TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    tenant TEXT NOT NULL DEFAULT ''
+);
+CREATE TABLE IF NOT EXISTS steps (
+    session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+    seq INTEGER NOT NULL,
+    body TEXT NOT NULL,
+    PRIMARY KEY (session_id, seq)
+) WITHOUT ROWID;
+CREATE INDEX IF NOT EXISTS sessions_by_tenant ON sessions (tenant, created_at, id);
+INSERT INTO sessions VALUES ('s', 'old', '{}', 1.0, ''), ('t', NULL, '{"a": 1}', 2.0, 'alice');
+INSERT INTO steps VALUES ('s', 0, 'a'), ('s', 1, 'b'), ('t', 0, 'c');
+"""
 
 
-def record(session_id: str, created_at: float = 1.0) -> SessionRecord:
-    return SessionRecord(session_id, f"name {session_id}", '{"world_size": 100.0}', created_at)
+def old_file(path, script: str):
+    db = sqlite3.connect(path)
+    db.executescript(script)
+    db.close()
+    return path
 
 
-@pytest.fixture
-def store(tmp_path):
-    opened = SQLiteStore(tmp_path / "slam.db")
-    yield opened
-    opened.close()
-
-
-def test_sessions_are_created_listed_and_deleted_with_their_steps(store):
-    store.create_session(record("b", 2.0))
-    store.create_session(record("a", 3.0))
-    store.append_steps("b", 0, ["s0", "s1"])
-    assert store.get_session("b") == record("b", 2.0)
-    assert [r.id for r in store.list_sessions("")] == ["b", "a"]  # oldest first
-    assert store.delete_session("b") is True
-    assert store.delete_session("b") is False
-    assert store.get_session("b") is None and store.load_steps("b") == []
-
-
-def test_steps_come_back_in_order_and_by_index(store):
-    store.create_session(record("s"))
-    store.append_steps("s", 0, ["s0"])
-    store.append_steps("s", 1, ["s1", "s2", "s3"])
-    assert store.load_steps("s") == ["s0", "s1", "s2", "s3"]
-    assert store.load_steps("s", stop=2) == ["s0", "s1"]
-    assert store.get_step("s", 2) == "s2" and store.get_step("s", 4) is None
-
-
-def test_an_append_over_a_stored_index_stores_none_of_its_steps(store):
-    store.create_session(record("s"))
-    store.append_steps("s", 0, ["s0", "s1"])
-    with pytest.raises(SeqTaken) as error:
-        store.append_steps("s", 1, ["x1", "x2", "x3"])  # x2, x3 are new, but all or none
-    assert error.value.seq == 1
-    assert store.load_steps("s") == ["s0", "s1"]
-
-
-def test_steps_of_a_missing_session_are_refused(store):
-    with pytest.raises(StoreError):
-        store.append_steps("ghost", 0, ["s0"])
-
-
-def test_what_was_committed_is_in_the_file_for_another_connection(tmp_path):
+def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_path):
     path = tmp_path / "slam.db"
     writer = SQLiteStore(path)
-    writer.create_session(record("s"))
+    writer.create_session(SessionRecord("s", None, "{}", 1.0))
     writer.append_steps("s", 0, ["s0"])
     # No close: a crash does not close either. A fresh connection sees the commit.
     assert sqlite3.connect(path).execute("SELECT body FROM steps").fetchall() == [("s0",)]
-    assert SQLiteStore(path).load_steps("s") == ["s0"]
     writer.close()
 
 
 @pytest.mark.parametrize("sync,level", [("normal", 1), ("full", 2)])
 def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
     store = SQLiteStore(tmp_path / "slam.db", sync)
-    assert store._db.execute("PRAGMA journal_mode").fetchone() == ("wal",)
-    assert store._db.execute("PRAGMA synchronous").fetchone() == (level,)
+    assert sqlite3.connect(tmp_path / "slam.db").execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    assert store._db.execute("PRAGMA synchronous").fetchone() == (level,)  # a setting of this connection only
     store.close()
 
 
@@ -78,31 +75,76 @@ def test_bad_sync_and_unopenable_files_are_errors(tmp_path):
         SQLiteStore(tmp_path / "slam.db", "sometimes")
     with pytest.raises(StoreError, match="cannot open"):
         SQLiteStore(tmp_path / "no" / "such" / "dir" / "slam.db")
+    (tmp_path / "garbage.db").write_bytes(b"not a database at all, " * 100)
+    with pytest.raises(StoreError, match="cannot open"):
+        SQLiteStore(tmp_path / "garbage.db")
+    SQLiteStore(tmp_path / "slam.db").close()  # a refused open leaves no lock behind
 
 
-def test_each_tenant_lists_and_counts_only_its_own_sessions(store):
-    store.create_session(record("a"))
-    store.create_session(SessionRecord("t1", None, "{}", 2.0, tenant="alice"))
-    store.create_session(SessionRecord("t2", None, "{}", 3.0, tenant="alice"))
-    assert [r.id for r in store.list_sessions("alice")] == ["t1", "t2"]
-    assert [r.id for r in store.list_sessions("")] == ["a"] and store.list_sessions("bob") == []
-    assert store.get_session("t1").tenant == "alice"
-    assert (store.count_sessions("alice"), store.count_sessions("bob"), store.count_sessions()) == (2, 0, 3)
-
-
-def test_a_file_from_before_tenants_is_migrated_and_its_sessions_are_the_open_services(tmp_path):
-    path = tmp_path / "old.db"
-    old = sqlite3.connect(path)
-    old.executescript(
-        "CREATE TABLE sessions (id TEXT PRIMARY KEY, name TEXT, settings TEXT NOT NULL, created_at REAL NOT NULL);"
-        "INSERT INTO sessions VALUES ('s', 'old', '{}', 1.0);"
-    )
-    old.close()
+@pytest.mark.parametrize("script", [BEFORE_TENANTS, WITH_TENANTS], ids=["before tenants", "with tenants"])
+def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path, script):
+    path = old_file(tmp_path / "old.db", script)
     store = SQLiteStore(path)
     try:
         assert store.list_sessions("") == [SessionRecord("s", "old", "{}", 1.0, "")]
-        store.create_session(SessionRecord("n", None, "{}", 2.0, tenant="alice"))
-        assert [r.id for r in store.list_sessions("alice")] == ["n"]
+        assert store.load_steps("s") == ["a", "b"] and store.count_steps("s") == 2
+        if script is WITH_TENANTS:
+            assert store.list_sessions("alice") == [SessionRecord("t", None, '{"a": 1}', 2.0, "alice")]
+            assert store.load_steps("t") == ["c"]
+        store.append_steps("s", 2, ["c"], idempotency_key="k")  # keys and snapshots, new in version 2
+        store.put_snapshot("s", 3, "v1", b"x")
+        store.delete_session("s")
+        with pytest.raises(SessionMissing):
+            store.load_steps("s")
     finally:
         store.close()
+    version = sqlite3.connect(path).execute("PRAGMA user_version").fetchone()[0]
+    assert version == 2
     SQLiteStore(path).close()  # opening a migrated file again changes nothing
+    assert sqlite3.connect(path).execute("PRAGMA user_version").fetchone()[0] == version
+
+
+def test_a_file_from_a_newer_version_is_refused_and_left_alone(tmp_path):
+    path = old_file(tmp_path / "new.db", WITH_TENANTS + "PRAGMA user_version = 99;")
+    with pytest.raises(StoreError, match="version 99, made by a newer slam-service"):
+        SQLiteStore(path)
+    assert sqlite3.connect(path).execute("SELECT count(*) FROM sessions").fetchone() == (2,)
+
+
+HOLDER = textwrap.dedent(
+    """
+    import sys, time
+    from slam_service.store import SQLiteStore
+    store = SQLiteStore(sys.argv[1])
+    print("open", flush=True)
+    time.sleep(120)
+    """
+)
+
+
+def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_path):
+    path = tmp_path / "slam.db"
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "open\n"
+        with pytest.raises(StoreError) as refused:
+            SQLiteStore(path)
+        message = str(refused.value)
+        assert f"pid {holder.pid}" in message and str(path) in message and "PostgreSQL" in message
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)  # a crash: nothing released by the holder itself
+        holder.wait()
+    store = SQLiteStore(path)  # the kernel dropped the dead process's lock
+    store.create_session(SessionRecord("s", None, "{}", 1.0))
+    store.close()
+
+
+def test_stores_of_one_process_share_its_lock_and_release_it_with_the_last(tmp_path):
+    path = tmp_path / "slam.db"
+    first, second = SQLiteStore(path), SQLiteStore(path)
+    first.close()
+    probe = [sys.executable, "-c", f"from slam_service.store import SQLiteStore; SQLiteStore({str(path)!r})"]
+    assert subprocess.run(probe, capture_output=True).returncode != 0  # still held by the second
+    second.close()
+    done = subprocess.run(probe, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
