@@ -11,11 +11,11 @@ whatever the server's default), so a crash of the server loses nothing
 acknowledged; ``sync`` changes nothing here, as the server's own ``fsync``
 settings decide about power cuts.
 
-A lost connection or a server that is down is a :class:`StoreError` at once (the
-service answers 503): every wait is bounded (connecting, waiting for a pooled
-connection, a statement, an unanswered TCP send), and after a connection error
-the pool's idle connections are checked in the background, so the pool is
-whole again soon after the server is back.
+A lost connection or a server that is down is a :class:`StoreError` (the service
+answers 503): every wait is bounded (connecting, waiting for a pooled
+connection, a statement, an unanswered TCP send); while the server is found
+down, calls fail at once, and the first connection that succeeds again brings a
+fresh pool, so the store works again a moment after the server is back.
 """
 
 from __future__ import annotations
@@ -105,37 +105,44 @@ class PostgresStore(Store):
             raise ValueError(f"sync must be one of {', '.join(SYNC_MODES)}, got {sync!r}")
         self.url = url
         self.sync = sync
+        self._pool_size = pool_size
+        self._timeout = timeout
         self._statement_ms = round(statement_timeout * 1000)
-        self._checking = threading.Lock()  # one background check of the pool at a time
-        self._pool = ConnectionPool(
-            url,
+        self._connect_options: dict[str, Any] = {
+            "autocommit": True,  # a statement is its own transaction unless we open one
+            "connect_timeout": max(2, round(timeout)),  # libpq takes whole seconds, at least 2
+            # An unacknowledged send (a cut cable) fails after this many ms rather than TCP's ~15 min,
+            # and an idle connection is probed, so a dead peer is found.
+            "tcp_user_timeout": self._statement_ms,
+            "keepalives": 1,
+            "keepalives_idle": 10,
+            "keepalives_interval": 2,
+            "keepalives_count": 3,
+        }
+        self._probe = threading.Lock()
+        self._down: psycopg.Error | None = None  # why the server is unreachable, while it is
+        try:
+            # One connection first, for the schema and for a precise error (the pool's would be a timeout).
+            with psycopg.connect(url, **self._connect_options) as conn:
+                self._configure(conn)
+                self._migrate(conn)
+        except psycopg.Error as error:
+            raise StoreError(f"cannot open {self._where()}: {error}") from error
+        self._pool = self._open_pool()
+
+    def _open_pool(self) -> ConnectionPool:
+        pool: ConnectionPool = ConnectionPool(
+            self.url,
             min_size=1,
-            max_size=pool_size,
-            timeout=timeout,
+            max_size=self._pool_size,
+            timeout=self._timeout,
             open=False,
             name="slam-store",
             configure=self._configure,
-            kwargs={
-                "autocommit": True,  # a statement is its own transaction unless we open one
-                "connect_timeout": max(2, round(timeout)),  # libpq takes whole seconds, at least 2
-                # An unacknowledged send (a cut cable) fails after this many ms rather than TCP's ~15 min,
-                # and an idle connection is probed, so a dead peer is found.
-                "tcp_user_timeout": round(statement_timeout * 1000),
-                "keepalives": 1,
-                "keepalives_idle": 10,
-                "keepalives_interval": 2,
-                "keepalives_count": 3,
-            },
+            kwargs=self._connect_options,
         )
-        try:
-            self._pool.open(wait=True, timeout=timeout)
-            self._migrate()
-        except psycopg.Error as error:
-            self._pool.close()
-            raise StoreError(f"cannot open {self._where()}: {error}") from error
-        except BaseException:
-            self._pool.close()
-            raise
+        pool.open(wait=False)
+        return pool
 
     def _where(self) -> str:
         """The database's address without a password."""
@@ -146,8 +153,8 @@ class PostgresStore(Store):
         conn.execute(f"SET statement_timeout = {self._statement_ms}")
         conn.execute("SET synchronous_commit = on")
 
-    def _migrate(self) -> None:
-        with self._pool.connection() as conn, conn.transaction():
+    def _migrate(self, conn: psycopg.Connection) -> None:
+        with conn.transaction():
             conn.execute("SELECT pg_advisory_xact_lock(%s)", (MIGRATION_LOCK,))
             conn.execute("CREATE TABLE IF NOT EXISTS slam_schema (version integer NOT NULL)")
             row = conn.execute("SELECT version FROM slam_schema").fetchone()
@@ -169,31 +176,46 @@ class PostgresStore(Store):
 
         Integrity errors go to the caller, which knows what they mean.
         """
+        pool = self._reachable_pool()
         try:
-            with self._pool.connection() as conn:
+            with pool.connection() as conn:
                 return work(conn)
         except psycopg.IntegrityError:
             raise
-        except psycopg.OperationalError as error:  # connection lost, server down, timeouts, pool exhausted
-            self._check_pool()
-            raise StoreError(f"{self._where()}: {error}") from error
         except psycopg.Error as error:
+            # No SQLSTATE: the connection itself failed, or none could be had (a statement
+            # timeout, a full disk and the like have one, and leave the server reachable).
+            if error.sqlstate is None:
+                self._down = error
             raise StoreError(f"{self._where()}: {error}") from error
 
-    def _check_pool(self) -> None:
-        """Replace the pool's broken idle connections, in the background: the caller answers at once."""
-        if not self._checking.acquire(blocking=False):
-            return
+    def _reachable_pool(self) -> ConnectionPool:
+        """The pool, unless the server was found unreachable and is still.
 
-        def check() -> None:
+        While it is, one caller at a time tries to connect and the others fail at
+        once, rather than each wait for the pool's timeout. When a try succeeds, a new pool takes
+        over: the old one holds connections to a server that went away, and its
+        own reconnection backs off for ever longer after a long outage.
+        """
+        down = self._down
+        if down is None:
+            return self._pool
+        if not self._probe.acquire(blocking=False):
+            raise StoreError(f"{self._where()} is unreachable: {down}") from down
+        try:
+            if self._down is None:  # another caller's probe brought it back meanwhile
+                return self._pool
             try:
-                self._pool.check()
-            except Exception:  # the server still down: the next failure checks again
-                pass
-            finally:
-                self._checking.release()
-
-        threading.Thread(target=check, name="slam-store-check", daemon=True).start()
+                psycopg.connect(self.url, **self._connect_options).close()
+            except psycopg.Error as error:
+                self._down = error
+                raise StoreError(f"{self._where()} is unreachable: {error}") from error
+            old, self._pool = self._pool, self._open_pool()
+            self._down = None
+            threading.Thread(target=old.close, name="slam-store-old-pool", daemon=True).start()
+            return self._pool
+        finally:
+            self._probe.release()
 
     def _rows(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[tuple[Any, ...]]:
         return self._run(lambda conn: conn.execute(sql, params).fetchall())
