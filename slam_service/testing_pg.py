@@ -25,6 +25,7 @@ import tempfile
 import uuid
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 from urllib.parse import urlsplit, urlunsplit
 
 USER = "postgres"
@@ -83,8 +84,9 @@ class PostgresCluster:
     def _run(self, program: str, *args: str) -> None:
         argv = [str(self.bin / program), *args]
         if self.as_root:
-            argv = ["runuser", "-u", USER, "--", *argv]
-        done = subprocess.run(argv, cwd=self.dir, capture_output=True, text=True, timeout=120)
+            runuser = shutil.which("runuser", path=f"{os.environ.get('PATH', '')}:/usr/sbin:/sbin") or "runuser"
+            argv = [runuser, "-u", USER, "--", *argv]
+        done = subprocess.run(argv, cwd=self.dir, capture_output=True, text=True, timeout=120, check=False)
         if done.returncode:
             log = self.log.read_text() if self.log.exists() else ""
             raise RuntimeError(f"{' '.join(argv)} failed ({done.returncode}): {done.stderr.strip()}\n{log}")
@@ -114,7 +116,7 @@ class PostgresCluster:
                 pass  # already down; its files go all the same
         shutil.rmtree(self.dir, ignore_errors=True)
 
-    def __enter__(self) -> PostgresCluster:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, tb: TracebackType | None) -> None:

@@ -22,21 +22,23 @@ POSTGRES_SCHEMES = ("postgresql://", "postgres://")
 def open_store(target: str | Path, sync: str = "normal") -> Store:
     """The store at ``target``: a ``postgresql://`` URL, else the path of a SQLite file."""
     if str(target).startswith(POSTGRES_SCHEMES):
-        from .postgres import PostgresStore  # psycopg is loaded only by those who use it
+        from .postgres import (
+            PostgresStore,  # psycopg is loaded only by those who use it
+        )
 
         return PostgresStore(str(target), sync)
     return SQLiteStore(target, sync)
 
 
 __all__ = [
+    "SYNC_MODES",
     "KeyedRequest",
+    "SQLiteStore",
     "SeqTaken",
     "SessionMissing",
     "SessionRecord",
     "Snapshot",
-    "SQLiteStore",
     "Store",
     "StoreError",
-    "SYNC_MODES",
     "open_store",
 ]

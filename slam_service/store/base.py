@@ -23,8 +23,9 @@ outcomes besides success, each with one meaning for the caller:
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 # The durability asked of a commit: "normal" survives a crash of the service,
 # "full" a power cut too (where the backend has the choice; see each backend).

@@ -21,13 +21,23 @@ fresh pool, so the store works again a moment after the server is back.
 from __future__ import annotations
 
 import threading
-from typing import Any, Callable, Sequence, TypeVar
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import psycopg
 from psycopg import errors
 from psycopg_pool import ConnectionPool
 
-from .base import SYNC_MODES, KeyedRequest, SeqTaken, SessionMissing, SessionRecord, Snapshot, Store, StoreError
+from .base import (
+    SYNC_MODES,
+    KeyedRequest,
+    SeqTaken,
+    SessionMissing,
+    SessionRecord,
+    Snapshot,
+    Store,
+    StoreError,
+)
 
 T = TypeVar("T")
 COLUMNS = "id, name, settings, created_at, tenant"

@@ -18,12 +18,22 @@ import fcntl
 import os
 import sqlite3
 import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence, TypeVar
+from typing import ClassVar, TypeVar
 
-from .base import SYNC_MODES, KeyedRequest, SeqTaken, SessionMissing, SessionRecord, Snapshot, Store, StoreError
+from .base import (
+    SYNC_MODES,
+    KeyedRequest,
+    SeqTaken,
+    SessionMissing,
+    SessionRecord,
+    Snapshot,
+    Store,
+    StoreError,
+)
 
-__all__ = ["SQLiteStore", "SYNC_MODES"]
+__all__ = ["SYNC_MODES", "SQLiteStore"]
 
 SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 # How long a call waits for a lock held by a connection outside the service (a
@@ -67,8 +77,8 @@ SCHEMA_VERSION = len(MIGRATIONS)
 class _ProcessLock:
     """An exclusive ``flock`` on ``<db>.lock``, shared by the stores of this process on that file."""
 
-    _held: dict[Path, tuple[int, int]] = {}  # lock file -> (descriptor, stores holding it)
-    _guard = threading.Lock()
+    _held: ClassVar[dict[Path, tuple[int, int]]] = {}  # lock file -> (descriptor, stores holding it)
+    _guard: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(self, database: Path) -> None:
         self.path = database.with_name(database.name + ".lock").resolve()

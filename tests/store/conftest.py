@@ -7,8 +7,8 @@ in this process: the process's lock is shared by its stores).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 

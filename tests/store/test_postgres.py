@@ -8,7 +8,14 @@ import time
 import psycopg
 import pytest
 
-from slam_service.store import KeyedRequest, SeqTaken, SessionMissing, SessionRecord, StoreError, open_store
+from slam_service.store import (
+    KeyedRequest,
+    SeqTaken,
+    SessionMissing,
+    SessionRecord,
+    StoreError,
+    open_store,
+)
 from slam_service.store.postgres import SCHEMA_VERSION, PostgresStore
 from slam_service.testing_pg import _free_port
 
@@ -56,7 +63,10 @@ def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas):
     a, b = replicas
     a.create_session(record("s"))
     for seq in range(20):
-        outcomes = race(lambda: a.append_steps("s", seq, [f"a{seq}"]), lambda: b.append_steps("s", seq, [f"b{seq}"]))
+        outcomes = race(
+            lambda seq=seq: a.append_steps("s", seq, [f"a{seq}"]),
+            lambda seq=seq: b.append_steps("s", seq, [f"b{seq}"]),
+        )
         assert sorted(type(o).__name__ for o in outcomes) == ["NoneType", "SeqTaken"], outcomes
         winner = "a" if outcomes[0] is None else "b"
         assert a.get_step("s", seq) == b.get_step("s", seq) == f"{winner}{seq}"
@@ -68,8 +78,8 @@ def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas)
     for n in range(10):
         key = f"k{n}"
         outcomes = race(
-            lambda: a.create_session(record(f"a{n}", "alice"), idempotency_key=key),
-            lambda: b.create_session(record(f"b{n}", "alice"), idempotency_key=key),
+            lambda n=n, key=key: a.create_session(record(f"a{n}", "alice"), idempotency_key=key),
+            lambda n=n, key=key: b.create_session(record(f"b{n}", "alice"), idempotency_key=key),
         )
         made = [o for o in outcomes if o is None]
         found = [o for o in outcomes if isinstance(o, KeyedRequest)]

@@ -144,7 +144,7 @@ def test_stores_of_one_process_share_its_lock_and_release_it_with_the_last(tmp_p
     first, second = SQLiteStore(path), SQLiteStore(path)
     first.close()
     probe = [sys.executable, "-c", f"from slam_service.store import SQLiteStore; SQLiteStore({str(path)!r})"]
-    assert subprocess.run(probe, capture_output=True).returncode != 0  # still held by the second
+    assert subprocess.run(probe, capture_output=True, check=False).returncode != 0  # still held by the second
     second.close()
-    done = subprocess.run(probe, capture_output=True, text=True)
+    done = subprocess.run(probe, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr

@@ -218,7 +218,7 @@ def test_threads_appending_at_once_each_store_their_own_and_one_wins_each_index(
         thread.join()
     assert sorted(seq for _, seq in won) == list(range(25))  # exactly one winner an index
     assert len(won) + len(taken) == 4 * 25
-    winners = dict((seq, t) for t, seq in won)
+    winners = {seq: t for t, seq in won}
     assert store.load_steps("shared") == [f"{winners[seq]}:{seq}" for seq in range(25)]
     for t in range(4):
         assert store.load_steps(f"own{t}") == [f"{t}:{seq}" for seq in range(25)]
