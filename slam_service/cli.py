@@ -7,6 +7,7 @@ import errno
 import signal
 import socket
 import sys
+from urllib.parse import urlsplit, urlunsplit
 
 import uvicorn
 from fastapi import FastAPI
@@ -15,8 +16,7 @@ from threadpoolctl import threadpool_limits
 from .access import is_loopback
 from .api import create_app
 from .config import Config, ConfigError
-from .store import SQLiteStore, StoreError
-from .store.sqlite import SYNC_MODES
+from .store import SYNC_MODES, StoreError, open_store
 
 
 def serve(
@@ -71,9 +71,17 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--host", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="port (default 8000; 0 picks a free one)")
-    p.add_argument("--db", help="SQLite file holding the sessions (default slam.db)")
+    p.add_argument("--db", help="SQLite file holding the sessions (default slam.db), or a postgresql:// URL")
     p.add_argument("--sync", choices=sorted(SYNC_MODES), help="full: fsync every step before answering")
     return p
+
+
+def shown(db: str) -> str:
+    """The database as the start line may print it: a URL without its password."""
+    url = urlsplit(db)
+    if url.scheme and url.password:
+        return urlunsplit(url._replace(netloc=url.netloc.replace(f":{url.password}@", ":***@")))
+    return db
 
 
 def refusal(config: Config) -> str | None:
@@ -94,14 +102,14 @@ def main(argv: list[str] | None = None) -> int:
         refused = refusal(config)
         if refused:
             raise ConfigError(refused)
-        store = SQLiteStore(config.db, config.sync)
+        store = open_store(config.db, config.sync)
     except (ConfigError, StoreError) as error:
         print(f"slam-service: {error}", file=sys.stderr)
         return 2
     # The engine's matrices are small: BLAS threads only contend with the server's
     # own, and on a loaded machine a step waits for a descheduled BLAS thread.
     threadpool_limits(1, "blas")
-    print(f"slam-service: sessions in {config.db} (sync {config.sync})", flush=True)
+    print(f"slam-service: sessions in {shown(config.db)} (sync {config.sync})", flush=True)
     if config.keys.open:
         print(f"slam-service: no API keys (SLAM_API_KEYS): open to anyone who reaches {config.host}", flush=True)
     else:

@@ -11,7 +11,7 @@ from typing import Mapping
 
 from .access import BadKeys, Keys
 from .limits import Limits
-from .store.sqlite import SYNC_MODES
+from .store import SYNC_MODES
 
 
 class ConfigError(ValueError):
@@ -22,7 +22,7 @@ class ConfigError(ValueError):
 class Config:
     host: str = "127.0.0.1"
     port: int = 8000
-    db: str = "slam.db"
+    db: str = "slam.db"  # a SQLite file, or a postgresql:// URL
     sync: str = "normal"  # "full": fsync every step before answering
     information_limit: int = 200  # poses + landmarks above which /information answers 413
     access_log: bool = True  # one JSON line per request on stderr; off saves one write and about 5 µs a request

@@ -11,7 +11,7 @@ from .. import __version__
 from ..config import Config
 from ..metrics import Metrics
 from ..sessions import Registry
-from ..store import SQLiteStore, Store
+from ..store import Store, open_store
 from . import bodies, errors
 from .observe import Observe
 from .routes import router
@@ -34,13 +34,13 @@ TAGS = [
 
 
 def create_app(config: Config | None = None, store: Store | None = None) -> FastAPI:
-    """The app; it opens the SQLite store at ``config.db`` unless given a ``store``."""
+    """The app; it opens the store at ``config.db`` (a SQLite file or a PostgreSQL URL) unless given a ``store``."""
     config = config or Config.from_env()
     metrics = Metrics()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        opened = store or SQLiteStore(config.db, config.sync)
+        opened = store or open_store(config.db, config.sync)
         app.state.config = config
         app.state.keys = config.keys
         app.state.registry = Registry(opened, config.limits, config.lock_timeout, metrics)
