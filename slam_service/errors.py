@@ -61,6 +61,12 @@ class SeqConflict(SlamError):
         return {"seq": self.seq, "expected_seq": self.expected_seq}
 
 
+class IdempotencyConflict(SlamError):
+    """An ``Idempotency-Key`` already used by the tenant for another request."""
+
+    code = "idempotency_conflict"
+
+
 class LimitExceeded(SlamError):
     """A request above a size limit (``limit`` is a field of the limits, or a setting)."""
 
@@ -104,6 +110,6 @@ class StorageUnavailable(SlamError):
 
 
 CODES: tuple[type[SlamError], ...] = (
-    InvalidInput, UnsupportedMediaType, Unauthorized, SessionNotFound, SeqConflict, LimitExceeded,
+    InvalidInput, UnsupportedMediaType, Unauthorized, SessionNotFound, SeqConflict, IdempotencyConflict, LimitExceeded,
     QuotaExceeded, BodyTimeout, SessionBusy, StorageUnavailable,
 )

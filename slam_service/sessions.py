@@ -11,6 +11,13 @@ its body has been read and parsed before it asks: a slow client holds no lock.
 Every method here may wait (for a lock, the disk, the database): the API calls
 them from its thread pool, never on the event loop.
 
+Replicas: where the store is not this process's alone (PostgreSQL), other
+replicas may append or delete at any time. Before a session answers, its
+engine reads the steps stored since it last looked (one query, which also finds
+a session deleted elsewhere), so any replica answers as one that saw every
+step; two replicas racing for one seq are arbitrated by the store (SeqTaken),
+and the loser catches up and answers the winner's step as a retry or a 409.
+
 A session belongs to the tenant whose key created it; to any other it does not
 exist.
 """
@@ -32,10 +39,10 @@ import scipy.sparse as sp
 from .access import OPEN
 from .engine import SLAM, Model, parse_settings
 from .engine.interface import Step
-from .errors import LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
+from .errors import IdempotencyConflict, LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
 from .limits import Limits
 from .metrics import Metrics
-from .store import SeqTaken, SessionRecord, Store
+from .store import KeyedRequest, SeqTaken, SessionRecord, Store
 
 
 Landmarks = Literal["all", "sighted", "none"]  # which landmarks an answer to new steps carries
@@ -155,26 +162,52 @@ class LiveSession:
             self._lock.release()
 
     def _engine(self) -> SLAM:
-        """The engine, replayed from the store if needed. Call with the lock held."""
+        """The engine with every stored step, replayed or caught up from the store. Call with the lock held."""
         if self._deleted:
             raise SessionNotFound(self.id)
         if self._slam is None:
             self._slam, self._pose = replay(self.model, self._store.load_steps(self.id))
+        elif not self._store.exclusive:
+            self._catch_up(self._slam)
         return self._slam
+
+    def _catch_up(self, slam: SLAM) -> None:
+        """Apply the steps another writer stored after this engine's; SessionNotFound if it deleted the session."""
+        try:
+            for text in self._store.load_steps(self.id, start=slam.steps):
+                self._pose = slam.apply(self.model.decode_step(text))
+        except SessionNotFound:
+            self._forget()
+            raise
+        except BaseException:
+            self._slam = None  # half caught up: rebuild on next use
+            raise
+
+    def _forget(self) -> None:
+        self._deleted = True
+        self._slam = None
 
     def parse_step(self, raw: Mapping[str, Any]) -> Step:
         """The step as the model reads it, within the limits."""
         return self._limits.step(self.model, raw)
 
-    def _append(self, slam: SLAM, steps: Sequence[Step]) -> None:
-        """Check the limits, commit, then apply. Call with the lock held."""
+    def _append(self, slam: SLAM, steps: Sequence[Step], key: str | None = None) -> KeyedRequest | None:
+        """Check the limits, commit, then apply; what an earlier request with ``key`` made, if one did.
+
+        SeqTaken (another writer got there first) leaves this engine caught up. Call with the lock held.
+        """
         first = slam.steps
         self._limits.growth(first + 1, slam.landmark_ids, steps)
         try:
-            self._store.append_steps(self.id, first, [step.to_json() for step in steps])
+            earlier = self._store.append_steps(self.id, first, [step.to_json() for step in steps], key)
         except SeqTaken:
-            self._slam = None  # another writer got there first: our engine is stale
-            raise SeqConflict(first, self._engine().steps, "is already taken") from None
+            self._catch_up(slam)
+            raise
+        except SessionNotFound:
+            self._forget()
+            raise
+        if earlier is not None:
+            return earlier
         try:
             for step in steps:
                 self._pose = slam.apply(step)
@@ -183,6 +216,7 @@ class LiveSession:
             raise
         finally:
             self._metrics.applied(len(steps))  # stored, so applied now or on the rebuild
+        return None
 
     def step(
         self, seq: int | None, step: Step, include_poses: bool = False, landmarks: Landmarks = "all"
@@ -192,9 +226,14 @@ class LiveSession:
             slam = self._engine()
             n = slam.steps
             if seq is None or seq == n:
-                self._append(slam, [step])
-                assert self._pose is not None
-                return _result(slam, self._pose, n, step, landmarks, include_poses)
+                try:
+                    self._append(slam, [step])
+                    assert self._pose is not None
+                    return _result(slam, self._pose, n, step, landmarks, include_poses)
+                except SeqTaken:  # another replica stored step n first: ours may be its retry, else a conflict
+                    if seq is None:
+                        raise SeqConflict(n, slam.steps, "was taken by another writer meanwhile") from None
+                    n = slam.steps
             if seq > n:
                 raise SeqConflict(seq, n, "is ahead of the session")
             stored = self._store.get_step(self.id, seq)
@@ -212,11 +251,26 @@ class LiveSession:
         assert pose is not None
         return _result(old, pose, seq, step, landmarks, include_poses)
 
-    def append(self, steps: Sequence[Step], landmarks: Landmarks = "all") -> Estimate:
+    def append(self, steps: Sequence[Step], landmarks: Landmarks = "all", key: str | None = None) -> Estimate:
+        """Append ``steps``, all or none; with an idempotency ``key`` the tenant used before, answer that request again."""
         with self.locked():
             slam = self._engine()
-            self._append(slam, steps)
-            return _estimate(slam, None, landmarks, steps)
+            earlier = self._store.find_request(self.record.tenant, key) if key is not None else None
+            if earlier is None:
+                try:
+                    earlier = self._append(slam, steps, key)
+                except SeqTaken:
+                    raise SeqConflict(slam.steps, slam.steps, "was taken by another writer meanwhile") from None
+                if earlier is None:
+                    return _estimate(slam, None, landmarks, steps)
+            if earlier.session_id != self.id or earlier.first_seq is None or earlier.count != len(steps):
+                raise IdempotencyConflict(f"the Idempotency-Key was used for another request (session {earlier.session_id})")
+            stop = earlier.first_seq + earlier.count
+            if stop == slam.steps:
+                return _estimate(slam, None, landmarks, steps)
+        # The first answer was the estimate after step stop - 1: a replay of the steps up to it gives it again.
+        old, _ = replay(self.model, self._store.load_steps(self.id, stop=stop))
+        return _estimate(old, None, landmarks, steps)
 
     def estimate(self, covariance: bool = False) -> Estimate:
         with self.locked():
@@ -275,13 +329,21 @@ class Registry:
             record, self._store, slam, limits=self.limits, lock_timeout=self._lock_timeout, metrics=self.metrics
         )
 
-    def create(self, model: Model, name: str | None = None, tenant: str = OPEN) -> LiveSession:
+    def create(self, model: Model, name: str | None = None, tenant: str = OPEN, key: str | None = None) -> LiveSession:
+        """A new session; with an idempotency ``key`` the tenant used before, the session that request made."""
         record = SessionRecord(uuid.uuid4().hex, name, json.dumps(model.to_dict()), time.time(), tenant)
         with self._lock:
             creating = self._creating[tenant]
         with creating:
-            self.limits.sessions(self._store.count_sessions(tenant))
-            self._store.create_session(record)
+            earlier = self._store.find_request(tenant, key) if key is not None else None
+            if earlier is None:
+                self.limits.sessions(self._store.count_sessions(tenant))
+                earlier = self._store.create_session(record, key)  # not None: another replica took the key first
+        if earlier is not None:
+            made = self.get(earlier.session_id, tenant)
+            if earlier.first_seq is not None or made.model != model or made.record.name != name:
+                raise IdempotencyConflict("the Idempotency-Key was used for another request")
+            return made
         live = self._session(record, model.new())
         with self._lock:
             self._live[record.id] = live
@@ -331,9 +393,9 @@ class TenantSessions:
     def limits(self) -> Limits:
         return self.registry.limits
 
-    def create(self, settings: Mapping[str, Any], name: str | None = None) -> LiveSession:
-        """A session of the model ``settings`` choose, within the limits."""
-        return self.registry.create(parse_settings(settings, self.limits.bounds), name, self.tenant)
+    def create(self, settings: Mapping[str, Any], name: str | None = None, key: str | None = None) -> LiveSession:
+        """A session of the model ``settings`` choose, within the limits (see :meth:`Registry.create`)."""
+        return self.registry.create(parse_settings(settings, self.limits.bounds), name, self.tenant, key)
 
     def get(self, session_id: str) -> LiveSession:
         return self.registry.get(session_id, self.tenant)

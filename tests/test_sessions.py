@@ -24,11 +24,11 @@ class FailingStore(SQLiteStore):
 
     fail_next = False
 
-    def append_steps(self, session_id, first_seq, steps):
+    def append_steps(self, session_id, first_seq, steps, idempotency_key=None):
         if self.fail_next:
             self.fail_next = False
             raise StoreError("disk full")
-        super().append_steps(session_id, first_seq, steps)
+        return super().append_steps(session_id, first_seq, steps, idempotency_key)
 
 
 def test_a_failed_commit_applies_nothing(tmp_path):

@@ -17,6 +17,7 @@ from starlette.exceptions import HTTPException
 from ..errors import (
     CODES,
     BodyTimeout,
+    IdempotencyConflict,
     InvalidInput,
     LimitExceeded,
     QuotaExceeded,
@@ -35,6 +36,7 @@ STATUS: dict[type[SlamError], int] = {
     Unauthorized: 401,
     SessionNotFound: 404,
     SeqConflict: 409,
+    IdempotencyConflict: 409,
     LimitExceeded: 413,
     QuotaExceeded: 429,
     BodyTimeout: 408,

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, Body, Depends, Query, Response
+from fastapi import APIRouter, Body, Depends, Header, Query, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from .. import __version__
@@ -61,6 +61,10 @@ def _detail(live: LiveSession, steps: int, landmarks: int) -> dict[str, Any]:
     return {**_session(live.record, live.model.to_dict()), "counts": counts}
 
 
+IDEMPOTENCY_KEY = Header(
+    None, alias="Idempotency-Key", min_length=1, max_length=200,
+    description="a key of the client's choosing: a retry with the same key answers the first answer and makes nothing",
+)
 LANDMARKS = Query("all", description="which landmarks the answer carries: all, those sighted in the new steps, none")
 
 
@@ -127,14 +131,16 @@ def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
 
 
 @router.post(
-    "/sessions", status_code=201, response_model=SessionDetail, responses={**GUARDED, **INVALID, **BODY, **QUOTA},
+    "/sessions", status_code=201, response_model=SessionDetail,
+    responses={**GUARDED, **INVALID, **BODY, **QUOTA,
+               409: {"model": Problem, "description": "the Idempotency-Key was used for another request"}},
     tags=["sessions"],
 )
 def create_session(
-    body: SessionIn, sessions: TenantSessions = Depends(deps.sessions)
+    body: SessionIn, idempotency_key: str | None = IDEMPOTENCY_KEY, sessions: TenantSessions = Depends(deps.sessions)
 ) -> JSONResponse:
-    live = sessions.create(body.model_dump(exclude={"name"}, exclude_unset=True), body.name)
-    return JSONResponse(_detail(live, 0, 0), status_code=201)
+    live = sessions.create(body.model_dump(exclude={"name"}, exclude_unset=True), body.name, idempotency_key)
+    return JSONResponse(_detail(live, 0, 0), status_code=201)  # a retry's answer too: the session as it was made
 
 
 @router.get("/sessions", response_model=list[SessionOut], responses=GUARDED, tags=["sessions"])
@@ -162,7 +168,8 @@ def delete_session(
 @router.post(
     "/sessions/{session_id}/data",
     response_model=EstimateOut,
-    responses={**NOT_FOUND, **BODY, **QUOTA},
+    responses={**NOT_FOUND, **BODY, **QUOTA, 409: {"model": Conflict, "description": "the steps' seqs were taken by "
+               "another writer meanwhile, or the Idempotency-Key was used for another request"}},
     tags=["steps"],
 )
 def post_data(
@@ -173,6 +180,7 @@ def post_data(
         examples=[DATA_EXAMPLE],
     ),
     landmarks: Landmarks = LANDMARKS,
+    idempotency_key: str | None = IDEMPOTENCY_KEY,
     sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
     """Append all the steps of a data list at once, all or none."""
@@ -188,7 +196,7 @@ def post_data(
             steps.append(live.parse_step(entry))
         except InvalidInput as error:
             raise InvalidInput(f"data[{i}].{error}") from None
-    return JSONResponse(_estimate(live.append(steps, landmarks), live.model.closes_loops))
+    return JSONResponse(_estimate(live.append(steps, landmarks, idempotency_key), live.model.closes_loops))
 
 
 @router.get(

@@ -29,13 +29,13 @@ class SlowStore(SQLiteStore):
             self.entered.set()
             assert self.release.wait(60), "the test never released the write"
 
-    def append_steps(self, session_id, first_seq, steps):
+    def append_steps(self, session_id, first_seq, steps, idempotency_key=None):
         self._hold(session_id)
-        super().append_steps(session_id, first_seq, steps)
+        return super().append_steps(session_id, first_seq, steps, idempotency_key)
 
-    def create_session(self, record):
+    def create_session(self, record, idempotency_key=None):
         self._hold("create")
-        super().create_session(record)
+        return super().create_session(record, idempotency_key)
 
 
 async def _while_held(store: SlowStore, slow_request, others) -> list[httpx.Response]:
