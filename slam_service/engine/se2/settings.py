@@ -1,0 +1,251 @@
+"""What an SE(2) session is set up with, and what one of its steps says, validated once.
+
+Defaults where the issue gives none: ``motion_noise`` [0.1 m, 0.1 m, 0.02 rad],
+``measurement_noise`` [0.5 m, 0.05 rad] (a wheeled robot with a laser), no robust
+kernel, no ``world_size``. Angles (bearings, dθ, θ of ``initial_pose``) may be any
+finite number and are kept wrapped to (-π, π], so a step's canonical form is unique.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from ..model import InvalidInput, is_list, landmark_id, number, positive
+from .factors import KERNELS, Kernel
+from .geometry import wrap
+
+Sigmas = tuple[float, ...]
+
+MAX_LANDMARK_ID = 128  # characters
+SETTINGS_KEYS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise",
+                 "loop_closure_noise", "robust", "world_size")
+STEP_KEYS = ("measurements", "loop_closures", "motion", "motion_noise")
+
+
+def _angle(value: object, field: str) -> float:
+    return float(wrap(number(value, field)))
+
+
+def _numbers(value: object, field: str, names: tuple[str, ...]) -> tuple[object, ...]:
+    """The elements of a list of exactly len(names) items, or InvalidInput naming the field."""
+    spelled = "[" + ", ".join(names) + "]"
+    if not is_list(value):
+        raise InvalidInput(f"{field} must be a list {spelled}, got {value!r}")
+    if len(value) != len(names):  # type: ignore[arg-type]
+        raise InvalidInput(f"{field} must have {len(names)} elements {spelled}, got {len(value)}")  # type: ignore[arg-type]
+    return tuple(value)  # type: ignore[arg-type]
+
+
+def _sigmas(value: object, field: str, names: tuple[str, ...]) -> Sigmas:
+    items = _numbers(value, field, names)
+    return tuple(positive(v, f"{field}[{i}] (σ{n})") for i, (v, n) in enumerate(zip(items, names)))
+
+
+POSE = ("x", "y", "θ")
+RANGE_BEARING = ("range", "bearing")
+
+
+def _pose(value: object, field: str) -> tuple[float, float, float]:
+    x, y, t = _numbers(value, field, POSE)
+    return number(x, f"{field}[0] (x)"), number(y, f"{field}[1] (y)"), _angle(t, f"{field}[2] (θ)")
+
+
+def _delta(items: tuple[object, ...], field: str, first: int) -> tuple[float, float, float]:
+    """(dx, dy, dθ) from items[first:first + 3], named by their place in ``field``."""
+    dx, dy, dt = items[first:first + 3]
+    return (number(dx, f"{field}[{first}] (dx)"), number(dy, f"{field}[{first + 1}] (dy)"),
+            _angle(dt, f"{field}[{first + 2}] (dθ)"))
+
+
+def _unknown(raw: Mapping[str, Any], known: tuple[str, ...], what: str) -> None:
+    extra = sorted(str(k) for k in raw if k not in known)
+    if extra:
+        raise InvalidInput(f"unknown {what} key(s) {', '.join(extra)}; known: {', '.join(known)}")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A range-bearing sighting of ``landmark`` from p_k; ``sigmas`` (σrange, σbearing) or None."""
+
+    landmark: str
+    range: float
+    bearing: float
+    sigmas: Sigmas | None = None
+
+    def to_list(self) -> list:
+        return [self.landmark, self.range, self.bearing, *(self.sigmas or ())]
+
+
+@dataclass(frozen=True)
+class LoopClosure:
+    """p_k in the frame of p_j (p_j⁻¹ ∘ p_k); ``sigmas`` (σx, σy, σθ) or None."""
+
+    pose: int
+    dx: float
+    dy: float
+    dtheta: float
+    sigmas: Sigmas | None = None
+
+    def to_list(self) -> list:
+        return [self.pose, self.dx, self.dy, self.dtheta, *(self.sigmas or ())]
+
+
+@dataclass(frozen=True)
+class SE2Step:
+    """Step k: what was sensed at p_k, and the motion p_k⁻¹ ∘ p_{k+1}."""
+
+    measurements: tuple[Measurement, ...]
+    loop_closures: tuple[LoopClosure, ...]
+    motion: tuple[float, float, float]
+    motion_noise: Sigmas | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "measurements": [m.to_list() for m in self.measurements],
+            "loop_closures": [c.to_list() for c in self.loop_closures],
+            "motion": list(self.motion),
+        }
+        if self.motion_noise is not None:
+            out["motion_noise"] = list(self.motion_noise)
+        return out
+
+
+@dataclass(frozen=True)
+class RobustKernel:
+    kernel: str
+    scale: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kernel": self.kernel, "scale": self.scale}
+
+    @property
+    def function(self) -> Kernel:
+        return Kernel(self.kernel, self.scale)
+
+
+def _robust(value: object) -> RobustKernel | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping):
+        raise InvalidInput(f"robust must be null or {{\"kernel\": ..., \"scale\": ...}}, got {value!r}")
+    _unknown(value, ("kernel", "scale"), "robust")
+    kernel = value.get("kernel")
+    if kernel not in KERNELS:
+        raise InvalidInput(f"robust.kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    if "scale" not in value:
+        raise InvalidInput("robust.scale is required (the kernel's c > 0, in whitened units)")
+    return RobustKernel(kernel, positive(value["scale"], "robust.scale"))
+
+
+@dataclass(frozen=True)
+class SE2Settings:
+    """A session of robots with a heading: noises are standard deviations, diagonal."""
+
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    prior_noise: Sigmas = (1e-3, 1e-3, 1e-3)
+    motion_noise: Sigmas = (0.1, 0.1, 0.02)
+    measurement_noise: Sigmas = (0.5, 0.05)
+    loop_closure_noise: Sigmas | None = None  # None: motion_noise
+    robust: RobustKernel | None = None
+    world_size: float | None = None
+
+    @classmethod
+    def parse(cls, raw: Mapping[str, Any]) -> SE2Settings:
+        if not isinstance(raw, Mapping):
+            raise InvalidInput(f"settings must be an object, got {raw!r}")
+        _unknown(raw, SETTINGS_KEYS, "settings")
+        if raw.get("model", "se2") != "se2":
+            raise InvalidInput(f"model must be 'se2' here, got {raw.get('model')!r}")
+        d = cls()
+        motion = _sigmas(raw["motion_noise"], "motion_noise", POSE) if "motion_noise" in raw else d.motion_noise
+        closure = raw.get("loop_closure_noise")
+        size = raw.get("world_size")
+        return cls(
+            initial_pose=_pose(raw["initial_pose"], "initial_pose") if "initial_pose" in raw else d.initial_pose,
+            prior_noise=_sigmas(raw["prior_noise"], "prior_noise", POSE) if "prior_noise" in raw else d.prior_noise,
+            motion_noise=motion,
+            measurement_noise=(_sigmas(raw["measurement_noise"], "measurement_noise", RANGE_BEARING)
+                               if "measurement_noise" in raw else d.measurement_noise),
+            loop_closure_noise=motion if closure is None else _sigmas(closure, "loop_closure_noise", POSE),
+            robust=_robust(raw.get("robust")),
+            world_size=None if size is None else positive(size, "world_size"),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "model": "se2",
+            "initial_pose": list(self.initial_pose),
+            "prior_noise": list(self.prior_noise),
+            "motion_noise": list(self.motion_noise),
+            "measurement_noise": list(self.measurement_noise),
+            "loop_closure_noise": list(self.closure_noise),
+            "robust": None if self.robust is None else self.robust.to_dict(),
+            "world_size": self.world_size,
+        }
+
+    @property
+    def closure_noise(self) -> Sigmas:
+        return self.motion_noise if self.loop_closure_noise is None else self.loop_closure_noise
+
+    def parse_step(self, raw: Mapping[str, Any]) -> SE2Step:
+        """Validate a whole step before anything is applied (j < k is the engine's to check)."""
+        if not isinstance(raw, Mapping):
+            raise InvalidInput(f"a step must be an object, got {raw!r}")
+        _unknown(raw, STEP_KEYS, "step")
+        if "motion" not in raw:
+            raise InvalidInput("motion is required: [dx, dy, dθ] from p_k to p_{k+1}")
+        motion = _delta(_numbers(raw["motion"], "motion", ("dx", "dy", "dθ")), "motion", 0)
+        noise = raw.get("motion_noise")
+        return SE2Step(
+            tuple(_measurement(item, f"measurements[{i}]")
+                  for i, item in enumerate(_list(raw.get("measurements"), "measurements"))),
+            tuple(_loop_closure(item, f"loop_closures[{i}]")
+                  for i, item in enumerate(_list(raw.get("loop_closures"), "loop_closures"))),
+            motion,
+            None if noise is None else _sigmas(noise, "motion_noise", POSE),
+        )
+
+
+def _list(value: object, field: str) -> list | tuple:
+    if value is None:
+        return ()
+    if not is_list(value):
+        raise InvalidInput(f"{field} must be a list, got {value!r}")
+    return value  # type: ignore[return-value]
+
+
+def _measurement(item: object, field: str) -> Measurement:
+    if not is_list(item) or len(item) not in (3, 5):  # type: ignore[arg-type]
+        raise InvalidInput(f"{field} must be [id, range, bearing] or [id, range, bearing, σrange, σbearing],"
+                           f" got {item!r}")
+    values = tuple(item)  # type: ignore[arg-type]
+    ident = landmark_id(values[0], f"{field}[0] (landmark id)")
+    name = str(ident)
+    if len(name) > MAX_LANDMARK_ID:
+        raise InvalidInput(f"{field}[0] (landmark id) must have at most {MAX_LANDMARK_ID} characters,"
+                           f" got {len(name)}")
+    distance = number(values[1], f"{field}[1] (range)")
+    if distance < 0.0:
+        raise InvalidInput(f"{field}[1] (range) must be at least 0, got {distance!r}")
+    sigmas = None
+    if len(values) == 5:
+        sigmas = tuple(positive(values[3 + i], f"{field}[{3 + i}] (σ{n})") for i, n in enumerate(RANGE_BEARING))
+    return Measurement(name, distance, _angle(values[2], f"{field}[2] (bearing)"), sigmas)
+
+
+def _loop_closure(item: object, field: str) -> LoopClosure:
+    if not is_list(item) or len(item) not in (4, 7):  # type: ignore[arg-type]
+        raise InvalidInput(f"{field} must be [j, dx, dy, dθ] or [j, dx, dy, dθ, σx, σy, σθ], got {item!r}")
+    values = tuple(item)  # type: ignore[arg-type]
+    j = values[0]
+    if isinstance(j, bool) or not isinstance(j, int):
+        if not (isinstance(j, float) and j.is_integer()):
+            raise InvalidInput(f"{field}[0] (pose) must be an integer index of an earlier pose, got {j!r}")
+    j = int(j)
+    if j < 0:
+        raise InvalidInput(f"{field}[0] (pose) must be at least 0, got {j}")
+    sigmas = None
+    if len(values) == 7:
+        sigmas = tuple(positive(values[4 + i], f"{field}[{4 + i}] (σ{n})") for i, n in enumerate(POSE))
+    return LoopClosure(j, *_delta(values, field, 1), sigmas)
