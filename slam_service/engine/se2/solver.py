@@ -30,6 +30,7 @@ TOLERANCE = 0.005  # τ: the estimate's error stays within 1 + τ of a lower bou
 FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (the graph of leaves has 0)
 MAX_ITERATIONS = 30
 TAIL_ITERATIONS = 3
+CONVERGED = 1e-12  # relative predicted decrease at which a Gauss-Newton step is rounding
 INITIAL_DAMPING = 1e-6  # λ relative to the mean of diag(J'J), when Gauss-Newton does not descend
 
 
@@ -88,6 +89,7 @@ class Solver:
         factor = None
         bound = self.lower_bound
         base = 0.0
+        robust = graph.kernel is not None
         for _ in range(MAX_ITERATIONS):
             a, b, error = graph.linearize()
             self.iterations += 1
@@ -98,6 +100,9 @@ class Solver:
             gradient = a @ b
             delta = -factor(gradient)
             predicted = -0.5 * float(gradient @ delta)  # F - min of the (damped) quadratic model
+            if predicted <= CONVERGED * error:  # at a minimum already
+                bound = max(bound, error - predicted)
+                break
             poses, landmarks = graph.retract(delta)
             trial = graph.error(poses, landmarks)
             if trial >= error:  # not a descent: damp more (Levenberg-Marquardt) and retry
@@ -106,8 +111,12 @@ class Solver:
                 damping = base if damping == 0.0 else damping * 10.0
                 continue
             graph.set_estimate(poses, landmarks)
-            if damping == 0.0:  # the undamped model's minimum bounds the optimum from below
+            if damping == 0.0 and not robust:  # the undamped model's minimum bounds the optimum from below
                 bound = max(bound, min(trial, error - predicted))
+            elif damping == 0.0 and error - trial <= 0.1 * self.tolerance * trial:
+                # IRLS's model lies above a robust loss (its majorizer): no bound from it, but
+                # Gauss-Newton's last gain being this small says the minimum is near
+                bound = max(bound, trial)
             damping = damping / 10.0 if damping > base else 0.0
             error = trial
             if error <= (1.0 + 0.5 * self.tolerance) * bound + FLOOR:
