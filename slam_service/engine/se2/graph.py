@@ -164,8 +164,10 @@ class FactorGraph:
             total += float(error_and_weight(r, robust, self.kernel)[0].sum())
         return total
 
-    def linearize(self, first_between: int = 0, first_sighting: int = 0) -> tuple[sp.csc_matrix, np.ndarray, float]:
-        """A = Jᵀ (dim × rows, CSC), b (rows,) and the error, at the current estimate.
+    def linearize(self, first_between: int = 0, first_sighting: int = 0, poses: np.ndarray | None = None,
+                  landmarks: np.ndarray | None = None) -> tuple[sp.csc_matrix, np.ndarray, float]:
+        """A = Jᵀ (dim × rows, CSC), b (rows,) and the error, at the current estimate (or at
+        ``poses`` and ``landmarks``).
 
         With ``first_*``, of the factors from there on only (and no prior).
 
@@ -177,7 +179,8 @@ class FactorGraph:
         datas, indices, counts, bs = [], [], [], []
         error = 0.0
         for r, blocks, index, robust in (
-                self._residuals(self.poses, self.landmarks, first_between, first_sighting)):
+                self._residuals(self.poses if poses is None else poses,
+                                self.landmarks if landmarks is None else landmarks, first_between, first_sighting)):
             e, w = error_and_weight(r, robust, self.kernel)
             error += float(e.sum())
             root = np.sqrt(w)
@@ -206,15 +209,14 @@ class FactorGraph:
         a = sp.csc_matrix((np.concatenate(datas), np.concatenate(indices), indptr), shape=(self.dim, len(b)))
         return a, b, error
 
-    def retract(self, delta: np.ndarray, first_offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """The estimate moved by δ (additive in x, y, θ and in landmark x, y; θ wrapped).
-
-        With ``first_offset``, δ holds only the variables from that offset on.
-        """
-        delta = np.concatenate([np.zeros(first_offset), delta]) if first_offset else delta
-        poses = self.poses + delta[self.pose_offset.view[:, 0, None] + np.arange(3)]
+    def retract(self, delta: np.ndarray, base: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The estimate (or ``base``, poses and landmarks) moved by δ, indexed by state offset
+        (additive in x, y, θ and in landmark x, y; θ wrapped)."""
+        poses, landmarks = (self.poses, self.landmarks) if base is None else base
+        poses = poses + delta[self.pose_offset.view[:, 0, None] + np.arange(3)]
         poses[:, 2] = wrap(poses[:, 2])
-        landmarks = self.landmarks + delta[self.landmark_offset.view[:, 0, None] + np.arange(2)]
+        landmarks = landmarks + delta[self.landmark_offset.view[:, 0, None] + np.arange(2)]
         return poses, landmarks
 
     def set_estimate(self, poses: np.ndarray, landmarks: np.ndarray) -> None:

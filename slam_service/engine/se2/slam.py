@@ -69,8 +69,12 @@ class SE2SLAM:
         g.add_betweens(np.array([(k, k + 1)]), motion, np.array([step.motion_noise or s.motion_noise]),
                        np.zeros(1, dtype=bool))
         try:
-            self.solver.settle(g, counts[2], counts[3], int(g.pose_offset.view[k, 0]))
+            first_offset = int(g.pose_offset.view[k + 1, 0]) if g.landmark_rows.n == counts[1] else \
+                int(g.landmark_offset.view[counts[1], 0])
+            leaves = not step.loop_closures and len(step.measurements) == g.landmark_rows.n - counts[1]
+            self.solver.settle(g, counts[2], counts[3], first_offset, leaves)
         except BaseException:  # nothing of the step stays (e.g. CHOLMOD gave up, or an interrupt)
+            self.solver.forget(counts[0], counts[1])
             self._undo(counts, len(self.landmark_ids) - (g.landmark_rows.n - counts[1]))
             raise
         return tuple(float(v) for v in g.poses[k + 1])  # type: ignore[return-value]

@@ -1,125 +1,205 @@
-"""The incremental solver: Gauss-Newton on the whole graph, only when the error bound asks.
+"""The incremental solver: a linear system kept up to date, relinearized when the error asks.
 
-Let F_k be the error (½ Σ ρ) of the graph after step k and F*_k its minimum. Adding
-factors never lowers the minimum, so a lower bound L ≤ F*_s taken at a solve at step
-s stays one for every later step: F*_k ≥ F*_s ≥ L. A step that only adds leaves
-(odometry to a new pose, the first sighting of a landmark) adds factors of zero
-error and changes nothing else at the optimum; a step that adds loop closures or
-re-sightings raises F_k by those factors' errors at the current estimate. While
+Between relinearizations (iSAM's scheme, Kaess 2008, with CHOLMOD in place of Givens):
+every variable has a linearization point x̄, every factor i joins the quadratic model
+m(δ) = Σ ρ_i(x̄) + ½ Σ ‖√w_i (r_i + J_i δ)‖² at the x̄ of its variables, and the
+estimate is x = x̄ ⊕ δ with δ = -H⁻¹g (H = Σ J'WJ, g = Σ J'Wr). A new factor is a
+rank update of H's Cholesky factor (cholmod_updown), a solve is O(nnz L). The factor is
+kept for room ahead: slots for the next variables, ordered last (as iSAM orders new
+variables), hold a placeholder diagonal that a variable's first factors replace.
 
-    F_k(x) ≤ (1 + τ) L
+When to relinearize. Let F_k be the error (½ Σ ρ) after step k and F*_k its minimum.
+Adding factors never lowers the minimum, so a bound L ≤ F*_s taken at step s holds for
+every later step; the model's own minimum m(δ) = Σρ(x̄) - ½ g'H⁻¹g tracks F*_k as
+factors join (exact where the problem is linear). While
 
-(plus a floor of rounding) the estimate is within 1 + τ of the prefix optimum and nothing is solved.
-Beyond it, Gauss-Newton (Levenberg-Marquardt when a step does not lower the error)
-relinearizes everything and solves (J'J + λI) δ = -J'r with CHOLMOD, until the
-error is within 1 + τ/2 of the bound it can now prove, the minimum of the
-quadratic model: F(x) - ½ g'(J'J)⁻¹g (exact where the problem is linear, and its
-linearization's optimum beside one).
+    F_k(x) ≤ (1 + τ) max(L, m(δ))
 
-Everything here is a function of the graph and of the previous bound: no clock.
+the estimate is within 1 + τ of the prefix optimum, as far as the model sees, and
+nothing more is done. Beyond it, or when the room ahead is used up, Gauss-Newton
+(Levenberg-Marquardt when a step does not lower the error) relinearizes everything at
+the estimate, reorders (AMD) and refactors, until the error is within 1 + τ/2 of the
+minimum of its quadratic model, which becomes L.
+
+A step that only adds leaves (odometry to a new pose, a first sighting) changes no
+other variable at the optimum: its new variables are placed exactly, nothing is solved.
+Everything here is a function of the steps: no clock, no randomness.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from sksparse.cholmod import cholesky_AAt
+import scipy.sparse as sp
+from sksparse.cholmod import CholmodError, analyze_AAt, cholesky_AAt
 
-from .graph import FactorGraph
+from .graph import FactorGraph, Rows
 
 TOLERANCE = 0.005  # τ: the estimate's error stays within 1 + τ of a lower bound of the optimum
-FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (the graph of leaves has 0)
+FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (a graph of leaves has 0)
 MAX_ITERATIONS = 30
-TAIL_ITERATIONS = 3
 CONVERGED = 1e-12  # relative predicted decrease at which a Gauss-Newton step is rounding
 INITIAL_DAMPING = 1e-6  # λ relative to the mean of diag(J'J), when Gauss-Newton does not descend
+ROOM = 600  # slots for new variables' dimensions after a relinearization (200 poses)
 
 
 class Solver:
-    """The bound L and the current error F, carried from step to step."""
+    """The linear system (factor, g, Σρ(x̄)), the linearization points, the bound L."""
 
     def __init__(self, tolerance: float = TOLERANCE) -> None:
         self.tolerance = tolerance
         self.lower_bound = 0.0
         self.error = 0.0
-        self.solves = 0  # full relinearizations, for the benchmark
+        self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
+        self.factor = None
+        self.gradient = np.zeros(0)  # g, in the factor's order
+        self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
+        self.capacity = 0
+        self.placeholder = 1.0
+        self.lin_poses = Rows(3)
+        self.lin_landmarks = Rows(2)
+        self.solves = 0  # relinearizations, for the benchmark
         self.iterations = 0
 
-    def state(self) -> tuple[float, float, int, int]:
-        return self.lower_bound, self.error, self.solves, self.iterations
+    # -- the step ---------------------------------------------------------------
 
-    def restore(self, state: tuple[float, float, int, int]) -> None:
-        self.lower_bound, self.error, self.solves, self.iterations = state
-
-    def settle(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int) -> None:
+    def settle(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int,
+               leaves_only: bool) -> None:
         """After step k's factors joined (betweens from ``first_between``, sightings from
-        ``first_sighting``; the variables from ``first_offset`` are p_k and newer): the new
-        part is optimized alone, then everything if the bound no longer holds."""
+        ``first_sighting``, new variables from ``first_offset``), its estimate placed."""
+        self.lin_poses.append(graph.poses[self.lin_poses.n:])
+        self.lin_landmarks.append(graph.landmarks[self.lin_landmarks.n:])
         self.error += graph.error(first_between=first_between, first_sighting=first_sighting)
-        if self.error > (1.0 + self.tolerance) * self.lower_bound + FLOOR:
-            self.error += self.optimize_tail(graph, max(first_between - 1, 0), first_sighting, first_offset)
-        if self.error > (1.0 + self.tolerance) * self.lower_bound + FLOOR:
-            self.optimize(graph)
-
-    def optimize_tail(self, graph: FactorGraph, first_between: int, first_sighting: int,
-                      first_offset: int) -> float:
-        """Gauss-Newton on p_k and what came after it alone, the rest held: the change of error.
-
-        The tail's factors are the odometry into p_k and everything step k added; it
-        is a few variables, solved densely.
-        """
-        change = 0.0
-        for _ in range(TAIL_ITERATIONS):
-            a, b, error = graph.linearize(first_between, first_sighting)
-            local = a[first_offset:].toarray()
-            try:
-                delta = -np.linalg.solve(local @ local.T, local @ b)
-            except np.linalg.LinAlgError:  # a sighting at range 0 leaves its landmark's bearing free
-                break
-            poses, landmarks = graph.retract(delta, first_offset)
-            trial = graph.error(poses, landmarks, first_between, first_sighting)
-            if not trial < error:
-                break
+        if self.factor is None or graph.dim > self.capacity:
+            self.relinearize(graph)
+            return
+        try:
+            self._add(graph, first_between, first_sighting, first_offset)
+        except CholmodError:  # a placeholder not replaced by enough information: start over
+            self.relinearize(graph)
+            return
+        if leaves_only and self.error <= (1.0 + self.tolerance) * self.lower_bound + FLOOR:
+            return
+        delta = -self.factor(self.gradient)
+        model = self.model_error + 0.5 * float(self.gradient @ delta)
+        poses, landmarks = graph.retract(delta[self.position[: graph.dim]], base=self._lin())
+        error = graph.error(poses, landmarks)
+        if error <= (1.0 + self.tolerance) * max(self.lower_bound, model) + FLOOR:
             graph.set_estimate(poses, landmarks)
-            change += trial - error
-        return change
+            self.error = error
+        else:
+            self.relinearize(graph)
 
-    def optimize(self, graph: FactorGraph) -> None:
+    def forget(self, poses: int, landmarks: int) -> None:
+        """A step failed half-way: drop what it added; the next step relinearizes."""
+        self.lin_poses.truncate(poses)
+        self.lin_landmarks.truncate(landmarks)
+        self.factor = None
+
+    def _lin(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.lin_poses.view, self.lin_landmarks.view
+
+    def _add(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int) -> None:
+        """The new factors into the model at x̄, and the new variables' placeholders out."""
+        a, b, error = graph.linearize(first_between, first_sighting, *self._lin())
+        a = self._ordered(a)
+        self.factor.update_inplace(a)
+        self.gradient += a @ b
+        self.model_error += error
+        new = self.position[first_offset:graph.dim]
+        placeholder = sp.csc_matrix((np.full(len(new), np.sqrt(self.placeholder)), new, np.arange(len(new) + 1)),
+                                    shape=(self.capacity, len(new)))
+        self.factor.update_inplace(placeholder, subtract=True)
+
+    def _ordered(self, a: sp.csc_matrix) -> sp.csc_matrix:
+        """A's rows (state offsets) moved to their places in the factor's order, with the room."""
+        # a copy of the data: sorting the new indices permutes it in place
+        out = sp.csc_matrix((a.data.copy(), self.position[a.indices], a.indptr), shape=(self.capacity, a.shape[1]))
+        out.has_sorted_indices = False
+        out.sort_indices()
+        return out
+
+    # -- relinearizing ----------------------------------------------------------
+
+    def _reorder(self, graph: FactorGraph, a: sp.csc_matrix) -> None:
+        """AMD on the graph as it is, the room's slots after it in creation order."""
+        order = analyze_AAt(a, ordering_method="amd").P()
+        self.capacity = graph.dim + ROOM
+        self.position = np.arange(self.capacity, dtype=np.int64)
+        self.position[order] = np.arange(graph.dim)
+        diag = np.bincount(a.indices, a.data * a.data, minlength=graph.dim)
+        self.placeholder = float(diag.mean()) if graph.dim else 1.0
+
+    def _system(self, a: sp.csc_matrix) -> sp.csc_matrix:
+        """A in the factor's order, with the room's placeholders as extra columns."""
+        room = np.arange(a.shape[0], self.capacity)
+        extra = sp.csc_matrix((np.full(len(room), np.sqrt(self.placeholder)), room, np.arange(len(room) + 1)),
+                              shape=(self.capacity, len(room)))
+        return sp.hstack([self._ordered(a), extra], format="csc")
+
+    def relinearize(self, graph: FactorGraph) -> None:
+        """Gauss-Newton on everything at the estimate, reordered; the last linearization is kept."""
         self.solves += 1
-        damping = 0.0
-        factor = None
+        damping = base = 0.0
         bound = self.lower_bound
-        base = 0.0
         robust = graph.kernel is not None
+        a, b, error = graph.linearize()
+        self._reorder(graph, a)
+        factor = None
         for _ in range(MAX_ITERATIONS):
-            a, b, error = graph.linearize()
             self.iterations += 1
+            system = self._system(a)
             if factor is None:
-                factor = cholesky_AAt(a, beta=damping)
+                factor = cholesky_AAt(system, beta=damping, mode="simplicial", ordering_method="natural")
             else:
-                factor.cholesky_AAt_inplace(a, beta=damping)
-            gradient = a @ b
+                factor.cholesky_AAt_inplace(system, beta=damping)
+            ordered = self._ordered(a)
+            gradient = ordered @ b
             delta = -factor(gradient)
             predicted = -0.5 * float(gradient @ delta)  # F - min of the (damped) quadratic model
             if predicted <= CONVERGED * error:  # at a minimum already
                 bound = max(bound, error - predicted)
-                break
-            poses, landmarks = graph.retract(delta)
+                if damping == 0.0:
+                    self._keep(graph, factor, gradient, error, delta)
+                    break
+                damping = 0.0
+                continue
+            poses, landmarks = graph.retract(delta[self.position[: graph.dim]])
             trial = graph.error(poses, landmarks)
             if trial >= error:  # not a descent: damp more (Levenberg-Marquardt) and retry
                 if damping == 0.0:
-                    base = INITIAL_DAMPING * float(np.bincount(a.indices, a.data * a.data, minlength=a.shape[0]).mean())
+                    base = INITIAL_DAMPING * float(np.bincount(a.indices, a.data * a.data).mean())
                 damping = base if damping == 0.0 else damping * 10.0
                 continue
-            graph.set_estimate(poses, landmarks)
             if damping == 0.0 and not robust:  # the undamped model's minimum bounds the optimum from below
                 bound = max(bound, min(trial, error - predicted))
             elif damping == 0.0 and error - trial <= 0.1 * self.tolerance * trial:
                 # IRLS's model lies above a robust loss (its majorizer): no bound from it, but
                 # Gauss-Newton's last gain being this small says the minimum is near
                 bound = max(bound, trial)
-            damping = damping / 10.0 if damping > base else 0.0
+            done = damping == 0.0 and trial <= (1.0 + 0.5 * self.tolerance) * bound + FLOOR
+            if done:  # the model at x̄ (this linearization) with its step δ is the state kept
+                self._keep(graph, factor, gradient, error, delta)
+            graph.set_estimate(poses, landmarks)
             error = trial
-            if error <= (1.0 + 0.5 * self.tolerance) * bound + FLOOR:
+            if done:
                 break
+            damping = damping / 10.0 if damping > base else 0.0
+            a, b, _ = graph.linearize()
+        else:  # out of iterations: keep an undamped model at the estimate reached
+            a, b, error = graph.linearize()
+            system = self._system(a)
+            factor.cholesky_AAt_inplace(system)
+            gradient = self._ordered(a) @ b
+            self._keep(graph, factor, gradient, error, np.zeros(len(gradient)))
         self.error = error
         self.lower_bound = bound
+
+    def _keep(self, graph: FactorGraph, factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
+        """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
+        self.factor = factor
+        self.gradient = gradient
+        self.model_error = error
+        self.lin_poses = Rows(3)
+        self.lin_poses.append(graph.poses)
+        self.lin_landmarks = Rows(2)
+        self.lin_landmarks.append(graph.landmarks)
