@@ -39,7 +39,7 @@ import scipy.sparse as sp
 from .access import OPEN
 from .engine import SLAM, Model, parse_settings
 from .engine.interface import Step
-from .errors import IdempotencyConflict, LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
+from .errors import IdempotencyConflict, InvalidInput, LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
 from .limits import Limits
 from .metrics import Metrics
 from .store import KeyedRequest, SeqTaken, SessionRecord, Store
@@ -197,6 +197,11 @@ class LiveSession:
         SeqTaken (another writer got there first) leaves this engine caught up. Call with the lock held.
         """
         first = slam.steps
+        for i, step in enumerate(steps):  # what only the session can judge, before anything is stored
+            try:
+                self.model.check(step, first + i)
+            except InvalidInput as error:
+                raise InvalidInput(f"data[{i}].{error}" if len(steps) > 1 else str(error)) from None
         self._limits.growth(first + 1, slam.landmark_ids, steps)
         try:
             earlier = self._store.append_steps(self.id, first, [step.to_json() for step in steps], key)

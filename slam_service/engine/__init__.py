@@ -1,6 +1,7 @@
 """The engine: pure mathematics, no I/O. One interface (:mod:`.interface`) for every model.
 
 - ``point``: the notebook's Graph SLAM, online and exact (:class:`GraphSLAM`).
+- ``se2``: poses with a heading, range-bearing sightings, loop closures (:mod:`.se2`).
 """
 
 from .graph_slam import GraphSLAM

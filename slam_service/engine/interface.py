@@ -84,14 +84,18 @@ class Model(Protocol):
     def decode_step(self, text: str) -> Step:
         """A step from its stored ``to_json`` text."""
 
+    def check(self, step: Step, k: int) -> None:
+        """InvalidInput unless ``step`` can be step ``k`` of a session (a loop closure to an earlier pose)."""
+
     def new(self) -> SLAM:
         """An engine with no step yet."""
 
 
 def models() -> dict[str, type]:
     from .point import PointModel
+    from .se2.model import SE2Model
 
-    return {"point": PointModel}
+    return {"point": PointModel, "se2": SE2Model}
 
 
 def parse_settings(raw: object, bounds: Bounds = UNBOUNDED) -> Model:

@@ -50,6 +50,9 @@ class PointModel:
         measurements, motion, motion_noise = json.loads(text)
         return self.settings.parse_step(measurements, motion, motion_noise, text_ids=True)
 
+    def check(self, step: Step, k: int) -> None:
+        """Any parsed step can be any step: a sighting may be of a new landmark or an old one."""
+
     def new(self) -> PointSLAM:
         return PointSLAM(self)
 

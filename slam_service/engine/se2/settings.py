@@ -8,6 +8,7 @@ finite number and are kept wrapped to (-π, π], so a step's canonical form is u
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -109,6 +110,14 @@ class SE2Step:
         if self.motion_noise is not None:
             out["motion_noise"] = list(self.motion_noise)
         return out
+
+    @property
+    def landmarks(self) -> set[str]:
+        return {m.landmark for m in self.measurements}
+
+    def to_json(self) -> str:
+        """The canonical text the service stores; ``parse_step(json.loads(text))`` gives this step back."""
+        return json.dumps(self.to_dict(), separators=(",", ":"))
 
 
 @dataclass(frozen=True)
