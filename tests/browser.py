@@ -1,7 +1,9 @@
-"""Debian's chromium driven by Playwright, for the map's tests and its benchmark.
+"""Debian's chromium driven by Playwright, for the pages' tests and the map's benchmark.
 
 ``playwright install`` cannot download browsers here, so the system's chromium
-is launched, with a fresh profile and nothing that would phone home.
+is launched, with a fresh profile and nothing that would phone home. Every
+request off loopback is refused and recorded, so that a page that needs the
+internet (a CDN, a font) fails its test here as it would fail a robot offline.
 """
 
 from __future__ import annotations
@@ -10,6 +12,9 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
+from urllib.parse import urlsplit
+
+import pytest
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [
@@ -35,17 +40,53 @@ def missing() -> str | None:
     return None
 
 
+LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
+
+
 @contextmanager
-def chromium(profile: Path, timeout_ms: float = 20_000) -> Iterator:
-    """A Playwright BrowserContext on a fresh profile in ``profile``."""
+def chromium(profile: Path, timeout_ms: float = 20_000, refused: list[str] | None = None) -> Iterator:
+    """A Playwright BrowserContext on a fresh profile in ``profile``; requests off loopback go into ``refused``."""
     from playwright.sync_api import sync_playwright
+
+    refused = [] if refused is None else refused
+
+    def loopback_only(route) -> None:
+        url = route.request.url
+        if urlsplit(url).hostname in LOOPBACK:
+            route.fallback()  # to a test's own route, if it set one, else to the server
+        else:
+            refused.append(url)
+            route.abort("internetdisconnected")
 
     with sync_playwright() as playwright:
         context = playwright.chromium.launch_persistent_context(
             profile, executable_path=CHROMIUM, headless=True, args=ARGS, viewport={"width": 1300, "height": 900}
         )
         context.set_default_timeout(timeout_ms)
+        context.route("**/*", loopback_only)
         try:
             yield context
         finally:
             context.close()
+
+
+@pytest.fixture
+def refused() -> list[str]:
+    """What the test's pages asked for off loopback (refused)."""
+    return []
+
+
+@pytest.fixture
+def browser(tmp_path: Path, refused: list[str]) -> Iterator:
+    """The browser for a test (import this fixture); skipped off CI when it cannot run, failed in CI.
+
+    A page that asked for anything off loopback fails the test's teardown.
+    """
+    why = missing()
+    if why:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the browser test: {why}")
+        pytest.skip(why)
+    with chromium(tmp_path / "profile", refused=refused) as context:
+        yield context
+    assert refused == [], f"a page asked for addresses off loopback: {refused}"

@@ -13,6 +13,7 @@ from ..metrics import Metrics
 from ..sessions import Registry
 from ..store import SQLiteStore, Store
 from . import bodies, errors
+from .docs import router as docs_router
 from .observe import Observe
 from .routes import router
 from .view import router as view_router
@@ -50,11 +51,13 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
             opened.close()
 
     app = FastAPI(
-        title="slam-service", version=__version__, description=DESCRIPTION, openapi_tags=TAGS, lifespan=lifespan
+        title="slam-service", version=__version__, description=DESCRIPTION, openapi_tags=TAGS, lifespan=lifespan,
+        docs_url=None, redoc_url=None,  # docs_router: /docs from installed files, no /redoc
     )
     errors.install(app)
     bodies.install(app, config.limits, config.body_timeout)
     app.add_middleware(Observe, metrics=metrics, access_log=config.access_log)  # outermost: sees every answer
     app.include_router(router)
     app.include_router(view_router)
+    app.include_router(docs_router)
     return app

@@ -6,30 +6,18 @@ Skipped only off CI when chromium or Playwright is missing; in CI (CI set) that 
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import httpx
 import pytest
 
 from clients.robot import make_data
-from tests.browser import chromium, missing
+pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
 SECRET = "view-test-secret"
 AUTH = {"Authorization": f"Bearer {SECRET}"}
 SCREENSHOT_COPY = Path("/tmp/view.png")  # for a person to look at after a run
 CHI2_95 = 5.991464547107979
-
-
-@pytest.fixture
-def browser(tmp_path):
-    why = missing()
-    if why:
-        if os.environ.get("CI"):
-            pytest.fail(f"CI must run the browser test: {why}")
-        pytest.skip(why)
-    with chromium(tmp_path / "profile") as context:
-        yield context
 
 
 @pytest.fixture
