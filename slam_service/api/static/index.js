@@ -1,6 +1,12 @@
 // GET /: every session the key may see, each linking to its map.
 import { getJSON } from "./api.js";
 
+// The settings in a line: the model, the world if any, the noises.
+function settings({ model = "point", world_size: world, motion_noise: motion, measurement_noise: sensing, noise_model }) {
+  const noise = `noise ${motion} / ${sensing}${noise_model ? ` (${noise_model})` : ""}`;
+  return [model, world === undefined || world === null ? null : `world ${world}`, noise].filter(Boolean).join(", ");
+}
+
 function row(session) {
   const tr = document.createElement("tr");
   const link = document.createElement("a");
@@ -10,7 +16,7 @@ function row(session) {
     link,
     session.id,
     new Date(session.created_at * 1000).toLocaleString(),
-    `world ${session.world_size}, noise ${session.motion_noise} / ${session.measurement_noise} (${session.noise_model})`,
+    settings(session),
   ];
   for (const content of cells) tr.insertCell().append(content);
   tr.dataset.session = session.id;

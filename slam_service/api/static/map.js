@@ -1,14 +1,25 @@
-// The map as SVG in world units: the world's grid, the trajectory as one path,
-// each landmark as a purple x with its id and 95% ellipse, the newest pose as a
-// red o with its 95% ellipse (the notebook's colours). y points up, as in the
-// notebook's plots, so every point is drawn at (x, -y).
+// The map as SVG in world units: the trajectory as one path, each landmark as
+// a purple x with its id and 95% ellipse, the newest pose as a red o (an arrow
+// along its heading in an SE(2) session) with its 95% ellipse, the notebook's
+// colours. SE(2) sessions add headings along the trajectory and loop closures.
+// y points up, as in the notebook's plots, so every point is drawn at (x, -y).
+//
+// Marks and labels are drawn in pixels (CSS scales them by --px, which the
+// camera sets), so they keep their size as the view zooms; what they would
+// pile up into is thinned in screen space on every change of view.
+import { Camera } from "./camera.js";
+import { drawGrid } from "./grid.js";
+import { onePerCell, separated } from "./thin.js";
 
 const SVG = "http://www.w3.org/2000/svg";
 // 95% of a 2-D Gaussian lies within this squared Mahalanobis distance (χ², 2 dof).
 const CHI2_95 = 5.991464547107979;
 const RECENT = 50; // poses drawn bold at the trajectory's end, to see where the robot is going
+const LABEL = { dx: 7, dy: -7, height: 11, char: 6.8 }; // px: a label's offset from its mark, its size
+const HEADING_SPACING = 30; // px: one heading mark in each square this size
+const HEADING = { length: 11, head: 3.5 }; // px
 
-const pathThrough = (points) => "M" + points.map(([x, y]) => `${x.toFixed(2)} ${(-y).toFixed(2)}`).join("L");
+const pathThrough = (points) => "M" + points.map(([x, y]) => `${x.toFixed(3)} ${(-y).toFixed(3)}`).join("L");
 
 function element(name, attributes = {}, parent = null) {
   const node = document.createElementNS(SVG, name);
@@ -17,7 +28,7 @@ function element(name, attributes = {}, parent = null) {
   return node;
 }
 
-// The 95% ellipse of a 2x2 covariance [[a, b], [b, c]]: radii and rotation (degrees, y up).
+// The 95% ellipse of the xy block [[a, b], [b, c]] of a covariance: radii and rotation (degrees, y up).
 function ellipse95([[a, b], [, c]]) {
   const mean = (a + c) / 2;
   const spread = Math.hypot((a - c) / 2, b);
@@ -32,102 +43,140 @@ function placeEllipse(node, [x, y], covariance) {
     node.setAttribute(key, value);
 }
 
-// A round step giving about ten grid lines across the world.
-function gridStep(size) {
-  const rough = size / 10;
-  const power = 10 ** Math.floor(Math.log10(rough));
-  return [1, 2, 5, 10].map((m) => m * power).find((step) => step >= rough * 0.99);
+// A mark drawn in pixels at a world point: <g transform=translate(x, -y) rotate><g class=glyph>…
+function anchor(parent) {
+  const at = element("g", { class: "at" }, parent);
+  return [at, element("g", { class: "glyph" }, at)];
 }
 
+const place = (at, x, y, theta = 0) =>
+  at.setAttribute("transform", `translate(${x} ${-y}) rotate(${(-theta * 180) / Math.PI})`);
+
 export class MapView {
-  constructor(svg, worldSize) {
-    this.svg = svg;
-    this.worldSize = worldSize;
-    this.box = [0, 0, worldSize, worldSize]; // only grows, so the view never jumps back and forth
-    this.landmarks = new Map(); // id -> its <g>
+  // worldSize: the side of the session's square world, or null; model: "point" or "se2".
+  constructor(svg, { worldSize = null, model = "point" } = {}) {
+    this.worldSize = worldSize ?? null;
+    this.se2 = model === "se2";
+    this.dataBox = null; // every point drawn so far; only grows, so a fitted view never jumps back and forth
+    this.inWorld = false;
+    this.poses = [];
+    this.landmarks = new Map(); // id -> { group, label, position }, in the order first seen
+    this.grid = svg.querySelector("#grid");
     this.trajectory = svg.querySelector("#trajectory");
     this.recent = svg.querySelector("#recent");
+    this.headings = svg.querySelector("#headings");
+    this.loopClosures = svg.querySelector("#loop-closures");
     this.layer = svg.querySelector("#landmarks");
     this.robot = svg.querySelector("#robot");
-    this.drawGrid();
+    const [at, glyph] = anchor(this.robot);
+    this.robotAt = at;
+    element(this.se2 ? "path" : "circle", this.se2 ? { d: "M12 0L-7 6.5L-3.5 0L-7 -6.5Z" } : { r: 6 }, glyph);
+    this.camera = new Camera(svg, () => this.layout());
   }
 
-  unit() {
-    return Math.max(this.box[2] - this.box[0], this.box[3] - this.box[1]) / 100;
-  }
-
-  drawGrid() {
-    const grid = this.svg.querySelector("#grid");
-    const size = this.worldSize;
-    const step = gridStep(size);
-    const lines = [];
-    for (let v = 0; v <= size + step / 2; v += step) {
-      const at = Math.min(v, size);
-      lines.push(`M${at} 0V${-size}`, `M0 ${-at}H${size}`);
-    }
-    const font = this.unit() * 2.2;
-    grid.replaceChildren(
-      element("path", { class: "gridlines", d: lines.join("") }),
-      element("rect", { class: "world", x: 0, y: -size, width: size, height: size }),
-      element("text", { class: "tick", x: 0, y: font * 1.3, "font-size": font }),
-      element("text", { class: "tick", x: size, y: font * 1.3, "font-size": font, "text-anchor": "end" }),
-      element("text", { class: "tick", x: -font * 0.4, y: -size, "font-size": font, "text-anchor": "end" }),
-    );
-    const [origin, right, top] = grid.querySelectorAll("text");
-    origin.textContent = "0";
-    right.textContent = top.textContent = String(size);
-  }
-
-  // Grow the view to hold every point, with a margin.
-  fit(points) {
-    let [x0, y0, x1, y1] = this.box;
+  // What "fit" shows: the world's square while it holds the data, else the data's own box.
+  frame(points) {
+    const box = this.dataBox ?? [Infinity, Infinity, -Infinity, -Infinity];
     for (const [x, y] of points) {
-      x0 = Math.min(x0, x);
-      y0 = Math.min(y0, y);
-      x1 = Math.max(x1, x);
-      y1 = Math.max(y1, y);
+      box[0] = Math.min(box[0], x);
+      box[1] = Math.min(box[1], y);
+      box[2] = Math.max(box[2], x);
+      box[3] = Math.max(box[3], y);
     }
-    if (x0 < this.box[0] || y0 < this.box[1] || x1 > this.box[2] || y1 > this.box[3]) {
-      this.box = [x0, y0, x1, y1];
-      this.drawGrid();
-    }
-    const pad = 0.06 * Math.max(x1 - x0, y1 - y0);
-    this.svg.setAttribute("viewBox", `${x0 - pad} ${-y1 - pad} ${x1 - x0 + 2 * pad} ${y1 - y0 + 2 * pad}`);
+    this.dataBox = box;
+    const w = this.worldSize;
+    this.inWorld = w !== null && box[0] >= 0 && box[1] >= 0 && box[2] <= w && box[3] <= w;
+    return this.inWorld ? [0, 0, w, w] : [...box];
   }
 
-  draw({ poses, landmarks, covariance }) {
-    this.fit([...poses, ...Object.values(landmarks)]);
+  draw({ poses, landmarks, covariance, loop_closures: loopClosures = [] }) {
+    this.poses = poses;
     this.trajectory.setAttribute("d", pathThrough(poses));
     this.trajectory.dataset.poses = poses.length;
-    // Thousands of overlapping segments read as a density when each is faint.
-    this.trajectory.style.strokeOpacity = Math.min(0.55, 12 / Math.sqrt(poses.length));
     this.recent.setAttribute("d", pathThrough(poses.slice(-RECENT)));
-    const u = this.unit();
-    for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id], u);
-    const [x, y] = poses[poses.length - 1];
+    if (this.se2) this.drawLoopClosures(loopClosures);
+    for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id]);
+    const [x, y, theta = 0] = poses[poses.length - 1];
     placeEllipse(this.robot.querySelector("ellipse"), [x, y], covariance.pose);
-    const mark = this.robot.querySelector("circle");
-    for (const [key, value] of Object.entries({ cx: x, cy: -y, r: u * 1.2 })) mark.setAttribute(key, value);
-    this.robot.dataset.pose = `${x} ${y}`;
+    place(this.robotAt, x, y, theta);
+    this.robot.dataset.pose = (this.se2 ? [x, y, theta] : [x, y]).join(" ");
+    this.camera.show(this.frame([...poses, ...Object.values(landmarks)]));
   }
 
-  drawLandmark(id, [x, y], covariance, u) {
-    let group = this.landmarks.get(id);
-    if (!group) {
-      group = element("g", { class: "landmark" }, this.layer);
+  drawLoopClosures(pairs) {
+    const at = (k) => `${this.poses[k][0].toFixed(3)} ${(-this.poses[k][1]).toFixed(3)}`;
+    this.loopClosures.setAttribute("d", pairs.map(([j, k]) => `M${at(j)}L${at(k)}`).join(""));
+    this.loopClosures.dataset.count = pairs.length;
+  }
+
+  drawLandmark(id, [x, y], covariance) {
+    let mark = this.landmarks.get(id);
+    if (!mark) {
+      const group = element("g", { class: "landmark" }, this.layer);
       group.dataset.landmark = id;
       element("ellipse", {}, group);
-      element("path", { class: "x" }, group);
-      element("text", {}, group).textContent = id;
+      const [at, glyph] = anchor(group);
+      element("path", { class: "x", d: "M-5 -5L5 5M-5 5L5 -5" }, glyph);
+      const label = element("text", { x: LABEL.dx, y: LABEL.dy }, glyph);
+      label.textContent = id;
       element("title", {}, group);
-      this.landmarks.set(id, group);
+      mark = { group, at, label };
+      this.landmarks.set(id, mark);
     }
-    const [ring, cross, label, title] = group.children;
-    placeEllipse(ring, [x, y], covariance);
-    const s = u * 1.2;
-    cross.setAttribute("d", `M${x - s} ${-y - s}L${x + s} ${-y + s}M${x - s} ${-y + s}L${x + s} ${-y - s}`);
-    for (const [key, value] of Object.entries({ x: x + s * 1.3, y: -y - s * 1.3, "font-size": u * 2.4 }))
-      label.setAttribute(key, value);
-    title.textContent = `landmark ${id}: (${x.toFixed(2)}, ${y.toFixed(2)}), σ = ${Math.sqrt(covariance[0][0]).toFixed(3)}`;
+    mark.position = [x, y];
+    placeEllipse(mark.group.querySelector("ellipse"), [x, y], covariance);
+    place(mark.at, x, y);
+    mark.group.querySelector("title").textContent =
+      `landmark ${id}: (${x.toFixed(2)}, ${y.toFixed(2)}), σ = ${Math.sqrt(covariance[0][0]).toFixed(3)}`;
+  }
+
+  // Everything whose look depends on the view: the grid, which labels have room, the headings.
+  layout() {
+    const view = this.camera.visible();
+    const unit = 1 / this.camera.scale;
+    drawGrid(this.grid, view, unit, this.inWorld ? this.worldSize : null);
+    this.thinLabels();
+    if (this.se2) this.drawHeadings(view, unit);
+  }
+
+  // A label is shown where it overlaps no label shown before it (landmarks in the order first seen).
+  thinLabels() {
+    const [width, height] = this.camera.size();
+    const marks = [...this.landmarks.values()];
+    const boxes = marks.map(({ position: [x, y], label }) => {
+      const [px, py] = this.camera.toScreen(x, y);
+      const [left, bottom] = [px + LABEL.dx, py + LABEL.dy];
+      return [left, bottom - LABEL.height, left + LABEL.char * label.textContent.length, bottom];
+    });
+    const onScreen = (box) => box[2] > 0 && box[0] < width && box[3] > 0 && box[1] < height;
+    const kept = separated(boxes.filter(onScreen));
+    let next = 0;
+    let shown = 0;
+    marks.forEach(({ label }, i) => {
+      const show = onScreen(boxes[i]) && kept[next++];
+      label.classList.toggle("thinned", !show);
+      shown += show;
+    });
+    this.layer.dataset.labels = shown;
+  }
+
+  // One heading mark (a short arrow along θ) per square of the screen, the newest pose's first.
+  drawHeadings([x0, y0, x1, y1], unit) {
+    const inView = [];
+    for (let k = this.poses.length - 2; k >= 0; k--) {
+      const [x, y] = this.poses[k];
+      if (x >= x0 && x <= x1 && y >= y0 && y <= y1) inView.push(k);
+    }
+    const kept = onePerCell(inView.map((k) => this.camera.toScreen(...this.poses[k])), HEADING_SPACING);
+    const [length, head] = [HEADING.length * unit, HEADING.head * unit];
+    const arrows = kept.map((i) => {
+      const [x, y, theta] = this.poses[inView[i]];
+      const [c, s] = [Math.cos(theta), Math.sin(theta)];
+      const [tx, ty] = [x + length * c, y + length * s];
+      const back = (side) => `${tx - head * (c - side * s)} ${-(ty - head * (s + side * c))}`;
+      return `M${x} ${-y}L${tx} ${-ty}M${back(1)}L${tx} ${-ty}L${back(-1)}`;
+    });
+    this.headings.setAttribute("d", arrows.join(""));
+    this.headings.dataset.count = arrows.length;
   }
 }

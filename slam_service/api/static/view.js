@@ -17,14 +17,19 @@ const status = document.getElementById("status");
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
 function showStats(estimate, fetchMs, drawMs) {
-  const [x, y] = estimate.poses[estimate.poses.length - 1];
-  const sigma = Math.sqrt(estimate.covariance.pose[0][0]);
+  const [x, y, theta] = estimate.poses[estimate.poses.length - 1];
+  const [sx, sy] = [0, 1].map((i) => Math.sqrt(estimate.covariance.pose[i][i]));
   const rows = {
     steps: estimate.steps,
     poses: estimate.poses.length,
     landmarks: Object.keys(estimate.landmarks).length,
-    "newest pose": `(${x.toFixed(2)}, ${y.toFixed(2)})`,
-    "its σ": sigma.toFixed(3),
+    ...(estimate.loop_closures && { "loop closures": estimate.loop_closures.length }),
+    "newest pose": theta === undefined
+      ? `(${x.toFixed(2)}, ${y.toFixed(2)})`
+      : `(${x.toFixed(2)}, ${y.toFixed(2)}), θ ${((theta * 180) / Math.PI).toFixed(1)}°`,
+    "its σ": theta === undefined
+      ? sx.toFixed(3)
+      : `x ${sx.toFixed(3)}, y ${sy.toFixed(3)}, θ ${((Math.sqrt(estimate.covariance.pose[2][2]) * 180) / Math.PI).toFixed(2)}°`,
     refresh: `fetched in ${fetchMs.toFixed(0)} ms, drawn in ${drawMs.toFixed(0)} ms`,
   };
   document.getElementById("stats").replaceChildren(
@@ -37,23 +42,29 @@ function showStats(estimate, fetchMs, drawMs) {
   );
 }
 
-// Ω and ξ, while the service still serves them dense; false once it is too large (it only grows).
-async function showInformation() {
+// The names of a pose's variables in Ω, per model.
+const POSE_VARIABLES = { point: ["x", "y"], se2: ["x", "y", "θ"] };
+
+// Ω and ξ, while the service still serves them dense; false once it is too large (it only grows)
+// or when it serves none for this session.
+async function showInformation(model) {
   const section = document.getElementById("information");
   try {
     const { omega, xi, landmark_ids } = await getJSON(`${base}/information`);
-    const poses = (omega.length - 2 * landmark_ids.length) / 2;
+    const variables = POSE_VARIABLES[model];
+    const poses = (omega.length - 2 * landmark_ids.length) / variables.length;
     const names = [
-      ...Array.from({ length: poses }, (_, k) => [`x${k}`, `y${k}`]),
+      ...Array.from({ length: poses }, (_, k) => variables.map((v) => `${v}${k}`)),
       ...landmark_ids.map((l) => [`L${l}x`, `L${l}y`]),
     ].flat();
     heatmap(document.getElementById("omega"), omega, names, names);
     heatmap(document.getElementById("xi"), xi.map((v) => [v]), names, ["ξ"]);
-    section.querySelector(".note").textContent = `${names.length} variables in the notebook’s order: x0, y0, x1, y1, …, then the landmarks.`;
+    const order = [0, 1].flatMap((k) => variables.map((v) => `${v}${k}`)).join(", ");
+    section.querySelector(".note").textContent = `${names.length} variables in the notebook’s order: ${order}, …, then the landmarks.`;
     section.hidden = false;
     return true;
   } catch (error) {
-    if (error.status !== 413) throw error;
+    if (![404, 413, 422].includes(error.status)) throw error; // 404, 422: none for this session's model
     section.querySelector(".note").textContent = `Not drawn: ${error.detail}.`;
     section.querySelector(".heatmaps").hidden = true;
     section.hidden = false;
@@ -65,7 +76,16 @@ async function follow() {
   const session = await getJSON(base);
   document.getElementById("title").textContent = session.name ?? id;
   document.title = `slam-service: ${session.name ?? id}`;
-  const map = new MapView(document.getElementById("map"), session.world_size);
+  const model = session.model ?? "point";
+  const svg = document.getElementById("map");
+  const map = new MapView(svg, { worldSize: session.world_size, model });
+  document.getElementById("fit").onclick = () => map.camera.fit();
+  svg.addEventListener("dblclick", () => map.camera.fit());
+  for (const item of document.querySelectorAll(".legend .point, .legend .se2"))
+    item.hidden = !item.classList.contains(model);
+  const loops = document.getElementById("loops-toggle");
+  loops.hidden = model !== "se2";
+  loops.querySelector("input").onchange = (event) => (svg.querySelector("#loop-closures").hidden = !event.target.checked);
   let drawn = -1;
   let wait = POLL_MS;
   let dense = true;
@@ -81,7 +101,7 @@ async function follow() {
         drawn = estimate.steps;
         showStats(estimate, fetched - start, done - fetched);
         wait = Math.max(POLL_MS, COST_FACTOR * (done - start));
-        if (dense) dense = await showInformation();
+        if (dense) dense = await showInformation(model);
       }
       status.textContent = "live";
       status.className = "live";
