@@ -90,3 +90,4 @@ def browser(tmp_path: Path, refused: list[str]) -> Iterator:
     with chromium(tmp_path / "profile", refused=refused) as context:
         yield context
     assert refused == [], f"a page asked for addresses off loopback: {refused}"
+

@@ -12,6 +12,8 @@ import httpx
 import pytest
 
 from clients.robot import make_data
+from tests.api.map_page import drag, map_size, overlapping, pixel_of, shown_label_boxes, view_box, wheel, world_at
+
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
 SECRET = "view-test-secret"
@@ -37,8 +39,8 @@ def open_page(browser, url: str, errors: list[str], key: str | None = SECRET):
     return page
 
 
-def new_session(http: httpx.Client, name: str) -> str:
-    answer = http.post("/sessions", json={"world_size": 100.0, "name": name}, headers=AUTH)
+def new_session(http: httpx.Client, name: str, **settings) -> str:
+    answer = http.post("/sessions", json={"world_size": 100.0, "name": name, **settings}, headers=AUTH)
     assert answer.status_code == 201, answer.text
     return answer.json()["id"]
 
@@ -79,6 +81,9 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
         assert radius == pytest.approx(math.sqrt(CHI2_95 * variance), rel=1e-6)
     x, y = map(float, page.get_attribute("#robot", "data-pose").split())
     assert (x, y) == pytest.approx(tuple(final["poses"][-1]), abs=1e-9)
+    if all(0 <= v <= 100 for point in [*final["poses"], *final["landmarks"].values()] for v in point):
+        assert page.locator("#grid .world").count() == 1  # the data in the world: its square is the view
+        assert contains(view_box(page), [(0, 0), (100, 100)])
     # 20 poses and 5 landmarks: small enough for Ω and ξ, 50 variables each, with their values
     page.wait_for_selector('#omega[data-rows="50"][data-annotated="true"]')
     assert page.get_attribute("#xi", "data-rows") == "50"
@@ -86,6 +91,105 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
 
     shot = page.screenshot(path=tmp_path / "view.png", full_page=True)
     SCREENSHOT_COPY.write_bytes(shot)
+    assert errors == []
+
+
+def contains(box, points) -> bool:
+    left, top, width, height = box
+    return all(left <= x <= left + width and top <= -y <= top + height for x, y in points)
+
+
+def drawn_points(estimate: dict) -> list:
+    return [point[:2] for point in estimate["poses"]] + list(estimate["landmarks"].values())
+
+
+def assert_fits(page, points) -> None:
+    """The view holds every point, and the points span most of it one way (a 6% margin each side)."""
+    left, top, width, height = view_box(page)
+    w, h = map_size(page)
+    assert width / height == pytest.approx(w / h, rel=1e-9)  # one scale both ways: pixels map to points exactly
+    assert contains((left, top, width, height), points)
+    xs, ys = [p[0] for p in points], [p[1] for p in points]
+    assert max((max(xs) - min(xs)) / width, (max(ys) - min(ys)) / height) > 0.85
+
+
+def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser, svc):
+    errors: list[str] = []
+    steps = [[[[k, 10.0, 20.0]], [60.0, 0.0]] for k in range(5)]  # from (50, 50) to (350, 50), a landmark above each
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "out of the world")
+        post(http, f"/sessions/{sid}/data", steps)
+        estimate = http.get(f"/sessions/{sid}/estimate", headers=AUTH).json()
+    assert max(x for x, _ in estimate["poses"]) > 300
+    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
+    page.wait_for_selector('#trajectory[data-poses="6"]', state="attached")  # a straight line: no height, "hidden"
+    assert page.locator("#grid .world").count() == 0  # no 0-100 square in the middle of the data
+    assert_fits(page, drawn_points(estimate))
+    assert page.get_attribute("#map", "data-view") == "fit"
+    assert errors == []
+
+
+def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser, svc):
+    errors: list[str] = []
+    world = make_data(N=12, num_landmarks=4, seed=3)
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "zoom")
+        post(http, f"/sessions/{sid}/data", world.data[:10])
+        page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
+        page.wait_for_selector('#trajectory[data-poses="11"]')
+        fitted = view_box(page)
+
+        under = world_at(page, 300, 200)
+        wheel(page, 300, 200, -400)
+        zoomed = view_box(page)
+        assert zoomed[2] < fitted[2] / 1.5 and page.get_attribute("#map", "data-view") == "free"
+        assert world_at(page, 300, 200) == pytest.approx(under, abs=1e-9 * fitted[2])  # it stays under the pointer
+
+        under = world_at(page, 300, 200)
+        drag(page, (300, 200), (420, 260))
+        assert world_at(page, 420, 260) == pytest.approx(under, abs=1e-9 * fitted[2])  # the point moved with the pointer
+        assert view_box(page)[2:] == pytest.approx(zoomed[2:])
+        panned = view_box(page)
+
+        # A new step while the user looks somewhere: the view stays where the user put it.
+        post(http, f"/sessions/{sid}/steps", {"seq": 10, "measurements": world.data[10][0], "motion": world.data[10][1]})
+        page.wait_for_selector('#trajectory[data-poses="12"]')
+        assert view_box(page) == pytest.approx(panned)
+        estimate = http.get(f"/sessions/{sid}/estimate", headers=AUTH).json()
+
+    page.click("#fit")
+    page.wait_for_selector('#map[data-view="fit"]')
+    assert contains(view_box(page), drawn_points(estimate)) and view_box(page)[2] >= fitted[2] * (1 - 1e-9)
+    wheel(page, 500, 400, 300)  # zoomed out, then double-clicked: fitted again
+    page.dblclick("#map")
+    page.wait_for_selector('#map[data-view="fit"]')
+    assert contains(view_box(page), drawn_points(estimate))
+    assert errors == []
+
+
+def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, svc):
+    errors: list[str] = []
+    # 40 landmarks 1 m apart on an 8 x 5 grid: at the world's scale (about 8 px a metre) their ids would pile up.
+    grid = [(i, 8.0 + i % 8, 5.0 + i // 8) for i in range(40)]
+    steps = [[[[i, dx, dy] for i, dx, dy in grid], [0.1, 0.0]] for _ in range(3)]
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "crowded")
+        post(http, f"/sessions/{sid}/data", steps)
+        estimate = http.get(f"/sessions/{sid}/estimate", headers=AUTH).json()
+    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
+    page.wait_for_selector('#landmarks [data-landmark="39"]')
+    shown = shown_label_boxes(page)
+    assert 0 < len(shown) < 40 and int(page.get_attribute("#landmarks", "data-labels")) == len(shown)
+    assert overlapping(shown) == []
+
+    xs, ys = zip(*estimate["landmarks"].values())
+    centre = pixel_of(page, (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2)
+    for _ in range(2):
+        wheel(page, *centre, -500)  # e^1.5: 4.5 times closer, about 40 px a metre
+    left, top, width, height = view_box(page)
+    assert contains((left, top, width, height), estimate["landmarks"].values())
+    shown = shown_label_boxes(page)
+    assert len(shown) == 40 and overlapping(shown) == []
     assert errors == []
 
 

@@ -15,7 +15,8 @@ const SVG = "http://www.w3.org/2000/svg";
 // 95% of a 2-D Gaussian lies within this squared Mahalanobis distance (χ², 2 dof).
 const CHI2_95 = 5.991464547107979;
 const RECENT = 50; // poses drawn bold at the trajectory's end, to see where the robot is going
-const LABEL = { dx: 7, dy: -7, height: 11, char: 6.8 }; // px: a label's offset from its mark, its size
+// px: a label's offset from its mark; its box around the baseline (11 px type); a character's width until measured
+const LABEL = { dx: 7, dy: -7, ascent: 10.5, descent: 3, char: 7.2 };
 const HEADING_SPACING = 30; // px: one heading mark in each square this size
 const HEADING = { length: 11, head: 3.5 }; // px
 
@@ -143,10 +144,12 @@ export class MapView {
   thinLabels() {
     const [width, height] = this.camera.size();
     const marks = [...this.landmarks.values()];
-    const boxes = marks.map(({ position: [x, y], label }) => {
-      const [px, py] = this.camera.toScreen(x, y);
-      const [left, bottom] = [px + LABEL.dx, py + LABEL.dy];
-      return [left, bottom - LABEL.height, left + LABEL.char * label.textContent.length, bottom];
+    const boxes = marks.map((mark) => {
+      // Measured once, while shown (a new label is); all reads before any write, so one layout.
+      mark.width ||= mark.label.getComputedTextLength() || LABEL.char * mark.label.textContent.length;
+      const [px, py] = this.camera.toScreen(...mark.position);
+      const [left, baseline] = [px + LABEL.dx, py + LABEL.dy];
+      return [left, baseline - LABEL.ascent, left + mark.width, baseline + LABEL.descent];
     });
     const onScreen = (box) => box[2] > 0 && box[0] < width && box[3] > 0 && box[1] < height;
     const kept = separated(boxes.filter(onScreen));

@@ -1,0 +1,79 @@
+"""The map page as a test reads it: from its viewBox, its size and what it shows, not from its own code."""
+
+from __future__ import annotations
+
+
+def view_box(page) -> tuple[float, float, float, float]:
+    """The map's viewBox: (left, top, width, height) in SVG units, where a world point (x, y) is at (x, -y)."""
+    left, top, width, height = map(float, page.get_attribute("#map", "viewBox").split())
+    return left, top, width, height
+
+
+def map_size(page) -> tuple[float, float]:
+    """The map's drawing area in pixels (inside its border)."""
+    width, height = page.eval_on_selector("#map", "m => [m.clientWidth, m.clientHeight]")
+    return float(width), float(height)
+
+
+def world_at(page, px: float, py: float) -> tuple[float, float]:
+    """The world point under pixel (px, py) of the map (the viewBox has the element's aspect)."""
+    left, top, width, height = view_box(page)
+    w, h = map_size(page)
+    return left + px * width / w, -(top + py * height / h)
+
+
+def pixel_of(page, x: float, y: float) -> tuple[float, float]:
+    """The map's pixel that shows world point (x, y)."""
+    left, top, width, height = view_box(page)
+    w, h = map_size(page)
+    return (x - left) * w / width, (-y - top) * h / height
+
+
+def _on_page(page, px: float, py: float) -> tuple[float, float]:
+    left, top = page.eval_on_selector(
+        "#map", "m => { const r = m.getBoundingClientRect(); return [r.left + m.clientLeft, r.top + m.clientTop]; }"
+    )
+    return left + px, top + py
+
+
+def _wait_for_new_view(page, before: str) -> None:
+    page.wait_for_function("before => document.getElementById('map').getAttribute('viewBox') !== before", arg=before)
+
+
+def wheel(page, px: float, py: float, delta: float) -> None:
+    """Turn the wheel by ``delta`` (negative: zoom in) over pixel (px, py) of the map; wait for the new view."""
+    before = page.get_attribute("#map", "viewBox")
+    page.mouse.move(*_on_page(page, px, py))
+    page.mouse.wheel(0, delta)
+    _wait_for_new_view(page, before)
+
+
+def drag(page, start: tuple[float, float], end: tuple[float, float]) -> None:
+    """Drag the map from pixel ``start`` to pixel ``end``; wait for the new view."""
+    before = page.get_attribute("#map", "viewBox")
+    page.mouse.move(*_on_page(page, *start))
+    page.mouse.down()
+    page.mouse.move(*_on_page(page, *end), steps=5)
+    page.mouse.up()
+    _wait_for_new_view(page, before)
+
+
+def shown_label_boxes(page) -> list[tuple[float, float, float, float]]:
+    """The screen boxes (left, top, right, bottom) of the landmark labels the page shows."""
+    return [
+        tuple(box)
+        for box in page.eval_on_selector_all(
+            ".landmark text:not(.thinned)",
+            "ts => ts.map(t => { const r = t.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })",
+        )
+    ]
+
+
+def overlapping(boxes: list[tuple[float, float, float, float]]) -> list[tuple[int, int]]:
+    """Pairs of boxes that overlap (touching edges do not count)."""
+    return [
+        (i, j)
+        for i, a in enumerate(boxes)
+        for j, b in enumerate(boxes[:i])
+        if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+    ]
