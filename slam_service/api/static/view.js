@@ -85,7 +85,8 @@ async function follow() {
     item.hidden = !item.classList.contains(model);
   const loops = document.getElementById("loops-toggle");
   loops.hidden = model !== "se2";
-  loops.querySelector("input").onchange = (event) => (svg.querySelector("#loop-closures").hidden = !event.target.checked);
+  loops.querySelector("input").onchange = (event) =>
+    svg.querySelector("#loop-closures").toggleAttribute("hidden", !event.target.checked); // an SVG element has no .hidden
   let drawn = -1;
   let wait = POLL_MS;
   let dense = true;

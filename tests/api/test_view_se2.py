@@ -1,0 +1,183 @@
+"""The map page of an SE(2) session in a real browser, against a stand-in for the service.
+
+The stand-in serves the real pages and the SE(2) contract of ``GET /sessions/{id}``
+(``"model": "se2"``, no world_size) and ``GET /sessions/{id}/estimate`` (poses
+``[x, y, θ]``, ``loop_closures`` ``[[j, k], ...]``, with ``covariance=true`` the
+newest pose's 3x3 and each landmark's 2x2) from a dict, until the service
+itself serves SE(2) sessions; then these tests should run against it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import uvicorn
+from fastapi import FastAPI, HTTPException
+
+from slam_service.api.view import router as view_router
+from tests.api.map_page import map_size, pixel_of, view_box, wheel
+
+pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
+
+CHI2_95 = 5.991464547107979
+SID = "se2-session"
+POSE_COVARIANCE = [[0.09, 0.04, 0.002], [0.04, 0.05, 0.001], [0.002, 0.001, 0.0004]]
+
+
+class StandIn:
+    """The SE(2) session's settings and estimate over HTTP on loopback, beside the service's own pages."""
+
+    def __init__(self, estimate: dict) -> None:
+        self.estimate = estimate
+        app = FastAPI()
+        app.include_router(view_router)
+
+        @app.get("/sessions/{sid}")
+        def settings(sid: str) -> dict:
+            self._known(sid)
+            counts = {"steps": self.estimate["steps"], "poses": len(self.estimate["poses"])}
+            return {"id": sid, "name": "an SE(2) robot", "model": "se2", "motion_noise": [0.1, 0.1, 0.01], "counts": counts}
+
+        @app.get("/sessions/{sid}/estimate")
+        def estimate(sid: str, covariance: bool = False) -> dict:
+            self._known(sid)
+            return self.estimate if covariance else {k: v for k, v in self.estimate.items() if k != "covariance"}
+
+        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + 10
+        while not self.server.started:
+            assert time.monotonic() < deadline, "the stand-in did not start"
+            time.sleep(0.01)
+        port = self.server.servers[0].sockets[0].getsockname()[1]
+        self.url = f"http://127.0.0.1:{port}"
+
+    @staticmethod
+    def _known(sid: str) -> None:
+        if sid != SID:
+            raise HTTPException(404, f"no session {sid!r}")
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(10)
+
+
+def circuit(laps: int, per_lap: int = 200) -> dict:
+    """A robot driving laps of a 60 m x 40 m ellipse, heading along it; a loop closure every 5th pose of each later lap."""
+    t = np.arange(laps * per_lap) * 2 * math.pi / per_lap
+    x, y = 30 + 30 * np.cos(t), 20 + 20 * np.sin(t)
+    theta = np.arctan2(20 * np.cos(t), -30 * np.sin(t))  # the tangent's direction
+    theta = (theta + math.pi) % (2 * math.pi) - math.pi
+    poses = np.column_stack([x, y, theta]).tolist()
+    closures = [[k - per_lap, k] for k in range(per_lap, len(poses), 5)]
+    landmarks = {str(i): [30 + 38 * math.cos(i * 0.5), 20 + 28 * math.sin(i * 0.5)] for i in range(12)}
+    return {
+        "steps": len(poses) - 1,
+        "poses": poses,
+        "landmarks": landmarks,
+        "loop_closures": closures,
+        "covariance": {"pose": POSE_COVARIANCE, "landmarks": {i: [[0.2, 0.0], [0.0, 0.2]] for i in landmarks}},
+    }
+
+
+@pytest.fixture
+def stand_in() -> Iterator[StandIn]:
+    server = StandIn(circuit(laps=2))
+    yield server
+    server.stop()
+
+
+def open_map(browser, url: str, errors: list[str]):
+    page = browser.new_page()
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.goto(f"{url}/sessions/{SID}/view")
+    return page
+
+
+def in_view(page, points) -> list:
+    left, top, width, height = view_box(page)
+    return [p for p in points if left <= p[0] <= left + width and top <= -p[1] <= top + height]
+
+
+def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser, stand_in):
+    errors: list[str] = []
+    estimate = stand_in.estimate
+    page = open_map(browser, stand_in.url, errors)
+    page.wait_for_selector('#trajectory[data-poses="400"]')
+    x, y, theta = estimate["poses"][-1]
+    assert list(map(float, page.get_attribute("#robot", "data-pose").split())) == pytest.approx([x, y, theta])
+
+    # The arrow's tip, as the browser puts it on screen, points along θ (y up).
+    origin, tip = page.eval_on_selector(
+        "#robot path",
+        "p => { const m = p.getScreenCTM(); return [[m.e, m.f], [m.a * 12 + m.e, m.b * 12 + m.f]]; }",
+    )
+    assert math.atan2(-(tip[1] - origin[1]), tip[0] - origin[0]) == pytest.approx(theta, abs=1e-6)
+    assert math.dist(origin, tip) == pytest.approx(12, rel=1e-6)  # drawn in pixels, whatever the zoom
+    corner = page.eval_on_selector(
+        "#map", "m => { const r = m.getBoundingClientRect(); return [r.left + m.clientLeft, r.top + m.clientTop]; }"
+    )
+    assert pixel_of(page, x, y) == pytest.approx((origin[0] - corner[0], origin[1] - corner[1]), abs=1e-3)  # float32
+
+    # The pose's 95% ellipse comes from the xy block of its 3x3 covariance.
+    xy = np.array(POSE_COVARIANCE)[:2, :2]
+    radii = sorted(float(page.get_attribute("#robot ellipse", key)) for key in ("rx", "ry"))
+    assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.linalg.eigvalsh(xy))), rel=1e-9)
+
+    # Loop closures: one faint segment each, hidden and shown again by the toggle.
+    assert page.get_attribute("#loop-closures", "data-count") == str(len(estimate["loop_closures"])) == "40"
+    assert page.get_attribute("#loop-closures", "d").count("M") == 40
+    page.uncheck("#loops-toggle input")
+    assert page.is_hidden("#loop-closures")
+    page.check("#loops-toggle input")
+    assert page.is_visible("#loop-closures")
+
+    # No world square: the view fits the data.
+    points = [p[:2] for p in estimate["poses"]] + list(estimate["landmarks"].values())
+    assert page.locator("#grid .world").count() == 0 and len(in_view(page, points)) == len(points)
+    assert page.is_visible(".legend .se2") and page.is_hidden(".legend .point")
+    assert "θ" in page.text_content("#stats") and page.text_content("#status") == "live"
+
+    # The page follows the session: a new pose is drawn.
+    stand_in.estimate = {**estimate, "steps": 400, "poses": [*estimate["poses"], [x + 1, y, 0.0]]}
+    page.wait_for_selector('#trajectory[data-poses="401"]')
+    assert list(map(float, page.get_attribute("#robot", "data-pose").split())) == pytest.approx([x + 1, y, 0.0])
+    page.screenshot(path="/tmp/view-se2.png")
+    assert errors == []
+
+
+def heading_marks(page) -> list[tuple[float, float, float]]:
+    """Each heading mark's origin (world units) and its length in pixels, read from its path."""
+    d = page.get_attribute("#headings", "d")
+    width = view_box(page)[2] / map_size(page)[0]  # world units a pixel
+    marks = []
+    for arrow in d.split("M")[1::2]:  # every arrow is "M origin L tip" then "M back L tip L back"
+        start, tip = (tuple(map(float, part.split())) for part in arrow.split("L"))
+        marks.append((start[0], -start[1], math.dist(start, tip) / width))
+    return marks
+
+
+def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in):
+    errors: list[str] = []
+    poses = stand_in.estimate["poses"]
+    page = open_map(browser, stand_in.url, errors)
+    page.wait_for_selector('#trajectory[data-poses="400"]')
+    fitted = heading_marks(page)
+    assert 10 < len(fitted) < 200  # two laps on top of each other: at most one a lap's stretch of 30 px
+    assert int(page.get_attribute("#headings", "data-count")) == len(fitted)
+    assert all(length == pytest.approx(11, rel=1e-6) for *_, length in fitted)
+
+    x, y, _ = poses[50]
+    wheel(page, *pixel_of(page, x, y), -1200)  # e^1.8: six times closer
+    zoomed = heading_marks(page)
+    visible = in_view(page, poses[:-1])
+    assert 0 < len(zoomed) <= len(visible) < len(poses) - 1
+    assert len(zoomed) / len(visible) > len(fitted) / (len(poses) - 1)  # closer: a larger share of the poses
+    assert all(length == pytest.approx(11, rel=1e-6) for *_, length in zoomed)  # still 11 px long
+    assert errors == []
