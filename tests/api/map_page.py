@@ -58,22 +58,25 @@ def drag(page, start: tuple[float, float], end: tuple[float, float]) -> None:
     _wait_for_new_view(page, before)
 
 
-def shown_label_boxes(page) -> list[tuple[float, float, float, float]]:
-    """The screen boxes (left, top, right, bottom) of the landmark labels the page shows."""
+def screen_boxes(page, selector: str) -> list[tuple[float, float, float, float]]:
+    """The screen boxes (left, top, right, bottom) of what ``selector`` selects, as the browser laid them out."""
     return [
         tuple(box)
         for box in page.eval_on_selector_all(
-            ".landmark text:not(.thinned)",
-            "ts => ts.map(t => { const r = t.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })",
+            selector, "es => es.map(e => { const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })"
         )
     ]
 
 
+def shown_label_boxes(page) -> list[tuple[float, float, float, float]]:
+    """The screen boxes of the landmark labels the page shows."""
+    return screen_boxes(page, ".landmark text:not(.thinned)")
+
+
+def overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]  # touching edges do not count
+
+
 def overlapping(boxes: list[tuple[float, float, float, float]]) -> list[tuple[int, int]]:
-    """Pairs of boxes that overlap (touching edges do not count)."""
-    return [
-        (i, j)
-        for i, a in enumerate(boxes)
-        for j, b in enumerate(boxes[:i])
-        if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-    ]
+    """Pairs of boxes that overlap."""
+    return [(i, j) for i, a in enumerate(boxes) for j, b in enumerate(boxes[:i]) if overlap(a, b)]

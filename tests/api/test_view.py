@@ -12,7 +12,9 @@ import httpx
 import pytest
 
 from clients.robot import make_data
-from tests.api.map_page import drag, map_size, overlapping, pixel_of, shown_label_boxes, view_box, wheel, world_at
+from tests.api.map_page import (
+    drag, map_size, overlap, overlapping, pixel_of, screen_boxes, shown_label_boxes, view_box, wheel, world_at,
+)
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -181,6 +183,8 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     shown = shown_label_boxes(page)
     assert 0 < len(shown) < 40 and int(page.get_attribute("#landmarks", "data-labels")) == len(shown)
     assert overlapping(shown) == []
+    crosses = screen_boxes(page, ".landmark .x")
+    assert len(crosses) == 40 and not any(overlap(label, x) for label in shown for x in crosses)  # no id hides an x
 
     xs, ys = zip(*estimate["landmarks"].values())
     centre = pixel_of(page, (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2)
@@ -190,6 +194,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     assert contains((left, top, width, height), estimate["landmarks"].values())
     shown = shown_label_boxes(page)
     assert len(shown) == 40 and overlapping(shown) == []
+    assert not any(overlap(label, x) for label in shown for x in screen_boxes(page, ".landmark .x"))
     assert errors == []
 
 

@@ -17,6 +17,7 @@ const CHI2_95 = 5.991464547107979;
 const RECENT = 50; // poses drawn bold at the trajectory's end, to see where the robot is going
 // px: a label's offset from its mark; its box around the baseline (11 px type); a character's width until measured
 const LABEL = { dx: 7, dy: -7, ascent: 10.5, descent: 3, char: 7.2 };
+const CROSS = 6.5; // px: half the side of a landmark's x, its stroke included
 const HEADING_SPACING = 30; // px: one heading mark in each square this size
 const HEADING = { length: 11, head: 3.5 }; // px
 
@@ -140,19 +141,20 @@ export class MapView {
     if (this.se2) this.drawHeadings(view, unit);
   }
 
-  // A label is shown where it overlaps no label shown before it (landmarks in the order first seen).
+  // A label is shown where it covers no landmark's x and no label shown before it (in the order first seen).
   thinLabels() {
     const [width, height] = this.camera.size();
     const marks = [...this.landmarks.values()];
-    const boxes = marks.map((mark) => {
+    const pixels = marks.map((mark) => this.camera.toScreen(...mark.position));
+    const boxes = marks.map((mark, i) => {
       // Measured once, while shown (a new label is); all reads before any write, so one layout.
       mark.width ||= mark.label.getComputedTextLength() || LABEL.char * mark.label.textContent.length;
-      const [px, py] = this.camera.toScreen(...mark.position);
-      const [left, baseline] = [px + LABEL.dx, py + LABEL.dy];
+      const [left, baseline] = [pixels[i][0] + LABEL.dx, pixels[i][1] + LABEL.dy];
       return [left, baseline - LABEL.ascent, left + mark.width, baseline + LABEL.descent];
     });
     const onScreen = (box) => box[2] > 0 && box[0] < width && box[3] > 0 && box[1] < height;
-    const kept = separated(boxes.filter(onScreen));
+    const crosses = pixels.map(([px, py]) => [px - CROSS, py - CROSS, px + CROSS, py + CROSS]).filter(onScreen);
+    const kept = separated(boxes.filter(onScreen), crosses);
     let next = 0;
     let shown = 0;
     marks.forEach(({ label }, i) => {

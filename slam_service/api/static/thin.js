@@ -2,11 +2,11 @@
 // only where it has room, so zooming out never piles labels or marks into an
 // unreadable cluster, and zooming in brings them back.
 
-// Keeps each box [left, top, right, bottom] (pixels) that overlaps no box kept
-// before it, in the order given; returns which were kept. A hash of cells the
-// size of a typical box makes it linear in the number of boxes.
-export function separated(boxes, cell = 48) {
-  const taken = new Map(); // cell key -> the kept boxes touching it
+// Keeps each box [left, top, right, bottom] (pixels) that overlaps neither an
+// obstacle nor a box kept before it, in the order given; returns which were
+// kept. A hash of cells the size of a typical box makes it linear in the boxes.
+export function separated(boxes, obstacles = [], cell = 48) {
+  const taken = new Map(); // cell key -> the obstacles and kept boxes touching it
   const cells = ([left, top, right, bottom]) => {
     const keys = [];
     for (let i = Math.floor(left / cell); i <= Math.floor(right / cell); i++)
@@ -14,10 +14,12 @@ export function separated(boxes, cell = 48) {
     return keys;
   };
   const overlap = (a, b) => a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
+  const take = (box, keys) => keys.forEach((key) => taken.set(key, [...(taken.get(key) ?? []), box]));
+  for (const box of obstacles) take(box, cells(box));
   return boxes.map((box) => {
     const keys = cells(box);
     if (keys.some((key) => taken.get(key)?.some((kept) => overlap(box, kept)))) return false;
-    for (const key of keys) taken.set(key, [...(taken.get(key) ?? []), box]);
+    take(box, keys);
     return true;
   });
 }
