@@ -52,7 +52,9 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
 
     app = FastAPI(
         title="slam-service", version=__version__, description=DESCRIPTION, openapi_tags=TAGS, lifespan=lifespan,
-        docs_url=None, redoc_url=None,  # docs_router: /docs from installed files, no /redoc
+        # docs_router serves /openapi.json and /docs (from installed files; no /redoc), as routes
+        # of ours, so that their requests are logged and counted by route like every other
+        openapi_url=None, docs_url=None, redoc_url=None,
     )
     errors.install(app)
     bodies.install(app, config.limits, config.body_timeout)

@@ -15,15 +15,21 @@ from pathlib import Path
 import fastapi_offline
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.openapi.docs import get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 
 ASSETS = Path(fastapi_offline.__file__).with_name("static")
 FILES = frozenset({"swagger-ui-bundle.js", "swagger-ui.css", "favicon.png"})
 OAUTH2_REDIRECT = "/docs/oauth2-redirect"
+OPENAPI = "/openapi.json"
 # Swagger UI's validator badge is an image from validator.swagger.io: off, as every other outside request.
 SWAGGER_PARAMETERS = {"validatorUrl": None}
 
 router = APIRouter(include_in_schema=False)
+
+
+@router.get(OPENAPI)
+async def openapi(request: Request) -> JSONResponse:
+    return JSONResponse(request.app.openapi())  # FastAPI builds it once and keeps it
 
 
 @router.get("/docs")
@@ -31,7 +37,7 @@ async def swagger_ui(request: Request) -> HTMLResponse:
     root = request.scope.get("root_path", "")  # behind a path prefix, as FastAPI's own page
     assets = f"{root}/docs/assets"
     return get_swagger_ui_html(
-        openapi_url=root + (request.app.openapi_url or "/openapi.json"),
+        openapi_url=root + OPENAPI,
         title=f"{request.app.title} - Swagger UI",
         swagger_js_url=f"{assets}/swagger-ui-bundle.js",
         swagger_css_url=f"{assets}/swagger-ui.css",

@@ -12,11 +12,13 @@ from slam_service.config import Config
 from slam_service.limits import Limits
 
 
-def test_a_body_refused_before_its_route_runs_is_logged_by_route(tmp_path, capsys):
+def test_docs_openapi_and_a_body_refused_before_its_route_runs_are_logged_by_route(tmp_path, capsys):
     async def main() -> None:
         app = create_app(Config(db=str(tmp_path / "slam.db"), limits=Limits(max_body_bytes=100)))
         async with app.router.lifespan_context(app):
             async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://test") as client:
+                assert (await client.get("/docs")).status_code == 200
+                assert (await client.get("/openapi.json")).json()["info"]["title"] == "slam-service"
                 big = await client.post("/sessions", content=b"[" * 200, headers={"content-type": "application/json"})
                 assert big.status_code == 413
                 assert (await client.get("/no/such/route")).status_code == 404
@@ -24,6 +26,6 @@ def test_a_body_refused_before_its_route_runs_is_logged_by_route(tmp_path, capsy
     asyncio.run(main())
     lines = [json.loads(line) for line in capsys.readouterr().err.splitlines() if line.startswith("{")]
     assert [(line["path"], line["status"]) for line in lines] == [
-        ("/sessions", 413), ("(unmatched)", 404)
+        ("/docs", 200), ("/openapi.json", 200), ("/sessions", 413), ("(unmatched)", 404)
     ]
-    assert lines[0]["limit"] == "SLAM_MAX_BODY_BYTES"
+    assert lines[2]["limit"] == "SLAM_MAX_BODY_BYTES"
