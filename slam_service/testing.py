@@ -1,12 +1,17 @@
-"""A real server process on loopback, for tests and benchmarks.
+"""The service for tests and benchmarks: in this process, or as a real server process on loopback.
 
-Started with port 0, it prints the address it bound (see :func:`cli.serve`);
-this reads that line, waits for ``/healthz``, and can kill -9 and restart the
-process on the same port and database.
+:class:`InProcess` runs the app's lifespan on an event loop of its own and hands
+out ``httpx.Client`` objects that reach it through ``httpx.ASGITransport``: no
+socket, no process start, the very app and routes. What needs a real process
+(a crash, kill -9, a socket's timeouts, the command line) uses
+:class:`SlamService`: started with port 0, it prints the address it bound (see
+:func:`cli.serve`); this reads that line, waits for ``/healthz``, and can kill -9
+and restart the process on the same port and database.
 """
 
 from __future__ import annotations
 
+import asyncio
 import os
 import re
 import shutil
@@ -14,13 +19,89 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from contextlib import AbstractAsyncContextManager
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Coroutine, Mapping, Sequence, TypeVar
 
 import httpx
+from fastapi import FastAPI
+
+T = TypeVar("T")
 
 ADDRESS = re.compile(r"serving on (http://\S+)")
+
+
+class InProcess:
+    """``app`` served in this process: its lifespan entered on an event loop in a thread of its own.
+
+    Requests from any thread run on that one loop, as under uvicorn, so the
+    routes' async code, their thread-pool hops and the sessions' locks behave
+    as they do in the server. Use as a context manager, or call :meth:`close`.
+    """
+
+    BASE_URL = "http://testserver"
+
+    def __init__(self, app: FastAPI) -> None:
+        self.app = app
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="in-process-app", daemon=True)
+        self._thread.start()
+        self._transport = httpx.ASGITransport(app=app)
+        self._clients: list[httpx.Client] = []
+        self._lifespan: AbstractAsyncContextManager[Any] = app.router.lifespan_context(app)
+        try:
+            self.run(self._lifespan.__aenter__())
+        except BaseException:
+            self._stop_loop()
+            raise
+
+    def run(self, work: Coroutine[Any, Any, T]) -> T:
+        """Run ``work`` on the app's event loop and wait for its result."""
+        return asyncio.run_coroutine_threadsafe(work, self._loop).result()
+
+    def client(self, **options: Any) -> httpx.Client:
+        """An ``httpx.Client`` for the app (``options`` as httpx takes them: headers, timeout, ...)."""
+        client = httpx.Client(transport=_Bridge(self), base_url=self.BASE_URL, **options)
+        self._clients.append(client)
+        return client
+
+    def close(self) -> None:
+        """Close every client it gave out, then leave the app's lifespan (the store closes)."""
+        for client in self._clients:
+            client.close()
+        try:
+            self.run(self._lifespan.__aexit__(None, None, None))
+        finally:
+            self._stop_loop()
+
+    def _stop_loop(self) -> None:
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join()
+        self._loop.close()
+
+    def __enter__(self) -> InProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Bridge(httpx.BaseTransport):
+    """A sync httpx transport that hands each request to the app's loop through ``httpx.ASGITransport``."""
+
+    def __init__(self, served: InProcess) -> None:
+        self.served = served
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        request.read()  # the body, streamed or not, as bytes that the loop can read back
+        return self.served.run(self._send(request))
+
+    async def _send(self, request: httpx.Request) -> httpx.Response:
+        answer = await self.served._transport.handle_async_request(request)
+        content = await answer.aread()
+        return httpx.Response(answer.status_code, headers=answer.headers, content=content, request=request)
 
 
 def slam_service_command(db: str | Path, *extra: str) -> list[str]:

@@ -1,15 +1,22 @@
-"""Fixtures for every test folder: a real ``slam-service`` process on loopback.
+"""Fixtures for every test folder: the app in this process, or a real ``slam-service`` process.
 
-    def test_something(service):
-        svc = service()                 # a fresh temp SQLite file
+    def test_a_route(app):
+        http = app().client()              # the app in process, a fresh temp SQLite file
+        http.post("/sessions", json={})
+        keyed = app(env={"SLAM_API_KEYS": "alice:s"})  # SLAM_* as the command reads them
+
+    def test_a_crash(service):
+        svc = service()                    # a real process on loopback, a fresh temp SQLite file
         httpx.post(f"{svc.url}/sessions", json={})
-        svc.kill()                      # SIGKILL, a crash
-        svc.restart()                   # same port, same file
-        again = service(db_path=svc.db) # a second process on that file (after killing the first)
+        svc.kill()                         # SIGKILL, a crash
+        svc.restart()                      # same port, same file
+        again = service(db_path=svc.db)    # a second process on that file (after killing the first)
 
-``service(db_path=None, env=None, args=())`` returns a
-:class:`slam_service.testing.SlamService` (``.url``, ``.db``, ``.kill()``,
-``.stop()``, ``.restart()``, ``.output()``); every one started is killed at the end.
+Use the app in process unless the test needs a process: a crash, kill -9, what
+the command prints, a socket (body timeouts, connection limits), another
+process's view of the file. ``module_app`` and ``module_service`` are the same,
+one for the whole module, for tests that do not disturb one another (each with
+its own sessions or tenant). Everything started is closed or killed at the end.
 """
 
 from __future__ import annotations
@@ -19,26 +26,70 @@ from typing import Callable, Iterator, Mapping, Sequence
 
 import pytest
 
-from slam_service.testing import SlamService
+from slam_service.api import create_app
+from slam_service.config import Config
+from slam_service.testing import InProcess, SlamService
 
+AppFactory = Callable[..., InProcess]
 ServiceFactory = Callable[..., SlamService]
+
+
+class Started:
+    """The apps and servers a test (or a module) started, in ``where``; :meth:`close` ends them all."""
+
+    def __init__(self, where: Path) -> None:
+        self.where = where
+        self.apps: list[InProcess] = []
+        self.services: list[SlamService] = []
+
+    def _db(self, db_path: str | Path | None) -> Path:
+        return Path(db_path or self.where / f"slam-{len(self.apps) + len(self.services)}.db")
+
+    def app(self, env: Mapping[str, str] | None = None, db_path: str | Path | None = None) -> InProcess:
+        """The app as ``slam-service`` would build it from ``env`` (SLAM_* only, never the shell's)."""
+        config = Config.from_env(dict(env or {}), db=str(self._db(db_path)))
+        served = InProcess(create_app(config))
+        self.apps.append(served)
+        return served
+
+    def service(
+        self, db_path: str | Path | None = None, env: Mapping[str, str] | None = None, args: Sequence[str] = ()
+    ) -> SlamService:
+        svc = SlamService(self._db(db_path), env=env, args=args)
+        self.services.append(svc)
+        return svc
+
+    def close(self) -> None:
+        for served in self.apps:
+            served.close()
+        for svc in self.services:
+            svc.kill()
+            svc.log.unlink(missing_ok=True)
+
+
+@pytest.fixture
+def app(tmp_path: Path) -> Iterator[AppFactory]:
+    started = Started(tmp_path)
+    yield started.app
+    started.close()
 
 
 @pytest.fixture
 def service(tmp_path: Path) -> Iterator[ServiceFactory]:
-    started: list[SlamService] = []
+    started = Started(tmp_path)
+    yield started.service
+    started.close()
 
-    def start(
-        db_path: str | Path | None = None,
-        env: Mapping[str, str] | None = None,
-        args: Sequence[str] = (),
-    ) -> SlamService:
-        db = db_path or tmp_path / f"slam-{len(started)}.db"
-        svc = SlamService(db, env=env, args=args)
-        started.append(svc)
-        return svc
 
-    yield start
-    for svc in started:
-        svc.kill()
-        svc.log.unlink(missing_ok=True)
+@pytest.fixture(scope="module")
+def module_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[AppFactory]:
+    started = Started(tmp_path_factory.mktemp("module-app"))
+    yield started.app
+    started.close()
+
+
+@pytest.fixture(scope="module")
+def module_service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceFactory]:
+    started = Started(tmp_path_factory.mktemp("module-service"))
+    yield started.service
+    started.close()

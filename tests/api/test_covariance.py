@@ -1,4 +1,4 @@
-"""GET /estimate?covariance=true against the dense inverse of Ω, through a real process.
+"""GET /estimate?covariance=true against the dense inverse of Ω, the app in process.
 
 Ω is built here from the very steps the test posted (tests/engine/reference.py,
 which never imports the engine), and inverted densely, as the notebook would.
@@ -15,9 +15,8 @@ from tests.engine.reference import dense_solve
 
 
 @pytest.fixture
-def http(service):
-    with httpx.Client(base_url=service().url, timeout=30.0) as client:
-        yield client
+def http(app) -> httpx.Client:
+    return app().client(timeout=30.0)
 
 
 def post_steps(http: httpx.Client, settings: dict, data: list) -> str:

@@ -1,4 +1,4 @@
-"""The API through a real slam-service process on loopback."""
+"""The API's routes and their error answers, with the app in process (tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -9,25 +9,14 @@ import httpx
 import pytest
 
 from clients.robot import make_data
+from tests.helpers import SETTINGS, new_session, steps_of
 
 STEP = {"measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]}
-SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
-
-
-def steps_of(data: list) -> list[dict]:
-    return [{"measurements": measurements, "motion": motion} for measurements, motion in data]
 
 
 @pytest.fixture
-def http(service):
-    with httpx.Client(base_url=service().url, timeout=30.0) as client:
-        yield client
-
-
-def new_session(http: httpx.Client, **settings) -> str:
-    answer = http.post("/sessions", json={**SETTINGS, **settings})
-    assert answer.status_code == 201, answer.text
-    return answer.json()["id"]
+def http(app) -> httpx.Client:
+    return app().client(timeout=30.0)
 
 
 def test_a_session_takes_steps_and_reports_them(http):
@@ -207,9 +196,8 @@ def test_information_is_the_notebooks_omega_and_xi(http):
         assert sum(a * b for a, b in zip(row, mu)) == pytest.approx(target)
 
 
-def test_information_is_413_above_the_limit(service):
-    svc = service(env={"SLAM_INFORMATION_LIMIT": "5"})
-    with httpx.Client(base_url=svc.url) as http:
+def test_information_is_413_above_the_limit(app):
+    with app(env={"SLAM_INFORMATION_LIMIT": "5"}).client() as http:
         sid = new_session(http)
         http.post(f"/sessions/{sid}/data", json=[[[[1, 1.0, 1.0]], [1.0, 1.0]]] * 3)
         assert http.get(f"/sessions/{sid}/information").status_code == 200  # 4 poses + 1 landmark
@@ -230,12 +218,12 @@ def test_the_docs_examples_work(http):
     assert http.post(f"/sessions/{sid}/data", json=example).json()["steps"] == 1 + len(example)
 
 
-def test_with_sync_full_steps_retries_and_conflicts_behave_the_same(service):
+def test_with_sync_full_steps_retries_and_conflicts_behave_the_same(app):
     """SLAM_SYNC=full commits from the thread pool, not the event loop: the same answers."""
-    full, normal = service(env={"SLAM_SYNC": "full"}), service()
+    full, normal = app(env={"SLAM_SYNC": "full"}), app()
     answers = []
-    for svc in (full, normal):
-        with httpx.Client(base_url=svc.url) as http:
+    for served in (full, normal):
+        with served.client() as http:
             sid = new_session(http)
             first = [http.post(f"/sessions/{sid}/steps", json={"seq": s, **STEP}).json() for s in range(3)]
             assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEP}).json() == first[1]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import httpx
 
-from .common import SETTINGS, new_session
+from tests.helpers import SETTINGS, new_session
 
 NAN, INF = float("nan"), float("inf")
 STEP = {"seq": 1, "measurements": [[1, 1.0, 2.0]], "motion": [1.0, 1.0]}  # the next step, if it were valid

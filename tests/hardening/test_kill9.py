@@ -17,7 +17,7 @@ import httpx
 
 from clients.robot import make_data
 
-from .common import Reference, new_session, post_until_acknowledged, steps_of
+from tests.helpers import Reference, new_session, post_until_acknowledged, steps_of
 
 KILLS = 20
 SEED = 2026

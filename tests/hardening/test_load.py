@@ -18,7 +18,7 @@ import httpx
 
 from clients.robot import make_data
 
-from .common import SETTINGS, Reference, steps_of
+from tests.helpers import SETTINGS, Reference, steps_of
 
 SESSIONS = 50
 STEPS = 200

@@ -26,7 +26,7 @@ from schemathesis.specs.openapi.checks import (
 
 from slam_service.testing import SlamService
 
-from .common import SETTINGS
+from tests.helpers import SETTINGS
 
 CHECKS = [
     not_a_server_error,

@@ -28,7 +28,7 @@ import pytest
 
 from clients.robot import make_data
 
-from .common import SETTINGS, Reference, new_session, post_until_acknowledged, steps_of
+from tests.helpers import SETTINGS, Reference, new_session, post_until_acknowledged, steps_of
 
 STEPS = steps_of(make_data(N=601, num_landmarks=12, seed=8).data)
 REFERENCE = Reference(STEPS)

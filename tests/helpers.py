@@ -1,4 +1,4 @@
-"""What the hardening tests share: a session's settings, the reference run, a robot's retry loop."""
+"""What tests share: a session's settings, steps from a world, the reference run, a robot's retry loop."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ RETRIED = 503  # "come back later": the step was not stored, so the same seq may
 
 
 def steps_of(data: list) -> list[dict]:
+    """The notebook's ``[measurements, motion]`` pairs as the bodies ``POST .../steps`` takes."""
     return [{"measurements": measurements, "motion": motion} for measurements, motion in data]
 
 
@@ -39,8 +40,9 @@ def _landmarks(slam: GraphSLAM) -> dict[str, list[float]]:
     return {str(i): list(xy) for i, xy in slam.landmarks().items()}
 
 
-def new_session(http: httpx.Client) -> str:
-    answer = http.post("/sessions", json=SETTINGS)
+def new_session(http: httpx.Client, **settings: object) -> str:
+    """A session with :data:`SETTINGS` (``settings`` override them); its id."""
+    answer = http.post("/sessions", json={**SETTINGS, **settings})
     assert answer.status_code == 201, answer.text
     return answer.json()["id"]
 
