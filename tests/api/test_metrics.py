@@ -1,10 +1,12 @@
-"""GET /metrics and the request log through a real slam-service process, after known traffic."""
+"""GET /metrics and the request log after known traffic, the app in process.
+
+The request log is what the app writes to stderr, read here through pytest's capture.
+"""
 
 from __future__ import annotations
 
 import json
 import re
-import time
 
 import httpx
 import pytest
@@ -28,10 +30,11 @@ def samples(text: str) -> dict[str, float]:
 
 
 @pytest.fixture
-def traffic(service):
-    """A service with two tenants after a known mix of answers."""
-    svc = service(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
-    with httpx.Client(base_url=svc.url, headers={"Authorization": f"Bearer {SECRET}"}, timeout=30.0) as http:
+def traffic(app, capsys):
+    """The app with two tenants after a known mix of answers; its id and what it wrote to stderr."""
+    served = app(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
+    capsys.readouterr()  # from here on: the traffic's lines only
+    with served.client(headers={"Authorization": f"Bearer {SECRET}"}, timeout=30.0) as http:
         sid = http.post("/sessions", json={}).json()["id"]
         for seq in range(3):
             assert http.post(f"/sessions/{sid}/steps", json={"seq": seq, **STEP}).status_code == 200
@@ -43,12 +46,12 @@ def traffic(service):
         assert http.get(f"/sessions/{sid}", headers={"Authorization": f"Bearer {OTHER}"}).status_code == 404
         assert http.get("/sessions", headers={"Authorization": "Bearer wrong-secret"}).status_code == 401
         assert http.get("/no/such/route").status_code == 404
-    yield svc, sid
+    return served, sid, capsys.readouterr().err
 
 
 def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
-    svc, _ = traffic
-    answer = httpx.get(f"{svc.url}/metrics")  # no key: counts only
+    served, sid, _ = traffic
+    answer = served.client().get("/metrics")  # no key: counts only
     assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/plain; version=0.0.4")
     found = samples(answer.text)
     assert found["slam_sessions"] == 1
@@ -63,27 +66,18 @@ def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
     assert found['slam_rejected_requests_total{status="401",reason="unauthorized"}'] == 1
     assert found['slam_requests_total{method="POST",route="/sessions/{session_id}/steps",status="200"}'] == 4
     assert found['slam_requests_total{method="GET",route="(unmatched)",status="404"}'] == 1
-    assert SECRET not in answer.text and traffic[1] not in answer.text  # no key, no session id
+    assert SECRET not in answer.text and sid not in answer.text  # no key, no session id
 
 
-def log_lines(svc, until: str) -> list[dict]:
-    """The JSON lines the server printed, once the one with path ``until`` is there.
-
-    A line is written just after its answer is sent, so the last may lag a moment behind.
-    """
-    for _ in range(100):
-        lines = [json.loads(line) for line in svc.output().splitlines() if line.startswith("{")]
-        if lines and lines[-1]["path"] == until:
-            return lines
-        time.sleep(0.05)
-    raise AssertionError(f"no log line for {until}:\n{svc.output()}")
+def log_lines(printed: str) -> list[dict]:
+    """The request log's JSON lines; every line printed must be one."""
+    return [json.loads(line) for line in printed.splitlines()]
 
 
 def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic):
-    svc, sid = traffic
-    lines = log_lines(svc, until="(unmatched)")
-    healthz = [line for line in lines if line["path"] == "/healthz"]  # the fixture's wait for the start
-    assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines[len(healthz):]] == [
+    _, sid, printed = traffic
+    lines = log_lines(printed)
+    assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines] == [
         ("POST", "/sessions", 201, "one"),
         *[("POST", "/sessions/{session_id}/steps", 200, "one")] * 4,
         ("POST", "/sessions/{session_id}/data", 200, "one"),
@@ -93,14 +87,16 @@ def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
         ("GET", "/sessions", 401, None),
         ("GET", "(unmatched)", 404, None),
     ]
-    assert all(line["ms"] >= 0 for line in lines) and lines[len(healthz) + 6]["limit"] == "SLAM_MAX_MEASUREMENTS"
+    assert all(line["ms"] >= 0 for line in lines) and lines[6]["limit"] == "SLAM_MAX_MEASUREMENTS"
     for secret in (SECRET, OTHER, "wrong-secret"):
-        assert secret not in svc.output()
-    assert sid not in svc.output() and "/no/such/route" not in svc.output()  # templates, not paths
+        assert secret not in printed
+    assert sid not in printed and "/no/such/route" not in printed  # templates, not paths
     assert all(abs(line["time"] - lines[-1]["time"]) < 600 for line in lines)
 
 
-def test_the_request_log_can_be_turned_off(service):
-    svc = service(env={"SLAM_ACCESS_LOG": "0"})
-    httpx.get(f"{svc.url}/sessions")
-    assert not [line for line in svc.output().splitlines() if line.startswith("{")]
+def test_the_request_log_can_be_turned_off(app, capsys):
+    for access_log, lines in (("1", 1), ("0", 0)):  # the same request, logged and then not
+        served = app(env={"SLAM_ACCESS_LOG": access_log})
+        capsys.readouterr()
+        assert served.client().get("/sessions").status_code == 200
+        assert len(log_lines(capsys.readouterr().err)) == lines, access_log
