@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import sqlite3
 import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable, Iterator, TypeVar
 
 import httpx
 
 from slam_service.engine import GraphSLAM
 
+T = TypeVar("T")
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 RETRIED = 503  # "come back later": the step was not stored, so the same seq may be sent again
 
@@ -67,3 +72,27 @@ def post_until_acknowledged(
         assert time.monotonic() < deadline, f"seq {seq} never acknowledged"
         on_retry()
         time.sleep(0.01)
+
+
+def eventually(check: Callable[[], T], what: str, timeout: float = 10.0) -> T:
+    """``check()`` again and again until it returns something true, which it returns.
+
+    For a condition another thread or process brings about: the wait ends when
+    it holds, and the test fails (saying ``what`` it waited for) if it never does.
+    """
+    deadline = time.monotonic() + timeout
+    while not (found := check()):
+        assert time.monotonic() < deadline, f"{what}: not within {timeout:g} s"
+        time.sleep(0.005)
+    return found
+
+
+@contextmanager
+def write_locked(db: str | Path) -> Iterator[None]:
+    """The database's write lock held by another connection, as a backup or an operator's sqlite3 would."""
+    other = sqlite3.connect(db, isolation_level=None)
+    try:
+        other.execute("BEGIN IMMEDIATE")
+        yield
+    finally:
+        other.close()  # ends the transaction: the lock is free again

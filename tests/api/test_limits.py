@@ -1,4 +1,8 @@
-"""Each limit through a real slam-service process: its 413, 429 or 422 names it, and changes nothing."""
+"""Each limit through a real slam-service process: its 413, 429 or 422 names it, and changes nothing.
+
+A real process because the body's limits are a socket's: a body that streams
+past its size, a body that stalls, connections beyond the limit.
+"""
 
 from __future__ import annotations
 
@@ -6,22 +10,19 @@ import itertools
 import json
 import select
 import socket
-import time
+from concurrent.futures import ThreadPoolExecutor
 from http.client import HTTPResponse
 
 import httpx
 import pytest
-from fastapi.testclient import TestClient
 
-from slam_service.api import create_app
-from slam_service.config import Config
-from slam_service.testing import SlamService
+from tests.helpers import eventually, write_locked
 
 TENANTS = 20  # one to a test, so that each starts with no sessions
 LIMITS = {
     "SLAM_MAX_BODY_BYTES": "2000", "SLAM_MAX_MEASUREMENTS": "3", "SLAM_MAX_DATA_STEPS": "4",
     "SLAM_MAX_POSES": "6", "SLAM_MAX_LANDMARKS": "3", "SLAM_MAX_SESSIONS": "2",
-    "SLAM_MAX_COORDINATE": "1e6", "SLAM_MIN_NOISE": "0.01", "SLAM_MAX_NOISE": "100", "SLAM_BODY_TIMEOUT": "0.5",
+    "SLAM_MAX_COORDINATE": "1e6", "SLAM_MIN_NOISE": "0.01", "SLAM_MAX_NOISE": "100", "SLAM_BODY_TIMEOUT": "1",
 }
 KEYS = ",".join(f"t{i}:secret-{i}" for i in range(TENANTS))
 
@@ -31,11 +32,8 @@ def step(*ids: int) -> dict:
 
 
 @pytest.fixture(scope="module")
-def limited(tmp_path_factory):
-    svc = SlamService(tmp_path_factory.mktemp("limits") / "slam.db", env={**LIMITS, "SLAM_API_KEYS": KEYS})
-    yield svc
-    svc.kill()
-    svc.log.unlink(missing_ok=True)
+def limited(module_service):
+    return module_service(env={**LIMITS, "SLAM_API_KEYS": KEYS})
 
 
 _tenants = itertools.count()
@@ -155,6 +153,11 @@ def test_settings_too_large_for_a_world_are_422_naming_the_field(http, field, se
     assert http.get("/sessions").json() == []
 
 
+def answered(connection: socket.socket, wait: float) -> bool:
+    """Whether the server has answered (or closed) ``connection``, waiting up to ``wait`` seconds."""
+    return bool(select.select([connection], [], [], wait)[0])
+
+
 def test_a_stalled_body_is_408_and_holds_no_lock_meanwhile(http, sid, limited):
     with socket.create_connection(("127.0.0.1", limited.port), timeout=30) as stalled:
         head = (f"POST /sessions/{sid}/steps HTTP/1.1\r\nHost: x\r\nAuthorization: {http.headers['Authorization']}\r\n"
@@ -162,30 +165,41 @@ def test_a_stalled_body_is_408_and_holds_no_lock_meanwhile(http, sid, limited):
         stalled.sendall(head.encode() + b'{"seq": 1, ')
         # the same session takes a step while that request waits for the rest of its body
         assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **step(1)}).status_code == 200
-        # a trickle, each byte well within the time: the deadline is for the whole body
-        answered = [select.select([stalled], [], [], 0.05)[0] or stalled.sendall(b" ") for _ in range(200)]
-        assert any(answered)
+        assert not answered(stalled, 0), "the stalled request was answered before the step: raise SLAM_BODY_TIMEOUT"
+        # a trickle, each byte well within the time: the deadline is for the whole body, so it ends
+        trickled = 0
+        while not answered(stalled, 0.05):
+            assert trickled < 200, "a trickle of 10 s kept the request waiting: the deadline is not the whole body's"
+            stalled.sendall(b" ")
+            trickled += 1
         answer = HTTPResponse(stalled)
         answer.begin()
         assert answer.status == 408 and "SLAM_BODY_TIMEOUT" in json.load(answer)["detail"]
     assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == 2
 
 
-def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(tmp_path):
-    app = create_app(Config(db=str(tmp_path / "slam.db"), lock_timeout=0.05))
-    with TestClient(app) as client:
-        sid = client.post("/sessions", json={}).json()["id"]
-        live = app.state.registry.get(sid)
-        live._lock.acquire()  # as a long request on the session would hold it
-        try:
-            busy = [client.post(f"/sessions/{sid}/steps", json={"seq": 0, **step(1)}),
-                    client.get(f"/sessions/{sid}/estimate"), client.delete(f"/sessions/{sid}")]
-        finally:
-            live._lock.release()
-        for answer in busy:
-            assert answer.status_code == 503 and answer.headers["Retry-After"] == "1", answer.text
-            assert "busy" in answer.json()["detail"]
-        assert client.post(f"/sessions/{sid}/steps", json={"seq": 0, **step(1)}).json()["seq"] == 0
+def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(app, tmp_path):
+    db = tmp_path / "busy.db"
+    served = app(env={"SLAM_LOCK_TIMEOUT": "0.05"}, db_path=db)  # the app in process: no socket needed
+    client = served.client()
+    sid = client.post("/sessions", json={}).json()["id"]
+    first = {"seq": 0, **step(1)}
+    with ThreadPoolExecutor(1) as pool, write_locked(db):
+        # A step that waits for the database holds its session, as any long request would.
+        waiting = pool.submit(served.client().post, f"/sessions/{sid}/steps", json=first)
+
+        def estimate_refused() -> httpx.Response | None:
+            answer = client.get(f"/sessions/{sid}/estimate")
+            return answer if answer.status_code == 503 else None
+
+        busy = [eventually(estimate_refused, "the waiting step holding its session"),
+                client.post(f"/sessions/{sid}/steps", json=first), client.delete(f"/sessions/{sid}")]
+        assert not waiting.done()
+    for answer in busy:
+        assert answer.status_code == 503 and answer.headers["Retry-After"] == "1", answer.text
+        assert "busy" in answer.json()["detail"]
+    assert waiting.result().json()["seq"] == 0  # the lock free again, the waiting step went in
+    assert client.post(f"/sessions/{sid}/steps", json=first).json() == waiting.result().json()  # and once only
 
 
 def test_connections_beyond_the_limit_are_503(service):
@@ -193,4 +207,4 @@ def test_connections_beyond_the_limit_are_503(service):
     with socket.create_connection(("127.0.0.1", svc.port)), socket.create_connection(("127.0.0.1", svc.port)):
         assert httpx.get(f"{svc.url}/healthz").status_code == 503
     # once the server has seen them close (a moment after), it serves again
-    assert any(httpx.get(f"{svc.url}/healthz").status_code == 200 or time.sleep(0.05) for _ in range(100))
+    eventually(lambda: httpx.get(f"{svc.url}/healthz").status_code == 200, "a 200 once the connections closed")

@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import os
 import shutil
-import sqlite3
 import subprocess
 import tempfile
-import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -28,7 +27,7 @@ import pytest
 
 from clients.robot import make_data
 
-from tests.helpers import SETTINGS, Reference, new_session, post_until_acknowledged, steps_of
+from tests.helpers import SETTINGS, Reference, eventually, new_session, post_until_acknowledged, steps_of, write_locked
 
 STEPS = steps_of(make_data(N=601, num_landmarks=12, seed=8).data)
 REFERENCE = Reference(STEPS)
@@ -166,29 +165,16 @@ def test_a_read_only_database_is_a_503_until_it_is_writable_again(service, immut
 
 def test_a_database_locked_by_another_process_holds_up_no_other_request(service):
     """A backup or an operator's sqlite3 holding the write lock: the step waits for it, the service does not."""
-    svc = service()
-    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+    svc = service(env={"SLAM_LOCK_TIMEOUT": "0.05"})  # a request on the waiting step's session: a 503 at once
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http, ThreadPoolExecutor(1) as pool:
         sid, another = new_session(http), new_session(http)
         assert post_step(http, sid, 0).json() == REFERENCE.answers[0]
-        other = sqlite3.connect(svc.db, isolation_level=None)
-        other.execute("BEGIN IMMEDIATE")  # the write lock, held
-        answered = threading.Event()
-        answers: list[httpx.Response] = []
-
-        def step() -> None:
-            answers.append(post_step(httpx.Client(base_url=svc.url, timeout=30.0), sid, 1))
-            answered.set()
-
-        sender = threading.Thread(target=step)
-        sender.start()
-        time.sleep(0.3)  # so that the step is in the service, waiting; it may wait 5 s, and passes either way
-        try:
-            # while the step waits for the lock, the service answers others (its own session's wait behind it)
+        with write_locked(svc.db):
+            waiting = pool.submit(post_step, httpx.Client(base_url=svc.url, timeout=30.0), sid, 1)
+            # the step is in the service, waiting for the lock, once its session is busy
+            eventually(lambda: http.get(f"/sessions/{sid}/estimate").status_code == 503, "the step holding its session")
+            # while it waits (it may wait 5 s), the service answers others
             assert http.get("/healthz").status_code == 200
             assert http.get(f"/sessions/{another}/estimate").json() == REFERENCE.estimate(0)
-            assert not answered.is_set(), f"the step did not wait for the lock: {answers[0].text}"
-        finally:
-            other.execute("ROLLBACK")
-            other.close()
-        sender.join()
-        assert answers[0].status_code == 200 and answers[0].json() == REFERENCE.answers[1]
+            assert not waiting.done(), f"the step did not wait for the lock: {waiting.result().text}"
+        assert waiting.result().status_code == 200 and waiting.result().json() == REFERENCE.answers[1]
