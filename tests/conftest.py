@@ -42,12 +42,13 @@ class Started:
         self.apps: list[InProcess] = []
         self.services: list[SlamService] = []
 
-    def _db(self, db_path: str | Path | None) -> Path:
-        return Path(db_path or self.where / f"slam-{len(self.apps) + len(self.services)}.db")
+    def _db(self, db_path: str | Path | None, kind: str) -> Path:
+        """``db_path``, or a new file of its own (``app`` and ``service`` share a test's tmp_path)."""
+        return Path(db_path or self.where / f"{kind}-{len(self.apps) + len(self.services)}.db")
 
     def app(self, env: Mapping[str, str] | None = None, db_path: str | Path | None = None) -> InProcess:
         """The app as ``slam-service`` would build it from ``env`` (SLAM_* only, never the shell's)."""
-        config = Config.from_env(dict(env or {}), db=str(self._db(db_path)))
+        config = Config.from_env(dict(env or {}), db=str(self._db(db_path, "app")))
         served = InProcess(create_app(config))
         self.apps.append(served)
         return served
@@ -55,7 +56,7 @@ class Started:
     def service(
         self, db_path: str | Path | None = None, env: Mapping[str, str] | None = None, args: Sequence[str] = ()
     ) -> SlamService:
-        svc = SlamService(self._db(db_path), env=env, args=args)
+        svc = SlamService(self._db(db_path, "service"), env=env, args=args)
         self.services.append(svc)
         return svc
 

@@ -11,38 +11,19 @@ from clients.robot import make_data
 from slam_service.engine import Settings
 from slam_service.steps import StepBody
 from slam_service.store import SQLiteStore
-
-SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
-
-
-def steps_of(data: list) -> list[dict]:
-    return [{"measurements": measurements, "motion": motion} for measurements, motion in data]
+from tests.helpers import SETTINGS, eventually, post_until_acknowledged, steps_of
 
 
-def uninterrupted(svc, steps: list[dict]) -> tuple[list[dict], dict]:
-    """Every step's answer and the final estimate from a run nobody disturbed."""
-    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
-        sid = http.post("/sessions", json=SETTINGS).json()["id"]
-        answers = [http.post(f"/sessions/{sid}/steps", json={"seq": i, **s}).json() for i, s in enumerate(steps)]
-        return answers, http.get(f"/sessions/{sid}/estimate").json()
+def uninterrupted(http: httpx.Client, steps: list[dict]) -> tuple[list[dict], dict]:
+    """Every step's answer and the final estimate from a run nobody disturbed (the app in process)."""
+    sid = http.post("/sessions", json=SETTINGS).json()["id"]
+    answers = [http.post(f"/sessions/{sid}/steps", json={"seq": i, **s}).json() for i, s in enumerate(steps)]
+    return answers, http.get(f"/sessions/{sid}/estimate").json()
 
 
-def post_until_acknowledged(http: httpx.Client, sid: str, seq: int, step: dict, deadline: float) -> dict:
-    """What a robot does: repeat the same seq until the service answers it."""
-    while True:
-        try:
-            answer = http.post(f"/sessions/{sid}/steps", json={"seq": seq, **step})
-        except httpx.TransportError:
-            assert time.monotonic() < deadline, f"seq {seq} never acknowledged"
-            time.sleep(0.01)
-            continue
-        assert answer.status_code == 200, answer.text  # a 409 here would mean a lost or doubled step
-        return answer.json()
-
-
-def test_kill_9_mid_stream_then_restart_loses_nothing(service):
+def test_kill_9_mid_stream_then_restart_loses_nothing(service, app):
     steps = steps_of(make_data(N=301, num_landmarks=12, world_size=100.0, seed=7).data)
-    expected_answers, expected_estimate = uninterrupted(service(), steps)
+    expected_answers, expected_estimate = uninterrupted(app().client(), steps)
 
     svc = service()
     sids = [httpx.post(f"{svc.url}/sessions", json=SETTINGS).json()["id"] for _ in range(2)]
@@ -62,8 +43,7 @@ def test_kill_9_mid_stream_then_restart_loses_nothing(service):
     driver = threading.Thread(target=drive)
     driver.start()
     for crash_at in (60, 180):  # kill while the driver keeps posting, so a step is in flight
-        while len(answers[sids[-1]]) < crash_at and driver.is_alive():
-            time.sleep(0.005)
+        eventually(lambda: len(answers[sids[-1]]) >= crash_at or not driver.is_alive(), f"step {crash_at}", 120.0)
         svc.kill()
         svc.restart()
     driver.join(timeout=150.0)
@@ -83,10 +63,10 @@ def test_kill_9_mid_stream_then_restart_loses_nothing(service):
             assert http.post(f"/sessions/{sid}/steps", json={"seq": len(steps), **steps[0]}).status_code == 200
 
 
-def test_a_step_committed_just_before_the_crash_answers_its_retry(service):
+def test_a_step_committed_just_before_the_crash_answers_its_retry(service, app):
     """The window between commit and answer: the step is in the file, the client never heard."""
     steps = steps_of(make_data(N=21, num_landmarks=5, seed=2).data)
-    expected_answers, expected_estimate = uninterrupted(service(), steps)
+    expected_answers, expected_estimate = uninterrupted(app().client(), steps)
 
     svc = service()
     sid = httpx.post(f"{svc.url}/sessions", json=SETTINGS).json()["id"]
