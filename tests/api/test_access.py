@@ -1,4 +1,4 @@
-"""API keys through a real slam-service process: tenants, rotation, 401s, open mode."""
+"""API keys: tenants, rotation, 401s, open mode; the app in process, a real process for what it prints."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from slam_service import access
 from slam_service.access import Keys, Unauthorized
 from slam_service.cli import refusal
 from slam_service.config import Config, ConfigError
-from slam_service.testing import SlamService, slam_service_command
+from slam_service.testing import slam_service_command
 
 ALICE, ALICE_NEW, BOB = "alice-secret-1", "alice-secret-2", "bob-secret"
 KEYS = f"alice:{ALICE}, alice:{ALICE_NEW}, bob:{BOB}"
@@ -26,23 +26,25 @@ def auth(secret: str) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def keyed(tmp_path_factory):
-    svc = SlamService(tmp_path_factory.mktemp("access") / "slam.db", env={"SLAM_API_KEYS": KEYS})
-    yield svc
-    svc.kill()
-    svc.log.unlink(missing_ok=True)
+def keyed(module_app):
+    """The app in process with the keys; each test makes sessions of its own."""
+    return module_app(env={"SLAM_API_KEYS": KEYS})
+
+
+@pytest.fixture(scope="module")
+def keyed_process(module_service):
+    """A real process with the keys: for what it prints, and for slam-drive, which needs a URL."""
+    return module_service(env={"SLAM_API_KEYS": KEYS})
 
 
 @pytest.fixture
-def alice(keyed):
-    with httpx.Client(base_url=keyed.url, headers=auth(ALICE), timeout=30.0) as client:
-        yield client
+def alice(keyed) -> httpx.Client:
+    return keyed.client(headers=auth(ALICE), timeout=30.0)
 
 
 @pytest.fixture
-def bob(keyed):
-    with httpx.Client(base_url=keyed.url, headers=auth(BOB), timeout=30.0) as client:
-        yield client
+def bob(keyed) -> httpx.Client:
+    return keyed.client(headers=auth(BOB), timeout=30.0)
 
 
 def new_session(client: httpx.Client) -> str:
@@ -61,8 +63,9 @@ def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed, alice, headers)
                 ("DELETE", f"/sessions/{sid}"), ("POST", f"/sessions/{sid}/steps"),
                 ("POST", f"/sessions/{sid}/data"), ("GET", f"/sessions/{sid}/estimate"),
                 ("GET", f"/sessions/{sid}/information")]
+    anyone = keyed.client(headers=headers)
     for method, path in requests:
-        answer = httpx.request(method, keyed.url + path, headers=headers, json={})
+        answer = anyone.request(method, path, json={})
         assert answer.status_code == 401, (method, path, answer.text)
         assert answer.headers["WWW-Authenticate"] == "Bearer" and "key" in answer.json()["detail"]
     assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 0
@@ -70,9 +73,10 @@ def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed, alice, headers)
 
 def test_what_holds_no_data_needs_no_key(keyed, alice):
     sid = new_session(alice)
+    anyone = keyed.client()
     for path in ["/healthz", "/docs", "/openapi.json", "/", f"/sessions/{sid}/view", "/static/api.js"]:
-        assert httpx.get(keyed.url + path).status_code == 200, path
-    scheme = httpx.get(keyed.url + "/openapi.json").json()["components"]["securitySchemes"]
+        assert anyone.get(path).status_code == 200, path
+    scheme = anyone.get("/openapi.json").json()["components"]["securitySchemes"]
     assert scheme == {"HTTPBearer": {"type": "http", "scheme": "bearer",
                                      "description": "a secret of SLAM_API_KEYS, unless the service runs open"}}
 
@@ -100,27 +104,28 @@ def test_another_tenants_session_does_not_exist_for_it(alice, bob):
 
 def test_a_tenants_secrets_are_one_tenant_so_a_secret_can_be_rotated(keyed, alice):
     sid = new_session(alice)
-    with httpx.Client(base_url=keyed.url, headers=auth(ALICE_NEW), timeout=30.0) as rotated:
+    with keyed.client(headers=auth(ALICE_NEW), timeout=30.0) as rotated:
         assert rotated.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
         assert sid in [s["id"] for s in rotated.get("/sessions").json()]
         assert rotated.delete(f"/sessions/{sid}").status_code == 204
     assert alice.get(f"/sessions/{sid}").status_code == 404
 
 
-def test_slam_drive_with_a_key_drives_its_tenants_session(keyed, alice, bob):
+def test_slam_drive_with_a_key_drives_its_tenants_session(keyed_process):
+    url = keyed_process.url
     out, err = io.StringIO(), io.StringIO()
-    assert run(["--url", keyed.url, "--steps", "5", "--api-key", ALICE_NEW], out=out, err=err) == 0, err.getvalue()
+    assert run(["--url", url, "--steps", "5", "--api-key", ALICE_NEW], out=out, err=err) == 0, err.getvalue()
     sid = out.getvalue().split()[1].rstrip(":")
-    assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 5
-    assert bob.get(f"/sessions/{sid}").status_code == 404
-    assert run(["--url", keyed.url, "--steps", "5"], out=out, err=err) == 1
+    assert httpx.get(f"{url}/sessions/{sid}", headers=auth(ALICE)).json()["counts"]["steps"] == 5
+    assert httpx.get(f"{url}/sessions/{sid}", headers=auth(BOB)).status_code == 404
+    assert run(["--url", url, "--steps", "5"], out=out, err=err) == 1
     assert "401" in err.getvalue() or "key" in err.getvalue()
 
 
-def test_the_process_never_prints_a_secret(keyed, alice):
-    new_session(alice)
-    httpx.get(keyed.url + "/sessions", headers=auth("a-wrong-secret"))
-    printed = keyed.output()
+def test_the_process_never_prints_a_secret(keyed_process):
+    assert httpx.post(f"{keyed_process.url}/sessions", json={}, headers=auth(ALICE)).status_code == 201
+    assert httpx.get(f"{keyed_process.url}/sessions", headers=auth("a-wrong-secret")).status_code == 401
+    printed = keyed_process.output()
     assert "API keys of 2 tenants required" in printed
     for secret in (ALICE, ALICE_NEW, BOB, "a-wrong-secret"):
         assert secret not in printed
