@@ -1,4 +1,4 @@
-"""A table of bad requests against a real slam-service: each a documented 4xx, none changes anything.
+"""A table of bad requests against the app in process: each a documented 4xx, none changes anything.
 
 Every field of every route gets the wrong type, NaN, ±Infinity, numbers beyond a
 double (1e400, a 400-digit integer) and beyond any world (1e300), negative, zero
@@ -217,10 +217,10 @@ def problem(http: httpx.Client, sid: str, case: Case) -> str | None:
     return None
 
 
-def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(service, figure):
+def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app, figure):
     table = cases()
     assert len({case.label for case in table}) == len(table)  # each row says what it tries
-    with httpx.Client(base_url=service().url, timeout=30.0) as http:
+    with app().client(timeout=30.0) as http:
         sid = new_session(http)
         assert http.post(f"/sessions/{sid}/steps", json={**STEP, "seq": 0}).status_code == 200
         before = state(http, sid)
