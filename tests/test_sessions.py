@@ -30,6 +30,16 @@ class FailingStore(SQLiteStore):
         super().append_steps(session_id, first_seq, steps, wait=wait)
 
 
+class CountingStore(SQLiteStore):
+    """A real SQLite store that counts the reads of a session's steps (each replay reads them)."""
+
+    loads = 0
+
+    def load_steps(self, session_id, stop=None):
+        self.loads += 1
+        return super().load_steps(session_id, stop)
+
+
 def test_a_failed_commit_applies_nothing(tmp_path):
     store = FailingStore(tmp_path / "slam.db")
     live = Registry(store).create(SETTINGS)
@@ -72,9 +82,11 @@ def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
     live = first.create(SETTINGS)
     answers = [live.step(seq, body, include_poses=True) for seq, body in enumerate(bodies(30))]
 
-    again = Registry(SQLiteStore(path)).get(live.id)
-    assert again._slam is None  # nothing replayed until it is used
+    reopened = CountingStore(path)
+    again = Registry(reopened).get(live.id)
+    assert reopened.loads == 0  # nothing replayed until it is used
     estimate, expected = again.estimate(), live.estimate()
+    assert reopened.loads == 1
     assert (estimate.poses == expected.poses).all() and estimate.landmarks == expected.landmarks
     for seq in (0, 17, 29):  # retries of old and newest steps, answered by replay
         retry = again.step(seq, bodies(30)[seq], include_poses=True)

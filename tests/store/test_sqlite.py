@@ -68,7 +68,9 @@ def test_what_was_committed_is_in_the_file_for_another_connection(tmp_path):
 @pytest.mark.parametrize("sync,level", [("normal", 1), ("full", 2)])
 def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
     store = SQLiteStore(tmp_path / "slam.db", sync)
-    assert store._db.execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    # WAL is a property of the file: another connection sees it
+    assert sqlite3.connect(tmp_path / "slam.db").execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    # synchronous is the connection's own: no public way to read it yet (a seam asked of the store)
     assert store._db.execute("PRAGMA synchronous").fetchone() == (level,)
     store.close()
 
