@@ -21,9 +21,13 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Coroutine, Mapping, Sequence
 from contextlib import AbstractAsyncContextManager
+from io import BufferedWriter
+from multiprocessing import get_context
+from multiprocessing.context import ForkServerContext
 from pathlib import Path
-from typing import Any, Coroutine, Mapping, Sequence, TypeVar
+from typing import Any, Protocol, TypeVar
 
 import httpx
 from fastapi import FastAPI
@@ -112,6 +116,16 @@ def slam_service_command(db: str | Path, *extra: str) -> list[str]:
     return [*command, "--host", "127.0.0.1", "--db", str(db), *extra]
 
 
+class Process(Protocol):
+    """What :class:`ServerProcess` needs of a started process (as ``subprocess.Popen`` has it)."""
+
+    def poll(self) -> int | None: ...
+
+    def send_signal(self, sig: int) -> None: ...
+
+    def wait(self, timeout: float | None = None) -> int: ...
+
+
 class ServerProcess:
     """A server started from ``argv`` (which must accept ``--port N`` last)."""
 
@@ -127,7 +141,7 @@ class ServerProcess:
         self.timeout = timeout
         self.port = 0
         self.url = ""
-        self.process: subprocess.Popen[bytes] | None = None
+        self.process: Process | None = None
         # Output goes to a file, not a pipe: nobody has to keep reading it.
         handle, name = tempfile.mkstemp(prefix="slam-server-", suffix=".log")
         os.close(handle)
@@ -138,13 +152,15 @@ class ServerProcess:
         """Start (on the previous port, if there was one) and wait until it answers."""
         with self.log.open("ab") as log:
             start = log.tell()
-            self.process = subprocess.Popen(
-                [*self.argv, "--port", str(self.port)], stdout=log, stderr=subprocess.STDOUT, env=self.env
-            )
+            self.process = self._launch([*self.argv, "--port", str(self.port)], log)
         deadline = time.monotonic() + self.timeout
         self.url = self._read_address(start, deadline)
         self.port = int(self.url.rsplit(":", 1)[1])
         self._wait_healthy(deadline)
+
+    def _launch(self, argv: list[str], log: BufferedWriter) -> Process:
+        """The process itself, its output into ``log``."""
+        return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env)
 
     def output(self, start: int = 0) -> str:
         """What the server printed (every run of it, from byte ``start``)."""
@@ -155,21 +171,22 @@ class ServerProcess:
             match = ADDRESS.search(self.output(start))
             if match:
                 return match.group(1)
-            time.sleep(0.02)
+            time.sleep(0.01)
         self.kill()
         raise RuntimeError(f"{self.argv[0]} did not start:\n{self.output(start)}")
 
     def _wait_healthy(self, deadline: float) -> None:
-        while True:
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline or self.process.poll() is not None:  # type: ignore[union-attr]
-                self.kill()
-                raise RuntimeError(f"{self.url} did not become healthy:\n{self.output()}")
-            time.sleep(0.02)
+        with httpx.Client(timeout=1.0) as http:  # one client: each new one loads the TLS certificates
+            while True:
+                try:
+                    if http.get(f"{self.url}/healthz").status_code == 200:
+                        return
+                except httpx.TransportError:
+                    pass
+                if time.monotonic() > deadline or not self.running:
+                    self.kill()
+                    raise RuntimeError(f"{self.url} did not become healthy:\n{self.output()}")
+                time.sleep(0.01)
 
     @property
     def running(self) -> bool:
@@ -182,6 +199,10 @@ class ServerProcess:
     def stop(self) -> int | None:
         """SIGTERM, as a service manager stops it; returns the exit code."""
         return self._signal(signal.SIGTERM)
+
+    def interrupt(self) -> int | None:
+        """SIGINT, as Ctrl-C in a terminal; returns the exit code."""
+        return self._signal(signal.SIGINT)
 
     def restart(self) -> None:
         if self.running:
@@ -197,8 +218,69 @@ class ServerProcess:
 
 
 class SlamService(ServerProcess):
-    """``slam-service`` on loopback with its SQLite file at ``db``."""
+    """``slam-service`` on loopback with its SQLite file at ``db``.
 
-    def __init__(self, db: str | Path, *, env: Mapping[str, str] | None = None, args: Sequence[str] = ()) -> None:
+    With ``forked``, each start is a fork of a process that imported the service
+    once (``multiprocessing``'s fork server), which then runs the command's
+    ``main`` as the installed script would: its own process, port, SQLite
+    connection and output, killed by a real SIGKILL, but without a second of
+    imports on every start and restart. Without it, the installed command itself.
+    """
+
+    def __init__(
+        self,
+        db: str | Path,
+        *,
+        env: Mapping[str, str] | None = None,
+        args: Sequence[str] = (),
+        forked: bool = False,
+    ) -> None:
         self.db = Path(db)
+        self.forked = forked
         super().__init__(slam_service_command(self.db, *args), env=env)
+
+    def _launch(self, argv: list[str], log: BufferedWriter) -> Process:
+        if not self.forked:
+            return super()._launch(argv, log)
+        return _Forked(argv[argv.index("--host") :], self.env, log.name)  # the arguments after the program
+
+
+def _fork_server() -> ForkServerContext:
+    """The fork server's context, its template having imported the service (once a test process)."""
+    context = get_context("forkserver")
+    context.set_forkserver_preload(["slam_service.cli", "slam_service.testing"])
+    return context
+
+
+def _serve(args: list[str], env: dict[str, str], log: str) -> None:
+    """In the forked process: the output into ``log``, the environment ``env``, then ``slam-service args``."""
+    from . import cli
+
+    handle = os.open(log, os.O_WRONLY | os.O_APPEND)
+    os.dup2(handle, 1)
+    os.dup2(handle, 2)
+    os.close(handle)
+    os.environ.clear()
+    os.environ.update(env)
+    sys.exit(cli.main(args))
+
+
+class _Forked:
+    """A forked ``slam-service`` with what :class:`ServerProcess` needs of a process."""
+
+    def __init__(self, args: list[str], env: Mapping[str, str], log: str) -> None:
+        self._process = _fork_server().Process(target=_serve, args=(args, dict(env), log), daemon=True)
+        self._process.start()
+
+    def poll(self) -> int | None:
+        return self._process.exitcode
+
+    def send_signal(self, sig: int) -> None:
+        assert self._process.pid is not None
+        os.kill(self._process.pid, sig)
+
+    def wait(self, timeout: float | None = None) -> int:
+        self._process.join(timeout)
+        if self._process.exitcode is None:
+            raise subprocess.TimeoutExpired(f"slam-service (pid {self._process.pid})", timeout or 0.0)
+        return self._process.exitcode

@@ -11,6 +11,7 @@
         svc.kill()                         # SIGKILL, a crash
         svc.restart()                      # same port, same file
         again = service(db_path=svc.db)    # a second process on that file (after killing the first)
+        command = service(forked=False)    # the installed command itself, not a fork of a template
 
 Use the app in process unless the test needs a process: a crash, kill -9, what
 the command prints, a socket (body timeouts, connection limits), another
@@ -21,8 +22,8 @@ its own sessions or tenant). Everything started is closed or killed at the end.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Callable, Iterator, Mapping, Sequence
 
 import pytest
 
@@ -54,9 +55,15 @@ class Started:
         return served
 
     def service(
-        self, db_path: str | Path | None = None, env: Mapping[str, str] | None = None, args: Sequence[str] = ()
+        self,
+        db_path: str | Path | None = None,
+        env: Mapping[str, str] | None = None,
+        args: Sequence[str] = (),
+        forked: bool = True,
     ) -> SlamService:
-        svc = SlamService(self._db(db_path, "service"), env=env, args=args)
+        """A real process; forked from a template that imported the service once, unless ``forked=False``:
+        then the installed command itself (for tests of the command: exit codes, signals, flags)."""
+        svc = SlamService(self._db(db_path, "service"), env=env, args=args, forked=forked)
         self.services.append(svc)
         return svc
 

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator, TypeVar
+from typing import Any, TypeVar
 
 import httpx
 
 from slam_service.engine import GraphSLAM
 
 T = TypeVar("T")
-SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
+SETTINGS: dict[str, Any] = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 RETRIED = 503  # "come back later": the step was not stored, so the same seq may be sent again
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 
 import httpx
@@ -12,15 +11,16 @@ from slam_service.testing import slam_service_command
 
 
 def test_sigterm_and_ctrl_c_stop_it_cleanly(service):
-    svc = service()
+    svc = service(forked=False)
     assert svc.stop() == 0
     svc.start()
-    assert svc._signal(signal.SIGINT) == 0
+    assert svc.interrupt() == 0
     assert svc.output().count("slam-service: stopped") == 2
 
 
 def test_flags_win_over_the_environment(service, tmp_path):
-    svc = service(db_path=tmp_path / "flag.db", env={"SLAM_DB": str(tmp_path / "env.db"), "SLAM_SYNC": "full"})
+    env = {"SLAM_DB": str(tmp_path / "env.db"), "SLAM_SYNC": "full"}
+    svc = service(db_path=tmp_path / "flag.db", env=env, forked=False)
     httpx.post(f"{svc.url}/sessions", json={})
     assert "sessions in " + str(tmp_path / "flag.db") + " (sync full)" in svc.output()
     assert (tmp_path / "flag.db").exists() and not (tmp_path / "env.db").exists()

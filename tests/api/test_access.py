@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hmac
 import io
 import os
 import subprocess
@@ -10,7 +11,6 @@ import httpx
 import pytest
 
 from clients.drive import run
-from slam_service import access
 from slam_service.access import Keys, Unauthorized
 from slam_service.cli import refusal
 from slam_service.config import Config, ConfigError
@@ -139,7 +139,7 @@ def test_every_secret_is_compared_in_constant_time(monkeypatch):
         compared.append(b)
         return a == b
 
-    monkeypatch.setattr(access.hmac, "compare_digest", compare_digest)
+    monkeypatch.setattr(hmac, "compare_digest", compare_digest)  # as access.py calls it
     keys = Keys.parse(KEYS)
     compared.clear()
     assert keys.tenant(f"Bearer {ALICE}") == "alice"
@@ -159,7 +159,7 @@ def test_open_mode_listens_beyond_loopback_only_when_told_to():
     assert refusal(Config(host="127.0.0.1")) is None and refusal(Config(host="localhost")) is None
     assert refusal(Config(host="::1")) is None
     for host in ("0.0.0.0", "::", "192.0.2.1"):
-        assert "SLAM_ALLOW_OPEN=1" in refusal(Config(host=host))
+        assert "SLAM_ALLOW_OPEN=1" in str(refusal(Config(host=host)))
         assert refusal(Config(host=host, allow_open=True)) is None
         assert refusal(Config(host=host, api_keys="alice:s")) is None
 

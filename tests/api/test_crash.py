@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from functools import partial
 
 import httpx
 
@@ -42,8 +43,11 @@ def test_kill_9_mid_stream_then_restart_loses_nothing(service, app):
 
     driver = threading.Thread(target=drive)
     driver.start()
+    def reached(step: int) -> bool:
+        return len(answers[sids[-1]]) >= step or not driver.is_alive()
+
     for crash_at in (60, 180):  # kill while the driver keeps posting, so a step is in flight
-        eventually(lambda: len(answers[sids[-1]]) >= crash_at or not driver.is_alive(), f"step {crash_at}", 120.0)
+        eventually(partial(reached, crash_at), f"step {crash_at} answered", 120.0)
         svc.kill()
         svc.restart()
     driver.join(timeout=150.0)

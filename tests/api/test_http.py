@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any
 
 import httpx
 import pytest
@@ -84,7 +85,8 @@ def test_a_retry_gets_the_first_answer_and_applies_nothing(http):
     assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == 4
     ints = new_session(http)
     first = http.post(f"/sessions/{ints}/steps", json={"seq": 0, "measurements": [[7, 1, 2]], "motion": [3, 4]})
-    again = http.post(f"/sessions/{ints}/steps", json={"seq": 0, "measurements": [["7", 1.0, 2.0]], "motion": [3.0, 4.0]})
+    respelt = {"seq": 0, "measurements": [["7", 1.0, 2.0]], "motion": [3.0, 4.0]}
+    again = http.post(f"/sessions/{ints}/steps", json=respelt)
     assert again.status_code == 200 and again.json() == first.json()
 
 
@@ -152,9 +154,10 @@ def test_a_bad_step_inside_data_refuses_the_whole_list(http):
 
 def test_malformed_json_and_bad_settings_are_422(http):
     sid = new_session(http)
-    broken = http.post(f"/sessions/{sid}/steps", content=b'{"measurements": [', headers={"content-type": "application/json"})
+    json_type = {"content-type": "application/json"}
+    broken = http.post(f"/sessions/{sid}/steps", content=b'{"measurements": [', headers=json_type)
     assert broken.status_code == 422 and "JSON" in broken.json()["detail"]
-    bad_settings = [
+    bad_settings: list[tuple[dict[str, Any], str]] = [
         ({"motion_noise": 0.0}, "motion_noise"),
         ({"measurement_noise": -2.0}, "measurement_noise"),
         ({"world_size": NAN}, "world_size"),
@@ -192,8 +195,8 @@ def test_information_is_the_notebooks_omega_and_xi(http):
     assert omega[2][2] == w and xi[2] == w * 3.0 and xi[4] == w * 10.0
     estimate = http.get(f"/sessions/{sid}/estimate").json()
     mu = [c for p in estimate["poses"] for c in p] + estimate["landmarks"]["9"]
-    for row, target in zip(omega, xi):
-        assert sum(a * b for a, b in zip(row, mu)) == pytest.approx(target)
+    for row, target in zip(omega, xi, strict=True):
+        assert sum(a * b for a, b in zip(row, mu, strict=True)) == pytest.approx(target)
 
 
 def test_information_is_413_above_the_limit(app):

@@ -27,7 +27,7 @@ LIMITS = {
 KEYS = ",".join(f"t{i}:secret-{i}" for i in range(TENANTS))
 
 
-def step(*ids: int) -> dict:
+def step(*ids: int | str) -> dict:
     return {"measurements": [[i, 1.0, 2.0] for i in ids], "motion": [1.0, 0.0]}
 
 

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import json
 import re
+from typing import Any
 
-import httpx
 import pytest
 
 SECRET, OTHER = "metrics-secret-1", "metrics-secret-2"
-STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
+STEP: dict[str, Any] = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 SAMPLE = re.compile(r'^([a-z_]+)(\{(?:[a-z_]+="[^"]*",?)*\})? (\S+)$')
 
 
@@ -42,7 +42,8 @@ def traffic(app, capsys):
         assert http.post(f"/sessions/{sid}/data", json=[[STEP["measurements"], STEP["motion"]]] * 2).status_code == 200
         too_many = {"seq": 5, "measurements": STEP["measurements"] * 3, "motion": [0, 0]}
         assert http.post(f"/sessions/{sid}/steps", json=too_many).status_code == 413
-        assert http.post(f"/sessions/{sid}/steps", json={"seq": 5, "measurements": [], "motion": [1e300, 0]}).status_code == 422
+        beyond_any_world = {"seq": 5, "measurements": [], "motion": [1e300, 0]}
+        assert http.post(f"/sessions/{sid}/steps", json=beyond_any_world).status_code == 422
         assert http.get(f"/sessions/{sid}", headers={"Authorization": f"Bearer {OTHER}"}).status_code == 404
         assert http.get("/sessions", headers={"Authorization": "Bearer wrong-secret"}).status_code == 401
         assert http.get("/no/such/route").status_code == 404

@@ -89,7 +89,8 @@ def replaced(base: dict, field: str, value: object) -> dict:
 
 def field_cases(route: str, path: str, base: dict, field: str, values: dict, names: str | None = None):
     for label, value in values.items():
-        yield Case(f"{route} {field}: {label}", "POST", path, encode(replaced(base, field, value)), names=names or field)
+        body = encode(replaced(base, field, value))
+        yield Case(f"{route} {field}: {label}", "POST", path, body, names=names or field)
 
 
 def session_cases():
@@ -102,9 +103,10 @@ def session_cases():
     yield from field_cases(route, path, SETTINGS, "initial_pose", {**PAIR, "nested": [[1.0], [2.0]]})
     for i in (0, 1):
         for label, value in NUMBER.items():
-            pose = [50.0, 50.0]
+            pose: list[object] = [50.0, 50.0]
             pose[i] = value
-            yield Case(f"{route} initial_pose[{i}]: {label}", "POST", path, encode({**SETTINGS, "initial_pose": pose}), names="initial_pose")
+            body = encode({**SETTINGS, "initial_pose": pose})
+            yield Case(f"{route} initial_pose[{i}]: {label}", "POST", path, body, names="initial_pose")
     names = {"too long": "n" * 201, "number": 1, "list": ["a"], "object": {}, "bool": True, "lone surrogate": "\ud800"}
     yield from field_cases(route, path, SETTINGS, "name", names)
     yield from field_cases(route, path, SETTINGS, "colour", {"extra field": "red"})
@@ -113,9 +115,15 @@ def session_cases():
 
 def step_cases():
     route, path = "step", "/sessions/{sid}/steps"
-    seqs = {"negative": -1, "fraction": 1.5, "string": "1", "bool": True, "list": [1], "object": {}, "NaN": NAN, "Infinity": INF, "1e400": Raw("1e400")}
+    seqs = {
+        "negative": -1, "fraction": 1.5, "string": "1", "bool": True, "list": [1], "object": {},
+        "NaN": NAN, "Infinity": INF, "1e400": Raw("1e400"),
+    }
     yield from field_cases(route, path, STEP, "seq", seqs)
-    measurements = {"string": "none", "object": {}, "number": 1, "null": None, "missing": MISSING, "not lists": [1], "empty item": [[]]}
+    measurements = {
+        "string": "none", "object": {}, "number": 1, "null": None, "missing": MISSING, "not lists": [1],
+        "empty item": [[]],
+    }
     measurements |= {"too few": [[1, 1.0]], "too many": [[1, 1.0, 2.0, 3.0, 4.0]], "a string item": ["1,1,2"]}
     yield from field_cases(route, path, STEP, "measurements", measurements)
     for label, value in LANDMARK_ID.items():
@@ -126,13 +134,15 @@ def step_cases():
             item: list = [1, 1.0, 2.0, 1.0]
             item[index] = value
             body = {**STEP, "measurements": [item[: max(3, index + 1)]]}
-            yield Case(f"{route} measurements[0][{index}]: {label}", "POST", path, encode(body), names=f"measurements[0][{index}]")
+            field = f"measurements[0][{index}]"
+            yield Case(f"{route} {field}: {label}", "POST", path, encode(body), names=field)
     yield from field_cases(route, path, STEP, "motion", {**PAIR, "null": None, "missing": MISSING})
     for i in (0, 1):
         for label, value in NUMBER.items():
-            motion = [1.0, 1.0]
+            motion: list[object] = [1.0, 1.0]
             motion[i] = value
-            yield Case(f"{route} motion[{i}]: {label}", "POST", path, encode({**STEP, "motion": motion}), names=f"motion[{i}]")
+            content = encode({**STEP, "motion": motion})
+            yield Case(f"{route} motion[{i}]: {label}", "POST", path, content, names=f"motion[{i}]")
     yield from field_cases(route, path, STEP, "motion_noise", NOISE)
     many = {**STEP, "measurements": [[i, 1.0, 1.0] for i in range(1001)]}
     yield Case(f"{route} measurements: too many (1001)", "POST", path, encode(many), 413, "SLAM_MAX_MEASUREMENTS")
@@ -172,16 +182,18 @@ def body_cases(route: str, path: str, not_the_type: list):
 
 def query_and_route_cases():
     for label, value in {"not a boolean": "maybe", "empty": "", "number": "2"}.items():
-        yield Case(f"estimate ?covariance: {label}", "GET", f"/sessions/{{sid}}/estimate?covariance={value}", names="covariance")
+        path = f"/sessions/{{sid}}/estimate?covariance={value}"
+        yield Case(f"estimate ?covariance: {label}", "GET", path, names="covariance")
     for path in ("/nope", "/sessions/{sid}/nope", "/sessions/{sid}/steps/0", "/session", "/static/nope.js"):
         yield Case(f"unknown route {path}", "GET", path, status=404)
     unknown = "/sessions/" + "0" * 32
     for method, path in [("GET", unknown), ("GET", unknown + "/estimate"), ("POST", unknown + "/data")]:
         yield Case(f"unknown session {method} {path[-9:]}", method, path, encode([]) if method == "POST" else None, 404)
     wrong = [
-        ("PUT", "/sessions"), ("PATCH", "/sessions/{sid}"), ("POST", "/sessions/{sid}"), ("GET", "/sessions/{sid}/steps"),
-        ("PUT", "/sessions/{sid}/steps"), ("DELETE", "/sessions/{sid}/steps"), ("GET", "/sessions/{sid}/data"),
-        ("POST", "/sessions/{sid}/estimate"), ("DELETE", "/sessions/{sid}/estimate"), ("POST", "/sessions/{sid}/information"),
+        ("PUT", "/sessions"), ("PATCH", "/sessions/{sid}"), ("POST", "/sessions/{sid}"),
+        ("GET", "/sessions/{sid}/steps"), ("PUT", "/sessions/{sid}/steps"), ("DELETE", "/sessions/{sid}/steps"),
+        ("GET", "/sessions/{sid}/data"), ("POST", "/sessions/{sid}/estimate"), ("DELETE", "/sessions/{sid}/estimate"),
+        ("POST", "/sessions/{sid}/information"),
         ("POST", "/healthz"), ("DELETE", "/sessions"),
     ]
     for method, path in wrong:
@@ -235,5 +247,6 @@ def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app, figure):
                 failures.append(f"{case.label}: " + "; ".join(filter(None, found)))
         # afterwards the session still takes its next step
         assert http.post(f"/sessions/{sid}/steps", json=STEP).status_code == 200
-    figure("bad_requests", len(table), f"bad requests tried: {len(table)}, refused as documented: {len(table) - len(failures)}")
+    refused = len(table) - len(failures)
+    figure("bad_requests", len(table), f"bad requests tried: {len(table)}, refused as documented: {refused}")
     assert not failures, f"{len(failures)} of {len(table)} bad requests were answered wrongly:\n" + "\n".join(failures)

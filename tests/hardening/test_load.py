@@ -17,7 +17,6 @@ import time
 import httpx
 
 from clients.robot import make_data
-
 from tests.helpers import SETTINGS, Reference, steps_of
 
 SESSIONS = 50
@@ -36,7 +35,7 @@ class Connection:
         self.host, port = url.removeprefix("http://").split(":")
         self.port = int(port)
 
-    async def __aenter__(self) -> "Connection":
+    async def __aenter__(self) -> Connection:
         self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
         return self
 
@@ -89,7 +88,7 @@ def test_fifty_sessions_in_parallel_lose_and_double_nothing(service, figure):
     svc = service()
     driven, seconds = asyncio.run(drive_all(svc.url, worlds))
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
-        for (sid, _), steps in zip(driven, worlds):
+        for (sid, _), steps in zip(driven, worlds, strict=True):
             assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == STEPS
             assert http.get(f"/sessions/{sid}/estimate").json() == Reference(steps).estimate()
     retries = sum(r for _, r in driven)

@@ -16,9 +16,11 @@ when the test process ends): one app, on a temp SQLite file, for the module.
 from __future__ import annotations
 
 import zlib
+from typing import Any
 
 import pytest
 import schemathesis
+from fastapi import FastAPI
 from hypothesis import HealthCheck, settings
 from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
@@ -28,8 +30,6 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
-
-from fastapi import FastAPI
 
 from slam_service.api import create_app
 from slam_service.config import Config
@@ -47,7 +47,7 @@ schema = schemathesis.openapi.from_dict(create_app(Config()).openapi())
 schema.config.generation.update(modes=list(GenerationMode))  # requests that break the schema too
 
 
-STEP = {"seq": 0, "measurements": [[1, 5.0, 5.0]], "motion": [1.0, 1.0]}
+STEP: dict[str, Any] = {"seq": 0, "measurements": [[1, 5.0, 5.0]], "motion": [1.0, 1.0]}
 
 
 @pytest.fixture(scope="module")

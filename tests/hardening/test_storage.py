@@ -17,16 +17,15 @@ import shutil
 import subprocess
 import tempfile
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import httpx
 import pytest
 
 from clients.robot import make_data
-
 from tests.helpers import SETTINGS, Reference, eventually, new_session, post_until_acknowledged, steps_of, write_locked
 
 STEPS = steps_of(make_data(N=601, num_landmarks=12, seed=8).data)
@@ -114,7 +113,8 @@ def assert_every_write_refused(http: httpx.Client, sid: str, acknowledged: int) 
         http.delete(f"/sessions/{sid}"),
     ]
     for answer in writes:
-        assert answer.status_code == 503, f"{answer.request.method} {answer.request.url.path}: {answer.status_code} {answer.text}"
+        where = f"{answer.request.method} {answer.request.url.path}"
+        assert answer.status_code == 503, f"{where}: {answer.status_code} {answer.text}"
         assert "storage failed" in answer.json()["detail"] and answer.headers["retry-after"].isdigit()
     assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == acknowledged
     assert http.get(f"/sessions/{sid}/estimate").json() == REFERENCE.estimate(acknowledged)
@@ -125,7 +125,8 @@ def assert_recovers(svc, sid: str, acknowledged: int, more: int) -> None:
     """The robot sends the refused seq again and goes on; after a kill -9 all of it is still there."""
     with httpx.Client(base_url=svc.url, timeout=10.0) as http:
         for seq in range(acknowledged, acknowledged + more):
-            assert post_until_acknowledged(http, sid, seq, STEPS[seq], time.monotonic() + 30.0) == REFERENCE.answers[seq]
+            answer = post_until_acknowledged(http, sid, seq, STEPS[seq], time.monotonic() + 30.0)
+            assert answer == REFERENCE.answers[seq]
     svc.kill()
     svc.start()
     estimate = httpx.get(f"{svc.url}/sessions/{sid}/estimate", timeout=10.0).json()
