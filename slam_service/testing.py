@@ -6,7 +6,8 @@ socket, no process start, the very app and routes. What needs a real process
 (a crash, kill -9, a socket's timeouts, the command line) uses
 :class:`SlamService`: started with port 0, it prints the address it bound (see
 :func:`cli.serve`); this reads that line, waits for ``/healthz``, and can kill -9
-and restart the process on the same port and database.
+and restart the process on the same port and database. It runs the installed
+command, or (``forked=True``) a fork of a process that imported it once.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Coroutine, Mapping, Sequence
+from collections.abc import Callable, Coroutine, Mapping, Sequence
 from contextlib import AbstractAsyncContextManager
 from io import BufferedWriter
 from multiprocessing import get_context
@@ -67,7 +68,7 @@ class InProcess:
 
     def client(self, **options: Any) -> httpx.Client:
         """An ``httpx.Client`` for the app (``options`` as httpx takes them: headers, timeout, ...)."""
-        client = httpx.Client(transport=_Bridge(self), base_url=self.BASE_URL, **options)
+        client = httpx.Client(transport=_Bridge(self.run, self._transport), base_url=self.BASE_URL, **options)
         self._clients.append(client)
         return client
 
@@ -95,15 +96,17 @@ class InProcess:
 class _Bridge(httpx.BaseTransport):
     """A sync httpx transport that hands each request to the app's loop through ``httpx.ASGITransport``."""
 
-    def __init__(self, served: InProcess) -> None:
-        self.served = served
+    def __init__(self, run: Callable[[Coroutine[Any, Any, httpx.Response]], httpx.Response],
+                 transport: httpx.ASGITransport) -> None:
+        self.run = run
+        self.transport = transport
 
     def handle_request(self, request: httpx.Request) -> httpx.Response:
         request.read()  # the body, streamed or not, as bytes that the loop can read back
-        return self.served.run(self._send(request))
+        return self.run(self._send(request))
 
     async def _send(self, request: httpx.Request) -> httpx.Response:
-        answer = await self.served._transport.handle_async_request(request)
+        answer = await self.transport.handle_async_request(request)
         content = await answer.aread()
         return httpx.Response(answer.status_code, headers=answer.headers, content=content, request=request)
 
