@@ -65,8 +65,10 @@ def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_pat
 @pytest.mark.parametrize("sync,level", [("normal", 1), ("full", 2)])
 def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
     store = SQLiteStore(tmp_path / "slam.db", sync)
+    # WAL is a property of the file: another connection sees it
     assert sqlite3.connect(tmp_path / "slam.db").execute("PRAGMA journal_mode").fetchone() == ("wal",)
-    assert store._db.execute("PRAGMA synchronous").fetchone() == (level,)  # a setting of this connection only
+    # synchronous is the connection's own: no public way to read it yet (a seam asked of the store)
+    assert store._db.execute("PRAGMA synchronous").fetchone() == (level,)
     store.close()
 
 

@@ -1,18 +1,25 @@
-"""What the hardening tests share: a session's settings, the reference run, a robot's retry loop."""
+"""What tests share: a session's settings, steps from a world, the reference run, a robot's retry loop."""
 
 from __future__ import annotations
 
+import sqlite3
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
 
 import httpx
 
 from slam_service.engine import GraphSLAM
 
-SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
+T = TypeVar("T")
+SETTINGS: dict[str, Any] = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 RETRIED = 503  # "come back later": the step was not stored, so the same seq may be sent again
 
 
 def steps_of(data: list) -> list[dict]:
+    """The notebook's ``[measurements, motion]`` pairs as the bodies ``POST .../steps`` takes."""
     return [{"measurements": measurements, "motion": motion} for measurements, motion in data]
 
 
@@ -39,8 +46,9 @@ def _landmarks(slam: GraphSLAM) -> dict[str, list[float]]:
     return {str(i): list(xy) for i, xy in slam.landmarks().items()}
 
 
-def new_session(http: httpx.Client) -> str:
-    answer = http.post("/sessions", json=SETTINGS)
+def new_session(http: httpx.Client, **settings: object) -> str:
+    """A session with :data:`SETTINGS` (``settings`` override them); its id."""
+    answer = http.post("/sessions", json={**SETTINGS, **settings})
     assert answer.status_code == 201, answer.text
     return answer.json()["id"]
 
@@ -65,3 +73,27 @@ def post_until_acknowledged(
         assert time.monotonic() < deadline, f"seq {seq} never acknowledged"
         on_retry()
         time.sleep(0.01)
+
+
+def eventually(check: Callable[[], T], what: str, timeout: float = 10.0) -> T:
+    """``check()`` again and again until it returns something true, which it returns.
+
+    For a condition another thread or process brings about: the wait ends when
+    it holds, and the test fails (saying ``what`` it waited for) if it never does.
+    """
+    deadline = time.monotonic() + timeout
+    while not (found := check()):
+        assert time.monotonic() < deadline, f"{what}: not within {timeout:g} s"
+        time.sleep(0.005)
+    return found
+
+
+@contextmanager
+def write_locked(db: str | Path) -> Iterator[None]:
+    """The database's write lock held by another connection, as a backup or an operator's sqlite3 would."""
+    other = sqlite3.connect(db, isolation_level=None)
+    try:
+        other.execute("BEGIN IMMEDIATE")
+        yield
+    finally:
+        other.close()  # ends the transaction: the lock is free again
