@@ -7,8 +7,9 @@
         cluster.start()                        # same port, same data
 
 It listens on 127.0.0.1 only, trusts local connections (nothing else can reach
-it) and runs ``fsync=off``: a test kills the server's processes, never the
-machine's power, and the WAL written to the kernel survives that. As root
+it) and by default runs ``fsync=off``: a test kills the server's processes,
+never the machine's power, and the WAL written to the kernel survives that
+(``fsync=True`` for a benchmark of the real cost of a commit). As root
 (CI), the server runs as the ``postgres`` user (made if missing), because
 PostgreSQL refuses to run as root.
 """
@@ -50,7 +51,7 @@ def _free_port() -> int:
 class PostgresCluster:
     """A PostgreSQL cluster of its own; :meth:`close` stops it and removes its files."""
 
-    def __init__(self, binaries: Path | None = None) -> None:
+    def __init__(self, binaries: Path | None = None, *, fsync: bool = False) -> None:
         found = binaries or server_binaries()
         if found is None:
             raise FileNotFoundError(f"no PostgreSQL server: initdb and pg_ctl are neither on PATH nor in {SEARCH}")
@@ -69,7 +70,8 @@ class PostgresCluster:
             with open(self.data / "postgresql.conf", "a") as conf:
                 conf.write(
                     f"listen_addresses = '127.0.0.1'\nport = {self.port}\n"
-                    f"unix_socket_directories = '{self.dir}'\nfsync = off\nmax_connections = 200\n"
+                    f"unix_socket_directories = '{self.dir}'\nfsync = {'on' if fsync else 'off'}\n"
+                    "max_connections = 200\n"
                 )
             self.start()
         except BaseException:

@@ -80,14 +80,38 @@ SCHEMA_VERSION = len(SCHEMA)
 # Replicas starting together take turns at the schema (any constant both agree on).
 MIGRATION_LOCK = 0x534C414D  # "SLAM"
 
-# The first step only after step first_seq - 1 (no gap); the foreign key refuses a missing session.
-INSERT_STEPS = """
-    INSERT INTO steps (session_id, seq, body)
-    SELECT %(session)s, %(first)s::integer + t.n - 1, t.body
-    FROM unnest(%(bodies)s::text[]) WITH ORDINALITY AS t (body, n)
-    WHERE %(first)s::integer = 0
-       OR EXISTS (SELECT 1 FROM steps WHERE session_id = %(session)s AND seq = %(first)s::integer - 1)
-"""
+# Steps are stored by one statement, a transaction of its own (one round trip), in one of four forms:
+# one step (a POST .../steps) or many, with an idempotency key or without. The first step goes only
+# after step first_seq - 1 (no gap); the foreign key refuses a missing session.
+AFTER_PREVIOUS = (
+    "(%(first)s::integer = 0"
+    " OR EXISTS (SELECT 1 FROM steps WHERE session_id = %(session)s AND seq = %(first)s::integer - 1))"
+)
+ROWS = {
+    True: "SELECT %(session)s, %(first)s, %(body)s",  # one step, without unnest's cost (a third of the time)
+    False: "SELECT %(session)s, %(first)s::integer + t.n - 1, t.body"
+    " FROM unnest(%(bodies)s::text[]) WITH ORDINALITY AS t (body, n)",
+}
+# With a key, the key is claimed first, in the same statement: a second replica with the same key
+# waits for the first's commit, then claims nothing and stores nothing.
+CLAIM = (
+    "WITH claim AS (INSERT INTO requests (tenant, key, session_id, first_seq, count)"
+    " SELECT tenant, %(key)s, id, %(first)s, %(count)s FROM sessions WHERE id = %(session)s AND "
+    + AFTER_PREVIOUS
+    + " ON CONFLICT (tenant, key) DO NOTHING RETURNING 1) "
+)
+INSERT_STEPS = {
+    (one, keyed): (CLAIM if keyed else "")
+    + f"INSERT INTO steps (session_id, seq, body) {rows} WHERE "
+    + ("EXISTS (SELECT 1 FROM claim)" if keyed else AFTER_PREVIOUS)
+    for one, rows in ROWS.items()
+    for keyed in (False, True)
+}
+# Why a keyed insert stored nothing: no session (no row), the key's earlier request, or a gap.
+WHY_NOT_STORED = (
+    "SELECT r.session_id, r.first_seq, r.count, " + AFTER_PREVIOUS + " FROM sessions s"
+    " LEFT JOIN requests r ON r.tenant = s.tenant AND r.key = %(key)s WHERE s.id = %(session)s"
+)
 # One snapshot a session: a later one of the same version, or any of another version, replaces it.
 UPSERT_SNAPSHOT = """
     INSERT INTO snapshots (session_id, seq, version, blob) VALUES (%s, %s, %s, %s)
@@ -236,26 +260,22 @@ class PostgresStore(Store):
             raise SessionMissing(session_id)
 
     def create_session(self, record: SessionRecord, idempotency_key: str | None = None) -> KeyedRequest | None:
-        row = (record.id, record.name, record.settings, record.created_at, record.tenant)
+        row: tuple[object, ...] = (record.id, record.name, record.settings, record.created_at, record.tenant)
         insert = f"INSERT INTO sessions ({COLUMNS}) VALUES (%s, %s, %s, %s, %s)"
-
-        def create(conn: psycopg.Connection) -> None:
-            with conn.transaction():
-                conn.execute(insert, row)
-                if idempotency_key is not None:
-                    conn.execute(
-                        "INSERT INTO requests (tenant, key, session_id, first_seq, count) VALUES (%s, %s, %s, NULL, 0)",
-                        (record.tenant, idempotency_key, record.id),
-                    )
-
+        if idempotency_key is not None:  # the session and its key in one statement, so both or neither
+            insert = (
+                f"WITH made AS ({insert} RETURNING id) INSERT INTO requests (tenant, key, session_id, first_seq, count)"
+                " SELECT %s, %s, id, NULL, 0 FROM made"
+            )
+            row = (*row, record.tenant, idempotency_key)
         try:
-            self._run(create)
+            self._run(lambda conn: conn.execute(insert, row))
             return None
         except errors.UniqueViolation as error:
             if idempotency_key is None or error.diag.constraint_name != "requests_pkey":
                 raise ValueError(f"a session {record.id!r} exists already") from None
         # The key was used first, perhaps by another replica at this very moment (its insert held ours
-        # until it committed); the whole transaction was rolled back, so nothing of ours is stored.
+        # until it committed); our statement was undone whole, so nothing of ours is stored.
         earlier = self.find_request(record.tenant, idempotency_key)
         if earlier is None:  # used, and its session deleted since: nobody holds the key now
             raise StoreError("an idempotency key's session was deleted during this request; send it again")
@@ -290,40 +310,26 @@ class PostgresStore(Store):
     ) -> KeyedRequest | None:
         if first_seq < 0 or not steps:
             raise ValueError(f"append_steps needs first_seq >= 0 and a step, got {first_seq} and {len(steps)}")
-        params = {"session": session_id, "first": first_seq, "bodies": list(steps)}
+        one = len(steps) == 1
+        params = {"session": session_id, "first": first_seq, "key": idempotency_key, "count": len(steps)}
+        params.update({"body": steps[0]} if one else {"bodies": list(steps)})
 
-        def insert(conn: psycopg.Connection) -> None:
-            if not conn.execute(INSERT_STEPS, params).rowcount:
-                self._exists(conn, session_id)
+        def append(conn: psycopg.Connection) -> KeyedRequest | None:
+            if conn.execute(INSERT_STEPS[one, idempotency_key is not None], params).rowcount:
+                return None
+            row = conn.execute(WHY_NOT_STORED, params).fetchone()
+            if row is None:
+                raise SessionMissing(session_id)
+            earlier_session, earlier_first, earlier_count, after_previous = row
+            if earlier_session is not None:
+                return KeyedRequest(earlier_session, earlier_first, earlier_count)
+            if not after_previous:
                 raise ValueError(f"session {session_id}: step {first_seq - 1} is not stored, so {first_seq} cannot be")
-
-        def append_keyed(conn: psycopg.Connection) -> KeyedRequest | None:
-            with conn.transaction():
-                # The key first: a second replica with the same key waits here for the first to commit.
-                claimed = conn.execute(
-                    "INSERT INTO requests (tenant, key, session_id, first_seq, count) "
-                    "SELECT tenant, %s, id, %s, %s FROM sessions WHERE id = %s "
-                    "ON CONFLICT (tenant, key) DO NOTHING",
-                    (idempotency_key, first_seq, len(steps), session_id),
-                ).rowcount
-                if claimed:
-                    insert(conn)
-                    return None
-                earlier = conn.execute(
-                    "SELECT r.session_id, r.first_seq, r.count FROM sessions s "
-                    "JOIN requests r ON r.tenant = s.tenant AND r.key = %s WHERE s.id = %s",
-                    (idempotency_key, session_id),
-                ).fetchone()
-                if earlier is None:
-                    self._exists(conn, session_id)
-                    raise StoreError("an idempotency key's session was deleted during this request; send it again")
-                return KeyedRequest(*earlier)
+            # The key's holder was deleted between the claim and this look: nobody holds it now.
+            raise StoreError("an idempotency key's session was deleted during this request; send it again")
 
         try:
-            if idempotency_key is None:
-                self._run(insert)
-                return None
-            return self._run(append_keyed)
+            return self._run(append)
         except errors.UniqueViolation:
             raise SeqTaken(session_id, first_seq) from None
         except errors.ForeignKeyViolation:
