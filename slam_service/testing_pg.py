@@ -19,10 +19,14 @@ from __future__ import annotations
 import glob
 import os
 import pwd
+import select
 import shutil
 import socket
+import struct
 import subprocess
 import tempfile
+import threading
+import time
 import uuid
 from pathlib import Path
 from types import TracebackType
@@ -148,3 +152,97 @@ class ExternalServer:
 
     def close(self) -> None:
         """Nothing to stop: the databases made stay for their owner to inspect or drop."""
+
+
+class TcpProxy:
+    """127.0.0.1:``port`` forwarded to 127.0.0.1:``target``, with faults of the path between them.
+
+    :meth:`cut` resets every connection and refuses new ones (a replica cut off
+    from its database); :meth:`freeze` keeps every socket open but forwards
+    nothing (a peer that acknowledges and never answers); :meth:`restore` ends
+    either. ``url_of(url)`` is ``url`` through the proxy.
+    """
+
+    def __init__(self, target: int) -> None:
+        self.target = target
+        self._listener = socket.create_server(("127.0.0.1", 0))
+        self.port = self._listener.getsockname()[1]
+        self._lock = threading.Lock()
+        self._open: list[socket.socket] = []
+        self._frozen = threading.Event()
+        self._closed = False
+        threading.Thread(target=self._accept, name="tcp-proxy", daemon=True).start()
+
+    def url_of(self, url: str) -> str:
+        parts = urlsplit(url)
+        return urlunsplit(parts._replace(netloc=parts.netloc.replace(f":{self.target}", f":{self.port}")))
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._listener.accept()
+            except OSError:
+                return  # cut or closed
+            try:
+                server = socket.create_connection(("127.0.0.1", self.target))
+            except OSError:
+                client.close()
+                continue
+            with self._lock:
+                self._open += [client, server]
+            for source, sink in ((client, server), (server, client)):
+                threading.Thread(target=self._pump, args=(source, sink), daemon=True).start()
+
+    def _pump(self, source: socket.socket, sink: socket.socket) -> None:
+        try:
+            while True:
+                if self._frozen.is_set():
+                    time.sleep(0.01)
+                    continue
+                ready, _, _ = select.select([source], [], [], 0.05)
+                if not ready:
+                    continue
+                data = source.recv(65536)
+                if not data:
+                    break
+                if not self._frozen.is_set():  # what was read as it froze is lost, as on a dead path
+                    sink.sendall(data)
+        except (OSError, ValueError):  # reset by cut(): ValueError from select on a closed socket
+            pass
+        for end in (source, sink):
+            _reset(end)
+
+    def cut(self) -> None:
+        """Reset every connection (RST, as the host going away would) and stop listening."""
+        with self._lock:
+            try:
+                self._listener.shutdown(socket.SHUT_RDWR)  # wakes the accept(), which close() alone would not
+            except OSError:
+                pass  # cut already
+            self._listener.close()
+            for end in self._open:
+                _reset(end)
+            self._open.clear()
+
+    def freeze(self) -> None:
+        self._frozen.set()
+
+    def restore(self) -> None:
+        """Forward again, on the same port (after a cut: new connections only)."""
+        self._frozen.clear()
+        with self._lock:
+            if self._listener.fileno() == -1 and not self._closed:
+                self._listener = socket.create_server(("127.0.0.1", self.port))
+                threading.Thread(target=self._accept, name="tcp-proxy", daemon=True).start()
+
+    def close(self) -> None:
+        self._closed = True
+        self.cut()
+
+
+def _reset(end: socket.socket) -> None:
+    try:
+        end.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # close sends RST
+        end.close()
+    except OSError:
+        pass

@@ -13,7 +13,8 @@ settings decide about power cuts.
 
 A lost connection or a server that is down is a :class:`StoreError` (the service
 answers 503): every wait is bounded (connecting, waiting for a pooled
-connection, a statement, an unanswered TCP send); while the server is found
+connection, a statement, an unanswered TCP send, and a whole call by
+:mod:`.deadline` for a peer that acknowledges but never answers); while the server is found
 down, calls fail at once, and the first connection that succeeds again brings a
 fresh pool, so the store works again a moment after the server is back.
 """
@@ -38,6 +39,7 @@ from .base import (
     Store,
     StoreError,
 )
+from .deadline import Deadlines
 
 T = TypeVar("T")
 COLUMNS = "id, name, settings, created_at, tenant"
@@ -153,6 +155,7 @@ class PostgresStore(Store):
             "keepalives_interval": 2,
             "keepalives_count": 3,
         }
+        self._deadlines = Deadlines(2 * statement_timeout)  # a call is at most two statements
         self._probe = threading.Lock()
         self._down: psycopg.Error | None = None  # why the server is unreachable, while it is
         try:
@@ -161,7 +164,11 @@ class PostgresStore(Store):
                 self._configure(conn)
                 self._migrate(conn)
         except psycopg.Error as error:
+            self._deadlines.close()
             raise StoreError(f"cannot open {self._where()}: {error}") from error
+        except BaseException:
+            self._deadlines.close()
+            raise
         self._pool = self._open_pool()
 
     def _open_pool(self) -> ConnectionPool:
@@ -213,7 +220,11 @@ class PostgresStore(Store):
         pool = self._reachable_pool()
         try:
             with pool.connection() as conn:
-                return work(conn)
+                call = self._deadlines.start(conn.fileno())
+                try:
+                    return work(conn)
+                finally:
+                    self._deadlines.end(call)
         except psycopg.IntegrityError:
             raise
         except psycopg.Error as error:
@@ -381,3 +392,4 @@ class PostgresStore(Store):
 
     def close(self) -> None:
         self._pool.close()
+        self._deadlines.close()

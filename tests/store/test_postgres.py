@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from urllib.parse import urlsplit
 
 import psycopg
 import pytest
@@ -17,7 +18,7 @@ from slam_service.store import (
     open_store,
 )
 from slam_service.store.postgres import SCHEMA_VERSION, PostgresStore
-from slam_service.testing_pg import _free_port
+from slam_service.testing_pg import TcpProxy, _free_port
 
 
 def record(session_id: str, tenant: str = "") -> SessionRecord:
@@ -225,3 +226,55 @@ def test_replicas_starting_together_make_the_schema_once(postgres_url):
         store.close()
     with psycopg.connect(postgres_url) as admin:
         assert admin.execute("SELECT version FROM slam_schema").fetchall() == [(SCHEMA_VERSION,)]
+
+
+@pytest.fixture
+def proxied(postgres_server):
+    """A database reached through a proxy on loopback, which the test may cut or freeze."""
+    url = postgres_server.create_database()
+    proxy = TcpProxy(urlsplit(url).port)
+    yield proxy, proxy.url_of(url)
+    proxy.close()
+
+
+def stores_again_within(store, seconds: float) -> None:
+    began = time.monotonic()
+    while True:
+        try:
+            store.append_steps("s", store.count_steps("s"), ["again"])
+            return
+        except StoreError:
+            assert time.monotonic() - began < seconds, f"the store did not work again within {seconds} s"
+            time.sleep(0.05)
+
+
+def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied):
+    proxy, url = proxied
+    store = PostgresStore(url)
+    store.create_session(record("s"))
+    store.append_steps("s", 0, ["s0"])
+    proxy.cut()
+    for _ in range(3):
+        began = time.monotonic()
+        with pytest.raises(StoreError):
+            store.append_steps("s", 1, ["s1"])
+        assert time.monotonic() - began < 1.0
+    proxy.restore()
+    stores_again_within(store, 3.0)
+    assert store.load_steps("s") == ["s0", "again"]
+    store.close()
+
+
+def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied):
+    """Neither the server's statement_timeout nor TCP ends this wait: the store's own deadline does."""
+    proxy, url = proxied
+    store = PostgresStore(url, statement_timeout=0.5, timeout=2.0)
+    store.create_session(record("s"))
+    proxy.freeze()
+    began = time.monotonic()
+    with pytest.raises(StoreError):
+        store.append_steps("s", 0, ["s0"])
+    assert 0.9 < time.monotonic() - began < 2.0  # the deadline, 2 x 0.5 s, and its watchdog's 0.25 s poll
+    proxy.restore()
+    stores_again_within(store, 5.0)
+    store.close()
