@@ -165,4 +165,8 @@ class Store(ABC):
         """The snapshot kept for the session, None if there is none (or no session)."""
 
     @abstractmethod
+    def ping(self) -> None:
+        """Ask the database a trivial question; :class:`StoreError` if it does not answer (readiness)."""
+
+    @abstractmethod
     def close(self) -> None: ...

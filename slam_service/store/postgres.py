@@ -390,6 +390,9 @@ class PostgresStore(Store):
         rows = self._rows("SELECT seq, version, blob FROM snapshots WHERE session_id = %s", (session_id,))
         return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
 
+    def ping(self) -> None:
+        self._rows("SELECT 1")
+
     def close(self) -> None:
         self._pool.close()
         self._deadlines.close()

@@ -127,6 +127,7 @@ class SQLiteStore(Store):
         self.path = Path(path)
         self.sync = sync
         self._lock = threading.Lock()
+        self._closed = False
         try:
             self._process_lock = _ProcessLock(self.path)
         except OSError as error:
@@ -332,8 +333,14 @@ class SQLiteStore(Store):
         rows = self._query("SELECT seq, version, blob FROM snapshots WHERE session_id = ?", (session_id,))
         return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
 
+    def ping(self) -> None:
+        self._query("SELECT 1")
+
     def close(self) -> None:
         with self._lock:
+            if self._closed:
+                return
+            self._closed = True
             self._db.close()
         self._process_lock.release()
 

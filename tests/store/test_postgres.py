@@ -135,8 +135,11 @@ def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_a
     store.create_session(record("s"))
     for seq in range(20):
         store.append_steps("s", seq, [f"s{seq}"])
+    store.ping()
     postgres_cluster.stop("immediate")  # a crash of the server: no checkpoint, recovery at start
     try:
+        with pytest.raises(StoreError):
+            store.ping()  # a readiness check says so
         # A pooled connection that died, then the calls while the server stays down (one a probe).
         for call in [lambda: store.append_steps("s", 20, ["lost"])] * 3 + [lambda: store.load_steps("s")] * 3:
             began = time.monotonic()
@@ -259,8 +262,11 @@ def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_wh
         with pytest.raises(StoreError):
             store.append_steps("s", 1, ["s1"])
         assert time.monotonic() - began < 1.0
+    with pytest.raises(StoreError):
+        store.ping()
     proxy.restore()
     stores_again_within(store, 3.0)
+    store.ping()
     assert store.load_steps("s") == ["s0", "again"]
     store.close()
 

@@ -35,6 +35,14 @@ def test_sessions_are_created_listed_and_deleted_with_their_steps(store):
         store.load_steps("b")
 
 
+def test_a_store_that_works_answers_its_ping(store):
+    store.ping()
+    store.close()
+    with pytest.raises(StoreError):
+        store.ping()
+    store.close()  # twice is harmless
+
+
 def test_a_session_record_comes_back_exactly(store):
     exact = SessionRecord("x", None, '{"a": "ü ∑ \\u0000"}', 1765876543.123456789, "alice")
     store.create_session(exact)
