@@ -42,6 +42,11 @@ class Deadlines:
         with self._lock:
             self._calls.pop(token, None)
 
+    def in_flight(self) -> int:
+        """How many calls hold a connection now."""
+        with self._lock:
+            return len(self._calls)
+
     def _watch(self) -> None:
         while not self._stop.wait(self._poll):
             now = time.monotonic()

@@ -27,7 +27,7 @@ from typing import Any, TypeVar
 
 import psycopg
 from psycopg import errors
-from psycopg_pool import ConnectionPool
+from psycopg_pool import ConnectionPool, PoolTimeout
 
 from .base import (
     SYNC_MODES,
@@ -230,7 +230,8 @@ class PostgresStore(Store):
         except psycopg.Error as error:
             # No SQLSTATE: the connection itself failed, or none could be had (a statement
             # timeout, a full disk and the like have one, and leave the server reachable).
-            if error.sqlstate is None:
+            # No connection while other calls hold theirs is a pool too small for the load, not an outage.
+            if error.sqlstate is None and not (isinstance(error, PoolTimeout) and self._deadlines.in_flight()):
                 self._down = error
             raise StoreError(f"{self._where()}: {error}") from error
 

@@ -284,3 +284,30 @@ def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_de
     proxy.restore()
     stores_again_within(store, 5.0)
     store.close()
+
+
+def backends(url: str) -> set[int]:
+    """The server processes serving ``url``'s database, but for the one asking."""
+    with psycopg.connect(url) as admin:
+        rows = admin.execute(
+            "SELECT pid FROM pg_stat_activity WHERE datname = current_database() AND pid <> pg_backend_pid()"
+        ).fetchall()
+    return {pid for (pid,) in rows}
+
+
+def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgres_url):
+    store = PostgresStore(postgres_url, pool_size=1, timeout=0.5)
+    store.create_session(record("s"))
+    before = backends(postgres_url)
+    with psycopg.connect(postgres_url) as blocker:
+        blocker.execute("LOCK TABLE steps IN ACCESS EXCLUSIVE MODE")
+        holder = threading.Thread(target=lambda: store.append_steps("s", 0, ["s0"]))  # holds the one connection
+        holder.start()
+        time.sleep(0.2)
+        with pytest.raises(StoreError, match="couldn't get a connection"):
+            store.count_steps("s")
+        blocker.rollback()
+    holder.join()
+    assert store.count_steps("s") == 1
+    assert backends(postgres_url) == before  # the same connection: no outage declared, no new pool
+    store.close()
