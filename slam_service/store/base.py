@@ -128,8 +128,10 @@ class Store(ABC):
     ) -> KeyedRequest | None:
         """Store ``steps`` at ``first_seq``, ``first_seq + 1``, ... all or none; None when stored.
 
-        Raises :class:`SeqTaken` if one of those indices is already stored, and
-        :class:`SessionMissing` if the session is not there. With an
+        Raises :class:`SeqTaken` if one of those indices is already stored,
+        :class:`SessionMissing` if the session is not there, and ValueError for
+        no steps or a gap (step ``first_seq - 1`` not stored: a session's steps
+        are always ``0 .. n - 1``). With an
         ``idempotency_key`` that the session's tenant has used before, it stores
         nothing and returns what that first request made (checked before the
         indices: a retry is not a conflict); else the key is stored with the steps.
