@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from urllib.parse import urlsplit
 
 import psycopg
 import pytest
@@ -17,7 +18,7 @@ from slam_service.store import (
     open_store,
 )
 from slam_service.store.postgres import SCHEMA_VERSION, PostgresStore
-from slam_service.testing_pg import _free_port
+from slam_service.testing_pg import TcpProxy, _free_port
 
 
 def record(session_id: str, tenant: str = "") -> SessionRecord:
@@ -134,8 +135,11 @@ def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_a
     store.create_session(record("s"))
     for seq in range(20):
         store.append_steps("s", seq, [f"s{seq}"])
+    store.ping()
     postgres_cluster.stop("immediate")  # a crash of the server: no checkpoint, recovery at start
     try:
+        with pytest.raises(StoreError):
+            store.ping()  # a readiness check says so
         # A pooled connection that died, then the calls while the server stays down (one a probe).
         for call in [lambda: store.append_steps("s", 20, ["lost"])] * 3 + [lambda: store.load_steps("s")] * 3:
             began = time.monotonic()
@@ -225,3 +229,85 @@ def test_replicas_starting_together_make_the_schema_once(postgres_url):
         store.close()
     with psycopg.connect(postgres_url) as admin:
         assert admin.execute("SELECT version FROM slam_schema").fetchall() == [(SCHEMA_VERSION,)]
+
+
+@pytest.fixture
+def proxied(postgres_server):
+    """A database reached through a proxy on loopback, which the test may cut or freeze."""
+    url = postgres_server.create_database()
+    proxy = TcpProxy(urlsplit(url).port)
+    yield proxy, proxy.url_of(url)
+    proxy.close()
+
+
+def stores_again_within(store, seconds: float) -> None:
+    began = time.monotonic()
+    while True:
+        try:
+            store.append_steps("s", store.count_steps("s"), ["again"])
+            return
+        except StoreError:
+            assert time.monotonic() - began < seconds, f"the store did not work again within {seconds} s"
+            time.sleep(0.05)
+
+
+def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied):
+    proxy, url = proxied
+    store = PostgresStore(url)
+    store.create_session(record("s"))
+    store.append_steps("s", 0, ["s0"])
+    proxy.cut()
+    for _ in range(3):
+        began = time.monotonic()
+        with pytest.raises(StoreError):
+            store.append_steps("s", 1, ["s1"])
+        assert time.monotonic() - began < 1.0
+    with pytest.raises(StoreError):
+        store.ping()
+    proxy.restore()
+    stores_again_within(store, 3.0)
+    store.ping()
+    assert store.load_steps("s") == ["s0", "again"]
+    store.close()
+
+
+def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied):
+    """Neither the server's statement_timeout nor TCP ends this wait: the store's own deadline does."""
+    proxy, url = proxied
+    store = PostgresStore(url, statement_timeout=0.5, timeout=2.0)
+    store.create_session(record("s"))
+    proxy.freeze()
+    began = time.monotonic()
+    with pytest.raises(StoreError):
+        store.append_steps("s", 0, ["s0"])
+    assert 0.9 < time.monotonic() - began < 2.0  # the deadline, 2 x 0.5 s, and its watchdog's 0.25 s poll
+    proxy.restore()
+    stores_again_within(store, 5.0)
+    store.close()
+
+
+def backends(url: str) -> set[int]:
+    """The server processes serving ``url``'s database, but for the one asking."""
+    with psycopg.connect(url) as admin:
+        rows = admin.execute(
+            "SELECT pid FROM pg_stat_activity WHERE datname = current_database() AND pid <> pg_backend_pid()"
+        ).fetchall()
+    return {pid for (pid,) in rows}
+
+
+def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgres_url):
+    store = PostgresStore(postgres_url, pool_size=1, timeout=0.5)
+    store.create_session(record("s"))
+    before = backends(postgres_url)
+    with psycopg.connect(postgres_url) as blocker:
+        blocker.execute("LOCK TABLE steps IN ACCESS EXCLUSIVE MODE")
+        holder = threading.Thread(target=lambda: store.append_steps("s", 0, ["s0"]))  # holds the one connection
+        holder.start()
+        time.sleep(0.2)
+        with pytest.raises(StoreError, match="couldn't get a connection"):
+            store.count_steps("s")
+        blocker.rollback()
+    holder.join()
+    assert store.count_steps("s") == 1
+    assert backends(postgres_url) == before  # the same connection: no outage declared, no new pool
+    store.close()
