@@ -380,6 +380,10 @@ class Registry:
         """Sessions of every tenant."""
         return self._store.count_sessions()
 
+    def ready(self) -> None:
+        """StorageUnavailable unless the database answers."""
+        self._store.ping()
+
     def delete(self, session_id: str, tenant: str = OPEN) -> None:
         live = self.get(session_id, tenant)
         live.delete()

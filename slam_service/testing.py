@@ -238,7 +238,7 @@ class SlamService(ServerProcess):
         args: Sequence[str] = (),
         forked: bool = False,
     ) -> None:
-        self.db = Path(db)
+        self.db = db if "://" in str(db) else Path(db)  # a PostgreSQL URL stays text (a Path folds its //)
         self.forked = forked
         super().__init__(slam_service_command(self.db, *args), env=env)
 

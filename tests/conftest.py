@@ -30,6 +30,7 @@ import pytest
 from slam_service.api import create_app
 from slam_service.config import Config
 from slam_service.testing import InProcess, SlamService
+from tests.pg import postgres_cluster, postgres_server, postgres_url  # noqa: F401  (fixtures, one server a run)
 
 AppFactory = Callable[..., InProcess]
 ServiceFactory = Callable[..., SlamService]
@@ -43,9 +44,10 @@ class Started:
         self.apps: list[InProcess] = []
         self.services: list[SlamService] = []
 
-    def _db(self, db_path: str | Path | None, kind: str) -> Path:
-        """``db_path``, or a new file of its own (``app`` and ``service`` share a test's tmp_path)."""
-        return Path(db_path or self.where / f"{kind}-{len(self.apps) + len(self.services)}.db")
+    def _db(self, db_path: str | Path | None, kind: str) -> str | Path:
+        """``db_path`` (a file or a PostgreSQL URL), or a new file of its own (``app`` and ``service`` share a
+        test's tmp_path)."""
+        return db_path or self.where / f"{kind}-{len(self.apps) + len(self.services)}.db"
 
     def app(self, env: Mapping[str, str] | None = None, db_path: str | Path | None = None) -> InProcess:
         """The app as ``slam-service`` would build it from ``env`` (SLAM_* only, never the shell's)."""

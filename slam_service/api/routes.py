@@ -121,6 +121,16 @@ async def healthz() -> dict[str, str]:
     return {"status": "ok", "version": __version__}
 
 
+@router.get(
+    "/readyz", response_model=Health, tags=["service"],
+    responses={503: {"model": Problem, "description": "the database does not answer (Retry-After)"}},
+)
+def readyz(registry: Registry = Depends(deps.registry)) -> dict[str, str]:
+    """Whether this replica can serve: its database answers. /healthz says only that the process does."""
+    registry.ready()
+    return {"status": "ready", "version": __version__}
+
+
 @router.get("/metrics", response_class=PlainTextResponse, tags=["service"])
 def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
     """Prometheus's text format: sessions, steps applied, step latency, requests and refusals by reason.

@@ -17,7 +17,6 @@ import pytest
 
 from clients.robot import make_data
 from slam_service.engine import create
-from tests.pg import postgres_cluster, postgres_server, postgres_url  # noqa: F401  (fixtures)
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 
@@ -37,7 +36,7 @@ def reference(steps: list[dict]) -> dict:
 @pytest.fixture
 def replicas(service, postgres_url):
     """Start ``n`` replicas on one new database."""
-    return lambda n=2: [service(args=("--db", postgres_url)) for _ in range(n)]
+    return lambda n=2: [service(db_path=postgres_url) for _ in range(n)]
 
 
 def post(url: str, path: str, body: object, deadline: float, **headers: str) -> httpx.Response:
@@ -165,3 +164,19 @@ def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(rep
     assert httpx.get(f"{b.url}/sessions/{sid}").json()["counts"]["steps"] == 6
     reused = httpx.post(f"{b.url}/sessions", json={**SETTINGS, "world_size": 50.0}, headers={"Idempotency-Key": "k1"})
     assert reused.status_code == 409 and reused.json()["code"] == "idempotency_conflict"
+
+
+def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas, postgres_cluster):
+    (a,) = replicas(1)
+    assert httpx.get(f"{a.url}/readyz").json()["status"] == "ready"
+    postgres_cluster.stop("immediate")
+    try:
+        down = httpx.get(f"{a.url}/readyz", timeout=30.0)
+        assert down.status_code == 503 and down.json()["code"] == "storage_unavailable" and down.headers["Retry-After"]
+        assert httpx.get(f"{a.url}/healthz").status_code == 200
+    finally:
+        postgres_cluster.start()
+    deadline = time.monotonic() + 30
+    while httpx.get(f"{a.url}/readyz", timeout=30.0).status_code != 200:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)

@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from slam_service.store import Store, open_store
-from tests.pg import postgres_cluster, postgres_server, postgres_url  # noqa: F401  (fixtures)
 
 
 @pytest.fixture(params=["sqlite", "postgres"])

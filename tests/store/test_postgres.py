@@ -303,7 +303,11 @@ def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgr
         blocker.execute("LOCK TABLE steps IN ACCESS EXCLUSIVE MODE")
         holder = threading.Thread(target=lambda: store.append_steps("s", 0, ["s0"]))  # holds the one connection
         holder.start()
-        time.sleep(0.2)
+        waiting = "SELECT count(*) FROM pg_locks WHERE NOT granted"
+        deadline = time.monotonic() + 30
+        while blocker.execute(waiting).fetchone()[0] == 0:  # until the holder's insert waits on the lock
+            assert time.monotonic() < deadline and holder.is_alive()
+            time.sleep(0.01)
         with pytest.raises(StoreError, match="couldn't get a connection"):
             store.count_steps("s")
         blocker.rollback()
