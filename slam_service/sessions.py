@@ -40,9 +40,10 @@ from .access import OPEN
 from .engine import SLAM, Model, parse_settings
 from .engine.interface import Step
 from .errors import IdempotencyConflict, InvalidInput, LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
+from . import snapshots
 from .limits import Limits
 from .metrics import Metrics
-from .store import KeyedRequest, SeqTaken, SessionRecord, Store
+from .store import KeyedRequest, SeqTaken, SessionRecord, Store, StoreError
 
 
 Landmarks = Literal["all", "sighted", "none"]  # which landmarks an answer to new steps carries
@@ -128,6 +129,7 @@ class LiveSession:
         limits: Limits = Limits(),
         lock_timeout: float = 10.0,
         metrics: Metrics | None = None,
+        snapshot_every: int = 1000,
     ) -> None:
         self.record = record
         self.model = parse_settings(json.loads(record.settings))
@@ -136,6 +138,7 @@ class LiveSession:
         self._metrics = metrics or Metrics()
         self._lock = threading.Lock()
         self._lock_timeout = lock_timeout
+        self._snapshot_every = snapshot_every  # steps between snapshots of the engine
         self._slam = slam  # None until first use, and after a failure: then rebuilt from the store
         # The newest pose as apply() returned it, so that a retry of the last step
         # answers with the very same floats.
@@ -166,10 +169,29 @@ class LiveSession:
         if self._deleted:
             raise SessionNotFound(self.id)
         if self._slam is None:
-            self._slam, self._pose = replay(self.model, self._store.load_steps(self.id))
+            self._slam, self._pose = self._restore()
+            self._catch_up(self._slam)
         elif not self._store.exclusive:
             self._catch_up(self._slam)
         return self._slam
+
+    def _restore(self) -> tuple[SLAM, tuple[float, ...] | None]:
+        """The engine from the latest snapshot this code can read, else a new one (the tail is then caught up)."""
+        snapshot = self._store.latest_snapshot(self.id)
+        if snapshot is not None and snapshot.version == snapshots.VERSION:
+            return snapshots.load(snapshot.blob)
+        return self.model.new(), None
+
+    def _snapshot(self, slam: SLAM, before: int) -> None:
+        """Keep a snapshot when the steps since ``before`` crossed a multiple of the snapshot interval."""
+        if slam.steps // self._snapshot_every == before // self._snapshot_every:
+            return
+        blob = snapshots.dump(slam, self._pose)
+        if blob is not None:
+            try:
+                self._store.put_snapshot(self.id, slam.steps, snapshots.VERSION, blob)
+            except StoreError:
+                pass  # a snapshot only shortens a rebuild; the steps are committed, and the next interval tries again
 
     def _catch_up(self, slam: SLAM) -> None:
         """Apply the steps another writer stored after this engine's; SessionNotFound if it deleted the session."""
@@ -221,6 +243,7 @@ class LiveSession:
             raise
         finally:
             self._metrics.applied(len(steps))  # stored, so applied now or on the rebuild
+        self._snapshot(slam, first)
         return None
 
     def step(
@@ -318,11 +341,17 @@ class Registry:
     """
 
     def __init__(
-        self, store: Store, limits: Limits = Limits(), lock_timeout: float = 10.0, metrics: Metrics | None = None
+        self,
+        store: Store,
+        limits: Limits = Limits(),
+        lock_timeout: float = 10.0,
+        metrics: Metrics | None = None,
+        snapshot_every: int = 1000,
     ) -> None:
         self._store = store
         self.limits = limits
         self._lock_timeout = lock_timeout
+        self._snapshot_every = snapshot_every
         self.metrics = metrics or Metrics()
         self._lock = threading.Lock()
         self._live: dict[str, LiveSession] = {}
@@ -331,7 +360,8 @@ class Registry:
 
     def _session(self, record: SessionRecord, slam: SLAM | None = None) -> LiveSession:
         return LiveSession(
-            record, self._store, slam, limits=self.limits, lock_timeout=self._lock_timeout, metrics=self.metrics
+            record, self._store, slam, limits=self.limits, lock_timeout=self._lock_timeout, metrics=self.metrics,
+            snapshot_every=self._snapshot_every,
         )
 
     def create(self, model: Model, name: str | None = None, tenant: str = OPEN, key: str | None = None) -> LiveSession:

@@ -32,12 +32,18 @@ class FailingStore(SQLiteStore):
 
 
 class CountingStore(SQLiteStore):
-    """A real SQLite store that counts the reads of a session's steps (each replay reads them)."""
+    """A real SQLite store that counts the reads of a session's steps (each replay reads them), and where from."""
 
-    loads = 0
+    def __init__(self, path) -> None:
+        super().__init__(path)
+        self.loaded: list[int] = []
+
+    @property
+    def loads(self) -> int:
+        return len(self.loaded)
 
     def load_steps(self, session_id, start=0, stop=None):
-        self.loads += 1
+        self.loaded.append(start)
         return super().load_steps(session_id, start, stop)
 
 
@@ -115,3 +121,22 @@ def test_a_deleted_session_is_gone_for_everyone(tmp_path):
         live.step(0, bodies(1)[0])  # a request that held the session before the delete
     with pytest.raises(SessionNotFound):
         registry.get(live.id)
+
+
+def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never_stopped(tmp_path):
+    settings, steps = SETTINGS, bodies(45)
+    never = Registry(SQLiteStore(tmp_path / "never.db"), snapshot_every=10_000).create(settings)
+    expected = [never.step(seq, step, include_poses=True) for seq, step in enumerate(steps)]
+
+    path = tmp_path / "slam.db"
+    live = Registry(SQLiteStore(path), snapshot_every=10).create(settings)
+    for seq, step in enumerate(steps[:33]):
+        live.step(seq, step)
+    reopened = CountingStore(path)
+    assert reopened.latest_snapshot(live.id).seq == 30  # the last multiple of 10 crossed
+    again = Registry(reopened, snapshot_every=10).get(live.id)
+    answers = [again.step(32, steps[32], include_poses=True)]  # the newest step's retry, from the snapshot and tail
+    answers += [again.step(seq, step, include_poses=True) for seq, step in enumerate(steps[33:], 33)]
+    for got, want in zip(answers, expected[32:], strict=True):
+        assert got.pose == want.pose and got.landmarks == want.landmarks and (got.poses == want.poses).all()
+    assert reopened.loaded == [30]  # one load: the tail after the snapshot, never the whole log

@@ -44,7 +44,7 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
         opened = store or open_store(config.db, config.sync)
         app.state.config = config
         app.state.keys = config.keys
-        app.state.registry = Registry(opened, config.limits, config.lock_timeout, metrics)
+        app.state.registry = Registry(opened, config.limits, config.lock_timeout, metrics, config.snapshot_every)
         try:
             yield
         finally:
