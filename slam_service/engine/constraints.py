@@ -33,6 +33,12 @@ class Constraints:
     def steps(self) -> int:
         return len(self.motion_w)
 
+    def nbytes(self) -> int:
+        """Bytes of the constraint arrays (their allocated capacity)."""
+        held = (self.motion_dx, self.motion_dy, self.motion_w, self.sight_pose, self.sight_landmark,
+                self.sight_dx, self.sight_dy, self.sight_w)
+        return sum(a.buffer_info()[1] * a.itemsize for a in held)
+
     def add_sighting(self, pose: int, landmark: int, dx: float, dy: float, weight: float) -> None:
         self.sight_pose.append(pose)
         self.sight_landmark.append(landmark)

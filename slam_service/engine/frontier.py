@@ -164,6 +164,46 @@ class Frontier:
         means[landmarks] = a.mean[positions]
         return means
 
+    def landmark_means_of(self, landmarks: np.ndarray) -> np.ndarray:
+        """(len(landmarks), 2): the means of just these landmarks, in O(|a|) each.
+
+        The same conditional as :meth:`landmark_means`, row by row: equal to it up
+        to the order in which a matrix product adds its terms.
+        """
+        a, anchor, n = self.active, self._anchor, self._folded
+        k = len(anchor)
+        means = np.empty((len(landmarks), 2))
+        passive = []
+        for row, j in enumerate(landmarks.tolist()):
+            at = self._at.get(j)
+            if at is None:
+                passive.append(row)
+            else:
+                means[row] = a.mean[at]
+        if passive:
+            j = landmarks[passive] + 1
+            assert (j < n).all()  # a passive landmark is in the prior
+            shift = self._anchor_inv[:k, :k] @ (a.mean[self._anchor_at] - self._m0[anchor])
+            means[passive] = self._m0[j] + self._anchor_rows[:k, j].T @ shift
+        return means
+
+    def nbytes(self) -> int:
+        """Bytes of the arrays held (allocated capacity, touched or not)."""
+        held = (self._m0, self._s0, self._anchor_rows, self._anchor_inv)
+        owed = 0 if self._owed is None else self._owed.nbytes()
+        return sum(x.nbytes for x in held) + owed + self.active.nbytes()
+
+    def nbytes_with(self, landmarks: int, sightings: int) -> int:
+        """An upper bound on :meth:`nbytes` once the prior has room for this many
+        landmarks and the active set has taken ``sightings`` more variables."""
+        capacity = _doubled(self._s0.shape[0], landmarks + 1)
+        grown = 8 * (capacity * capacity + 2 * capacity) - self._s0.nbytes - self._m0.nbytes
+        # the anchors' rows and a fold's R are |a| x capacity, |a| at most the active set's size
+        active = max(self.active.size + sightings, len(self._anchor_inv))
+        wide = 8 * (2 * active * capacity + 4 * active * active)
+        return (self.nbytes() - self.active.nbytes() + grown + wide
+                + self.active.nbytes_with(self.active.size + sightings))
+
     def landmark_variances(self) -> np.ndarray:
         """(L,): every landmark's marginal variance (per axis; the axes share it).
 
@@ -239,11 +279,9 @@ class Frontier:
         self._begin()
 
     def _reserve(self, size: int) -> None:
-        capacity = self._s0.shape[0]
-        if size <= capacity:
+        if size <= self._s0.shape[0]:
             return
-        while capacity < size:
-            capacity *= 2
+        capacity = _doubled(self._s0.shape[0], size)
         n = self._folded
         m0 = np.zeros((capacity, 2))
         m0[:n] = self._m0[:n]
@@ -266,6 +304,10 @@ class _Owed:
         self._middle: np.ndarray | None = None
         self.next = 1  # rows below this one have been paid
         self.rows_per_step = -(-(self.n - 1) // FOLD_STEPS)
+
+    def nbytes(self) -> int:
+        middle = 0 if self._middle is None else self._middle.nbytes
+        return self.rows.itemsize * self.rows.shape[0] * self.n + self._inv.nbytes + self._taken.nbytes + middle
 
     @property
     def middle(self) -> np.ndarray:
@@ -300,6 +342,13 @@ class _Owed:
             s0[self.next : stop, 1 : self.n] -= self._share(slice(self.next, stop))
             self.next = stop
         return self.next >= self.n
+
+
+def _doubled(capacity: int, size: int) -> int:
+    """``capacity`` doubled until it holds ``size``."""
+    while capacity < size:
+        capacity *= 2
+    return capacity
 
 
 def _grown(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -42,6 +42,17 @@ class Gaussian:
             return self._cov[:n, :n]
         return self._cov[:n, :n] - self._u[:n, :r] @ self._v[:n, :r].T
 
+    def nbytes(self) -> int:
+        """Bytes of the arrays held (capacity, not size)."""
+        return self._mean.nbytes + self._cov.nbytes + self._u.nbytes + self._v.nbytes
+
+    def nbytes_with(self, size: int) -> int:
+        """:meth:`nbytes` once ``size`` variables have been held."""
+        capacity = len(self._mean)
+        while capacity < size:
+            capacity *= 2
+        return 8 * capacity * (2 + capacity + 2 * RANK)
+
     def row(self, i: int) -> np.ndarray:
         """P[i, :], in O(n k)."""
         n, r = self.size, self._rank

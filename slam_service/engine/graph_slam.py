@@ -8,6 +8,7 @@ whole trajectory is recovered on demand from a tridiagonal system.
 
 from __future__ import annotations
 
+import sys
 from typing import Iterable
 
 import numpy as np
@@ -19,6 +20,8 @@ from .frontier import ACTIVE_LIMIT, Frontier
 from .model import LandmarkId, Settings, Step
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
+_CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.array's headroom
+_ID_BYTES = 200  # a new id in the index (dict slot, list slot, the id itself), generously
 
 
 class GraphSLAM:
@@ -98,11 +101,42 @@ class GraphSLAM:
         """Every pose's estimate, shape (steps + 1, 2), in step order."""
         return self._constraints.poses(self._frontier.landmark_means())
 
-    def landmarks(self) -> dict[LandmarkId, tuple[float, float]]:
-        """Landmark id -> estimate (x, y)."""
+    def landmarks(self, ids: Iterable[LandmarkId] | None = None) -> dict[LandmarkId, tuple[float, float]]:
+        """Landmark id -> estimate (x, y): every landmark, or just ``ids``.
+
+        Just some (say, the ones a step sighted) costs O(|a|) each, not O(L |a|):
+        the same conditional, equal to the full read up to the order of a sum.
+        Raises KeyError naming an id that was never sighted.
+        """
+        if ids is not None:
+            wanted = list(dict.fromkeys(ids))
+            index = self._index
+            missing = [i for i in wanted if i not in index]
+            if missing:
+                raise KeyError(f"landmark {missing[0]!r} was never sighted")
+            if self._estimates is not None:
+                return {i: self._estimates[i] for i in wanted}
+            at = np.fromiter((index[i] for i in wanted), dtype=np.intp, count=len(wanted))
+            return dict(zip(wanted, map(tuple, self._frontier.landmark_means_of(at).tolist())))
         if self._estimates is None:
             self._estimates = dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist())))
         return dict(self._estimates)  # a copy: the caller may change it
+
+    def nbytes(self, step: Step | None = None) -> int:
+        """Bytes the engine holds: its arrays' allocated capacity and the landmark ids.
+
+        With ``step`` (parsed, not applied): an upper bound on what it would hold
+        once that step is applied and its landmarks folded into the prior, so that
+        a memory limit can refuse a step before anything changes.
+        """
+        ids = sys.getsizeof(self._index) + sys.getsizeof(self._ids)
+        ids += sum(sys.getsizeof(i) for i in self._ids[-1:]) * len(self._ids)  # ids alike in size
+        held = self._constraints.nbytes() + ids
+        if step is None:
+            return held + self._frontier.nbytes()
+        new = len({m.landmark for m in step.measurements if m.landmark not in self._index})
+        grown = _CONSTRAINT_BYTES * (len(step.measurements) + 1) + _ID_BYTES * new
+        return held + grown + self._frontier.nbytes_with(len(self._ids) + new, len(step.measurements))
 
     def mu(self) -> np.ndarray:
         """μ in the notebook's layout: x0, y0, x1, y1, ..., then landmarks by first sighting."""

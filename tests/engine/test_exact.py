@@ -115,6 +115,32 @@ def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense
         np.testing.assert_allclose(slam.mu(), mu, rtol=0, atol=1e-7)
 
 
+@pytest.mark.parametrize("active_limit", [3, 8, 256])
+def test_the_landmarks_of_a_step_alone_match_a_sparse_batch_solve(active_limit):
+    """landmarks(ids): the ones just sighted (active) and ones seen long ago (passive)."""
+    world = make_data(400, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=3)
+    slam = GraphSLAM(world_size=200.0, active_limit=active_limit)
+    for t, (measurements, motion) in enumerate(world.data):
+        slam.step(measurements, motion)
+        if t % 50 == 49:
+            _, truth = sparse_solve(world.data[: t + 1], (100.0, 100.0), 2.0, 2.0)
+            sighted = [m[0] for m in measurements]
+            old = slam.landmark_ids[: 5]
+            for ids in (sighted, old, old + sighted + old[:2]):
+                some = slam.landmarks(ids)
+                assert list(some) == list(dict.fromkeys(ids))
+                for ident in ids:
+                    np.testing.assert_allclose(some[ident], truth[ident], rtol=0, atol=1e-9 * 200.0)
+
+
+def test_landmarks_of_an_unknown_id_is_a_key_error_naming_it():
+    slam = GraphSLAM(world_size=10.0)
+    slam.step([(1, 1.0, 0.0)], (1.0, 0.0))
+    with pytest.raises(KeyError, match="'nope'"):
+        slam.landmarks([1, "nope"])
+    assert slam.landmarks([1]).keys() == {1}
+
+
 def test_reading_the_estimate_or_covariances_changes_no_later_float():
     """The service rebuilds a session by replaying its steps, and a replay reads nothing in between."""
     world = make_data(300, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=8)
@@ -123,6 +149,7 @@ def test_reading_the_estimate_or_covariances_changes_no_later_float():
         assert quiet.step(measurements, motion) == read.step(measurements, motion)
         if t % 7 == 3:
             read.poses(), read.landmark_covariances(), read.pose_covariance(), read.mu()
+            read.landmarks(read.landmark_ids[::3] + [m[0] for m in measurements])
         assert quiet.landmarks() == read.landmarks()
     assert (quiet.poses() == read.poses()).all()
 
