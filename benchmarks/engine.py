@@ -2,6 +2,12 @@
 
     python3 benchmarks/engine.py                     # every workload
     python3 benchmarks/engine.py --workloads VP,W2   # some of them
+    python3 benchmarks/engine.py --workloads W3,W4,W5 --peers ours   # the big maps
+
+W4 and W5 are checked for exactness as they run: every ``CHECK_EVERY`` steps the
+engine's ``poses()`` and ``landmarks()`` are compared with an independent sparse
+batch solve of the same steps (computed before the run, so that its memory is
+not the engine's).
 
 Peers: this engine (GraphSLAM), GTSAM's iSAM2 (``pip install -e '.[bench]'``;
 Point2 variables, BetweenFactorPoint2, relinearization off, asked for the newest
@@ -15,8 +21,11 @@ from __future__ import annotations
 
 import argparse
 import gc
+import hashlib
 import math
 import os
+import pickle
+import random
 import sys
 import time
 from dataclasses import dataclass
@@ -33,7 +42,12 @@ from clients import recording  # noqa: E402
 from clients.robot import make_data  # noqa: E402
 from slam_service.engine import GraphSLAM  # noqa: E402
 
-VICTORIA_PARK = ROOT.parent / "shared" / "data" / "victoria_park_linear.jsonl"
+DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
+if not DATA.exists():
+    DATA = Path("/work/shared/data")  # a worktree, with shared/ elsewhere
+VICTORIA_PARK = DATA / "victoria_park_linear.jsonl"
+CACHE = Path(os.environ.get("SLAM_BENCH_CACHE", "/tmp/slam-bench-cache"))
+CHECK_EVERY = 10_000  # steps between exactness checks on W4 and W5
 
 
 @dataclass
@@ -56,6 +70,69 @@ def simulated(name: str, steps: int, landmarks: int, world: float, seed: int = 1
     return Workload(name, w.data, world, (world / 2, world / 2), 2.0, 2.0, "seed")
 
 
+def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurement_range: float,
+                         motion_noise: float, measurement_noise: float, distance: float, seed: int) -> list:
+    """``clients.robot.make_data(...).data``, the same floats, with numpy doing ``sense()``.
+
+    make_data loops in Python over every landmark at every step (W5: 5·10⁹
+    iterations). numpy's RandomState is the same Mersenne Twister as ``random``
+    and its ``random_sample`` the same 53-bit double, so the generator's state is
+    handed over and drawn in the same order; the arithmetic is done in the same
+    order too. :func:`check_vectorized` compares the two on small worlds.
+    """
+    internal = random.Random(seed).getstate()[1]
+    rs = np.random.RandomState()
+    rs.set_state(("MT19937", np.array(internal[:624], dtype=np.uint32), internal[624]))
+    draw = rs.random_sample
+    for _ in range(1000):
+        x = y = world_size / 2.0
+        marks = np.array([[round(draw() * world_size), round(draw() * world_size)]
+                          for _ in range(num_landmarks)], dtype=float)
+        seen = np.zeros(num_landmarks, dtype=bool)
+        heading = draw() * 2.0 * math.pi
+        dx, dy = math.cos(heading) * distance, math.sin(heading) * distance
+        data = []
+        for _ in range(N - 1):
+            noise = (draw(2 * num_landmarks) * 2.0 - 1.0) * measurement_noise
+            mx = marks[:, 0] - x + noise[0::2]
+            my = marks[:, 1] - y + noise[1::2]
+            inside = np.flatnonzero((np.abs(mx) < measurement_range) & (np.abs(my) < measurement_range))
+            seen[inside] = True
+            data.append([[list(m) for m in zip(inside.tolist(), mx[inside].tolist(), my[inside].tolist())], None])
+            while True:
+                nx = x + dx + (draw() * 2.0 - 1.0) * motion_noise
+                ny = y + dy + (draw() * 2.0 - 1.0) * motion_noise
+                if 0.0 <= nx <= world_size and 0.0 <= ny <= world_size:
+                    break
+                heading = draw() * 2.0 * math.pi
+                dx, dy = math.cos(heading) * distance, math.sin(heading) * distance
+            x, y = nx, ny
+            data[-1][1] = [dx, dy]
+        if seen.all():
+            return data
+    raise ValueError("no world had every landmark seen")
+
+
+def check_vectorized() -> None:
+    for args, seed in (((20, 5, 100.0, 50.0, 2.0, 2.0, 20.0), 0), ((801, 60, 300.0, 50.0, 2.0, 2.0, 20.0), 3)):
+        if make_data_vectorized(*args, seed) != make_data(*args, seed=seed).data:
+            raise AssertionError(f"the vectorized make_data differs from clients.robot's on {args}")
+
+
+def big(name: str, steps: int, landmarks: int, world: float, seed: int = 1) -> Workload:
+    """A world as ``simulated`` makes it, generated vectorized and cached on disk."""
+    args = (steps + 1, landmarks, world, 50.0, 2.0, 2.0, 20.0, seed)
+    path = CACHE / f"{name}-{hashlib.sha256(repr(args).encode()).hexdigest()[:16]}.pickle"
+    if path.exists():
+        data = pickle.loads(path.read_bytes())
+    else:
+        check_vectorized()
+        data = make_data_vectorized(*args)
+        CACHE.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL))
+    return Workload(name, data, world, (world / 2, world / 2), 2.0, 2.0, "seed")
+
+
 def victoria_park() -> Workload:
     run = recording.load(VICTORIA_PARK)
     s = run.settings
@@ -70,18 +147,72 @@ WORKLOADS: dict[str, Callable[[], Workload]] = {
     "W2": lambda: simulated("W2", 5000, 500, 700.0),
     "W3": lambda: simulated("W3", 20000, 2000, 1400.0),
     "VP": victoria_park,
+    "W4": lambda: big("W4", 40_000, 10_000, 3200.0),
+    "W5": lambda: big("W5", 100_000, 50_000, 7100.0),
 }
+CHECKED = {"W4", "W5"}  # exactness checked every CHECK_EVERY steps as they run
 
 
 # -- peers: each yields the newest pose after every step -----------------------
 
 
-def ours(w: Workload) -> Iterator[tuple[float, float]]:
+def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> Iterator[tuple[float, float]]:
     slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise,
                      initial_pose=w.start, noise_model=w.noise_model)
-    for measurements, motion in w.data:
-        yield slam.step(measurements, motion)
+    for k, (measurements, motion) in enumerate(w.data, 1):
+        pose = slam.step(measurements, motion)
+        if check is not None and (k % CHECK_EVERY == 0 or k == len(w.data)):
+            check(k, slam)
+        yield pose
     return slam  # for timing poses() afterwards
+
+
+def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict]:
+    """The batch solution of the first ``steps`` steps: Ω from tests/engine/reference.py's
+    triplets (written apart from the engine), solved by CHOLMOD with one refinement."""
+    import scipy.sparse as sp
+    from sksparse.cholmod import cholesky
+
+    sys.path.insert(0, str(ROOT / "tests" / "engine"))
+    from reference import triplets
+
+    rows, cols, vals, xi, ids = triplets(w.data[:steps], w.start, w.motion_noise, w.measurement_noise,
+                                         w.noise_model)
+    n = len(xi)
+    omega = sp.csc_matrix((vals, (rows, cols)), shape=(n, n))
+    factor = cholesky(omega)
+    mu = factor(xi)
+    mu += factor(xi - omega @ mu)
+    return mu[: steps + 1], dict(zip(ids, mu[steps + 1 :]))
+
+
+class Exactness:
+    """Compares the engine with precomputed batch solutions at checkpoints; the time
+    spent comparing is kept apart so that it is not counted as the step's."""
+
+    def __init__(self, w: Workload) -> None:
+        self.world = w.world_size
+        marks = [k for k in range(CHECK_EVERY, len(w.data) + 1, CHECK_EVERY)]
+        if not marks or marks[-1] != len(w.data):
+            marks.append(len(w.data))
+        self.references = {k: sparse_reference(w, k) for k in marks}
+        self.errors: list[tuple[int, float]] = []  # (step, max |engine - batch| / world size)
+        self.spent = 0.0
+
+    def __call__(self, k: int, slam: GraphSLAM) -> None:
+        t = time.perf_counter()
+        poses, landmarks = self.references[k]
+        error = float(np.abs(slam.poses() - poses).max())
+        estimate = slam.landmarks()
+        if estimate.keys() != landmarks.keys():
+            raise AssertionError(f"step {k}: the engine's landmark ids differ from the batch solve's")
+        error = max(error, max(float(np.abs(np.subtract(estimate[i], v)).max()) for i, v in landmarks.items()))
+        self.errors.append((k, error / self.world))
+        self.spent += time.perf_counter() - t
+
+    @property
+    def worst(self) -> float:
+        return max(e for _, e in self.errors) if self.errors else math.nan
 
 
 def isam2(w: Workload) -> Iterator[tuple[float, float]]:
@@ -184,40 +315,52 @@ class Result:
     peak_mb: float
     last: tuple[float, float] | None
     poses_ms: float | None = None
+    exact: float | None = None  # worst |engine - batch| / world size at the checkpoints
+    stopped: str = ""  # "budget" or "memory" when the peer was stopped before the end
 
     def pct(self, q: float) -> float:
         return float(np.percentile(self.times, q) * 1e3) if len(self.times) else math.nan
 
 
-def run(peer: str, w: Workload, budget: float) -> Result:
+def run(peer: str, w: Workload, budget: float, memory_limit: float = math.inf) -> Result:
+    """Step ``peer`` through ``w`` until it ends, or ``budget`` seconds, or ``memory_limit``
+    MB above the start (checked every 100 steps: a design that cannot hold the map
+    is stopped before it takes the machine)."""
     times, last, final = [], None, None
+    check = Exactness(w) if peer == "ours" and w.name in CHECKED else None
     gc.collect()  # no peer pays for the garbage of the one before
+    stopped = ""
     with PeakMemory() as memory:
         start = time.perf_counter()
-        steps = PEERS[peer](w)
+        steps = ours(w, check) if check is not None else PEERS[peer](w)
         while True:
             t = time.perf_counter()
+            spent = check.spent if check is not None else 0.0
             try:
                 last = next(steps)
             except StopIteration as stop:
                 final = stop.value
                 break
-            times.append(time.perf_counter() - t)
+            times.append(time.perf_counter() - t - ((check.spent - spent) if check is not None else 0.0))
             if time.perf_counter() - start > budget:
+                stopped = "budget"
                 break
-        total = time.perf_counter() - start
+            if len(times) % 100 == 0 and (_status("VmRSS") - memory.base) / 2**20 > memory_limit:
+                stopped = "memory"
+                break
+        total = time.perf_counter() - start - (check.spent if check is not None else 0.0)
         poses_ms = None
         if isinstance(final, GraphSLAM):
             t = time.perf_counter()
             final.poses()
             poses_ms = (time.perf_counter() - t) * 1e3
     return Result(w.name, peer, len(times), len(w.data), total, np.array(times), memory.megabytes,
-                  last, poses_ms)
+                  last, poses_ms, check.worst if check is not None else None, stopped)
 
 
 def table(results: list[Result]) -> str:
     head = ("workload", "peer", "steps", "total s", "p50 ms", "p99 ms", "max ms", "peak MB",
-            "time / ours", "poses() ms", "|newest - ours|")
+            "time / ours", "poses() ms", "|newest - ours|", "max err / world")
     rows = [head]
     mine = {r.workload: r for r in results if r.peer == "ours"}
     for r in results:
@@ -232,9 +375,11 @@ def table(results: list[Result]) -> str:
         if ref is not None and r.peer != "ours" and done and r.last is not None:
             diff = f"{np.abs(np.subtract(r.last, ref.last)).max():.1e}"
         rows.append((
-            r.workload, r.peer, f"{r.steps}" + ("" if done else f"/{r.of}"), f"{r.total:.3f}",
+            r.workload, r.peer, f"{r.steps}" + ("" if done else f"/{r.of} ({r.stopped or 'budget'})"),
+            f"{r.total:.3f}",
             f"{r.pct(50):.3f}", f"{r.pct(99):.3f}", f"{r.times.max() * 1e3:.1f}" if r.steps else "—",
             f"{r.peak_mb:.1f}", ratio, f"{r.poses_ms:.1f}" if r.poses_ms is not None else "—", diff,
+            f"{r.exact:.1e}" if r.exact is not None else "—",
         ))
     widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
     line = lambda row: "| " + " | ".join(str(c).ljust(wd) for c, wd in zip(row, widths)) + " |"  # noqa: E731
@@ -254,7 +399,8 @@ def targets(results: list[Result]) -> list[str]:
             ok = "met" if speedup >= factor else "NOT met"
             out.append(f"{name}: total at most 1/{factor:g} of iSAM2's: ours is 1/{speedup:.1f} -> {ok}{partial}")
 
-    vs_isam("W2", 50)
+    for name in ("W1", "W2", "W3"):
+        vs_isam(name, 50)
     vs_isam("VP", 20)
     o = by.get(("W3", "ours"))
     if o:
@@ -264,7 +410,45 @@ def targets(results: list[Result]) -> list[str]:
                    f"{'met' if o.peak_mb < 100 else 'NOT met'}")
         if o.poses_ms is not None:
             out.append(f"W3: poses() for the whole trajectory: {o.poses_ms:.1f} ms")
+    o = by.get(("W4", "ours"))
+    if o and o.steps:
+        out.append(f"W4: per-step p99 at most 10 ms: {o.pct(99):.2f} ms -> {_met(o.pct(99) <= 10)}")
+        out.append(f"W4: no step over 250 ms: max {o.times.max() * 1e3:.1f} ms -> {_met(o.times.max() <= 0.25)}")
+        out.append(f"W4: memory at most 300 MB above the start: {o.peak_mb:.1f} MB -> {_met(o.peak_mb <= 300)}")
+    o = by.get(("W5", "ours"))
+    if o and o.steps:
+        done = o.steps == o.of
+        out.append(f"W5: runs to the end in at most 30 minutes: {o.steps}/{o.of} steps in {o.total:.0f} s -> "
+                   f"{_met(done and o.total <= 1800)}" + ("" if done else f" (stopped by the {o.stopped})"))
+        out.append(f"W5: memory at most 1.5 GB above the start: {o.peak_mb:.1f} MB -> {_met(o.peak_mb <= 1536)}")
+    for name in sorted(CHECKED):
+        o = by.get((name, "ours"))
+        if o and o.exact is not None:
+            out.append(f"{name}: poses() and landmarks() equal a sparse batch solve to 1e-9 of the world's size "
+                       f"every {CHECK_EVERY:,} steps: worst {o.exact:.1e} -> {_met(o.exact <= 1e-9)}")
+    out.extend(growth(results))
     return out
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+def growth(results: list[Result]) -> list[str]:
+    """p50 per step of W3, W4, W5 side by side, against the square root of the map's size."""
+    sizes = {"W3": 2_000, "W4": 10_000, "W5": 50_000}
+    mine = [r for r in results if r.peer == "ours" and r.workload in sizes and r.steps]
+    if len(mine) < 2:
+        return []
+    base = mine[0]
+    cells = []
+    for r in mine:
+        root = math.sqrt(sizes[r.workload] / sizes[base.workload])
+        ratio = r.pct(50) / base.pct(50)
+        cells.append(f"{r.workload} {r.pct(50):.3f} ms ({ratio:.1f}x {base.workload}; sqrt of the size: {root:.1f}x"
+                     + ("" if r.steps == r.of else f"; {r.steps}/{r.of} steps") + ")")
+    worst = max(r.pct(50) / base.pct(50) / math.sqrt(sizes[r.workload] / sizes[base.workload]) for r in mine)
+    return ["p50 per step: " + ", ".join(cells) + f" -> grows at most like the square root: {_met(worst <= 1.0)}"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -272,6 +456,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workloads", default="notebook,W1,W2,W3,VP")
     parser.add_argument("--peers", default="ours,iSAM2,notebook")
     parser.add_argument("--budget", type=float, default=300.0, help="seconds per peer and workload")
+    parser.add_argument("--memory-limit", type=float, default=4096.0,
+                        help="MB above the start at which a peer is stopped (the machine is shared)")
     args = parser.parse_args(argv)
     if "MALLOC_MMAP_THRESHOLD_" not in os.environ:
         # glibc raises its mmap threshold as big blocks are freed, after which large
@@ -292,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
         w = WORKLOADS[name]()
         for peer in peers:
             budget = args.budget if peer != "notebook" else min(args.budget, 30.0)
-            results.append(run(peer, w, budget))
+            results.append(run(peer, w, budget, args.memory_limit))
             r = results[-1]
             print(f"  {name:8s} {peer:8s} {r.steps}/{r.of} steps in {r.total:.2f} s", file=sys.stderr)
     print(table(results))
