@@ -71,7 +71,8 @@ def simulated(name: str, steps: int, landmarks: int, world: float, seed: int = 1
 
 
 def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurement_range: float,
-                         motion_noise: float, measurement_noise: float, distance: float, seed: int) -> list:
+                         motion_noise: float, measurement_noise: float, distance: float, seed: int,
+                         every_landmark_seen: bool = True) -> list:
     """``clients.robot.make_data(...).data``, the same floats, with numpy doing ``sense()``.
 
     make_data loops in Python over every landmark at every step (W5: 5·10⁹
@@ -79,6 +80,11 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
     and its ``random_sample`` the same 53-bit double, so the generator's state is
     handed over and drawn in the same order; the arithmetic is done in the same
     order too. :func:`check_vectorized` compares the two on small worlds.
+
+    ``every_landmark_seen=False`` keeps the first world even if some landmark was
+    never in range (make_data would start over): W5's path covers its world about
+    four times, so some 2 % of its landmarks are never seen and make_data would
+    start over and over, 20 minutes a world.
     """
     internal = random.Random(seed).getstate()[1]
     rs = np.random.RandomState()
@@ -108,7 +114,7 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
                 dx, dy = math.cos(heading) * distance, math.sin(heading) * distance
             x, y = nx, ny
             data[-1][1] = [dx, dy]
-        if seen.all():
+        if seen.all() or not every_landmark_seen:
             return data
     raise ValueError("no world had every landmark seen")
 
@@ -119,9 +125,10 @@ def check_vectorized() -> None:
             raise AssertionError(f"the vectorized make_data differs from clients.robot's on {args}")
 
 
-def big(name: str, steps: int, landmarks: int, world: float, seed: int = 1) -> Workload:
+def big(name: str, steps: int, landmarks: int, world: float, seed: int = 1, every_landmark_seen: bool = True
+        ) -> Workload:
     """A world as ``simulated`` makes it, generated vectorized and cached on disk."""
-    args = (steps + 1, landmarks, world, 50.0, 2.0, 2.0, 20.0, seed)
+    args = (steps + 1, landmarks, world, 50.0, 2.0, 2.0, 20.0, seed, every_landmark_seen)
     path = CACHE / f"{name}-{hashlib.sha256(repr(args).encode()).hexdigest()[:16]}.pickle"
     if path.exists():
         data = pickle.loads(path.read_bytes())
@@ -148,7 +155,7 @@ WORKLOADS: dict[str, Callable[[], Workload]] = {
     "W3": lambda: simulated("W3", 20000, 2000, 1400.0),
     "VP": victoria_park,
     "W4": lambda: big("W4", 40_000, 10_000, 3200.0),
-    "W5": lambda: big("W5", 100_000, 50_000, 7100.0),
+    "W5": lambda: big("W5", 100_000, 50_000, 7100.0, every_landmark_seen=False),
 }
 CHECKED = {"W4", "W5"}  # exactness checked every CHECK_EVERY steps as they run
 
