@@ -33,6 +33,7 @@ class Config:
     body_timeout: float = 30.0  # seconds a request's body may take to arrive before a 408
     max_connections: int = 1000  # open at once; uvicorn answers 503 beyond (within a 1024-descriptor ulimit)
     snapshot_every: int = 1000  # steps between snapshots of a session's engine, so that a rebuild replays a tail
+    engine_memory: int = 8 * 1024**3  # bytes of engines held in memory; past it the least recently used are dropped
     limits: Limits = Limits()
 
     def __post_init__(self) -> None:
@@ -44,7 +45,7 @@ class Config:
             raise ConfigError(
                 f"information_limit (SLAM_INFORMATION_LIMIT) must be positive, got {self.information_limit}"
             )
-        for name in ("lock_timeout", "body_timeout", "max_connections", "snapshot_every"):
+        for name in ("lock_timeout", "body_timeout", "max_connections", "snapshot_every", "engine_memory"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} (SLAM_{name.upper()}) must be positive, got {getattr(self, name)}")
         self.keys  # refuse unreadable keys at start, not at the first request

@@ -24,6 +24,7 @@ class Limits:
     max_poses: int = 1_000_000  # per session
     max_landmarks: int = 10_000  # per session
     max_sessions: int = 1000  # per tenant
+    max_session_bytes: int = 80 * 1024 * 1024  # a session's engine in memory: 100 sessions in 8 GiB
     max_coordinate: float = 1e9  # |world_size|, |initial_pose|, |dx|, |dy|
     min_noise: float = 1e-6  # so that no weight is large enough to swamp the others
     max_noise: float = 1e6
@@ -58,6 +59,14 @@ class Limits:
         """429 if a tenant with ``count`` sessions may not make another."""
         if count >= self.max_sessions:
             raise QuotaExceeded("max_sessions", f"the key's tenant has {count} sessions, the limit")
+
+    def memory(self, bound: int) -> None:
+        """429 if a session's engine would hold more than ``max_session_bytes`` after the steps."""
+        if bound > self.max_session_bytes:
+            raise QuotaExceeded(
+                "max_session_bytes",
+                f"the session's engine would hold about {bound} bytes, above the limit of {self.max_session_bytes}",
+            )
 
     def growth(self, poses: int, known: Sequence[str], steps: Sequence[Step]) -> None:
         """429 if appending ``steps`` would take a session of ``poses`` past its poses or landmarks."""

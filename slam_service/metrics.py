@@ -59,12 +59,18 @@ class Metrics:
                         self._step_counts[i] += 1
                         break
 
-    def render(self, sessions: int) -> str:
+    def render(self, sessions: int, engines: int = 0, engine_bytes: int = 0) -> str:
         with self._lock:
             lines = [
                 "# HELP slam_sessions Sessions in the store, of every tenant.",
                 "# TYPE slam_sessions gauge",
                 f"slam_sessions {sessions}",
+                "# HELP slam_engines Sessions whose engine this process holds in memory.",
+                "# TYPE slam_engines gauge",
+                f"slam_engines {engines}",
+                "# HELP slam_engine_bytes Bytes the engines this process holds take, as they count them.",
+                "# TYPE slam_engine_bytes gauge",
+                f"slam_engine_bytes {engine_bytes}",
                 "# HELP slam_steps_applied_total Steps stored and applied (a retry is not one).",
                 "# TYPE slam_steps_applied_total counter",
                 f"slam_steps_applied_total {self._steps}",

@@ -28,10 +28,10 @@ import json
 import threading
 import time
 import uuid
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator, Literal, Mapping, Sequence
+from typing import Any, Callable, Iterator, Literal, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -103,10 +103,9 @@ def replay(model: Model, texts: Sequence[str]) -> tuple[SLAM, tuple[float, ...] 
 def _landmarks(slam: SLAM, which: Landmarks, steps: Sequence[Step]) -> dict[str, tuple[float, float]] | None:
     if which == "none":
         return None
-    every = slam.landmarks()
     if which == "all":
-        return every
-    return {i: every[i] for i in sorted(set().union(*(step.landmarks for step in steps)))}
+        return slam.landmarks()
+    return slam.landmarks(sorted(set().union(*(step.landmarks for step in steps))))
 
 
 def _result(slam: SLAM, pose: tuple[float, ...], seq: int, step: Step, which: Landmarks, poses: bool) -> StepResult:
@@ -130,6 +129,7 @@ class LiveSession:
         lock_timeout: float = 10.0,
         metrics: Metrics | None = None,
         snapshot_every: int = 1000,
+        used: Callable[[LiveSession], None] = lambda live: None,
     ) -> None:
         self.record = record
         self.model = parse_settings(json.loads(record.settings))
@@ -139,6 +139,8 @@ class LiveSession:
         self._lock = threading.Lock()
         self._lock_timeout = lock_timeout
         self._snapshot_every = snapshot_every  # steps between snapshots of the engine
+        self._used = used  # told after each use, with the lock released: the registry keeps its engines in budget
+        self.held = 0  # bytes of the engine as last used (0 while not loaded)
         self._slam = slam  # None until first use, and after a failure: then rebuilt from the store
         # The newest pose as apply() returned it, so that a retry of the last step
         # answers with the very same floats.
@@ -162,7 +164,19 @@ class LiveSession:
         try:
             yield
         finally:
+            self.held = 0 if self._slam is None else self._slam.nbytes()
             self._lock.release()
+            self._used(self)
+
+    def unload(self) -> bool:
+        """Drop the engine (the next use rebuilds it from the store), unless a request holds the session."""
+        if not self._lock.acquire(blocking=False):
+            return False
+        try:
+            self._slam, self._pose, self.held = None, None, 0
+        finally:
+            self._lock.release()
+        return True
 
     def _engine(self) -> SLAM:
         """The engine with every stored step, replayed or caught up from the store. Call with the lock held."""
@@ -225,6 +239,8 @@ class LiveSession:
             except InvalidInput as error:
                 raise InvalidInput(f"data[{i}].{error}" if len(steps) > 1 else str(error)) from None
         self._limits.growth(first + 1, slam.landmark_ids, steps)
+        held = slam.nbytes()
+        self._limits.memory(held + sum(slam.nbytes(step) - held for step in steps))
         try:
             earlier = self._store.append_steps(self.id, first, [step.to_json() for step in steps], key)
         except SeqTaken:
@@ -336,8 +352,12 @@ class LiveSession:
 class Registry:
     """Session id -> live session, loaded lazily so that a restart costs nothing up front.
 
-    ``_lock`` guards the dictionary only, never a call to the store: a slow
+    ``_lock`` guards the dictionaries only, never a call to the store: a slow
     commit (or a replay) of one session holds up no request of another.
+
+    The engines held in memory are bounded by ``engine_memory`` bytes: past it,
+    the least recently used are dropped, to be rebuilt from the store (a
+    snapshot and its tail) when they are asked for again.
     """
 
     def __init__(
@@ -347,11 +367,15 @@ class Registry:
         lock_timeout: float = 10.0,
         metrics: Metrics | None = None,
         snapshot_every: int = 1000,
+        engine_memory: int = 8 * 1024**3,
     ) -> None:
         self._store = store
         self.limits = limits
         self._lock_timeout = lock_timeout
         self._snapshot_every = snapshot_every
+        self._engine_memory = engine_memory
+        self._resident: OrderedDict[str, int] = OrderedDict()  # id -> bytes held, least recently used first
+        self.resident_bytes = 0
         self.metrics = metrics or Metrics()
         self._lock = threading.Lock()
         self._live: dict[str, LiveSession] = {}
@@ -361,8 +385,30 @@ class Registry:
     def _session(self, record: SessionRecord, slam: SLAM | None = None) -> LiveSession:
         return LiveSession(
             record, self._store, slam, limits=self.limits, lock_timeout=self._lock_timeout, metrics=self.metrics,
-            snapshot_every=self._snapshot_every,
+            snapshot_every=self._snapshot_every, used=self._used,
         )
+
+    def _used(self, live: LiveSession) -> None:
+        """Note the engine ``live`` holds now; drop the least recently used engines while over the budget."""
+        with self._lock:
+            self.resident_bytes += live.held - self._resident.pop(live.id, 0)
+            if live.held:
+                self._resident[live.id] = live.held
+            if self.resident_bytes <= self._engine_memory:
+                return
+            over = [self._live[i] for i in self._resident if i != live.id and i in self._live]
+        for oldest in over:  # oldest first; a session a request holds is passed over this time
+            if self.resident_bytes <= self._engine_memory:
+                break
+            if oldest.unload():
+                with self._lock:
+                    self.resident_bytes -= self._resident.pop(oldest.id, 0)
+
+    @property
+    def resident(self) -> int:
+        """How many sessions' engines are in memory."""
+        with self._lock:
+            return len(self._resident)
 
     def create(self, model: Model, name: str | None = None, tenant: str = OPEN, key: str | None = None) -> LiveSession:
         """A new session; with an idempotency ``key`` the tenant used before, the session that request made."""
@@ -419,6 +465,7 @@ class Registry:
         live.delete()
         with self._lock:
             self._live.pop(session_id, None)
+            self.resident_bytes -= self._resident.pop(session_id, 0)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ import pytest
 from clients.robot import make_data
 from slam_service.engine import parse_settings
 from slam_service.engine.point import PointSLAM
-from slam_service.errors import SeqConflict, SessionNotFound
+from slam_service.errors import QuotaExceeded, SeqConflict, SessionNotFound
+from slam_service.limits import Limits
 from slam_service.sessions import Registry
 from slam_service.store import SQLiteStore, StoreError
 
@@ -140,3 +141,33 @@ def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never
     for got, want in zip(answers, expected[32:], strict=True):
         assert got.pose == want.pose and got.landmarks == want.landmarks and (got.poses == want.poses).all()
     assert reopened.loaded == [30]  # one load: the tail after the snapshot, never the whole log
+
+
+def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebuilt_alike(tmp_path):
+    steps = bodies(20)
+    reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
+    expected = [reference.step(seq, step) for seq, step in enumerate(steps)]
+    one = Registry(SQLiteStore(tmp_path / "one.db")).create(SETTINGS)
+    for seq, step in enumerate(steps[:10]):
+        one.step(seq, step)
+    registry = Registry(SQLiteStore(tmp_path / "slam.db"), engine_memory=2 * one.held + one.held // 2)  # room for two
+    sessions = [registry.create(SETTINGS) for _ in range(3)]
+    for live in sessions:
+        for seq, step in enumerate(steps[:10]):
+            live.step(seq, step)
+    assert [live.loaded for live in sessions] == [False, True, True]  # the least recently used went
+    assert registry.resident == 2 and registry.resident_bytes == sessions[1].held + sessions[2].held
+    for seq, step in enumerate(steps[10:], 10):  # rebuilt from the store, it answers as if it never stopped
+        assert sessions[0].step(seq, step) == expected[seq]
+    assert [live.loaded for live in sessions] == [True, False, True]
+
+
+def test_a_step_that_would_take_a_session_past_its_memory_quota_is_refused_and_changes_nothing(tmp_path):
+    live = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_session_bytes=10**9)).create(SETTINGS)
+    steps = bodies(6)
+    for seq, step in enumerate(steps[:5]):
+        live.step(seq, step)
+    tight = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_session_bytes=live.held)).get(live.id)
+    with pytest.raises(QuotaExceeded) as refused:
+        tight.step(5, steps[5])
+    assert refused.value.variable == "SLAM_MAX_SESSION_BYTES" and tight.counts().steps == 5

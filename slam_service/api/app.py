@@ -44,7 +44,9 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
         opened = store or open_store(config.db, config.sync)
         app.state.config = config
         app.state.keys = config.keys
-        app.state.registry = Registry(opened, config.limits, config.lock_timeout, metrics, config.snapshot_every)
+        app.state.registry = Registry(
+            opened, config.limits, config.lock_timeout, metrics, config.snapshot_every, config.engine_memory
+        )
         try:
             yield
         finally:

@@ -137,7 +137,8 @@ def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
 
     No key: counts and durations only, no session, id or tenant.
     """
-    return PlainTextResponse(registry.metrics.render(registry.count()), media_type="text/plain; version=0.0.4")
+    text = registry.metrics.render(registry.count(), registry.resident, registry.resident_bytes)
+    return PlainTextResponse(text, media_type="text/plain; version=0.0.4")
 
 
 @router.post(

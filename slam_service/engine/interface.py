@@ -14,7 +14,7 @@ those typed steps and answers with estimates.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Protocol, Sequence
+from typing import Any, Iterable, Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -54,7 +54,8 @@ class SLAM(Protocol):
     def poses(self) -> np.ndarray:
         """Every pose, in step order: shape (steps + 1, 2) for points, (steps + 1, 3) for SE(2)."""
 
-    def landmarks(self) -> dict[str, tuple[float, float]]: ...
+    def landmarks(self, ids: Iterable[str] | None = None) -> dict[str, tuple[float, float]]:
+        """Every landmark's estimate, or just those of ``ids`` (ids it has sighted)."""
 
     def pose_covariance(self) -> np.ndarray:
         """The newest pose's marginal covariance."""
@@ -65,8 +66,8 @@ class SLAM(Protocol):
     def loop_closures(self) -> list[tuple[int, int]]:
         """(j, k) for every loop closure, pose j to pose k."""
 
-    def nbytes(self) -> int:
-        """About how many bytes the engine holds."""
+    def nbytes(self, step: Any = None) -> int:
+        """About how many bytes the engine holds; with a parsed ``step``, at most what it would hold after it."""
 
 
 class Model(Protocol):

@@ -8,7 +8,7 @@ so that 5 and "5" are one landmark.
 from __future__ import annotations
 
 import json
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 import scipy.sparse as sp
@@ -84,8 +84,8 @@ class PointSLAM:
     def poses(self) -> np.ndarray:
         return self.graph.poses()
 
-    def landmarks(self) -> dict[str, tuple[float, float]]:
-        return self.graph.landmarks()  # type: ignore[return-value]
+    def landmarks(self, ids: Iterable[str] | None = None) -> dict[str, tuple[float, float]]:
+        return self.graph.landmarks(ids)  # type: ignore[return-value]
 
     def pose_covariance(self) -> np.ndarray:
         return self.graph.pose_covariance()
@@ -98,3 +98,6 @@ class PointSLAM:
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
         return self.graph.information()
+
+    def nbytes(self, step: Step | None = None) -> int:
+        return self.graph.nbytes(step)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 from sksparse.cholmod import cholesky_AAt
@@ -91,8 +91,11 @@ class SE2SLAM:
     def poses(self) -> np.ndarray:
         return self.graph.poses.copy()
 
-    def landmarks(self) -> dict[str, tuple[float, float]]:
+    def landmarks(self, ids: Iterable[str] | None = None) -> dict[str, tuple[float, float]]:
         points = self.graph.landmarks
+        if ids is not None:
+            return {name: (float(points[i, 0]), float(points[i, 1])) for name in ids
+                    for i in (self._landmark_index[name],)}
         return {name: (float(points[i, 0]), float(points[i, 1])) for i, name in enumerate(self.landmark_ids)}
 
     def loop_closures(self) -> list[tuple[int, int]]:
@@ -120,5 +123,11 @@ class SE2SLAM:
         blocks = self._marginals(self.graph.landmark_offset.view[:, 0], 2)
         return dict(zip(self.landmark_ids, blocks))
 
-    def nbytes(self) -> int:
-        return self.graph.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
+    def nbytes(self, step: SE2Step | None = None) -> int:
+        """About the bytes held; with ``step``, about what they would be after it (its factors and variables
+        at the graph's present bytes per factor and variable)."""
+        held = self.graph.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
+        if step is None:
+            return held
+        grown = len(step.measurements) + len(step.loop_closures) + 2  # its factors and its new pose, at most
+        return held + grown * (held // max(1, self.steps + len(self.landmark_ids) + len(self._closures)) + 64)
