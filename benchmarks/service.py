@@ -1,15 +1,19 @@
 """What the service adds to the engine, through real uvicorn processes on loopback.
 
     python3 benchmarks/service.py              # Victoria Park, every step; restart with 100 x 2,000
-    python3 benchmarks/service.py --steps 2000 --sessions 20
+    python3 benchmarks/service.py --steps 2000 --sessions 20 --w4-steps 0 --long-session 0
 
-Three servers run side by side, posted to in turn, step by step, with one
-keep-alive client each: slam-service (default sync), slam-service with
-SLAM_SYNC=full, and a trivial FastAPI endpoint (benchmarks/trivial.py) that
-takes the same step bodies and answers with bodies of the same size, served the
-same way. Times are per POST as the client sees them. Then the restart: a
-database with N sessions of M steps each, the service killed with SIGKILL and
-started again, timed from the start of the process to the first answer.
+Servers run side by side, posted to in turn, step by step, with one keep-alive
+client each: slam-service on SQLite (default sync, and SLAM_SYNC=full), on a
+PostgreSQL of its own (a throwaway cluster on loopback: fsync on, as a
+database that keeps what it acknowledges), and a trivial FastAPI endpoint
+(benchmarks/trivial.py) that takes the same step bodies and answers with
+bodies of the same size, served the same way. Times are per POST as the client
+sees them. Then W4 (40,000 steps, 10,000 landmarks: benchmarks/engine.py's) with
+``?landmarks=sighted`` beside the trivial endpoint. Then the restart: a database
+with N sessions of M steps each, the service killed with SIGKILL and started
+again, timed from the start of the process to the first answer; and one session
+of 100,000 steps, whose rebuild loads a snapshot and replays its tail.
 """
 
 from __future__ import annotations
@@ -29,9 +33,14 @@ sys.path.insert(0, str(ROOT))
 
 from clients import recording  # noqa: E402
 from slam_service.testing import ServerProcess, SlamService  # noqa: E402
+from slam_service.testing_pg import PostgresCluster  # noqa: E402
 
 VICTORIA_PARK = ROOT.parent / "shared" / "data" / "victoria_park_linear.jsonl"
 TARGET_P50, TARGET_P99, TARGET_RESTART = 1.25, 2.0, 5.0
+TARGET_POSTGRES, TARGET_W4, TARGET_REBUILD = 1.5, 1.5, 1.0
+TRIVIAL, SQLITE, FULL, POSTGRES = ("trivial FastAPI endpoint", "slam-service", "slam-service SLAM_SYNC=full",
+                                   "slam-service on PostgreSQL")
+BIG = {"SLAM_MAX_SESSION_BYTES": str(64 * 1024**3), "SLAM_MAX_LANDMARKS": "1000000"}  # W4 is above the defaults
 
 
 def percentile(times: list[float], q: float) -> float:
@@ -39,19 +48,21 @@ def percentile(times: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
-def drive(steps: list[dict], settings: dict, folder: Path) -> dict[str, tuple[list[float], int]]:
+def trivial() -> ServerProcess:
+    return ServerProcess([sys.executable, str(ROOT / "benchmarks" / "trivial.py")])
+
+
+def drive(
+    steps: list[dict], settings: dict, servers: dict[str, ServerProcess], query: str = ""
+) -> dict[str, tuple[list[float], int]]:
     """Post every step to each server in turn; per server the times and bytes answered."""
-    servers = {
-        "trivial FastAPI endpoint": ServerProcess([sys.executable, str(ROOT / "benchmarks" / "trivial.py")]),
-        "slam-service": SlamService(folder / "normal.db"),
-        "slam-service SLAM_SYNC=full": SlamService(folder / "full.db", env={"SLAM_SYNC": "full"}),
-    }
     clients = {name: httpx.Client(base_url=s.url, timeout=60.0) for name, s in servers.items()}
     try:
         paths = {}
         for name, server in servers.items():
             if isinstance(server, SlamService):
-                paths[name] = f"/sessions/{clients[name].post('/sessions', json=settings).json()['id']}/steps"
+                sid = clients[name].post("/sessions", json=settings).json()["id"]
+                paths[name] = f"/sessions/{sid}/steps{query}"
         results: dict[str, tuple[list[float], int]] = {name: ([], 0) for name in servers}
         landmarks = 0  # as many as the service's last answer had
         order = list(servers)
@@ -68,13 +79,36 @@ def drive(steps: list[dict], settings: dict, folder: Path) -> dict[str, tuple[li
                 times, size = results[name]
                 times.append(elapsed)
                 results[name] = (times, size + len(answer.content))
-                if name == "slam-service":
+                if name == SQLITE:
                     landmarks = len(answer.json()["landmarks"])
         return results
     finally:
         for name, server in servers.items():
             clients[name].close()
             server.kill()
+
+
+def rebuild(steps: int, folder: Path) -> tuple[float, float]:
+    """Seconds to the first answer of one session of ``steps`` steps after kill -9: with its snapshot, without."""
+    data = [[[[k % 50, 3.0, -2.0]], [1.0 if k % 200 < 100 else -1.0, 0.5 if k % 400 < 200 else -0.5]]
+            for k in range(steps)]
+    seconds = []
+    for every in (1000, steps + 1):  # the default interval; one that never comes: a replay of every step
+        svc = SlamService(folder / f"long-{every}.db", env={"SLAM_SNAPSHOT_EVERY": str(every)})
+        with httpx.Client(base_url=svc.url, timeout=600.0) as http:
+            sid = http.post("/sessions", json={"world_size": 1000.0}).json()["id"]
+            for start in range(0, steps, 10_000):
+                assert http.post(f"/sessions/{sid}/data?landmarks=none", json=data[start:start + 10_000]).is_success
+            expected = http.get(f"/sessions/{sid}/estimate").json()
+        svc.kill()
+        svc.start()
+        with httpx.Client(base_url=svc.url, timeout=600.0) as http:
+            began = time.perf_counter()
+            first = http.get(f"/sessions/{sid}").json()
+            seconds.append(time.perf_counter() - began)
+            assert first["counts"]["steps"] == steps and http.get(f"/sessions/{sid}/estimate").json() == expected
+        svc.kill()
+    return seconds[0], seconds[1]
 
 
 def restart(steps: list[dict], settings: dict, sessions: int, per_session: int, folder: Path) -> dict:
@@ -114,13 +148,40 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=None, help="only the first N steps (default: all)")
     p.add_argument("--sessions", type=int, default=100, help="sessions in the restart test")
     p.add_argument("--per-session", type=int, default=2000, help="steps per session in the restart test")
+    p.add_argument("--w4-steps", type=int, default=40_000, help="steps of W4 with landmarks=sighted (0: none)")
+    p.add_argument("--long-session", type=int, default=100_000, help="steps of the session rebuilt (0: none)")
     args = p.parse_args()
 
     run = recording.load(args.data)
     steps = run.steps[: args.steps]
-    with tempfile.TemporaryDirectory(prefix="slam-bench-") as tmp:
-        results = drive(steps, run.settings, Path(tmp))
-        timing = restart(run.steps, run.settings, args.sessions, args.per_session, Path(tmp))
+    with tempfile.TemporaryDirectory(prefix="slam-bench-") as tmp, PostgresCluster(fsync=True) as postgres:
+        folder = Path(tmp)
+        servers = {
+            TRIVIAL: trivial(),
+            SQLITE: SlamService(folder / "normal.db"),
+            FULL: SlamService(folder / "full.db", env={"SLAM_SYNC": "full"}),
+            POSTGRES: SlamService(postgres.create_database()),
+        }
+        try:
+            results = drive(steps, run.settings, servers)
+        finally:
+            for server in servers.values():
+                server.kill()
+        w4 = None
+        if args.w4_steps:
+            from benchmarks.engine import WORKLOADS
+
+            work = WORKLOADS["W4"]()
+            w4_steps = [{"measurements": m, "motion": d} for m, d in work.data[: args.w4_steps]]
+            pair = {TRIVIAL: trivial(), SQLITE: SlamService(folder / "w4.db", env=BIG)}
+            try:
+                w4 = drive(w4_steps, {"world_size": work.world_size, "motion_noise": 2.0, "measurement_noise": 2.0},
+                           pair, "?landmarks=sighted")
+            finally:
+                for server in pair.values():
+                    server.kill()
+        timing = restart(run.steps, run.settings, args.sessions, args.per_session, folder)
+        rebuilt = rebuild(args.long_session, folder) if args.long_session else None
 
     print(f"{args.data.name}: {len(steps)} steps, one POST each, loopback, keep-alive httpx client")
     print(f"{'server':<30} {'p50 ms':>8} {'p99 ms':>8} {'mean ms':>8} {'bytes/answer':>13}")
@@ -129,8 +190,8 @@ def main() -> None:
             f"{name:<30} {ms(statistics.median(times))} {ms(percentile(times, 0.99))} "
             f"{ms(statistics.fmean(times))} {size / len(times):13.0f}"
         )
-    base, _ = results["trivial FastAPI endpoint"]
-    for name in ("slam-service", "slam-service SLAM_SYNC=full"):
+    base, _ = results[TRIVIAL]
+    for name in (SQLITE, FULL, POSTGRES):
         times, _ = results[name]
         p50 = statistics.median(times) / statistics.median(base)
         p99 = percentile(times, 0.99) / percentile(base, 0.99)
@@ -138,12 +199,25 @@ def main() -> None:
             f"{name + ' / trivial':<44} p50 {p50:5.2f}x (target <= {TARGET_P50}x)  "
             f"p99 {p99:5.2f}x (target <= {TARGET_P99}x)"
         )
-    normal, _ = results["slam-service"]
-    full, _ = results["slam-service SLAM_SYNC=full"]
+    normal, _ = results[SQLITE]
+    full, _ = results[FULL]
+    pg, _ = results[POSTGRES]
+    for name, other in ((SQLITE, normal), (FULL, full)):
+        print(f"{POSTGRES + ' / ' + name:<58} p50 {statistics.median(pg) / statistics.median(other):5.2f}x "
+              f"(target <= {TARGET_POSTGRES}x)")
     print(
         f"cost of SLAM_SYNC=full: p50 +{ms(statistics.median(full) - statistics.median(normal)).strip()} ms, "
         f"p99 +{ms(percentile(full, 0.99) - percentile(normal, 0.99)).strip()} ms"
     )
+    if w4 is not None:
+        (trivial_times, _), (ours, size) = w4[TRIVIAL], w4[SQLITE]
+        print(f"W4, {len(ours)} steps, ?landmarks=sighted: p50 {ms(statistics.median(ours)).strip()} ms, "
+              f"p99 {ms(percentile(ours, 0.99)).strip()} ms, {size / len(ours):.0f} bytes/answer; trivial p50 "
+              f"{ms(statistics.median(trivial_times)).strip()} ms: "
+              f"{statistics.median(ours) / statistics.median(trivial_times):.2f}x (target <= {TARGET_W4}x)")
+    if rebuilt is not None:
+        print(f"a session of {args.long_session} steps after kill -9: first answer {rebuilt[0]:.2f} s with its "
+              f"snapshot (target <= {TARGET_REBUILD} s), {rebuilt[1]:.2f} s replaying every step")
     print(
         f"restart with {args.sessions} sessions x {args.per_session} steps (kill -9, start): healthy after "
         f"{timing['healthy']:.2f} s, first estimate {timing['estimate']:.2f} s, a step to another "

@@ -239,8 +239,7 @@ class LiveSession:
             except InvalidInput as error:
                 raise InvalidInput(f"data[{i}].{error}" if len(steps) > 1 else str(error)) from None
         self._limits.growth(first + 1, slam.landmark_ids, steps)
-        held = slam.nbytes()
-        self._limits.memory(held + sum(slam.nbytes(step) - held for step in steps))
+        self._limits.memory(slam.nbytes(steps))
         try:
             earlier = self._store.append_steps(self.id, first, [step.to_json() for step in steps], key)
         except SeqTaken:

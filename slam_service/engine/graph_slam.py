@@ -20,7 +20,7 @@ from .frontier import ACTIVE_LIMIT, Frontier
 from .model import LandmarkId, Settings, Step
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
-_CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.array's headroom
+CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.array's headroom
 _ID_BYTES = 200  # a new id in the index (dict slot, list slot, the id itself), generously
 
 
@@ -143,7 +143,7 @@ class GraphSLAM:
         if step is None:
             return held + self._frontier.nbytes()
         new = len({m.landmark for m in step.measurements if m.landmark not in self._index})
-        grown = _CONSTRAINT_BYTES * (len(step.measurements) + 1) + _ID_BYTES * new
+        grown = CONSTRAINT_BYTES * (len(step.measurements) + 1) + _ID_BYTES * new
         return held + grown + self._frontier.nbytes_with(len(self._ids) + new, len(step.measurements))
 
     def mu(self) -> np.ndarray:

@@ -66,8 +66,8 @@ class SLAM(Protocol):
     def loop_closures(self) -> list[tuple[int, int]]:
         """(j, k) for every loop closure, pose j to pose k."""
 
-    def nbytes(self, step: Any = None) -> int:
-        """About how many bytes the engine holds; with a parsed ``step``, at most what it would hold after it."""
+    def nbytes(self, steps: Sequence[Any] = ()) -> int:
+        """About how many bytes the engine holds; with parsed ``steps``, at most what it would hold after them."""
 
 
 class Model(Protocol):

@@ -8,12 +8,12 @@ so that 5 and "5" are one landmark.
 from __future__ import annotations
 
 import json
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
-from .graph_slam import GraphSLAM
+from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
 from .interface import step_fields
 from .model import UNBOUNDED, Bounds, Settings, Step
 
@@ -99,5 +99,13 @@ class PointSLAM:
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
         return self.graph.information()
 
-    def nbytes(self, step: Step | None = None) -> int:
-        return self.graph.nbytes(step)
+    def nbytes(self, steps: Sequence[Step] = ()) -> int:
+        if not steps:
+            return self.graph.nbytes()
+        # The steps as one: a sighting of each landmark they see (what the active set and the prior grow by),
+        # and the constraints of the other sightings and motions on top.
+        sightings = [m for step in steps for m in step.measurements]
+        distinct = tuple({m.landmark: m for m in sightings}.values())
+        merged = steps[0]._replace(measurements=distinct)
+        others = len(sightings) - len(distinct) + len(steps) - 1
+        return self.graph.nbytes(merged) + CONSTRAINT_BYTES * others

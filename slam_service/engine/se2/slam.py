@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 from sksparse.cholmod import cholesky_AAt
@@ -123,11 +123,9 @@ class SE2SLAM:
         blocks = self._marginals(self.graph.landmark_offset.view[:, 0], 2)
         return dict(zip(self.landmark_ids, blocks))
 
-    def nbytes(self, step: SE2Step | None = None) -> int:
-        """About the bytes held; with ``step``, about what they would be after it (its factors and variables
-        at the graph's present bytes per factor and variable)."""
+    def nbytes(self, steps: Sequence[SE2Step] = ()) -> int:
+        """About the bytes held; with ``steps``, about what they would be after them (their factors and
+        variables at the graph's present bytes per factor and variable)."""
         held = self.graph.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
-        if step is None:
-            return held
-        grown = len(step.measurements) + len(step.loop_closures) + 2  # its factors and its new pose, at most
+        grown = sum(len(s.measurements) + len(s.loop_closures) + 2 for s in steps)  # factors and new poses, at most
         return held + grown * (held // max(1, self.steps + len(self.landmark_ids) + len(self._closures)) + 64)
