@@ -3,7 +3,9 @@
 Creates a session, posts every step with its ``seq`` (retrying the same ``seq``
 across a restart of the service), then prints how well the world was
 reconstructed. Exit status 0 only when every step was acknowledged, 1 when the
-service failed us, 2 for bad arguments or an unreadable recording.
+service failed us, 2 for what no retry can fix, found before the first step is
+sent where it can be: bad arguments, an unreadable recording, an output file
+that cannot be written, a URL that cannot work.
 """
 
 from __future__ import annotations
@@ -13,15 +15,17 @@ import json
 import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence, TextIO
+from pathlib import Path
+from typing import Any, TextIO
 
 from . import plot, recording
 from .progress import Progress
 from .recording import StepBody
 from .report import Point, Result, summary
 from .robot import make_data
-from .service import ServiceClient, ServiceError
+from .service import BadURL, ServiceClient, ServiceError
 
 PROGRESS_MIN_STEPS = 50  # shorter runs finish before a bar would tell anything
 
@@ -72,8 +76,27 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-for", type=positive, default=60.0, metavar="SECONDS",
                    help="how long to keep retrying one request (through a restart of the service) (%(default)s)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: on a terminal, for long runs)")
+                   help="progress bar on stderr (default: on a terminal, for long runs, unless --quiet)")
+    p.add_argument("--quiet", action="store_true",
+                   help="print only the summary (counts, final pose, errors), not every pose and landmark")
     return p
+
+
+def check_writable(path: str, flag: str) -> None:
+    """OSError now, before the run, if ``path`` cannot be written at its end.
+
+    Opening for append is the one test that agrees with the later write (missing
+    or unwritable directory, a directory in the file's place, a read-only file
+    system, whoever runs it); a file this made is removed again."""
+    target = Path(path)
+    existed = target.exists()
+    try:
+        with target.open("a"):
+            pass
+    except OSError as exc:
+        raise OSError(f"{flag} {path}: cannot write there ({exc.strerror})") from None
+    if not existed:
+        target.unlink()
 
 
 def simulated(args: argparse.Namespace) -> Plan:
@@ -125,20 +148,26 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
     args = parser().parse_args(argv)
     try:
         if args.plot:
-            plot.require()
+            plot.require(args.plot)
+            check_writable(args.plot, "--plot")
+        if args.report:
+            check_writable(args.report, "--report")
         plan = replayed(args) if args.replay else simulated(args)
-    except (OSError, ValueError, plot.PlotUnavailable) as exc:
+        client = ServiceClient(args.url, api_key=args.api_key, timeout=args.timeout, retry_for=args.retry_for)
+    except (OSError, ValueError, plot.PlotUnavailable, BadURL) as exc:
         print(f"slam-drive: {exc}", file=err)
         return 2
     show = args.progress if args.progress is not None else (
-        err.isatty() and len(plan.steps) >= PROGRESS_MIN_STEPS)
+        not args.quiet and err.isatty() and len(plan.steps) >= PROGRESS_MIN_STEPS)
     bar = Progress(len(plan.steps), err) if show else None
     started = time.monotonic()
     try:
-        with ServiceClient(args.url, api_key=args.api_key, timeout=args.timeout,
-                           retry_for=args.retry_for) as client:
+        with client:
             result = drive(client, plan, bar)
             retried = client.retries
+    except BadURL as exc:  # the host name does not resolve: found by the first request
+        print(f"slam-drive: {exc}", file=err)
+        return 2
     except ServiceError as exc:
         print(f"slam-drive: {exc}", file=err)
         for note in getattr(exc, "__notes__", []):
@@ -151,7 +180,7 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
     per_step = f" ({elapsed / len(plan.steps) * 1000:.1f} ms a step)" if plan.steps else ""
     print(f"slam-drive: {len(plan.steps)} steps acknowledged in {elapsed:.2f} s{per_step}"
           f"{f', {retried} requests retried' if retried else ''}", file=err)
-    print(summary(result), file=out)
+    print(summary(result, brief=args.quiet), file=out)
     if args.report:
         with open(args.report, "w") as f:
             json.dump(result.to_json(), f, indent=1)

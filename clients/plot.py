@@ -40,17 +40,22 @@ def _cell(span: float) -> float:
     return next(m * scale for m in (1.0, 2.0, 5.0, 10.0) if m * scale >= raw)
 
 
-def require() -> None:
-    """Raise PlotUnavailable now, rather than after a long run, if drawing cannot work."""
+def require(path: str | Path | None = None) -> None:
+    """Raise PlotUnavailable now, rather than after a long run, if drawing cannot work:
+    no matplotlib, or a file suffix it has no format for (no suffix: PNG)."""
     try:
-        import matplotlib  # noqa: F401
+        from matplotlib.backend_bases import FigureCanvasBase
     except ImportError:
         raise PlotUnavailable("--plot needs matplotlib: pip install 'slam-service[plot]'") from None
+    suffix = Path(path).suffix.lstrip(".").lower() if path is not None else ""
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if suffix and suffix not in formats:
+        raise PlotUnavailable(f"--plot {path}: matplotlib writes {', '.join(sorted(formats))}, not .{suffix}")
 
 
 def draw(result: Result, path: str | Path, *, world_size: float | None = None) -> None:
     """Write the picture to ``path`` (PNG, or any format matplotlib infers from the suffix)."""
-    require()
+    require(path)
     # a bare Figure (no pyplot) draws to a file without touching any display
     from matplotlib.figure import Figure
     from matplotlib.ticker import MultipleLocator

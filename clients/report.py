@@ -7,8 +7,9 @@ the poses, or over the landmarks both the truth and the estimate have.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 Point = tuple[float, float]
 
@@ -74,26 +75,34 @@ def notebook_printout(result: Result) -> str:
     return "\n".join(lines)
 
 
-def summary(result: Result) -> str:
-    """Landmarks true vs estimated, the final pose, the RMSEs; then the notebook's print-out."""
+def _landmark_table(result: Result) -> list[str]:
+    """One row per landmark: true and estimated side by side, when there is a truth."""
     truth = result.true_landmarks
+    if truth is None:
+        rows = [f"{'landmark':>10}  {'estimated':>18}"]
+        return rows + [f"{i:>10}  {_pair(result.estimated_landmarks[i]):>18}" for i in result.landmark_ids()] + [""]
+    rows = [f"{'landmark':>10}  {'true':>18}  {'estimated':>18}  {'error':>7}"]
+    for ident in result.landmark_ids():
+        true, est = truth.get(ident), result.estimated_landmarks.get(ident)
+        error = f"{math.dist(true, est):.3f}" if true is not None and est is not None else "-"
+        rows.append(f"{ident:>10}  {_pair(true):>18}  {_pair(est):>18}  {error:>7}")
+    return rows + [""]
+
+
+def summary(result: Result, *, brief: bool = False) -> str:
+    """Landmarks true vs estimated, the final pose, the RMSEs; then the notebook's print-out.
+
+    ``brief``: only the counts, the final pose and the RMSEs (a few lines however long the run)."""
     rows = [
         f"session {result.session}: {len(result.estimated_poses)} poses, {len(result.estimated_landmarks)} landmarks",
         "",
     ]
-    if truth is None:
-        rows.append(f"{'landmark':>10}  {'estimated':>18}")
-        rows += [f"{i:>10}  {_pair(result.estimated_landmarks[i]):>18}" for i in result.landmark_ids()]
-    else:
-        rows.append(f"{'landmark':>10}  {'true':>18}  {'estimated':>18}  {'error':>7}")
-        for ident in result.landmark_ids():
-            true, est = truth.get(ident), result.estimated_landmarks.get(ident)
-            error = f"{math.dist(true, est):.3f}" if true is not None and est is not None else "-"
-            rows.append(f"{ident:>10}  {_pair(true):>18}  {_pair(est):>18}  {error:>7}")
-    rows.append("")
+    if not brief:
+        rows += _landmark_table(result)
     final_true = result.true_poses[-1] if result.true_poses else None
     rows.append(f"final pose: estimated {_pair(result.estimated_poses[-1])}"
                 + (f", true {_pair(final_true)}" if final_true is not None else ""))
     if result.pose_rmse is not None:
         rows.append(f"pose RMSE {result.pose_rmse:.3f}, landmark RMSE {result.landmark_rmse:.3f}")
-    return "\n".join(rows) + "\n" + notebook_printout(result)
+    text = "\n".join(rows)
+    return text if brief else text + "\n" + notebook_printout(result)

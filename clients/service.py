@@ -1,16 +1,20 @@
-"""A small typed client for the slam-service HTTP API (issue 3's contract).
+"""A small typed client for the slam-service HTTP API, both models (point and SE(2)).
 
 Each failure a caller can act on has its own exception. Transport failures and
 "come back later" answers (502/503/504) are retried with the *same* request until
 ``retry_for`` seconds have passed: a step carries its ``seq``, so a retry after a
 restart (even one that hit while the step was in flight) is applied at most once.
+What no retry can fix (a URL that is not http(s), malformed, or whose host name
+does not resolve) raises :class:`BadURL` at once.
 """
 
 from __future__ import annotations
 
+import socket
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import httpx
 
@@ -29,6 +33,10 @@ class ServiceError(Exception):
 
 class Unreachable(ServiceError):
     """No answer within the retry budget: the service is down or the URL is wrong."""
+
+
+class BadURL(ServiceError):
+    """The URL can never work: not http(s), malformed, or its host name does not resolve."""
 
 
 class Unauthorized(ServiceError):
@@ -51,12 +59,49 @@ class SeqConflict(ServiceError):
         self.expected_seq = expected_seq
 
 
+class Robust(TypedDict):
+    """A robust kernel on the loop closures, e.g. ``{"kernel": "cauchy", "scale": 1.0}``."""
+
+    kernel: str
+    scale: float
+
+
+# resolver answers that mean "no such name" (not "try again", EAI_AGAIN, which is retried)
+NO_SUCH_HOST = frozenset(getattr(socket, name) for name in ("EAI_NONAME", "EAI_NODATA", "EAI_SERVICE")
+                         if hasattr(socket, name))
+
+
 @dataclass(frozen=True)
 class Estimate:
-    """The full μ: every pose in step order, every landmark by id (as a string)."""
+    """The full μ: every pose in step order ([x, y] or [x, y, θ]), every landmark by id
+    (as a string), and for SE(2) the loop closures as (j, k) pose pairs."""
 
-    poses: list[tuple[float, float]]
+    poses: list[tuple[float, ...]]
     landmarks: dict[str, tuple[float, float]]
+    loop_closures: list[tuple[int, int]]
+
+
+def checked_url(url: str) -> httpx.URL:
+    """``url`` parsed, or BadURL saying what is wrong with it."""
+    try:
+        parsed = httpx.URL(url)
+    except httpx.InvalidURL as exc:
+        raise BadURL(f"--url {url!r} is not a URL ({exc})") from None
+    if parsed.scheme not in ("http", "https") or not parsed.host:
+        raise BadURL(f"--url {url!r}: give http://HOST:PORT or https://HOST:PORT")
+    if parsed.port is not None and not 0 < parsed.port < 65536:
+        raise BadURL(f"--url {url!r}: port {parsed.port} is not in 1..65535")
+    return parsed
+
+
+def _no_such_host(exc: BaseException) -> bool:
+    """Whether a transport error comes from the resolver saying the name does not exist."""
+    cause: BaseException | None = exc
+    while cause is not None:
+        if isinstance(cause, socket.gaierror) and cause.errno in NO_SUCH_HOST:
+            return True
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _body(response: httpx.Response) -> Any:
@@ -105,13 +150,12 @@ class ServiceClient:
     ) -> None:
         """``transport`` replaces the network (tests pass an ``httpx.MockTransport``)."""
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
-        self._http = httpx.Client(
-            base_url=url.rstrip("/"), headers=headers, timeout=timeout, transport=transport
-        )
+        self.url = checked_url(url.rstrip("/"))
+        self._http = httpx.Client(base_url=self.url, headers=headers, timeout=timeout, transport=transport)
         self.retry_for = retry_for
         self.retries = 0  # requests sent again so far, for the caller's summary
 
-    def __enter__(self) -> "ServiceClient":
+    def __enter__(self) -> ServiceClient:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -131,6 +175,8 @@ class ServiceClient:
                     return response
                 failure = f"{response.status_code} {_detail(_body(response))}"
             except httpx.TransportError as exc:  # refused, reset, timed out: try again
+                if _no_such_host(exc):
+                    raise BadURL(f"{method} {path}: the host {self.url.host!r} does not resolve ({exc})") from None
                 failure = f"{type(exc).__name__}: {exc}"
             if time.monotonic() + backoff > deadline:
                 raise Unreachable(
@@ -166,16 +212,51 @@ class ServiceClient:
             body["name"] = name
         return self._request("POST", "/sessions", json=body).json()
 
+    def create_se2_session(
+        self,
+        *,
+        initial_pose: Sequence[float],
+        motion_noise: Sequence[float],
+        measurement_noise: Sequence[float] | None = None,
+        loop_closure_noise: Sequence[float] | None = None,
+        prior_noise: Sequence[float] | None = None,
+        robust: Robust | None = None,
+        world_size: float | None = None,
+        name: str | None = None,
+    ) -> dict[str, Any]:
+        """A new ``"model": "se2"`` session: poses [x, y, θ], noises as standard deviations
+        (``motion_noise`` and ``loop_closure_noise`` [σx, σy, σθ], ``measurement_noise``
+        [σrange, σbearing]); what is None is left to the service's default."""
+        body: dict[str, Any] = {"model": "se2", "initial_pose": list(initial_pose),
+                                "motion_noise": list(motion_noise), "robust": robust}
+        optional = {"measurement_noise": measurement_noise, "loop_closure_noise": loop_closure_noise,
+                    "prior_noise": prior_noise}
+        body.update({key: list(value) for key, value in optional.items() if value is not None})
+        if world_size is not None:
+            body["world_size"] = world_size
+        if name is not None:
+            body["name"] = name
+        return self._request("POST", "/sessions", json=body).json()
+
     def session(self, session_id: str) -> dict[str, Any]:
         return self._request("GET", f"/sessions/{session_id}").json()
 
-    def post_step(self, session_id: str, seq: int, step: dict[str, Any]) -> dict[str, Any]:
-        """Apply step ``seq`` (``measurements``, ``motion``, optionally ``motion_noise``)."""
-        return self._request("POST", f"/sessions/{session_id}/steps", json={"seq": seq, **step}).json()
+    def post_step(
+        self, session_id: str, seq: int, step: dict[str, Any], *, landmarks: bool = True
+    ) -> dict[str, Any]:
+        """Apply step ``seq`` (``measurements``, ``motion``, and for SE(2) ``loop_closures``;
+        for the point model optionally ``motion_noise``). ``landmarks=False`` asks for an
+        answer with only ``seq`` and ``pose`` (``?landmarks=none``): a long run need not
+        carry every landmark back on every step."""
+        params = {} if landmarks else {"landmarks": "none"}
+        return self._request(
+            "POST", f"/sessions/{session_id}/steps", params=params, json={"seq": seq, **step}
+        ).json()
 
     def estimate(self, session_id: str) -> Estimate:
         body = self._request("GET", f"/sessions/{session_id}/estimate").json()
         return Estimate(
-            poses=[(float(x), float(y)) for x, y in body["poses"]],
+            poses=[tuple(float(v) for v in pose) for pose in body["poses"]],
             landmarks={str(k): (float(x), float(y)) for k, (x, y) in body["landmarks"].items()},
+            loop_closures=[(int(j), int(k)) for j, k in body.get("loop_closures", [])],
         )

@@ -17,8 +17,6 @@ from clients.drive import parser, run
 from clients.robot import make_data
 from slam_service.engine import GraphSLAM
 
-VICTORIA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "victoria_park_linear.jsonl"
-
 
 def drive(*argv: str) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
@@ -105,11 +103,11 @@ def test_replay_of_a_notebook_data_list_matches_the_simulated_run(service, tmp_p
     assert "Estimated Landmarks:" in out and "RMSE" not in out
 
 
-@pytest.mark.skipif(not VICTORIA.exists(), reason="../shared/data is not beside the repo")
-def test_replay_of_victoria_park_completes(service, tmp_path):
+def test_replay_of_victoria_park_completes(service, tmp_path, shared_data):
+    victoria = shared_data / "victoria_park_linear.jsonl"
     svc = service()
     path = tmp_path / "vp.json"
-    code, _, err = drive("--url", svc.url, "--replay", str(VICTORIA), "--report", str(path))
+    code, _, err = drive("--url", svc.url, "--replay", str(victoria), "--report", str(path))
     assert code == 0, err
     r = report(path)
     assert len(r["estimated_poses"]) == 6969
@@ -165,3 +163,74 @@ def test_api_key_comes_from_the_flag_or_the_environment(monkeypatch):
     assert parser().parse_args(["--api-key", "from-flag"]).api_key == "from-flag"
     monkeypatch.delenv("SLAM_API_KEY")
     assert parser().parse_args([]).api_key is None
+
+
+@pytest.mark.parametrize("url, says", [
+    ("notaurl", "give http://HOST:PORT"),
+    ("ftp://127.0.0.1/", "give http://HOST:PORT"),
+    ("localhost:8000", "give http://HOST:PORT"),
+    ("http://[::1", "is not a URL"),
+    ("http://127.0.0.1:99999", "port 99999"),
+    ("http://no-such-host.invalid:8000", "does not resolve"),
+])
+def test_a_url_no_retry_can_fix_fails_at_once(url, says):
+    started = time.monotonic()
+    code, out, err = drive("--url", url, "--retry-for", "60")
+    assert time.monotonic() - started < 5  # not the 60 s retry window
+    assert code == 2 and out == ""
+    assert says in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_refused_connection_is_still_retried_for_the_window():
+    started = time.monotonic()
+    code, _, err = drive("--url", "http://127.0.0.1:9", "--retry-for", "1")
+    assert code == 1 and "no answer within 1 s" in err
+    # retried, because a restarting service refuses too (it gives up before a sleep that would overrun)
+    assert time.monotonic() - started >= 0.5
+
+
+def sessions_on(url: str) -> list:
+    return httpx.get(f"{url}/sessions", timeout=5).json()
+
+
+@pytest.mark.parametrize("flag, name, says", [
+    ("--report", "missing/report.json", "No such file or directory"),
+    ("--plot", "missing/world.png", "No such file or directory"),
+    ("--report", ".", "Is a directory"),
+    ("--report", "a-file/report.json", "Not a directory"),
+    ("--plot", "world.nosuchformat", "not .nosuchformat"),
+])
+def test_output_paths_are_checked_before_the_first_step_is_sent(service, tmp_path, flag, name, says):
+    if flag == "--plot":
+        pytest.importorskip("matplotlib")
+    outputs = tmp_path / "outputs"
+    outputs.mkdir()
+    (outputs / "a-file").write_text("")
+    svc = service()
+    code, out, err = drive("--url", svc.url, "--steps", "50", flag, str(outputs / name))
+    assert code == 2 and out == ""
+    assert says in err and flag in err and len(err.splitlines()) == 1
+    assert sessions_on(svc.url) == []  # nothing was sent, not even the session
+    assert sorted(p.name for p in outputs.iterdir()) == ["a-file"]  # and nothing left behind
+
+
+def test_an_existing_report_is_overwritten_not_refused(service, tmp_path):
+    path = tmp_path / "report.json"
+    path.write_text("old")
+    code, _, err = drive("--url", service().url, "--report", str(path))
+    assert code == 0, err
+    assert "estimated_poses" in report(path)
+
+
+def test_quiet_prints_only_the_summary(service, tmp_path):
+    url = service().url
+    path = tmp_path / "r.json"
+    code, quiet, err = drive("--url", url, "--steps", "300", "--seed", "2", "--quiet", "--report", str(path))
+    assert code == 0
+    r = report(path)
+    assert len(quiet.splitlines()) <= 5
+    assert f"landmark RMSE {r['landmark_rmse']:.3f}" in quiet and "final pose" in quiet
+    assert "Estimated Poses:" not in quiet
+    assert len(err.splitlines()) == 1 and "300 steps acknowledged" in err
+    _, loud, _ = drive("--url", url, "--steps", "300", "--seed", "2")
+    assert len(loud.splitlines()) > 300  # every pose, without --quiet

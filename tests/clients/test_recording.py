@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
 from clients.recording import RecordingError, load
-
-VICTORIA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "victoria_park_linear.jsonl"
 
 
 def test_notebook_data_list(tmp_path):
@@ -54,9 +51,8 @@ def test_bad_files_say_where(tmp_path, text, message):
         load(path)
 
 
-@pytest.mark.skipif(not VICTORIA.exists(), reason="../shared/data is not beside the repo")
-def test_victoria_park_loads():
-    rec = load(VICTORIA)
+def test_victoria_park_loads(shared_data):
+    rec = load(shared_data / "victoria_park_linear.jsonl")
     assert len(rec.steps) == 6968
     assert rec.settings["initial_pose"] == [0.0, 0.0]
     assert len({i for s in rec.steps for i, _, _ in s["measurements"]}) == 151

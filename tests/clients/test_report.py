@@ -65,3 +65,10 @@ def test_progress_draws_only_when_the_line_changes():
     assert len(drawn) == 100  # once per percent, not once per step
     assert drawn[-1].strip() == "steps 1000/1000 [##########] 100%"
     assert out.getvalue().endswith("\n")
+
+
+def test_brief_summary_is_the_counts_final_pose_and_rmses_only():
+    lines = summary(result(), brief=True).splitlines()
+    assert lines == ["session s1: 2 poses, 2 landmarks", "",
+                     "final pose: estimated [53.000, 54.000], true [50.000, 50.000]",
+                     f"pose RMSE {math.sqrt(25 / 2):.3f}, landmark RMSE {math.sqrt(1 / 2):.3f}"]

@@ -5,7 +5,14 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from clients.service import NotFound, Rejected, SeqConflict, ServiceClient, Unauthorized, Unreachable
+from clients.service import (
+    NotFound,
+    Rejected,
+    SeqConflict,
+    ServiceClient,
+    Unauthorized,
+    Unreachable,
+)
 
 SETTINGS = dict(world_size=100.0, motion_noise=2.0, measurement_noise=2.0)
 STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
