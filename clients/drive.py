@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -23,9 +24,9 @@ from typing import Any, TextIO
 from . import plot, recording
 from .progress import Progress
 from .recording import StepBody
-from .report import Point, Result, summary
-from .robot import make_data
-from .service import BadURL, ServiceClient, ServiceError
+from .report import Point, Pose, Result, summary
+from .robot import make_data, make_se2_data
+from .service import BadURL, Robust, ServiceClient, ServiceError
 
 PROGRESS_MIN_STEPS = 50  # shorter runs finish before a bar would tell anything
 
@@ -35,11 +36,26 @@ class Plan:
     """What to send, and the truth to compare with (None for a recording)."""
 
     name: str
-    settings: dict[str, Any]  # the body of POST /sessions
+    settings: dict[str, Any]  # the body of POST /sessions ("model": "se2" for SE(2))
     steps: list[StepBody]
-    true_poses: list[Point] | None = None
+    true_poses: list[Pose] | None = None  # [x, y] or [x, y, θ]
     true_landmarks: dict[str, Point] | None = None
     world_size: float | None = None  # the square to draw; None: the data's extent
+    false_loop_closures: list[tuple[int, int]] | None = None  # (j, k) of the simulated false ones
+    notes: tuple[str, ...] = ()  # what reading the recording had to decide
+
+
+# Each model's simulated world when a flag is not given: the notebook's for the point
+# robot; for SE(2), a robot that drives long enough to come back to where it was.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "point": {"steps": 19, "landmarks": 5, "range": 50.0, "distance": 20.0,
+              "motion_noise": [2.0], "measurement_noise": [2.0]},
+    "se2": {"steps": 500, "landmarks": 50, "range": 20.0, "distance": 2.0,
+            "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.2, 0.02],
+            "loop_closure_noise": [0.1, 0.1, 0.01]},
+}
+SIGMAS = {"point": {"motion_noise": 1, "measurement_noise": 1},
+          "se2": {"motion_noise": 3, "measurement_noise": 2, "loop_closure_noise": 3}}
 
 
 def positive(text: str) -> float:
@@ -49,27 +65,76 @@ def positive(text: str) -> float:
     return value
 
 
+def positives(text: str) -> list[float]:
+    """``a`` or ``a,b,c``: each positive."""
+    return [positive(part) for part in text.split(",")]
+
+
+def fraction(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    return value
+
+
+def robust_kernel(text: str) -> Robust:
+    """``KERNEL`` or ``KERNEL:SCALE`` (scale 1 by default)."""
+    kernel, _, scale = text.partition(":")
+    return {"kernel": kernel, "scale": positive(scale) if scale else 1.0}
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="slam-drive",
-        description="Drive a running slam-service with the notebook's simulated robot "
-        "(defaults: the notebook's world), or replay a recorded run.",
+        description="Drive a running slam-service with a simulated robot (the notebook's point "
+        "robot by default; --model se2 for one with a heading), or replay a recorded run.",
     )
+    point, se2 = DEFAULTS["point"], DEFAULTS["se2"]
+
+    def both(key: str) -> str:
+        def show(v: Any) -> str:
+            return ",".join(f"{x:g}" for x in v) if isinstance(v, list) else f"{v:g}"
+        return f"(point {show(point[key])}; se2 {show(se2[key])})"
+
     p.add_argument("--url", default=os.environ.get("SLAM_URL", "http://127.0.0.1:8000"),
                    help="the service (env SLAM_URL) (%(default)s)")
     p.add_argument("--api-key", metavar="KEY", default=os.environ.get("SLAM_API_KEY"),
                    help="sent as 'Authorization: Bearer KEY' (env SLAM_API_KEY)")
-    p.add_argument("--steps", type=int, default=19, help="steps to post; poses = steps + 1 (%(default)s)")
-    p.add_argument("--landmarks", type=int, default=5, help="landmarks in the world (%(default)s)")
+    p.add_argument("--model", choices=("point", "se2"), default="point",
+                   help="the notebook's point robot, or a robot with a heading: odometry, "
+                   "range-bearing sightings and loop closures (%(default)s)")
+    p.add_argument("--steps", type=int, help=f"steps to post; poses = steps + 1 {both('steps')}")
+    p.add_argument("--landmarks", type=int, help=f"landmarks in the world {both('landmarks')}")
     p.add_argument("--world-size", type=positive, default=100.0, help="side of the square world (%(default)s)")
-    p.add_argument("--range", type=positive, default=50.0, help="measurement range (a square window) (%(default)s)")
-    p.add_argument("--motion-noise", type=positive, default=2.0, help="uniform in [-noise, noise) per axis (%(default)s)")
-    p.add_argument("--measurement-noise", type=positive, default=2.0, help="uniform in [-noise, noise) per axis (%(default)s)")
-    p.add_argument("--distance", type=float, default=20.0, help="length of each commanded move (%(default)s)")
+    p.add_argument("--range", type=positive,
+                   help=f"measurement range: point, a square window; se2, a distance {both('range')}")
+    p.add_argument("--motion-noise", type=positives, metavar="SIGMA[,...]",
+                   help=f"point: uniform in [-noise, noise) per axis; se2: sx,sy,stheta of the odometry, "
+                   f"Gaussian {both('motion_noise')}")
+    p.add_argument("--measurement-noise", type=positives, metavar="SIGMA[,...]",
+                   help=f"point: uniform in [-noise, noise) per axis; se2: srange,sbearing, Gaussian "
+                   f"{both('measurement_noise')}")
+    p.add_argument("--distance", type=float,
+                   help=f"length of each commanded move (se2: the forward speed a step) {both('distance')}")
     p.add_argument("--seed", type=int, default=0, help="the simulated world's random seed (%(default)s)")
+    g = p.add_argument_group("the SE(2) robot (--model se2)")
+    g.add_argument("--loop-closure-noise", type=positives, metavar="SX,SY,STHETA",
+                   help="Gaussian, on p_j^-1 p_k (" + ",".join(f"{x:g}" for x in se2["loop_closure_noise"]) + ")")
+    g.add_argument("--max-turn", type=positive, default=0.3, metavar="RADIANS", help="a step (%(default)s)")
+    g.add_argument("--field-of-view", type=positive, default=180.0, metavar="DEGREES",
+                   help="the sensor's full angle, centred on the heading (%(default)s)")
+    g.add_argument("--loop-closure-radius", type=positive, default=3.0, metavar="METRES",
+                   help="a loop closure to the nearest earlier pose within this (%(default)s)")
+    g.add_argument("--loop-closure-skip", type=int, default=20, metavar="STEPS",
+                   help="not to one of the last STEPS poses (%(default)s)")
+    g.add_argument("--false-loop-closures", type=fraction, default=0.0, metavar="FRACTION",
+                   help="this fraction of all loop closures made up (seeded) (%(default)s)")
+    g.add_argument("--robust", type=robust_kernel, metavar="KERNEL[:SCALE]",
+                   help="a robust kernel on the loop closures, e.g. cauchy:1 (also for a replay)")
     p.add_argument("--replay", metavar="FILE",
-                   help="send a recorded run instead: the notebook's data list as JSON (settings "
-                   "from the flags above), or JSON lines whose header gives the settings")
+                   help="send a recorded run instead: JSON lines whose header gives the settings "
+                   "(../shared/data), a g2o or TORO pose graph (EDGE_SE2, EDGE2), GTSAM's "
+                   "victoria_park.txt, or the notebook's data list as JSON (settings from the flags above)")
     p.add_argument("--report", metavar="FILE", help="write the result as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the world (needs matplotlib)")
     p.add_argument("--timeout", type=positive, default=10.0, metavar="SECONDS", help="per request (%(default)s)")
@@ -80,6 +145,22 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true",
                    help="print only the summary (counts, final pose, errors), not every pose and landmark")
     return p
+
+
+def resolved(args: argparse.Namespace) -> argparse.Namespace:
+    """The flags not given filled in from the model's defaults; sigmas counted."""
+    values = vars(args).copy()
+    for key, default in DEFAULTS[args.model].items():
+        if values.get(key) is None:
+            values[key] = default
+    for key, count in SIGMAS[args.model].items():
+        if len(values[key]) != count:
+            flag = "--" + key.replace("_", "-")
+            raise ValueError(f"{flag} takes {count} value{'s' * (count > 1)} for --model {args.model}, "
+                             f"got {','.join(f'{v:g}' for v in values[key])}")
+    if values["steps"] < 0 or values["landmarks"] < 0:
+        raise ValueError("--steps and --landmarks must not be negative")
+    return argparse.Namespace(**values)
 
 
 def check_writable(path: str, flag: str) -> None:
@@ -100,14 +181,16 @@ def check_writable(path: str, flag: str) -> None:
 
 
 def simulated(args: argparse.Namespace) -> Plan:
-    if args.steps < 0 or args.landmarks < 0:
-        raise ValueError("--steps and --landmarks must not be negative")
+    return simulated_se2(args) if args.model == "se2" else simulated_point(args)
+
+
+def simulated_point(args: argparse.Namespace) -> Plan:
     world = make_data(args.steps + 1, args.landmarks, args.world_size, args.range,
-                      args.motion_noise, args.measurement_noise, args.distance, seed=args.seed)
+                      args.motion_noise[0], args.measurement_noise[0], args.distance, seed=args.seed)
     return Plan(
         name=f"slam-drive seed {args.seed}",
-        settings={"world_size": args.world_size, "motion_noise": args.motion_noise,
-                  "measurement_noise": args.measurement_noise, "noise_model": "seed"},
+        settings={"world_size": args.world_size, "motion_noise": args.motion_noise[0],
+                  "measurement_noise": args.measurement_noise[0], "noise_model": "seed"},
         steps=recording.steps_from_data(world.data),
         true_poses=[(float(x), float(y)) for x, y in world.poses],
         true_landmarks={str(i): (float(x), float(y)) for i, (x, y) in enumerate(world.landmarks)},
@@ -115,23 +198,47 @@ def simulated(args: argparse.Namespace) -> Plan:
     )
 
 
+def simulated_se2(args: argparse.Namespace) -> Plan:
+    world = make_se2_data(
+        args.steps, args.landmarks, args.world_size, speed=args.distance, max_turn=args.max_turn,
+        sensor_range=args.range, field_of_view=math.radians(args.field_of_view),
+        motion_noise=tuple(args.motion_noise), measurement_noise=tuple(args.measurement_noise),
+        loop_closure_noise=tuple(args.loop_closure_noise), loop_closure_radius=args.loop_closure_radius,
+        loop_closure_skip=args.loop_closure_skip, false_loop_closures=args.false_loop_closures, seed=args.seed)
+    return Plan(
+        name=f"slam-drive se2 seed {args.seed}",
+        settings={**world.settings, "robust": args.robust},
+        steps=world.steps,
+        true_poses=world.poses,
+        true_landmarks={str(i): point for i, point in world.landmarks.items()},
+        world_size=args.world_size,
+        false_loop_closures=world.false_loop_closures,
+    )
+
+
 def replayed(args: argparse.Namespace) -> Plan:
     rec = recording.load(args.replay)
-    if rec.settings:  # JSON lines: the header's settings
-        settings = {"world_size": args.world_size, **rec.settings}
-        return Plan(rec.name or args.replay, settings, rec.steps)
-    settings = {"world_size": args.world_size, "motion_noise": args.motion_noise,
-                "measurement_noise": args.measurement_noise, "noise_model": "seed"}
-    return Plan(rec.name or args.replay, settings, rec.steps, world_size=args.world_size)
+    name = rec.name or args.replay
+    if rec.settings.get("model") == "se2":  # the map fits the data: no world square unless the file has one
+        robust = args.robust if args.robust is not None else rec.settings.get("robust")
+        settings = {**rec.settings, "robust": robust}
+        return Plan(name, settings, rec.steps, world_size=settings.get("world_size"), notes=rec.notes)
+    if rec.settings:  # JSON lines of the point model: the header's settings
+        return Plan(name, {"world_size": args.world_size, **rec.settings}, rec.steps, notes=rec.notes)
+    settings = {"world_size": args.world_size, "motion_noise": args.motion_noise[0],
+                "measurement_noise": args.measurement_noise[0], "noise_model": "seed"}
+    return Plan(name, settings, rec.steps, world_size=args.world_size, notes=rec.notes)
 
 
 def drive(client: ServiceClient, plan: Plan, bar: Progress | None) -> Result:
     """Create the session, post every step in order, fetch the final estimate."""
-    session = client.create_session(name=plan.name, **plan.settings)
-    session_id = str(session["id"])
+    settings = {key: value for key, value in plan.settings.items() if key != "model"}
+    se2 = plan.settings.get("model") == "se2"
+    create = client.create_se2_session if se2 else client.create_session
+    session_id = str(create(name=plan.name, **settings)["id"])
     try:
         for seq, step in enumerate(plan.steps):
-            client.post_step(session_id, seq, step)
+            client.post_step(session_id, seq, step, landmarks=False)  # the estimate is read once, at the end
             if bar is not None:
                 bar.advance(f"({client.retries} retried)" if client.retries else "")
     except ServiceError as exc:
@@ -141,12 +248,14 @@ def drive(client: ServiceClient, plan: Plan, bar: Progress | None) -> Result:
         if bar is not None:
             bar.finish()
     estimate = client.estimate(session_id)
-    return Result(session_id, estimate.poses, estimate.landmarks, plan.true_poses, plan.true_landmarks)
+    return Result(session_id, estimate.poses, estimate.landmarks, plan.true_poses, plan.true_landmarks,
+                  loop_closures=estimate.loop_closures, false_loop_closures=plan.false_loop_closures)
 
 
 def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
     args = parser().parse_args(argv)
     try:
+        args = resolved(args)
         if args.plot:
             plot.require(args.plot)
             check_writable(args.plot, "--plot")
@@ -157,6 +266,8 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
     except (OSError, ValueError, plot.PlotUnavailable, BadURL) as exc:
         print(f"slam-drive: {exc}", file=err)
         return 2
+    for note in plan.notes:
+        print(f"slam-drive: {args.replay}: {note}", file=err)
     show = args.progress if args.progress is not None else (
         not args.quiet and err.isatty() and len(plan.steps) >= PROGRESS_MIN_STEPS)
     bar = Progress(len(plan.steps), err) if show else None

@@ -1,8 +1,10 @@
-"""Recorded runs for ``slam-drive --replay``: the notebook's ``data`` list, or JSON lines.
+"""Recorded runs for ``slam-drive --replay``: the notebook's ``data`` list, JSON lines
+(either model: ``../shared/data``), or a pose-graph text file (:mod:`clients.formats`).
 
 Either way a run becomes a list of step bodies as the service takes them
-(``{"measurements": [...], "motion": [dx, dy]}``, without ``seq``), plus the
-session settings the file carries, if any.
+(``{"measurements": [...], "motion": [dx, dy]}``, for SE(2) also
+``"loop_closures"``; without ``seq``), plus the session settings the file
+carries, if any.
 """
 
 from __future__ import annotations
@@ -12,11 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import formats
+from .formats import RecordingError
+
 StepBody = dict[str, Any]
-
-
-class RecordingError(ValueError):
-    """The file is neither format; the message says where it went wrong."""
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,7 @@ class Recording:
     # Settings for POST /sessions from the file's header; empty for a bare data list.
     settings: dict[str, Any] = field(default_factory=dict)
     name: str | None = None
+    notes: tuple[str, ...] = ()  # what reading the file had to decide, for the user to see
 
 
 def steps_from_data(data: list[Any]) -> list[StepBody]:
@@ -38,8 +40,15 @@ def steps_from_data(data: list[Any]) -> list[StepBody]:
     return steps
 
 
+SE2_SETTINGS = ("model", "initial_pose", "motion_noise", "measurement_noise", "loop_closure_noise",
+                "prior_noise", "robust", "world_size")
+
+
 def _header_settings(header: dict[str, Any]) -> dict[str, Any]:
-    """The header's noises are standard deviations, hence the gaussian noise model."""
+    """The header's session settings. For the point model its noises are standard
+    deviations, hence the gaussian noise model."""
+    if header.get("model") == "se2":
+        return {key: header[key] for key in SE2_SETTINGS if key in header}
     settings: dict[str, Any] = {"noise_model": "gaussian"}
     for key in ("motion_noise", "measurement_noise", "initial_pose", "world_size"):
         if key in header:
@@ -79,4 +88,8 @@ def load(path: str | Path) -> Recording:
         return Recording(steps_from_data(data), name=path.stem)
     if start == "{":
         return _load_lines(text, path)
-    raise RecordingError(f"{path}: expected a JSON list or JSON lines starting with a header")
+    if start.isalpha():  # a tagged text format: EDGE_SE2 / EDGE2 / ODOMETRY / LANDMARK / BR lines
+        graph = formats.load_pose_graph(text, path)
+        return Recording(graph.steps, graph.settings, path.stem, graph.notes)
+    raise RecordingError(f"{path}: expected JSON lines starting with a header, a JSON list, "
+                         "or a g2o / TORO / GTSAM text file")

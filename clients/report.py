@@ -1,21 +1,28 @@
 """What a run reconstructed, next to the truth when there is one: numbers and print-outs.
 
 RMSE here is the root of the mean *squared distance* (x and y error together) over
-the poses, or over the landmarks both the truth and the estimate have.
+the poses, or over the landmarks both the truth and the estimate have; a heading,
+where poses have one, is not part of it. For SE(2) the pose RMSE is the absolute
+trajectory error (ATE) over every pose, without an alignment: the prior holds pose
+0 at the true start, so the estimate is already in the truth's frame.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 Point = tuple[float, float]
+Pose = Sequence[float]  # [x, y] (point model) or [x, y, θ] (SE(2))
+
+ATE_NOTE = "no alignment: pose 0 is held at the true start by the prior"
 
 
-def rmse(truth: Iterable[Point], estimate: Iterable[Point]) -> float:
-    squared = [(tx - ex) ** 2 + (ty - ey) ** 2 for (tx, ty), (ex, ey) in zip(truth, estimate, strict=True)]
+def rmse(truth: Iterable[Pose], estimate: Iterable[Pose]) -> float:
+    """sqrt(mean |t_i - e_i|²) over the positions (x, y) of paired poses or points."""
+    squared = [(t[0] - e[0]) ** 2 + (t[1] - e[1]) ** 2 for t, e in zip(truth, estimate, strict=True)]
     return math.sqrt(sum(squared) / len(squared)) if squared else math.nan
 
 
@@ -27,10 +34,16 @@ def id_order(ident: str) -> tuple[int, int | str]:
 @dataclass(frozen=True)
 class Result:
     session: str
-    estimated_poses: list[Point]
+    estimated_poses: Sequence[Pose]
     estimated_landmarks: dict[str, Point]
-    true_poses: list[Point] | None = None  # None when replaying without ground truth
+    true_poses: Sequence[Pose] | None = None  # None when replaying without ground truth
     true_landmarks: dict[str, Point] | None = None
+    loop_closures: Sequence[tuple[int, int]] = field(default_factory=list)  # (j, k) pose pairs, SE(2)
+    false_loop_closures: Sequence[tuple[int, int]] | None = None  # those a simulation made up
+
+    @property
+    def has_headings(self) -> bool:
+        return bool(self.estimated_poses) and len(self.estimated_poses[0]) == 3
 
     def landmark_ids(self) -> list[str]:
         ids = set(self.estimated_landmarks) | set(self.true_landmarks or {})
@@ -59,10 +72,12 @@ class Result:
             "estimated_landmarks": self.estimated_landmarks,
             "pose_rmse": self.pose_rmse,
             "landmark_rmse": self.landmark_rmse,
+            "loop_closures": self.loop_closures,
+            "false_loop_closures": self.false_loop_closures,
         }
 
 
-def _pair(point: Point | None) -> str:
+def _pair(point: Pose | None) -> str:
     return "[" + ", ".join("%.3f" % v for v in point) + "]" if point is not None else "-"
 
 
@@ -102,7 +117,13 @@ def summary(result: Result, *, brief: bool = False) -> str:
     final_true = result.true_poses[-1] if result.true_poses else None
     rows.append(f"final pose: estimated {_pair(result.estimated_poses[-1])}"
                 + (f", true {_pair(final_true)}" if final_true is not None else ""))
-    if result.pose_rmse is not None:
+    if result.loop_closures or result.false_loop_closures:
+        made_up = f" ({len(result.false_loop_closures)} of them made up)" if result.false_loop_closures else ""
+        rows.append(f"loop closures: {len(result.loop_closures)}{made_up}")
+    if result.pose_rmse is not None and result.has_headings:
+        rows.append(f"trajectory RMSE (ATE) {result.pose_rmse:.3f} over {len(result.estimated_poses)} poses "
+                    f"({ATE_NOTE}), landmark RMSE {result.landmark_rmse:.3f}")
+    elif result.pose_rmse is not None:
         rows.append(f"pose RMSE {result.pose_rmse:.3f}, landmark RMSE {result.landmark_rmse:.3f}")
     text = "\n".join(rows)
     return text if brief else text + "\n" + notebook_printout(result)

@@ -42,7 +42,8 @@ def test_json_lines_header_gives_gaussian_settings(tmp_path):
     ('{"steps": 1}\nnot json\n', ":2: not JSON"),
     ('[[[], [1, 2]], [[]]]', r"data\[1\]"),
     ('[[[], [1, 2]]', "not a JSON list"),
-    ('hello', "expected a JSON list"),
+    ('hello', ":1: hello is not a record replay reads"),
+    ('42', "expected JSON lines starting with a header, a JSON list"),
 ])
 def test_bad_files_say_where(tmp_path, text, message):
     path = tmp_path / "bad"

@@ -32,7 +32,8 @@ def test_result_rmses_and_json():
     doc = r.to_json()
     assert doc["session"] == "s1" and doc["pose_rmse"] == r.pose_rmse
     assert set(doc) == {"session", "true_poses", "estimated_poses", "true_landmarks",
-                        "estimated_landmarks", "pose_rmse", "landmark_rmse"}
+                        "estimated_landmarks", "pose_rmse", "landmark_rmse", "loop_closures",
+                        "false_loop_closures"}
 
 
 def test_without_ground_truth_only_estimates():

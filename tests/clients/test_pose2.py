@@ -1,0 +1,41 @@
+"""SE(2) algebra against 3x3 homogeneous matrices (a reference written apart from it)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from clients.pose2 import between, compose, inverse, wrap
+
+
+def matrix(p) -> np.ndarray:
+    x, y, t = p
+    return np.array([[math.cos(t), -math.sin(t), x], [math.sin(t), math.cos(t), y], [0.0, 0.0, 1.0]])
+
+
+def pose(m: np.ndarray) -> tuple[float, float, float]:
+    return (m[0, 2], m[1, 2], math.atan2(m[1, 0], m[0, 0]))
+
+
+def random_pose(rng: random.Random):
+    return (rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-math.pi, math.pi))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_compose_inverse_between_are_the_matrix_products(seed):
+    rng = random.Random(seed)
+    a, b = random_pose(rng), random_pose(rng)
+    np.testing.assert_allclose(compose(a, b), pose(matrix(a) @ matrix(b)), atol=1e-12)
+    np.testing.assert_allclose(inverse(a), pose(np.linalg.inv(matrix(a))), atol=1e-12)
+    np.testing.assert_allclose(between(a, b), pose(np.linalg.inv(matrix(a)) @ matrix(b)), atol=1e-12)
+
+
+def test_wrap_is_into_minus_pi_exclusive_to_pi_inclusive():
+    assert wrap(-math.pi) == math.pi and wrap(math.pi) == math.pi
+    assert wrap(3 * math.pi) == pytest.approx(math.pi) and wrap(3 * math.pi) > 0
+    assert wrap(0.25) == 0.25  # exactly, inside the interval
+    assert wrap(2 * math.pi + 0.5) == pytest.approx(0.5)
+    assert wrap(-2 * math.pi - 0.5) == pytest.approx(-0.5)
