@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .pose2 import Pose, between, compose, wrap
 
 Measurement = list  # [landmark index, dx, dy]
@@ -219,12 +221,14 @@ class SE2World:
     settings: dict[str, Any]  # the body of POST /sessions, with the true sigmas
 
 
-def nearest_earlier(poses: Sequence[Pose], k: int, radius: float, skip: int) -> int | None:
-    """The earlier pose j ≤ k - skip nearest to pose k, if one is within ``radius``."""
-    x, y, _ = poses[k]
-    near = [(math.hypot(px - x, py - y), j) for j, (px, py, _) in enumerate(poses[: k - skip + 1])]
-    near = [(d, j) for d, j in near if d <= radius]
-    return min(near)[1] if near else None
+def nearest_earlier(positions: np.ndarray, k: int, radius: float, skip: int) -> int | None:
+    """The earlier pose j ≤ k - skip nearest to pose k (the lowest j of a tie), if one is
+    within ``radius``; ``positions`` holds the true (x, y) of poses 0..k at least."""
+    if k < skip:
+        return None
+    distances = np.hypot(*(positions[: k - skip + 1] - positions[k]).T)
+    j = int(np.argmin(distances))
+    return j if distances[j] <= radius else None
 
 
 def make_se2_data(
@@ -266,11 +270,14 @@ def make_se2_data(
                          "(two turning circles and a step) for the robot to turn in it")
     sensor = RangeBearingSensor(sensor_range, field_of_view, measurement_noise)
     poses, bodies = [robot.pose], []
+    positions = np.empty((steps + 1, 2))
+    positions[0] = robot.pose[:2]
     for k in range(steps):
-        j = nearest_earlier(poses, k, loop_closure_radius, loop_closure_skip)
+        j = nearest_earlier(positions, k, loop_closure_radius, loop_closure_skip)
         closures = [] if j is None else [[j, *noisy_pose(rng, between(poses[j], poses[k]), loop_closure_noise)]]
         measurements = sensor.sense(poses[k], landmarks, rng)
         poses.append(robot.move())
+        positions[k + 1] = poses[-1][:2]
         bodies.append({"measurements": measurements, "loop_closures": closures,
                        "motion": noisy_pose(rng, between(poses[k], poses[k + 1]), motion_noise)})
     true_count = sum(len(b["loop_closures"]) for b in bodies)

@@ -7,7 +7,9 @@ import random
 
 import pytest
 
-from clients.robot import Robot, make_data
+import numpy as np
+
+from clients.robot import Robot, make_data, make_se2_data
 
 
 class FixedRandom(random.Random):
@@ -119,3 +121,169 @@ def test_impossible_worlds_are_refused_not_looped_on():
         make_data(1, 3, seed=0, max_tries=5)  # no step, so no landmark is ever seen
     with pytest.raises(ValueError, match="distance"):
         make_data(20, 3, world_size=10.0, distance=7.5)
+
+
+# --- the SE(2) robot ---------------------------------------------------------------
+
+def relative(a, b) -> np.ndarray:
+    """a^-1 b by 3x3 matrices, apart from clients.pose2."""
+    def m(p):
+        x, y, t = p
+        return np.array([[math.cos(t), -math.sin(t), x], [math.sin(t), math.cos(t), y], [0, 0, 1.0]])
+    r = np.linalg.inv(m(a)) @ m(b)
+    return np.array([r[0, 2], r[1, 2], math.atan2(r[1, 0], r[0, 0])])
+
+
+def angle_difference(a: float, b: float) -> float:
+    return math.atan2(math.sin(a - b), math.cos(a - b))
+
+
+def residuals(pairs) -> np.ndarray:
+    """Rows of measured - true, the angle (last column) wrapped."""
+    rows = np.array([np.subtract(m, t) for m, t in pairs])
+    rows[:, -1] = [angle_difference(m[-1], t[-1]) for m, t in pairs]
+    return rows
+
+
+def test_se2_run_is_a_pure_function_of_its_arguments():
+    a, b = make_se2_data(300, seed=4), make_se2_data(300, seed=4)
+    assert a == b
+    assert make_se2_data(300, seed=5).steps != a.steps
+    assert len(a.steps) == 300 and len(a.poses) == 301
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed):
+    world = make_se2_data(1500, 0, 60.0, speed=1.5, max_turn=0.25, seed=seed)
+    assert all(0.0 <= x <= 60.0 and 0.0 <= y <= 60.0 for x, y, _ in world.poses)
+    for a, b in zip(world.poses, world.poses[1:]):
+        assert abs(angle_difference(b[2], a[2])) <= 0.25 + 1e-12
+        assert math.dist(a[:2], b[:2]) <= 1.5 + 1e-12  # an arc's chord is no longer than the arc
+
+
+def test_se2_world_too_small_to_turn_in_is_refused():
+    with pytest.raises(ValueError, match="wider"):
+        make_se2_data(10, 0, 10.0, speed=2.0, max_turn=0.3)
+
+
+def test_se2_odometry_is_the_true_relative_pose_plus_noise_of_the_told_sigmas():
+    sigmas = (0.05, 0.03, 0.01)
+    world = make_se2_data(6000, 0, motion_noise=sigmas, seed=1)
+    errors = residuals([(s["motion"], relative(a, b)) for s, a, b in zip(world.steps, world.poses, world.poses[1:])])
+    np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=3 * max(sigmas) / math.sqrt(6000) * 1.5)
+    np.testing.assert_allclose(errors.std(axis=0), sigmas, rtol=0.05)
+    assert world.settings["motion_noise"] == list(sigmas) and world.settings["model"] == "se2"
+    assert world.settings["initial_pose"] == list(world.poses[0])
+
+
+def test_se2_sightings_are_range_and_counter_clockwise_bearing_within_range_and_field_of_view():
+    noise = (0.2, 0.02)
+    world = make_se2_data(3000, 40, sensor_range=15.0, field_of_view=math.radians(120),
+                          measurement_noise=noise, seed=2)
+    pairs, seen = [], 0
+    for step, (x, y, heading) in zip(world.steps, world.poses):
+        visible = set()
+        for ident, (lx, ly) in world.landmarks.items():
+            distance = math.hypot(lx - x, ly - y)
+            bearing = angle_difference(math.atan2(ly - y, lx - x), heading)  # counter-clockwise from the heading
+            if distance <= 15.0 and abs(bearing) <= math.radians(60):
+                visible.add(ident)
+                truth = (distance, bearing)
+                pairs += [(m[1:], truth) for m in step["measurements"] if m[0] == ident]
+        assert {m[0] for m in step["measurements"]} == visible
+        assert all(-math.pi < m[2] <= math.pi and m[1] > 0 for m in step["measurements"])
+        seen += len(visible)
+    assert seen > 1000
+    errors = residuals(pairs)
+    np.testing.assert_allclose(errors.std(axis=0), noise, rtol=0.06)
+    np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=0.02)
+
+
+def test_se2_loop_closures_are_to_the_nearest_earlier_pose_not_one_of_the_last_few():
+    noise = (0.1, 0.08, 0.01)
+    world = make_se2_data(1200, 0, loop_closure_noise=noise, loop_closure_radius=2.5, loop_closure_skip=15, seed=3)
+    pairs = []
+    for k, step in enumerate(world.steps):
+        near = [(math.dist(world.poses[j][:2], world.poses[k][:2]), j) for j in range(k - 15 + 1)]
+        near = [(d, j) for d, j in near if d <= 2.5]
+        assert [lc[0] for lc in step["loop_closures"]] == ([min(near)[1]] if near else [])
+        pairs += [(lc[1:], relative(world.poses[lc[0]], world.poses[k])) for lc in step["loop_closures"]]
+    assert len(pairs) > 300
+    np.testing.assert_allclose(residuals(pairs).std(axis=0), noise, rtol=0.12)
+    assert world.false_loop_closures == []
+
+
+def test_se2_false_loop_closures_are_the_asked_fraction_far_apart_and_leave_the_rest_alone():
+    honest = make_se2_data(1500, 20, seed=6)
+    world = make_se2_data(1500, 20, false_loop_closures=0.05, seed=6)
+    assert world.poses == honest.poses
+    true_count = sum(len(s["loop_closures"]) for s in honest.steps)
+    false = world.false_loop_closures
+    assert len(false) == round(0.05 * true_count / 0.95) > 10
+    for k, (ours, theirs) in enumerate(zip(world.steps, honest.steps)):
+        assert ours["motion"] == theirs["motion"] and ours["measurements"] == theirs["measurements"]
+        assert ours["loop_closures"][: len(theirs["loop_closures"])] == theirs["loop_closures"]
+        added = [(lc[0], k) for lc in ours["loop_closures"][len(theirs["loop_closures"]):]]
+        assert all(pair in false for pair in added)
+    for j, k in false:
+        assert j <= k - 20 and math.dist(world.poses[j][:2], world.poses[k][:2]) > 3 * 3.0
+    with pytest.raises(ValueError, match="fraction"):
+        make_se2_data(10, false_loop_closures=1.0)
+
+
+def vector_relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rows a_i^-1 b_i, written out: R(θa)ᵀ (tb - ta), θb - θa (wrapped)."""
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, b[:, 2] - a[:, 2]], axis=1)
+
+
+def wrapped_last(r: np.ndarray) -> np.ndarray:
+    r = r.copy()
+    r[:, -1] = np.arctan2(np.sin(r[:, -1]), np.cos(r[:, -1]))
+    return r
+
+
+def test_se2_data_fits_its_own_noise_model_under_an_independent_least_squares():
+    """A batch solve written here (scipy's least_squares over every pose and landmark, with
+    the true sigmas): at the optimum, chi2 per degree of freedom is about 1, and the
+    trajectory is better than dead reckoning. Wrong frames or signs would not fit."""
+    from scipy.optimize import least_squares
+
+    world = make_se2_data(70, 20, 40.0, loop_closure_radius=4.0, seed=2)
+    s = world.settings
+    n = len(world.poses)
+    ids = sorted({m[0] for st in world.steps for m in st["measurements"]})  # the landmarks seen
+    m_sig, z_sig, l_sig, p_sig = (np.array(s[k]) for k in
+                                  ("motion_noise", "measurement_noise", "loop_closure_noise", "prior_noise"))
+    motion = np.array([st["motion"] for st in world.steps])
+    closures = np.array([[j, k, *z] for k, st in enumerate(world.steps) for j, *z in st["loop_closures"]])
+    sightings = np.array([[k, ids.index(i), r, b] for k, st in enumerate(world.steps)
+                          for i, r, b in st["measurements"]])
+    assert len(closures) > 5 and len(sightings) > 200
+    cj, ck = closures[:, 0].astype(int), closures[:, 1].astype(int)
+    sk, sl = sightings[:, 0].astype(int), sightings[:, 1].astype(int)
+
+    def f(v):
+        poses, marks = v[: 3 * n].reshape(n, 3), v[3 * n:].reshape(-1, 2)
+        prior = wrapped_last((poses[0] - s["initial_pose"])[None]) / p_sig
+        odometry = wrapped_last(vector_relative(poses[:-1], poses[1:]) - motion) / m_sig
+        loops = wrapped_last(vector_relative(poses[cj], poses[ck]) - closures[:, 2:]) / l_sig
+        d = marks[sl] - poses[sk, :2]
+        seen = np.stack([np.hypot(d[:, 0], d[:, 1]) - sightings[:, 2],
+                         np.arctan2(d[:, 1], d[:, 0]) - poses[sk, 2] - sightings[:, 3]], axis=1)
+        return np.concatenate([prior.ravel(), odometry.ravel(), loops.ravel(), (wrapped_last(seen) / z_sig).ravel()])
+
+    dead = [tuple(s["initial_pose"])]
+    for dx, dy, dt in motion:  # dead reckoning, the start of the solve
+        x, y, t = dead[-1]
+        dead.append((x + math.cos(t) * dx - math.sin(t) * dy, y + math.sin(t) * dx + math.cos(t) * dy, t + dt))
+    start = np.concatenate([np.ravel(dead), np.ravel([world.landmarks[i] for i in ids])])
+    start[3 * n:] += 0.5  # landmarks start off their truth
+    fit = least_squares(f, start, method="lm", xtol=1e-12, ftol=1e-12)
+    dof = fit.fun.size - start.size
+    assert 0.7 < 2 * fit.cost / dof < 1.3
+    poses = fit.x[: 3 * n].reshape(n, 3)
+    ate = math.sqrt(np.mean([math.dist(p[:2], t[:2]) ** 2 for p, t in zip(poses, world.poses)]))
+    dead_ate = math.sqrt(np.mean([math.dist(p[:2], t[:2]) ** 2 for p, t in zip(dead, world.poses)]))
+    assert ate < 0.75 * dead_ate
