@@ -2,18 +2,28 @@
 
 A light grid on a grey square, the robot as a red ``o``, landmarks as ``x``
 (the true ones purple, as in the notebook); here also the estimated landmarks and
-both trajectories. matplotlib is an optional extra (``pip install .[plot]``).
+both trajectories. Poses with a heading (SE(2)) get a short tick along it, and
+loop closures are faint segments between the two estimated poses they join
+(made-up ones, when a simulation says which, in red). matplotlib is an optional
+extra (``pip install .[plot]``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .report import Result
+from .report import Pose, Result
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 NOTEBOOK_FACE = "#EAEAF2"  # seaborn's "dark" style, which the notebook used
 MAX_CELLS = 120  # minor grid lines per axis; the notebook drew one per unit of a 100 world
+MAX_TICKS = 400  # heading ticks a trajectory: more would be a smear on 7,000 poses
+TICK = 0.025  # a heading tick's length, as a share of the view's span
 
 
 class PlotUnavailable(RuntimeError):
@@ -21,14 +31,35 @@ class PlotUnavailable(RuntimeError):
 
 
 def _bounds(result: Result, world_size: float | None) -> tuple[float, float, float, float]:
-    """The world square when known, else the data's extent with a margin."""
-    if world_size is not None:
-        return 0.0, world_size, 0.0, world_size
+    """The world square when known and the data stays in it, else the data's extent
+    (with the square, if any) and a margin."""
     points = list(result.estimated_poses) + list(result.estimated_landmarks.values())
     points += list(result.true_poses or []) + list((result.true_landmarks or {}).values())
     xs, ys = [p[0] for p in points], [p[1] for p in points]
+    if world_size is not None:
+        if all(0.0 <= v <= world_size for v in xs + ys):
+            return 0.0, world_size, 0.0, world_size
+        xs, ys = xs + [0.0, world_size], ys + [0.0, world_size]
     margin = 0.05 * max(max(xs) - min(xs), max(ys) - min(ys), 1.0)
     return min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
+
+
+def heading_ticks(poses: Sequence[Pose], length: float) -> list[list[tuple[float, float]]]:
+    """Segments from (x, y) along θ, for at most MAX_TICKS poses evenly spread (always the last)."""
+    if not poses or len(poses[0]) < 3:
+        return []
+    every = max(1, math.ceil(len(poses) / MAX_TICKS))
+    chosen = list(poses[::every]) + ([poses[-1]] if (len(poses) - 1) % every else [])
+    return [[(x, y), (x + length * math.cos(t), y + length * math.sin(t))] for x, y, t in chosen]
+
+
+def loop_closure_segments(result: Result) -> tuple[list, list]:
+    """(segments of the loop closures, of the made-up ones) between estimated poses j and k."""
+    poses, false = result.estimated_poses, set(result.false_loop_closures or ())
+    segments: tuple[list, list] = ([], [])
+    for j, k in result.loop_closures:
+        segments[(j, k) in false].append([tuple(poses[j][:2]), tuple(poses[k][:2])])
+    return segments
 
 
 def _cell(span: float) -> float:
@@ -56,7 +87,14 @@ def require(path: str | Path | None = None) -> None:
 def draw(result: Result, path: str | Path, *, world_size: float | None = None) -> None:
     """Write the picture to ``path`` (PNG, or any format matplotlib infers from the suffix)."""
     require(path)
+    figure(result, world_size=world_size).savefig(path, dpi=80, bbox_inches="tight")
+
+
+def figure(result: Result, *, world_size: float | None = None) -> Figure:
+    """The picture as a matplotlib Figure (not yet written anywhere)."""
+    require()
     # a bare Figure (no pyplot) draws to a file without touching any display
+    from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
     from matplotlib.ticker import MultipleLocator
 
@@ -76,11 +114,23 @@ def draw(result: Result, path: str | Path, *, world_size: float | None = None) -
     # while poses are few, a dot for each; when many, thin lines that leave the landmarks visible
     few = len(result.estimated_poses) <= 200
     lw, ms = (1.2, 5) if few else (0.5, 0)
+    true_lc, false_lc = loop_closure_segments(result)
+    if true_lc:
+        ax.add_collection(LineCollection(true_lc, colors="tab:orange", linewidths=0.6, alpha=0.25,
+                                         label=f"loop closures ({len(true_lc)})"))
+    if false_lc:
+        ax.add_collection(LineCollection(false_lc, colors="red", linewidths=0.8, alpha=0.5, linestyles="dashed",
+                                         label=f"made-up loop closures ({len(false_lc)})"))
+    tick = TICK * max(x1 - x0, y1 - y0)
     if result.true_poses:
-        tx, ty = zip(*result.true_poses)
+        tx, ty = [p[0] for p in result.true_poses], [p[1] for p in result.true_poses]
         ax.plot(tx, ty, ".-", color="0.35", lw=lw, ms=ms, label="true trajectory")
-    ex, ey = zip(*result.estimated_poses)
+        ax.add_collection(LineCollection(heading_ticks(result.true_poses, tick), colors="0.35", linewidths=0.8))
+    ex, ey = [p[0] for p in result.estimated_poses], [p[1] for p in result.estimated_poses]
     ax.plot(ex, ey, ".--", color="tab:blue", lw=lw, ms=ms, label="estimated trajectory")
+    ticks = heading_ticks(result.estimated_poses, tick)
+    if ticks:
+        ax.add_collection(LineCollection(ticks, colors="tab:blue", linewidths=1.0, label="headings"))
     if result.true_landmarks:
         lx, ly = zip(*result.true_landmarks.values())
         ax.scatter(lx, ly, marker="x", s=160, linewidths=2.5, color="purple", label="true landmarks")
@@ -90,11 +140,11 @@ def draw(result: Result, path: str | Path, *, world_size: float | None = None) -
     # the robot where it truly is, as the notebook drew it; else where it is thought to be
     robot, label = ((result.true_poses[-1], "robot (final pose)") if result.true_poses
                     else (result.estimated_poses[-1], "robot (estimated final pose)"))
-    ax.plot(*robot, "o", ms=16, mfc="none", mec="red", mew=3, label=label)
+    ax.plot(*robot[:2], "o", ms=16, mfc="none", mec="red", mew=3, label=label)
     if result.true_poses:
-        ax.plot(*result.estimated_poses[-1], "o", ms=8, color="red", alpha=0.5, label="estimated final pose")
+        ax.plot(*result.estimated_poses[-1][:2], "o", ms=8, color="red", alpha=0.5, label="estimated final pose")
 
     ax.set_title(f"session {result.session}: {len(result.estimated_poses)} poses, "
                  f"{len(result.estimated_landmarks)} landmarks")
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    fig.savefig(path, dpi=80, bbox_inches="tight")
+    return fig

@@ -65,7 +65,7 @@ def _load_lines(text: str, path: Path) -> Recording:
         except json.JSONDecodeError as exc:
             raise RecordingError(f"{path}:{n}: not JSON ({exc.msg})") from None
     header, body = records[0], records[1:]
-    if not isinstance(header, dict) or "measurements" in header:
+    if not isinstance(header, dict) or "motion" in header:  # (an SE(2) header counts its measurements)
         raise RecordingError(f"{path}:1: the first line must be the header (its settings)")
     for (n, _), step in zip(lines[1:], body):
         if not isinstance(step, dict) or "measurements" not in step or "motion" not in step:

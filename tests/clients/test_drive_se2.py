@@ -1,0 +1,155 @@
+"""``slam-drive --model se2`` and ``--replay`` of SE(2) files.
+
+The first tests hold the client to the service's SE(2) contract through a stand-in
+transport (what is sent, in what order); the end-to-end ones run against a real
+``slam-service`` process and need its SE(2) model (issue 12's service side)."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from clients.drive import drive as drive_plan
+from clients.drive import parser, replayed, resolved, run, simulated
+from clients.service import ServiceClient
+
+
+def drive(*argv: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = run(list(argv), out=out, err=err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def args(*argv: str):
+    return resolved(parser().parse_args(list(argv)))
+
+
+class StandIn:
+    """Answers as the SE(2) contract says, with the truth as its estimate; keeps every request."""
+
+    def __init__(self, poses, landmarks, closures) -> None:
+        self.requests: list[httpx.Request] = []
+        self.poses, self.landmarks, self.closures = poses, landmarks, closures
+
+    def __call__(self, request: httpx.Request) -> httpx.Response:
+        self.requests.append(request)
+        if request.url.path == "/sessions":
+            return httpx.Response(201, json={"id": "s-1"})
+        if request.url.path.endswith("/steps"):
+            seq = json.loads(request.content)["seq"]
+            return httpx.Response(200, json={"seq": seq, "pose": list(self.poses[seq + 1])})
+        return httpx.Response(200, json={"steps": len(self.poses) - 1, "poses": self.poses,
+                                         "landmarks": self.landmarks, "loop_closures": self.closures})
+
+
+def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth():
+    plan = simulated(args("--model", "se2", "--steps", "300", "--seed", "3", "--false-loop-closures", "0.1",
+                          "--robust", "cauchy:2"))
+    truth = [list(p) for p in plan.true_poses]
+    closures = [(lc[0], k) for k, s in enumerate(plan.steps) for lc in s["loop_closures"]]
+    estimate = [[x + 0.3, y - 0.4, t] for x, y, t in truth]  # 0.5 m off everywhere
+    stand_in = StandIn(estimate, {i: list(p) for i, p in plan.true_landmarks.items()}, closures)
+    with ServiceClient("http://127.0.0.1:8000", transport=httpx.MockTransport(stand_in)) as client:
+        result = drive_plan(client, plan, None)
+    create, *steps, estimate_request = stand_in.requests
+    body = json.loads(create.content)
+    assert body["model"] == "se2" and body["robust"] == {"kernel": "cauchy", "scale": 2.0}
+    assert body["initial_pose"] == truth[0] and body["prior_noise"] == [1e-3] * 3
+    assert body["motion_noise"] == [0.05, 0.05, 0.01] and body["measurement_noise"] == [0.2, 0.02]
+    assert body["loop_closure_noise"] == [0.1, 0.1, 0.01] and body["world_size"] == 100.0
+    assert [json.loads(r.content)["seq"] for r in steps] == list(range(300))
+    assert all(r.url.params["landmarks"] == "none" for r in steps)  # long runs do not carry the map back
+    assert [{k: v for k, v in json.loads(r.content).items() if k != "seq"} for r in steps] == plan.steps
+    assert estimate_request.url.path == "/sessions/s-1/estimate"
+    assert result.pose_rmse == pytest.approx(0.5)  # ATE: positions only, no alignment
+    assert result.landmark_rmse == 0.0
+    assert len(result.false_loop_closures) > 0 and set(result.false_loop_closures) <= set(result.loop_closures)
+
+
+def test_se2_flags_take_their_number_of_sigmas():
+    assert args("--model", "se2", "--motion-noise", "0.1,0.2,0.03").motion_noise == [0.1, 0.2, 0.03]
+    for argv, says in [(["--model", "se2", "--motion-noise", "0.1"], "--motion-noise takes 3 values"),
+                       (["--model", "se2", "--measurement-noise", "1,2,3"], "--measurement-noise takes 2 values"),
+                       (["--motion-noise", "1,2,3"], "--motion-noise takes 1 value for --model point")]:
+        code, out, err = drive(*argv)
+        assert code == 2 and says in err and out == ""
+
+
+def test_replay_of_an_se2_jsonl_takes_the_header_settings(shared_data):
+    plan = replayed(args("--replay", str(shared_data / "se2" / "w100.jsonl"), "--robust", "huber"))
+    assert plan.settings["model"] == "se2" and plan.settings["loop_closure_noise"] == [1.0, 1.0, 1.0]
+    assert plan.settings["robust"] == {"kernel": "huber", "scale": 1.0}
+    assert plan.world_size is None and len(plan.steps) == 99  # the map fits the data
+
+
+def test_a_malformed_graph_file_fails_before_anything_is_sent(tmp_path):
+    bad = tmp_path / "bad.g2o"
+    bad.write_text("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 oops\n")
+    code, out, err = drive("--url", "http://127.0.0.1:9", "--replay", str(bad))
+    assert code == 2 and out == "" and f"{bad}:2: EDGE_SE2 takes" in err
+
+
+# --- end to end, against the real service (needs its SE(2) model) ------------------------
+
+def report(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def test_se2_drive_end_to_end_reconstructs_the_world(service, tmp_path):
+    path, picture = tmp_path / "r.json", tmp_path / "se2.png"
+    code, out, err = drive("--url", service().url, "--model", "se2", "--steps", "400", "--seed", "1",
+                           "--report", str(path), "--plot", str(picture))
+    assert code == 0, err
+    r = report(path)
+    assert len(r["estimated_poses"]) == len(r["true_poses"]) == 401
+    assert all(len(p) == 3 for p in r["estimated_poses"])
+    np.testing.assert_allclose(r["estimated_poses"][0], r["true_poses"][0], atol=0.01)  # the prior holds it
+    assert r["pose_rmse"] < 1.5 and r["landmark_rmse"] < 1.5  # metres, in a 100 m world
+    assert len(r["loop_closures"]) > 50
+    assert f"trajectory RMSE (ATE) {r['pose_rmse']:.3f}" in out and "no alignment" in out
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service, tmp_path):
+    url = service().url
+    results = {}
+    for name, extra in (("plain", []), ("robust", ["--robust", "cauchy"])):
+        path = tmp_path / f"{name}.json"
+        code, _, err = drive("--url", url, "--model", "se2", "--steps", "400", "--seed", "1",
+                             "--false-loop-closures", "0.05", "--quiet", "--report", str(path), *extra)
+        assert code == 0, err
+        results[name] = report(path)
+    assert results["robust"]["pose_rmse"] < 2.0
+    assert results["plain"]["pose_rmse"] > 3 * results["robust"]["pose_rmse"]
+
+
+@pytest.mark.parametrize("source, poses, closures", [("w100.graph", 100, 197), ("example.graph", 95, 0)])
+def test_replay_of_gtsam_graph_files_end_to_end(service, tmp_path, source, poses, closures):
+    gtsam_data = pytest.importorskip("gtsam").__file__
+    path = tmp_path / "r.json"
+    code, _, err = drive("--url", service().url, "--replay", str(Path(gtsam_data).parent / "Data" / source),
+                         "--quiet", "--report", str(path))
+    assert code == 0, err
+    r = report(path)
+    assert len(r["estimated_poses"]) == poses and len(r["loop_closures"]) == closures
+    assert r["pose_rmse"] is None  # a recording has no truth
+    assert "left out" in err  # what was sensed at the last pose, said
+
+
+def test_replay_of_victoria_park_se2_end_to_end(service, tmp_path, shared_data):
+    path = tmp_path / "vp.json"
+    code, out, err = drive("--url", service().url, "--replay", str(shared_data / "se2" / "victoria_park.jsonl"),
+                           "--quiet", "--report", str(path))
+    assert code == 0, err
+    r = report(path)
+    assert len(r["estimated_poses"]) == 6969 and len(r["estimated_landmarks"]) == 151
+    assert len(out.splitlines()) <= 5
+    xs = [p[0] for p in r["estimated_poses"]]
+    assert max(xs) - min(xs) > 100  # the park is some 270 m across, not a square of 100
+    assert math.isfinite(sum(xs))

@@ -1,0 +1,67 @@
+"""The picture: headings, loop closures and the view, read back from the figure's artists."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from clients.plot import MAX_TICKS, PlotUnavailable, _bounds, draw, figure, heading_ticks, require
+from clients.report import Result
+
+pytest.importorskip("matplotlib")
+
+
+def se2_result(n: int = 50, **kwargs) -> Result:
+    poses = [(10 + 0.5 * k, 20 + 5 * math.sin(k / 5), k / 5) for k in range(n)]
+    base = {"session": "s", "estimated_poses": poses, "estimated_landmarks": {"3": (15.0, 22.0)},
+            "true_poses": [(x + 0.1, y, t) for x, y, t in poses], "true_landmarks": {"3": (15.0, 21.0)},
+            "loop_closures": [(0, 30), (5, 40), (2, 45)], "false_loop_closures": [(5, 40)]}
+    return Result(**{**base, **kwargs})
+
+
+def collections_labelled(fig, prefix: str):
+    return [c for c in fig.axes[0].collections if str(c.get_label()).startswith(prefix)]
+
+
+def test_headings_are_ticks_along_theta():
+    ticks = heading_ticks([(1.0, 2.0, math.pi / 2), (0.0, 0.0, 0.0)], 0.5)
+    np.testing.assert_allclose(ticks, [[(1.0, 2.0), (1.0, 2.5)], [(0.0, 0.0), (0.5, 0.0)]], atol=1e-15)
+    assert heading_ticks([(1.0, 2.0)], 0.5) == []  # the point model has none
+    many = heading_ticks([(float(k), 0.0, 0.0) for k in range(7001)], 1.0)
+    assert len(many) <= MAX_TICKS + 1 and many[-1][0] == (7000.0, 0.0)
+
+
+def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart():
+    r = se2_result()
+    fig = figure(r)
+    (true_lc,) = collections_labelled(fig, "loop closures")
+    (false_lc,) = collections_labelled(fig, "made-up")
+    p = r.estimated_poses
+    np.testing.assert_allclose(true_lc.get_segments(), [[p[0][:2], p[30][:2]], [p[2][:2], p[45][:2]]])
+    np.testing.assert_allclose(false_lc.get_segments(), [[p[5][:2], p[40][:2]]])
+    assert true_lc.get_alpha() < 0.5  # faint
+    (headings,) = collections_labelled(fig, "headings")
+    assert len(headings.get_segments()) == 50
+
+
+def test_the_view_fits_the_data_when_it_leaves_the_world_square():
+    inside = se2_result()
+    assert _bounds(inside, 100.0) == (0.0, 100.0, 0.0, 100.0)
+    outside = se2_result(estimated_poses=[(x, y + 200, t) for x, y, t in inside.estimated_poses])
+    x0, x1, y0, y1 = _bounds(outside, 100.0)
+    assert y1 > 220 and x0 <= 0 and x1 >= 100
+
+
+def test_the_se2_picture_is_written(tmp_path):
+    path = tmp_path / "se2.png"
+    draw(se2_result(), path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_an_unknown_format_is_refused_before_drawing(tmp_path):
+    with pytest.raises(PlotUnavailable, match="not .bmpx"):
+        require(tmp_path / "x.bmpx")
+    require(tmp_path / "x.svg")
+    require(tmp_path / "no-suffix")  # PNG
