@@ -38,7 +38,7 @@ class Plan:
     name: str
     settings: dict[str, Any]  # the body of POST /sessions ("model": "se2" for SE(2))
     steps: list[StepBody]
-    true_poses: list[Pose] | None = None  # [x, y] or [x, y, θ]
+    true_poses: Sequence[Pose] | None = None  # [x, y] or [x, y, θ]
     true_landmarks: dict[str, Point] | None = None
     world_size: float | None = None  # the square to draw; None: the data's extent
     false_loop_closures: list[tuple[int, int]] | None = None  # (j, k) of the simulated false ones

@@ -78,7 +78,7 @@ class Result:
 
 
 def _pair(point: Pose | None) -> str:
-    return "[" + ", ".join("%.3f" % v for v in point) + "]" if point is not None else "-"
+    return "[" + ", ".join(f"{v:.3f}" for v in point) + "]" if point is not None else "-"
 
 
 def notebook_printout(result: Result) -> str:

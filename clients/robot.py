@@ -269,7 +269,8 @@ def make_se2_data(
         raise ValueError(f"the world must be wider than 2 x {robot.lookahead:g} "
                          "(two turning circles and a step) for the robot to turn in it")
     sensor = RangeBearingSensor(sensor_range, field_of_view, measurement_noise)
-    poses, bodies = [robot.pose], []
+    poses: list[Pose] = [robot.pose]
+    bodies: list[dict[str, Any]] = []
     positions = np.empty((steps + 1, 2))
     positions[0] = robot.pose[:2]
     for k in range(steps):

@@ -14,7 +14,7 @@ import socket
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, TypedDict
+from typing import Any, Self, TypedDict
 
 import httpx
 
@@ -155,7 +155,7 @@ class ServiceClient:
         self.retry_for = retry_for
         self.retries = 0  # requests sent again so far, for the caller's summary
 
-    def __enter__(self) -> ServiceClient:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -45,7 +45,7 @@ def test_the_notebook_world_reconstructs_unmirrored(service, tmp_path):
         assert 0 <= fx <= 100 and 0 <= fy <= 100
         lines = out.splitlines()
         poses = lines[lines.index("Estimated Poses:") + 1 : lines.index("Estimated Landmarks:") - 1]
-        assert poses == ["[%.3f, %.3f]" % tuple(p) for p in r["estimated_poses"]]
+        assert poses == ["[{:.3f}, {:.3f}]".format(*tuple(p)) for p in r["estimated_poses"]]
         assert f"landmark RMSE {r['landmark_rmse']:.3f}" in out
 
 
@@ -80,7 +80,7 @@ def test_a_long_run_survives_a_crash_and_restart_of_the_service(service, tmp_pat
     assert code == 0, err
     assert "requests retried" in err  # it did go through the crash
     r = report(path)
-    poses, landmarks = reference(make_data(2001, seed=3), dict(world_size=100.0, motion_noise=2.0, measurement_noise=2.0))
+    poses, landmarks = reference(make_data(2001, seed=3), {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
     assert len(r["estimated_poses"]) == 2001
     np.testing.assert_allclose(r["estimated_poses"], poses, rtol=0, atol=1e-9)
     assert r["estimated_landmarks"].keys() == landmarks.keys()

@@ -17,6 +17,8 @@ import pytest
 from clients.formats import RecordingError, load_pose_graph
 from clients.recording import load
 
+from .se2_reference import relative
+
 
 def gtsam_data() -> Path:
     spec = importlib.util.find_spec("gtsam")
@@ -55,17 +57,6 @@ def test_gtsam_files_give_the_steps_gtsam_read(shared_data, source, recorded):
     dropped = header["dropped_at_last_pose"]
     for what, count in (("loop closure", dropped["loop_closures"]), ("sighting", dropped["measurements"])):
         assert any(note.startswith(f"{count} {what}") for note in rec.notes) == (count > 0)
-
-
-def matrix(p) -> np.ndarray:
-    x, y, t = p
-    return np.array([[math.cos(t), -math.sin(t), x], [math.sin(t), math.cos(t), y], [0.0, 0.0, 1.0]])
-
-
-def relative(a, b) -> list[float]:
-    """a^-1 b by matrices."""
-    m = np.linalg.inv(matrix(a)) @ matrix(b)
-    return [float(m[0, 2]), float(m[1, 2]), math.atan2(m[1, 0], m[0, 0])]
 
 
 TRUTH = [(0.0, 0.0, 0.0), (1.0, 0.2, 0.3), (1.8, 1.1, 1.2), (1.0, 2.0, 2.9), (0.1, 1.0, -2.5)]

@@ -7,7 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from clients.plot import MAX_TICKS, PlotUnavailable, _bounds, draw, figure, heading_ticks, require
+from clients.plot import (
+    MAX_TICKS,
+    PlotUnavailable,
+    _bounds,
+    draw,
+    figure,
+    heading_ticks,
+    require,
+)
 from clients.report import Result
 
 pytest.importorskip("matplotlib")
@@ -50,7 +58,7 @@ def test_the_view_fits_the_data_when_it_leaves_the_world_square():
     inside = se2_result()
     assert _bounds(inside, 100.0) == (0.0, 100.0, 0.0, 100.0)
     outside = se2_result(estimated_poses=[(x, y + 200, t) for x, y, t in inside.estimated_poses])
-    x0, x1, y0, y1 = _bounds(outside, 100.0)
+    x0, x1, _y0, y1 = _bounds(outside, 100.0)
     assert y1 > 220 and x0 <= 0 and x1 >= 100
 
 

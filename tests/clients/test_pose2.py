@@ -10,14 +10,7 @@ import pytest
 
 from clients.pose2 import between, compose, inverse, wrap
 
-
-def matrix(p) -> np.ndarray:
-    x, y, t = p
-    return np.array([[math.cos(t), -math.sin(t), x], [math.sin(t), math.cos(t), y], [0.0, 0.0, 1.0]])
-
-
-def pose(m: np.ndarray) -> tuple[float, float, float]:
-    return (m[0, 2], m[1, 2], math.atan2(m[1, 0], m[0, 0]))
+from .se2_reference import matrix, pose
 
 
 def random_pose(rng: random.Random):

@@ -10,13 +10,13 @@ from clients.report import Result, notebook_printout, rmse, summary
 
 
 def result(**kwargs) -> Result:
-    base = dict(
-        session="s1",
-        estimated_poses=[(50.0, 50.0), (53.0, 54.0)],
-        estimated_landmarks={"10": (1.0, 2.0), "2": (3.0, 4.0)},
-        true_poses=[(50.0, 50.0), (50.0, 50.0)],
-        true_landmarks={"2": (3.0, 4.0), "10": (1.0, 1.0)},
-    )
+    base = {
+        "session": "s1",
+        "estimated_poses": [(50.0, 50.0), (53.0, 54.0)],
+        "estimated_landmarks": {"10": (1.0, 2.0), "2": (3.0, 4.0)},
+        "true_poses": [(50.0, 50.0), (50.0, 50.0)],
+        "true_landmarks": {"2": (3.0, 4.0), "10": (1.0, 1.0)},
+    }
     return Result(**{**base, **kwargs})
 
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 
-import numpy as np
-
 from clients.robot import Robot, make_data, make_se2_data
+
+from .se2_reference import relative
 
 
 class FixedRandom(random.Random):
@@ -124,15 +125,6 @@ def test_impossible_worlds_are_refused_not_looped_on():
 
 
 # --- the SE(2) robot ---------------------------------------------------------------
-
-def relative(a, b) -> np.ndarray:
-    """a^-1 b by 3x3 matrices, apart from clients.pose2."""
-    def m(p):
-        x, y, t = p
-        return np.array([[math.cos(t), -math.sin(t), x], [math.sin(t), math.cos(t), y], [0, 0, 1.0]])
-    r = np.linalg.inv(m(a)) @ m(b)
-    return np.array([r[0, 2], r[1, 2], math.atan2(r[1, 0], r[0, 0])])
-
 
 def angle_difference(a: float, b: float) -> float:
     return math.atan2(math.sin(a - b), math.cos(a - b))

@@ -14,7 +14,7 @@ from clients.service import (
     Unreachable,
 )
 
-SETTINGS = dict(world_size=100.0, motion_noise=2.0, measurement_noise=2.0)
+SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 
 
@@ -56,9 +56,10 @@ def test_api_key_is_sent_as_a_bearer_token_and_refusal_is_typed():
         seen.append(request.headers.get("authorization"))
         return httpx.Response(401, json={"detail": "bad key"})
 
-    with ServiceClient("http://127.0.0.1:8000", api_key="k-123", transport=httpx.MockTransport(handler)) as client:
-        with pytest.raises(Unauthorized, match="bad key"):
-            client.health()
+    transport = httpx.MockTransport(handler)
+    with ServiceClient("http://127.0.0.1:8000", api_key="k-123", transport=transport) as client, \
+            pytest.raises(Unauthorized, match="bad key"):
+        client.health()
     assert seen == ["Bearer k-123"]
 
 
