@@ -2,7 +2,7 @@
 
 A light grid on a grey square, the robot as a red ``o``, landmarks as ``x``
 (the true ones purple, as in the notebook); here also the estimated landmarks and
-both trajectories. Poses with a heading (SE(2)) get a short tick along it, and
+both trajectories. Poses with a heading (SE(2)) get a short arrow along it, and
 loop closures are faint segments between the two estimated poses they join
 (made-up ones, when a simulation says which, in red). matplotlib is an optional
 extra (``pip install .[plot]``).
@@ -22,8 +22,8 @@ if TYPE_CHECKING:
 
 NOTEBOOK_FACE = "#EAEAF2"  # seaborn's "dark" style, which the notebook used
 MAX_CELLS = 120  # minor grid lines per axis; the notebook drew one per unit of a 100 world
-MAX_TICKS = 400  # heading ticks a trajectory: more would be a smear on 7,000 poses
-TICK = 0.025  # a heading tick's length, as a share of the view's span
+MAX_ARROWS = 150  # heading arrows a trajectory: more would be a smear on 7,000 poses
+ARROW = 0.02  # a heading arrow's length, as a share of the view's span
 
 
 class PlotUnavailable(RuntimeError):
@@ -44,13 +44,14 @@ def _bounds(result: Result, world_size: float | None) -> tuple[float, float, flo
     return min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
 
 
-def heading_ticks(poses: Sequence[Pose], length: float) -> list[list[tuple[float, float]]]:
-    """Segments from (x, y) along θ, for at most MAX_TICKS poses evenly spread (always the last)."""
+def heading_arrows(poses: Sequence[Pose], length: float) -> list[tuple[float, float, float, float]]:
+    """(x, y, dx, dy): an arrow of ``length`` along θ, for at most MAX_ARROWS poses evenly
+    spread (always the last); none for poses without a heading."""
     if not poses or len(poses[0]) < 3:
         return []
-    every = max(1, math.ceil(len(poses) / MAX_TICKS))
+    every = max(1, math.ceil(len(poses) / MAX_ARROWS))
     chosen = list(poses[::every]) + ([poses[-1]] if (len(poses) - 1) % every else [])
-    return [[(x, y), (x + length * math.cos(t), y + length * math.sin(t))] for x, y, t in chosen]
+    return [(x, y, length * math.cos(t), length * math.sin(t)) for x, y, t in chosen]
 
 
 def loop_closure_segments(result: Result) -> tuple[list, list]:
@@ -116,21 +117,27 @@ def figure(result: Result, *, world_size: float | None = None) -> Figure:
     lw, ms = (1.2, 5) if few else (0.5, 0)
     true_lc, false_lc = loop_closure_segments(result)
     if true_lc:
-        ax.add_collection(LineCollection(true_lc, colors="tab:orange", linewidths=0.6, alpha=0.25,
+        ax.add_collection(LineCollection(true_lc, colors="darkorange", linewidths=0.8, alpha=0.4,
                                          label=f"loop closures ({len(true_lc)})"))
     if false_lc:
         ax.add_collection(LineCollection(false_lc, colors="red", linewidths=0.8, alpha=0.5, linestyles="dashed",
                                          label=f"made-up loop closures ({len(false_lc)})"))
-    tick = TICK * max(x1 - x0, y1 - y0)
+    length = ARROW * max(x1 - x0, y1 - y0)
+
+    def arrows(poses: Sequence[Pose], colour: str, label: str | None) -> None:
+        found = heading_arrows(poses, length)
+        if found:
+            x, y, dx, dy = zip(*found)
+            ax.quiver(x, y, dx, dy, angles="xy", scale_units="xy", scale=1.0, color=colour,
+                      width=0.0025, headwidth=4, label=label, zorder=3)
+
     if result.true_poses:
         tx, ty = [p[0] for p in result.true_poses], [p[1] for p in result.true_poses]
         ax.plot(tx, ty, ".-", color="0.35", lw=lw, ms=ms, label="true trajectory")
-        ax.add_collection(LineCollection(heading_ticks(result.true_poses, tick), colors="0.35", linewidths=0.8))
+        arrows(result.true_poses, "0.25", None)
     ex, ey = [p[0] for p in result.estimated_poses], [p[1] for p in result.estimated_poses]
     ax.plot(ex, ey, ".--", color="tab:blue", lw=lw, ms=ms, label="estimated trajectory")
-    ticks = heading_ticks(result.estimated_poses, tick)
-    if ticks:
-        ax.add_collection(LineCollection(ticks, colors="tab:blue", linewidths=1.0, label="headings"))
+    arrows(result.estimated_poses, "navy", "estimated headings")
     if result.true_landmarks:
         lx, ly = zip(*result.true_landmarks.values())
         ax.scatter(lx, ly, marker="x", s=160, linewidths=2.5, color="purple", label="true landmarks")

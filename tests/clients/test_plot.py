@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from clients.plot import (
-    MAX_TICKS,
+    MAX_ARROWS,
     PlotUnavailable,
     _bounds,
     draw,
     figure,
-    heading_ticks,
+    heading_arrows,
     require,
 )
 from clients.report import Result
@@ -33,12 +33,12 @@ def collections_labelled(fig, prefix: str):
     return [c for c in fig.axes[0].collections if str(c.get_label()).startswith(prefix)]
 
 
-def test_headings_are_ticks_along_theta():
-    ticks = heading_ticks([(1.0, 2.0, math.pi / 2), (0.0, 0.0, 0.0)], 0.5)
-    np.testing.assert_allclose(ticks, [[(1.0, 2.0), (1.0, 2.5)], [(0.0, 0.0), (0.5, 0.0)]], atol=1e-15)
-    assert heading_ticks([(1.0, 2.0)], 0.5) == []  # the point model has none
-    many = heading_ticks([(float(k), 0.0, 0.0) for k in range(7001)], 1.0)
-    assert len(many) <= MAX_TICKS + 1 and many[-1][0] == (7000.0, 0.0)
+def test_headings_are_arrows_along_theta():
+    arrows = heading_arrows([(1.0, 2.0, math.pi / 2), (0.0, 0.0, 0.0)], 0.5)
+    np.testing.assert_allclose(arrows, [(1.0, 2.0, 0.0, 0.5), (0.0, 0.0, 0.5, 0.0)], atol=1e-15)
+    assert heading_arrows([(1.0, 2.0)], 0.5) == []  # the point model has none
+    many = heading_arrows([(float(k), 0.0, 0.0) for k in range(7001)], 1.0)
+    assert len(many) <= MAX_ARROWS + 1 and many[-1][:2] == (7000.0, 0.0)
 
 
 def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart():
@@ -50,8 +50,11 @@ def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart()
     np.testing.assert_allclose(true_lc.get_segments(), [[p[0][:2], p[30][:2]], [p[2][:2], p[45][:2]]])
     np.testing.assert_allclose(false_lc.get_segments(), [[p[5][:2], p[40][:2]]])
     assert true_lc.get_alpha() < 0.5  # faint
-    (headings,) = collections_labelled(fig, "headings")
-    assert len(headings.get_segments()) == 50
+    (headings,) = collections_labelled(fig, "estimated headings")
+    np.testing.assert_allclose(headings.X, [x for x, _, _ in p])
+    turn = np.arctan2(headings.V, headings.U) - [t for _, _, t in p]
+    np.testing.assert_allclose(np.sin(turn), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.cos(turn), 1.0)
 
 
 def test_the_view_fits_the_data_when_it_leaves_the_world_square():
