@@ -120,7 +120,8 @@ def parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("the SE(2) robot (--model se2)")
     g.add_argument("--loop-closure-noise", type=positives, metavar="SX,SY,STHETA",
                    help="Gaussian, on p_j^-1 p_k (" + ",".join(f"{x:g}" for x in se2["loop_closure_noise"]) + ")")
-    g.add_argument("--max-turn", type=positive, default=0.3, metavar="RADIANS", help="a step (%(default)s)")
+    g.add_argument("--max-turn", type=positive, default=0.3, metavar="RADIANS",
+                   help="the sharpest turn a step (%(default)s)")
     g.add_argument("--field-of-view", type=positive, default=180.0, metavar="DEGREES",
                    help="the sensor's full angle, centred on the heading (%(default)s)")
     g.add_argument("--loop-closure-radius", type=positive, default=3.0, metavar="METRES",

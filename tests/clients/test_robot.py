@@ -221,6 +221,8 @@ def test_se2_false_loop_closures_are_the_asked_fraction_far_apart_and_leave_the_
         assert j <= k - 20 and math.dist(world.poses[j][:2], world.poses[k][:2]) > 3 * 3.0
     with pytest.raises(ValueError, match="fraction"):
         make_se2_data(10, false_loop_closures=1.0)
+    with pytest.raises(ValueError, match="loop_closure_skip >= 1"):
+        make_se2_data(10, loop_closure_skip=0)
 
 
 def vector_relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
