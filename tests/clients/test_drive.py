@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import threading
 import time
 from pathlib import Path
@@ -234,3 +235,17 @@ def test_quiet_prints_only_the_summary(service, tmp_path):
     assert len(err.splitlines()) == 1 and "300 steps acknowledged" in err
     _, loud, _ = drive("--url", url, "--steps", "300", "--seed", "2")
     assert len(loud.splitlines()) > 300  # every pose, without --quiet
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only directory anyway")
+def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(service, tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    svc = service()
+    try:
+        code, _, err = drive("--url", svc.url, "--report", str(locked / "r.json"))
+    finally:
+        locked.chmod(0o700)
+    assert code == 2 and "Permission denied" in err
+    assert sessions_on(svc.url) == []
