@@ -10,13 +10,13 @@ from clients.report import Result, notebook_printout, rmse, summary
 
 
 def result(**kwargs) -> Result:
-    base = dict(
-        session="s1",
-        estimated_poses=[(50.0, 50.0), (53.0, 54.0)],
-        estimated_landmarks={"10": (1.0, 2.0), "2": (3.0, 4.0)},
-        true_poses=[(50.0, 50.0), (50.0, 50.0)],
-        true_landmarks={"2": (3.0, 4.0), "10": (1.0, 1.0)},
-    )
+    base = {
+        "session": "s1",
+        "estimated_poses": [(50.0, 50.0), (53.0, 54.0)],
+        "estimated_landmarks": {"10": (1.0, 2.0), "2": (3.0, 4.0)},
+        "true_poses": [(50.0, 50.0), (50.0, 50.0)],
+        "true_landmarks": {"2": (3.0, 4.0), "10": (1.0, 1.0)},
+    }
     return Result(**{**base, **kwargs})
 
 
@@ -32,7 +32,8 @@ def test_result_rmses_and_json():
     doc = r.to_json()
     assert doc["session"] == "s1" and doc["pose_rmse"] == r.pose_rmse
     assert set(doc) == {"session", "true_poses", "estimated_poses", "true_landmarks",
-                        "estimated_landmarks", "pose_rmse", "landmark_rmse"}
+                        "estimated_landmarks", "pose_rmse", "landmark_rmse", "loop_closures",
+                        "false_loop_closures"}
 
 
 def test_without_ground_truth_only_estimates():
@@ -65,3 +66,10 @@ def test_progress_draws_only_when_the_line_changes():
     assert len(drawn) == 100  # once per percent, not once per step
     assert drawn[-1].strip() == "steps 1000/1000 [##########] 100%"
     assert out.getvalue().endswith("\n")
+
+
+def test_brief_summary_is_the_counts_final_pose_and_rmses_only():
+    lines = summary(result(), brief=True).splitlines()
+    assert lines == ["session s1: 2 poses, 2 landmarks", "",
+                     "final pose: estimated [53.000, 54.000], true [50.000, 50.000]",
+                     f"pose RMSE {math.sqrt(25 / 2):.3f}, landmark RMSE {math.sqrt(1 / 2):.3f}"]
