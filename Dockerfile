@@ -1,4 +1,4 @@
-# slam-service: the HTTP service on SQLite, for the official python:3.11-slim.
+# slam-service: the HTTP service on SQLite (or PostgreSQL through SLAM_DB), for the official python:3.11-slim.
 # Build:  docker build --network=host -t slam-service .
 # Run:    see "Running in a container" in README.md.
 
@@ -6,12 +6,19 @@
 # environment, so the runtime stage gets them without pip caches or sources.
 FROM python:3.11-slim AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+# scikit-sparse (the SE(2) solver's CHOLMOD) compiles against SuiteSparse
+RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
+      gcc libc6-dev python3-dev libsuitesparse-dev \
+ && rm -rf /var/lib/apt/lists/*
 RUN python -m venv /opt/venv
 WORKDIR /src
 COPY . .
 RUN /opt/venv/bin/python -m pip install .
 
 FROM python:3.11-slim
+# CHOLMOD's shared library, which scikit-sparse loads
+RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends libcholmod3 \
+ && rm -rf /var/lib/apt/lists/*
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
