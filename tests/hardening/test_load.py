@@ -4,7 +4,9 @@ One asyncio client, with a connection per session. About one step in ten is
 retried (the same seq and body) after its answer, and one in fifty is sent twice
 at once: each must get the first answer again, byte for byte. At the end every
 session holds exactly its 200 steps and the estimate an engine fed them here
-gives. The throughput is printed, never asserted.
+gives. The throughput is printed, never asserted, for three deployments: one
+process on SQLite, one on PostgreSQL, and two replicas on one PostgreSQL (each
+session's steps to one replica, its step sent twice at once to both).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import random
 import time
 
 import httpx
+import pytest
 
 from clients.robot import make_data
 from tests.helpers import SETTINGS, Reference, steps_of
@@ -51,8 +54,9 @@ class Connection:
         return int(lines[0].split()[1]), await self.reader.readexactly(length)
 
 
-async def drive(url: str, steps: list[dict], rng: random.Random) -> tuple[str, int]:
-    """Create a session and post its steps in order; returns (its id, how many requests were retries)."""
+async def drive(url: str, other: str, steps: list[dict], rng: random.Random) -> tuple[str, int]:
+    """Create a session and post its steps in order through ``url`` (a twin sent at once through ``other``);
+    returns (its id, how many requests were retries)."""
     async with Connection(url) as http:
         status, created = await http.post("/sessions", SETTINGS)
         assert status == 201, created
@@ -63,7 +67,7 @@ async def drive(url: str, steps: list[dict], rng: random.Random) -> tuple[str, i
             path = f"/sessions/{sid}/steps"
             chance = rng.random()
             if chance < 0.02:  # sent twice at once: a client that timed out and sent it again
-                async with Connection(url) as again:  # made here: uvicorn closes a connection idle for 5 s
+                async with Connection(other) as again:  # made here: uvicorn closes a connection idle for 5 s
                     answers = list(await asyncio.gather(http.post(path, body), again.post(path, body)))
             else:
                 answers = [await http.post(path, body)]
@@ -76,25 +80,31 @@ async def drive(url: str, steps: list[dict], rng: random.Random) -> tuple[str, i
     return sid, retries
 
 
-async def drive_all(url: str, worlds: list[list[dict]]) -> tuple[list[tuple[str, int]], float]:
+async def drive_all(urls: list[str], worlds: list[list[dict]]) -> tuple[list[tuple[str, int]], float]:
     rng = random.Random(SEED)
     started = time.perf_counter()
-    driven = await asyncio.gather(*(drive(url, steps, random.Random(rng.random())) for steps in worlds))
+    driven = await asyncio.gather(*(
+        drive(urls[i % len(urls)], urls[(i + 1) % len(urls)], steps, random.Random(rng.random()))
+        for i, steps in enumerate(worlds)
+    ))
     return driven, time.perf_counter() - started
 
 
-def test_fifty_sessions_in_parallel_lose_and_double_nothing(service, figure):
+@pytest.mark.parametrize("deployment", ["1 on SQLite", "1 on PostgreSQL", "2 on PostgreSQL"])
+def test_fifty_sessions_in_parallel_lose_and_double_nothing(service, figure, request, deployment):
     worlds = [steps_of(make_data(N=STEPS + 1, num_landmarks=8, seed=SEED + i).data) for i in range(SESSIONS)]
-    svc = service()
-    driven, seconds = asyncio.run(drive_all(svc.url, worlds))
-    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+    replicas, backend = deployment.split(" on ")
+    db = request.getfixturevalue("postgres_url") if backend == "PostgreSQL" else None
+    services = [service(db_path=db) for _ in range(int(replicas))]
+    driven, seconds = asyncio.run(drive_all([svc.url for svc in services], worlds))
+    with httpx.Client(base_url=services[-1].url, timeout=30.0) as http:
         for (sid, _), steps in zip(driven, worlds, strict=True):
             assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == STEPS
             assert http.get(f"/sessions/{sid}/estimate").json() == Reference(steps).estimate()
     retries = sum(r for _, r in driven)
     steps_per_s = SESSIONS * STEPS / seconds
     figure(
-        "load_steps_per_s", round(steps_per_s, 1),
-        f"load: {SESSIONS} sessions x {STEPS} steps in parallel, {retries} retries, {seconds:.1f} s, "
+        f"load_steps_per_s ({deployment})", round(steps_per_s, 1),
+        f"load, {deployment}: {SESSIONS} sessions x {STEPS} steps in parallel, {retries} retries, {seconds:.1f} s, "
         f"{steps_per_s:.0f} steps/s ({(SESSIONS * STEPS + retries) / seconds:.0f} requests/s) on loopback",
     )
