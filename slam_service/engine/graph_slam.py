@@ -4,6 +4,17 @@ The state is two things: the constraints so far (the problem) and the frontier,
 the exact Gaussian over the newest pose and the landmarks (the solver's state).
 A step costs what its sightings touch, not what the map holds in poses; the
 whole trajectory is recovered on demand from a tridiagonal system.
+
+For readers who know the literature: the frontier is EKF-SLAM's state (the
+newest pose and every landmark, in moment form), which for this linear model is
+not an approximation but the batch solution with the past poses eliminated
+(Thrun and Montemerlo's GraphSLAM reduces to it). Its active set and folds are
+close to Guivant and Nebot's compressed filter (CEKF, 2001): updates confined
+to what was touched since the last fold, then one global update, here spread
+over the following steps. It differs in being exact at every step (a passive
+landmark is read through the prior's conditional, never held stale), and in
+keeping the constraints, so that the trajectory (a Rauch-Tung-Striebel-like
+backward solve given the landmarks) and Ω, ξ are there on demand.
 """
 
 from __future__ import annotations
