@@ -32,6 +32,8 @@ class Config:
     lock_timeout: float = 10.0  # seconds a request waits for a busy session before a 503
     body_timeout: float = 30.0  # seconds a request's body may take to arrive before a 408
     max_connections: int = 1000  # open at once; uvicorn answers 503 beyond (within a 1024-descriptor ulimit)
+    max_streams: int = 100  # WebSockets a tenant may have open at once
+    max_in_flight: int = 64  # steps of a stream read ahead of their answers; past it, reading waits
     snapshot_every: int = 1000  # steps between snapshots of a session's engine, so that a rebuild replays a tail
     engine_memory: int = 8 * 1024**3  # bytes of engines held in memory; past it the least recently used are dropped
     limits: Limits = Limits()
@@ -45,7 +47,8 @@ class Config:
             raise ConfigError(
                 f"information_limit (SLAM_INFORMATION_LIMIT) must be positive, got {self.information_limit}"
             )
-        for name in ("lock_timeout", "body_timeout", "max_connections", "snapshot_every", "engine_memory"):
+        for name in ("lock_timeout", "body_timeout", "max_connections", "snapshot_every", "engine_memory",
+                     "max_streams", "max_in_flight"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} (SLAM_{name.upper()}) must be positive, got {getattr(self, name)}")
         self.keys  # refuse unreadable keys at start, not at the first request

@@ -39,7 +39,15 @@ import scipy.sparse as sp
 from .access import OPEN
 from .engine import SLAM, Model, parse_settings
 from .engine.interface import Step
-from .errors import IdempotencyConflict, InvalidInput, LimitExceeded, SeqConflict, SessionBusy, SessionNotFound
+from .errors import (
+    IdempotencyConflict,
+    InvalidInput,
+    LimitExceeded,
+    SeqConflict,
+    SessionBusy,
+    SessionNotFound,
+    SlamError,
+)
 from . import snapshots
 from .limits import Limits
 from .metrics import Metrics
@@ -227,7 +235,9 @@ class LiveSession:
         """The step as the model reads it, within the limits."""
         return self._limits.step(self.model, raw)
 
-    def _append(self, slam: SLAM, steps: Sequence[Step], key: str | None = None) -> KeyedRequest | None:
+    def _append(
+        self, slam: SLAM, steps: Sequence[Step], key: str | None = None, applied: Callable[[Step], None] | None = None
+    ) -> KeyedRequest | None:
         """Check the limits, commit, then apply; what an earlier request with ``key`` made, if one did.
 
         SeqTaken (another writer got there first) leaves this engine caught up. Call with the lock held.
@@ -253,6 +263,8 @@ class LiveSession:
         try:
             for step in steps:
                 self._pose = slam.apply(step)
+                if applied is not None:
+                    applied(step)
         except BaseException:
             self._slam = None  # the store holds steps this engine may lack: rebuild on next use
             raise
@@ -266,33 +278,89 @@ class LiveSession:
     ) -> StepResult:
         """Apply the step at ``seq`` (None: the next), or answer its retry."""
         with self.locked():
-            slam = self._engine()
-            n = slam.steps
-            if seq is None or seq == n:
-                try:
-                    self._append(slam, [step])
-                    assert self._pose is not None
-                    return _result(slam, self._pose, n, step, landmarks, include_poses)
-                except SeqTaken:  # another replica stored step n first: ours may be its retry, else a conflict
-                    if seq is None:
-                        raise SeqConflict(n, slam.steps, "was taken by another writer meanwhile") from None
-                    n = slam.steps
-            if seq > n:
-                raise SeqConflict(seq, n, "is ahead of the session")
-            stored = self._store.get_step(self.id, seq)
-            if stored is None or self.model.decode_step(stored) != step:
-                raise SeqConflict(seq, n, "is taken by a different step")
-            if seq == n - 1:
+            result = self._step(seq, step, include_poses, landmarks)
+        # A retry of an older step is answered by a replay, outside the lock: other steps need not wait for it.
+        return result or self._older(seq, step, include_poses, landmarks)  # type: ignore[arg-type]
+
+    def _step(self, seq: int | None, step: Step, include_poses: bool, landmarks: Landmarks) -> StepResult | None:
+        """``step``'s answer, or None for a retry of an older step (checked): see :meth:`_older`. Call locked."""
+        slam = self._engine()
+        n = slam.steps
+        if seq is None or seq == n:
+            try:
+                self._append(slam, [step])
                 assert self._pose is not None
-                return _result(slam, self._pose, seq, step, landmarks, include_poses)
-        # A retry of an older step: its answer was a function of steps 0..seq only
-        # and the engine is deterministic, so replaying them gives it again exactly.
+                return _result(slam, self._pose, n, step, landmarks, include_poses)
+            except SeqTaken:  # another replica stored step n first: ours may be its retry, else a conflict
+                if seq is None:
+                    raise SeqConflict(n, slam.steps, "was taken by another writer meanwhile") from None
+                n = slam.steps
+        if seq > n:
+            raise SeqConflict(seq, n, "is ahead of the session")
+        stored = self._store.get_step(self.id, seq)
+        if stored is None or self.model.decode_step(stored) != step:
+            raise SeqConflict(seq, n, "is taken by a different step")
+        if seq == n - 1:
+            assert self._pose is not None
+            return _result(slam, self._pose, seq, step, landmarks, include_poses)
+        return None
+
+    def _older(self, seq: int, step: Step, include_poses: bool, landmarks: Landmarks) -> StepResult:
+        """The answer to a retry of step ``seq``: a function of steps 0..seq only, and the engine is
+        deterministic, so replaying them gives it again exactly."""
         prefix = self._store.load_steps(self.id, stop=seq + 1)
         if len(prefix) != seq + 1:
             raise SessionNotFound(self.id)  # deleted meanwhile
         old, pose = replay(self.model, prefix)
         assert pose is not None
         return _result(old, pose, seq, step, landmarks, include_poses)
+
+    def stream(
+        self, items: Sequence[tuple[int | None, Step | SlamError]], landmarks: Landmarks = "all"
+    ) -> list[StepResult | SlamError]:
+        """Each of ``items`` (a seq, and its step or the error its parse gave) answered as :meth:`step` would,
+        in order. A run of next steps is committed at once (group commit: one transaction), then each is
+        applied and answered; should the run not go as one, each goes on its own, as over HTTP."""
+        out: list[StepResult | SlamError] = []
+        with self.locked():
+            i = 0
+            while i < len(items):
+                try:
+                    slam = self._engine()
+                except SessionNotFound as gone:  # deleted: nothing of what is left can be taken
+                    return out + [gone] * (len(items) - i)
+                n = slam.steps
+                run: list[Step] = []
+                for seq, step in items[i:]:
+                    if isinstance(step, SlamError) or seq not in (None, n + len(run)):
+                        break
+                    run.append(step)
+                if len(run) > 1:
+                    answers: list[StepResult | SlamError] = []
+
+                    def answer(step: Step) -> None:
+                        assert self._pose is not None
+                        answers.append(_result(slam, self._pose, n + len(answers), step, landmarks, False))
+
+                    try:
+                        self._append(slam, run, applied=answer)
+                        out += answers
+                        i += len(run)
+                        continue
+                    except (SlamError, SeqTaken):
+                        pass  # nothing of the run was stored, or another writer's steps were caught up
+                seq, item = items[i]
+                try:
+                    if isinstance(item, SlamError):
+                        raise item
+                    out.append(self._step(seq, item, False, landmarks) or self._older(seq, item, False, landmarks))  # type: ignore[arg-type]
+                except SlamError as error:
+                    out.append(error)
+                    if isinstance(error, SessionNotFound):
+                        out += [error] * (len(items) - i - 1)
+                        break
+                i += 1
+        return out
 
     def append(self, steps: Sequence[Step], landmarks: Landmarks = "all", key: str | None = None) -> Estimate:
         """Append ``steps``, all or none; with an idempotency ``key`` the tenant used before, answer that request again."""

@@ -16,6 +16,8 @@ from . import bodies, errors
 from .docs import router as docs_router
 from .observe import Observe
 from .routes import router
+from .stream import Streams
+from .stream import router as stream_router
 from .view import router as view_router
 
 DESCRIPTION = """Online Graph SLAM: one sense-plus-move step per POST, the exact estimate back.
@@ -44,6 +46,7 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
         opened = store or open_store(config.db, config.sync)
         app.state.config = config
         app.state.keys = config.keys
+        app.state.streams = Streams()
         app.state.registry = Registry(
             opened, config.limits, config.lock_timeout, metrics, config.snapshot_every, config.engine_memory
         )
@@ -62,6 +65,7 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
     bodies.install(app, config.limits, config.body_timeout)
     app.add_middleware(Observe, metrics=metrics, access_log=config.access_log)  # outermost: sees every answer
     app.include_router(router)
+    app.include_router(stream_router)
     app.include_router(view_router)
     app.include_router(docs_router)
     return app

@@ -8,6 +8,7 @@ pydantic refuses, an unknown route) are answered in the same form.
 from __future__ import annotations
 
 from http import HTTPStatus
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -62,13 +63,17 @@ def _kind(error: SlamError) -> type[SlamError]:
     return next(kind for kind in type(error).__mro__ if kind in STATUS)  # type: ignore[misc]
 
 
+def problem_body(error: SlamError) -> tuple[int, dict[str, Any]]:
+    """``error``'s HTTP status and Problem body."""
+    return STATUS[_kind(error)], {"detail": detail(error), "code": error.code, **error.fields()}
+
+
 def problem(request: Request, error: SlamError) -> JSONResponse:
     """The answer to ``error``; a limit's is noted for the request's log line and metrics."""
-    kind = _kind(error)
     if isinstance(error, LimitExceeded):
         request.scope.setdefault("state", {})["rejected"] = error.limit
-    body = {"detail": detail(error), "code": error.code, **error.fields()}
-    return JSONResponse(body, status_code=STATUS[kind], headers=HEADERS.get(kind))
+    status, body = problem_body(error)
+    return JSONResponse(body, status_code=status, headers=HEADERS.get(_kind(error)))
 
 
 def detail(error: SlamError) -> str:
@@ -83,7 +88,7 @@ def detail(error: SlamError) -> str:
 MODEL_TAGS = ("point", "se2")  # pydantic names the union member a body was read as; the field is what matters
 
 
-def _field(loc: tuple) -> str:
+def field_of(loc: tuple) -> str:
     """("body", "measurements", 0, 1) -> "measurements[0][1]"; ("body", "se2", "robust") -> "robust"."""
     name = ""
     parts = loc[1:] if loc[:1] in (("body",), ("query",), ("path",)) else loc
@@ -108,7 +113,7 @@ async def _invalid_request(request: Request, error: RequestValidationError) -> J
         ))
     problems = [
         f"body is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
-        else f"{_field(tuple(e['loc']))}: {e['msg']}"
+        else f"{field_of(tuple(e['loc']))}: {e['msg']}"
         for e in error.errors()
     ]
     return problem(request, InvalidInput("; ".join(problems)))

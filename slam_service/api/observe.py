@@ -22,6 +22,20 @@ _encode = json.JSONEncoder(separators=(",", ":")).encode  # one encoder: json.du
 UNMATCHED = "(unmatched)"  # the route of a request no route took (or refused before routing)
 
 
+def observed(
+    metrics: Metrics, access_log: bool, method: str, route: str, status: int, seconds: float,
+    tenant: str | None, limit: str | None,
+) -> None:
+    """Count an answer in the metrics and, with the access log on, write its line."""
+    metrics.request(method, route, status, seconds, limit)
+    if access_log:
+        line = {"time": round(time.time(), 3), "method": method, "path": route, "status": status,
+                "ms": round(seconds * 1000, 3), "tenant": tenant}
+        if limit:
+            line["limit"] = f"SLAM_{limit.upper()}"
+        sys.stderr.write(_encode(line) + "\n")
+
+
 class Observe:
     def __init__(self, app: ASGIApp, metrics: Metrics, access_log: bool) -> None:
         self.app = app
@@ -47,11 +61,5 @@ class Observe:
             seconds = time.perf_counter() - started
             route = getattr(scope.get("route"), "path", UNMATCHED)
             state = scope.get("state", {})
-            limit = state.get("rejected")
-            self.metrics.request(scope["method"], route, status, seconds, limit)
-            if self.access_log:
-                line = {"time": round(time.time(), 3), "method": scope["method"], "path": route, "status": status,
-                        "ms": round(seconds * 1000, 3), "tenant": state.get("tenant")}
-                if limit:
-                    line["limit"] = f"SLAM_{limit.upper()}"
-                sys.stderr.write(_encode(line) + "\n")
+            observed(self.metrics, self.access_log, scope["method"], route, status, seconds,
+                     state.get("tenant"), state.get("rejected"))

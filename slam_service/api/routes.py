@@ -80,7 +80,8 @@ def _estimate(estimate: Estimate, loop_closures: bool) -> dict[str, Any]:
     return body
 
 
-def _step(result: StepResult) -> dict[str, Any]:
+def step_answer(result: StepResult) -> dict[str, Any]:
+    """What POST /steps answers (and the stream, message by message)."""
     body: dict[str, Any] = {"seq": result.seq, "pose": result.pose}
     if result.landmarks is not None:
         body["landmarks"] = result.landmarks
@@ -113,7 +114,7 @@ def post_step(
     # A plain def, so FastAPI runs it in its thread pool: a step may wait for the
     # session's lock, a replay or a commit, and the event loop must not.
     raw = body.model_dump(exclude={"seq"}, exclude_unset=True)
-    return JSONResponse(_step(sessions.step(session_id, body.seq, raw, include == "poses", landmarks)))
+    return JSONResponse(step_answer(sessions.step(session_id, body.seq, raw, include == "poses", landmarks)))
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])

@@ -1,0 +1,164 @@
+"""``GET /sessions/{id}/stream``: a WebSocket per robot, steps in and answers out, in order.
+
+- The client sends text messages, each a step object exactly as ``POST /steps``
+  takes it, ``seq`` included, and may send many without waiting (pipelining).
+- The server answers each with one text message, in the order sent, and only
+  once the step is committed: the very body ``POST /steps`` answers (the same
+  ``?landmarks=`` choice, as a query parameter of the stream), or a Problem body
+  with its HTTP ``status`` as a field. A bad step changes nothing and the stream
+  goes on.
+- Steps that arrive together are committed together (one transaction, one fsync
+  under ``SLAM_SYNC=full``), then applied and answered one by one.
+- The key: ``Authorization: Bearer <key>`` at the handshake; a browser, which
+  cannot set that header on a WebSocket, offers the subprotocol
+  ``bearer.<key>`` (beside ``slam.v1``) instead. Never in the URL.
+- The connection closes only for what cannot go on, with a code a client can
+  act on (see :data:`CLOSE`); the server stopping closes it with 1012.
+
+At most ``SLAM_MAX_IN_FLIGHT`` steps are read ahead of their answers: past
+that the server stops reading, and TCP holds the client back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections import defaultdict
+from typing import Any
+
+from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+from pydantic import ValidationError
+
+from ..errors import InvalidInput, LimitExceeded, SessionNotFound, SlamError, Unauthorized
+from ..sessions import Landmarks, LiveSession, StepResult
+from .errors import field_of, problem_body
+from .observe import observed
+from .routes import step_answer
+from .schemas import StepIn
+
+router = APIRouter()
+# as Starlette's JSONResponse encodes, so that a message is byte for byte the POST's body
+_encode = json.JSONEncoder(ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode
+
+ROUTE = "/sessions/{session_id}/stream"
+PROTOCOL = "slam.v1"
+BEARER = "bearer."  # a subprotocol "bearer.<key>": the key, for a browser
+CLOSE = {
+    "unauthorized": 4401,  # no key, or one not accepted: fix the key
+    "not_found": 4404,  # no such session, or deleted meanwhile: stop
+    "too_many_streams": 4429,  # the tenant has SLAM_MAX_STREAMS open: wait, or close one
+}
+
+
+def _error_answer(error: SlamError) -> dict[str, Any]:
+    status, body = problem_body(error)
+    return {**body, "status": status}
+
+
+def _read(text: str, max_bytes: int) -> tuple[int | None, Any]:
+    """A message as (its seq, its step object) or (None, the error that refuses it)."""
+    if len(text.encode()) > max_bytes:
+        return None, LimitExceeded("max_body_bytes", f"bytes in the message: {len(text.encode())}, above the limit of {max_bytes}")
+    try:
+        body = StepIn.model_validate_json(text)
+    except ValidationError as error:
+        problems = [f"message is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
+                    else f"{field_of(('body', *e['loc']))}: {e['msg']}" for e in error.errors()]
+        return None, InvalidInput("; ".join(problems))
+    return body.seq, body.model_dump(exclude={"seq"}, exclude_unset=True)
+
+
+def _answer(live: LiveSession, read: list[tuple[int | None, Any]], landmarks: Landmarks) -> list[StepResult | SlamError]:
+    """Parse the steps (in the thread pool, as a POST's), then answer them together."""
+    items: list[tuple[int | None, Any]] = []
+    for seq, raw in read:
+        if isinstance(raw, SlamError):
+            items.append((seq, raw))
+            continue
+        try:
+            items.append((seq, live.parse_step(raw)))
+        except SlamError as error:
+            items.append((seq, error))
+    return live.stream(items, landmarks)
+
+
+class Streams:
+    """How many streams each tenant has open (on the event loop only: no lock)."""
+
+    def __init__(self) -> None:
+        self.open: defaultdict[str, int] = defaultdict(int)
+
+
+@router.websocket(ROUTE)
+async def stream(
+    websocket: WebSocket, session_id: str,
+    landmarks: Landmarks = Query("all", description="which landmarks each answer carries, as for POST /steps"),
+) -> None:
+    app = websocket.app
+    config, registry = app.state.config, app.state.registry
+    offered = websocket.scope.get("subprotocols", [])
+    await websocket.accept(subprotocol=PROTOCOL if PROTOCOL in offered else None)
+    header = websocket.headers.get("authorization")
+    if header is None:
+        header = next((f"Bearer {p[len(BEARER):]}" for p in offered if p.startswith(BEARER)), None)
+    try:
+        tenant = app.state.keys.tenant(header)
+        live = await run_in_threadpool(registry.of(tenant).get, session_id)
+    except (Unauthorized, SessionNotFound) as error:
+        await websocket.close(CLOSE[error.code], str(error))
+        return
+    streams: Streams = app.state.streams
+    if streams.open[tenant] >= config.max_streams:
+        await websocket.close(CLOSE["too_many_streams"], f"the tenant has {config.max_streams} streams open (SLAM_MAX_STREAMS)")
+        return
+    streams.open[tenant] += 1
+    queue: asyncio.Queue[tuple[float, str] | None] = asyncio.Queue(config.max_in_flight)
+
+    async def receive() -> None:
+        try:
+            while True:
+                text = await websocket.receive_text()
+                await queue.put((time.perf_counter(), text))
+        except (WebSocketDisconnect, RuntimeError):
+            pass
+        finally:
+            await queue.put(None)
+
+    reader = asyncio.create_task(receive())
+    try:
+        await _serve(websocket, live, queue, landmarks, tenant, config, registry.metrics)
+    finally:
+        reader.cancel()
+        streams.open[tenant] -= 1
+
+
+async def _serve(websocket: WebSocket, live: LiveSession, queue: asyncio.Queue, landmarks: Landmarks,
+                 tenant: str, config: Any, metrics: Any) -> None:
+    done = False
+    while not done:
+        first = await queue.get()
+        if first is None:
+            return
+        batch = [first]
+        while not queue.empty():  # what has arrived meanwhile goes in the same commit
+            item = queue.get_nowait()
+            if item is None:
+                done = True
+                break
+            batch.append(item)
+        read = [_read(text, config.limits.max_body_bytes) for _, text in batch]
+        results = await run_in_threadpool(_answer, live, read, landmarks)
+        answered = time.perf_counter()
+        for (arrived, _), result in zip(batch, results, strict=True):
+            if isinstance(result, SlamError):
+                body = _error_answer(result)
+                limit = result.limit if isinstance(result, LimitExceeded) else None
+            else:
+                body, limit = step_answer(result), None
+            observed(metrics, config.access_log, "WS", ROUTE, body.get("status", 200), answered - arrived, tenant, limit)
+            await websocket.send_text(_encode(body))
+        if any(isinstance(r, SessionNotFound) for r in results):
+            await websocket.close(CLOSE["not_found"], f"no session {live.id!r}")
+            return

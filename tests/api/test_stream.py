@@ -1,0 +1,131 @@
+"""The WebSocket stream through a real server process: pipelined steps, answers as POST's, errors as messages."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from clients.robot import make_data
+from tests.helpers import Reference, steps_of
+
+SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
+KEY = "s3cret"
+
+
+def ws_url(svc, sid: str, query: str = "") -> str:
+    return f"{svc.url.replace('http://', 'ws://')}/sessions/{sid}/stream{query}"
+
+
+def new_session(svc, headers=None) -> str:
+    return httpx.post(f"{svc.url}/sessions", json=SETTINGS, headers=headers).json()["id"]
+
+
+def pipelined(url: str, bodies: list[dict], **options) -> list[str]:
+    """Send every body at once, then read as many answers (as text, to compare bytes)."""
+    with connect(url, **options) as ws:
+        for body in bodies:
+            ws.send(json.dumps(body))
+        return [ws.recv(timeout=60) for _ in bodies]
+
+
+def test_pipelined_steps_are_answered_in_order_byte_for_byte_as_posts(service):
+    svc = service()
+    steps = steps_of(make_data(N=41, num_landmarks=6, seed=4).data)
+    posted, streamed = new_session(svc), new_session(svc)
+    expected = [httpx.post(f"{svc.url}/sessions/{posted}/steps?landmarks=sighted", json={"seq": i, **s}).text
+                for i, s in enumerate(steps)]
+    answers = pipelined(ws_url(svc, streamed, "?landmarks=sighted"), [{"seq": i, **s} for i, s in enumerate(steps)])
+    assert answers == expected
+    assert httpx.get(f"{svc.url}/sessions/{streamed}/estimate").json() == Reference(steps).estimate()
+
+
+def test_a_bad_step_or_a_conflict_is_a_message_and_the_stream_goes_on(service):
+    svc = service()
+    steps = steps_of(make_data(N=6, num_landmarks=4, seed=2).data)
+    sid = new_session(svc)
+    bodies = [{"seq": 0, **steps[0]}, {"seq": 1, **steps[1], "motion": [1.0]}, "not json",
+              {"seq": 1, **steps[1]}, {"seq": 5, **steps[2]}, {"seq": 0, **steps[0]}, {"seq": 2, **steps[2]}]
+    with connect(ws_url(svc, sid)) as ws:
+        for body in bodies:
+            ws.send(body if isinstance(body, str) else json.dumps(body))
+        answers = [json.loads(ws.recv(timeout=60)) for _ in bodies]
+    assert [a.get("status", 200) for a in answers] == [200, 422, 422, 200, 409, 200, 200]
+    assert "motion" in answers[1]["detail"] and answers[1]["code"] == "invalid_input"
+    assert answers[4]["expected_seq"] == 2 and answers[4]["code"] == "seq_conflict"
+    assert answers[5] == answers[0]  # a retry: the first answer again
+    assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == 3
+
+
+def test_keys_at_the_handshake_by_header_or_subprotocol_never_the_url(service):
+    svc = service(env={"SLAM_API_KEYS": f"alice:{KEY}"})
+    sid = new_session(svc, {"Authorization": f"Bearer {KEY}"})
+    step = {"seq": 0, **steps_of(make_data(N=2, num_landmarks=2, seed=1).data)[0]}
+    for options in ({}, {"additional_headers": {"Authorization": "Bearer wrong"}}):
+        with connect(ws_url(svc, sid), **options) as ws, pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=30)
+        assert closed.value.rcvd.code == 4401
+    with connect(ws_url(svc, sid), subprotocols=["slam.v1", f"bearer.{KEY}"]) as ws:
+        assert ws.subprotocol == "slam.v1"
+        ws.send(json.dumps(step))
+        assert json.loads(ws.recv(timeout=30))["seq"] == 0
+    answer = pipelined(ws_url(svc, sid), [{**step, "seq": 1}], additional_headers={"Authorization": f"Bearer {KEY}"})
+    assert json.loads(answer[0])["seq"] == 1
+
+
+def test_a_session_unknown_or_deleted_mid_stream_closes_with_4404(service):
+    svc = service()
+    with connect(ws_url(svc, "f" * 32)) as ws, pytest.raises(ConnectionClosed) as closed:
+        ws.recv(timeout=30)
+    assert closed.value.rcvd.code == 4404
+    sid = new_session(svc)
+    steps = steps_of(make_data(N=4, num_landmarks=2, seed=3).data)
+    with connect(ws_url(svc, sid)) as ws:
+        ws.send(json.dumps({"seq": 0, **steps[0]}))
+        assert json.loads(ws.recv(timeout=30))["seq"] == 0
+        assert httpx.delete(f"{svc.url}/sessions/{sid}").status_code == 204
+        ws.send(json.dumps({"seq": 1, **steps[1]}))
+        assert json.loads(ws.recv(timeout=30))["code"] == "not_found"
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=30)
+    assert closed.value.rcvd.code == 4404
+
+
+def test_streams_past_the_tenants_limit_are_closed_with_4429(service):
+    svc = service(env={"SLAM_MAX_STREAMS": "1"})
+    sid = new_session(svc)
+    with connect(ws_url(svc, sid)) as first:
+        first.send(json.dumps({"seq": 0, **steps_of(make_data(N=2, num_landmarks=2, seed=1).data)[0]}))
+        first.recv(timeout=30)  # the first is open and served
+        with connect(ws_url(svc, sid)) as second, pytest.raises(ConnectionClosed) as closed:
+            second.recv(timeout=30)
+    assert closed.value.rcvd.code == 4429 and "SLAM_MAX_STREAMS" in closed.value.rcvd.reason
+
+
+@pytest.mark.parametrize("sync", ["normal", "full"])
+def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(service, sync):
+    svc = service(env={"SLAM_SYNC": sync})
+    steps = steps_of(make_data(N=121, num_landmarks=8, seed=7).data)
+    sid = new_session(svc)
+    acknowledged = 0
+    with connect(ws_url(svc, sid, "?landmarks=none")) as ws:
+        for seq, step in enumerate(steps[:80]):
+            ws.send(json.dumps({"seq": seq, **step}))
+        for _ in range(40):
+            acknowledged = json.loads(ws.recv(timeout=60))["seq"] + 1
+        svc.kill()
+    svc.start()
+    deadline = time.monotonic() + 60
+    with connect(ws_url(svc, sid, "?landmarks=none")) as ws:
+        ws.send(json.dumps({"seq": len(steps), **steps[0]}))  # ahead: the 409 says where to resume
+        resume = json.loads(ws.recv(timeout=60))["expected_seq"]
+        assert acknowledged <= resume <= 80  # every acknowledged step is there; some in flight may be too
+        for seq in range(resume, len(steps)):
+            ws.send(json.dumps({"seq": seq, **steps[seq]}))
+        answers = [json.loads(ws.recv(timeout=60)) for _ in range(resume, len(steps))]
+    assert time.monotonic() < deadline and [a["seq"] for a in answers] == list(range(resume, len(steps)))
+    assert httpx.get(f"{svc.url}/sessions/{sid}/estimate").json() == Reference(steps).estimate()
