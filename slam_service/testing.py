@@ -228,6 +228,9 @@ class SlamService(ServerProcess):
     ``main`` as the installed script would: its own process, port, SQLite
     connection and output, killed by a real SIGKILL, but without a second of
     imports on every start and restart. Without it, the installed command itself.
+    As with any multiprocessing fork server, a ``__main__`` run from a file is
+    imported again in each child: ``python -m pytest`` and ``pytest`` are fine,
+    a script needs its ``if __name__ == "__main__":`` guard, and stdin cannot be one.
     """
 
     def __init__(
