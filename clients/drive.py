@@ -143,6 +143,9 @@ def parser() -> argparse.ArgumentParser:
                    help="how long to keep retrying one request (through a restart of the service) (%(default)s)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: on a terminal, for long runs, unless --quiet)")
+    p.add_argument("--stream", action="store_true",
+                   help="send the steps over the session's WebSocket, 32 in flight, resuming on its own "
+                   "after a dropped connection, instead of one POST each")
     p.add_argument("--quiet", action="store_true",
                    help="print only the summary (counts, final pose, errors), not every pose and landmark")
     return p
@@ -231,19 +234,28 @@ def replayed(args: argparse.Namespace) -> Plan:
     return Plan(name, settings, rec.steps, world_size=args.world_size, notes=rec.notes)
 
 
-def drive(client: ServiceClient, plan: Plan, bar: Progress | None) -> Result:
-    """Create the session, post every step in order, fetch the final estimate."""
+def drive(client: ServiceClient, plan: Plan, bar: Progress | None, stream: bool = False) -> Result:
+    """Create the session, post every step in order (or stream them), fetch the final estimate."""
     settings = {key: value for key, value in plan.settings.items() if key != "model"}
     se2 = plan.settings.get("model") == "se2"
     create = client.create_se2_session if se2 else client.create_session
     session_id = str(create(name=plan.name, **settings)["id"])
+    seq = 0
+
+    def advanced() -> None:
+        if bar is not None:
+            bar.advance(f"({client.retries} retried)" if client.retries else "")
+
     try:
-        for seq, step in enumerate(plan.steps):
-            client.post_step(session_id, seq, step, landmarks=False)  # the estimate is read once, at the end
-            if bar is not None:
-                bar.advance(f"({client.retries} retried)" if client.retries else "")
+        if stream:
+            client.stream_steps(session_id, plan.steps, advanced=advanced)
+        else:
+            for seq, step in enumerate(plan.steps):
+                client.post_step(session_id, seq, step, landmarks=False)  # the estimate is read once, at the end
+                advanced()
     except ServiceError as exc:
-        exc.add_note(f"session {session_id}: {seq} of {len(plan.steps)} steps acknowledged")
+        held = client.session(session_id)["counts"]["steps"] if stream else seq
+        exc.add_note(f"session {session_id}: {held} of {len(plan.steps)} steps acknowledged")
         raise
     finally:
         if bar is not None:
@@ -275,7 +287,7 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
     started = time.monotonic()
     try:
         with client:
-            result = drive(client, plan, bar)
+            result = drive(client, plan, bar, args.stream)
             retried = client.retries
     except BadURL as exc:  # the host name does not resolve: found by the first request
         print(f"slam-drive: {exc}", file=err)

@@ -4,19 +4,24 @@ Each failure a caller can act on has its own exception. Transport failures and
 "come back later" answers (502/503/504) are retried with the *same* request until
 ``retry_for`` seconds have passed: a step carries its ``seq``, so a retry after a
 restart (even one that hit while the step was in flight) is applied at most once.
+:meth:`ServiceClient.stream_steps` sends a run over the session's WebSocket instead,
+pipelined, and resumes on its own after a dropped connection.
 What no retry can fix (a URL that is not http(s), malformed, or whose host name
 does not resolve) raises :class:`BadURL` at once.
 """
 
 from __future__ import annotations
 
+import json
 import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Self, TypedDict
 
 import httpx
+from websockets.exceptions import ConnectionClosed, InvalidHandshake
+from websockets.sync.client import connect
 
 RETRY_STATUS = frozenset({502, 503, 504})
 FIRST_BACKOFF = 0.05  # seconds; doubled after each failed try
@@ -131,6 +136,20 @@ def _raise_for(response: httpx.Response) -> None:
         # expected_seq at the top of the body, or inside FastAPI's detail
         found = [d["expected_seq"] for d in (body, detail) if isinstance(d, dict) and "expected_seq" in d]
         raise SeqConflict(message, found[0] if found else None)
+    if status == 422:
+        raise Rejected(message, status)
+    raise ServiceError(message, status)
+
+
+STREAM_CLOSES: dict[int, type[ServiceError]] = {4401: Unauthorized, 4404: NotFound, 4429: ServiceError}
+
+
+def _raise_stream(answer: dict[str, Any], session_id: str) -> None:
+    """A stream's error message as the exception the same answer to a POST raises."""
+    status = answer["status"]
+    message = f"stream of {session_id}: {status} {answer.get('detail')}"
+    if status == 409:
+        raise SeqConflict(message, answer.get("expected_seq"))
     if status == 422:
         raise Rejected(message, status)
     raise ServiceError(message, status)
@@ -252,6 +271,53 @@ class ServiceClient:
         return self._request(
             "POST", f"/sessions/{session_id}/steps", params=params, json={"seq": seq, **step}
         ).json()
+
+    def stream_steps(
+        self,
+        session_id: str,
+        steps: Sequence[dict[str, Any]],
+        *,
+        window: int = 32,
+        advanced: Callable[[], None] = lambda: None,
+    ) -> None:
+        """Send ``steps`` (from seq 0) over the session's WebSocket, ``window`` of them in flight at most,
+        each answered after its commit. A dropped connection (a restart, a crash of the service) is
+        opened again and the run resumes where the session is, until ``retry_for`` passes without
+        progress; what is acknowledged is never sent twice. ``advanced`` is called per step answered."""
+        url = f"{str(self.url).replace('http', 'ws', 1)}/sessions/{session_id}/stream?landmarks=none"
+        headers = {"Authorization": self._http.headers["Authorization"]} if "Authorization" in self._http.headers else {}
+        done = 0  # steps the session is known to hold
+        deadline = time.monotonic() + self.retry_for
+        backoff = FIRST_BACKOFF
+        while done < len(steps):
+            try:
+                done = self.session(session_id)["counts"]["steps"]  # where to resume: the session says
+                with connect(url, additional_headers=headers, open_timeout=self._http.timeout.connect) as ws:
+                    sent = done
+                    while done < len(steps):
+                        while sent < len(steps) and sent - done < window:
+                            ws.send(json.dumps({"seq": sent, **steps[sent]}))
+                            sent += 1
+                        answer = json.loads(ws.recv(timeout=self._http.timeout.read))
+                        if "status" in answer:
+                            _raise_stream(answer, session_id)
+                        done = answer["seq"] + 1
+                        deadline = time.monotonic() + self.retry_for  # progress: the window starts again
+                        advanced()
+            except ConnectionClosed as exc:
+                code = exc.rcvd.code if exc.rcvd is not None else None
+                if code in STREAM_CLOSES:
+                    raise STREAM_CLOSES[code](f"stream of {session_id}: {exc.rcvd.reason}", code) from None
+                failure = f"connection closed ({exc})"
+            except (OSError, TimeoutError, InvalidHandshake) as exc:
+                failure = f"{type(exc).__name__}: {exc}"
+            else:
+                return
+            if time.monotonic() + backoff > deadline:
+                raise Unreachable(f"stream of {session_id}: no progress within {self.retry_for:g} s (last: {failure})")
+            time.sleep(backoff)
+            backoff = min(backoff * 2.0, MAX_BACKOFF)
+            self.retries += 1
 
     def estimate(self, session_id: str) -> Estimate:
         body = self._request("GET", f"/sessions/{session_id}/estimate").json()

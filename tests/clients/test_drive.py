@@ -249,3 +249,32 @@ def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(se
         locked.chmod(0o700)
     assert code == 2 and "Permission denied" in err
     assert sessions_on(svc.url) == []
+
+
+def test_slam_drive_stream_sends_the_run_over_the_websocket_and_resumes_after_kill_9(service, tmp_path):
+    """The same run streamed gives the same estimate as posted; a kill -9 mid-stream is survived."""
+    svc = service()
+    posted, streamed = tmp_path / "posted.json", tmp_path / "streamed.json"
+    run = ("--steps", "1000", "--seed", "3", "--world-size", "300", "--landmarks", "30", "--quiet")
+    code, _, err = drive("--url", svc.url, *run, "--report", str(posted))
+    assert code == 0, err
+
+    def applied() -> int:
+        text = httpx.get(f"{svc.url}/metrics").text
+        return int(next(line.split()[1] for line in text.splitlines() if line.startswith("slam_steps_applied_total")))
+
+    def crash() -> None:  # once the stream is under way (past 1000 + 200 steps), kill the service, bring it back
+        deadline = time.monotonic() + 60
+        while applied() < 1200 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        svc.kill()
+        svc.start()
+
+    killer = threading.Thread(target=crash)
+    killer.start()
+    code, _, err = drive("--url", svc.url, *run, "--stream", "--report", str(streamed))
+    killer.join()
+    assert code == 0, err
+    assert applied() < 1000  # the service that answered the end had restarted: the crash was mid-stream
+    a, b = (json.loads(path.read_text()) for path in (posted, streamed))
+    assert a["estimated_poses"] == b["estimated_poses"] and a["estimated_landmarks"] == b["estimated_landmarks"]
