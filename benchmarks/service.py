@@ -19,6 +19,7 @@ of 100,000 steps, whose rebuild loads a snapshot and replays its tail.
 from __future__ import annotations
 
 import argparse
+import json
 import random
 import statistics
 import sys
@@ -27,6 +28,7 @@ import time
 from pathlib import Path
 
 import httpx
+from websockets.sync.client import connect
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -83,9 +85,26 @@ def drive(
                     landmarks = len(answer.json()["landmarks"])
         return results
     finally:
-        for name, server in servers.items():
-            clients[name].close()
-            server.kill()
+        for client in clients.values():
+            client.close()
+
+
+def streamed(svc: SlamService, settings: dict, steps: list[dict], window: int) -> list[float]:
+    """Seconds from each step's send to its answer, over one WebSocket with ``window`` steps in flight."""
+    sid = httpx.post(f"{svc.url}/sessions", json=settings).json()["id"]
+    sent: list[float] = []
+    took: list[float] = []
+    with connect(f"{svc.url.replace('http', 'ws', 1)}/sessions/{sid}/stream") as ws:
+        for seq, step in enumerate(steps):
+            while seq - len(took) >= window:
+                ws.recv()
+                took.append(time.perf_counter() - sent[len(took)])
+            sent.append(time.perf_counter())
+            ws.send(json.dumps({"seq": seq, **step}))
+        while len(took) < len(steps):
+            ws.recv()
+            took.append(time.perf_counter() - sent[len(took)])
+    return took
 
 
 def rebuild(steps: int, folder: Path) -> tuple[float, float]:
@@ -164,6 +183,13 @@ def main() -> None:
         }
         try:
             results = drive(steps, run.settings, servers)
+            began = time.perf_counter()
+            streamed(servers[SQLITE], run.settings, steps, 32)  # type: ignore[arg-type]
+            window_s = time.perf_counter() - began
+            one_by_one = streamed(servers[SQLITE], run.settings, steps, 1)  # type: ignore[arg-type]
+            began = time.perf_counter()
+            streamed(servers[FULL], run.settings, steps, 32)  # type: ignore[arg-type]
+            full_window_s = time.perf_counter() - began
         finally:
             for server in servers.values():
                 server.kill()
@@ -209,6 +235,14 @@ def main() -> None:
         f"cost of SLAM_SYNC=full: p50 +{ms(statistics.median(full) - statistics.median(normal)).strip()} ms, "
         f"p99 +{ms(percentile(full, 0.99) - percentile(normal, 0.99)).strip()} ms"
     )
+    posted_rate = len(normal) / sum(normal)
+    full_rate = len(full) / sum(full)
+    print(f"WebSocket, 32 in flight: {len(steps) / window_s:.0f} steps/s against {posted_rate:.0f} POSTed one at a "
+          f"time: {len(steps) / window_s / posted_rate:.1f}x (target >= 5x)")
+    print(f"WebSocket, one at a time: p50 round trip {ms(statistics.median(one_by_one)).strip()} ms, "
+          f"{statistics.median(one_by_one) / statistics.median(base):.2f}x the trivial endpoint's (target <= 0.5x)")
+    print(f"SLAM_SYNC=full, WebSocket 32 in flight: {len(steps) / full_window_s:.0f} steps/s against {full_rate:.0f} "
+          f"POSTed: {len(steps) / full_window_s / full_rate:.1f}x (target >= 3x)")
     if w4 is not None:
         (trivial_times, _), (ours, size) = w4[TRIVIAL], w4[SQLITE]
         print(f"W4, {len(ours)} steps, ?landmarks=sighted: p50 {ms(statistics.median(ours)).strip()} ms, "
