@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import random
-from functools import lru_cache
+from functools import cache
 
 from fastapi import FastAPI, Query
 from fastapi.responses import JSONResponse
@@ -20,7 +20,7 @@ from slam_service.cli import serve
 app = FastAPI(title="trivial")
 
 
-@lru_cache(maxsize=None)
+@cache
 def landmarks(n: int) -> dict[str, list[float]]:
     rng = random.Random(n)  # floats of full precision, as the estimates are
     return {str(1000 + i): [rng.uniform(-300.0, 300.0), rng.uniform(-300.0, 300.0)] for i in range(n)}

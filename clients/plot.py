@@ -39,7 +39,7 @@ def _bounds(result: Result, world_size: float | None) -> tuple[float, float, flo
     if world_size is not None:
         if all(0.0 <= v <= world_size for v in xs + ys):
             return 0.0, world_size, 0.0, world_size
-        xs, ys = xs + [0.0, world_size], ys + [0.0, world_size]
+        xs, ys = [*xs, 0.0, world_size], [*ys, 0.0, world_size]
     margin = 0.05 * max(max(xs) - min(xs), max(ys) - min(ys), 1.0)
     return min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
 
@@ -127,7 +127,7 @@ def figure(result: Result, *, world_size: float | None = None) -> Figure:
     def arrows(poses: Sequence[Pose], colour: str, label: str | None) -> None:
         found = heading_arrows(poses, length)
         if found:
-            x, y, dx, dy = zip(*found)
+            x, y, dx, dy = zip(*found, strict=False)
             ax.quiver(x, y, dx, dy, angles="xy", scale_units="xy", scale=1.0, color=colour,
                       width=0.0025, headwidth=4, label=label, zorder=3)
 
@@ -139,10 +139,10 @@ def figure(result: Result, *, world_size: float | None = None) -> Figure:
     ax.plot(ex, ey, ".--", color="tab:blue", lw=lw, ms=ms, label="estimated trajectory")
     arrows(result.estimated_poses, "navy", "estimated headings")
     if result.true_landmarks:
-        lx, ly = zip(*result.true_landmarks.values())
+        lx, ly = zip(*result.true_landmarks.values(), strict=False)
         ax.scatter(lx, ly, marker="x", s=160, linewidths=2.5, color="purple", label="true landmarks")
     if result.estimated_landmarks:
-        lx, ly = zip(*result.estimated_landmarks.values())
+        lx, ly = zip(*result.estimated_landmarks.values(), strict=False)
         ax.scatter(lx, ly, marker="x", s=110, linewidths=2, color="tab:green", label="estimated landmarks")
     # the robot where it truly is, as the notebook drew it; else where it is thought to be
     robot, label = ((result.true_poses[-1], "robot (final pose)") if result.true_poses

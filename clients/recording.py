@@ -67,7 +67,7 @@ def _load_lines(text: str, path: Path) -> Recording:
     header, body = records[0], records[1:]
     if not isinstance(header, dict) or "motion" in header:  # (an SE(2) header counts its measurements)
         raise RecordingError(f"{path}:1: the first line must be the header (its settings)")
-    for (n, _), step in zip(lines[1:], body):
+    for (n, _), step in zip(lines[1:], body, strict=False):
         if not isinstance(step, dict) or "measurements" not in step or "motion" not in step:
             raise RecordingError(f"{path}:{n}: a step must have measurements and motion")
     if "steps" in header and header["steps"] != len(body):

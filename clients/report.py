@@ -101,7 +101,7 @@ def _landmark_table(result: Result) -> list[str]:
         true, est = truth.get(ident), result.estimated_landmarks.get(ident)
         error = f"{math.dist(true, est):.3f}" if true is not None and est is not None else "-"
         rows.append(f"{ident:>10}  {_pair(true):>18}  {_pair(est):>18}  {error:>7}")
-    return rows + [""]
+    return [*rows, ""]
 
 
 def summary(result: Result, *, brief: bool = False) -> str:

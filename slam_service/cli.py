@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import signal
 import socket
@@ -57,10 +58,8 @@ def serve(
     # After its graceful shutdown uvicorn raises the signal again with the handler
     # found before it; make that handler SIGINT's, so both end here with status 0.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         server.run(sockets=[sock])
-    except KeyboardInterrupt:
-        pass
     print(f"{name}: stopped", flush=True)
 
 

@@ -6,8 +6,8 @@ Each field, and each field of :class:`Limits`, is read from ``SLAM_<FIELD>``.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Mapping
 
 from .access import BadKeys, Keys
 from .limits import Limits

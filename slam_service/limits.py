@@ -8,8 +8,9 @@ model checks them against :attr:`Limits.bounds` as it parses.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from .engine import Bounds, Model
 from .engine.interface import Step

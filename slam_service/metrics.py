@@ -27,7 +27,7 @@ def reason(status: int, limit: str | None) -> str:
 
 
 def _labels(**labels: object) -> str:
-    quoted = (f'{k}="{str(v)}"' for k, v in labels.items())  # values are ours: routes, methods, names
+    quoted = (f'{k}="{v!s}"' for k, v in labels.items())  # values are ours: routes, methods, names
     return "{" + ",".join(quoted) + "}"
 
 
@@ -78,7 +78,7 @@ class Metrics:
                 "# TYPE slam_step_duration_seconds histogram",
             ]
             cumulative = 0
-            for bound, count in zip(BUCKETS, self._step_counts):
+            for bound, count in zip(BUCKETS, self._step_counts, strict=False):
                 cumulative += count
                 lines.append(f"slam_step_duration_seconds_bucket{_labels(le=f'{bound:g}')} {cumulative}")
             lines += [

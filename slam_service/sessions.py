@@ -29,13 +29,15 @@ import threading
 import time
 import uuid
 from collections import OrderedDict, defaultdict
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, Literal, Mapping, Sequence
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
 
+from . import snapshots
 from .access import OPEN
 from .engine import SLAM, Model, parse_settings
 from .engine.interface import Step
@@ -48,11 +50,9 @@ from .errors import (
     SessionNotFound,
     SlamError,
 )
-from . import snapshots
 from .limits import Limits
 from .metrics import Metrics
 from .store import KeyedRequest, SeqTaken, SessionRecord, Store, StoreError
-
 
 Landmarks = Literal["all", "sighted", "none"]  # which landmarks an answer to new steps carries
 

@@ -49,5 +49,5 @@ def dump(slam: SLAM, pose: tuple[float, ...] | None) -> bytes | None:
 
 
 def load(blob: bytes) -> tuple[SLAM, tuple[float, ...] | None]:
-    slam, pose = pickle.loads(blob)  # noqa: S301  (the service's own database; see the module's docstring)
+    slam, pose = pickle.loads(blob)
     return slam, pose

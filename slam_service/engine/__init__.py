@@ -9,6 +9,14 @@ from .interface import SLAM, Model, create, parse_settings
 from .model import NOISE_MODELS, UNBOUNDED, Bounds, InvalidInput, Settings
 
 __all__ = [
-    "Bounds", "GraphSLAM", "InvalidInput", "Model", "NOISE_MODELS", "SLAM", "Settings", "UNBOUNDED", "create",
+    "NOISE_MODELS",
+    "SLAM",
+    "UNBOUNDED",
+    "Bounds",
+    "GraphSLAM",
+    "InvalidInput",
+    "Model",
+    "Settings",
+    "create",
     "parse_settings",
 ]

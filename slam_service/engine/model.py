@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Hashable, Mapping
 from dataclasses import asdict, dataclass
 from numbers import Integral, Real
-from typing import Any, Hashable, Mapping, NamedTuple
+from typing import Any, NamedTuple
 
 from ..errors import InvalidInput
 

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import sqlite3
-from typing import Any, Awaitable, Callable
 
 import httpx
 import pytest
-
-from slam_service.api import create_app
-from slam_service.config import Config
 
 SE2 = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05], "initial_pose": [1, 2, 0.5]}
 STEPS = [
@@ -22,28 +17,18 @@ STEPS = [
 ]
 
 
-def in_process(tmp_path, check: Callable[[httpx.AsyncClient], Awaitable[Any]]) -> Any:
-    async def run() -> Any:
-        app = create_app(Config(db=str(tmp_path / "slam.db"), access_log=False))
-        async with app.router.lifespan_context(app):
-            async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://t") as client:
-                return await check(client)
-
-    return asyncio.run(run())
-
-
-def test_an_se2_session_takes_steps_and_answers_poses_with_headings(tmp_path):
-    async def check(client: httpx.AsyncClient) -> None:
-        made = await client.post("/sessions", json={**SE2, "name": "robot"})
+def test_an_se2_session_takes_steps_and_answers_poses_with_headings(app):
+    def check(client: httpx.Client) -> None:
+        made = client.post("/sessions", json={**SE2, "name": "robot"})
         assert made.status_code == 201, made.text
         session = made.json()
         assert session["model"] == "se2" and session["loop_closure_noise"] == SE2["motion_noise"]
         assert session["counts"] == {"steps": 0, "poses": 1, "landmarks": 0}
         sid = session["id"]
-        answers = [(await client.post(f"/sessions/{sid}/steps", json={"seq": i, **s})).json() for i, s in enumerate(STEPS)]
+        answers = [(client.post(f"/sessions/{sid}/steps", json={"seq": i, **s})).json() for i, s in enumerate(STEPS)]
         assert [a["seq"] for a in answers] == [0, 1, 2] and all(len(a["pose"]) == 3 for a in answers)
         assert set(answers[0]["landmarks"]) == {"7", "tree"}
-        estimate = (await client.get(f"/sessions/{sid}/estimate?covariance=true")).json()
+        estimate = (client.get(f"/sessions/{sid}/estimate?covariance=true")).json()
         assert len(estimate["poses"]) == 4 and all(len(p) == 3 for p in estimate["poses"])
         assert estimate["poses"][-1] == answers[-1]["pose"]
         assert estimate["poses"][0] == pytest.approx([1, 2, 0.5], abs=1e-2)  # held by the prior
@@ -51,16 +36,16 @@ def test_an_se2_session_takes_steps_and_answers_poses_with_headings(tmp_path):
         pose, landmarks = estimate["covariance"]["pose"], estimate["covariance"]["landmarks"]
         assert len(pose) == 3 and all(len(row) == 3 for row in pose) and pose[0][1] == pytest.approx(pose[1][0])
         assert set(landmarks) == {"7", "tree"} and all(len(c) == 2 for c in landmarks.values())
-        retry = await client.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEPS[1]})
+        retry = client.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEPS[1]})
         assert retry.json() == answers[1]
-        conflict = await client.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEPS[0]})
+        conflict = client.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEPS[0]})
         assert conflict.status_code == 409 and conflict.json()["expected_seq"] == 3
-        listed = (await client.get("/sessions")).json()
+        listed = (client.get("/sessions")).json()
         assert [s["model"] for s in listed] == ["se2"]
-        data = await client.post(f"/sessions/{sid}/data?landmarks=none", json=STEPS[:2])
+        data = client.post(f"/sessions/{sid}/data?landmarks=none", json=STEPS[:2])
         assert data.status_code == 200 and data.json()["steps"] == 5 and "landmarks" not in data.json()
 
-    in_process(tmp_path, check)
+    check(app().client())
 
 
 BAD_SE2_STEPS = [
@@ -75,17 +60,17 @@ BAD_SE2_STEPS = [
 
 
 @pytest.mark.parametrize("step, names", BAD_SE2_STEPS, ids=[names for _, names in BAD_SE2_STEPS])
-def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(tmp_path, step, names):
-    async def check(client: httpx.AsyncClient) -> None:
-        sid = (await client.post("/sessions", json=SE2)).json()["id"]
-        await client.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEPS[0]})
-        before = (await client.get(f"/sessions/{sid}/estimate")).json()
+def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(app, step, names):
+    def check(client: httpx.Client) -> None:
+        sid = (client.post("/sessions", json=SE2)).json()["id"]
+        client.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEPS[0]})
+        before = (client.get(f"/sessions/{sid}/estimate")).json()
         body = json.dumps({"seq": 1, **step})  # NaN as JavaScript spells it, which Python's json reads
-        answer = await client.post(f"/sessions/{sid}/steps", content=body, headers={"content-type": "application/json"})
+        answer = client.post(f"/sessions/{sid}/steps", content=body, headers={"content-type": "application/json"})
         assert answer.status_code == 422 and names in answer.json()["detail"], answer.text
-        assert (await client.get(f"/sessions/{sid}/estimate")).json() == before
+        assert (client.get(f"/sessions/{sid}/estimate")).json() == before
 
-    in_process(tmp_path, check)
+    check(app().client())
 
 
 @pytest.mark.parametrize("settings, names", [
@@ -95,24 +80,24 @@ def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(tmp_path, st
     ({"model": "polar"}, "model"),
     ({"world_size": 100, "initial_pose": [1, 2, 3]}, "initial_pose"),
 ])
-def test_bad_settings_of_either_model_are_422_naming_the_field(tmp_path, settings, names):
-    async def check(client: httpx.AsyncClient) -> None:
-        answer = await client.post("/sessions", json=settings)
+def test_bad_settings_of_either_model_are_422_naming_the_field(app, settings, names):
+    def check(client: httpx.Client) -> None:
+        answer = client.post("/sessions", json=settings)
         assert answer.status_code == 422 and names in answer.json()["detail"], answer.text
-        assert (await client.get("/sessions")).json() == []
+        assert (client.get("/sessions")).json() == []
 
-    in_process(tmp_path, check)
+    check(app().client())
 
 
-def test_the_docs_examples_of_both_models_work(tmp_path):
-    async def check(client: httpx.AsyncClient) -> None:
-        schemas = (await client.get("/openapi.json")).json()["components"]["schemas"]
+def test_the_docs_examples_of_both_models_work(app):
+    def check(client: httpx.Client) -> None:
+        schemas = (client.get("/openapi.json")).json()["components"]["schemas"]
         for session, step in (("PointSessionIn", 0), ("SE2SessionIn", 1)):
-            sid = (await client.post("/sessions", json=schemas[session]["examples"][0])).json()["id"]
-            answer = await client.post(f"/sessions/{sid}/steps", json=schemas["StepIn"]["examples"][step])
+            sid = (client.post("/sessions", json=schemas[session]["examples"][0])).json()["id"]
+            answer = client.post(f"/sessions/{sid}/steps", json=schemas["StepIn"]["examples"][step])
             assert answer.status_code == 200, answer.text
 
-    in_process(tmp_path, check)
+    check(app().client())
 
 
 # A file as the service wrote it before models: settings without "model", steps as [measurements, motion, noise].
@@ -128,8 +113,9 @@ CREATE INDEX sessions_by_tenant ON sessions (tenant, created_at, id);
 """
 
 
-def test_a_database_from_before_models_opens_and_replays_unchanged(tmp_path):
-    db = sqlite3.connect(tmp_path / "slam.db")
+def test_a_database_from_before_models_opens_and_replays_unchanged(app, tmp_path):
+    path = tmp_path / "old.db"
+    db = sqlite3.connect(path)
     db.executescript(OLD_SCHEMA)
     db.execute("INSERT INTO sessions VALUES ('old', 'demo', ?, 1.0, '')", (json.dumps(OLD_SETTINGS),))
     db.executemany("INSERT INTO steps VALUES ('old', ?, ?)",
@@ -137,14 +123,14 @@ def test_a_database_from_before_models_opens_and_replays_unchanged(tmp_path):
     db.commit()
     db.close()
 
-    async def check(client: httpx.AsyncClient) -> None:
-        fresh = (await client.post("/sessions", json=OLD_SETTINGS)).json()["id"]
+    def check(client: httpx.Client) -> None:
+        fresh = (client.post("/sessions", json=OLD_SETTINGS)).json()["id"]
         for i, (measurements, motion, noise) in enumerate(OLD_STEPS):
             step = {"measurements": measurements, "motion": motion, **({"motion_noise": noise} if noise else {})}
-            expected = (await client.post(f"/sessions/{fresh}/steps", json={"seq": i, **step})).json()
-            assert (await client.post("/sessions/old/steps", json={"seq": i, **step})).json() == expected  # a retry
-        old = (await client.get("/sessions/old")).json()
+            expected = (client.post(f"/sessions/{fresh}/steps", json={"seq": i, **step})).json()
+            assert (client.post("/sessions/old/steps", json={"seq": i, **step})).json() == expected  # a retry
+        old = (client.get("/sessions/old")).json()
         assert old["model"] == "point" and old["counts"]["steps"] == 2 and old["name"] == "demo"
-        assert (await client.get("/sessions/old/estimate")).json() == (await client.get(f"/sessions/{fresh}/estimate")).json()
+        assert (client.get("/sessions/old/estimate")).json() == (client.get(f"/sessions/{fresh}/estimate")).json()
 
-    in_process(tmp_path, check)
+    check(app(db_path=path).client())

@@ -13,7 +13,16 @@ import pytest
 
 from clients.robot import make_data
 from tests.api.map_page import (
-    drag, map_size, overlap, overlapping, pixel_of, screen_boxes, shown_label_boxes, view_box, wheel, world_at,
+    drag,
+    map_size,
+    overlap,
+    overlapping,
+    pixel_of,
+    screen_boxes,
+    shown_label_boxes,
+    view_box,
+    wheel,
+    world_at,
 )
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused

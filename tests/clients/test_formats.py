@@ -34,7 +34,7 @@ def jsonl(path: Path) -> tuple[dict, list[dict]]:
 
 def assert_same_steps(ours: list[dict], theirs: list[dict]) -> None:
     assert len(ours) == len(theirs)
-    for k, (a, b) in enumerate(zip(ours, theirs)):
+    for k, (a, b) in enumerate(zip(ours, theirs, strict=False)):
         np.testing.assert_allclose(a["motion"], b["motion"], rtol=0, atol=1e-9, err_msg=f"step {k}")
         for key in ("measurements", "loop_closures"):
             assert [m[0] for m in a[key]] == [m[0] for m in b[key]], f"step {k} {key}"

@@ -99,7 +99,7 @@ def test_data_agrees_with_the_ground_truth(seed):
     noise, rng = 2.0, 50.0
     world = make_data(60, 6, 100.0, rng, noise, noise, 20.0, seed=seed)
     seen = set()
-    for (measurements, (dx, dy)), (x, y), (nx, ny) in zip(world.data, world.poses, world.poses[1:]):
+    for (measurements, (dx, dy)), (x, y), (nx, ny) in zip(world.data, world.poses, world.poses[1:], strict=False):
         assert math.isclose(math.hypot(dx, dy), 20.0)  # the commanded move, without noise
         assert abs(nx - x - dx) <= noise and abs(ny - y - dy) <= noise
         assert 0.0 <= nx <= 100.0 and 0.0 <= ny <= 100.0
@@ -148,7 +148,7 @@ def test_se2_run_is_a_pure_function_of_its_arguments():
 def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed):
     world = make_se2_data(1500, 0, 60.0, speed=1.5, max_turn=0.25, seed=seed)
     assert all(0.0 <= x <= 60.0 and 0.0 <= y <= 60.0 for x, y, _ in world.poses)
-    for a, b in zip(world.poses, world.poses[1:]):
+    for a, b in zip(world.poses, world.poses[1:], strict=False):
         assert abs(angle_difference(b[2], a[2])) <= 0.25 + 1e-12
         assert math.dist(a[:2], b[:2]) <= 1.5 + 1e-12  # an arc's chord is no longer than the arc
 
@@ -161,7 +161,7 @@ def test_se2_world_too_small_to_turn_in_is_refused():
 def test_se2_odometry_is_the_true_relative_pose_plus_noise_of_the_told_sigmas():
     sigmas = (0.05, 0.03, 0.01)
     world = make_se2_data(6000, 0, motion_noise=sigmas, seed=1)
-    errors = residuals([(s["motion"], relative(a, b)) for s, a, b in zip(world.steps, world.poses, world.poses[1:])])
+    errors = residuals([(s["motion"], relative(a, b)) for s, a, b in zip(world.steps, world.poses, world.poses[1:], strict=False)])
     np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=3 * max(sigmas) / math.sqrt(6000) * 1.5)
     np.testing.assert_allclose(errors.std(axis=0), sigmas, rtol=0.05)
     assert world.settings["motion_noise"] == list(sigmas) and world.settings["model"] == "se2"
@@ -173,7 +173,7 @@ def test_se2_sightings_are_range_and_counter_clockwise_bearing_within_range_and_
     world = make_se2_data(3000, 40, sensor_range=15.0, field_of_view=math.radians(120),
                           measurement_noise=noise, seed=2)
     pairs, seen = [], 0
-    for step, (x, y, heading) in zip(world.steps, world.poses):
+    for step, (x, y, heading) in zip(world.steps, world.poses, strict=False):
         visible = set()
         for ident, (lx, ly) in world.landmarks.items():
             distance = math.hypot(lx - x, ly - y)
@@ -212,7 +212,7 @@ def test_se2_false_loop_closures_are_the_asked_fraction_far_apart_and_leave_the_
     true_count = sum(len(s["loop_closures"]) for s in honest.steps)
     false = world.false_loop_closures
     assert len(false) == round(0.05 * true_count / 0.95) > 10
-    for k, (ours, theirs) in enumerate(zip(world.steps, honest.steps)):
+    for k, (ours, theirs) in enumerate(zip(world.steps, honest.steps, strict=False)):
         assert ours["motion"] == theirs["motion"] and ours["measurements"] == theirs["measurements"]
         assert ours["loop_closures"][: len(theirs["loop_closures"])] == theirs["loop_closures"]
         added = [(lc[0], k) for lc in ours["loop_closures"][len(theirs["loop_closures"]):]]
@@ -278,6 +278,6 @@ def test_se2_data_fits_its_own_noise_model_under_an_independent_least_squares():
     dof = fit.fun.size - start.size
     assert 0.7 < 2 * fit.cost / dof < 1.3
     poses = fit.x[: 3 * n].reshape(n, 3)
-    ate = math.sqrt(np.mean([math.dist(p[:2], t[:2]) ** 2 for p, t in zip(poses, world.poses)]))
-    dead_ate = math.sqrt(np.mean([math.dist(p[:2], t[:2]) ** 2 for p, t in zip(dead, world.poses)]))
+    ate = math.sqrt(np.mean([math.dist(p[:2], t[:2]) ** 2 for p, t in zip(poses, world.poses, strict=False)]))
+    dead_ate = math.sqrt(np.mean([math.dist(p[:2], t[:2]) ** 2 for p, t in zip(dead, world.poses, strict=False)]))
     assert ate < 0.75 * dead_ate

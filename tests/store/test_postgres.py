@@ -43,7 +43,7 @@ def race(*calls):
         start.wait()
         try:
             outcomes[i] = calls[i]()
-        except Exception as error:  # noqa: BLE001  (the outcome under test)
+        except Exception as error:
             outcomes[i] = error
 
     threads = [threading.Thread(target=run, args=(i,)) for i in range(len(calls))]
