@@ -93,7 +93,9 @@ class _Read:
     skipped: Counter[str] = field(default_factory=Counter)
 
 
-def _numbers(where: str, tag: str, fields: Sequence[str], ids: int, count: int, shape: str) -> tuple[list[int], list[float]]:
+def _numbers(
+    where: str, tag: str, fields: Sequence[str], ids: int, count: int, shape: str
+) -> tuple[list[int], list[float]]:
     """``ids`` non-negative integers, then ``count`` finite numbers, or a RecordingError."""
     if len(fields) != ids + count:
         raise RecordingError(f"{where}: {tag} takes {shape} ({ids + count} numbers), got {len(fields)}")

@@ -260,7 +260,9 @@ def make_se2_data(
     if steps < 0 or num_landmarks < 0:
         raise ValueError("steps and landmarks must not be negative")
     if loop_closure_skip < 1:
-        raise ValueError(f"loop closures skip at least the pose itself: loop_closure_skip >= 1, got {loop_closure_skip}")
+        raise ValueError(
+            f"loop closures skip at least the pose itself: loop_closure_skip >= 1, got {loop_closure_skip}"
+        )
     if not 0.0 <= false_loop_closures < 1.0:
         raise ValueError(f"the fraction of false loop closures must be in [0, 1), got {false_loop_closures}")
     rng = random.Random(seed)

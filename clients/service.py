@@ -285,7 +285,8 @@ class ServiceClient:
         opened again and the run resumes where the session is, until ``retry_for`` passes without
         progress; what is acknowledged is never sent twice. ``advanced`` is called per step answered."""
         url = f"{str(self.url).replace('http', 'ws', 1)}/sessions/{session_id}/stream?landmarks=none"
-        headers = {"Authorization": self._http.headers["Authorization"]} if "Authorization" in self._http.headers else {}
+        key = self._http.headers.get("Authorization")
+        headers = {"Authorization": key} if key else {}
         done = 0  # steps the session is known to hold
         deadline = time.monotonic() + self.retry_for
         backoff = FIRST_BACKOFF

@@ -41,7 +41,9 @@ def serve(
     except OSError as error:
         sock.close()
         if error.errno == errno.EADDRINUSE:
-            raise ConfigError(f"port {port} on {host} is in use: stop what holds it, or choose another with --port") from None
+            raise ConfigError(
+                f"port {port} on {host} is in use: stop what holds it, or choose another with --port"
+            ) from None
         raise ConfigError(f"cannot listen on {host}:{port}: {error.strerror}") from None
     sock.listen(2048)
     bound = sock.getsockname()[1]

@@ -36,7 +36,7 @@ class Config:
     max_in_flight: int = 64  # steps of a stream read ahead of their answers; past it, reading waits
     snapshot_every: int = 1000  # steps between snapshots of a session's engine, so that a rebuild replays a tail
     engine_memory: int = 8 * 1024**3  # bytes of engines held in memory; past it the least recently used are dropped
-    limits: Limits = Limits()
+    limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self) -> None:
         if self.sync not in SYNC_MODES:
@@ -51,7 +51,7 @@ class Config:
                      "max_streams", "max_in_flight"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} (SLAM_{name.upper()}) must be positive, got {getattr(self, name)}")
-        self.keys  # refuse unreadable keys at start, not at the first request
+        _ = self.keys  # refuse unreadable keys at start, not at the first request
 
     @property
     def keys(self) -> Keys:

@@ -30,7 +30,7 @@ import time
 import uuid
 from collections import OrderedDict, defaultdict
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -210,10 +210,9 @@ class LiveSession:
             return
         blob = snapshots.dump(slam, self._pose)
         if blob is not None:
-            try:
+            # a snapshot only shortens a rebuild; the steps are committed, and the next interval tries again
+            with suppress(StoreError):
                 self._store.put_snapshot(self.id, slam.steps, snapshots.VERSION, blob)
-            except StoreError:
-                pass  # a snapshot only shortens a rebuild; the steps are committed, and the next interval tries again
 
     def _catch_up(self, slam: SLAM) -> None:
         """Apply the steps another writer stored after this engine's; SessionNotFound if it deleted the session."""
@@ -338,7 +337,7 @@ class LiveSession:
                 if len(run) > 1:
                     answers: list[StepResult | SlamError] = []
 
-                    def answer(step: Step) -> None:
+                    def answer(step: Step, slam: SLAM = slam, n: int = n, answers: list = answers) -> None:
                         assert self._pose is not None
                         answers.append(_result(slam, self._pose, n + len(answers), step, landmarks, False))
 
@@ -363,7 +362,8 @@ class LiveSession:
         return out
 
     def append(self, steps: Sequence[Step], landmarks: Landmarks = "all", key: str | None = None) -> Estimate:
-        """Append ``steps``, all or none; with an idempotency ``key`` the tenant used before, answer that request again."""
+        """Append ``steps``, all or none; with an idempotency ``key`` the tenant used before, answer that
+        request again."""
         with self.locked():
             slam = self._engine()
             earlier = self._store.find_request(self.record.tenant, key) if key is not None else None
@@ -375,7 +375,9 @@ class LiveSession:
                 if earlier is None:
                     return _estimate(slam, None, landmarks, steps)
             if earlier.session_id != self.id or earlier.first_seq is None or earlier.count != len(steps):
-                raise IdempotencyConflict(f"the Idempotency-Key was used for another request (session {earlier.session_id})")
+                raise IdempotencyConflict(
+                    f"the Idempotency-Key was used for another request (session {earlier.session_id})"
+                )
             stop = earlier.first_seq + earlier.count
             if stop == slam.steps:
                 return _estimate(slam, None, landmarks, steps)

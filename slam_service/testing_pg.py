@@ -28,6 +28,7 @@ import tempfile
 import threading
 import time
 import uuid
+from contextlib import suppress
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -116,10 +117,8 @@ class PostgresCluster:
     def close(self) -> None:
         """Stop the server if it runs, and remove every file of the cluster."""
         if (self.data / "postmaster.pid").exists():
-            try:
+            with suppress(RuntimeError, subprocess.TimeoutExpired):  # already down; its files go all the same
                 self.stop("immediate")
-            except (RuntimeError, subprocess.TimeoutExpired):
-                pass  # already down; its files go all the same
         shutil.rmtree(self.dir, ignore_errors=True)
 
     def __enter__(self) -> Self:
@@ -215,10 +214,8 @@ class TcpProxy:
     def cut(self) -> None:
         """Reset every connection (RST, as the host going away would) and stop listening."""
         with self._lock:
-            try:
+            with suppress(OSError):  # cut already
                 self._listener.shutdown(socket.SHUT_RDWR)  # wakes the accept(), which close() alone would not
-            except OSError:
-                pass  # cut already
             self._listener.close()
             for end in self._open:
                 _reset(end)

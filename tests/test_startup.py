@@ -20,7 +20,8 @@ def test_a_port_in_use_is_one_line_and_exit_2(tmp_path):
         port = taken.getsockname()[1]
         done = run([*slam_service_command(tmp_path / "slam.db"), "--port", str(port)])
     assert done.returncode == 2, done.stderr
-    assert done.stderr.strip() == f"slam-service: port {port} on 127.0.0.1 is in use: stop what holds it, or choose another with --port"
+    words = f"port {port} on 127.0.0.1 is in use: stop what holds it, or choose another with --port"
+    assert done.stderr.strip() == f"slam-service: {words}"
 
 
 def test_api_keys_set_to_blanks_are_refused(tmp_path):

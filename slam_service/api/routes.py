@@ -42,14 +42,21 @@ GUARDED: dict[int | str, dict[str, Any]] = {
     413: {"model": Limited, "description": "the body is above SLAM_MAX_BODY_BYTES, or another size limit"},
     503: {"model": Problem, "description": "the session is busy (Retry-After), or storage failed; retry"},
 }
-INVALID: dict[int | str, dict[str, Any]] = {422: {"model": Problem, "description": "bad input; the message names the field"}}
+INVALID: dict[int | str, dict[str, Any]] = {
+    422: {"model": Problem, "description": "bad input; the message names the field"}
+}
 BODY: dict[int | str, dict[str, Any]] = {
     415: {"model": Problem, "description": "the body was not sent as JSON (content-type: application/json)"}
 }
 # A route under a session has a path parameter, so FastAPI documents a 422 for it
 # anyway, with its own body (a list); ours is a Problem.
-NOT_FOUND: dict[int | str, dict[str, Any]] = {**GUARDED, **INVALID, 404: {"model": Problem, "description": "no such session (or another key's)"}}
-QUOTA: dict[int | str, dict[str, Any]] = {429: {"model": Limited, "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS or _SESSIONS"}}
+NOT_FOUND: dict[int | str, dict[str, Any]] = {
+    **GUARDED, **INVALID, 404: {"model": Problem, "description": "no such session (or another key's)"}
+}
+QUOTA: dict[int | str, dict[str, Any]] = {
+    429: {"model": Limited,
+          "description": "a quota is used up: SLAM_MAX_POSES, _LANDMARKS, _SESSIONS or _SESSION_BYTES"}
+}
 
 
 def _session(record: SessionRecord, settings: dict[str, Any]) -> dict[str, Any]:

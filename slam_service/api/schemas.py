@@ -80,7 +80,9 @@ class PointSessionIn(Strict):
         100.0, description="side of the square world; p0 defaults to its centre",
         json_schema_extra={"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate},
     )
-    motion_noise: Any = Field(2.0, description="noise of a motion unless the step gives its own", json_schema_extra=NOISE)
+    motion_noise: Any = Field(
+        2.0, description="noise of a motion unless the step gives its own", json_schema_extra=NOISE
+    )
     measurement_noise: Any = Field(
         2.0, description="noise of a sighting unless it gives its own", json_schema_extra=NOISE
     )
@@ -246,7 +248,9 @@ class InformationOut(BaseModel):
 
 class Problem(BaseModel):
     detail: str = Field(description="what went wrong, for people: it names the field or the limit")
-    code: str = Field(description="what went wrong, for programs: stable across releases", json_schema_extra={"enum": ALL_CODES})
+    code: str = Field(
+        description="what went wrong, for programs: stable across releases", json_schema_extra={"enum": ALL_CODES}
+    )
 
 
 class Limited(Problem):

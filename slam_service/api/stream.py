@@ -60,7 +60,8 @@ def _error_answer(error: SlamError) -> dict[str, Any]:
 def _read(text: str, max_bytes: int) -> tuple[int | None, Any]:
     """A message as (its seq, its step object) or (None, the error that refuses it)."""
     if len(text.encode()) > max_bytes:
-        return None, LimitExceeded("max_body_bytes", f"bytes in the message: {len(text.encode())}, above the limit of {max_bytes}")
+        size = len(text.encode())
+        return None, LimitExceeded("max_body_bytes", f"bytes in the message: {size}, above the limit of {max_bytes}")
     try:
         body = StepIn.model_validate_json(text)
     except ValidationError as error:
@@ -70,7 +71,9 @@ def _read(text: str, max_bytes: int) -> tuple[int | None, Any]:
     return body.seq, body.model_dump(exclude={"seq"}, exclude_unset=True)
 
 
-def _answer(live: LiveSession, read: list[tuple[int | None, Any]], landmarks: Landmarks) -> list[StepResult | SlamError]:
+def _answer(
+    live: LiveSession, read: list[tuple[int | None, Any]], landmarks: Landmarks
+) -> list[StepResult | SlamError]:
     """Parse the steps (in the thread pool, as a POST's), then answer them together."""
     items: list[tuple[int | None, Any]] = []
     for seq, raw in read:
@@ -111,7 +114,8 @@ async def stream(
         return
     streams: Streams = app.state.streams
     if streams.open[tenant] >= config.max_streams:
-        await websocket.close(CLOSE["too_many_streams"], f"the tenant has {config.max_streams} streams open (SLAM_MAX_STREAMS)")
+        reason = f"the tenant has {config.max_streams} streams open (SLAM_MAX_STREAMS)"
+        await websocket.close(CLOSE["too_many_streams"], reason)
         return
     streams.open[tenant] += 1
     queue: asyncio.Queue[tuple[float, str] | None] = asyncio.Queue(config.max_in_flight)
@@ -157,7 +161,8 @@ async def _serve(websocket: WebSocket, live: LiveSession, queue: asyncio.Queue, 
                 limit = result.limit if isinstance(result, LimitExceeded) else None
             else:
                 body, limit = step_answer(result), None
-            observed(metrics, config.access_log, "WS", ROUTE, body.get("status", 200), answered - arrived, tenant, limit)
+            status = body.get("status", 200)
+            observed(metrics, config.access_log, "WS", ROUTE, status, answered - arrived, tenant, limit)
             await websocket.send_text(_encode(body))
         if any(isinstance(r, SessionNotFound) for r in results):
             await websocket.close(CLOSE["not_found"], f"no session {live.id!r}")

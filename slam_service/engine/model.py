@@ -177,7 +177,8 @@ class Settings:
         """Settings from a mapping of :data:`SETTINGS_FIELDS` (absent: the default), within ``bounds``."""
         unknown = sorted(set(raw) - set(SETTINGS_FIELDS))
         if unknown:
-            raise InvalidInput(f"{unknown[0]} is not a setting of the point model (it takes {', '.join(SETTINGS_FIELDS)})")
+            takes = ", ".join(SETTINGS_FIELDS)
+            raise InvalidInput(f"{unknown[0]} is not a setting of the point model (it takes {takes})")
         settings = cls(**raw)
         bounds.coordinate(settings.world_size, "world_size")
         for i, value in enumerate(settings.start):

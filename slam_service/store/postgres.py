@@ -188,7 +188,8 @@ class PostgresStore(Store):
     def _where(self) -> str:
         """The database's address without a password."""
         info = psycopg.conninfo.conninfo_to_dict(self.url)
-        return f"postgresql://{info.get('user', '')}@{info.get('host', '')}:{info.get('port', '')}/{info.get('dbname', '')}"
+        where = f"{info.get('host', '')}:{info.get('port', '')}/{info.get('dbname', '')}"
+        return f"postgresql://{info.get('user', '')}@{where}"
 
     def _configure(self, conn: psycopg.Connection) -> None:
         conn.execute(f"SET statement_timeout = {self._statement_ms}")
@@ -349,7 +350,8 @@ class PostgresStore(Store):
 
     def get_step(self, session_id: str, seq: int) -> str | None:
         def get(conn: psycopg.Connection) -> str | None:
-            row = conn.execute("SELECT body FROM steps WHERE session_id = %s AND seq = %s", (session_id, seq)).fetchone()
+            query = "SELECT body FROM steps WHERE session_id = %s AND seq = %s"
+            row = conn.execute(query, (session_id, seq)).fetchone()
             if row is None:
                 self._exists(conn, session_id)
                 return None

@@ -93,7 +93,8 @@ def test_another_tenants_session_does_not_exist_for_it(alice, bob):
     for answer in attempts:
         assert answer.status_code == 404, answer.text
         # the very answer a session that never existed gets, but for its id
-        assert answer.json() == {**missing.json(), "detail": missing.json()["detail"].replace("0123456789abcdef" * 2, sid)}
+        detail = missing.json()["detail"].replace("0123456789abcdef" * 2, sid)
+        assert answer.json() == {**missing.json(), "detail": detail}
     assert sid not in [s["id"] for s in bob.get("/sessions").json()]
     assert sid in [s["id"] for s in alice.get("/sessions").json()]
     assert alice.get(f"/sessions/{sid}/estimate").json() == before

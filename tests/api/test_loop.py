@@ -55,9 +55,9 @@ def run(tmp_path, scenario) -> None:
 
     async def main() -> None:
         app = create_app(Config(db=str(tmp_path / "slam.db"), access_log=False), store=store)
-        async with app.router.lifespan_context(app):
-            async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://test") as client:
-                await scenario(client, store)
+        client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://t")
+        async with app.router.lifespan_context(app), client:
+            await scenario(client, store)
 
     asyncio.run(main())
 

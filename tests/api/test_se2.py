@@ -13,7 +13,8 @@ SE2 = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0
 STEPS = [
     {"measurements": [[7, 12.1, 0.42], ["tree", 5.0, -1.0]], "motion": [1.0, 0.0, 0.05]},
     {"measurements": [[7, 11.2, 0.40]], "loop_closures": [], "motion": [1.0, 0.1, 0.1]},
-    {"measurements": [], "loop_closures": [[0, 2.0, 0.1, 0.15]], "motion": [0.5, 0.0, -0.1], "motion_noise": [0.2, 0.2, 0.05]},
+    {"measurements": [], "loop_closures": [[0, 2.0, 0.1, 0.15]], "motion": [0.5, 0.0, -0.1],
+     "motion_noise": [0.2, 0.2, 0.05]},
 ]
 
 
@@ -103,7 +104,8 @@ def test_the_docs_examples_of_both_models_work(app):
 # A file as the service wrote it before models: settings without "model", steps as [measurements, motion, noise].
 OLD_SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0, "initial_pose": [50.0, 50.0],
                 "noise_model": "seed"}
-OLD_STEPS = [[[["1", 19.46, 23.84], ["2", -13.2, 11.71]], [-12.26, -15.8], None], [[["1", 31.5, 39.1, 3.0]], [-12.26, -15.8], 1.5]]
+OLD_STEPS = [[[["1", 19.46, 23.84], ["2", -13.2, 11.71]], [-12.26, -15.8], None],
+             [[["1", 31.5, 39.1, 3.0]], [-12.26, -15.8], 1.5]]
 OLD_SCHEMA = """
 CREATE TABLE sessions (id TEXT PRIMARY KEY, name TEXT, settings TEXT NOT NULL, created_at REAL NOT NULL,
                        tenant TEXT NOT NULL DEFAULT '');

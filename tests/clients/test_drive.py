@@ -68,7 +68,8 @@ def test_a_long_run_survives_a_crash_and_restart_of_the_service(service, tmp_pat
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:  # wait for the middle of the run, then crash the service
         sessions = httpx.get(f"{svc.url}/sessions", timeout=5).json()
-        if sessions and httpx.get(f"{svc.url}/sessions/{sessions[0]['id']}", timeout=5).json()["counts"]["steps"] >= 1000:
+        first = sessions and httpx.get(f"{svc.url}/sessions/{sessions[0]['id']}", timeout=5).json()
+        if first and first["counts"]["steps"] >= 1000:
             break
         time.sleep(0.05)
     else:
@@ -81,7 +82,8 @@ def test_a_long_run_survives_a_crash_and_restart_of_the_service(service, tmp_pat
     assert code == 0, err
     assert "requests retried" in err  # it did go through the crash
     r = report(path)
-    poses, landmarks = reference(make_data(2001, seed=3), {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
+    settings = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
+    poses, landmarks = reference(make_data(2001, seed=3), settings)
     assert len(r["estimated_poses"]) == 2001
     np.testing.assert_allclose(r["estimated_poses"], poses, rtol=0, atol=1e-9)
     assert r["estimated_landmarks"].keys() == landmarks.keys()

@@ -104,7 +104,8 @@ def test_toro_information_order_and_covariances_and_notes(tmp_path):
 
 def test_bearing_range_records_are_wrapped_and_sparse_ids_renumbered(tmp_path):
     text = "\n".join([edge("EDGE2", 0, 1, "1 0 1 1 0 0").replace(" 1 ", " 10 ", 1),
-                      "BR 10 3 4.0 2.5 0.03 0.1", edge("EDGE2", 1, 2, "1 0 1 1 0 0").replace("EDGE2 1 2", "EDGE2 10 20")])
+                      "BR 10 3 4.0 2.5 0.03 0.1",
+                      edge("EDGE2", 1, 2, "1 0 1 1 0 0").replace("EDGE2 1 2", "EDGE2 10 20")])
     graph = load_pose_graph(text, "br.graph")
     assert len(graph.steps) == 2  # poses 0, 10, 20 -> 0, 1, 2
     assert graph.steps[1]["measurements"] == [[3, 2.5, pytest.approx(4.0 - 2 * math.pi)]]

@@ -72,7 +72,7 @@ def test_the_se2_picture_is_written(tmp_path):
 
 
 def test_an_unknown_format_is_refused_before_drawing(tmp_path):
-    with pytest.raises(PlotUnavailable, match="not .bmpx"):
+    with pytest.raises(PlotUnavailable, match=r"not \.bmpx"):
         require(tmp_path / "x.bmpx")
     require(tmp_path / "x.svg")
     require(tmp_path / "no-suffix")  # PNG

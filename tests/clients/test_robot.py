@@ -161,7 +161,8 @@ def test_se2_world_too_small_to_turn_in_is_refused():
 def test_se2_odometry_is_the_true_relative_pose_plus_noise_of_the_told_sigmas():
     sigmas = (0.05, 0.03, 0.01)
     world = make_se2_data(6000, 0, motion_noise=sigmas, seed=1)
-    errors = residuals([(s["motion"], relative(a, b)) for s, a, b in zip(world.steps, world.poses, world.poses[1:], strict=False)])
+    pairs = zip(world.steps, world.poses, world.poses[1:], strict=False)
+    errors = residuals([(s["motion"], relative(a, b)) for s, a, b in pairs])
     np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=3 * max(sigmas) / math.sqrt(6000) * 1.5)
     np.testing.assert_allclose(errors.std(axis=0), sigmas, rtol=0.05)
     assert world.settings["motion_noise"] == list(sigmas) and world.settings["model"] == "se2"

@@ -44,7 +44,7 @@ def test_errors_have_their_own_types(service):
 
 def test_unreachable_after_the_retry_budget():
     with ServiceClient("http://127.0.0.1:9", retry_for=0.2) as client:  # port 9: nothing listens
-        with pytest.raises(Unreachable, match="no answer within 0.2 s"):
+        with pytest.raises(Unreachable, match=r"no answer within 0\.2 s"):
             client.health()
         assert client.retries > 0
 
@@ -64,7 +64,8 @@ def test_api_key_is_sent_as_a_bearer_token_and_refusal_is_typed():
 
 
 def test_unavailable_answers_are_retried_until_one_succeeds():
-    answers = iter([httpx.Response(503, text="starting"), httpx.Response(502), httpx.Response(200, json={"status": "ok"})])
+    answers = iter([httpx.Response(503, text="starting"), httpx.Response(502),
+                    httpx.Response(200, json={"status": "ok"})])
     with ServiceClient("http://127.0.0.1:8000", transport=httpx.MockTransport(lambda r: next(answers))) as client:
         assert client.health() == {"status": "ok"}
         assert client.retries == 2

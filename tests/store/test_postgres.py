@@ -181,7 +181,7 @@ def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cl
 
 def test_an_unreachable_server_is_a_store_error_within_the_timeout():
     began = time.monotonic()
-    with pytest.raises(StoreError, match="cannot open postgresql://nobody@127.0.0.1"):
+    with pytest.raises(StoreError, match=r"cannot open postgresql://nobody@127\.0\.0\.1"):
         PostgresStore(f"postgresql://nobody:secret@127.0.0.1:{_free_port()}/slam", timeout=1.0)
     assert time.monotonic() - began < 5.0
 

@@ -76,7 +76,7 @@ def test_an_append_past_a_gap_is_refused_and_stores_nothing(store):
     store.create_session(record("s"))
     store.append_steps("s", 0, ["s0"])
     for first, steps in ((2, ["s2"]), (3, ["s3", "s4"])):
-        with pytest.raises(ValueError, match="step 1 is not stored|step 2 is not stored"):
+        with pytest.raises(ValueError, match=r"step [12] is not stored"):
             store.append_steps("s", first, steps)
     with pytest.raises(ValueError, match="first_seq"):
         store.append_steps("s", 1, [])
@@ -162,7 +162,7 @@ def test_a_key_is_stored_with_its_steps_or_not_at_all(store):
     store.append_steps("s", 0, ["s0"])
     with pytest.raises(SeqTaken):
         store.append_steps("s", 0, ["x0", "x1"], idempotency_key="late")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not stored"):
         store.append_steps("s", 5, ["x5"], idempotency_key="gap")
     assert store.find_request("", "late") is None and store.find_request("", "gap") is None
     assert store.append_steps("s", 1, ["s1"], idempotency_key="late") is None  # the key is free to use
