@@ -54,10 +54,13 @@ def heading_arrows(poses: Sequence[Pose], length: float) -> list[tuple[float, fl
     return [(x, y, length * math.cos(t), length * math.sin(t)) for x, y, t in chosen]
 
 
-def loop_closure_segments(result: Result) -> tuple[list, list]:
+Segments = list[list[tuple[float, ...]]]
+
+
+def loop_closure_segments(result: Result) -> tuple[Segments, Segments]:
     """(segments of the loop closures, of the made-up ones) between estimated poses j and k."""
     poses, false = result.estimated_poses, set(result.false_loop_closures or ())
-    segments: tuple[list, list] = ([], [])
+    segments: tuple[Segments, Segments] = ([], [])
     for j, k in result.loop_closures:
         segments[(j, k) in false].append([tuple(poses[j][:2]), tuple(poses[k][:2])])
     return segments

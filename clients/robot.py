@@ -23,8 +23,8 @@ import numpy as np
 
 from .pose2 import Pose, between, compose, wrap
 
-Measurement = list  # [landmark index, dx, dy]
-Step = list  # [[measurement, ...], [dx, dy]]
+Measurement = list[Any]  # [landmark index, dx, dy]
+Step = list[Any]  # [[measurement, ...], [dx, dy]]
 
 
 @dataclass

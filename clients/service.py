@@ -306,8 +306,8 @@ class ServiceClient:
                         deadline = time.monotonic() + self.retry_for  # progress: the window starts again
                         advanced()
             except ConnectionClosed as exc:
-                code = exc.rcvd.code if exc.rcvd is not None else None
-                if code in STREAM_CLOSES:
+                if exc.rcvd is not None and exc.rcvd.code in STREAM_CLOSES:
+                    code = exc.rcvd.code
                     raise STREAM_CLOSES[code](f"stream of {session_id}: {exc.rcvd.reason}", code) from None
                 failure = f"connection closed ({exc})"
             except (OSError, TimeoutError, InvalidHandshake) as exc:

@@ -337,7 +337,9 @@ class LiveSession:
                 if len(run) > 1:
                     answers: list[StepResult | SlamError] = []
 
-                    def answer(step: Step, slam: SLAM = slam, n: int = n, answers: list = answers) -> None:
+                    def answer(
+                        step: Step, slam: SLAM = slam, n: int = n, answers: list[StepResult | SlamError] = answers
+                    ) -> None:
                         assert self._pose is not None
                         answers.append(_result(slam, self._pose, n + len(answers), step, landmarks, False))
 

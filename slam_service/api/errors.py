@@ -60,7 +60,7 @@ JSON_TYPES = ("application/json",)
 
 
 def _kind(error: SlamError) -> type[SlamError]:
-    return next(kind for kind in type(error).__mro__ if kind in STATUS)  # type: ignore[misc]
+    return next(kind for kind in type(error).__mro__ if kind in STATUS)
 
 
 def problem_body(error: SlamError) -> tuple[int, dict[str, Any]]:
@@ -88,7 +88,7 @@ def detail(error: SlamError) -> str:
 MODEL_TAGS = ("point", "se2")  # pydantic names the union member a body was read as; the field is what matters
 
 
-def field_of(loc: tuple) -> str:
+def field_of(loc: tuple[str | int, ...]) -> str:
     """("body", "measurements", 0, 1) -> "measurements[0][1]"; ("body", "se2", "robust") -> "robust"."""
     name = ""
     parts = loc[1:] if loc[:1] in (("body",), ("query",), ("path",)) else loc

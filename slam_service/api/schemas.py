@@ -18,45 +18,52 @@ from .errors import ALL_CODES
 Pair = list[float]
 Pose = list[float]  # [x, y] (point) or [x, y, θ] (SE(2))
 
-STEP_EXAMPLE = {"seq": 0, "measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]}
-SE2_STEP_EXAMPLE = {"seq": 0, "measurements": [[7, 12.1, 0.42]], "loop_closures": [], "motion": [1.0, 0.0, 0.05]}
+JsonSchema = dict[str, Any]  # a piece of the OpenAPI document, as pydantic's json_schema_extra takes it
+STEP_EXAMPLE: JsonSchema = {
+    "seq": 0, "measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]
+}
+SE2_STEP_EXAMPLE: JsonSchema = {
+    "seq": 0, "measurements": [[7, 12.1, 0.42]], "loop_closures": [], "motion": [1.0, 0.0, 0.05]
+}
 DATA_EXAMPLE = [
     [[[1, 19.46, 23.84], [2, -13.20, 11.71]], [-12.26, -15.80]],
     [[[1, 31.50, 39.10]], [-12.26, -15.80]],
 ]
-SESSION_EXAMPLE = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
-SE2_SESSION_EXAMPLE = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05]}
+SESSION_EXAMPLE: JsonSchema = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
+SE2_SESSION_EXAMPLE: JsonSchema = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05]}
 
 
 # What the engine and the limits accept, written out for the document (the default
 # limits; SLAM_MAX_* may set others). They check it, not pydantic: one set of
 # messages for every entry point.
 _LIMITS = Limits()
-COORDINATE = {"type": "number", "minimum": -_LIMITS.max_coordinate, "maximum": _LIMITS.max_coordinate}
-NOISE = {"type": "number", "minimum": _LIMITS.min_noise, "maximum": _LIMITS.max_noise}
-ANGLE = {"type": "number", "description": "radians, any finite value (wrapped to (-π, π])"}
-INDEX = {"type": "integer", "minimum": 0}
+COORDINATE: JsonSchema = {"type": "number", "minimum": -_LIMITS.max_coordinate, "maximum": _LIMITS.max_coordinate}
+NOISE: JsonSchema = {"type": "number", "minimum": _LIMITS.min_noise, "maximum": _LIMITS.max_noise}
+ANGLE: JsonSchema = {"type": "number", "description": "radians, any finite value (wrapped to (-π, π])"}
+INDEX: JsonSchema = {"type": "integer", "minimum": 0}
 
 
 def _tuple(*items: dict[str, Any]) -> dict[str, Any]:
     return {"type": "array", "prefixItems": list(items), "minItems": len(items), "maxItems": len(items)}
 
 
-XY = _tuple(COORDINATE, COORDINATE)
-XYT = _tuple(COORDINATE, COORDINATE, ANGLE)
-SIGMAS3 = _tuple(NOISE, NOISE, NOISE)
-SIGMAS2 = _tuple(NOISE, NOISE)
-LANDMARK_ID = {"anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1, "maxLength": MAX_LANDMARK_ID}]}
-POINT_MEASUREMENT = {
+XY: JsonSchema = _tuple(COORDINATE, COORDINATE)
+XYT: JsonSchema = _tuple(COORDINATE, COORDINATE, ANGLE)
+SIGMAS3: JsonSchema = _tuple(NOISE, NOISE, NOISE)
+SIGMAS2: JsonSchema = _tuple(NOISE, NOISE)
+LANDMARK_ID: JsonSchema = {
+    "anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1, "maxLength": MAX_LANDMARK_ID}]
+}
+POINT_MEASUREMENT: JsonSchema = {
     "type": "array", "prefixItems": [LANDMARK_ID, COORDINATE, COORDINATE, NOISE], "minItems": 3, "maxItems": 4,
     "description": "point model: [landmark_id, dx, dy] or with its own noise [.., noise]",
 }
-SE2_MEASUREMENT = {
+SE2_MEASUREMENT: JsonSchema = {
     "type": "array", "prefixItems": [LANDMARK_ID, {**COORDINATE, "minimum": 0}, ANGLE, NOISE, NOISE],
     "minItems": 3, "maxItems": 5,
     "description": "SE(2): [landmark_id, range, bearing] or with its own sigmas [.., σrange, σbearing]",
 }
-LOOP_CLOSURE = {
+LOOP_CLOSURE: JsonSchema = {
     "type": "array", "prefixItems": [INDEX, COORDINATE, COORDINATE, ANGLE, NOISE, NOISE, NOISE],
     "minItems": 4, "maxItems": 7,
     "description": "[j, dx, dy, dθ]: this pose in the frame of pose j < k; or with its own sigmas [.., σx, σy, σθ]",
@@ -249,7 +256,8 @@ class InformationOut(BaseModel):
 class Problem(BaseModel):
     detail: str = Field(description="what went wrong, for people: it names the field or the limit")
     code: str = Field(
-        description="what went wrong, for programs: stable across releases", json_schema_extra={"enum": ALL_CODES}
+        description="what went wrong, for programs: stable across releases",
+        json_schema_extra={"enum": list[Any](ALL_CODES)},
     )
 
 

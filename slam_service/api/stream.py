@@ -118,7 +118,7 @@ async def stream(
         await websocket.close(CLOSE["too_many_streams"], reason)
         return
     streams.open[tenant] += 1
-    queue: asyncio.Queue[tuple[float, str] | None] = asyncio.Queue(config.max_in_flight)
+    queue: Queue = asyncio.Queue(config.max_in_flight)
 
     async def receive() -> None:
         try:
@@ -138,7 +138,10 @@ async def stream(
         streams.open[tenant] -= 1
 
 
-async def _serve(websocket: WebSocket, live: LiveSession, queue: asyncio.Queue, landmarks: Landmarks,
+Queue = asyncio.Queue[tuple[float, str] | None]  # (when it arrived, the message); None: the client is gone
+
+
+async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmarks: Landmarks,
                  tenant: str, config: Any, metrics: Any) -> None:
     done = False
     while not done:

@@ -4,9 +4,10 @@
 - ``se2``: poses with a heading, range-bearing sightings, loop closures (:mod:`.se2`).
 """
 
+from ..errors import InvalidInput
 from .graph_slam import GraphSLAM
 from .interface import SLAM, Model, create, parse_settings
-from .model import NOISE_MODELS, UNBOUNDED, Bounds, InvalidInput, Settings
+from .model import NOISE_MODELS, UNBOUNDED, Bounds, Settings
 
 __all__ = [
     "NOISE_MODELS",

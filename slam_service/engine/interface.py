@@ -109,7 +109,7 @@ def parse_settings(raw: object, bounds: Bounds = UNBOUNDED) -> Model:
     if name not in known:
         raise InvalidInput(f"model must be one of {', '.join(known)}, got {name!r}")
     fields = {k: v for k, v in raw.items() if k != "model" and k not in SERVICE_FIELDS}
-    return known[name].parse(fields, bounds)  # type: ignore[no-any-return, attr-defined]
+    return known[name].parse(fields, bounds)  # type: ignore[attr-defined]
 
 
 def create(settings: Mapping[str, Any]) -> SLAM:

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Hashable, Mapping
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from numbers import Integral, Real
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeGuard
 
 from ..errors import InvalidInput
 
@@ -122,12 +122,12 @@ def landmark_id(value: object, field: str) -> LandmarkId:
             except UnicodeEncodeError:
                 raise InvalidInput(f"{field} must be valid Unicode text, got {value!r}") from None
         return value
-    if isinstance(value, Integral) and not isinstance(value, bool):
-        return int(value)
-    raise InvalidInput(f"{field} must be an int or a non-empty str, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise InvalidInput(f"{field} must be an int or a non-empty str, got {value!r}")
+    return int(value)
 
 
-def is_list(value: object) -> bool:
+def is_list(value: object) -> TypeGuard[Sequence[Any]]:
     """A list, tuple or array; not a str, bytes or mapping (which also have a length)."""
     return hasattr(value, "__len__") and not isinstance(value, (str, bytes, dict))
 
@@ -135,9 +135,9 @@ def is_list(value: object) -> bool:
 def pair(value: object, field: str) -> tuple[float, float]:
     if not is_list(value):
         raise InvalidInput(f"{field} must be a pair [x, y], got {value!r}")
-    if len(value) != 2:  # type: ignore[arg-type]
-        raise InvalidInput(f"{field} must have 2 elements [x, y], got {len(value)}")  # type: ignore[arg-type]
-    x, y = value  # type: ignore[misc]
+    if len(value) != 2:
+        raise InvalidInput(f"{field} must have 2 elements [x, y], got {len(value)}")
+    x, y = value
     return number(x, f"{field}[0]"), number(y, f"{field}[1]")
 
 
@@ -220,7 +220,7 @@ class Settings:
             raise InvalidInput(f"measurements must be a list, got {measurements!r}")
         default = self.variance(self.measurement_noise)
         parsed = []
-        for i, item in enumerate(measurements):  # type: ignore[arg-type]
+        for i, item in enumerate(measurements):
             field = f"measurements[{i}]"
             if not is_list(item):
                 raise InvalidInput(f"{field} must be [id, dx, dy] or [id, dx, dy, noise], got {item!r}")

@@ -20,7 +20,7 @@ import sqlite3
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from .base import (
     SYNC_MODES,
@@ -192,7 +192,7 @@ class SQLiteStore(Store):
 
         return self._run(atomically)
 
-    def _query(self, sql: str, params: tuple = ()) -> list[tuple]:
+    def _query(self, sql: str, params: tuple[object, ...] = ()) -> list[tuple[Any, ...]]:
         return self._run(lambda db: db.execute(sql, params).fetchall())
 
     @staticmethod
