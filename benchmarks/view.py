@@ -2,17 +2,29 @@
 
     python3 benchmarks/view.py                  # 20,000 poses, 50 landmarks
     python3 benchmarks/view.py --poses 2000
+    python3 benchmarks/view.py --se2 ../shared/data/se2/w10000.jsonl
 
 Posts one simulated run (clients.robot.make_data) through /data, opens the map
 and prints: the time to the first full drawing, what one refresh costs (the
 service's answer, as curl would time it, and the page's fetch and draw), how
 long the page takes to follow a new step, the longest main-thread task while
-it follows, and the robot's step latency with and without the page watching.
+it follows, what a wheel notch costs until the zoomed map is on screen, and
+the robot's step latency with and without the page watching.
+
+``--se2 FILE`` draws an SE(2) recording instead (its odometry composed into
+poses, its loop closures as pairs), served by the test's stand-in for the
+service's SE(2) estimate until the service serves SE(2) sessions itself; it
+prints the first drawing, the page's refresh and the wheel notch, with the
+loop closures toggled on (left out while the view moves, so this is the
+cost of a notch in a continuous zoom) and off, and the repaint with them
+once the view settles.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import statistics
 import sys
 import tempfile
@@ -26,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from clients.robot import make_data  # noqa: E402
 from slam_service.testing import SlamService  # noqa: E402
+from tests.api.stand_in import SID, StandIn  # noqa: E402
 from tests.browser import chromium  # noqa: E402
 
 # Long tasks (over 50 ms of main thread) as the browser reports them, collected from the start.
@@ -34,6 +47,43 @@ window.longTasks = [];
 new PerformanceObserver((list) => window.longTasks.push(...list.getEntries().map((e) => [e.startTime, e.duration])))
   .observe({ type: "longtask", buffered: true });
 """
+
+
+# One wheel notch (100 px) over the map's centre, then two frames: the handler's layout (its time is the
+# first of each pair) and the browser's painting of the zoomed map (the second: the whole, to the screen);
+# notches alternate in and out so that the view stays put.
+WHEEL_NOTCHES = """async (notches) => {
+  const svg = document.getElementById("map");
+  const box = svg.getBoundingClientRect();
+  const frame = () => new Promise((done) => requestAnimationFrame(done));
+  const times = [];
+  for (let i = 0; i < notches; i++) {
+    await frame();
+    const start = performance.now();
+    svg.dispatchEvent(new WheelEvent("wheel", { deltaY: i % 2 ? 100 : -100, cancelable: true, bubbles: true,
+                                                  clientX: box.left + box.width / 2, clientY: box.top + box.height / 2 }));
+    const handled = performance.now();
+    await frame();
+    await frame();
+    times.push([handled - start, performance.now() - start]);
+  }
+  return times;
+}"""
+
+
+# One repaint of the whole map, forced by toggling the "moving" class off as the camera does.
+REPAINT = """async () => {
+  const svg = document.getElementById("map");
+  const frame = () => new Promise((done) => requestAnimationFrame(done));
+  svg.classList.add("moving");
+  await frame();
+  await frame();
+  const start = performance.now();
+  svg.classList.remove("moving");
+  await frame();
+  await frame();
+  return performance.now() - start;
+}"""
 
 
 def timed(action) -> float:
@@ -49,9 +99,58 @@ def step_latencies(http: httpx.Client, sid: str, steps: list, first_seq: int) ->
     ]
 
 
+def wheel_notches(page, notches: int = 40) -> str:
+    times = page.evaluate(WHEEL_NOTCHES, notches)
+    return f"{summary([total for _, total in times])}   (layout {summary([layout for layout, _ in times])})"
+
+
 def summary(times: list[float]) -> str:
     ordered = sorted(times)
     return f"p50 {statistics.median(ordered):7.1f} ms   p99 {ordered[int(0.99 * (len(ordered) - 1))]:7.1f} ms"
+
+
+def composed(path: Path) -> dict:
+    """An SE(2) recording's estimate by dead reckoning: pose k+1 = pose k ⊕ motion k; loop closures as [j, k]."""
+    lines = path.read_text().splitlines()
+    x, y, theta = json.loads(lines[0])["initial_pose"]
+    poses, closures = [[x, y, theta]], []
+    for k, line in enumerate(lines[1:]):
+        step = json.loads(line)
+        closures += [[closure[0], k] for closure in step["loop_closures"]]
+        dx, dy, dtheta = step["motion"]
+        x, y = x + dx * math.cos(theta) - dy * math.sin(theta), y + dx * math.sin(theta) + dy * math.cos(theta)
+        theta = math.remainder(theta + dtheta, 2 * math.pi)
+        poses.append([x, y, theta])
+    identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    return {"steps": len(poses) - 1, "poses": poses, "landmarks": {}, "loop_closures": closures,
+            "covariance": {"pose": identity, "landmarks": {}}}
+
+
+def se2(path: Path) -> None:
+    estimate = composed(path)
+    poses = len(estimate["poses"])
+    print(f"{path.name}: {poses} poses, {len(estimate['loop_closures'])} loop closures, dead-reckoned, via the stand-in")
+    stand_in = StandIn(estimate)
+    try:
+        with tempfile.TemporaryDirectory() as tmp, chromium(Path(tmp) / "profile", timeout_ms=120_000) as browser:
+            page = browser.new_page()
+            page.add_init_script(LONG_TASKS)
+            first = timed(lambda: (page.goto(f"{stand_in.url}/sessions/{SID}/view"),
+                                   page.wait_for_selector(f'#trajectory[data-poses="{poses}"]')))
+            print(f"page opened to {poses} poses drawn: {first:.0f} ms")
+            print(f"the page's own refresh: {page.text_content('#stats dd:last-of-type')}")
+            print(f"a wheel notch -> on screen, loop closures on:  {wheel_notches(page)}")
+            page.uncheck("#loops-toggle input")
+            print(f"a wheel notch -> on screen, loop closures off: {wheel_notches(page)}")
+            page.check("#loops-toggle input")
+            page.wait_for_selector("#map:not(.moving)")
+            settled = [page.evaluate(REPAINT) for _ in range(10)]
+            print(f"the map repainted with its loop closures (as when the view settles): {summary(settled)}")
+            page.check("#loops-toggle input")
+            page.click("#fit")
+            page.screenshot(path="/tmp/view-se2-w10000.png")
+    finally:
+        stand_in.stop()
 
 
 def main() -> None:
@@ -59,7 +158,11 @@ def main() -> None:
     parser.add_argument("--poses", type=int, default=20_000)
     parser.add_argument("--landmarks", type=int, default=50)
     parser.add_argument("--follow", type=int, default=20, help="single steps posted while the page follows")
+    parser.add_argument("--se2", type=Path, metavar="FILE", help="an SE(2) recording (.jsonl) to draw instead")
     args = parser.parse_args()
+    if args.se2:
+        se2(args.se2)
+        return
 
     extra = 2 * args.follow + 200
     world = make_data(N=args.poses + extra, num_landmarks=args.landmarks, measurement_range=30.0, seed=7)
@@ -96,6 +199,7 @@ def main() -> None:
                     tasks = page.evaluate("window.longTasks")
                     listed = ", ".join(f"{duration:.0f} ms at {start / 1000:.1f} s" for start, duration in tasks)
                     print(f"main-thread tasks over 50 ms: {len(tasks)} ({listed or 'none'})")
+                    print(f"a wheel notch -> on screen: {wheel_notches(page)}")
                     page.screenshot(path="/tmp/view-20k.png")
                 print(f"robot's POST /steps, no page:       {summary(alone)}")
                 print(f"robot's POST /steps, page watching: {summary(watched)}")

@@ -1,71 +1,25 @@
 """The map page of an SE(2) session in a real browser, against a stand-in for the service.
 
-The stand-in serves the real pages and the SE(2) contract of ``GET /sessions/{id}``
-(``"model": "se2"``, no world_size) and ``GET /sessions/{id}/estimate`` (poses
-``[x, y, θ]``, ``loop_closures`` ``[[j, k], ...]``, with ``covariance=true`` the
-newest pose's 3x3 and each landmark's 2x2) from a dict, until the service
-itself serves SE(2) sessions; then these tests should run against it.
+The stand-in (tests/api/stand_in.py) serves the real pages and the SE(2)
+estimate contract from a dict, until the service itself serves SE(2) sessions;
+then these tests should run against it.
 """
 
 from __future__ import annotations
 
 import math
-import threading
-import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import uvicorn
-from fastapi import FastAPI, HTTPException
 
-from slam_service.api.view import router as view_router
 from tests.api.map_page import map_size, pixel_of, view_box, wheel
+from tests.api.stand_in import SID, StandIn
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
 CHI2_95 = 5.991464547107979
-SID = "se2-session"
 POSE_COVARIANCE = [[0.09, 0.04, 0.002], [0.04, 0.05, 0.001], [0.002, 0.001, 0.0004]]
-
-
-class StandIn:
-    """The SE(2) session's settings and estimate over HTTP on loopback, beside the service's own pages."""
-
-    def __init__(self, estimate: dict) -> None:
-        self.estimate = estimate
-        app = FastAPI()
-        app.include_router(view_router)
-
-        @app.get("/sessions/{sid}")
-        def settings(sid: str) -> dict:
-            self._known(sid)
-            counts = {"steps": self.estimate["steps"], "poses": len(self.estimate["poses"])}
-            return {"id": sid, "name": "an SE(2) robot", "model": "se2", "motion_noise": [0.1, 0.1, 0.01], "counts": counts}
-
-        @app.get("/sessions/{sid}/estimate")
-        def estimate(sid: str, covariance: bool = False) -> dict:
-            self._known(sid)
-            return self.estimate if covariance else {k: v for k, v in self.estimate.items() if k != "covariance"}
-
-        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-        self.thread.start()
-        deadline = time.monotonic() + 10
-        while not self.server.started:
-            assert time.monotonic() < deadline, "the stand-in did not start"
-            time.sleep(0.01)
-        port = self.server.servers[0].sockets[0].getsockname()[1]
-        self.url = f"http://127.0.0.1:{port}"
-
-    @staticmethod
-    def _known(sid: str) -> None:
-        if sid != SID:
-            raise HTTPException(404, f"no session {sid!r}")
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(10)
 
 
 def circuit(laps: int, per_lap: int = 200) -> dict:
@@ -180,4 +134,6 @@ def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in
     assert 0 < len(zoomed) <= len(visible) < len(poses) - 1
     assert len(zoomed) / len(visible) > len(fitted) / (len(poses) - 1)  # closer: a larger share of the poses
     assert all(length == pytest.approx(11, rel=1e-6) for *_, length in zoomed)  # still 11 px long
+    page.wait_for_selector("#map:not(.moving)")  # the view settled: the loop closures left out while it moved are back
+    assert page.is_visible("#loop-closures")
     assert errors == []

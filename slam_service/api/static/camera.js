@@ -5,12 +5,15 @@
 // scale (pixels per world unit) holds both ways and a pixel maps to a point
 // exactly. The wheel zooms about the pointer, a drag pans, fit() shows the data
 // box again. Until the user zooms or pans, the view follows the data: every
-// new box is fitted.
+// new box is fitted. While the view moves, the SVG has the class "moving"
+// (until SETTLE_MS after the last wheel or drag event), for the map to leave
+// out what is too costly to repaint on every frame.
 
 const ZOOM_PER_WHEEL_PIXEL = 0.0015; // a wheel notch (100 px) zooms by e^0.15, 16%
 const MARGIN = 0.06; // of the box's larger side, around a fitted box
 const ZOOM_OUT = 20; // at most this much wider than the fitted view
 const ZOOM_IN = 1e5; // and at most this much narrower
+const SETTLE_MS = 250;
 
 export class Camera {
   // onChange(): after every change of view, to lay out what depends on the scale.
@@ -21,6 +24,7 @@ export class Camera {
     this.following = true;
     this.center = [0.5, -0.5]; // in SVG units (x, -y)
     this.scale = 1; // pixels per world unit
+    this.settling = 0; // the timer that ends "moving"
     svg.addEventListener("wheel", (event) => this.wheel(event), { passive: false });
     svg.addEventListener("pointerdown", (event) => this.drag(event));
     new ResizeObserver(() => (this.following ? this.fit() : this.apply())).observe(svg);
@@ -65,6 +69,14 @@ export class Camera {
     this.onChange();
   }
 
+  moved() {
+    this.following = false;
+    this.svg.classList.add("moving");
+    clearTimeout(this.settling);
+    this.settling = setTimeout(() => this.svg.classList.remove("moving"), SETTLE_MS);
+    this.apply();
+  }
+
   // The world point under pixel (px, py) of the element.
   toWorld(px, py) {
     const [width, height] = this.size();
@@ -99,8 +111,7 @@ export class Camera {
     const [width, height] = this.size();
     // The point under the pointer stays there.
     this.center = [x - (px - width / 2) / this.scale, -y - (py - height / 2) / this.scale];
-    this.following = false;
-    this.apply();
+    this.moved();
   }
 
   drag(event) {
@@ -111,8 +122,7 @@ export class Camera {
     const move = (moved) => {
       const [px, py] = this.pixel(moved);
       this.center = [from[0] - (px - start[0]) / this.scale, from[1] - (py - start[1]) / this.scale];
-      this.following = false;
-      this.apply();
+      this.moved();
     };
     const end = () => {
       this.svg.removeEventListener("pointermove", move);
