@@ -21,19 +21,22 @@ from slam_service.api.view import router as view_router
 SID = "se2-session"
 
 
-class StandIn:
-    """The SE(2) session's settings and estimate over HTTP on loopback, beside the service's own pages."""
+SE2_SETTINGS = {"name": "an SE(2) robot", "model": "se2", "motion_noise": [0.1, 0.1, 0.01]}
 
-    def __init__(self, estimate: dict) -> None:
+
+class StandIn:
+    """A session's settings and estimate over HTTP on loopback, beside the service's own pages."""
+
+    def __init__(self, estimate: dict, settings: dict = SE2_SETTINGS) -> None:
         self.estimate = estimate
         app = FastAPI()
         app.include_router(view_router)
 
         @app.get("/sessions/{sid}")
-        def settings(sid: str) -> dict:
+        def session(sid: str) -> dict:
             self._known(sid)
             counts = {"steps": self.estimate["steps"], "poses": len(self.estimate["poses"])}
-            return {"id": sid, "name": "an SE(2) robot", "model": "se2", "motion_noise": [0.1, 0.1, 0.01], "counts": counts}
+            return {"id": sid, **settings, "counts": counts}
 
         @app.get("/sessions/{sid}/estimate")
         def estimate(sid: str, covariance: bool = False) -> JSONResponse:  # as is: 10,000 poses encode in ms

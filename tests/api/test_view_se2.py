@@ -137,3 +137,21 @@ def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in
     page.wait_for_selector("#map:not(.moving)")  # the view settled: the loop closures left out while it moved are back
     assert page.is_visible("#loop-closures")
     assert errors == []
+
+
+def test_a_trajectory_of_7000_poses_stays_visible(browser):
+    """One path does not add up its overlaps: its opacity must not fall with the number of poses."""
+    t = np.linspace(0, 40 * math.pi, 7000)
+    poses = np.column_stack([100 * np.cos(t) * (1 + t / 200), 100 * np.sin(t)]).tolist()  # point-model poses
+    estimate = {"steps": 6999, "poses": poses, "landmarks": {}, "covariance": {"pose": [[1, 0], [0, 1]], "landmarks": {}}}
+    stand_in = StandIn(estimate, {"name": "7000 poses", "world_size": 100.0})
+    try:
+        page = browser.new_page()
+        page.goto(f"{stand_in.url}/sessions/{SID}/view")
+        page.wait_for_selector('#trajectory[data-poses="7000"]')
+        opacity, width = page.eval_on_selector(
+            "#trajectory", "t => [getComputedStyle(t).strokeOpacity, getComputedStyle(t).strokeWidth]"
+        )
+        assert float(opacity) >= 0.5 and float(width.removesuffix("px")) >= 1
+    finally:
+        stand_in.stop()
