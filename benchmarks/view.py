@@ -41,6 +41,8 @@ from slam_service.testing import SlamService  # noqa: E402
 from tests.api.stand_in import SID, StandIn  # noqa: E402
 from tests.browser import chromium  # noqa: E402
 
+DATA_STEPS = 5_000  # steps a /data request: within SLAM_MAX_DATA_STEPS and the body limit (SLAM_MAX_BODY_BYTES)
+
 # Long tasks (over 50 ms of main thread) as the browser reports them, collected from the start.
 LONG_TASKS = """
 window.longTasks = [];
@@ -90,6 +92,12 @@ def timed(action) -> float:
     start = time.perf_counter()
     action()
     return (time.perf_counter() - start) * 1000
+
+
+def post_data(http: httpx.Client, sid: str, steps: list) -> None:
+    """The steps through /data, in requests within the service's limit on steps a request (SLAM_MAX_DATA_STEPS)."""
+    for start in range(0, len(steps), DATA_STEPS):
+        http.post(f"/sessions/{sid}/data", json=steps[start : start + DATA_STEPS]).raise_for_status()
 
 
 def step_latencies(http: httpx.Client, sid: str, steps: list, first_seq: int) -> list[float]:
@@ -172,7 +180,7 @@ def main() -> None:
         try:
             with httpx.Client(base_url=svc.url, timeout=300.0) as http:
                 sid = http.post("/sessions", json={"world_size": 100.0, "name": f"{args.poses} poses"}).json()["id"]
-                print(f"/data with {len(base)} steps: {timed(lambda: http.post(f'/sessions/{sid}/data', json=base)):.0f} ms")
+                print(f"/data with {len(base)} steps: {timed(lambda: post_data(http, sid, base)):.0f} ms")
                 estimate = f"/sessions/{sid}/estimate?covariance=true"
                 serve = [timed(lambda: http.get(estimate)) for _ in range(5)]
                 size = len(http.get(estimate).content)

@@ -207,6 +207,7 @@ def test_the_list_links_to_each_sessions_map(browser, svc):
     page = open_page(browser, f"{svc.url}/", errors)
     page.wait_for_selector("tr[data-session]")
     assert set(page.eval_on_selector_all("tr[data-session]", "rows => rows.map(r => r.dataset.session)")) == set(ids)
+    assert page.text_content(f'tr[data-session="{second}"] td:nth-child(4)') == "point, world 100, noise 2 / 2 (seed)"
     page.click("text=second robot")
     page.wait_for_selector('#trajectory[data-poses="6"]')
     assert page.url == f"{svc.url}/sessions/{second}/view"

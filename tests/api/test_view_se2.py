@@ -1,8 +1,8 @@
-"""The map page of an SE(2) session in a real browser, against a stand-in for the service.
+"""The map page in a real browser against a stand-in for the service (tests/api/stand_in.py).
 
-The stand-in (tests/api/stand_in.py) serves the real pages and the SE(2)
-estimate contract from a dict, until the service itself serves SE(2) sessions;
-then these tests should run against it.
+SE(2) sessions: the stand-in serves the SE(2) estimate contract from a dict
+until the service itself serves SE(2) sessions; then these tests should run
+against it. And a 7,000-pose trajectory, without 7,000 steps through the engine.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@
 
 const ZOOM_PER_WHEEL_PIXEL = 0.0015; // a wheel notch (100 px) zooms by e^0.15, 16%
 const MARGIN = 0.06; // of the box's larger side, around a fitted box
-const ZOOM_OUT = 20; // at most this much wider than the fitted view
+const ZOOM_OUT = 4; // at most this much wider than the fitted view (beyond, the marks pile up into a blot)
 const ZOOM_IN = 1e5; // and at most this much narrower
 const SETTLE_MS = 250;
 

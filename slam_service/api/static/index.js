@@ -1,9 +1,10 @@
 // GET /: every session the key may see, each linking to its map.
 import { getJSON } from "./api.js";
 
-// The settings in a line: the model, the world if any, the noises.
+// The settings in a line: the model, the world if any, the noises (a number, or one per coordinate).
 function settings({ model = "point", world_size: world, motion_noise: motion, measurement_noise: sensing, noise_model }) {
-  const noise = `noise ${motion} / ${sensing}${noise_model ? ` (${noise_model})` : ""}`;
+  const noises = [motion, sensing].filter((v) => v !== undefined).map((v) => (Array.isArray(v) ? `[${v.join(", ")}]` : v));
+  const noise = `noise ${noises.join(" / ")}${noise_model ? ` (${noise_model})` : ""}`;
   return [model, world === undefined || world === null ? null : `world ${world}`, noise].filter(Boolean).join(", ");
 }
 
