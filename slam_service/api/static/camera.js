@@ -10,6 +10,7 @@
 // out what is too costly to repaint on every frame.
 
 const ZOOM_PER_WHEEL_PIXEL = 0.0015; // a wheel notch (100 px) zooms by e^0.15, 16%
+const PIXELS_PER = [1, 16, 400]; // a wheel's deltaY in pixels, lines (Firefox) or pages
 const MARGIN = 0.06; // of the box's larger side, around a fitted box
 const ZOOM_OUT = 4; // at most this much wider than the fitted view (beyond, the marks pile up into a blot)
 const ZOOM_IN = 1e5; // and at most this much narrower
@@ -106,7 +107,7 @@ export class Camera {
     const [px, py] = this.pixel(event);
     const [x, y] = this.toWorld(px, py);
     const fitted = this.fittedScale();
-    const wanted = this.scale * Math.exp(-event.deltaY * ZOOM_PER_WHEEL_PIXEL);
+    const wanted = this.scale * Math.exp(-event.deltaY * PIXELS_PER[event.deltaMode] * ZOOM_PER_WHEEL_PIXEL);
     this.scale = Math.min(Math.max(wanted, fitted / ZOOM_OUT), fitted * ZOOM_IN);
     const [width, height] = this.size();
     // The point under the pointer stays there.
