@@ -153,5 +153,14 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
             "#trajectory", "t => [getComputedStyle(t).strokeOpacity, getComputedStyle(t).strokeWidth]"
         )
         assert float(opacity) >= 0.5 and float(width.removesuffix("px")) >= 1
+        assert page.is_visible("#trajectory") and page.is_hidden("#trajectory-coarse")
+
+        # While the view moves, a trajectory through every 5th pose (and the newest) stands in for it.
+        coarse = [tuple(map(float, point.split())) for point in page.get_attribute("#trajectory-coarse", "d")[1:].split("L")]
+        expected = [*poses[::5], poses[-1]] if 6999 % 5 else poses[::5]
+        assert len(coarse) == len(expected) <= 1501
+        assert [v for point in coarse for v in point] == pytest.approx([v for x, y in expected for v in (x, -y)], abs=1e-3)
+        page.eval_on_selector("#map", "m => m.classList.add('moving')")  # as the camera does while it moves
+        assert page.is_hidden("#trajectory") and page.is_visible("#trajectory-coarse")
     finally:
         stand_in.stop()

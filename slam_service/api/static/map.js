@@ -15,6 +15,7 @@ const SVG = "http://www.w3.org/2000/svg";
 // 95% of a 2-D Gaussian lies within this squared Mahalanobis distance (χ², 2 dof).
 const CHI2_95 = 5.991464547107979;
 const RECENT = 50; // poses drawn bold at the trajectory's end, to see where the robot is going
+const WHILE_MOVING = 1500; // poses at most in the trajectory drawn while the view moves (every k-th)
 // px: a label's offset from its mark; its box around the baseline (11 px type); a character's width until measured
 const LABEL = { dx: 7, dy: -7, ascent: 10.5, descent: 3, char: 7.2 };
 const CROSS = 6.5; // px: half the side of a landmark's x, its stroke included
@@ -65,6 +66,7 @@ export class MapView {
     this.landmarks = new Map(); // id -> { group, label, position }, in the order first seen
     this.grid = svg.querySelector("#grid");
     this.trajectory = svg.querySelector("#trajectory");
+    this.coarse = svg.querySelector("#trajectory-coarse");
     this.recent = svg.querySelector("#recent");
     this.headings = svg.querySelector("#headings");
     this.loopClosures = svg.querySelector("#loop-closures");
@@ -95,6 +97,8 @@ export class MapView {
     this.poses = poses;
     this.trajectory.setAttribute("d", pathThrough(poses));
     this.trajectory.dataset.poses = poses.length;
+    const every = Math.ceil(poses.length / WHILE_MOVING);
+    this.coarse.setAttribute("d", pathThrough(poses.filter((_, k) => k % every === 0 || k === poses.length - 1)));
     this.recent.setAttribute("d", pathThrough(poses.slice(-RECENT)));
     if (this.se2) this.drawLoopClosures(loopClosures);
     for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id]);
