@@ -156,6 +156,7 @@ def se2(path: Path) -> None:
             print(f"the map repainted with its loop closures (as when the view settles): {summary(settled)}")
             page.check("#loops-toggle input")
             page.click("#fit")
+            page.wait_for_selector("#map:not(.moving)")
             page.screenshot(path="/tmp/view-se2-w10000.png")
     finally:
         stand_in.stop()
@@ -208,6 +209,7 @@ def main() -> None:
                     listed = ", ".join(f"{duration:.0f} ms at {start / 1000:.1f} s" for start, duration in tasks)
                     print(f"main-thread tasks over 50 ms: {len(tasks)} ({listed or 'none'})")
                     print(f"a wheel notch -> on screen: {wheel_notches(page)}")
+                    page.wait_for_selector("#map:not(.moving)")
                     page.screenshot(path="/tmp/view-20k.png")
                 print(f"robot's POST /steps, no page:       {summary(alone)}")
                 print(f"robot's POST /steps, page watching: {summary(watched)}")

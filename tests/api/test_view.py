@@ -83,9 +83,11 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
         assert radius == pytest.approx(math.sqrt(CHI2_95 * variance), rel=1e-6)
     x, y = map(float, page.get_attribute("#robot", "data-pose").split())
     assert (x, y) == pytest.approx(tuple(final["poses"][-1]), abs=1e-9)
-    if all(0 <= v <= 100 for point in [*final["poses"], *final["landmarks"].values()] for v in point):
-        assert page.locator("#grid .world").count() == 1  # the data in the world: its square is the view
-        assert contains(view_box(page), [(0, 0), (100, 100)])
+    # The data in the world (up to 10 m beyond its edges, where estimates of poses at the edge stray): the
+    # world's square is drawn and in view, and so is every point.
+    assert all(-10 <= v <= 110 for point in drawn_points(final) for v in point)
+    assert page.locator("#grid .world").count() == 1
+    assert contains(view_box(page), [(0, 0), (100, 100), *drawn_points(final)])
     # 20 poses and 5 landmarks: small enough for Ω and ξ, 50 variables each, with their values
     page.wait_for_selector('#omega[data-rows="50"][data-annotated="true"]')
     assert page.get_attribute("#xi", "data-rows") == "50"

@@ -15,6 +15,7 @@ const SVG = "http://www.w3.org/2000/svg";
 // 95% of a 2-D Gaussian lies within this squared Mahalanobis distance (χ², 2 dof).
 const CHI2_95 = 5.991464547107979;
 const RECENT = 50; // poses drawn bold at the trajectory's end, to see where the robot is going
+const WORLD_SLACK = 0.1; // of the world's side: data this far beyond it still belongs to it
 const WHILE_MOVING = 1500; // poses at most in the trajectory drawn while the view moves (every k-th)
 // px: a label's offset from its mark; its box around the baseline (11 px type); a character's width until measured
 const LABEL = { dx: 7, dy: -7, ascent: 10.5, descent: 3, char: 7.2 };
@@ -78,7 +79,8 @@ export class MapView {
     this.camera = new Camera(svg, () => this.layout());
   }
 
-  // What "fit" shows: the world's square while it holds the data, else the data's own box.
+  // What "fit" shows: the world's square (and what strays a little beyond it: estimates of poses at its
+  // edge do) while it holds the data, else the data's own box.
   frame(points) {
     const box = this.dataBox ?? [Infinity, Infinity, -Infinity, -Infinity];
     for (const [x, y] of points) {
@@ -89,8 +91,10 @@ export class MapView {
     }
     this.dataBox = box;
     const w = this.worldSize;
-    this.inWorld = w !== null && box[0] >= 0 && box[1] >= 0 && box[2] <= w && box[3] <= w;
-    return this.inWorld ? [0, 0, w, w] : [...box];
+    const [low, high] = [-WORLD_SLACK * w, (1 + WORLD_SLACK) * w];
+    this.inWorld = w !== null && box[0] >= low && box[1] >= low && box[2] <= high && box[3] <= high;
+    if (!this.inWorld) return [...box];
+    return [Math.min(0, box[0]), Math.min(0, box[1]), Math.max(w, box[2]), Math.max(w, box[3])];
   }
 
   draw({ poses, landmarks, covariance, loop_closures: loopClosures = [] }) {
