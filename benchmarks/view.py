@@ -62,8 +62,9 @@ WHEEL_NOTCHES = """async (notches) => {
   for (let i = 0; i < notches; i++) {
     await frame();
     const start = performance.now();
-    svg.dispatchEvent(new WheelEvent("wheel", { deltaY: i % 2 ? 100 : -100, cancelable: true, bubbles: true,
-                                                  clientX: box.left + box.width / 2, clientY: box.top + box.height / 2 }));
+    const [clientX, clientY] = [box.left + box.width / 2, box.top + box.height / 2];
+    const deltaY = i % 2 ? 100 : -100;
+    svg.dispatchEvent(new WheelEvent("wheel", { deltaY, clientX, clientY, cancelable: true, bubbles: true }));
     const handled = performance.now();
     await frame();
     await frame();
@@ -101,10 +102,8 @@ def post_data(http: httpx.Client, sid: str, steps: list) -> None:
 
 
 def step_latencies(http: httpx.Client, sid: str, steps: list, first_seq: int) -> list[float]:
-    return [
-        timed(lambda: http.post(f"/sessions/{sid}/steps", json={"seq": seq, "measurements": m, "motion": d}))
-        for seq, (m, d) in enumerate(steps, start=first_seq)
-    ]
+    bodies = [{"seq": seq, "measurements": m, "motion": d} for seq, (m, d) in enumerate(steps, start=first_seq)]
+    return [timed(lambda body=body: http.post(f"/sessions/{sid}/steps", json=body)) for body in bodies]
 
 
 def wheel_notches(page, notches: int = 40) -> str:
@@ -137,7 +136,8 @@ def composed(path: Path) -> dict:
 def se2(path: Path) -> None:
     estimate = composed(path)
     poses = len(estimate["poses"])
-    print(f"{path.name}: {poses} poses, {len(estimate['loop_closures'])} loop closures, dead-reckoned, via the stand-in")
+    closures = len(estimate["loop_closures"])
+    print(f"{path.name}: {poses} poses, {closures} loop closures, dead-reckoned, via the stand-in")
     stand_in = StandIn(estimate)
     try:
         with tempfile.TemporaryDirectory() as tmp, chromium(Path(tmp) / "profile", timeout_ms=120_000) as browser:
@@ -201,7 +201,8 @@ def main() -> None:
                     for m, d in more[100 : 100 + args.follow]:
                         http.post(f"/sessions/{sid}/steps", json={"seq": seq, "measurements": m, "motion": d})
                         seq, poses = seq + 1, poses + 1
-                        follow.append(timed(lambda: page.wait_for_selector(f'#trajectory[data-poses="{poses}"]')))
+                        drawn = f'#trajectory[data-poses="{poses}"]'
+                        follow.append(timed(lambda drawn=drawn: page.wait_for_selector(drawn)))
                     print(f"a step posted -> drawn:   {summary(follow)}   (polls every >= 500 ms)")
                     watched = step_latencies(http, sid, more[100 + args.follow :][:100], seq)
                     print(f"the page's own refresh: {page.text_content('#stats dd:last-of-type')}")

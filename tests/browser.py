@@ -9,9 +9,9 @@ internet (a CDN, a font) fails its test here as it would fail a robot offline.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 from urllib.parse import urlsplit
 
 import pytest

@@ -63,7 +63,8 @@ def screen_boxes(page, selector: str) -> list[tuple[float, float, float, float]]
     return [
         tuple(box)
         for box in page.eval_on_selector_all(
-            selector, "es => es.map(e => { const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })"
+            selector,
+            "es => es.map(e => { const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })",
         )
     ]
 

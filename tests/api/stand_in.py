@@ -41,7 +41,8 @@ class StandIn:
         @app.get("/sessions/{sid}/estimate")
         def estimate(sid: str, covariance: bool = False) -> JSONResponse:  # as is: 10,000 poses encode in ms
             self._known(sid)
-            return JSONResponse(self.estimate if covariance else {k: v for k, v in self.estimate.items() if k != "covariance"})
+            answer = self.estimate if covariance else {k: v for k, v in self.estimate.items() if k != "covariance"}
+            return JSONResponse(answer)
 
         self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)

@@ -13,7 +13,16 @@ import pytest
 
 from clients.robot import make_data
 from tests.api.map_page import (
-    drag, map_size, overlap, overlapping, pixel_of, screen_boxes, shown_label_boxes, view_box, wheel, world_at,
+    drag,
+    map_size,
+    overlap,
+    overlapping,
+    pixel_of,
+    screen_boxes,
+    shown_label_boxes,
+    view_box,
+    wheel,
+    world_at,
 )
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
@@ -56,7 +65,8 @@ def post(http: httpx.Client, path: str, body) -> dict:
 def drawn_landmarks(page) -> dict[str, float]:
     """landmark id -> the x radius of its ellipse, as drawn."""
     return page.eval_on_selector_all(
-        "[data-landmark]", "gs => Object.fromEntries(gs.map(g => [g.dataset.landmark, +g.querySelector('ellipse').getAttribute('rx')]))"
+        "[data-landmark]",
+        "gs => Object.fromEntries(gs.map(g => [g.dataset.landmark, +g.querySelector('ellipse').getAttribute('rx')]))",
     )
 
 
@@ -151,12 +161,13 @@ def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser
 
         under = world_at(page, 300, 200)
         drag(page, (300, 200), (420, 260))
-        assert world_at(page, 420, 260) == pytest.approx(under, abs=1e-9 * fitted[2])  # the point moved with the pointer
+        assert world_at(page, 420, 260) == pytest.approx(under, abs=1e-9 * fitted[2])  # it moved with the pointer
         assert view_box(page)[2:] == pytest.approx(zoomed[2:])
         panned = view_box(page)
 
         # A new step while the user looks somewhere: the view stays where the user put it.
-        post(http, f"/sessions/{sid}/steps", {"seq": 10, "measurements": world.data[10][0], "motion": world.data[10][1]})
+        measurements, motion = world.data[10]
+        post(http, f"/sessions/{sid}/steps", {"seq": 10, "measurements": measurements, "motion": motion})
         page.wait_for_selector('#trajectory[data-poses="12"]')
         assert view_box(page) == pytest.approx(panned)
         estimate = http.get(f"/sessions/{sid}/estimate", headers=AUTH).json()
@@ -188,7 +199,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     crosses = screen_boxes(page, ".landmark .x")
     assert len(crosses) == 40 and not any(overlap(label, x) for label in shown for x in crosses)  # no id hides an x
 
-    xs, ys = zip(*estimate["landmarks"].values())
+    xs, ys = zip(*estimate["landmarks"].values(), strict=True)
     centre = pixel_of(page, (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2)
     for _ in range(2):
         wheel(page, *centre, -500)  # e^1.5: 4.5 times closer, about 40 px a metre

@@ -23,7 +23,7 @@ POSE_COVARIANCE = [[0.09, 0.04, 0.002], [0.04, 0.05, 0.001], [0.002, 0.001, 0.00
 
 
 def circuit(laps: int, per_lap: int = 200) -> dict:
-    """A robot driving laps of a 60 m x 40 m ellipse, heading along it; a loop closure every 5th pose of each later lap."""
+    """A robot driving laps of a 60 m x 40 m ellipse, heading along it; a loop closure every 5th pose of later laps."""
     t = np.arange(laps * per_lap) * 2 * math.pi / per_lap
     x, y = 30 + 30 * np.cos(t), 20 + 20 * np.sin(t)
     theta = np.arctan2(20 * np.cos(t), -30 * np.sin(t))  # the tangent's direction
@@ -143,7 +143,8 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
     """One path does not add up its overlaps: its opacity must not fall with the number of poses."""
     t = np.linspace(0, 40 * math.pi, 7000)
     poses = np.column_stack([100 * np.cos(t) * (1 + t / 200), 100 * np.sin(t)]).tolist()  # point-model poses
-    estimate = {"steps": 6999, "poses": poses, "landmarks": {}, "covariance": {"pose": [[1, 0], [0, 1]], "landmarks": {}}}
+    covariance = {"pose": [[1, 0], [0, 1]], "landmarks": {}}
+    estimate = {"steps": 6999, "poses": poses, "landmarks": {}, "covariance": covariance}
     stand_in = StandIn(estimate, {"name": "7000 poses", "world_size": 100.0})
     try:
         page = browser.new_page()
@@ -156,10 +157,12 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
         assert page.is_visible("#trajectory") and page.is_hidden("#trajectory-coarse")
 
         # While the view moves, a trajectory through every 5th pose (and the newest) stands in for it.
-        coarse = [tuple(map(float, point.split())) for point in page.get_attribute("#trajectory-coarse", "d")[1:].split("L")]
+        path = page.get_attribute("#trajectory-coarse", "d")
+        coarse = [tuple(map(float, point.split())) for point in path[1:].split("L")]
         expected = [*poses[::5], poses[-1]] if 6999 % 5 else poses[::5]
         assert len(coarse) == len(expected) <= 1501
-        assert [v for point in coarse for v in point] == pytest.approx([v for x, y in expected for v in (x, -y)], abs=1e-3)
+        flipped = [v for x, y in expected for v in (x, -y)]  # drawn at (x, -y)
+        assert [v for point in coarse for v in point] == pytest.approx(flipped, abs=1e-3)
         page.eval_on_selector("#map", "m => m.classList.add('moving')")  # as the camera does while it moves
         assert page.is_hidden("#trajectory") and page.is_visible("#trajectory-coarse")
     finally:
