@@ -65,7 +65,8 @@ def post(http: httpx.Client, path: str, body) -> dict:
 def drawn_landmarks(page) -> dict[str, float]:
     """landmark id -> the x radius of its ellipse, as drawn."""
     return page.eval_on_selector_all(
-        "[data-landmark]", "gs => Object.fromEntries(gs.map(g => [g.dataset.landmark, +g.querySelector('ellipse').getAttribute('rx')]))"
+        "[data-landmark]",
+        "gs => Object.fromEntries(gs.map(g => [g.dataset.landmark, +g.querySelector('ellipse').getAttribute('rx')]))",
     )
 
 
@@ -92,9 +93,11 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
         assert radius == pytest.approx(math.sqrt(CHI2_95 * variance), rel=1e-6)
     x, y = map(float, page.get_attribute("#robot", "data-pose").split())
     assert (x, y) == pytest.approx(tuple(final["poses"][-1]), abs=1e-9)
-    if all(0 <= v <= 100 for point in [*final["poses"], *final["landmarks"].values()] for v in point):
-        assert page.locator("#grid .world").count() == 1  # the data in the world: its square is the view
-        assert contains(view_box(page), [(0, 0), (100, 100)])
+    # The data in the world (up to 10 m beyond its edges, where estimates of poses at the edge stray): the
+    # world's square is drawn and in view, and so is every point.
+    assert all(-10 <= v <= 110 for point in drawn_points(final) for v in point)
+    assert page.locator("#grid .world").count() == 1
+    assert contains(view_box(page), [(0, 0), (100, 100), *drawn_points(final)])
     # 20 poses and 5 landmarks: small enough for Ω and ξ, 50 variables each, with their values
     page.wait_for_selector('#omega[data-rows="50"][data-annotated="true"]')
     assert page.get_attribute("#xi", "data-rows") == "50"
@@ -158,12 +161,13 @@ def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser
 
         under = world_at(page, 300, 200)
         drag(page, (300, 200), (420, 260))
-        assert world_at(page, 420, 260) == pytest.approx(under, abs=1e-9 * fitted[2])  # the point moved with the pointer
+        assert world_at(page, 420, 260) == pytest.approx(under, abs=1e-9 * fitted[2])  # it moved with the pointer
         assert view_box(page)[2:] == pytest.approx(zoomed[2:])
         panned = view_box(page)
 
         # A new step while the user looks somewhere: the view stays where the user put it.
-        post(http, f"/sessions/{sid}/steps", {"seq": 10, "measurements": world.data[10][0], "motion": world.data[10][1]})
+        measurements, motion = world.data[10]
+        post(http, f"/sessions/{sid}/steps", {"seq": 10, "measurements": measurements, "motion": motion})
         page.wait_for_selector('#trajectory[data-poses="12"]')
         assert view_box(page) == pytest.approx(panned)
         estimate = http.get(f"/sessions/{sid}/estimate", headers=AUTH).json()
@@ -195,7 +199,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     crosses = screen_boxes(page, ".landmark .x")
     assert len(crosses) == 40 and not any(overlap(label, x) for label in shown for x in crosses)  # no id hides an x
 
-    xs, ys = zip(*estimate["landmarks"].values())
+    xs, ys = zip(*estimate["landmarks"].values(), strict=True)
     centre = pixel_of(page, (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2)
     for _ in range(2):
         wheel(page, *centre, -500)  # e^1.5: 4.5 times closer, about 40 px a metre
@@ -216,6 +220,7 @@ def test_the_list_links_to_each_sessions_map(browser, svc):
     page = open_page(browser, f"{svc.url}/", errors)
     page.wait_for_selector("tr[data-session]")
     assert set(page.eval_on_selector_all("tr[data-session]", "rows => rows.map(r => r.dataset.session)")) == set(ids)
+    assert page.text_content(f'tr[data-session="{second}"] td:nth-child(4)') == "point, world 100, noise 2 / 2 (seed)"
     page.click("text=second robot")
     page.wait_for_selector('#trajectory[data-poses="6"]')
     assert page.url == f"{svc.url}/sessions/{second}/view"
