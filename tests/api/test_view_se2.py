@@ -1,8 +1,9 @@
-"""The map page in a real browser against a stand-in for the service (tests/api/stand_in.py).
+"""The map page of SE(2) sessions in a real browser: through the service, and against a stand-in.
 
-SE(2) sessions: the stand-in serves the SE(2) estimate contract from a dict
-until the service itself serves SE(2) sessions; then these tests should run
-against it. And a 7,000-pose trajectory, without 7,000 steps through the engine.
+The stand-in (tests/api/stand_in.py) serves an estimate made up in the test,
+so that what the page draws can be checked against known poses, covariances and
+loop closures (and a 7,000-pose trajectory without 7,000 steps through the
+engine); the last test draws a real SE(2) session as the service estimates it.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 
+import httpx
 import numpy as np
 import pytest
 
@@ -167,3 +169,25 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
         assert page.is_hidden("#trajectory") and page.is_visible("#trajectory-coarse")
     finally:
         stand_in.stop()
+
+
+def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser, service):
+    """Through the service itself: the page draws the poses, heading and loop closures /estimate gives."""
+    svc = service()
+    settings = {"model": "se2", "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.2, 0.02]}
+    sid = httpx.post(f"{svc.url}/sessions", json=settings).json()["id"]
+    turn = 2 * math.pi / 40  # laps of 40 steps, 1 m each, a loop closure to the same place a lap before
+    steps = [{"measurements": [[k % 7, 5.0 + k % 3, 0.3]], "motion": [1.0, 0.0, turn],
+              "loop_closures": [[k - 40, 0.0, 0.0, 0.0]] if k >= 40 and k % 5 == 0 else []} for k in range(100)]
+    assert httpx.post(f"{svc.url}/sessions/{sid}/data", json=steps, timeout=60).status_code == 200
+    estimate = httpx.get(f"{svc.url}/sessions/{sid}/estimate").json()
+    errors: list[str] = []
+    page = browser.new_page()
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.goto(f"{svc.url}/sessions/{sid}/view")
+    page.wait_for_selector('#trajectory[data-poses="101"]')
+    drawn = list(map(float, page.get_attribute("#robot", "data-pose").split()))
+    assert drawn == pytest.approx(estimate["poses"][-1])
+    assert page.get_attribute("#loop-closures", "data-count") == str(len(estimate["loop_closures"])) == "12"
+    assert page.locator("#grid .world").count() == 0 and page.is_visible(".legend .se2")
+    assert errors == []
