@@ -368,6 +368,8 @@ class LiveSession:
         request again."""
         with self.locked():
             slam = self._engine()
+            if not steps:  # nothing to store: the estimate as it is
+                return _estimate(slam, None, landmarks, steps)
             earlier = self._store.find_request(self.record.tenant, key) if key is not None else None
             if earlier is None:
                 try:

@@ -187,7 +187,7 @@ def delete_session(
 @router.post(
     "/sessions/{session_id}/data",
     response_model=EstimateOut,
-    responses={**NOT_FOUND, **BODY, **QUOTA, 409: {"model": Conflict, "description": "the steps' seqs were taken by "
+    responses={**NOT_FOUND, **BODY, **QUOTA, 409: {"model": Problem, "description": "the steps' seqs were taken by "
                "another writer meanwhile, or the Idempotency-Key was used for another request"}},
     tags=["steps"],
 )

@@ -106,7 +106,7 @@ def parse_settings(raw: object, bounds: Bounds = UNBOUNDED) -> Model:
         raise InvalidInput(f"settings must be an object, got {raw!r}")
     known = models()
     name = raw.get("model", "point")
-    if name not in known:
+    if not isinstance(name, str) or name not in known:
         raise InvalidInput(f"model must be one of {', '.join(known)}, got {name!r}")
     fields = {k: v for k, v in raw.items() if k != "model" and k not in SERVICE_FIELDS}
     return known[name].parse(fields, bounds)  # type: ignore[attr-defined]
