@@ -430,7 +430,9 @@ def targets(results: list[Result]) -> list[str]:
         out.append(f"W5: memory at most 1.5 GB above the start: {o.peak_mb:.1f} MB -> {_met(o.peak_mb <= 1536)}")
     for name in sorted(CHECKED):
         o = by.get((name, "ours"))
-        if o and o.exact is not None:
+        if o and o.exact is not None and math.isnan(o.exact):
+            out.append(f"{name}: stopped before its first exactness check at {CHECK_EVERY:,} steps")
+        elif o and o.exact is not None:
             out.append(f"{name}: poses() and landmarks() equal a sparse batch solve to 1e-9 of the world's size "
                        f"every {CHECK_EVERY:,} steps: worst {o.exact:.1e} -> {_met(o.exact <= 1e-9)}")
     out.extend(growth(results))
