@@ -149,6 +149,9 @@ class LiveSession:
         self._snapshot_every = snapshot_every  # steps between snapshots of the engine
         self._used = used  # told after each use, with the lock released: the registry keeps its engines in budget
         self.held = 0  # bytes of the engine as last used (0 while not loaded)
+        # told of every step this process applies (the map page's push); a tuple, replaced whole, so that the
+        # thread that applies a step can read it while the event loop adds and removes followers
+        self.followers: tuple[Callable[[dict[str, Any]], None], ...] = ()
         self._slam = slam  # None until first use, and after a failure: then rebuilt from the store
         # The newest pose as apply() returned it, so that a retry of the last step
         # answers with the very same floats.
@@ -264,6 +267,8 @@ class LiveSession:
                 self._pose = slam.apply(step)
                 if applied is not None:
                     applied(step)
+                if self.followers:
+                    self._tell(slam, step)
         except BaseException:
             self._slam = None  # the store holds steps this engine may lack: rebuild on next use
             raise
@@ -271,6 +276,26 @@ class LiveSession:
             self._metrics.applied(len(steps))  # stored, so applied now or on the rebuild
         self._snapshot(slam, first)
         return None
+
+    def _tell(self, slam: SLAM, step: Step) -> None:
+        """What a step changed, for those who follow the session: the newest pose and the landmarks it sighted.
+        (Every past pose moves a little too; a follower fetches the whole estimate when it needs it.)"""
+        assert self._pose is not None
+        k = slam.steps - 1  # the pose the step's sightings and loop closures were taken at
+        closures = [[c.pose, k] for c in getattr(step, "loop_closures", ())]  # SE(2) steps have them
+        update = {"steps": slam.steps, "pose": list(self._pose), "landmarks": slam.landmarks(sorted(step.landmarks)),
+                  "loop_closures": closures}
+        for follower in self.followers:
+            follower(update)
+
+    def follow(self, follower: Callable[[dict[str, Any]], None]) -> Callable[[], None]:
+        """Tell ``follower`` of every step applied here from now on; returns the call that stops it."""
+        self.followers = (*self.followers, follower)
+
+        def stop() -> None:
+            self.followers = tuple(f for f in self.followers if f is not follower)
+
+        return stop
 
     def step(
         self, seq: int | None, step: Step, include_poses: bool = False, landmarks: Landmarks = "all"

@@ -94,25 +94,33 @@ class Streams:
         self.open: defaultdict[str, int] = defaultdict(int)
 
 
-@router.websocket(ROUTE)
-async def stream(
-    websocket: WebSocket, session_id: str,
-    landmarks: Landmarks = Query("all", description="which landmarks each answer carries, as for POST /steps"),
-) -> None:
-    app = websocket.app
-    config, registry = app.state.config, app.state.registry
+async def _open(websocket: WebSocket, session_id: str) -> tuple[str, LiveSession] | None:
+    """Accept, then find the key's tenant and its session; None (closed with the reason) if either is not."""
     offered = websocket.scope.get("subprotocols", [])
     await websocket.accept(subprotocol=PROTOCOL if PROTOCOL in offered else None)
     header = websocket.headers.get("authorization")
     if header is None:
         header = next((f"Bearer {p[len(BEARER):]}" for p in offered if p.startswith(BEARER)), None)
     try:
-        tenant = app.state.keys.tenant(header)
-        live = await run_in_threadpool(registry.of(tenant).get, session_id)
+        tenant = websocket.app.state.keys.tenant(header)
+        live = await run_in_threadpool(websocket.app.state.registry.of(tenant).get, session_id)
     except (Unauthorized, SessionNotFound) as error:
         await websocket.close(CLOSE[error.code], str(error))
+        return None
+    return tenant, live
+
+
+@router.websocket(ROUTE)
+async def stream(
+    websocket: WebSocket, session_id: str,
+    landmarks: Landmarks = Query("all", description="which landmarks each answer carries, as for POST /steps"),
+) -> None:
+    config, registry = websocket.app.state.config, websocket.app.state.registry
+    opened = await _open(websocket, session_id)
+    if opened is None:
         return
-    streams: Streams = app.state.streams
+    tenant, live = opened
+    streams: Streams = websocket.app.state.streams
     if streams.open[tenant] >= config.max_streams:
         reason = f"the tenant has {config.max_streams} streams open (SLAM_MAX_STREAMS)"
         await websocket.close(CLOSE["too_many_streams"], reason)
@@ -138,7 +146,52 @@ async def stream(
         streams.open[tenant] -= 1
 
 
-Queue = asyncio.Queue[tuple[float, str] | None]  # (when it arrived, the message); None: the client is gone
+FOLLOW = "/sessions/{session_id}/follow"
+BACKLOG = 256  # updates a slow follower may be behind before it is told to fetch the whole estimate again
+
+
+@router.websocket(FOLLOW)
+async def follow(websocket: WebSocket, session_id: str) -> None:
+    """What each step applied here changes, pushed: ``{"steps", "pose", "landmarks", "loop_closures"}`` with the
+    landmarks the step sighted; first ``{"steps"}`` as the session is. ``"resync": true`` when updates were
+    dropped for a follower too slow to take them: fetch the whole estimate. The map page follows a session so."""
+    opened = await _open(websocket, session_id)
+    if opened is None:
+        return
+    _, live = opened
+    loop = asyncio.get_running_loop()
+    updates: asyncio.Queue[dict[str, Any]] = asyncio.Queue(BACKLOG)
+
+    def told(update: dict[str, Any]) -> None:  # in the thread that applied the step
+        loop.call_soon_threadsafe(_offer, updates, update)
+
+    stop = live.follow(told)
+    try:
+        counts = await run_in_threadpool(live.counts)
+        await websocket.send_text(_encode({"steps": counts.steps}))
+        receiving = asyncio.create_task(websocket.receive_text())  # the page sends nothing: this sees it leave
+        while True:
+            getting = asyncio.create_task(updates.get())
+            done, _ = await asyncio.wait({getting, receiving}, return_when=asyncio.FIRST_COMPLETED)
+            if receiving in done:
+                getting.cancel()
+                return
+            await websocket.send_text(_encode(getting.result()))
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    except SessionNotFound as gone:
+        await websocket.close(CLOSE["not_found"], str(gone))
+    finally:
+        stop()
+
+
+def _offer(updates: asyncio.Queue[dict[str, Any]], update: dict[str, Any]) -> None:
+    try:
+        updates.put_nowait(update)
+    except asyncio.QueueFull:  # behind: what it has is stale anyway; one resync replaces it
+        while not updates.empty():
+            updates.get_nowait()
+        updates.put_nowait({"steps": update["steps"], "resync": True})
 
 
 async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmarks: Landmarks,

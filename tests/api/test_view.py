@@ -83,7 +83,8 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
 
         for seq, (measurements, motion) in enumerate(world.data[8:], start=8):
             post(http, f"/sessions/{sid}/steps", {"seq": seq, "measurements": measurements, "motion": motion})
-        page.wait_for_selector('#trajectory[data-poses="20"]')
+        page.wait_for_selector('#trajectory[data-poses="20"]')  # pushed: the newest pose at once
+        page.wait_for_selector('#map[data-fetched="19"]')  # then, the pushes paused, the whole estimate
         final = http.get(f"/sessions/{sid}/estimate?covariance=true", headers=AUTH).json()
 
     drawn = drawn_landmarks(page)

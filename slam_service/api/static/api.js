@@ -46,6 +46,14 @@ function askForKey(refused) {
   return asking;
 }
 
+// The key as a WebSocket can carry it: a subprotocol beside the service's own (a browser sets no headers there).
+export function socketProtocols() {
+  const key = sessionStorage.getItem(KEY);
+  return ["slam.v1", ...(key ? [`bearer.${key}`] : [])];
+}
+
+export const SOCKET_ROOT = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}${ROOT}`;
+
 export async function getJSON(path) {
   for (;;) {
     const key = sessionStorage.getItem(KEY);

@@ -1,15 +1,20 @@
-// GET /sessions/{id}/view: the session's map, following it live by polling.
+// GET /sessions/{id}/view: the session's map, following it live.
 //
-// Every step moves every past pose a little (the estimate is exact smoothing),
-// so each redraw fetches the whole estimate. It is fetched only when the step
-// count changed, and the wait between fetches grows with what a fetch costs, so
-// that a viewer of a long session does not hold up the robot's own steps.
-import { getJSON } from "./api.js";
+// The service pushes what each step changes (its newest pose, the landmarks it
+// sighted, its loop closures) over /sessions/{id}/follow, and the page draws it
+// at once. Every step also moves every past pose a little (the estimate is
+// smoothing), so the whole estimate is fetched again once the pushes pause, and
+// at most every few seconds while they go on: the wait grows with what a fetch
+// costs, so that a viewer of a long session does not hold up the robot's steps.
+// Where the push cannot be had, the page polls the step count instead.
+import { getJSON, socketProtocols, SOCKET_ROOT } from "./api.js";
 import { heatmap } from "./heatmap.js";
 import { MapView } from "./map.js";
 
 const POLL_MS = 500;
 const COST_FACTOR = 4; // wait at least this many times the last fetch's duration
+const SETTLE_MS = 300; // pushes paused this long: fetch the whole estimate
+const FETCH_EVERY_MS = 3000; // and at least this often while they go on
 
 const id = decodeURIComponent(location.pathname.match(/sessions\/([^/]+)\/view$/)[1]);
 const base = `sessions/${encodeURIComponent(id)}`;
@@ -87,23 +92,58 @@ async function follow() {
   loops.hidden = model !== "se2";
   loops.querySelector("input").onchange = (event) =>
     svg.querySelector("#loop-closures").toggleAttribute("hidden", !event.target.checked); // an SVG element has no .hidden
-  let drawn = -1;
+  let estimate = null;
   let wait = POLL_MS;
   let dense = true;
-  for (;;) {
+  let fetching = null;
+  let settle = null;
+  let fetchedAt = 0;
+
+  const refresh = async () => {
+    const start = performance.now();
+    const fresh = await getJSON(`${base}/estimate?covariance=true`);
+    const fetched = performance.now();
+    if (estimate && fresh.steps < estimate.steps) return; // pushes ran ahead of this fetch: keep them
+    estimate = fresh;
+    map.draw(estimate);
+    const done = performance.now();
+    showStats(estimate, fetched - start, done - fetched);
+    wait = Math.max(POLL_MS, COST_FACTOR * (done - start));
+    fetchedAt = done;
+    svg.dataset.fetched = estimate.steps; // the steps of the last whole estimate drawn (pushes draw ahead of it)
+    if (dense) dense = await showInformation(model);
+    status.textContent = "live";
+    status.className = "live";
+  };
+  const refreshSoon = () => {
+    clearTimeout(settle);
+    const due = Math.max(SETTLE_MS, wait - (performance.now() - fetchedAt));
+    const urgent = performance.now() - fetchedAt > Math.max(FETCH_EVERY_MS, wait);
+    settle = setTimeout(() => (fetching ??= refresh().finally(() => (fetching = null))), urgent ? 0 : due);
+  };
+  const pushed = (update) => {
+    if (update.resync || !update.pose || !estimate || update.steps !== estimate.steps + 1) {
+      if (!estimate || update.steps !== estimate.steps) refreshSoon(); // missed a step: fetch it all
+      return;
+    }
+    const start = performance.now();
+    estimate.steps = update.steps;
+    estimate.poses.push(update.pose);
+    Object.assign(estimate.landmarks, update.landmarks);
+    if (estimate.loop_closures) estimate.loop_closures.push(...update.loop_closures);
+    map.draw(estimate);
+    showStats(estimate, 0, performance.now() - start);
+    refreshSoon();
+  };
+
+  await refresh();
+  if (await pushing(pushed)) return;
+  for (;;) { // no push: poll the step count
+    do await sleep(wait);
+    while (document.hidden); // nobody looks: ask nothing
     try {
-      const { counts } = drawn < 0 ? session : await getJSON(base);
-      if (counts.steps !== drawn) {
-        const start = performance.now();
-        const estimate = await getJSON(`${base}/estimate?covariance=true`);
-        const fetched = performance.now();
-        map.draw(estimate);
-        const done = performance.now();
-        drawn = estimate.steps;
-        showStats(estimate, fetched - start, done - fetched);
-        wait = Math.max(POLL_MS, COST_FACTOR * (done - start));
-        if (dense) dense = await showInformation(model);
-      }
+      const { counts } = await getJSON(base);
+      if (counts.steps !== estimate.steps) await refresh();
       status.textContent = "live";
       status.className = "live";
     } catch (error) {
@@ -115,9 +155,27 @@ async function follow() {
       status.textContent = `cannot reach the service (${error.message}); retrying`;
       status.className = "error";
     }
-    do await sleep(wait);
-    while (document.hidden); // nobody looks: ask nothing
   }
+}
+
+// Follow the session's pushes until the service closes for good (true), or false if no push can be had.
+function pushing(pushed) {
+  return new Promise((resolve) => {
+    let opened = false;
+    const socket = new WebSocket(`${SOCKET_ROOT}${base}/follow`, socketProtocols());
+    socket.onopen = () => (opened = true);
+    socket.onmessage = (event) => pushed(JSON.parse(event.data));
+    socket.onclose = (event) => {
+      if (event.code === 4404) {
+        status.textContent = "no such session (deleted?)";
+        status.className = "error";
+        resolve(true);
+      } else resolve(false); // never opened, or lost: poll instead (and so notice the service come back)
+      if (opened && event.code !== 4404) {
+        status.textContent = "following by polling";
+      }
+    };
+  });
 }
 
 follow().catch((error) => {
