@@ -129,3 +129,20 @@ def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted
         answers = [json.loads(ws.recv(timeout=60)) for _ in range(resume, len(steps))]
     assert time.monotonic() < deadline and [a["seq"] for a in answers] == list(range(resume, len(steps)))
     assert httpx.get(f"{svc.url}/sessions/{sid}/estimate").json() == Reference(steps).estimate()
+
+
+def test_follow_pushes_what_each_step_changed(service):
+    svc = service()
+    sid = new_session(svc)
+    steps = steps_of(make_data(N=4, num_landmarks=3, seed=5).data)
+    with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{sid}/follow") as follower:
+        assert json.loads(follower.recv(timeout=30)) == {"steps": 0}
+        for seq, step in enumerate(steps):
+            answer = httpx.post(f"{svc.url}/sessions/{sid}/steps?landmarks=sighted", json={"seq": seq, **step}).json()
+            update = json.loads(follower.recv(timeout=30))
+            assert update["steps"] == seq + 1 and update["pose"] == answer["pose"]
+            assert update["landmarks"] == answer["landmarks"] and update["loop_closures"] == []
+    with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{'f' * 32}/follow") as ws, \
+            pytest.raises(ConnectionClosed) as closed:
+        ws.recv(timeout=30)
+    assert closed.value.rcvd.code == 4404
