@@ -28,9 +28,9 @@ import pickle
 import random
 import sys
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -104,7 +104,8 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
             my = marks[:, 1] - y + noise[1::2]
             inside = np.flatnonzero((np.abs(mx) < measurement_range) & (np.abs(my) < measurement_range))
             seen[inside] = True
-            data.append([[list(m) for m in zip(inside.tolist(), mx[inside].tolist(), my[inside].tolist())], None])
+            sightings = zip(inside.tolist(), mx[inside].tolist(), my[inside].tolist(), strict=True)
+            data.append([[list(m) for m in sightings], None])
             while True:
                 nx = x + dx + (draw() * 2.0 - 1.0) * motion_noise
                 ny = y + dy + (draw() * 2.0 - 1.0) * motion_noise
@@ -190,7 +191,7 @@ def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict]:
     factor = cholesky(omega)
     mu = factor(xi)
     mu += factor(xi - omega @ mu)
-    return mu[: steps + 1], dict(zip(ids, mu[steps + 1 :]))
+    return mu[: steps + 1], dict(zip(ids, mu[steps + 1 :], strict=False))
 
 
 class Exactness:
@@ -199,7 +200,7 @@ class Exactness:
 
     def __init__(self, w: Workload) -> None:
         self.world = w.world_size
-        marks = [k for k in range(CHECK_EVERY, len(w.data) + 1, CHECK_EVERY)]
+        marks = list(range(CHECK_EVERY, len(w.data) + 1, CHECK_EVERY))
         if not marks or marks[-1] != len(w.data):
             marks.append(len(w.data))
         self.references = {k: sparse_reference(w, k) for k in marks}
@@ -241,7 +242,7 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
         for ident, dx, dy in measurements:
             if ident not in seen:
                 seen.add(ident)
-                values.insert(L(ident), pose + (dx, dy))
+                values.insert(L(ident), (*pose, dx, dy))
             graph.add(gtsam.BetweenFactorPoint2(X(k), L(ident), np.array([dx, dy]), sight_model))
         graph.add(gtsam.BetweenFactorPoint2(X(k), X(k + 1), np.array(motion, dtype=float), motion_model))
         values.insert(X(k + 1), pose + motion)
@@ -389,7 +390,7 @@ def table(results: list[Result]) -> str:
             f"{r.exact:.1e}" if r.exact is not None else "—",
         ))
     widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
-    line = lambda row: "| " + " | ".join(str(c).ljust(wd) for c, wd in zip(row, widths)) + " |"  # noqa: E731
+    line = lambda row: "| " + " | ".join(str(c).ljust(wd) for c, wd in zip(row, widths, strict=False)) + " |"  # noqa: E731
     return "\n".join([line(rows[0]), "|" + "|".join("-" * (wd + 2) for wd in widths) + "|",
                       *map(line, rows[1:])])
 

@@ -87,6 +87,9 @@ def _answer(
     return live.stream(items, landmarks)
 
 
+Queue = asyncio.Queue[tuple[float, str] | None]  # (when it arrived, the message); None: the client is gone
+
+
 class Streams:
     """How many streams each tenant has open (on the event loop only: no lock)."""
 

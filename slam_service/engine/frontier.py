@@ -237,9 +237,8 @@ class Frontier:
 
     def maintain(self) -> bool:
         """After each step: pay a share of the fold owed, or fold a full active set (then True)."""
-        if self._owed is not None:
-            if self._owed.apply(self._s0, self._owed.rows_per_step):
-                self._owed = None
+        if self._owed is not None and self._owed.apply(self._s0, self._owed.rows_per_step):
+            self._owed = None
         if self.active.size > self.active_limit:
             self.fold()
             return True

@@ -20,7 +20,7 @@ backward solve given the landmarks) and Ω, ξ are there on demand.
 from __future__ import annotations
 
 import sys
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 import scipy.sparse as sp
@@ -136,9 +136,9 @@ class GraphSLAM:
             if self._estimates is not None:
                 return {i: self._estimates[i] for i in wanted}
             at = np.fromiter((index[i] for i in wanted), dtype=np.intp, count=len(wanted))
-            return dict(zip(wanted, map(tuple, self._frontier.landmark_means_of(at).tolist())))
+            return dict(zip(wanted, map(tuple, self._frontier.landmark_means_of(at).tolist()), strict=False))
         if self._estimates is None:
-            self._estimates = dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist())))
+            self._estimates = dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist()), strict=False))
         return dict(self._estimates)  # a copy: the caller may change it
 
     def nbytes(self, step: Step | None = None) -> int:
@@ -184,7 +184,7 @@ class GraphSLAM:
     def landmark_covariances(self) -> dict[LandmarkId, np.ndarray]:
         """Landmark id -> its exact 2x2 marginal covariance (σ² I₂: the axes share Ω)."""
         eye = np.eye(2)
-        return {i: v * eye for i, v in zip(self._ids, self._frontier.landmark_variances().tolist())}
+        return {i: v * eye for i, v in zip(self._ids, self._frontier.landmark_variances().tolist(), strict=False)}
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
         """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""

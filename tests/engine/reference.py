@@ -52,7 +52,7 @@ def dense_solve(data, start, motion_noise, measurement_noise, noise_model="seed"
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)
     omega = np.zeros((2 * n, 2 * n))
-    for r, c, v in zip(rows, cols, vals):
+    for r, c, v in zip(rows, cols, vals, strict=False):
         omega[2 * r, 2 * c] += v
         omega[2 * r + 1, 2 * c + 1] += v
     mu = np.linalg.inv(omega) @ xi.ravel()
@@ -68,4 +68,4 @@ def sparse_solve(data, start, motion_noise, measurement_noise, noise_model="seed
     mu = lu.solve(xi)
     mu += lu.solve(xi - omega @ mu)  # one step of iterative refinement: Ω is ill-conditioned on long runs
     n_poses = len(data) + 1
-    return mu[:n_poses], dict(zip(ids, mu[n_poses:]))
+    return mu[:n_poses], dict(zip(ids, mu[n_poses:], strict=False))

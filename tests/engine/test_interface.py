@@ -51,9 +51,11 @@ def test_bounds_are_checked_in_the_one_parse_and_named():
     bounds = Bounds(10.0, 0.5, 5.0, " (A)", " (B)")
     POINT.parse_step({"measurements": [[1, 10.0, -10.0, 0.5]], "motion": [10.0, 0.0], "motion_noise": 5.0}, bounds)
     for raw, words in [
-        ({"measurements": [[1, 10.5, 0.0]], "motion": [0.0, 0.0]}, "measurements[0][1] (dx) must be at most 10 in magnitude (A)"),
+        ({"measurements": [[1, 10.5, 0.0]], "motion": [0.0, 0.0]},
+         "measurements[0][1] (dx) must be at most 10 in magnitude (A)"),
         ({"measurements": [], "motion": [0.0, -11.0]}, "motion[1]"),
-        ({"measurements": [[1, 0.0, 0.0, 0.1]], "motion": [0.0, 0.0]}, "measurements[0][3] (noise) must be between 0.5 and 5 (B)"),
+        ({"measurements": [[1, 0.0, 0.0, 0.1]], "motion": [0.0, 0.0]},
+         "measurements[0][3] (noise) must be between 0.5 and 5 (B)"),
         ({"measurements": [], "motion": [0.0, 0.0], "motion_noise": 6.0}, "motion_noise"),
         ({"measurements": [], "motion": [0.0, 0.0], "heading": 1.0}, "heading is not a field of a step"),
         ({"measurements": []}, "motion is required"),

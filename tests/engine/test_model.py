@@ -75,7 +75,7 @@ def test_bad_settings_are_refused_by_name(settings, words):
 def test_defaults_pin_the_first_pose_at_the_centre_and_weigh_by_one_over_noise():
     slam = GraphSLAM(world_size=80.0, motion_noise=2.0, measurement_noise=4.0)
     slam.step([("a", 10.0, 0.0)], (5.0, 0.0))
-    omega, xi = slam.information()
+    omega, _xi = slam.information()
     assert omega[0, 0] == pytest.approx(1.0 + 1 / 4.0 + 1 / 2.0)  # prior + sighting + motion
     assert omega[0, 2] == pytest.approx(-1 / 2.0)
     np.testing.assert_allclose(slam.poses()[0], (40.0, 40.0))
