@@ -203,7 +203,7 @@ def main() -> None:
                         seq, poses = seq + 1, poses + 1
                         drawn = f'#trajectory[data-poses="{poses}"]'
                         follow.append(timed(lambda drawn=drawn: page.wait_for_selector(drawn)))
-                    print(f"a step posted -> drawn:   {summary(follow)}   (polls every >= 500 ms)")
+                    print(f"a step posted -> drawn:   {summary(follow)}   (pushed over /follow; target p50 <= 150 ms)")
                     watched = step_latencies(http, sid, more[100 + args.follow :][:100], seq)
                     print(f"the page's own refresh: {page.text_content('#stats dd:last-of-type')}")
                     tasks = page.evaluate("window.longTasks")
