@@ -51,7 +51,7 @@ class Constraints:
         self.motion_dy.append(dy)
         self.motion_w.append(weight)
 
-    def _arrays(self):
+    def _arrays(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]:
         # copies, not views: a view exported from an array.array forbids appending to it
         # for as long as the view lives (an exception's traceback can keep it alive)
         f = np.array

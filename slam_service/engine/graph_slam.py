@@ -20,7 +20,8 @@ backward solve given the landmarks) and Ω, ξ are there on demand.
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -74,7 +75,7 @@ class GraphSLAM:
 
     def step(
         self,
-        measurements: Iterable,
+        measurements: Iterable[Sequence[Any]],
         motion: tuple[float, float],
         motion_noise: float | None = None,
     ) -> tuple[float, float]:
