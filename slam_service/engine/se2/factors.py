@@ -44,6 +44,11 @@ def prior_residual(p: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndar
     return log(e), log_jacobian(e) @ _unrotate(mean[..., 2])
 
 
+def between_error(a: np.ndarray, b: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """r = log(m⁻¹ ∘ a⁻¹ ∘ b) alone (no Jacobians), for (k, 3) arrays."""
+    return log(between(measured, between(a, b)))
+
+
 def between_residual(
     a: np.ndarray, b: np.ndarray, measured: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -16,7 +16,14 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .factors import Kernel, between_residual, bearing_range_residual, error_and_weight, prior_residual
+from .factors import (
+    Kernel,
+    bearing_range_residual,
+    between_error,
+    between_residual,
+    error_and_weight,
+    prior_residual,
+)
 from .geometry import wrap
 
 
@@ -139,8 +146,12 @@ class FactorGraph:
         bi = self.between_index.view[first_between:]
         if len(bi):
             info = self.between_info.view[first_between:]
-            r, ja, jb = between_residual(poses[bi[:, 0]], poses[bi[:, 1]], self.between_measured.view[first_between:])
-            blocks = np.concatenate([ja, jb], axis=2) * info[:, :, None] if jacobians else None
+            a, b, measured = poses[bi[:, 0]], poses[bi[:, 1]], self.between_measured.view[first_between:]
+            if jacobians:
+                r, ja, jb = between_residual(a, b, measured)
+                blocks = np.concatenate([ja, jb], axis=2) * info[:, :, None]
+            else:
+                r, blocks = between_error(a, b, measured), None
             out.append((r * info, blocks, bi, self.between_robust.view[first_between:, 0]))
         si = self.sighting_index.view[first_sighting:]
         if len(si):

@@ -8,12 +8,13 @@ finite number and are kept wrapped to (-π, π], so a step's canonical form is u
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 from ..model import InvalidInput, is_list, landmark_id, number, positive
 from .factors import KERNELS, Kernel
-from .geometry import wrap
 
 Sigmas = tuple[float, ...]
 
@@ -24,7 +25,9 @@ STEP_KEYS = ("measurements", "loop_closures", "motion", "motion_noise")
 
 
 def _angle(value: object, field: str) -> float:
-    return float(wrap(number(value, field)))
+    """The angle wrapped to (-π, π] (math.remainder gives [-π, π])."""
+    wrapped = math.remainder(number(value, field), 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
 
 
 def _numbers(value: object, field: str, names: tuple[str, ...]) -> tuple[object, ...]:
@@ -239,9 +242,8 @@ def _loop_closure(item: object, field: str) -> LoopClosure:
         raise InvalidInput(f"{field} must be [j, dx, dy, dθ] or [j, dx, dy, dθ, σx, σy, σθ], got {item!r}")
     values = tuple(item)  # type: ignore[arg-type]
     j = values[0]
-    if isinstance(j, bool) or not isinstance(j, int):
-        if not (isinstance(j, float) and j.is_integer()):
-            raise InvalidInput(f"{field}[0] (pose) must be an integer index of an earlier pose, got {j!r}")
+    if (isinstance(j, bool) or not isinstance(j, int)) and not (isinstance(j, float) and j.is_integer()):
+        raise InvalidInput(f"{field}[0] (pose) must be an integer index of an earlier pose, got {j!r}")
     j = int(j)
     if j < 0:
         raise InvalidInput(f"{field}[0] (pose) must be at least 0, got {j}")

@@ -16,7 +16,10 @@ factors join (exact where the problem is linear). While
     F_k(x) ≤ (1 + τ) max(L, m(δ))
 
 the estimate is within 1 + τ of the prefix optimum, as far as the model sees, and
-nothing more is done. Beyond it, or when the room ahead is used up, Gauss-Newton
+nothing more is done. F_k(x) costs a pass over every factor, so it is evaluated after
+every solve at first and then, while it stays within 1 + τ/4 of the bound, after every
+2nd, 4th, ... 16th solve (an interval halved again when the slack narrows): between
+two evaluations the estimate is the model's, which the last evaluation vouched for. Beyond it, or when the room ahead is used up, Gauss-Newton
 (Levenberg-Marquardt when a step does not lower the error) relinearizes everything at
 the estimate, reorders (AMD) and refactors, until the error is within 1 + τ/2 of the
 minimum of its quadratic model, which becomes L.
@@ -39,7 +42,8 @@ FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (a graph 
 MAX_ITERATIONS = 30
 CONVERGED = 1e-12  # relative predicted decrease at which a Gauss-Newton step is rounding
 INITIAL_DAMPING = 1e-6  # λ relative to the mean of diag(J'J), when Gauss-Newton does not descend
-ROOM = 600  # slots for new variables' dimensions after a relinearization (200 poses)
+MAX_INTERVAL = 16  # at most this many solves between evaluations of the error
+ROOM = 1200  # slots for new variables' dimensions after a relinearization (200 poses)
 
 
 class Solver:
@@ -57,6 +61,8 @@ class Solver:
         self.placeholder = 1.0
         self.lin_poses = Rows(3)
         self.lin_landmarks = Rows(2)
+        self.unverified = 0  # solves since the error was last evaluated
+        self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
         self.iterations = 0
 
@@ -80,14 +86,23 @@ class Solver:
         if leaves_only and self.error <= (1.0 + self.tolerance) * self.lower_bound + FLOOR:
             return
         delta = -self.factor(self.gradient)
-        model = self.model_error + 0.5 * float(self.gradient @ delta)
         poses, landmarks = graph.retract(delta[self.position[: graph.dim]], base=self._lin())
-        error = graph.error(poses, landmarks)
-        if error <= (1.0 + self.tolerance) * max(self.lower_bound, model) + FLOOR:
-            graph.set_estimate(poses, landmarks)
-            self.error = error
-        else:
+        graph.set_estimate(poses, landmarks)
+        self.unverified += 1
+        if self.unverified < self.interval:
+            return
+        model = self.model_error + 0.5 * float(self.gradient @ delta)
+        # IRLS's model lies above a robust loss (its majorizer): then only L bounds the optimum
+        bound = self.lower_bound if graph.kernel is not None else max(self.lower_bound, model)
+        self.error = graph.error()
+        self.unverified = 0
+        slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
+        if self.error > (1.0 + self.tolerance) * bound + FLOOR:
             self.relinearize(graph)
+        elif slack < 0.25 * self.tolerance:  # the model holds well: look again later
+            self.interval = min(2 * self.interval, MAX_INTERVAL)
+        else:
+            self.interval = max(self.interval // 2, 1)
 
     def forget(self, poses: int, landmarks: int) -> None:
         """A step failed half-way: drop what it added; the next step relinearizes."""
@@ -193,6 +208,8 @@ class Solver:
             self._keep(graph, factor, gradient, error, np.zeros(len(gradient)))
         self.error = error
         self.lower_bound = bound
+        self.unverified = 0
+        self.interval = 1
 
     def _keep(self, graph: FactorGraph, factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""

@@ -5,7 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from slam_service.engine.se2.factors import Kernel, bearing_range_residual, between_residual, prior_residual
+from slam_service.engine.se2.factors import (
+    Kernel,
+    bearing_range_residual,
+    between_residual,
+    prior_residual,
+)
 from slam_service.engine.se2.geometry import between, compose, log, wrap
 
 from .reference import bearing_range_error, between_error, logmap, matrix
@@ -69,7 +74,7 @@ def test_between_residual_and_jacobians(theta):
 def test_prior_residual_and_jacobian():
     p, mean = poses(1)[0], poses(1)[0]
     r, j = prior_residual(p[None], mean[None])
-    reference = lambda x: logmap(np.linalg.inv(matrix(mean)) @ matrix(x))  # noqa: E731
+    reference = lambda x: logmap(np.linalg.inv(matrix(mean)) @ matrix(x))
     np.testing.assert_allclose(r[0], reference(p), atol=1e-9)
     np.testing.assert_allclose(j[0], numeric(reference, p), atol=1e-5)
 
@@ -93,6 +98,7 @@ def test_vectorized_rows_are_independent():
         r1, ja1, jb1 = between_residual(a[i:i + 1], b[i:i + 1], m[i:i + 1])
         np.testing.assert_array_equal(r[i], r1[0])
         np.testing.assert_array_equal(ja[i], ja1[0])
+        np.testing.assert_array_equal(jb[i], jb1[0])
 
 
 # GTSAM's noiseModel::mEstimator, written out: loss(e) and weight(e) of the whitened norm e

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from slam_service.engine.model import InvalidInput
-from slam_service.engine.se2 import SE2Settings, SE2SLAM, SE2Step
+from slam_service.engine.se2 import SE2SLAM, SE2Settings, SE2Step
 
 GOOD = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05]}
 

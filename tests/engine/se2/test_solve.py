@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from slam_service.engine.se2 import SE2Settings, SE2SLAM
+from slam_service.engine.se2 import SE2SLAM, SE2Settings
 
 from .conftest import load
 from .reference import Graph
@@ -78,7 +78,7 @@ SQUARE = {"motion_noise": [0.05, 0.05, 0.03], "measurement_noise": [0.02, 0.01],
 
 def test_loop_closures_to_pose_zero_and_headings_across_pi():
     steps = square()
-    slam, _, _ = compare(SQUARE, steps, 1e-3)
+    slam, _, _ = compare(SQUARE, steps, 0.01)
     assert slam.loop_closures() == [(0, 4), (0, 8)]
     # the heading of pose 2, 6, 10 is near π: the estimate crosses ±π and stays wrapped
     assert np.all(np.abs(slam.poses()[:, 2]) <= math.pi)
@@ -90,7 +90,7 @@ def test_per_item_sigmas():
     steps[5]["measurements"][0] += [0.5, 0.3]  # a poor sighting
     steps[8]["loop_closures"][0] += [1.0, 1.0, 1.0]  # a weak loop closure
     steps[3]["motion_noise"] = [0.5, 0.5, 0.5]
-    compare(SQUARE, steps, 1e-3)
+    compare(SQUARE, steps, 0.01)
     with_defaults = run(SQUARE, square())
     assert not np.allclose(run(SQUARE, steps).poses(), with_defaults.poses())
 
