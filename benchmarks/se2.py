@@ -89,7 +89,9 @@ class Gtsam:
                       else gtsam.noiseModel.mEstimator.Huber).Create(robust["scale"])
         wrap = (lambda model: gtsam.noiseModel.Robust.Create(kernel, model)) if kernel else (lambda m: m)
         self.ids: dict[str, int] = {}
-        self.steps: list[tuple] = []  # per step: (factors, new values)
+        self.steps: list[tuple] = []  # per step: (factors, new values of dead reckoning)
+        self.new_landmarks: list[list[tuple[int, float, float]]] = []  # per step: (index, range, bearing)
+        self.motions: list = []
         pose = gtsam.Pose2(*s.initial_pose)
         first = gtsam.NonlinearFactorGraph()
         first.add(gtsam.PriorFactorPose2(self.X(0), pose, sigmas(np.array(s.prior_noise))))
@@ -99,9 +101,11 @@ class Gtsam:
         for k, raw in enumerate(steps):
             step = s.parse_step(raw)
             graph, values = pending
+            self.new_landmarks.append([])
             for m in step.measurements:
                 if m.landmark not in self.ids:
                     self.ids[m.landmark] = len(self.ids)
+                    self.new_landmarks[-1].append((self.ids[m.landmark], m.range, m.bearing))
                     values.insert(self.L(self.ids[m.landmark]),
                                   pose.transformFrom(np.array([m.range * math.cos(m.bearing),
                                                                m.range * math.sin(m.bearing)])))
@@ -112,6 +116,7 @@ class Gtsam:
                 graph.add(gtsam.BetweenFactorPose2(self.X(c.pose), self.X(k), gtsam.Pose2(c.dx, c.dy, c.dtheta),
                                                    wrap(sigmas(np.array(c.sigmas or s.closure_noise)))))
             motion = gtsam.Pose2(*step.motion)
+            self.motions.append(motion)
             graph.add(gtsam.BetweenFactorPose2(self.X(k), self.X(k + 1), motion,
                                                sigmas(np.array(step.motion_noise or s.motion_noise))))
             pose = pose.compose(motion)
@@ -190,10 +195,19 @@ def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default") -> Run:
     isam = gtsam.ISAM2(params)
     out = Run(name)
     marks = set(checkpoints(n))
-    for k, (graph, values) in enumerate(g.steps[:n]):
+    pose = g.steps[0][1].atPose2(g.X(0))
+    for k, (graph, _) in enumerate(g.steps[:n]):
         t = time.perf_counter()
+        # new variables start from iSAM2's own estimate of p_k, as ours do from ours
+        values = gtsam.Values()
+        if k == 0:
+            values.insert(g.X(0), pose)
+        for index, distance, bearing in g.new_landmarks[k]:
+            values.insert(g.L(index), pose.transformFrom(np.array([distance * math.cos(bearing),
+                                                                   distance * math.sin(bearing)])))
+        values.insert(g.X(k + 1), pose.compose(g.motions[k]))
         isam.update(graph, values)
-        isam.calculateEstimatePose2(g.X(k + 1))
+        pose = isam.calculateEstimatePose2(g.X(k + 1))
         out.times.append(time.perf_counter() - t)
         if k + 1 in marks:
             out.kept[k + 1] = isam.calculateEstimate()

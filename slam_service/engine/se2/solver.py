@@ -61,6 +61,7 @@ class Solver:
         self.placeholder = 1.0
         self.lin_poses = Rows(3)
         self.lin_landmarks = Rows(2)
+        self.pending: tuple[int, int, int] | None = None  # the first factors and variable not in the factor yet
         self.unverified = 0  # solves since the error was last evaluated
         self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
@@ -71,20 +72,26 @@ class Solver:
     def settle(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int,
                leaves_only: bool) -> None:
         """After step k's factors joined (betweens from ``first_between``, sightings from
-        ``first_sighting``, new variables from ``first_offset``), its estimate placed."""
+        ``first_sighting``, new variables from ``first_offset``), its estimate placed.
+
+        A step of leaves only is not even added to the factor yet: its factors wait
+        for the next step that solves (one rank update for all of them).
+        """
         self.lin_poses.append(graph.poses[self.lin_poses.n:])
         self.lin_landmarks.append(graph.landmarks[self.lin_landmarks.n:])
-        self.error += graph.error(first_between=first_between, first_sighting=first_sighting)
+        if self.pending is None:
+            self.pending = (first_between, first_sighting, first_offset)
         if self.factor is None or graph.dim > self.capacity:
             self.relinearize(graph)
             return
+        if leaves_only:  # no error at the estimate, no other variable moves: nothing to solve
+            return
         try:
-            self._add(graph, first_between, first_sighting, first_offset)
+            self._add(graph, *self.pending)
         except CholmodError:  # a placeholder not replaced by enough information: start over
             self.relinearize(graph)
             return
-        if leaves_only and self.error <= (1.0 + self.tolerance) * self.lower_bound + FLOOR:
-            return
+        self.pending = None
         delta = -self.factor(self.gradient)
         poses, landmarks = graph.retract(delta[self.position[: graph.dim]], base=self._lin())
         graph.set_estimate(poses, landmarks)
@@ -109,6 +116,7 @@ class Solver:
         self.lin_poses.truncate(poses)
         self.lin_landmarks.truncate(landmarks)
         self.factor = None
+        self.pending = None
 
     def _lin(self) -> tuple[np.ndarray, np.ndarray]:
         return self.lin_poses.view, self.lin_landmarks.view
@@ -208,6 +216,7 @@ class Solver:
             self._keep(graph, factor, gradient, error, np.zeros(len(gradient)))
         self.error = error
         self.lower_bound = bound
+        self.pending = None
         self.unverified = 0
         self.interval = 1
 
