@@ -17,9 +17,10 @@ factors join (exact where the problem is linear). While
 
 the estimate is within 1 + τ of the prefix optimum, as far as the model sees, and
 nothing more is done. F_k(x) costs a pass over every factor, so it is evaluated after
-every solve at first and then, while it stays within 1 + τ/4 of the bound, after every
-2nd, 4th, ... 16th solve (an interval halved again when the slack narrows): between
-two evaluations the estimate is the model's, which the last evaluation vouched for. Beyond it, or when the room ahead is used up, Gauss-Newton
+every solve at first and then, while it stays within 1 + τ/2 of the bound (where a
+relinearization leaves it), after every 2nd, 4th, ... 16th solve (an interval halved
+again beyond 1 + 3τ/4): between two evaluations the estimate is the model's, which the
+last evaluation vouched for. Beyond it, or when the room ahead is used up, Gauss-Newton
 (Levenberg-Marquardt when a step does not lower the error) relinearizes everything at
 the estimate, reorders (AMD) and refactors, until the error is within 1 + τ/2 of the
 minimum of its quadratic model, which becomes L.
@@ -43,7 +44,7 @@ MAX_ITERATIONS = 30
 CONVERGED = 1e-12  # relative predicted decrease at which a Gauss-Newton step is rounding
 INITIAL_DAMPING = 1e-6  # λ relative to the mean of diag(J'J), when Gauss-Newton does not descend
 MAX_INTERVAL = 16  # at most this many solves between evaluations of the error
-ROOM = 1200  # slots for new variables' dimensions after a relinearization (200 poses)
+ROOM = 600  # slots for new variables' dimensions after a relinearization (200 poses)
 
 
 class Solver:
@@ -106,9 +107,9 @@ class Solver:
         slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
         if self.error > (1.0 + self.tolerance) * bound + FLOOR:
             self.relinearize(graph)
-        elif slack < 0.25 * self.tolerance:  # the model holds well: look again later
+        elif slack < 0.5 * self.tolerance:  # as good as a relinearization leaves it: look again later
             self.interval = min(2 * self.interval, MAX_INTERVAL)
-        else:
+        elif slack > 0.75 * self.tolerance:  # the margin is going: look sooner
             self.interval = max(self.interval // 2, 1)
 
     def forget(self, poses: int, landmarks: int) -> None:
@@ -144,8 +145,10 @@ class Solver:
     # -- relinearizing ----------------------------------------------------------
 
     def _reorder(self, graph: FactorGraph, a: sp.csc_matrix) -> None:
-        """AMD on the graph as it is, the room's slots after it in creation order."""
-        order = analyze_AAt(a, ordering_method="amd").P()
+        """A fill-reducing order of the graph as it is (METIS: nested dissection keeps the
+        elimination tree shallow, so a rank update's path to the root is short; AMD's tall
+        tree made updates 1.5-2x dearer on w10000), the room's slots after it in creation order."""
+        order = analyze_AAt(a, ordering_method="metis").P()
         self.capacity = graph.dim + ROOM
         self.position = np.arange(self.capacity, dtype=np.int64)
         self.position[order] = np.arange(graph.dim)
