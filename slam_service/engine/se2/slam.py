@@ -122,4 +122,4 @@ class SE2SLAM:
         return dict(zip(self.landmark_ids, blocks))
 
     def nbytes(self) -> int:
-        return self.graph.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
+        return self.graph.nbytes + self.solver.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)

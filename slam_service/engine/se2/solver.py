@@ -22,11 +22,13 @@ relinearization leaves it), after every 2nd, 4th, ... 16th solve (an interval ha
 again beyond 1 + 3τ/4): between two evaluations the estimate is the model's, which the
 last evaluation vouched for. Beyond it, or when the room ahead is used up, Gauss-Newton
 (Levenberg-Marquardt when a step does not lower the error) relinearizes everything at
-the estimate, reorders (AMD) and refactors, until the error is within 1 + τ/2 of the
-minimum of its quadratic model, which becomes L.
+the estimate, reorders (METIS) and refactors, until the error is within 1 + τ/2 of the
+minimum of its quadratic model, which becomes L. (With a robust kernel IRLS's model lies
+above the loss, so there L alone is the bound, taken when Gauss-Newton's gain fades.)
 
 A step that only adds leaves (odometry to a new pose, a first sighting) changes no
-other variable at the optimum: its new variables are placed exactly, nothing is solved.
+other variable at the optimum: its new variables are placed exactly, nothing is solved,
+and its factors join the factor with the next step that solves.
 Everything here is a function of the steps: no clock, no randomness.
 """
 
@@ -222,6 +224,11 @@ class Solver:
         self.pending = None
         self.unverified = 0
         self.interval = 1
+
+    @property
+    def nbytes(self) -> int:
+        """The arrays held (the CHOLMOD factor itself, about 12 bytes per entry of L, is not counted)."""
+        return self.lin_poses.nbytes + self.lin_landmarks.nbytes + self.gradient.nbytes + self.position.nbytes
 
     def _keep(self, graph: FactorGraph, factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
