@@ -18,7 +18,7 @@ factors join (exact where the problem is linear). While
 the estimate is within 1 + τ of the prefix optimum, as far as the model sees, and
 nothing more is done. F_k(x) costs a pass over every factor, so it is evaluated after
 every solve at first and then, while it stays within 1 + τ/2 of the bound (where a
-relinearization leaves it), after every 2nd, 4th, ... 16th solve (an interval halved
+relinearization leaves it), after every 2nd, then every 4th solve (an interval halved
 again beyond 1 + 3τ/4): between two evaluations the estimate is the model's, which the
 last evaluation vouched for. Beyond it, or when the room ahead is used up, Gauss-Newton
 (Levenberg-Marquardt when a step does not lower the error) relinearizes everything at
@@ -45,7 +45,7 @@ FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (a graph 
 MAX_ITERATIONS = 30
 CONVERGED = 1e-12  # relative predicted decrease at which a Gauss-Newton step is rounding
 INITIAL_DAMPING = 1e-6  # λ relative to the mean of diag(J'J), when Gauss-Newton does not descend
-MAX_INTERVAL = 16  # at most this many solves between evaluations of the error
+MAX_INTERVAL = 4  # at most this many solves between evaluations of the error
 ROOM = 600  # slots for new variables' dimensions after a relinearization (200 poses)
 
 
