@@ -31,10 +31,10 @@ class Rows:
     """A growing (n, width) float or int array, with capacity doubling (amortized O(1) appends)."""
 
     def __init__(self, width: int, dtype: type = float) -> None:
-        self._data = np.zeros((16, width), dtype=dtype)
+        self._data: np.ndarray = np.zeros((16, width), dtype=dtype)
         self.n = 0
 
-    def append(self, rows: np.ndarray) -> None:
+    def append(self, rows: object) -> None:
         rows = np.asarray(rows, dtype=self._data.dtype).reshape(-1, self._data.shape[1])
         need = self.n + len(rows)
         if need > len(self._data):
@@ -138,7 +138,7 @@ class FactorGraph:
     def _residuals(self, poses: np.ndarray, landmarks: np.ndarray, first_between: int = 0,
                    first_sighting: int = 0, jacobians: bool = True) -> list:
         """Per kind: (whitened residuals, Jacobian blocks, variable offsets, robust flags)."""
-        out = []
+        out: list[tuple] = []
         if first_between == 0 and first_sighting == 0:
             r, j = prior_residual(poses[:1], self.prior_mean)
             info = self.prior_info

@@ -222,7 +222,7 @@ def _measurement(item: object, field: str) -> Measurement:
     if not is_list(item) or len(item) not in (3, 5):  # type: ignore[arg-type]
         raise InvalidInput(f"{field} must be [id, range, bearing] or [id, range, bearing, σrange, σbearing],"
                            f" got {item!r}")
-    values = tuple(item)  # type: ignore[arg-type]
+    values: tuple = tuple(item)  # type: ignore[arg-type]
     ident = landmark_id(values[0], f"{field}[0] (landmark id)")
     name = str(ident)
     if len(name) > MAX_LANDMARK_ID:
@@ -240,7 +240,7 @@ def _measurement(item: object, field: str) -> Measurement:
 def _loop_closure(item: object, field: str) -> LoopClosure:
     if not is_list(item) or len(item) not in (4, 7):  # type: ignore[arg-type]
         raise InvalidInput(f"{field} must be [j, dx, dy, dθ] or [j, dx, dy, dθ, σx, σy, σθ], got {item!r}")
-    values = tuple(item)  # type: ignore[arg-type]
+    values: tuple = tuple(item)  # type: ignore[arg-type]
     j = values[0]
     if (isinstance(j, bool) or not isinstance(j, int)) and not (isinstance(j, float) and j.is_integer()):
         raise InvalidInput(f"{field}[0] (pose) must be an integer index of an earlier pose, got {j!r}")

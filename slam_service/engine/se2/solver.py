@@ -34,6 +34,8 @@ Everything here is a function of the steps: no clock, no randomness.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 from sksparse.cholmod import CholmodError, analyze_AAt, cholesky_AAt
@@ -57,7 +59,7 @@ class Solver:
         self.lower_bound = 0.0
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
-        self.factor = None
+        self.factor: Any = None  # a sksparse.cholmod.Factor
         self.gradient = np.zeros(0)  # g, in the factor's order
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
@@ -172,7 +174,7 @@ class Solver:
         robust = graph.kernel is not None
         a, b, error = graph.linearize()
         self._reorder(graph, a)
-        factor = None
+        factor: Any = None
         for _ in range(MAX_ITERATIONS):
             self.iterations += 1
             system = self._system(a)
