@@ -45,8 +45,19 @@ def prior_residual(p: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def between_error(a: np.ndarray, b: np.ndarray, measured: np.ndarray) -> np.ndarray:
-    """r = log(m⁻¹ ∘ a⁻¹ ∘ b) alone (no Jacobians), for (k, 3) arrays."""
-    return log(between(measured, between(a, b)))
+    """r = log(m⁻¹ ∘ a⁻¹ ∘ b) alone (no Jacobians), for (k, 3) arrays: the same sums as
+    ``log(between(measured, between(a, b)))`` in fewer passes (the error of every factor
+    is evaluated often)."""
+    ca, sa = np.cos(a[:, 2]), np.sin(a[:, 2])
+    cm, sm = np.cos(measured[:, 2]), np.sin(measured[:, 2])
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    hx = ca * dx + sa * dy - measured[:, 0]
+    hy = ca * dy - sa * dx - measured[:, 1]
+    e = np.empty((len(a), 3))
+    e[:, 0] = cm * hx + sm * hy
+    e[:, 1] = cm * hy - sm * hx
+    e[:, 2] = b[:, 2] - a[:, 2] - measured[:, 2]
+    return log(e)
 
 
 def between_residual(
