@@ -16,7 +16,14 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .factors import Kernel, between_residual, bearing_range_residual, error_and_weight, prior_residual
+from .factors import (
+    Kernel,
+    bearing_range_residual,
+    between_error,
+    between_residual,
+    error_and_weight,
+    prior_residual,
+)
 from .geometry import wrap
 
 
@@ -24,10 +31,10 @@ class Rows:
     """A growing (n, width) float or int array, with capacity doubling (amortized O(1) appends)."""
 
     def __init__(self, width: int, dtype: type = float) -> None:
-        self._data = np.zeros((16, width), dtype=dtype)
+        self._data: np.ndarray = np.zeros((16, width), dtype=dtype)
         self.n = 0
 
-    def append(self, rows: np.ndarray) -> None:
+    def append(self, rows: object) -> None:
         rows = np.asarray(rows, dtype=self._data.dtype).reshape(-1, self._data.shape[1])
         need = self.n + len(rows)
         if need > len(self._data):
@@ -131,7 +138,7 @@ class FactorGraph:
     def _residuals(self, poses: np.ndarray, landmarks: np.ndarray, first_between: int = 0,
                    first_sighting: int = 0, jacobians: bool = True) -> list:
         """Per kind: (whitened residuals, Jacobian blocks, variable offsets, robust flags)."""
-        out = []
+        out: list[tuple] = []
         if first_between == 0 and first_sighting == 0:
             r, j = prior_residual(poses[:1], self.prior_mean)
             info = self.prior_info
@@ -139,8 +146,12 @@ class FactorGraph:
         bi = self.between_index.view[first_between:]
         if len(bi):
             info = self.between_info.view[first_between:]
-            r, ja, jb = between_residual(poses[bi[:, 0]], poses[bi[:, 1]], self.between_measured.view[first_between:])
-            blocks = np.concatenate([ja, jb], axis=2) * info[:, :, None] if jacobians else None
+            a, b, measured = poses[bi[:, 0]], poses[bi[:, 1]], self.between_measured.view[first_between:]
+            if jacobians:
+                r, ja, jb = between_residual(a, b, measured)
+                blocks = np.concatenate([ja, jb], axis=2) * info[:, :, None]
+            else:
+                r, blocks = between_error(a, b, measured), None
             out.append((r * info, blocks, bi, self.between_robust.view[first_between:, 0]))
         si = self.sighting_index.view[first_sighting:]
         if len(si):

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from sksparse.cholmod import cholesky_AAt
@@ -126,6 +127,6 @@ class SE2SLAM:
     def nbytes(self, steps: Sequence[SE2Step] = ()) -> int:
         """About the bytes held; with ``steps``, about what they would be after them (their factors and
         variables at the graph's present bytes per factor and variable)."""
-        held = self.graph.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
+        held = self.graph.nbytes + self.solver.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
         grown = sum(len(s.measurements) + len(s.loop_closures) + 2 for s in steps)  # factors and new poses, at most
         return held + grown * (held // max(1, self.steps + len(self.landmark_ids) + len(self._closures)) + 64)

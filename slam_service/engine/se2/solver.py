@@ -16,17 +16,25 @@ factors join (exact where the problem is linear). While
     F_k(x) ≤ (1 + τ) max(L, m(δ))
 
 the estimate is within 1 + τ of the prefix optimum, as far as the model sees, and
-nothing more is done. Beyond it, or when the room ahead is used up, Gauss-Newton
+nothing more is done. F_k(x) costs a pass over every factor, so it is evaluated after
+every solve at first and then, while it stays within 1 + τ/2 of the bound (where a
+relinearization leaves it), after every 2nd, then every 4th solve (an interval halved
+again beyond 1 + 3τ/4): between two evaluations the estimate is the model's, which the
+last evaluation vouched for. Beyond it, or when the room ahead is used up, Gauss-Newton
 (Levenberg-Marquardt when a step does not lower the error) relinearizes everything at
-the estimate, reorders (AMD) and refactors, until the error is within 1 + τ/2 of the
-minimum of its quadratic model, which becomes L.
+the estimate, reorders (METIS) and refactors, until the error is within 1 + τ/2 of the
+minimum of its quadratic model, which becomes L. (With a robust kernel IRLS's model lies
+above the loss, so there L alone is the bound, taken when Gauss-Newton's gain fades.)
 
 A step that only adds leaves (odometry to a new pose, a first sighting) changes no
-other variable at the optimum: its new variables are placed exactly, nothing is solved.
+other variable at the optimum: its new variables are placed exactly, nothing is solved,
+and its factors join the factor with the next step that solves.
 Everything here is a function of the steps: no clock, no randomness.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,6 +47,7 @@ FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (a graph 
 MAX_ITERATIONS = 30
 CONVERGED = 1e-12  # relative predicted decrease at which a Gauss-Newton step is rounding
 INITIAL_DAMPING = 1e-6  # λ relative to the mean of diag(J'J), when Gauss-Newton does not descend
+MAX_INTERVAL = 4  # at most this many solves between evaluations of the error
 ROOM = 600  # slots for new variables' dimensions after a relinearization (200 poses)
 
 
@@ -50,13 +59,16 @@ class Solver:
         self.lower_bound = 0.0
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
-        self.factor = None
+        self.factor: Any = None  # a sksparse.cholmod.Factor
         self.gradient = np.zeros(0)  # g, in the factor's order
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
         self.placeholder = 1.0
         self.lin_poses = Rows(3)
         self.lin_landmarks = Rows(2)
+        self.pending: tuple[int, int, int] | None = None  # the first factors and variable not in the factor yet
+        self.unverified = 0  # solves since the error was last evaluated
+        self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
         self.iterations = 0
 
@@ -65,35 +77,51 @@ class Solver:
     def settle(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int,
                leaves_only: bool) -> None:
         """After step k's factors joined (betweens from ``first_between``, sightings from
-        ``first_sighting``, new variables from ``first_offset``), its estimate placed."""
+        ``first_sighting``, new variables from ``first_offset``), its estimate placed.
+
+        A step of leaves only is not even added to the factor yet: its factors wait
+        for the next step that solves (one rank update for all of them).
+        """
         self.lin_poses.append(graph.poses[self.lin_poses.n:])
         self.lin_landmarks.append(graph.landmarks[self.lin_landmarks.n:])
-        self.error += graph.error(first_between=first_between, first_sighting=first_sighting)
+        if self.pending is None:
+            self.pending = (first_between, first_sighting, first_offset)
         if self.factor is None or graph.dim > self.capacity:
             self.relinearize(graph)
             return
+        if leaves_only:  # no error at the estimate, no other variable moves: nothing to solve
+            return
         try:
-            self._add(graph, first_between, first_sighting, first_offset)
+            self._add(graph, *self.pending)
         except CholmodError:  # a placeholder not replaced by enough information: start over
             self.relinearize(graph)
             return
-        if leaves_only and self.error <= (1.0 + self.tolerance) * self.lower_bound + FLOOR:
-            return
+        self.pending = None
         delta = -self.factor(self.gradient)
-        model = self.model_error + 0.5 * float(self.gradient @ delta)
         poses, landmarks = graph.retract(delta[self.position[: graph.dim]], base=self._lin())
-        error = graph.error(poses, landmarks)
-        if error <= (1.0 + self.tolerance) * max(self.lower_bound, model) + FLOOR:
-            graph.set_estimate(poses, landmarks)
-            self.error = error
-        else:
+        graph.set_estimate(poses, landmarks)
+        self.unverified += 1
+        if self.unverified < self.interval:
+            return
+        model = self.model_error + 0.5 * float(self.gradient @ delta)
+        # IRLS's model lies above a robust loss (its majorizer): then only L bounds the optimum
+        bound = self.lower_bound if graph.kernel is not None else max(self.lower_bound, model)
+        self.error = graph.error()
+        self.unverified = 0
+        slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
+        if self.error > (1.0 + self.tolerance) * bound + FLOOR:
             self.relinearize(graph)
+        elif slack < 0.5 * self.tolerance:  # as good as a relinearization leaves it: look again later
+            self.interval = min(2 * self.interval, MAX_INTERVAL)
+        elif slack > 0.75 * self.tolerance:  # the margin is going: look sooner
+            self.interval = max(self.interval // 2, 1)
 
     def forget(self, poses: int, landmarks: int) -> None:
         """A step failed half-way: drop what it added; the next step relinearizes."""
         self.lin_poses.truncate(poses)
         self.lin_landmarks.truncate(landmarks)
         self.factor = None
+        self.pending = None
 
     def _lin(self) -> tuple[np.ndarray, np.ndarray]:
         return self.lin_poses.view, self.lin_landmarks.view
@@ -121,8 +149,10 @@ class Solver:
     # -- relinearizing ----------------------------------------------------------
 
     def _reorder(self, graph: FactorGraph, a: sp.csc_matrix) -> None:
-        """AMD on the graph as it is, the room's slots after it in creation order."""
-        order = analyze_AAt(a, ordering_method="amd").P()
+        """A fill-reducing order of the graph as it is (METIS: nested dissection keeps the
+        elimination tree shallow, so a rank update's path to the root is short; AMD's tall
+        tree made updates 1.5-2x dearer on w10000), the room's slots after it in creation order."""
+        order = analyze_AAt(a, ordering_method="metis").P()
         self.capacity = graph.dim + ROOM
         self.position = np.arange(self.capacity, dtype=np.int64)
         self.position[order] = np.arange(graph.dim)
@@ -144,7 +174,7 @@ class Solver:
         robust = graph.kernel is not None
         a, b, error = graph.linearize()
         self._reorder(graph, a)
-        factor = None
+        factor: Any = None
         for _ in range(MAX_ITERATIONS):
             self.iterations += 1
             system = self._system(a)
@@ -193,6 +223,14 @@ class Solver:
             self._keep(graph, factor, gradient, error, np.zeros(len(gradient)))
         self.error = error
         self.lower_bound = bound
+        self.pending = None
+        self.unverified = 0
+        self.interval = 1
+
+    @property
+    def nbytes(self) -> int:
+        """The arrays held (the CHOLMOD factor itself, about 12 bytes per entry of L, is not counted)."""
+        return self.lin_poses.nbytes + self.lin_landmarks.nbytes + self.gradient.nbytes + self.position.nbytes
 
     def _keep(self, graph: FactorGraph, factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
