@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from slam_service.engine.se2 import SE2SLAM, SE2Settings
+from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
 
 DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data")) / "se2"
 if not DATA.exists():

@@ -31,7 +31,7 @@ _MIN_RANGE_SQUARED = 1e-18
 def _unrotate(theta: np.ndarray) -> np.ndarray:
     """blockdiag(R(θ)ᵀ, 1) as (..., 3, 3): how the frame of a pose sees a world delta."""
     c, s = np.cos(theta), np.sin(theta)
-    out = np.zeros(np.shape(theta) + (3, 3))
+    out = np.zeros((*np.shape(theta), 3, 3))
     out[..., 0, 0], out[..., 0, 1] = c, s
     out[..., 1, 0], out[..., 1, 1] = -s, c
     out[..., 2, 2] = 1.0

@@ -61,7 +61,7 @@ def log_jacobian(e: np.ndarray) -> np.ndarray:
     alpha, dalpha = _alpha(theta)
     beta = theta / 2.0
     x, y = e[..., 0], e[..., 1]
-    out = np.zeros(e.shape[:-1] + (3, 3))
+    out = np.zeros((*e.shape[:-1], 3, 3))
     out[..., 0, 0] = alpha
     out[..., 0, 1] = beta
     out[..., 0, 2] = dalpha * x + 0.5 * y

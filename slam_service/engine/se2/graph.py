@@ -13,6 +13,8 @@ Gauss-Newton system is (A Aᵀ) δ = -A b: CHOLMOD factors A Aᵀ itself.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -136,9 +138,9 @@ class FactorGraph:
     # -- evaluating -------------------------------------------------------------
 
     def _residuals(self, poses: np.ndarray, landmarks: np.ndarray, first_between: int = 0,
-                   first_sighting: int = 0, jacobians: bool = True) -> list:
+                   first_sighting: int = 0, jacobians: bool = True) -> list[tuple[Any, ...]]:
         """Per kind: (whitened residuals, Jacobian blocks, variable offsets, robust flags)."""
-        out: list[tuple] = []
+        out: list[tuple[Any, ...]] = []
         if first_between == 0 and first_sighting == 0:
             r, j = prior_residual(poses[:1], self.prior_mean)
             info = self.prior_info

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
-from ..model import UNBOUNDED, Bounds, InvalidInput
+from ..model import UNBOUNDED, Bounds
 from .settings import SE2Settings, SE2Step
-from .slam import SE2SLAM
+from .slam import SE2SLAM, check
 
 
 class SE2Model:
@@ -48,9 +49,7 @@ class SE2Model:
         return self.settings.parse_step(json.loads(text))
 
     def check(self, step: SE2Step, k: int) -> None:
-        for i, closure in enumerate(step.loop_closures):
-            if closure.pose >= k:
-                raise InvalidInput(f"loop_closures[{i}][0] (pose) must name an earlier pose (0..{k - 1}), got {closure.pose}")
+        check(step, k)
 
     def new(self) -> SE2SLAM:
         return SE2SLAM(self.settings)

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ..model import InvalidInput, is_list, landmark_id, number, positive
+from ...errors import InvalidInput
+from ..model import is_list, landmark_id, number, positive
 from .factors import KERNELS, Kernel
 
 Sigmas = tuple[float, ...]
@@ -36,14 +37,14 @@ def _numbers(value: object, field: str, names: tuple[str, ...]) -> tuple[object,
     spelled = "[" + ", ".join(names) + "]"
     if not is_list(value):
         raise InvalidInput(f"{field} must be a list {spelled}, got {value!r}")
-    if len(value) != len(names):  # type: ignore[arg-type]
-        raise InvalidInput(f"{field} must have {len(names)} elements {spelled}, got {len(value)}")  # type: ignore[arg-type]
-    return tuple(value)  # type: ignore[arg-type]
+    if len(value) != len(names):
+        raise InvalidInput(f"{field} must have {len(names)} elements {spelled}, got {len(value)}")
+    return tuple(value)
 
 
 def _sigmas(value: object, field: str, names: tuple[str, ...]) -> Sigmas:
     items = _numbers(value, field, names)
-    return tuple(positive(v, f"{field}[{i}] (σ{n})") for i, (v, n) in enumerate(zip(items, names)))
+    return tuple(positive(v, f"{field}[{i}] (σ{n})") for i, (v, n) in enumerate(zip(items, names, strict=False)))
 
 
 POSE = ("x", "y", "θ")
@@ -77,7 +78,7 @@ class Measurement:
     bearing: float
     sigmas: Sigmas | None = None
 
-    def to_list(self) -> list:
+    def to_list(self) -> list[Any]:
         return [self.landmark, self.range, self.bearing, *(self.sigmas or ())]
 
 
@@ -91,7 +92,7 @@ class LoopClosure:
     dtheta: float
     sigmas: Sigmas | None = None
 
-    def to_list(self) -> list:
+    def to_list(self) -> list[Any]:
         return [self.pose, self.dx, self.dy, self.dtheta, *(self.sigmas or ())]
 
 
@@ -219,19 +220,19 @@ class SE2Settings:
         )
 
 
-def _list(value: object, field: str) -> list | tuple:
+def _list(value: object, field: str) -> Sequence[Any]:
     if value is None:
         return ()
     if not is_list(value):
         raise InvalidInput(f"{field} must be a list, got {value!r}")
-    return value  # type: ignore[return-value]
+    return value
 
 
 def _measurement(item: object, field: str) -> Measurement:
-    if not is_list(item) or len(item) not in (3, 5):  # type: ignore[arg-type]
+    if not is_list(item) or len(item) not in (3, 5):
         raise InvalidInput(f"{field} must be [id, range, bearing] or [id, range, bearing, σrange, σbearing],"
                            f" got {item!r}")
-    values: tuple = tuple(item)  # type: ignore[arg-type]
+    values: tuple[Any, ...] = tuple(item)
     ident = landmark_id(values[0], f"{field}[0] (landmark id)")
     name = str(ident)
     if len(name) > MAX_LANDMARK_ID:
@@ -247,9 +248,9 @@ def _measurement(item: object, field: str) -> Measurement:
 
 
 def _loop_closure(item: object, field: str) -> LoopClosure:
-    if not is_list(item) or len(item) not in (4, 7):  # type: ignore[arg-type]
+    if not is_list(item) or len(item) not in (4, 7):
         raise InvalidInput(f"{field} must be [j, dx, dy, dθ] or [j, dx, dy, dθ, σx, σy, σθ], got {item!r}")
-    values: tuple = tuple(item)  # type: ignore[arg-type]
+    values: tuple[Any, ...] = tuple(item)
     j = values[0]
     if (isinstance(j, bool) or not isinstance(j, int)) and not (isinstance(j, float) and j.is_integer()):
         raise InvalidInput(f"{field}[0] (pose) must be an integer index of an earlier pose, got {j!r}")

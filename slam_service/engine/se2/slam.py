@@ -8,11 +8,19 @@ from typing import Any
 import numpy as np
 from sksparse.cholmod import cholesky_AAt
 
-from ..model import InvalidInput
+from ...errors import InvalidInput
 from .geometry import compose
 from .graph import FactorGraph
 from .settings import SE2Settings, SE2Step
 from .solver import Solver
+
+
+def check(step: SE2Step, k: int) -> None:
+    """InvalidInput unless every loop closure of step ``k`` is to an earlier pose."""
+    for i, closure in enumerate(step.loop_closures):
+        if closure.pose >= k:
+            raise InvalidInput(f"loop_closures[{i}][0] (pose) must name an earlier pose (0..{k - 1}),"
+                               f" got {closure.pose}")
 
 
 class SE2SLAM:
@@ -37,10 +45,7 @@ class SE2SLAM:
     def apply(self, step: SE2Step) -> tuple[float, float, float]:
         """Add step k's factors (sightings and loop closures at p_k, the motion to p_{k+1}), then settle."""
         k = self.steps
-        for i, closure in enumerate(step.loop_closures):
-            if closure.pose >= k:
-                raise InvalidInput(f"loop_closures[{i}][0] (pose) must name an earlier pose (0..{k - 1}),"
-                                   f" got {closure.pose}")
+        check(step, k)
         s = self.settings
         g = self.graph
         robust = s.robust is not None
@@ -122,7 +127,7 @@ class SE2SLAM:
         if not self.landmark_ids:
             return {}
         blocks = self._marginals(self.graph.landmark_offset.view[:, 0], 2)
-        return dict(zip(self.landmark_ids, blocks))
+        return dict(zip(self.landmark_ids, blocks, strict=False))
 
     def nbytes(self, steps: Sequence[SE2Step] = ()) -> int:
         """About the bytes held; with ``steps``, about what they would be after them (their factors and

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from sksparse.cholmod import CholmodError, analyze_AAt, cholesky_AAt
+from sksparse.cholmod import CholmodError, Factor, analyze_AAt, cholesky_AAt
 
 from .graph import FactorGraph, Rows
 
@@ -232,7 +232,7 @@ class Solver:
         """The arrays held (the CHOLMOD factor itself, about 12 bytes per entry of L, is not counted)."""
         return self.lin_poses.nbytes + self.lin_landmarks.nbytes + self.gradient.nbytes + self.position.nbytes
 
-    def _keep(self, graph: FactorGraph, factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
+    def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
         self.factor = factor
         self.gradient = gradient

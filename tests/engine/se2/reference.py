@@ -91,8 +91,10 @@ class Graph:
 
     def factors(self) -> list[tuple[object, np.ndarray, bool]]:
         """(whitened residual of the factor's own variables, their indices in x, robust)."""
-        pose = lambda k: np.arange(3 * k, 3 * k + 3)
-        point = lambda i: np.arange(3 * self.n_poses + 2 * i, 3 * self.n_poses + 2 * i + 2)
+        def pose(k):
+            return np.arange(3 * k, 3 * k + 3)
+        def point(i):
+            return np.arange(3 * self.n_poses + 2 * i, 3 * self.n_poses + 2 * i + 2)
         mean, sigma = self.prior
         out = [(lambda v, m=mean, s=sigma: logmap(np.linalg.inv(matrix(m)) @ matrix(v)) / s, pose(0), False)]
         for a, b, measured, sigma, robust in self.betweens:

@@ -74,7 +74,8 @@ def test_between_residual_and_jacobians(theta):
 def test_prior_residual_and_jacobian():
     p, mean = poses(1)[0], poses(1)[0]
     r, j = prior_residual(p[None], mean[None])
-    reference = lambda x: logmap(np.linalg.inv(matrix(mean)) @ matrix(x))
+    def reference(x):
+        return logmap(np.linalg.inv(matrix(mean)) @ matrix(x))
     np.testing.assert_allclose(r[0], reference(p), atol=1e-9)
     np.testing.assert_allclose(j[0], numeric(reference, p), atol=1e-5)
 

@@ -94,7 +94,8 @@ def test_a_loop_closure_to_the_present_or_future_is_refused_before_anything_chan
     for _ in range(3):
         slam.step({"motion": [1, 0, 0]})
     before = slam.poses()
-    with pytest.raises(InvalidInput, match=r"loop_closures\[1\]\[0\] \(pose\) must name an earlier pose \(0\.\.2\), got 3"):
+    words = r"loop_closures\[1\]\[0\] \(pose\) must name an earlier pose \(0\.\.2\), got 3"
+    with pytest.raises(InvalidInput, match=words):
         slam.step({"measurements": [["new", 1.0, 0.0]], "loop_closures": [[0, 3, 0, 0], [3, 0, 0, 0]],
                    "motion": [1, 0, 0]})
     assert slam.steps == 3 and slam.landmark_ids == [] and slam.loop_closures() == []

@@ -126,7 +126,7 @@ def test_covariances_are_the_inverse_information_at_the_estimate():
     covariance = graph.covariance(x)
     n = 3 * len(slam.poses())
     np.testing.assert_allclose(slam.pose_covariance(), covariance[n - 3:n, n - 3:n], rtol=1e-5, atol=1e-12)
-    for i, (name, block) in enumerate(slam.landmark_covariances().items()):
+    for i, (_name, block) in enumerate(slam.landmark_covariances().items()):
         np.testing.assert_allclose(block, covariance[n + 2 * i:n + 2 * i + 2, n + 2 * i:n + 2 * i + 2], rtol=1e-5)
 
 
