@@ -35,14 +35,12 @@ from .base import (
     SeqTaken,
     SessionMissing,
     SessionRecord,
-    Snapshot,
-    Store,
     StoreError,
 )
 from .deadline import Deadlines
+from .sql import COLUMNS, SQLStore
 
 T = TypeVar("T")
-COLUMNS = "id, name, settings, created_at, tenant"
 
 # The schema, one entry a version: SCHEMA[v] takes a database at version v to v + 1.
 SCHEMA = [
@@ -122,7 +120,9 @@ UPSERT_SNAPSHOT = """
 """
 
 
-class PostgresStore(Store):
+class PostgresStore(SQLStore):
+    PARAM = "%s"
+
     """A pool of connections to one PostgreSQL database, shared by the service's threads."""
 
     exclusive = False
@@ -264,14 +264,6 @@ class PostgresStore(Store):
         finally:
             self._probe.release()
 
-    def _rows(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[tuple[Any, ...]]:
-        return self._run(lambda conn: conn.execute(sql, params).fetchall())
-
-    @staticmethod
-    def _exists(conn: psycopg.Connection, session_id: str) -> None:
-        if conn.execute("SELECT 1 FROM sessions WHERE id = %s", (session_id,)).fetchone() is None:
-            raise SessionMissing(session_id)
-
     def create_session(self, record: SessionRecord, idempotency_key: str | None = None) -> KeyedRequest | None:
         row: tuple[object, ...] = (record.id, record.name, record.settings, record.created_at, record.tenant)
         insert = f"INSERT INTO sessions ({COLUMNS}) VALUES (%s, %s, %s, %s, %s)"
@@ -293,30 +285,6 @@ class PostgresStore(Store):
         if earlier is None:  # used, and its session deleted since: nobody holds the key now
             raise StoreError("an idempotency key's session was deleted during this request; send it again")
         return earlier
-
-    def get_session(self, session_id: str) -> SessionRecord | None:
-        rows = self._rows(f"SELECT {COLUMNS} FROM sessions WHERE id = %s", (session_id,))
-        return SessionRecord(*rows[0]) if rows else None
-
-    def list_sessions(self, tenant: str) -> list[SessionRecord]:
-        rows = self._rows(f"SELECT {COLUMNS} FROM sessions WHERE tenant = %s ORDER BY created_at, id", (tenant,))
-        return [SessionRecord(*row) for row in rows]
-
-    def count_sessions(self, tenant: str | None = None) -> int:
-        if tenant is None:
-            return self._rows("SELECT count(*) FROM sessions")[0][0]
-        return self._rows("SELECT count(*) FROM sessions WHERE tenant = %s", (tenant,))[0][0]
-
-    def delete_session(self, session_id: str) -> bool:
-        # Its steps, keys and snapshot by cascade.
-        return self._run(lambda conn: conn.execute("DELETE FROM sessions WHERE id = %s", (session_id,)).rowcount) > 0
-
-    def find_request(self, tenant: str, idempotency_key: str) -> KeyedRequest | None:
-        rows = self._rows(
-            "SELECT session_id, first_seq, count FROM requests WHERE tenant = %s AND key = %s",
-            (tenant, idempotency_key),
-        )
-        return KeyedRequest(*rows[0]) if rows else None
 
     def append_steps(
         self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
@@ -348,53 +316,11 @@ class PostgresStore(Store):
         except errors.ForeignKeyViolation:
             raise SessionMissing(session_id) from None
 
-    def get_step(self, session_id: str, seq: int) -> str | None:
-        def get(conn: psycopg.Connection) -> str | None:
-            query = "SELECT body FROM steps WHERE session_id = %s AND seq = %s"
-            row = conn.execute(query, (session_id, seq)).fetchone()
-            if row is None:
-                self._exists(conn, session_id)
-                return None
-            return row[0]
-
-        return self._run(get)
-
-    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[str]:
-        def load(conn: psycopg.Connection) -> list[str]:
-            rows = conn.execute(
-                "SELECT body FROM steps WHERE session_id = %s AND seq >= %s AND seq < %s ORDER BY seq",
-                (session_id, start, 2**31 - 1 if stop is None else stop),
-            ).fetchall()
-            if not rows:  # an empty answer: is the session there at all?
-                self._exists(conn, session_id)
-            return [row[0] for row in rows]
-
-        return self._run(load)
-
-    def count_steps(self, session_id: str) -> int:
-        def count(conn: psycopg.Connection) -> int:
-            # Steps are 0 .. n - 1 without a gap (append_steps refuses one): the next seq is max + 1,
-            # read from the end of the primary key rather than counted.
-            last = conn.execute("SELECT max(seq) FROM steps WHERE session_id = %s", (session_id,)).fetchone()
-            if last is None or last[0] is None:
-                self._exists(conn, session_id)
-                return 0
-            return last[0] + 1
-
-        return self._run(count)
-
     def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
         try:
             self._run(lambda conn: conn.execute(UPSERT_SNAPSHOT, (session_id, seq, version, blob)))
         except errors.ForeignKeyViolation:
             raise SessionMissing(session_id) from None
-
-    def latest_snapshot(self, session_id: str) -> Snapshot | None:
-        rows = self._rows("SELECT seq, version, blob FROM snapshots WHERE session_id = %s", (session_id,))
-        return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
-
-    def ping(self) -> None:
-        self._rows("SELECT 1")
 
     def close(self) -> None:
         self._pool.close()

@@ -20,7 +20,7 @@ import sqlite3
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import ClassVar, TypeVar
 
 from .base import (
     SYNC_MODES,
@@ -28,10 +28,9 @@ from .base import (
     SeqTaken,
     SessionMissing,
     SessionRecord,
-    Snapshot,
-    Store,
     StoreError,
 )
+from .sql import COLUMNS, SQLStore
 
 __all__ = ["SYNC_MODES", "SQLiteStore"]
 
@@ -40,7 +39,6 @@ SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 # backup, an operator's sqlite3): sqlite3.connect's default.
 BUSY_TIMEOUT_MS = 5000
 
-COLUMNS = "id, name, settings, created_at, tenant"
 T = TypeVar("T")
 
 
@@ -112,7 +110,7 @@ class _ProcessLock:
                 os.close(fd)  # the kernel drops the flock with the last descriptor
 
 
-class SQLiteStore(Store):
+class SQLiteStore(SQLStore):
     """One connection shared by the service's threads, one statement at a time.
 
     SQLite lets one writer in at a time anyway; a lock around a single
@@ -192,23 +190,6 @@ class SQLiteStore(Store):
 
         return self._run(atomically)
 
-    def _query(self, sql: str, params: tuple[object, ...] = ()) -> list[tuple[Any, ...]]:
-        return self._run(lambda db: db.execute(sql, params).fetchall())
-
-    @staticmethod
-    def _find(db: sqlite3.Connection, tenant: str, key: str) -> KeyedRequest | None:
-        row = db.execute(
-            "SELECT session_id, first_seq, count FROM requests WHERE tenant = ? AND key = ?", (tenant, key)
-        ).fetchone()
-        return KeyedRequest(*row) if row else None
-
-    def _require(self, db: sqlite3.Connection, session_id: str) -> str:
-        """The session's tenant; SessionMissing if there is no such session."""
-        row = db.execute("SELECT tenant FROM sessions WHERE id = ?", (session_id,)).fetchone()
-        if row is None:
-            raise SessionMissing(session_id)
-        return row[0]
-
     def create_session(self, record: SessionRecord, idempotency_key: str | None = None) -> KeyedRequest | None:
         row = (record.id, record.name, record.settings, record.created_at, record.tenant)
         insert = f"INSERT INTO sessions ({COLUMNS}) VALUES (?, ?, ?, ?, ?)"
@@ -229,28 +210,6 @@ class SQLiteStore(Store):
             return (self._run if key is None else self._transaction)(create)
         except sqlite3.IntegrityError:
             raise ValueError(f"a session {record.id!r} exists already") from None
-
-    def get_session(self, session_id: str) -> SessionRecord | None:
-        rows = self._query(f"SELECT {COLUMNS} FROM sessions WHERE id = ?", (session_id,))
-        return SessionRecord(*rows[0]) if rows else None
-
-    def list_sessions(self, tenant: str) -> list[SessionRecord]:
-        rows = self._query(
-            f"SELECT {COLUMNS} FROM sessions WHERE tenant = ? ORDER BY created_at, id", (tenant,)
-        )
-        return [SessionRecord(*row) for row in rows]
-
-    def count_sessions(self, tenant: str | None = None) -> int:
-        if tenant is None:
-            return self._query("SELECT count(*) FROM sessions")[0][0]
-        return self._query("SELECT count(*) FROM sessions WHERE tenant = ?", (tenant,))[0][0]
-
-    def delete_session(self, session_id: str) -> bool:
-        # Its steps, keys and snapshot by cascade.
-        return self._run(lambda db: db.execute("DELETE FROM sessions WHERE id = ?", (session_id,)).rowcount) > 0
-
-    def find_request(self, tenant: str, idempotency_key: str) -> KeyedRequest | None:
-        return self._run(lambda db: self._find(db, tenant, idempotency_key))
 
     def append_steps(
         self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
@@ -290,51 +249,11 @@ class SQLiteStore(Store):
         (self._run if len(rows) == 1 else self._transaction)(insert)
         return None
 
-    def get_step(self, session_id: str, seq: int) -> str | None:
-        def get(db: sqlite3.Connection) -> str | None:
-            row = db.execute("SELECT body FROM steps WHERE session_id = ? AND seq = ?", (session_id, seq)).fetchone()
-            if row is None:
-                self._require(db, session_id)
-            return row[0] if row else None
-
-        return self._run(get)
-
-    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[str]:
-        def load(db: sqlite3.Connection) -> list[str]:
-            rows = db.execute(
-                "SELECT body FROM steps WHERE session_id = ? AND seq >= ? AND seq < ? ORDER BY seq",
-                (session_id, start, 2**63 - 1 if stop is None else stop),
-            ).fetchall()
-            if not rows:  # an empty answer: is the session there at all?
-                self._require(db, session_id)
-            return [row[0] for row in rows]
-
-        return self._run(load)
-
-    def count_steps(self, session_id: str) -> int:
-        def count(db: sqlite3.Connection) -> int:
-            # Steps are 0 .. n - 1 without a gap (append_steps refuses one): the next seq is max + 1,
-            # read from the end of the primary key rather than counted.
-            last = db.execute("SELECT max(seq) FROM steps WHERE session_id = ?", (session_id,)).fetchone()[0]
-            if last is None:
-                self._require(db, session_id)
-                return 0
-            return last + 1
-
-        return self._run(count)
-
     def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
         try:
             self._run(lambda db: db.execute(UPSERT_SNAPSHOT, (session_id, seq, version, blob)))
         except sqlite3.IntegrityError:
             raise SessionMissing(session_id) from None
-
-    def latest_snapshot(self, session_id: str) -> Snapshot | None:
-        rows = self._query("SELECT seq, version, blob FROM snapshots WHERE session_id = ?", (session_id,))
-        return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
-
-    def ping(self) -> None:
-        self._query("SELECT 1")
 
     def close(self) -> None:
         with self._lock:
