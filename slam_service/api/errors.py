@@ -7,6 +7,7 @@ pydantic refuses, an unknown route) are answered in the same form.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from http import HTTPStatus
 from typing import Any
 
@@ -111,12 +112,16 @@ async def _invalid_request(request: Request, error: RequestValidationError) -> J
         return problem(request, UnsupportedMediaType(
             f"send the body as JSON with the header 'content-type: application/json' ({came})"
         ))
-    problems = [
-        f"body is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
+    return problem(request, invalid(error.errors()))
+
+
+def invalid(errors: Sequence[Any], what: str = "body") -> InvalidInput:
+    """pydantic's (or FastAPI's) validation errors as one InvalidInput naming each field."""
+    return InvalidInput("; ".join(
+        f"{what} is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
         else f"{field_of(tuple(e['loc']))}: {e['msg']}"
-        for e in error.errors()
-    ]
-    return problem(request, InvalidInput("; ".join(problems)))
+        for e in errors
+    ))
 
 
 async def _slam_error(request: Request, error: SlamError) -> JSONResponse:

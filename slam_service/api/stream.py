@@ -31,9 +31,9 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
-from ..errors import InvalidInput, LimitExceeded, SessionNotFound, SlamError, Unauthorized
+from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized
 from ..sessions import Landmarks, LiveSession, StepResult
-from .errors import field_of, problem_body
+from .errors import invalid, problem_body
 from .observe import observed
 from .routes import step_answer
 from .schemas import StepIn
@@ -64,10 +64,8 @@ def _read(text: str, max_bytes: int) -> tuple[int | None, Any]:
         return None, LimitExceeded("max_body_bytes", f"bytes in the message: {size}, above the limit of {max_bytes}")
     try:
         body = StepIn.model_validate_json(text)
-    except ValidationError as error:
-        problems = [f"message is not valid JSON: {e['ctx']['error']}" if e["type"] == "json_invalid"
-                    else f"{field_of(('body', *e['loc']))}: {e['msg']}" for e in error.errors()]
-        return None, InvalidInput("; ".join(problems))
+    except ValidationError as error:  # its locations lack FastAPI's leading "body"
+        return None, invalid([{**e, "loc": ("body", *e["loc"])} for e in error.errors()], "message")
     return body.seq, body.model_dump(exclude={"seq"}, exclude_unset=True)
 
 
