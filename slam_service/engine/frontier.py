@@ -48,8 +48,12 @@ class Frontier:
         self._s0[0, 0] = variance
         self._folded = 1  # variables in the prior: the pose and landmarks 0 .. folded - 2
         self._landmarks = 0
-        self._anchor_rows = self._anchor_inv = np.empty((0, 0))
+        self._anchor_rows = np.empty((0, 0))
         self._owed: _Owed | None = None  # the part of the last fold not yet applied to Σ₀
+        self._start()
+
+    def _start(self) -> None:
+        self._anchor_inv = self._anchor_cov = np.empty((0, 0))
         self.active = Gaussian()
         self._begin()
 
@@ -57,18 +61,21 @@ class Frontier:
 
     def _begin(self) -> None:
         """Active = (p_t, p₀), the same variable twice until the first motion."""
-        m, s = self._m0[0], self._s0[0, 0]
+        self._anchor: list[int] = []  # prior indices of the old variables in the active set ...
+        self._clear_anchors()
+        _, s = self._prior_anchor(0)
+        m = self._m0[0]
         self.active.clear()
         self.active.append(m, np.empty(0), s)
         self.active.append(m, np.array([s]), s)
-        self._anchor = [0]  # prior indices of the old variables in the active set ...
+        self._anchor.append(0)
         self._anchor_at = [1]  # ... and their positions in it
         room = self.active_limit + 1
-        if self._anchor_rows.shape != (room, len(self._s0)):
-            self._anchor_rows = np.empty((room, len(self._s0)))  # Σ₀[anchor, :], row by row
+        if len(self._anchor_inv) != room:
             self._anchor_inv = np.empty((room, room))  # Σ₀[anchor, anchor]⁻¹, leading block
-        self._anchor_rows[0] = self._s0[0]
+            self._anchor_cov = np.empty((room, room))  # Σ₀[anchor, anchor], leading block
         self._anchor_inv[0, 0] = 1.0 / s
+        self._anchor_cov[0, 0] = s
         self._at: dict[int, int] = {}  # landmark -> position in the active set
         self._active_landmarks: list[int] = []  # the same pairs, as two lists ...
         self._active_positions: list[int] = []
@@ -123,27 +130,54 @@ class Frontier:
         """
         a, anchor, at = self.active, self._anchor, self._anchor_at
         k = len(anchor)
-        prior_row = self._prior_row(i)  # Σ₀ is symmetric: a row is a column, and contiguous
-        b = prior_row[anchor]
+        b, variance = self._prior_anchor(i)
         c = b @ self._anchor_inv[:k, :k]
-        conditional = prior_row[i] - c @ b
+        conditional = variance - c @ b
         mean = self._m0[i] + c @ (a.mean[at] - self._m0[anchor])
         spread = np.zeros(a.size)  # c scattered over the active set: one contiguous matvec
         spread[at] = c
         row = a.dot(spread)
         position = a.append(mean, row, conditional + row[at] @ c)
-        # Σ₀[anchor, anchor]⁻¹ grown by one row and column (the bordering formula)
+        # Σ₀[anchor, anchor] and its inverse grown by one row and column (the bordering formula)
         if k == len(self._anchor_inv):
             self._anchor_inv = _grown(self._anchor_inv, (2 * k, 2 * k))
-            self._anchor_rows = _grown(self._anchor_rows, (2 * k, self._anchor_rows.shape[1]))
+            self._anchor_cov = _grown(self._anchor_cov, (2 * k, 2 * k))
         inv = self._anchor_inv
         inv[:k, :k] += np.multiply.outer(c / conditional, c)
         inv[:k, k] = inv[k, :k] = -c / conditional
         inv[k, k] = 1.0 / conditional
-        self._anchor_rows[k] = prior_row
+        cov = self._anchor_cov
+        cov[:k, k] = cov[k, :k] = b
+        cov[k, k] = variance
         anchor.append(i)
         at.append(position)
         return position
+
+    # -- the prior: Σ₀ held dense (a subclass may hold it otherwise) ---------------
+
+    def _clear_anchors(self) -> None:
+        """Forget the anchors' rows of Σ₀ (a new active set begins)."""
+        room = self.active_limit + 1
+        if self._anchor_rows.shape != (room, len(self._s0)):
+            self._anchor_rows = np.empty((room, len(self._s0)))  # Σ₀[anchor, :], row by row
+
+    def _prior_anchor(self, i: int) -> tuple[np.ndarray, float]:
+        """(Σ₀[i, anchors so far], Σ₀_ii); i's row is kept, for it is the next anchor."""
+        row = self._prior_row(i)  # Σ₀ is symmetric: a row is a column, and contiguous
+        k = len(self._anchor)
+        if k == len(self._anchor_rows):
+            self._anchor_rows = _grown(self._anchor_rows, (2 * k, self._anchor_rows.shape[1]))
+        self._anchor_rows[k] = row
+        return row[self._anchor], float(row[i])
+
+    def _prior_shifted(self, shift: np.ndarray) -> np.ndarray:
+        """(folded - 1, 2): ``m₀_b + Σ₀[b, a] shift`` for every landmark b in the prior."""
+        n, k = self._folded, len(self._anchor)
+        return self._m0[1:n] + self._anchor_rows[:k, 1:n].T @ shift
+
+    def _prior_shifted_of(self, i: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """The same for prior variables ``i`` alone, in O(|a|) each."""
+        return self._m0[i] + self._anchor_rows[: len(self._anchor), i].T @ shift
 
     # -- the whole frontier ------------------------------------------------------
 
@@ -159,7 +193,7 @@ class Frontier:
         k = len(anchor)
         shift = self._anchor_inv[:k, :k] @ (a.mean[self._anchor_at] - self._m0[anchor])
         means = np.empty((self._landmarks, 2))
-        means[: n - 1] = self._m0[1:n] + self._anchor_rows[:k, 1:n].T @ shift
+        means[: n - 1] = self._prior_shifted(shift)
         landmarks, positions = self._active_index()
         means[landmarks] = a.mean[positions]
         return means
@@ -184,12 +218,12 @@ class Frontier:
             j = landmarks[passive] + 1
             assert (j < n).all()  # a passive landmark is in the prior
             shift = self._anchor_inv[:k, :k] @ (a.mean[self._anchor_at] - self._m0[anchor])
-            means[passive] = self._m0[j] + self._anchor_rows[:k, j].T @ shift
+            means[passive] = self._prior_shifted_of(j, shift)
         return means
 
     def nbytes(self) -> int:
         """Bytes of the arrays held (allocated capacity, touched or not)."""
-        held = (self._m0, self._s0, self._anchor_rows, self._anchor_inv)
+        held = (self._m0, self._s0, self._anchor_rows, self._anchor_inv, self._anchor_cov)
         owed = 0 if self._owed is None else self._owed.nbytes()
         return sum(x.nbytes for x in held) + owed + self.active.nbytes()
 
@@ -200,7 +234,7 @@ class Frontier:
         grown = 8 * (capacity * capacity + 2 * capacity) - self._s0.nbytes - self._m0.nbytes
         # the anchors' rows and a fold's R are |a| x capacity, |a| at most the active set's size
         active = max(self.active.size + sightings, len(self._anchor_inv))
-        wide = 8 * (2 * active * capacity + 4 * active * active)
+        wide = 8 * (2 * active * capacity + 6 * active * active)
         return (self.nbytes() - self.active.nbytes() + grown + wide
                 + self.active.nbytes_with(self.active.size + sightings))
 
@@ -232,17 +266,19 @@ class Frontier:
         return row if self._owed is None else self._owed.correct_row(i, row)
 
     def _anchor_block(self) -> np.ndarray:
-        """Σ₀[a, a], from the anchors' rows (which are already corrected)."""
-        return self._anchor_rows[: len(self._anchor)][:, self._anchor]
+        """Σ₀[a, a], as the anchors' activations found it."""
+        k = len(self._anchor)
+        return self._anchor_cov[:k, :k]
 
-    def maintain(self) -> bool:
-        """After each step: pay a share of the fold owed, or fold a full active set (then True)."""
+    @property
+    def full(self) -> bool:
+        """Whether the active set has grown past its bound: time to fold."""
+        return self.active.size > self.active_limit
+
+    def maintain(self) -> None:
+        """After each step: pay a share of the fold owed."""
         if self._owed is not None and self._owed.apply(self._s0, self._owed.rows_per_step):
             self._owed = None
-        if self.active.size > self.active_limit:
-            self.fold()
-            return True
-        return False
 
     def fold(self) -> None:
         """Fold the active set into the prior; it then holds the whole frontier at t.

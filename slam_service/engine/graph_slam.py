@@ -30,10 +30,15 @@ import scipy.sparse.linalg as spla
 from .constraints import Constraints
 from .frontier import ACTIVE_LIMIT, Frontier
 from .model import LandmarkId, Settings, Step
+from .sparse_frontier import SPARSE_ACTIVE_LIMIT, SparseFrontier
+from .supernodal import Supernodal
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
 CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.array's headroom
 _ID_BYTES = 200  # a new id in the index (dict slot, list slot, the id itself), generously
+# Landmarks beyond which a fold makes the prior sparse (Ω factored) rather than dense (Σ₀): a dense
+# prior costs 8 L² bytes and O(L² |a|) a fold, a sparse one a factorization of the whole problem.
+SPARSE_ABOVE = 1500
 
 
 class GraphSLAM:
@@ -53,11 +58,15 @@ class GraphSLAM:
         initial_pose: tuple[float, float] | None = None,
         noise_model: str = "seed",
         active_limit: int = ACTIVE_LIMIT,
+        sparse_above: int = SPARSE_ABOVE,
+        sparse_active_limit: int = SPARSE_ACTIVE_LIMIT,
     ) -> None:
-        """``active_limit`` tunes the solver's speed (see :mod:`.frontier`), never its answer."""
+        """``active_limit``, ``sparse_above`` and ``sparse_active_limit`` tune the solver's speed
+        and memory (see :mod:`.frontier`, :mod:`.sparse_frontier`), never its answer."""
         self.settings = Settings(world_size, motion_noise, measurement_noise, initial_pose, noise_model)
         self._constraints = Constraints(self.settings.start, PRIOR_WEIGHT)
         self._frontier = Frontier(self.settings.start, 1.0 / PRIOR_WEIGHT, active_limit)
+        self.sparse_above, self.sparse_active_limit = sparse_above, sparse_active_limit
         self._index: dict[LandmarkId, int] = {}  # landmark id -> 0-based landmark index
         self._ids: list[LandmarkId] = []
         # landmarks() as last computed; a motion alone moves no landmark, so a step
@@ -104,10 +113,28 @@ class GraphSLAM:
         if seen:
             frontier.observe(seen, z, variance)
         frontier.move(step.dx, step.dy, step.variance)
-        if frontier.maintain() or step.measurements:
-            self._estimates = None
         constraints.add_motion(step.dx, step.dy, 1.0 / step.variance)
-        return frontier.pose()
+        frontier.maintain()
+        folded = frontier.full
+        if folded:
+            self._fold()
+        if folded or step.measurements:
+            self._estimates = None
+        return self._frontier.pose()
+
+    @property
+    def sparse(self) -> bool:
+        """Whether the prior is sparse (Ω factored) rather than dense (Σ₀)."""
+        return isinstance(self._frontier, SparseFrontier)
+
+    def _fold(self) -> None:
+        """Fold the active set into the prior: dense while the map is small, then sparse for good."""
+        if self.sparse or len(self._ids) > self.sparse_above:
+            omega, xi = self._constraints.axis_information(len(self._ids))
+            self._frontier = SparseFrontier(omega.tocsc(), xi, self.steps + 1, len(self._ids),
+                                            self.sparse_active_limit)
+        else:
+            self._frontier.fold()
 
     def poses(self) -> np.ndarray:
         """Every pose's estimate, shape (steps + 1, 2), in step order."""
@@ -156,7 +183,13 @@ class GraphSLAM:
             return held + self._frontier.nbytes()
         new = len({m.landmark for m in step.measurements if m.landmark not in self._index})
         grown = CONSTRAINT_BYTES * (len(step.measurements) + 1) + _ID_BYTES * new
-        return held + grown + self._frontier.nbytes_with(len(self._ids) + new, len(step.measurements))
+        frontier, landmarks = self._frontier, len(self._ids) + new
+        bound = frontier.nbytes_with(landmarks, len(step.measurements))
+        if (frontier.active.size + len(step.measurements) > frontier.active_limit
+                and (self.sparse or landmarks > self.sparse_above)):
+            # a fold into a sparse prior: the new factor is made while the old frontier is held
+            bound = max(bound, frontier.nbytes() + _factor_estimate(self.steps + 2 + landmarks))
+        return held + grown + bound
 
     def mu(self) -> np.ndarray:
         """μ in the notebook's layout: x0, y0, x1, y1, ..., then landmarks by first sighting."""
@@ -183,10 +216,30 @@ class GraphSLAM:
         return variance * np.eye(2)
 
     def landmark_covariances(self) -> dict[LandmarkId, np.ndarray]:
-        """Landmark id -> its exact 2x2 marginal covariance (σ² I₂: the axes share Ω)."""
+        """Landmark id -> its exact 2x2 marginal covariance (σ² I₂: the axes share Ω).
+
+        Over a sparse prior, ``(Ω⁻¹)_jj = |L⁻¹ e_j|²`` from a factorization of the
+        whole problem (once per call): O(L path), seconds for tens of thousands.
+        """
         eye = np.eye(2)
-        return {i: v * eye for i, v in zip(self._ids, self._frontier.landmark_variances().tolist(), strict=False)}
+        if self.sparse:
+            omega, xi = self._constraints.axis_information(len(self._ids))
+            factor = Supernodal(omega.tocsc(), xi[:, :1])
+            first = self.steps + 1
+            variances = [sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(len(self._ids))]
+        else:
+            variances = self._frontier.landmark_variances().tolist()
+        return {i: v * eye for i, v in zip(self._ids, variances, strict=False)}
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
         """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""
         return self._constraints.information(len(self._ids))
+
+
+def _factor_estimate(variables: int) -> int:
+    """Bytes a sparse prior over this many variables is expected to hold: an estimate, not a bound.
+
+    Nested dissection of these planar-like graphs keeps nnz(L) near 4-5 n log₂ n (measured on
+    W3-W5: 5.3, 4.8, 4.0); 8 n log₂ n doubles leave room, and the active set comes on top.
+    """
+    return int(8 * 8 * variables * max(1.0, np.log2(variables)))

@@ -1,0 +1,116 @@
+"""The frontier over a sparse prior: for maps too large for a dense Σ₀.
+
+:class:`~.frontier.Frontier` keeps the prior as a dense Σ₀ over the pose and
+every landmark, 8 L² bytes and O(L² |a|) a fold: fine for a few thousand
+landmarks, out of reach at 50,000. Here the prior is the whole problem at the
+fold, in information form: Ω over every pose and landmark so far, factored
+(:class:`~.supernodal.Supernodal`, nested-dissection order), and its mean. What
+the active set needs of it is the same as before, and exact:
+
+- activating prior variable i: ``Σ₀[i, a]`` and ``Σ₀_ii`` from ``g_i = L⁻¹ e_i``
+  (a path in the elimination tree) against the anchors' own paths, kept per
+  supernode: O(path |a|) instead of a dense row;
+- every landmark's mean, ``m₀ + Σ₀[:, a] shift``: one backward pass over L.
+
+A fold does not update Σ₀: it factors Ω anew with everything so far (the active
+set's data included), so nothing is owed.
+
+Indices are the dense frontier's (0: the pose at the fold, i + 1: landmark i);
+in Ω they are offset by the poses before the fold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .frontier import Frontier
+from .supernodal import Supernodal
+
+SPARSE_ACTIVE_LIMIT = 512  # active variables before a fold: a fold factors the whole Ω again
+
+
+class SparseFrontier(Frontier):
+    def __init__(self, omega: sp.csc_matrix, xi: np.ndarray, poses: int, landmarks: int,
+                 active_limit: int = SPARSE_ACTIVE_LIMIT) -> None:
+        """``omega`` and ``xi`` over ``poses`` poses then ``landmarks`` landmarks; the last pose is the newest."""
+        self.active_limit = active_limit
+        self._factor = Supernodal(omega, xi)
+        self._offset = poses - 1  # Ω index of the pose at the fold: frontier index 0
+        self._m0 = self._factor.solution[self._offset :]
+        del self._factor.solution
+        self._folded = landmarks + 1
+        self._landmarks = landmarks
+        self._owed = None
+        self._anchors: dict[int, list] = {}  # supernode -> [anchors' g there (w x room), anchor numbers, count]
+        self._start()
+
+    def _clear_anchors(self) -> None:
+        self._anchors = {}
+
+    def _prior_anchor(self, i: int) -> tuple[np.ndarray, float]:
+        """Σ₀[i, j] = Σ over shared supernodes of g_iᵀ g_j; i's path is kept as the next anchor's."""
+        k = len(self._anchor)
+        b = np.zeros(k)
+        variance = 0.0
+        for s, g in self._factor.path(self._offset + i):
+            variance += float(g @ g)
+            entry = self._anchors.get(s)
+            if entry is None:
+                entry = self._anchors[s] = [np.empty((len(g), 4)), np.empty(4, dtype=np.intp), 0]
+            paths, numbers, count = entry
+            if count:
+                b[numbers[:count]] += g @ paths[:, :count]
+            if count == paths.shape[1]:
+                entry[0] = paths = _wider(paths, 2 * count)
+                grown = np.empty(2 * count, dtype=np.intp)
+                grown[:count] = numbers
+                entry[1] = numbers = grown
+            paths[:, count] = g
+            numbers[count] = k
+            entry[2] = count + 1
+        return b, variance
+
+    def _gathered(self, shift: np.ndarray) -> dict[int, np.ndarray]:
+        """L⁻¹ E_a shift, on the supernodes the anchors' paths pass through."""
+        return {s: paths[:, :count] @ shift[numbers[:count]] for s, (paths, numbers, count) in self._anchors.items()}
+
+    def _prior_shifted(self, shift: np.ndarray) -> np.ndarray:
+        n, o = self._folded, self._offset
+        return self._m0[1:n] + self._factor.backward(self._gathered(shift))[o + 1 : o + n]
+
+    def _prior_shifted_of(self, i: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """Σ₀[i, a] shift = g_iᵀ (L⁻¹ E_a shift), along i's path alone."""
+        out = self._m0[i].copy()
+        for row, j in enumerate(i.tolist()):
+            for s, g in self._factor.path(self._offset + j):
+                entry = self._anchors.get(s)
+                if entry is not None:
+                    paths, numbers, count = entry
+                    out[row] += (g @ paths[:, :count]) @ shift[numbers[:count]]
+        return out
+
+    def nbytes(self) -> int:
+        paths = sum(p.nbytes + n.nbytes + 100 for p, n, _ in self._anchors.values())
+        held = (self._m0, self._anchor_inv, self._anchor_cov)
+        return self._factor.nbytes() + paths + sum(x.nbytes for x in held) + self.active.nbytes()
+
+    def nbytes_with(self, landmarks: int, sightings: int) -> int:
+        """:meth:`nbytes` once the active set has taken ``sightings`` more variables (no fold)."""
+        active = max(self.active.size + sightings, len(self._anchor_inv))
+        grown = 8 * 4 * active * active  # the anchors' Σ₀ block and its inverse, doubled
+        path = 8 * self._factor.longest_path * sightings
+        return (self.nbytes() - self.active.nbytes() + grown + path + 16 * (landmarks + 1 - self._folded)
+                + self.active.nbytes_with(self.active.size + sightings))
+
+    def landmark_variances(self) -> np.ndarray:
+        raise NotImplementedError("a sparse prior's variances come from the problem (GraphSLAM)")
+
+    def fold(self) -> None:
+        raise NotImplementedError("a sparse prior folds by factoring the problem anew (GraphSLAM)")
+
+
+def _wider(array: np.ndarray, columns: int) -> np.ndarray:
+    wider = np.empty((array.shape[0], columns))
+    wider[:, : array.shape[1]] = array
+    return wider

@@ -1,0 +1,117 @@
+"""A sparse Cholesky factor Ω = P'ᵀ L Lᵀ P' held in supernodes, for solves along a path.
+
+CHOLMOD factors Ω once (nested-dissection order, METIS); what is kept is L as
+dense blocks, one per supernode: columns F (its frontal variables) over rows
+F ∪ S, S being the ancestors they are coupled to. That is all a frontier over a
+sparse prior needs:
+
+- ``g = L⁻¹ P' e_i`` is nonzero only on the path from i's supernode to the root
+  (tens of supernodes for a map of 50,000 landmarks), so it costs O(path), not
+  O(nnz L); and ``Σ[i, j] = (Ω⁻¹)_ij = g_iᵀ g_j``, summed over the supernodes the
+  two paths share.
+- ``Σ h`` for a whole vector is a full forward and backward pass.
+
+Only numpy arrays are kept (no CHOLMOD object), so a factor pickles, and an
+engine restored from its bytes continues bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import solve_triangular
+from sksparse.cholmod import cholesky
+
+Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf to the root
+
+
+class Supernodal:
+    """L of Ω (symmetric positive definite, CSC), with Ω's solution for ``rhs``."""
+
+    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray) -> None:
+        factor = cholesky(omega, ordering_method="metis")
+        self.solution = factor(rhs)
+        self.iperm = np.empty(omega.shape[0], dtype=np.intp)  # variable -> its column of L
+        self.iperm[factor.P()] = np.arange(omega.shape[0])
+        lower = factor.L().tocsc()
+        del factor
+        self._split(lower)
+
+    def _split(self, lower: sp.csc_matrix) -> None:
+        """L's columns grouped into supernodes (nested patterns), each a dense block."""
+        lower.sort_indices()
+        indptr, indices = lower.indptr, lower.indices
+        counts = np.diff(indptr)
+        n = len(counts)
+        parent = np.full(n, -1, dtype=np.intp)
+        below = counts > 1
+        parent[below] = indices[indptr[:-1][below] + 1]
+        # column j continues j-1's supernode when its pattern is j-1's less j-1
+        starts = np.ones(n, dtype=bool)
+        starts[1:] = ~((parent[:-1] == np.arange(1, n)) & (counts[:-1] == counts[1:] + 1))
+        first = np.flatnonzero(starts)
+        widths = np.diff(np.append(first, n))
+        heights = counts[first]
+        self.of = np.repeat(np.arange(len(first)), widths)  # column -> supernode
+        local = np.arange(n) - first[self.of]  # column's place within its supernode
+        # block s is heights[s] x widths[s], stored column-major at offsets[s] of one buffer
+        sizes = heights * widths
+        offsets = np.concatenate(([0], np.cumsum(sizes)))
+        dest = offsets[self.of] + local * heights[self.of] + local  # where a column's diagonal goes
+        flat = np.zeros(offsets[-1])
+        flat[np.repeat(dest - indptr[:-1], counts) + np.arange(indptr[-1])] = lower.data
+        self.blocks = [flat[offsets[s] : offsets[s + 1]].reshape(widths[s], heights[s]).T
+                       for s in range(len(first))]
+        self.rows = [indices[indptr[c] : indptr[c] + h].copy() for c, h in zip(first.tolist(), heights.tolist(),
+                                                                             strict=True)]
+        self.widths = widths.tolist()
+        self.parent = [int(self.of[r[w]]) if len(r) > w else -1 for r, w in zip(self.rows, self.widths, strict=True)]
+        self._scratch = np.zeros(n)
+        # the most columns a path can have: what one more anchor may keep
+        reach = [0] * len(self.blocks)
+        for s in range(len(self.blocks) - 1, -1, -1):
+            up = self.parent[s]
+            reach[s] = self.widths[s] + (reach[up] if up != -1 else 0)
+        self.longest_path = max(reach, default=0)
+
+    @property
+    def size(self) -> int:
+        return len(self.iperm)
+
+    def nbytes(self) -> int:
+        held = sum(b.size for b in self.blocks) * 8 + sum(r.nbytes for r in self.rows)
+        return held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 64 * len(self.blocks)
+
+    def path(self, variable: int) -> Path:
+        """g = L⁻¹ P' e_variable, supernode by supernode from the variable's up to the root."""
+        x = self._scratch  # zero outside a call: every entry set below is consumed on the way up
+        column = int(self.iperm[variable])
+        x[column] = 1.0
+        s = int(self.of[column])
+        path: Path = []
+        while s != -1:
+            block, rows, w = self.blocks[s], self.rows[s], self.widths[s]
+            frontal = rows[:w]
+            if w == 1:
+                g = x[frontal] / block[0, 0]
+            else:
+                g = solve_triangular(block[:w], x[frontal], lower=True, check_finite=False)
+            x[frontal] = 0.0
+            if len(rows) > w:
+                x[rows[w:]] -= block[w:] @ g
+            path.append((s, g))
+            s = self.parent[s]
+        return path
+
+    def backward(self, h: dict[int, np.ndarray]) -> np.ndarray:
+        """(n, 2): P'ᵀ L⁻ᵀ y for y given on some supernodes' columns (zero elsewhere), by variable."""
+        n = self.size
+        x = np.zeros((n, 2))
+        for s in range(len(self.blocks) - 1, -1, -1):
+            block, rows, w = self.blocks[s], self.rows[s], self.widths[s]
+            y = h.get(s)
+            rhs = np.zeros((w, 2)) if y is None else y.copy()
+            if len(rows) > w:
+                rhs -= block[w:].T @ x[rows[w:]]
+            x[rows[:w]] = solve_triangular(block[:w], rhs, lower=True, trans="T", check_finite=False)
+        return x[self.iperm]
