@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dtrtri
 from sksparse.cholmod import cholesky
 
 Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf to the root
@@ -65,6 +65,9 @@ class Supernodal:
         self.rows = [indices[indptr[c] : indptr[c] + h].copy() for c, h in zip(first.tolist(), heights.tolist(),
                                                                              strict=True)]
         self.widths = widths.tolist()
+        # L_FF⁻¹ of each block, so that a step along a path is two products (a triangular
+        # solve through scipy costs tens of microseconds in its checks alone)
+        self.inverses = [_inverse(b[:w]) for b, w in zip(self.blocks, self.widths, strict=True)]
         self.parent = [int(self.of[r[w]]) if len(r) > w else -1 for r, w in zip(self.rows, self.widths, strict=True)]
         self._scratch = np.zeros(n)
         # the most columns a path can have: what one more anchor may keep
@@ -80,6 +83,7 @@ class Supernodal:
 
     def nbytes(self) -> int:
         held = sum(b.size for b in self.blocks) * 8 + sum(r.nbytes for r in self.rows)
+        held += sum(i.nbytes for i in self.inverses)
         return held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 64 * len(self.blocks)
 
     def path(self, variable: int) -> Path:
@@ -92,10 +96,7 @@ class Supernodal:
         while s != -1:
             block, rows, w = self.blocks[s], self.rows[s], self.widths[s]
             frontal = rows[:w]
-            if w == 1:
-                g = x[frontal] / block[0, 0]
-            else:
-                g = solve_triangular(block[:w], x[frontal], lower=True, check_finite=False)
+            g = self.inverses[s] @ x[frontal]
             x[frontal] = 0.0
             if len(rows) > w:
                 x[rows[w:]] -= block[w:] @ g
@@ -113,5 +114,15 @@ class Supernodal:
             rhs = np.zeros((w, 2)) if y is None else y.copy()
             if len(rows) > w:
                 rhs -= block[w:].T @ x[rows[w:]]
-            x[rows[:w]] = solve_triangular(block[:w], rhs, lower=True, trans="T", check_finite=False)
+            x[rows[:w]] = self.inverses[s].T @ rhs
         return x[self.iperm]
+
+
+def _inverse(lower: np.ndarray) -> np.ndarray:
+    """The inverse of a lower-triangular block (itself lower-triangular)."""
+    if lower.shape[0] == 1:
+        return 1.0 / lower
+    inverse, info = dtrtri(lower, lower=1)  # the zeros above the diagonal stay zeros
+    if info != 0:  # a zero on L's diagonal: Ω was not positive definite
+        raise np.linalg.LinAlgError(f"singular factor block (dtrtri info={info})")
+    return inverse

@@ -13,6 +13,11 @@ from slam_service.engine.gaussian import RANK
 
 from .reference import dense_solve, sparse_solve
 
+# The two priors a fold can leave: dense (Σ₀, the default for small maps) and sparse (Ω factored, for
+# large ones), the sparse one forced from the first fold on, with a small active set to fold often.
+PRIORS = {"dense": {}, "sparse": {"sparse_above": 0, "sparse_active_limit": 12}}
+prior = pytest.mark.parametrize("prior", list(PRIORS))
+
 
 def assert_matches(slam: GraphSLAM, data, world_size, tol=1e-9, **model):
     """poses(), landmarks() and the newest pose against a sparse batch solve."""
@@ -78,12 +83,14 @@ step = st.tuples(
     active_limit=st.sampled_from([2, 3, 5, 256]),
     motion_noise=noises,
     measurement_noise=noises,
+    sparse_active_limit=st.one_of(st.none(), st.sampled_from([2, 3, 7])),
 )
 def test_random_worlds_match_a_sparse_batch_solve_after_every_step(
-    steps, noise_model, active_limit, motion_noise, measurement_noise
+    steps, noise_model, active_limit, motion_noise, measurement_noise, sparse_active_limit
 ):
+    sparse = {} if sparse_active_limit is None else {"sparse_above": 0, "sparse_active_limit": sparse_active_limit}
     slam = GraphSLAM(world_size=100.0, motion_noise=motion_noise, measurement_noise=measurement_noise,
-                     noise_model=noise_model, active_limit=active_limit)
+                     noise_model=noise_model, active_limit=active_limit, **sparse)
     data = []
     for measurements, motion, own_noise in steps:
         newest = slam.step(measurements, motion, motion_noise=own_noise)
@@ -92,10 +99,10 @@ def test_random_worlds_match_a_sparse_batch_solve_after_every_step(
         np.testing.assert_allclose(newest, slam.poses()[-1], rtol=0, atol=1e-7)
 
 
-@pytest.mark.parametrize("active_limit", [8, 256])
-def test_a_large_world_matches_a_sparse_batch_solve(active_limit):
+@pytest.mark.parametrize(("active_limit", "prior"), [(8, "dense"), (256, "dense"), (8, "sparse")])
+def test_a_large_world_matches_a_sparse_batch_solve(active_limit, prior):
     world = make_data(2001, 200, 450.0, 50.0, 2.0, 2.0, 20.0, seed=7)
-    slam = GraphSLAM(world_size=450.0, active_limit=active_limit)
+    slam = GraphSLAM(world_size=450.0, active_limit=active_limit, **PRIORS[prior])
     for t, (measurements, motion) in enumerate(world.data):
         slam.step(measurements, motion)
         if t in (99, 999):
@@ -103,23 +110,25 @@ def test_a_large_world_matches_a_sparse_batch_solve(active_limit):
     assert_matches(slam, world.data, 450.0)
 
 
+@prior
 @pytest.mark.parametrize("active_limit", [8, 256])
-def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(active_limit):
+def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(active_limit, prior):
     """Every landmark in range of every pose: a step's re-sightings outnumber gaussian.RANK."""
     world = make_data(12, 3 * RANK, 100.0, 200.0, 2.0, 2.0, 20.0, seed=5)
     assert max(len(m) for m, _ in world.data) > RANK
-    slam = GraphSLAM(world_size=100.0, active_limit=active_limit)
+    slam = GraphSLAM(world_size=100.0, active_limit=active_limit, **PRIORS[prior])
     for t, (measurements, motion) in enumerate(world.data):
         slam.step(measurements, motion)
         mu, *_ = dense_solve(world.data[: t + 1], (50.0, 50.0), 2.0, 2.0)
         np.testing.assert_allclose(slam.mu(), mu, rtol=0, atol=1e-7)
 
 
+@prior
 @pytest.mark.parametrize("active_limit", [3, 8, 256])
-def test_the_landmarks_of_a_step_alone_match_a_sparse_batch_solve(active_limit):
+def test_the_landmarks_of_a_step_alone_match_a_sparse_batch_solve(active_limit, prior):
     """landmarks(ids): the ones just sighted (active) and ones seen long ago (passive)."""
     world = make_data(400, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=3)
-    slam = GraphSLAM(world_size=200.0, active_limit=active_limit)
+    slam = GraphSLAM(world_size=200.0, active_limit=active_limit, **PRIORS[prior])
     for t, (measurements, motion) in enumerate(world.data):
         slam.step(measurements, motion)
         if t % 50 == 49:
@@ -141,10 +150,11 @@ def test_landmarks_of_an_unknown_id_is_a_key_error_naming_it():
     assert slam.landmarks([1]).keys() == {1}
 
 
-def test_reading_the_estimate_or_covariances_changes_no_later_float():
+@prior
+def test_reading_the_estimate_or_covariances_changes_no_later_float(prior):
     """The service rebuilds a session by replaying its steps, and a replay reads nothing in between."""
     world = make_data(300, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=8)
-    quiet, read = GraphSLAM(world_size=200.0, active_limit=16), GraphSLAM(world_size=200.0, active_limit=16)
+    quiet, read = (GraphSLAM(world_size=200.0, active_limit=16, **PRIORS[prior]) for _ in range(2))
     for t, (measurements, motion) in enumerate(world.data):
         assert quiet.step(measurements, motion) == read.step(measurements, motion)
         if t % 7 == 3:
@@ -154,11 +164,13 @@ def test_reading_the_estimate_or_covariances_changes_no_later_float():
     assert (quiet.poses() == read.poses()).all()
 
 
-def test_victoria_park_matches_a_sparse_batch_solve(victoria_park):
+@pytest.mark.parametrize("prior", ["dense", "sparse"])
+def test_victoria_park_matches_a_sparse_batch_solve(victoria_park, prior):
     header, steps = victoria_park
+    sparse = {"sparse_above": 0} if prior == "sparse" else {}  # the default active set: 7,000 steps
     slam = GraphSLAM(world_size=1.0, motion_noise=header["motion_noise"],
                      measurement_noise=header["measurement_noise"],
-                     initial_pose=header["initial_pose"], noise_model="gaussian")
+                     initial_pose=header["initial_pose"], noise_model="gaussian", **sparse)
     data = [(s["measurements"], s["motion"]) for s in steps]
     for measurements, motion in data:
         slam.step(measurements, motion)
@@ -167,10 +179,12 @@ def test_victoria_park_matches_a_sparse_batch_solve(victoria_park):
     assert_matches(slam, data, extent)
 
 
+@prior
 @pytest.mark.parametrize("active_limit", [3, 256])
-def test_covariances_are_the_dense_inverse_of_omega(active_limit):
+def test_covariances_are_the_dense_inverse_of_omega(active_limit, prior):
     world = make_data(60, 12, 150.0, 40.0, 2.0, 1.0, 15.0, seed=4)
-    slam = GraphSLAM(world_size=150.0, motion_noise=2.0, measurement_noise=1.0, active_limit=active_limit)
+    slam = GraphSLAM(world_size=150.0, motion_noise=2.0, measurement_noise=1.0, active_limit=active_limit,
+                     **PRIORS[prior])
     for t, (measurements, motion) in enumerate(world.data):
         slam.step(measurements, motion)
         if t % 10 == 9 and slam.landmark_ids:
@@ -183,3 +197,18 @@ def test_covariances_are_the_dense_inverse_of_omega(active_limit):
             for i, ident in enumerate(ids):
                 block = sigma[2 * (n + i) : 2 * (n + i) + 2, 2 * (n + i) : 2 * (n + i) + 2]
                 np.testing.assert_allclose(covariances[ident], block, atol=1e-9)
+
+
+def test_a_map_that_outgrows_the_dense_prior_continues_exactly_on_a_sparse_one():
+    """The first fold past ``sparse_above`` landmarks changes the prior's kind; the estimate stays the batch's."""
+    world = make_data(500, 60, 200.0, 40.0, 2.0, 2.0, 15.0, seed=6)
+    slam = GraphSLAM(world_size=200.0, active_limit=10, sparse_above=30, sparse_active_limit=25)
+    kinds = []
+    for t, (measurements, motion) in enumerate(world.data):
+        slam.step(measurements, motion)
+        kinds.append(slam.sparse)
+        if t % 25 == 0 or kinds[-2:] == [False, True]:
+            assert_matches(slam, world.data[: t + 1], 200.0)
+    assert not kinds[0] and kinds[-1]
+    assert len(slam.landmark_ids) > 30
+    assert kinds == sorted(kinds)  # dense, then sparse for good
