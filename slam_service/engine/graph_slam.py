@@ -38,7 +38,7 @@ CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.
 _ID_BYTES = 200  # a new id in the index (dict slot, list slot, the id itself), generously
 # Landmarks beyond which a fold makes the prior sparse (Ω factored) rather than dense (Σ₀): a dense
 # prior costs 8 L² bytes and O(L² |a|) a fold, a sparse one a factorization of the whole problem.
-SPARSE_ABOVE = 1500
+SPARSE_ABOVE = 2000  # W3 (2,000 landmarks) stays dense; 80 MiB holds a dense Σ₀ up to 2,048
 
 
 class GraphSLAM:
@@ -187,8 +187,9 @@ class GraphSLAM:
         bound = frontier.nbytes_with(landmarks, len(step.measurements))
         if (frontier.active.size + len(step.measurements) > frontier.active_limit
                 and (self.sparse or landmarks > self.sparse_above)):
-            # a fold into a sparse prior: the new factor is made while the old frontier is held
-            bound = max(bound, frontier.nbytes() + _factor_estimate(self.steps + 2 + landmarks))
+            # a fold into a sparse prior
+            bound = max(bound, SparseFrontier.estimate(self.steps + 2 + landmarks, landmarks,
+                                                       self.sparse_active_limit))
         return held + grown + bound
 
     def mu(self) -> np.ndarray:
@@ -235,11 +236,3 @@ class GraphSLAM:
         """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""
         return self._constraints.information(len(self._ids))
 
-
-def _factor_estimate(variables: int) -> int:
-    """Bytes a sparse prior over this many variables is expected to hold: an estimate, not a bound.
-
-    Nested dissection of these planar-like graphs keeps nnz(L) near 4-5 n log₂ n (measured on
-    W3-W5: 5.3, 4.8, 4.0); 8 n log₂ n doubles leave room, and the active set comes on top.
-    """
-    return int(8 * 8 * variables * max(1.0, np.log2(variables)))

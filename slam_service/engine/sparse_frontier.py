@@ -25,9 +25,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from .frontier import Frontier
+from .gaussian import Gaussian
 from .supernodal import Supernodal
 
-SPARSE_ACTIVE_LIMIT = 512  # active variables before a fold: a fold factors the whole Ω again
+SPARSE_ACTIVE_LIMIT = 384  # active variables before a fold; trades O(|a|²) steps against folds that factor all of Ω
 
 
 class SparseFrontier(Frontier):
@@ -102,6 +103,17 @@ class SparseFrontier(Frontier):
         path = 8 * self._factor.longest_path * sightings
         return (self.nbytes() - self.active.nbytes() + grown + path + 16 * (landmarks + 1 - self._folded)
                 + self.active.nbytes_with(self.active.size + sightings))
+
+    @staticmethod
+    def estimate(variables: int, landmarks: int, active_limit: int) -> int:
+        """Bytes a sparse frontier over this many variables is expected to hold: an estimate, not a bound.
+
+        Nested dissection of these planar-like graphs keeps nnz(L) near 4-5 n log₂ n (measured on
+        W3-W5: 5.3, 4.8, 4.0); 8 n log₂ n doubles leave room for the inverses of the diagonal blocks.
+        """
+        factor = 8 * 8 * variables * max(1.0, float(np.log2(variables)))
+        room = active_limit + 1
+        return int(factor + 8 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
 
     def landmark_variances(self) -> np.ndarray:
         raise NotImplementedError("a sparse prior's variances come from the problem (GraphSLAM)")

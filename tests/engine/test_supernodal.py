@@ -1,0 +1,80 @@
+"""The supernodal factor against a dense inverse of the same Ω."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from clients.robot import make_data
+from slam_service.engine import GraphSLAM
+from slam_service.engine.supernodal import Supernodal
+
+
+def information(n: int, seed: int) -> sp.csc_matrix:
+    """A graph's Laplacian plus a diagonal: symmetric positive definite, sparse, with long and short cycles."""
+    rng = np.random.default_rng(seed)
+    a = np.concatenate((np.arange(n - 1), rng.integers(0, n, 3 * n)))
+    b = np.concatenate((np.arange(1, n), rng.integers(0, n, 3 * n)))
+    w = rng.uniform(0.1, 2.0, len(a))
+    keep = a != b
+    a, b, w = a[keep], b[keep], w[keep]
+    rows = np.concatenate((a, b, a, b, np.arange(n)))
+    cols = np.concatenate((a, b, b, a, np.arange(n)))
+    vals = np.concatenate((w, w, -w, -w, rng.uniform(0.01, 1.0, n)))
+    return sp.csc_matrix((vals, (rows, cols)), shape=(n, n))
+
+
+@pytest.mark.parametrize(("n", "seed"), [(1, 0), (2, 1), (40, 2), (300, 3)])
+def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n, seed):
+    omega = information(n, seed)
+    rhs = np.random.default_rng(seed).normal(size=(n, 2))
+    factor = Supernodal(omega, rhs)
+    dense = omega.toarray()
+    sigma = np.linalg.inv(dense)
+    np.testing.assert_allclose(factor.solution, np.linalg.solve(dense, rhs), rtol=0, atol=1e-9)
+    paths = [dict(factor.path(i)) for i in range(n)]
+    for i in range(n):
+        for j in range(i, n, max(1, n // 17)):
+            shared = paths[i].keys() & paths[j].keys()
+            value = sum(float(paths[i][s] @ paths[j][s]) for s in shared)
+            assert value == pytest.approx(sigma[i, j], abs=1e-9)
+
+
+@pytest.mark.parametrize(("n", "seed"), [(3, 4), (200, 5)])
+def test_the_backward_pass_of_a_path_is_a_column_of_the_inverse(n, seed):
+    omega = information(n, seed)
+    factor = Supernodal(omega, np.zeros((n, 2)))
+    sigma = np.linalg.inv(omega.toarray())
+    for i in (0, n // 2, n - 1):
+        column = factor.backward({s: np.column_stack((g, 2 * g)) for s, g in factor.path(i)})
+        np.testing.assert_allclose(column[:, 0], sigma[:, i], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(column[:, 1], 2 * sigma[:, i], rtol=0, atol=1e-9)
+
+
+def test_a_path_leaves_no_trace_for_the_next():
+    """path() works in a scratch vector that must be all zeros again when it returns."""
+    omega = information(120, 6)
+    factor = Supernodal(omega, np.zeros((120, 2)))
+    first = factor.path(7)
+    for i in range(120):
+        factor.path(i)
+    again = factor.path(7)
+    assert [s for s, _ in first] == [s for s, _ in again]
+    for (_, g), (_, h) in zip(first, again, strict=True):
+        np.testing.assert_array_equal(g, h)
+
+
+def test_a_sparse_engine_pickled_mid_run_continues_bit_for_bit():
+    world = make_data(300, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=9)
+    slam = GraphSLAM(world_size=200.0, active_limit=8, sparse_above=0, sparse_active_limit=12)
+    for measurements, motion in world.data[:150]:
+        slam.step(measurements, motion)
+    assert slam.sparse
+    copy = pickle.loads(pickle.dumps(slam))
+    for measurements, motion in world.data[150:]:
+        assert slam.step(measurements, motion) == copy.step(measurements, motion)
+    assert slam.landmarks() == copy.landmarks()
+    assert (slam.poses() == copy.poses()).all()
