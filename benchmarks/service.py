@@ -42,7 +42,6 @@ TARGET_P50, TARGET_P99, TARGET_RESTART = 1.25, 2.0, 5.0
 TARGET_POSTGRES, TARGET_W4, TARGET_REBUILD = 1.5, 1.5, 1.0
 TRIVIAL, SQLITE, FULL, POSTGRES = ("trivial FastAPI endpoint", "slam-service", "slam-service SLAM_SYNC=full",
                                    "slam-service on PostgreSQL")
-BIG = {"SLAM_MAX_SESSION_BYTES": str(64 * 1024**3), "SLAM_MAX_LANDMARKS": "1000000"}  # W4 is above the defaults
 
 
 def percentile(times: list[float], q: float) -> float:
@@ -199,7 +198,7 @@ def main() -> None:
 
             work = WORKLOADS["W4"]()
             w4_steps = [{"measurements": m, "motion": d} for m, d in work.data[: args.w4_steps]]
-            pair = {TRIVIAL: trivial(), SQLITE: SlamService(folder / "w4.db", env=BIG)}
+            pair = {TRIVIAL: trivial(), SQLITE: SlamService(folder / "w4.db")}  # the default limits: W4 fits them
             try:
                 w4 = drive(w4_steps, {"world_size": work.world_size, "motion_noise": 2.0, "measurement_noise": 2.0},
                            pair, "?landmarks=sighted")

@@ -105,10 +105,9 @@ class Constraints:
         cols = np.concatenate(([0], pose, pose + 1, pose + 1, pose, k, lm, lm, k))
         vals = np.concatenate(([self.prior_weight], w, w, -w, -w, sw, sw, -sw, -sw))
         omega = sp.coo_matrix((vals, (rows, cols)), shape=(size, size)).tocsr()
-        xi = np.zeros((size, 2))
-        xi[0] = np.multiply(self.prior_weight, self.start)
-        np.add.at(xi, pose, -w[:, None] * d)
-        np.add.at(xi, pose + 1, w[:, None] * d)
-        np.add.at(xi, k, -sw[:, None] * sd)
-        np.add.at(xi, lm, sw[:, None] * sd)
+        at = np.concatenate((pose, pose + 1, k, lm))
+        wd, swd = w[:, None] * d, sw[:, None] * sd
+        terms = np.concatenate((-wd, wd, -swd, swd))
+        xi = np.column_stack([np.bincount(at, weights=terms[:, axis], minlength=size) for axis in (0, 1)])
+        xi[0] += np.multiply(self.prior_weight, self.start)
         return omega, xi

@@ -27,6 +27,10 @@ step pays for a whole pass: a row of the new prior that is still owed its share
 is corrected when it is read, in O(L |a|).
 
 Index 0 of the prior is the pose; landmark i (0-based, by first sighting) is i + 1.
+
+What the active set asks of the prior (a row of Σ₀ against the anchors, the
+conditional means) goes through the ``_prior_*`` methods; here Σ₀ is dense,
+:class:`~.sparse_frontier.SparseFrontier` answers them from a sparse factor of Ω.
 """
 
 from __future__ import annotations

@@ -15,6 +15,13 @@ over the following steps. It differs in being exact at every step (a passive
 landmark is read through the prior's conditional, never held stale), and in
 keeping the constraints, so that the trajectory (a Rauch-Tung-Striebel-like
 backward solve given the landmarks) and Ω, ξ are there on demand.
+
+The prior comes in two kinds, chosen at a fold by the map's size (the answers
+are exact either way): dense (Σ₀, :mod:`.frontier`) while there are at most
+``SPARSE_ABOVE`` landmarks, then sparse for good (Ω of the whole problem
+factored in nested-dissection order, :mod:`.sparse_frontier`): 8 L² bytes
+against about 8 · 5 n log₂ n, and a fold that factors Ω anew instead of an
+O(L² |a|) update.
 """
 
 from __future__ import annotations
@@ -184,7 +191,9 @@ class GraphSLAM:
         new = len({m.landmark for m in step.measurements if m.landmark not in self._index})
         grown = CONSTRAINT_BYTES * (len(step.measurements) + 1) + _ID_BYTES * new
         frontier, landmarks = self._frontier, len(self._ids) + new
-        bound = frontier.nbytes_with(landmarks, len(step.measurements))
+        # a dense prior grows only by a dense fold, and folds past sparse_above are sparse
+        room = landmarks if self.sparse else min(landmarks, self.sparse_above)
+        bound = frontier.nbytes_with(room, len(step.measurements))
         if (frontier.active.size + len(step.measurements) > frontier.active_limit
                 and (self.sparse or landmarks > self.sparse_above)):
             # a fold into a sparse prior

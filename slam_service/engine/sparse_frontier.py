@@ -36,8 +36,8 @@ class SparseFrontier(Frontier):
                  active_limit: int = SPARSE_ACTIVE_LIMIT) -> None:
         """``omega`` and ``xi`` over ``poses`` poses then ``landmarks`` landmarks; the last pose is the newest."""
         self.active_limit = active_limit
-        self._factor = Supernodal(omega, xi)
         self._offset = poses - 1  # Ω index of the pose at the fold: frontier index 0
+        self._factor = Supernodal(omega, xi, wanted=self._offset)
         self._m0 = self._factor.solution[self._offset :]
         del self._factor.solution
         self._folded = landmarks + 1
@@ -77,8 +77,8 @@ class SparseFrontier(Frontier):
         return {s: paths[:, :count] @ shift[numbers[:count]] for s, (paths, numbers, count) in self._anchors.items()}
 
     def _prior_shifted(self, shift: np.ndarray) -> np.ndarray:
-        n, o = self._folded, self._offset
-        return self._m0[1:n] + self._factor.backward(self._gathered(shift))[o + 1 : o + n]
+        n = self._folded
+        return self._m0[1:n] + self._factor.backward(self._gathered(shift))[1:n]
 
     def _prior_shifted_of(self, i: np.ndarray, shift: np.ndarray) -> np.ndarray:
         """Σ₀[i, a] shift = g_iᵀ (L⁻¹ E_a shift), along i's path alone."""

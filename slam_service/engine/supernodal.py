@@ -26,9 +26,13 @@ Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf
 
 
 class Supernodal:
-    """L of Ω (symmetric positive definite, CSC), with Ω's solution for ``rhs``."""
+    """L of Ω (symmetric positive definite, CSC), with Ω's solution for ``rhs``.
 
-    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray) -> None:
+    :meth:`backward` answers for the variables from ``wanted`` on (a frontier wants the
+    newest pose and the landmarks, not the past poses, which are mostly leaves of the tree).
+    """
+
+    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray, wanted: int = 0) -> None:
         factor = cholesky(omega, ordering_method="metis")
         self.solution = factor(rhs)
         self.iperm = np.empty(omega.shape[0], dtype=np.intp)  # variable -> its column of L
@@ -36,6 +40,14 @@ class Supernodal:
         lower = factor.L().tocsc()
         del factor
         self._split(lower)
+        self.wanted = wanted
+        # the supernodes holding a wanted variable and their ancestors, root first: all a backward pass needs
+        needed = np.zeros(len(self.blocks), dtype=bool)
+        needed[self.of[self.iperm[wanted:]]] = True
+        for s in range(len(self.blocks)):
+            if needed[s] and self.parent[s] != -1:
+                needed[self.parent[s]] = True
+        self._needed = np.flatnonzero(needed)[::-1].tolist()
 
     def _split(self, lower: sp.csc_matrix) -> None:
         """L's columns grouped into supernodes (nested patterns), each a dense block."""
@@ -84,7 +96,7 @@ class Supernodal:
     def nbytes(self) -> int:
         held = sum(b.size for b in self.blocks) * 8 + sum(r.nbytes for r in self.rows)
         held += sum(i.nbytes for i in self.inverses)
-        return held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 64 * len(self.blocks)
+        return held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 72 * len(self.blocks)
 
     def path(self, variable: int) -> Path:
         """g = L⁻¹ P' e_variable, supernode by supernode from the variable's up to the root."""
@@ -105,17 +117,18 @@ class Supernodal:
         return path
 
     def backward(self, h: dict[int, np.ndarray]) -> np.ndarray:
-        """(n, 2): P'ᵀ L⁻ᵀ y for y given on some supernodes' columns (zero elsewhere), by variable."""
+        """(n - wanted, 2): P'ᵀ L⁻ᵀ y for y given on some supernodes' columns (zero elsewhere),
+        for the variables from ``wanted`` on."""
         n = self.size
         x = np.zeros((n, 2))
-        for s in range(len(self.blocks) - 1, -1, -1):
+        for s in self._needed:
             block, rows, w = self.blocks[s], self.rows[s], self.widths[s]
             y = h.get(s)
             rhs = np.zeros((w, 2)) if y is None else y.copy()
             if len(rows) > w:
                 rhs -= block[w:].T @ x[rows[w:]]
             x[rows[:w]] = self.inverses[s].T @ rhs
-        return x[self.iperm]
+        return x[self.iperm[self.wanted :]]
 
 
 def _inverse(lower: np.ndarray) -> np.ndarray:
