@@ -43,7 +43,7 @@ class SparseFrontier(Frontier):
         self._folded = landmarks + 1
         self._landmarks = landmarks
         self._owed = None
-        self._anchors: dict[int, list] = {}  # supernode -> [anchors' g there (w x room), anchor numbers, count]
+        self._anchors: dict[int, _Through] = {}  # supernode -> the anchors whose paths pass through it
         self._start()
 
     def _clear_anchors(self) -> None:
@@ -56,25 +56,17 @@ class SparseFrontier(Frontier):
         variance = 0.0
         for s, g in self._factor.path(self._offset + i):
             variance += float(g @ g)
-            entry = self._anchors.get(s)
-            if entry is None:
-                entry = self._anchors[s] = [np.empty((len(g), 4)), np.empty(4, dtype=np.intp), 0]
-            paths, numbers, count = entry
-            if count:
-                b[numbers[:count]] += g @ paths[:, :count]
-            if count == paths.shape[1]:
-                entry[0] = paths = _wider(paths, 2 * count)
-                grown = np.empty(2 * count, dtype=np.intp)
-                grown[:count] = numbers
-                entry[1] = numbers = grown
-            paths[:, count] = g
-            numbers[count] = k
-            entry[2] = count + 1
+            through = self._anchors.get(s)
+            if through is None:
+                through = self._anchors[s] = _Through(len(g))
+            if through.count:
+                b[through.numbers[: through.count]] += g @ through.paths[:, : through.count]
+            through.add(g, k)
         return b, variance
 
     def _gathered(self, shift: np.ndarray) -> dict[int, np.ndarray]:
         """L⁻¹ E_a shift, on the supernodes the anchors' paths pass through."""
-        return {s: paths[:, :count] @ shift[numbers[:count]] for s, (paths, numbers, count) in self._anchors.items()}
+        return {s: t.paths[:, : t.count] @ shift[t.numbers[: t.count]] for s, t in self._anchors.items()}
 
     def _prior_shifted(self, shift: np.ndarray) -> np.ndarray:
         n = self._folded
@@ -85,14 +77,13 @@ class SparseFrontier(Frontier):
         out = self._m0[i].copy()
         for row, j in enumerate(i.tolist()):
             for s, g in self._factor.path(self._offset + j):
-                entry = self._anchors.get(s)
-                if entry is not None:
-                    paths, numbers, count = entry
-                    out[row] += (g @ paths[:, :count]) @ shift[numbers[:count]]
+                t = self._anchors.get(s)
+                if t is not None:
+                    out[row] += (g @ t.paths[:, : t.count]) @ shift[t.numbers[: t.count]]
         return out
 
     def nbytes(self) -> int:
-        paths = sum(p.nbytes + n.nbytes + 100 for p, n, _ in self._anchors.values())
+        paths = sum(t.paths.nbytes + t.numbers.nbytes + 100 for t in self._anchors.values())
         held = (self._m0, self._anchor_inv, self._anchor_cov)
         return self._factor.nbytes() + paths + sum(x.nbytes for x in held) + self.active.nbytes()
 
@@ -122,7 +113,22 @@ class SparseFrontier(Frontier):
         raise NotImplementedError("a sparse prior folds by factoring the problem anew (GraphSLAM)")
 
 
-def _wider(array: np.ndarray, columns: int) -> np.ndarray:
-    wider = np.empty((array.shape[0], columns))
-    wider[:, : array.shape[1]] = array
-    return wider
+class _Through:
+    """The anchors whose paths pass through one supernode: their g there, a column each, and their numbers."""
+
+    __slots__ = ("count", "numbers", "paths")
+
+    def __init__(self, width: int) -> None:
+        self.paths = np.empty((width, 4))
+        self.numbers = np.empty(4, dtype=np.intp)
+        self.count = 0
+
+    def add(self, g: np.ndarray, number: int) -> None:
+        c = self.count
+        if c == len(self.numbers):
+            paths, numbers = np.empty((len(g), 2 * c)), np.empty(2 * c, dtype=np.intp)
+            paths[:, :c], numbers[:c] = self.paths, self.numbers
+            self.paths, self.numbers = paths, numbers
+        self.paths[:, c] = g
+        self.numbers[c] = number
+        self.count = c + 1
