@@ -108,6 +108,8 @@ class Constraints:
         at = np.concatenate((pose, pose + 1, k, lm))
         wd, swd = w[:, None] * d, sw[:, None] * sd
         terms = np.concatenate((-wd, wd, -swd, swd))
-        xi = np.column_stack([np.bincount(at, weights=terms[:, axis], minlength=size) for axis in (0, 1)])
+        xi = np.zeros((size, 2))
+        for axis in (0, 1):
+            xi[:, axis] = np.bincount(at, weights=terms[:, axis], minlength=size)
         xi[0] += np.multiply(self.prior_weight, self.start)
         return omega, xi

@@ -37,7 +37,7 @@ import scipy.sparse.linalg as spla
 from .constraints import Constraints
 from .frontier import ACTIVE_LIMIT, Frontier
 from .model import LandmarkId, Settings, Step
-from .sparse_frontier import SPARSE_ACTIVE_LIMIT, SparseFrontier
+from .sparse_frontier import SparseFrontier, active_limit
 from .supernodal import Supernodal
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
@@ -66,7 +66,7 @@ class GraphSLAM:
         noise_model: str = "seed",
         active_limit: int = ACTIVE_LIMIT,
         sparse_above: int = SPARSE_ABOVE,
-        sparse_active_limit: int = SPARSE_ACTIVE_LIMIT,
+        sparse_active_limit: int | None = None,
     ) -> None:
         """``active_limit``, ``sparse_above`` and ``sparse_active_limit`` tune the solver's speed
         and memory (see :mod:`.frontier`, :mod:`.sparse_frontier`), never its answer."""
@@ -197,8 +197,9 @@ class GraphSLAM:
         if (frontier.active.size + len(step.measurements) > frontier.active_limit
                 and (self.sparse or landmarks > self.sparse_above)):
             # a fold into a sparse prior
-            bound = max(bound, SparseFrontier.estimate(self.steps + 2 + landmarks, landmarks,
-                                                       self.sparse_active_limit))
+            variables = self.steps + 2 + landmarks
+            limit = active_limit(variables) if self.sparse_active_limit is None else self.sparse_active_limit
+            bound = max(bound, SparseFrontier.estimate(variables, landmarks, limit))
         return held + grown + bound
 
     def mu(self) -> np.ndarray:

@@ -28,14 +28,22 @@ from .frontier import Frontier
 from .gaussian import Gaussian
 from .supernodal import Supernodal
 
-SPARSE_ACTIVE_LIMIT = 384  # active variables before a fold; trades O(|a|²) steps against folds that factor all of Ω
+
+def active_limit(variables: int) -> int:
+    """Active variables before the next fold, for a prior over this many.
+
+    A fold costs about what factoring Ω does (∝ n), a step O(|a|²): the total is least near
+    |a| ∝ n^(1/3). 384 at 50,000 variables was measured best for W4's p99; 256 to 768.
+    """
+    return int(min(768, max(256, round(384 * (variables / 50_000) ** (1 / 3)))))
 
 
 class SparseFrontier(Frontier):
     def __init__(self, omega: sp.csc_matrix, xi: np.ndarray, poses: int, landmarks: int,
-                 active_limit: int = SPARSE_ACTIVE_LIMIT) -> None:
-        """``omega`` and ``xi`` over ``poses`` poses then ``landmarks`` landmarks; the last pose is the newest."""
-        self.active_limit = active_limit
+                 limit: int | None = None) -> None:
+        """``omega`` and ``xi`` over ``poses`` poses then ``landmarks`` landmarks; the last pose is the newest.
+        ``limit``: active variables before a fold (default: :func:`active_limit` of Ω's size)."""
+        self.active_limit = active_limit(omega.shape[0]) if limit is None else limit
         self._offset = poses - 1  # Ω index of the pose at the fold: frontier index 0
         self._factor = Supernodal(omega, xi, wanted=self._offset)
         self._m0 = self._factor.solution[self._offset :]
