@@ -242,7 +242,7 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
         for ident, dx, dy in measurements:
             if ident not in seen:
                 seen.add(ident)
-                values.insert(L(ident), (*pose, dx, dy))
+                values.insert(L(ident), pose + np.array((dx, dy)))  # a Point2: the pose moved by the sighting
             graph.add(gtsam.BetweenFactorPoint2(X(k), L(ident), np.array([dx, dy]), sight_model))
         graph.add(gtsam.BetweenFactorPoint2(X(k), X(k + 1), np.array(motion, dtype=float), motion_model))
         values.insert(X(k + 1), pose + motion)
