@@ -52,10 +52,12 @@ class SparseFrontier(Frontier):
         self._landmarks = landmarks
         self._owed = None
         self._anchors: dict[int, _Through] = {}  # supernode -> the anchors whose paths pass through it
+        self._anchor_bytes = 0  # what they hold, kept as they grow (nbytes() is asked every step)
         self._start()
 
     def _clear_anchors(self) -> None:
         self._anchors = {}
+        self._anchor_bytes = 0
 
     def _prior_anchor(self, i: int) -> tuple[np.ndarray, float]:
         """Σ₀[i, j] = Σ over shared supernodes of g_iᵀ g_j; i's path is kept as the next anchor's."""
@@ -67,9 +69,10 @@ class SparseFrontier(Frontier):
             through = self._anchors.get(s)
             if through is None:
                 through = self._anchors[s] = _Through(len(g))
+                self._anchor_bytes += through.nbytes()
             if through.count:
                 b[through.numbers[: through.count]] += g @ through.paths[:, : through.count]
-            through.add(g, k)
+            self._anchor_bytes += through.add(g, k)
         return b, variance
 
     def _gathered(self, shift: np.ndarray) -> dict[int, np.ndarray]:
@@ -91,9 +94,8 @@ class SparseFrontier(Frontier):
         return out
 
     def nbytes(self) -> int:
-        paths = sum(t.paths.nbytes + t.numbers.nbytes + 100 for t in self._anchors.values())
         held = (self._m0, self._anchor_inv, self._anchor_cov)
-        return self._factor.nbytes() + paths + sum(x.nbytes for x in held) + self.active.nbytes()
+        return self._factor.nbytes() + self._anchor_bytes + sum(x.nbytes for x in held) + self.active.nbytes()
 
     def nbytes_with(self, landmarks: int, sightings: int) -> int:
         """:meth:`nbytes` once the active set has taken ``sightings`` more variables (no fold)."""
@@ -131,12 +133,18 @@ class _Through:
         self.numbers = np.empty(4, dtype=np.intp)
         self.count = 0
 
-    def add(self, g: np.ndarray, number: int) -> None:
-        c = self.count
+    def nbytes(self) -> int:
+        return self.paths.nbytes + self.numbers.nbytes + 100
+
+    def add(self, g: np.ndarray, number: int) -> int:
+        """One more anchor's g here; the bytes this grew by."""
+        c, before = self.count, 0
         if c == len(self.numbers):
+            before = self.nbytes()
             paths, numbers = np.empty((len(g), 2 * c)), np.empty(2 * c, dtype=np.intp)
             paths[:, :c], numbers[:c] = self.paths, self.numbers
             self.paths, self.numbers = paths, numbers
         self.paths[:, c] = g
         self.numbers[c] = number
         self.count = c + 1
+        return self.nbytes() - before if before else 0

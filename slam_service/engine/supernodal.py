@@ -48,6 +48,9 @@ class Supernodal:
             if needed[s] and self.parent[s] != -1:
                 needed[self.parent[s]] = True
         self._needed = np.flatnonzero(needed)[::-1].tolist()
+        held = sum(b.size for b in self.blocks) * 8 + sum(r.nbytes for r in self.rows)
+        held += sum(i.nbytes for i in self.inverses)
+        self._nbytes = held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 72 * len(self.blocks)
 
     def _split(self, lower: sp.csc_matrix) -> None:
         """L's columns grouped into supernodes (nested patterns), each a dense block."""
@@ -94,9 +97,8 @@ class Supernodal:
         return len(self.iperm)
 
     def nbytes(self) -> int:
-        held = sum(b.size for b in self.blocks) * 8 + sum(r.nbytes for r in self.rows)
-        held += sum(i.nbytes for i in self.inverses)
-        return held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 72 * len(self.blocks)
+        """Bytes held (the factor never changes once made: counted once)."""
+        return self._nbytes
 
     def path(self, variable: int) -> Path:
         """g = L⁻¹ P' e_variable, supernode by supernode from the variable's up to the root."""
