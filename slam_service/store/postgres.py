@@ -112,16 +112,11 @@ WHY_NOT_STORED = (
     "SELECT r.session_id, r.first_seq, r.count, " + AFTER_PREVIOUS + " FROM sessions s"
     " LEFT JOIN requests r ON r.tenant = s.tenant AND r.key = %(key)s WHERE s.id = %(session)s"
 )
-# One snapshot a session: a later one of the same version, or any of another version, replaces it.
-UPSERT_SNAPSHOT = """
-    INSERT INTO snapshots (session_id, seq, version, blob) VALUES (%s, %s, %s, %s)
-    ON CONFLICT (session_id) DO UPDATE SET seq = excluded.seq, version = excluded.version, blob = excluded.blob
-    WHERE snapshots.version <> excluded.version OR snapshots.seq <= excluded.seq
-"""
 
 
 class PostgresStore(SQLStore):
     PARAM = "%s"
+    MISSING_SESSION = errors.ForeignKeyViolation
 
     """A pool of connections to one PostgreSQL database, shared by the service's threads."""
 
@@ -313,12 +308,6 @@ class PostgresStore(SQLStore):
             return self._run(append)
         except errors.UniqueViolation:
             raise SeqTaken(session_id, first_seq) from None
-        except errors.ForeignKeyViolation:
-            raise SessionMissing(session_id) from None
-
-    def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
-        try:
-            self._run(lambda conn: conn.execute(UPSERT_SNAPSHOT, (session_id, seq, version, blob)))
         except errors.ForeignKeyViolation:
             raise SessionMissing(session_id) from None
 

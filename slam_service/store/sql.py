@@ -17,10 +17,18 @@ from .base import KeyedRequest, SessionMissing, SessionRecord, Snapshot, Store
 COLUMNS = "id, name, settings, created_at, tenant"
 LAST_SEQ = 2**31 - 1  # above any seq (PostgreSQL's integer): "to the end" for load_steps
 T = TypeVar("T")
+# One snapshot a session: a later one of the same version, or any of another version, replaces it.
+UPSERT_SNAPSHOT = (
+    "INSERT INTO snapshots (session_id, seq, version, blob) VALUES (?, ?, ?, ?) "
+    "ON CONFLICT (session_id) DO UPDATE SET seq = excluded.seq, version = excluded.version, blob = excluded.blob "
+    "WHERE snapshots.version <> excluded.version OR snapshots.seq <= excluded.seq"
+)
 
 
 class SQLStore(Store):
     PARAM: ClassVar[str] = "?"
+    # what the driver raises when a row names a session that is not there (a foreign key)
+    MISSING_SESSION: ClassVar[type[Exception]]
 
     @abstractmethod
     def _run(self, work: Callable[[Any], T]) -> T:
@@ -105,6 +113,13 @@ class SQLStore(Store):
     def latest_snapshot(self, session_id: str) -> Snapshot | None:
         rows = self._rows("SELECT seq, version, blob FROM snapshots WHERE session_id = ?", (session_id,))
         return Snapshot(rows[0][0], rows[0][1], bytes(rows[0][2])) if rows else None
+
+    def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
+        sql = self._sql(UPSERT_SNAPSHOT)
+        try:
+            self._run(lambda conn: conn.execute(sql, (session_id, seq, version, blob)))
+        except self.MISSING_SESSION:
+            raise SessionMissing(session_id) from None
 
     def ping(self) -> None:
         self._rows("SELECT 1")

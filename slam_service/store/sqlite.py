@@ -117,6 +117,8 @@ class SQLiteStore(SQLStore):
     connection makes that explicit and keeps every commit short.
     """
 
+    MISSING_SESSION = sqlite3.IntegrityError
+
     exclusive = True
 
     def __init__(self, path: str | Path, sync: str = "normal") -> None:
@@ -249,12 +251,6 @@ class SQLiteStore(SQLStore):
         (self._run if len(rows) == 1 else self._transaction)(insert)
         return None
 
-    def put_snapshot(self, session_id: str, seq: int, version: str, blob: bytes) -> None:
-        try:
-            self._run(lambda db: db.execute(UPSERT_SNAPSHOT, (session_id, seq, version, blob)))
-        except sqlite3.IntegrityError:
-            raise SessionMissing(session_id) from None
-
     def close(self) -> None:
         with self._lock:
             if self._closed:
@@ -267,10 +263,4 @@ class SQLiteStore(SQLStore):
 INSERT_AFTER = (
     "INSERT INTO steps (session_id, seq, body) SELECT ?, ?, ? "
     "WHERE ? = 0 OR EXISTS (SELECT 1 FROM steps WHERE session_id = ? AND seq = ?)"
-)
-# One snapshot a session: a later one of the same version, or any of another version, replaces it.
-UPSERT_SNAPSHOT = (
-    "INSERT INTO snapshots (session_id, seq, version, blob) VALUES (?, ?, ?, ?) "
-    "ON CONFLICT (session_id) DO UPDATE SET seq = excluded.seq, version = excluded.version, blob = excluded.blob "
-    "WHERE snapshots.version <> excluded.version OR snapshots.seq <= excluded.seq"
 )
