@@ -134,12 +134,19 @@ class GraphSLAM:
         """Whether the prior is sparse (Ω factored) rather than dense (Σ₀)."""
         return isinstance(self._frontier, SparseFrontier)
 
+    def _folds_sparse(self, landmarks: int) -> bool:
+        """Whether a fold with this many landmarks makes (or keeps) the prior sparse."""
+        return self.sparse or landmarks > self.sparse_above
+
+    def _sparse_limit(self, variables: int) -> int:
+        return active_limit(variables) if self.sparse_active_limit is None else self.sparse_active_limit
+
     def _fold(self) -> None:
         """Fold the active set into the prior: dense while the map is small, then sparse for good."""
-        if self.sparse or len(self._ids) > self.sparse_above:
+        if self._folds_sparse(len(self._ids)):
             omega, xi = self._constraints.axis_information(len(self._ids))
             self._frontier = SparseFrontier(omega.tocsc(), xi, self.steps + 1, len(self._ids),
-                                            self.sparse_active_limit)
+                                            self._sparse_limit(omega.shape[0]))
         else:
             self._frontier.fold()
 
@@ -194,12 +201,9 @@ class GraphSLAM:
         # a dense prior grows only by a dense fold, and folds past sparse_above are sparse
         room = landmarks if self.sparse else min(landmarks, self.sparse_above)
         bound = frontier.nbytes_with(room, len(step.measurements))
-        if (frontier.active.size + len(step.measurements) > frontier.active_limit
-                and (self.sparse or landmarks > self.sparse_above)):
-            # a fold into a sparse prior
-            variables = self.steps + 2 + landmarks
-            limit = active_limit(variables) if self.sparse_active_limit is None else self.sparse_active_limit
-            bound = max(bound, SparseFrontier.estimate(variables, landmarks, limit))
+        if frontier.active.size + len(step.measurements) > frontier.active_limit and self._folds_sparse(landmarks):
+            variables = self.steps + 2 + landmarks  # a fold into a sparse prior
+            bound = max(bound, SparseFrontier.estimate(variables, landmarks, self._sparse_limit(variables)))
         return held + grown + bound
 
     def mu(self) -> np.ndarray:
