@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
-from ..engine.model import MAX_LANDMARK_ID
+from ..engine.validation import MAX_LANDMARK_ID
 from ..limits import Limits
 from .errors import ALL_CODES
 

@@ -1,15 +1,8 @@
 """One interface for every model: what the service (and a Python user) talks to.
 
-A model is chosen by the settings' ``"model"`` (``"point"``, the default: the
-notebook's; ``"se2"``: poses with a heading). Its :class:`Model` parses the
-settings once, then each step once, into typed values; its :class:`SLAM` takes
-those typed steps and answers with estimates.
-
->>> slam = create({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
->>> slam.step({"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]})
-(37.74, 34.2)
->>> sorted(slam.landmarks())
-['1']
+A model's :class:`Model` parses the settings once, then each step once, into
+typed values; its :class:`SLAM` takes those typed steps and answers with
+estimates. :mod:`.registry` chooses the model a session's settings name.
 """
 
 from __future__ import annotations
@@ -19,10 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..errors import InvalidInput
-from .model import UNBOUNDED, Bounds
-
-SERVICE_FIELDS = ("name",)  # settings of a session that belong to the service, not to the model
+from .validation import UNBOUNDED, Bounds
 
 
 class Step(Protocol):
@@ -91,40 +81,3 @@ class Model(Protocol):
 
     def new(self) -> SLAM:
         """An engine with no step yet."""
-
-
-def models() -> dict[str, type]:
-    from .point import PointModel
-    from .se2.model import SE2Model
-
-    return {"point": PointModel, "se2": SE2Model}
-
-
-def parse_settings(raw: object, bounds: Bounds = UNBOUNDED) -> Model:
-    """The model a session's settings choose, with those settings checked (InvalidInput names the field)."""
-    if not isinstance(raw, Mapping):
-        raise InvalidInput(f"settings must be an object, got {raw!r}")
-    known = models()
-    name = raw.get("model", "point")
-    if not isinstance(name, str) or name not in known:
-        raise InvalidInput(f"model must be one of {', '.join(known)}, got {name!r}")
-    fields = {k: v for k, v in raw.items() if k != "model" and k not in SERVICE_FIELDS}
-    return known[name].parse(fields, bounds)  # type: ignore[attr-defined]
-
-
-def create(settings: Mapping[str, Any]) -> SLAM:
-    """An engine for the settings that ``POST /sessions`` takes."""
-    return parse_settings(settings).new()
-
-
-def step_fields(raw: object, allowed: Sequence[str], required: Sequence[str]) -> Mapping[str, Any]:
-    """``raw`` as a step object: a mapping with only ``allowed`` keys and every ``required`` one."""
-    if not isinstance(raw, Mapping):
-        raise InvalidInput(f"a step must be an object, got {raw!r}")
-    for key in raw:
-        if key not in allowed:
-            raise InvalidInput(f"{key} is not a field of a step (it takes {', '.join(allowed)})")
-    for key in required:
-        if key not in raw:
-            raise InvalidInput(f"{key} is required")
-    return raw

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from clients.robot import make_data
 from slam_service.engine import GraphSLAM
-from slam_service.engine.gaussian import RANK
+from slam_service.engine.point.gaussian import RANK
 
 from .reference import dense_solve, sparse_solve
 

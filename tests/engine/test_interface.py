@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from slam_service.engine import Bounds, InvalidInput, create, parse_settings
-from slam_service.engine.model import MAX_LANDMARK_ID
+from slam_service.engine.validation import MAX_LANDMARK_ID
 
 POINT = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
 
@@ -31,7 +31,7 @@ def test_settings_round_trip_and_name_the_model():
 
 @pytest.mark.parametrize("raw, words", [
     ({"model": "polar"}, "model must be one of"),
-    ({"world_size": 100, "heading": 1}, "heading is not a setting"),
+    ({"world_size": 100, "heading": 1}, "heading is not a field of the point model's settings"),
     ({"motion_noise": None}, "motion_noise"),
     ([1, 2], "settings must be an object"),
 ])

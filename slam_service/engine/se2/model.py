@@ -6,7 +6,7 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from ..model import UNBOUNDED, Bounds
+from ..validation import UNBOUNDED, Bounds
 from .settings import SE2Settings, SE2Step
 from .slam import SE2SLAM, check
 

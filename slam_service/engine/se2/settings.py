@@ -15,12 +15,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from ...errors import InvalidInput
-from ..model import is_list, landmark_id, number, positive
+from ..validation import MAX_LANDMARK_ID, is_list, landmark_id, number, positive, unknown
 from .factors import KERNELS, Kernel
 
 Sigmas = tuple[float, ...]
 
-MAX_LANDMARK_ID = 128  # characters
+
 SETTINGS_KEYS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise",
                  "loop_closure_noise", "robust", "world_size")
 STEP_KEYS = ("measurements", "loop_closures", "motion", "motion_noise")
@@ -61,12 +61,6 @@ def _delta(items: tuple[object, ...], field: str, first: int) -> tuple[float, fl
     dx, dy, dt = items[first:first + 3]
     return (number(dx, f"{field}[{first}] (dx)"), number(dy, f"{field}[{first + 1}] (dy)"),
             _angle(dt, f"{field}[{first + 2}] (dθ)"))
-
-
-def _unknown(raw: Mapping[str, Any], known: tuple[str, ...], what: str) -> None:
-    extra = sorted(str(k) for k in raw if k not in known)
-    if extra:
-        raise InvalidInput(f"unknown {what} key(s) {', '.join(extra)}; known: {', '.join(known)}")
 
 
 @dataclass(frozen=True)
@@ -142,7 +136,7 @@ def _robust(value: object) -> RobustKernel | None:
         return None
     if not isinstance(value, Mapping):
         raise InvalidInput(f"robust must be null or {{\"kernel\": ..., \"scale\": ...}}, got {value!r}")
-    _unknown(value, ("kernel", "scale"), "robust")
+    unknown(value, ("kernel", "scale"), "robust")
     kernel = value.get("kernel")
     if kernel not in KERNELS:
         raise InvalidInput(f"robust.kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
@@ -167,7 +161,7 @@ class SE2Settings:
     def parse(cls, raw: Mapping[str, Any]) -> SE2Settings:
         if not isinstance(raw, Mapping):
             raise InvalidInput(f"settings must be an object, got {raw!r}")
-        _unknown(raw, SETTINGS_KEYS, "settings")
+        unknown(raw, SETTINGS_KEYS, "the se2 model's settings")
         if raw.get("model", "se2") != "se2":
             raise InvalidInput(f"model must be 'se2' here, got {raw.get('model')!r}")
         d = cls()
@@ -205,7 +199,7 @@ class SE2Settings:
         """Validate a whole step before anything is applied (j < k is the engine's to check)."""
         if not isinstance(raw, Mapping):
             raise InvalidInput(f"a step must be an object, got {raw!r}")
-        _unknown(raw, STEP_KEYS, "step")
+        unknown(raw, STEP_KEYS, "a step")
         if "motion" not in raw:
             raise InvalidInput("motion is required: [dx, dy, dθ] from p_k to p_{k+1}")
         motion = _delta(_numbers(raw["motion"], "motion", ("dx", "dy", "dθ")), "motion", 0)

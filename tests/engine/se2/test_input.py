@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from slam_service.engine.model import InvalidInput
 from slam_service.engine.se2 import SE2SLAM, SE2Settings, SE2Step
+from slam_service.errors import InvalidInput
 
 GOOD = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05]}
 
@@ -47,10 +47,10 @@ def test_step_round_trip_wraps_angles_and_normalizes_ids():
     ({"robust": {"kernel": "tukey", "scale": 1}}, "robust.kernel must be one of"),
     ({"robust": {"kernel": "huber", "scale": -1}}, "robust.scale must be positive"),
     ({"robust": {"kernel": "huber"}}, "robust.scale is required"),
-    ({"robust": {"kernel": "huber", "scale": 1, "x": 2}}, "unknown robust key(s) x"),
+    ({"robust": {"kernel": "huber", "scale": 1, "x": 2}}, "x is not a field of robust"),
     ({"world_size": 0}, "world_size must be positive"),
     ({"model": "point"}, "model must be 'se2'"),
-    ({"speed": 3}, "unknown settings key(s) speed"),
+    ({"speed": 3}, "speed is not a field of the se2 model's settings"),
 ])
 def test_bad_settings_name_the_field(raw, words):
     with pytest.raises(InvalidInput) as e:
@@ -76,7 +76,7 @@ def test_bad_settings_name_the_field(raw, words):
     ({"motion": [1, 0, 0], "loop_closures": [[0.5, 1, 2, 0]]}, "loop_closures[0][0] (pose) must be an integer"),
     ({"motion": [1, 0, 0], "loop_closures": [[0, 1, None, 0]]}, "loop_closures[0][2] (dy) must be a number"),
     ({"motion": [1, 0, 0], "loop_closures": [[0, 1, 2, 0, 1, 0, 1]]}, "loop_closures[0][5] (σy) must be positive"),
-    ({"motion": [1, 0, 0], "seq": 3}, "unknown step key(s) seq"),
+    ({"motion": [1, 0, 0], "seq": 3}, "seq is not a field of a step"),
 ])
 def test_bad_steps_name_the_field_and_change_nothing(raw, words):
     slam = SE2SLAM(SE2Settings.parse(GOOD))

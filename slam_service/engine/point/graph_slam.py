@@ -34,11 +34,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..supernodal import Supernodal
+from ..validation import LandmarkId
 from .constraints import Constraints
 from .frontier import ACTIVE_LIMIT, Frontier
-from .model import LandmarkId, Settings, Step
+from .settings import Settings, Step
 from .sparse_frontier import SparseFrontier, active_limit
-from .supernodal import Supernodal
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
 CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.array's headroom

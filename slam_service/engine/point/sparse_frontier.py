@@ -4,7 +4,7 @@
 every landmark, 8 L² bytes and O(L² |a|) a fold: fine for a few thousand
 landmarks, out of reach at 50,000. Here the prior is the whole problem at the
 fold, in information form: Ω over every pose and landmark so far, factored
-(:class:`~.supernodal.Supernodal`, nested-dissection order), and its mean. What
+(:class:`~..supernodal.Supernodal`, nested-dissection order), and its mean. What
 the active set needs of it is the same as before, and exact:
 
 - activating prior variable i: ``Σ₀[i, a]`` and ``Σ₀_ii`` from ``g_i = L⁻¹ e_i``
@@ -24,9 +24,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from ..supernodal import Supernodal
 from .frontier import Frontier
 from .gaussian import Gaussian
-from .supernodal import Supernodal
 
 
 def active_limit(variables: int) -> int:

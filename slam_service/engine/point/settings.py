@@ -6,57 +6,21 @@ each with noise. A constraint of weight w adds w to Ω at its two variables'
 diagonal, -w between them, and ±w·d to ξ: the x and y axes never mix and share
 the same weights, so Ω is one matrix for both axes.
 
-Validation lives here, apart from any solver, so that every solver (and the
-service above them) rejects the same things with the same words.
+A step is validated here, apart from any solver, with the words every model
+shares (:mod:`..validation`).
 """
 
 from __future__ import annotations
 
 import json
-import math
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from numbers import Integral, Real
-from typing import Any, NamedTuple, TypeGuard
+from typing import Any, NamedTuple
 
-from ..errors import InvalidInput
+from ...errors import InvalidInput
+from ..validation import UNBOUNDED, Bounds, LandmarkId, is_list, landmark_id, number, pair, positive, unknown
 
 NOISE_MODELS = ("seed", "gaussian")
-MAX_LANDMARK_ID = 128  # characters; ids are keys in every answer, so keep them short
-
-LandmarkId = Hashable  # an int or a non-empty str
-
-
-@dataclass(frozen=True)
-class Bounds:
-    """How large a coordinate and how small or large a noise may be, beyond finite and positive.
-
-    The engine takes any finite number; a service sets bounds so that no value
-    can swamp the others, and ``note`` names where they come from in messages.
-    """
-
-    max_coordinate: float = math.inf
-    min_noise: float = 0.0
-    max_noise: float = math.inf
-    coordinate_note: str = ""
-    noise_note: str = ""
-
-    def coordinate(self, value: float, field: str) -> float:
-        if abs(value) > self.max_coordinate:
-            raise InvalidInput(
-                f"{field} must be at most {self.max_coordinate:g} in magnitude{self.coordinate_note}, got {value!r}"
-            )
-        return value
-
-    def noise(self, value: float, field: str) -> float:
-        if not self.min_noise <= value <= self.max_noise:
-            raise InvalidInput(
-                f"{field} must be between {self.min_noise:g} and {self.max_noise:g}{self.noise_note}, got {value!r}"
-            )
-        return value
-
-
-UNBOUNDED = Bounds()
 
 
 class Measurement(NamedTuple):
@@ -83,62 +47,6 @@ class Step(NamedTuple):
         measurements = [[m.landmark, m.dx, m.dy] if m.noise is None else [m.landmark, m.dx, m.dy, m.noise]
                         for m in self.measurements]
         return json.dumps([measurements, [self.dx, self.dy], self.noise], separators=(",", ":"))
-
-
-def number(value: object, field: str) -> float:
-    """``value`` as a finite float, or InvalidInput naming ``field``."""
-    if type(value) is float:  # the common case, without the slower ABC check below
-        if value - value == 0.0:  # false for nan and ±inf
-            return value
-        raise InvalidInput(f"{field} must be finite, got {value!r}")
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise InvalidInput(f"{field} must be a number, got {value!r}")
-    try:
-        result = float(value)
-    except OverflowError:  # an int beyond a double's range (JSON allows any number of digits)
-        raise InvalidInput(f"{field} must be finite, got an integer beyond a double's range") from None
-    if not math.isfinite(result):
-        raise InvalidInput(f"{field} must be finite, got {result!r}")
-    return result
-
-
-def positive(value: object, field: str) -> float:
-    result = number(value, field)
-    if result <= 0.0:
-        raise InvalidInput(f"{field} must be positive, got {result!r}")
-    return result
-
-
-def landmark_id(value: object, field: str) -> LandmarkId:
-    """An int (not a bool) or a non-empty str; ints are normalized to ``int``."""
-    if isinstance(value, str):
-        if not value:
-            raise InvalidInput(f"{field} must not be empty")
-        if len(value) > MAX_LANDMARK_ID:
-            raise InvalidInput(f"{field} must have at most {MAX_LANDMARK_ID} characters, got {len(value)}")
-        if not value.isascii():
-            try:  # JSON can spell a lone surrogate ("\ud800"), which no answer could encode
-                value.encode("utf-8")
-            except UnicodeEncodeError:
-                raise InvalidInput(f"{field} must be valid Unicode text, got {value!r}") from None
-        return value
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise InvalidInput(f"{field} must be an int or a non-empty str, got {value!r}")
-    return int(value)
-
-
-def is_list(value: object) -> TypeGuard[Sequence[Any]]:
-    """A list, tuple or array; not a str, bytes or mapping (which also have a length)."""
-    return hasattr(value, "__len__") and not isinstance(value, (str, bytes, dict))
-
-
-def pair(value: object, field: str) -> tuple[float, float]:
-    if not is_list(value):
-        raise InvalidInput(f"{field} must be a pair [x, y], got {value!r}")
-    if len(value) != 2:
-        raise InvalidInput(f"{field} must have 2 elements [x, y], got {len(value)}")
-    x, y = value
-    return number(x, f"{field}[0]"), number(y, f"{field}[1]")
 
 
 SETTINGS_FIELDS = ("world_size", "motion_noise", "measurement_noise", "initial_pose", "noise_model")
@@ -175,10 +83,7 @@ class Settings:
     @classmethod
     def parse(cls, raw: Mapping[str, Any], bounds: Bounds = UNBOUNDED) -> Settings:
         """Settings from a mapping of :data:`SETTINGS_FIELDS` (absent: the default), within ``bounds``."""
-        unknown = sorted(set(raw) - set(SETTINGS_FIELDS))
-        if unknown:
-            takes = ", ".join(SETTINGS_FIELDS)
-            raise InvalidInput(f"{unknown[0]} is not a setting of the point model (it takes {takes})")
+        unknown(raw, SETTINGS_FIELDS, "the point model's settings")
         settings = cls(**raw)
         bounds.coordinate(settings.world_size, "world_size")
         for i, value in enumerate(settings.start):

@@ -1,4 +1,4 @@
-"""The notebook's point model behind the common interface (:mod:`.interface`).
+"""The notebook's point model behind the common interface (:mod:`..interface`).
 
 :class:`GraphSLAM` keeps its own interface (positional steps, ids as given);
 here steps are objects as ``POST /steps`` takes them, and landmark ids are text,
@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..validation import UNBOUNDED, Bounds, fields
 from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
-from .interface import step_fields
-from .model import UNBOUNDED, Bounds, Settings, Step
+from .settings import Settings, Step
 
 STEP_FIELDS = ("measurements", "motion", "motion_noise")
 
@@ -42,7 +42,7 @@ class PointModel:
         return {"model": self.name, **self.settings.to_dict()}
 
     def parse_step(self, raw: Mapping[str, Any], bounds: Bounds = UNBOUNDED) -> Step:
-        raw = step_fields(raw, STEP_FIELDS, ("measurements", "motion"))
+        raw = fields(raw, "a step", STEP_FIELDS, ("measurements", "motion"))
         return self.settings.parse_step(
             raw["measurements"], raw["motion"], raw.get("motion_noise"), bounds=bounds, text_ids=True
         )
