@@ -67,6 +67,19 @@ class IdempotencyConflict(SlamError):
     code = "idempotency_conflict"
 
 
+class UnsupportedByModel(SlamError):
+    """What the session's model does not have (the SE(2) model has no linear Ω and ξ); no limit or retry helps."""
+
+    code = "unsupported_by_model"
+
+    def __init__(self, model: str, message: str) -> None:
+        super().__init__(message)
+        self.model = model
+
+    def fields(self) -> dict[str, Any]:
+        return {"model": self.model}
+
+
 class LimitExceeded(SlamError):
     """A request above a size limit (``limit`` is a field of the limits, or a setting)."""
 
@@ -110,6 +123,6 @@ class StorageUnavailable(SlamError):
 
 
 CODES: tuple[type[SlamError], ...] = (
-    InvalidInput, UnsupportedMediaType, Unauthorized, SessionNotFound, SeqConflict, IdempotencyConflict, LimitExceeded,
-    QuotaExceeded, BodyTimeout, SessionBusy, StorageUnavailable,
+    InvalidInput, UnsupportedMediaType, Unauthorized, SessionNotFound, SeqConflict, IdempotencyConflict,
+    UnsupportedByModel, LimitExceeded, QuotaExceeded, BodyTimeout, SessionBusy, StorageUnavailable,
 )

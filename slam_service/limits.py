@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .engine import Bounds, Model
-from .engine.interface import Step
+from .engine.interface import Resolved, Step
 from .errors import LimitExceeded, QuotaExceeded
 
 
@@ -69,8 +69,9 @@ class Limits:
                 f"the session's engine would hold about {bound} bytes, above the limit of {self.max_session_bytes}",
             )
 
-    def growth(self, poses: int, known: Sequence[str], steps: Sequence[Step]) -> None:
-        """429 if appending ``steps`` would take a session of ``poses`` past its poses or landmarks."""
+    def growth(self, poses: int, known: Sequence[str], steps: Sequence[Resolved[Any]]) -> None:
+        """429 if appending ``steps`` (resolved: their landmarks as decided) would take a session of ``poses``
+        past its poses or landmarks."""
         after = poses + len(steps)
         if after > self.max_poses:
             raise QuotaExceeded(

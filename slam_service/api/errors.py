@@ -29,6 +29,7 @@ from ..errors import (
     SlamError,
     StorageUnavailable,
     Unauthorized,
+    UnsupportedByModel,
     UnsupportedMediaType,
 )
 
@@ -39,6 +40,7 @@ STATUS: dict[type[SlamError], int] = {
     SessionNotFound: 404,
     SeqConflict: 409,
     IdempotencyConflict: 409,
+    UnsupportedByModel: 409,  # the session's model, fixed when it was made, has no such thing
     LimitExceeded: 413,
     QuotaExceeded: 429,
     BodyTimeout: 408,

@@ -237,7 +237,12 @@ def get_estimate(
 @router.get(
     "/sessions/{session_id}/information",
     response_model=InformationOut,
-    responses={**NOT_FOUND, 413: {"model": Limited, "description": "too large to send dense (SLAM_INFORMATION_LIMIT)"}},
+    responses={
+        **NOT_FOUND,
+        409: {"model": Problem, "description": "unsupported_by_model: the session's model has no linear Ω and ξ "
+              "(SE(2): nonlinear, relinearized at each estimate)"},
+        413: {"model": Limited, "description": "too large to send dense (SLAM_INFORMATION_LIMIT)"},
+    },
     tags=["steps"],
 )
 def get_information(
@@ -245,7 +250,7 @@ def get_information(
     config: Config = Depends(deps.config),
     sessions: TenantSessions = Depends(deps.sessions),
 ) -> JSONResponse:
-    """Ω and ξ in the notebook's layout, for sessions small enough to draw."""
+    """Ω and ξ in the notebook's layout, for point sessions small enough to draw."""
     live = sessions.get(session_id)
     omega, xi, ids = live.information(config.information_limit)
     return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})

@@ -3,14 +3,24 @@
 A model's :class:`Model` parses the settings once, then each step once, into
 typed values; its :class:`SLAM` takes those typed steps and answers with
 estimates. :mod:`.registry` chooses the model a session's settings name.
+
+A step's life is validate → resolve → commit → apply. ``parse_step`` and
+``check`` validate; ``resolve`` decides, read-only and deterministically, what
+the engine must decide before the step can be stored (which landmark a sighting
+without an id is); the service commits the :class:`Resolved` step (what the
+client sent, and the decisions beside it) and applies it. A replay decodes the
+stored decisions (``decode_resolved``) and never decides again.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
-from typing import Any, Protocol
+import json
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
+import scipy.sparse as sp
 
 from .validation import UNBOUNDED, Bounds
 
@@ -19,11 +29,51 @@ class Step(Protocol):
     """A typed step: validated, normalized, comparable."""
 
     @property
-    def landmarks(self) -> set[str]:
-        """The landmark ids it sights."""
+    def landmarks(self) -> set[Any]:
+        """The landmark ids it sights: text in a model's steps (GraphSLAM's own may be ints)."""
 
     def to_json(self) -> str:
         """Its canonical JSON text; the model's ``decode_step`` gives back an equal step."""
+
+
+S = TypeVar("S", bound=Step)
+
+
+@dataclass(frozen=True)
+class Resolved(Generic[S]):
+    """A step as it is committed: what the client sent, and what :meth:`Model.resolve` decided about it.
+
+    The decision is which landmark each sighting is: ``ids[i]`` for the i-th sighting of ``sent``, in
+    order (None: kept aside, not used). ``ids`` is None when nothing was decided, every sighting naming its
+    own landmark; then ``step`` is ``sent``. ``step`` is what the engine applies: ``sent`` with the decided ids.
+    """
+
+    sent: S
+    step: S
+    ids: tuple[str | None, ...] | None = None
+
+    @property
+    def landmarks(self) -> set[str]:
+        """The landmarks it sights, as decided."""
+        return self.step.landmarks
+
+    def to_json(self) -> str | None:
+        """The decisions, stored beside ``sent.to_json()``; None when there are none (the step applies as sent)."""
+        return None if self.ids is None else json.dumps({"ids": list(self.ids)}, separators=(",", ":"))
+
+
+def as_sent(steps: Sequence[S]) -> list[Resolved[S]]:
+    """``steps`` resolved with nothing to decide: each sighting names its landmark."""
+    return [Resolved(step, step) for step in steps]
+
+
+def decoded(sent: S, resolved: str | None, decide: Callable[[S, tuple[str | None, ...]], S]) -> Resolved[S]:
+    """The committed step: ``sent`` and its stored decisions (``Resolved.to_json``), with ``decide`` making
+    the step the engine applies from the decided ids."""
+    if resolved is None:
+        return Resolved(sent, sent)
+    ids = tuple(json.loads(resolved)["ids"])
+    return Resolved(sent, decide(sent, ids), ids)
 
 
 class SLAM(Protocol):
@@ -61,6 +111,13 @@ class SLAM(Protocol):
         """About how many bytes the engine holds; with parsed ``steps``, at most what it would hold after them."""
 
 
+class LinearSLAM(SLAM, Protocol):
+    """An engine whose system is linear: the information form Ω μ = ξ is the whole estimate."""
+
+    def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
+        """(Ω, ξ) with rows pose 0 .. steps, then the landmarks in the order of ``landmark_ids``."""
+
+
 class Model(Protocol):
     """A model with its settings fixed: parses steps, makes engines."""
 
@@ -78,6 +135,22 @@ class Model(Protocol):
 
     def check(self, step: Step, k: int) -> None:
         """InvalidInput unless ``step`` can be step ``k`` of a session (a loop closure to an earlier pose)."""
+
+    def resolve(self, slam: SLAM, steps: Sequence[Step]) -> list[Resolved[Step]]:
+        """Each of ``steps`` (checked, to follow ``slam``'s in order) with what the model decides about it.
+
+        Read-only on ``slam`` and deterministic: a function of ``slam``'s steps and of ``steps``; each is
+        decided as the step after those before it in ``steps``.
+        """
+
+    def decode_resolved(self, sent: str, resolved: str | None) -> Resolved[Step]:
+        """A committed step from its stored texts (``sent.to_json()``, ``to_json()``), deciding nothing again."""
+
+    def loop_closures(self, step: Step) -> tuple[int, ...]:
+        """The earlier pose j of each of the step's loop closures (pose j to the step's pose)."""
+
+    def linear(self, slam: SLAM) -> LinearSLAM:
+        """``slam`` as the linear system Ω μ = ξ it is; UnsupportedByModel if this model's is not linear."""
 
     def new(self) -> SLAM:
         """An engine with no step yet."""

@@ -12,6 +12,7 @@ from .base import (
     SessionRecord,
     Snapshot,
     Store,
+    StoredStep,
     StoreError,
 )
 from .sqlite import SQLiteStore
@@ -40,5 +41,6 @@ __all__ = [
     "Snapshot",
     "Store",
     "StoreError",
+    "StoredStep",
     "open_store",
 ]

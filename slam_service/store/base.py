@@ -3,9 +3,10 @@
 A session is its settings plus an append-only list of steps; the estimate is
 never stored, because the engine rebuilds it exactly by replaying the steps (a
 snapshot of the engine only shortens that replay). A step is kept as the
-service's normalized JSON text, opaque to the store, so each backend (SQLite for
-one process, PostgreSQL for any number of replicas) implements these few
-methods and touches neither the engine nor the routes.
+service's normalized JSON texts, opaque to the store: what the client sent, and
+beside it what the engine decided about it (:class:`StoredStep`). So each
+backend (SQLite for one process, PostgreSQL for any number of replicas)
+implements these few methods and touches neither the engine nor the routes.
 
 Every method blocks until the database has answered and is safe to call from
 any thread; which thread calls it is the session layer's business. Three
@@ -74,6 +75,17 @@ class KeyedRequest:
     count: int
 
 
+class StoredStep(NamedTuple):
+    """A step as committed: the client's step as text, and what the engine decided about it as text.
+
+    ``resolved`` None: nothing was decided, the step applies as sent (and every step stored before
+    decisions were kept reads so).
+    """
+
+    body: str
+    resolved: str | None = None
+
+
 class Snapshot(NamedTuple):
     """The engine after steps ``0 .. seq - 1``, as bytes the service wrote; replay resumes at ``seq``."""
 
@@ -122,7 +134,7 @@ class Store(ABC):
 
     @abstractmethod
     def append_steps(
-        self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
+        self, session_id: str, first_seq: int, steps: Sequence[StoredStep], idempotency_key: str | None = None
     ) -> KeyedRequest | None:
         """Store ``steps`` at ``first_seq``, ``first_seq + 1``, ... all or none; None when stored.
 
@@ -136,11 +148,11 @@ class Store(ABC):
         """
 
     @abstractmethod
-    def get_step(self, session_id: str, seq: int) -> str | None:
+    def get_step(self, session_id: str, seq: int) -> StoredStep | None:
         """Step ``seq``, None if it is not stored yet; :class:`SessionMissing` without the session."""
 
     @abstractmethod
-    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[str]:
+    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[StoredStep]:
         """Steps ``start .. stop - 1`` (to the last if ``stop`` is None), in order.
 
         :class:`SessionMissing` without the session, so that one call both

@@ -35,6 +35,7 @@ from .base import (
     SeqTaken,
     SessionMissing,
     SessionRecord,
+    StoredStep,
     StoreError,
 )
 from .deadline import Deadlines
@@ -75,6 +76,8 @@ SCHEMA = [
         blob bytea NOT NULL
     );
     """,
+    # beside each step as sent, what the engine decided about it; NULL (every older step): nothing
+    "ALTER TABLE steps ADD COLUMN resolved text;",
 ]
 SCHEMA_VERSION = len(SCHEMA)
 # Replicas starting together take turns at the schema (any constant both agree on).
@@ -88,9 +91,9 @@ AFTER_PREVIOUS = (
     " OR EXISTS (SELECT 1 FROM steps WHERE session_id = %(session)s AND seq = %(first)s::integer - 1))"
 )
 ROWS = {
-    True: "SELECT %(session)s, %(first)s, %(body)s",  # one step, without unnest's cost (a third of the time)
-    False: "SELECT %(session)s, %(first)s::integer + t.n - 1, t.body"
-    " FROM unnest(%(bodies)s::text[]) WITH ORDINALITY AS t (body, n)",
+    True: "SELECT %(session)s, %(first)s, %(body)s, %(resolved)s",  # one step, without unnest's cost (a third)
+    False: "SELECT %(session)s, %(first)s::integer + t.n - 1, t.body, t.resolved"
+    " FROM unnest(%(bodies)s::text[], %(resolved)s::text[]) WITH ORDINALITY AS t (body, resolved, n)",
 }
 # With a key, the key is claimed first, in the same statement: a second replica with the same key
 # waits for the first's commit, then claims nothing and stores nothing.
@@ -102,7 +105,7 @@ CLAIM = (
 )
 INSERT_STEPS = {
     (one, keyed): (CLAIM if keyed else "")
-    + f"INSERT INTO steps (session_id, seq, body) {rows} WHERE "
+    + f"INSERT INTO steps (session_id, seq, body, resolved) {rows} WHERE "
     + ("EXISTS (SELECT 1 FROM claim)" if keyed else AFTER_PREVIOUS)
     for one, rows in ROWS.items()
     for keyed in (False, True)
@@ -282,13 +285,17 @@ class PostgresStore(SQLStore):
         return earlier
 
     def append_steps(
-        self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
+        self, session_id: str, first_seq: int, steps: Sequence[StoredStep], idempotency_key: str | None = None
     ) -> KeyedRequest | None:
         if first_seq < 0 or not steps:
             raise ValueError(f"append_steps needs first_seq >= 0 and a step, got {first_seq} and {len(steps)}")
         one = len(steps) == 1
-        params = {"session": session_id, "first": first_seq, "key": idempotency_key, "count": len(steps)}
-        params.update({"body": steps[0]} if one else {"bodies": list(steps)})
+        params: dict[str, object] = {"session": session_id, "first": first_seq, "key": idempotency_key,
+                                     "count": len(steps)}
+        if one:
+            params.update(body=steps[0].body, resolved=steps[0].resolved)
+        else:
+            params.update(bodies=[s.body for s in steps], resolved=[s.resolved for s in steps])
 
         def append(conn: psycopg.Connection) -> KeyedRequest | None:
             if conn.execute(INSERT_STEPS[one, idempotency_key is not None], params).rowcount:

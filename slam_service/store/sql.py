@@ -12,7 +12,7 @@ from abc import abstractmethod
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
-from .base import KeyedRequest, SessionMissing, SessionRecord, Snapshot, Store
+from .base import KeyedRequest, SessionMissing, SessionRecord, Snapshot, Store, StoredStep
 
 COLUMNS = "id, name, settings, created_at, tenant"
 LAST_SEQ = 2**31 - 1  # above any seq (PostgreSQL's integer): "to the end" for load_steps
@@ -73,26 +73,26 @@ class SQLStore(Store):
     def find_request(self, tenant: str, idempotency_key: str) -> KeyedRequest | None:
         return self._run(lambda conn: self._find(conn, tenant, idempotency_key))
 
-    def get_step(self, session_id: str, seq: int) -> str | None:
-        sql = self._sql("SELECT body FROM steps WHERE session_id = ? AND seq = ?")
+    def get_step(self, session_id: str, seq: int) -> StoredStep | None:
+        sql = self._sql("SELECT body, resolved FROM steps WHERE session_id = ? AND seq = ?")
 
-        def get(conn: Any) -> str | None:
+        def get(conn: Any) -> StoredStep | None:
             row = conn.execute(sql, (session_id, seq)).fetchone()
             if row is None:  # not stored yet, or no such session at all
                 self._require(conn, session_id)
                 return None
-            return row[0]
+            return StoredStep(*row)
 
         return self._run(get)
 
-    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[str]:
-        sql = self._sql("SELECT body FROM steps WHERE session_id = ? AND seq >= ? AND seq < ? ORDER BY seq")
+    def load_steps(self, session_id: str, start: int = 0, stop: int | None = None) -> list[StoredStep]:
+        sql = self._sql("SELECT body, resolved FROM steps WHERE session_id = ? AND seq >= ? AND seq < ? ORDER BY seq")
 
-        def load(conn: Any) -> list[str]:
+        def load(conn: Any) -> list[StoredStep]:
             rows = conn.execute(sql, (session_id, start, LAST_SEQ if stop is None else stop)).fetchall()
             if not rows:  # an empty answer: is the session there at all?
                 self._require(conn, session_id)
-            return [row[0] for row in rows]
+            return list(map(StoredStep._make, rows))
 
         return self._run(load)
 

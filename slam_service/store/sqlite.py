@@ -28,6 +28,7 @@ from .base import (
     SeqTaken,
     SessionMissing,
     SessionRecord,
+    StoredStep,
     StoreError,
 )
 from .sql import COLUMNS, SQLStore
@@ -67,8 +68,13 @@ def _keys_and_snapshots(db: sqlite3.Connection) -> None:
                "seq INTEGER NOT NULL, version TEXT NOT NULL, blob BLOB NOT NULL)")
 
 
+def _resolved(db: sqlite3.Connection) -> None:
+    """Schema 3: beside each step as sent, what the engine decided about it; NULL (every older step): nothing."""
+    db.execute("ALTER TABLE steps ADD COLUMN resolved TEXT")
+
+
 # MIGRATIONS[v] takes a file at schema version v to v + 1; PRAGMA user_version holds v.
-MIGRATIONS: list[Callable[[sqlite3.Connection], None]] = [_tenants, _keys_and_snapshots]
+MIGRATIONS: list[Callable[[sqlite3.Connection], None]] = [_tenants, _keys_and_snapshots, _resolved]
 SCHEMA_VERSION = len(MIGRATIONS)
 
 
@@ -214,18 +220,18 @@ class SQLiteStore(SQLStore):
             raise ValueError(f"a session {record.id!r} exists already") from None
 
     def append_steps(
-        self, session_id: str, first_seq: int, steps: Sequence[str], idempotency_key: str | None = None
+        self, session_id: str, first_seq: int, steps: Sequence[StoredStep], idempotency_key: str | None = None
     ) -> KeyedRequest | None:
         if first_seq < 0 or not steps:
             raise ValueError(f"append_steps needs first_seq >= 0 and a step, got {first_seq} and {len(steps)}")
-        rows = [(session_id, first_seq + i, body) for i, body in enumerate(steps)]
+        rows = [(session_id, first_seq + i, body, resolved) for i, (body, resolved) in enumerate(steps)]
         key = idempotency_key
 
         def insert(db: sqlite3.Connection) -> None:
             # The first step only after step first_seq - 1 (no gap), and only into a session (the foreign key).
             try:
                 placed = db.execute(INSERT_AFTER, (*rows[0], first_seq, session_id, first_seq - 1)).rowcount
-                db.executemany("INSERT INTO steps (session_id, seq, body) VALUES (?, ?, ?)", rows[1:])
+                db.executemany("INSERT INTO steps (session_id, seq, body, resolved) VALUES (?, ?, ?, ?)", rows[1:])
             except sqlite3.IntegrityError as error:
                 if "FOREIGN KEY" in str(error):
                     raise SessionMissing(session_id) from None
@@ -261,6 +267,6 @@ class SQLiteStore(SQLStore):
 
 
 INSERT_AFTER = (
-    "INSERT INTO steps (session_id, seq, body) SELECT ?, ?, ? "
+    "INSERT INTO steps (session_id, seq, body, resolved) SELECT ?, ?, ?, ? "
     "WHERE ? = 0 OR EXISTS (SELECT 1 FROM steps WHERE session_id = ? AND seq = ?)"
 )

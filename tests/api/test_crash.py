@@ -10,7 +10,7 @@ import httpx
 
 from clients.robot import make_data
 from slam_service.engine import parse_settings
-from slam_service.store import SQLiteStore
+from slam_service.store import SQLiteStore, StoredStep
 from tests.helpers import SETTINGS, eventually, post_until_acknowledged, steps_of
 
 
@@ -80,7 +80,7 @@ def test_a_step_committed_just_before_the_crash_answers_its_retry(service, app):
     # What the service had committed when it died: the last step, written as it writes it.
     store = SQLiteStore(svc.db)
     step = parse_settings(SETTINGS).parse_step(steps[-1])
-    store.append_steps(sid, len(steps) - 1, [step.to_json()])
+    store.append_steps(sid, len(steps) - 1, [StoredStep(step.to_json())])
     store.close()
     svc.restart()
 

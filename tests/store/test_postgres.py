@@ -14,11 +14,13 @@ from slam_service.store import (
     SeqTaken,
     SessionMissing,
     SessionRecord,
+    StoredStep,
     StoreError,
     open_store,
 )
 from slam_service.store.postgres import SCHEMA_VERSION, PostgresStore
 from slam_service.testing_pg import TcpProxy, _free_port
+from tests.store import rows
 
 
 def record(session_id: str, tenant: str = "") -> SessionRecord:
@@ -65,12 +67,12 @@ def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas):
     a.create_session(record("s"))
     for seq in range(20):
         outcomes = race(
-            lambda seq=seq: a.append_steps("s", seq, [f"a{seq}"]),
-            lambda seq=seq: b.append_steps("s", seq, [f"b{seq}"]),
+            lambda seq=seq: a.append_steps("s", seq, rows(f"a{seq}")),
+            lambda seq=seq: b.append_steps("s", seq, rows(f"b{seq}")),
         )
         assert sorted(type(o).__name__ for o in outcomes) == ["NoneType", "SeqTaken"], outcomes
         winner = "a" if outcomes[0] is None else "b"
-        assert a.get_step("s", seq) == b.get_step("s", seq) == f"{winner}{seq}"
+        assert a.get_step("s", seq) == b.get_step("s", seq) == StoredStep(f"{winner}{seq}")
     assert a.count_steps("s") == b.count_steps("s") == 20
 
 
@@ -94,8 +96,8 @@ def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas):
     a, b = replicas
     a.create_session(record("s"))
     outcomes = race(
-        lambda: a.append_steps("s", 0, ["a0", "a1"], idempotency_key="d"),
-        lambda: b.append_steps("s", 0, ["b0", "b1"], idempotency_key="d"),
+        lambda: a.append_steps("s", 0, rows("a0", "a1"), idempotency_key="d"),
+        lambda: b.append_steps("s", 0, rows("b0", "b1"), idempotency_key="d"),
     )
     assert sorted(map(repr, outcomes)) == ["KeyedRequest(session_id='s', first_seq=0, count=2)", "None"]
     assert a.count_steps("s") == 2
@@ -104,11 +106,11 @@ def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas):
 def test_a_delete_through_one_replica_is_session_missing_through_the_other(replicas):
     a, b = replicas
     a.create_session(record("s"))
-    b.append_steps("s", 0, ["s0"])
+    b.append_steps("s", 0, rows("s0"))
     assert a.delete_session("s")
     for call in (
-        lambda: b.append_steps("s", 1, ["s1"]),
-        lambda: b.append_steps("s", 0, ["s0"]),
+        lambda: b.append_steps("s", 1, rows("s1")),
+        lambda: b.append_steps("s", 0, rows("s0")),
         lambda: b.load_steps("s", 1),
         lambda: b.count_steps("s"),
         lambda: b.get_step("s", 1),
@@ -121,10 +123,10 @@ def test_a_delete_through_one_replica_is_session_missing_through_the_other(repli
 def test_a_replica_sees_the_steps_another_stored(replicas):
     a, b = replicas
     a.create_session(record("s"))
-    a.append_steps("s", 0, ["s0", "s1", "s2"])
-    assert b.count_steps("s") == 3 and b.load_steps("s", 1) == ["s1", "s2"]
+    a.append_steps("s", 0, rows("s0", "s1", "s2"))
+    assert b.count_steps("s") == 3 and b.load_steps("s", 1) == rows("s1", "s2")
     with pytest.raises(SeqTaken):
-        b.append_steps("s", 2, ["late"])  # a replica whose engine has 2 steps
+        b.append_steps("s", 2, rows("late"))  # a replica whose engine has 2 steps
 
 
 def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_again_when_it_is_back(
@@ -134,14 +136,14 @@ def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_a
     store = PostgresStore(url, timeout=2.0)
     store.create_session(record("s"))
     for seq in range(20):
-        store.append_steps("s", seq, [f"s{seq}"])
+        store.append_steps("s", seq, rows(f"s{seq}"))
     store.ping()
     postgres_cluster.stop("immediate")  # a crash of the server: no checkpoint, recovery at start
     try:
         with pytest.raises(StoreError):
             store.ping()  # a readiness check says so
         # A pooled connection that died, then the calls while the server stays down (one a probe).
-        for call in [lambda: store.append_steps("s", 20, ["lost"])] * 3 + [lambda: store.load_steps("s")] * 3:
+        for call in [lambda: store.append_steps("s", 20, rows("lost"))] * 3 + [lambda: store.load_steps("s")] * 3:
             began = time.monotonic()
             with pytest.raises(StoreError) as error:
                 call()
@@ -153,12 +155,12 @@ def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_a
     began = time.monotonic()
     while True:  # the service's clients retry after their 503s meanwhile
         try:
-            store.append_steps("s", 20, ["after"])
+            store.append_steps("s", 20, rows("after"))
             break
         except StoreError:
             assert time.monotonic() - began < 3.0, "the store did not recover after the server came back"
             time.sleep(0.05)
-    assert store.load_steps("s") == [f"s{seq}" for seq in range(20)] + ["after"]  # nothing acknowledged lost
+    assert store.load_steps("s") == rows(*(f"s{seq}" for seq in range(20)), "after")  # nothing acknowledged lost
     store.close()
 
 
@@ -171,7 +173,7 @@ def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cl
     outcomes = []
     for seq in range(5):
         try:
-            store.append_steps("s", store.count_steps("s"), [f"s{seq}"])
+            store.append_steps("s", store.count_steps("s"), rows(f"s{seq}"))
             outcomes.append("stored")
         except StoreError:
             outcomes.append("503")
@@ -206,9 +208,9 @@ def test_a_statement_held_up_by_a_lock_fails_after_the_statement_timeout(postgre
         blocker.execute("LOCK TABLE steps IN ACCESS EXCLUSIVE MODE")
         began = time.monotonic()
         with pytest.raises(StoreError, match="statement timeout"):
-            store.append_steps("s", 0, ["s0"])
+            store.append_steps("s", 0, rows("s0"))
         assert time.monotonic() - began < 3.0
-    store.append_steps("s", 0, ["s0"])  # the lock gone, the same call succeeds
+    store.append_steps("s", 0, rows("s0"))  # the lock gone, the same call succeeds
     store.close()
 
 
@@ -244,7 +246,7 @@ def stores_again_within(store, seconds: float) -> None:
     began = time.monotonic()
     while True:
         try:
-            store.append_steps("s", store.count_steps("s"), ["again"])
+            store.append_steps("s", store.count_steps("s"), rows("again"))
             return
         except StoreError:
             assert time.monotonic() - began < seconds, f"the store did not work again within {seconds} s"
@@ -255,19 +257,19 @@ def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_wh
     proxy, url = proxied
     store = PostgresStore(url)
     store.create_session(record("s"))
-    store.append_steps("s", 0, ["s0"])
+    store.append_steps("s", 0, rows("s0"))
     proxy.cut()
     for _ in range(3):
         began = time.monotonic()
         with pytest.raises(StoreError):
-            store.append_steps("s", 1, ["s1"])
+            store.append_steps("s", 1, rows("s1"))
         assert time.monotonic() - began < 1.0
     with pytest.raises(StoreError):
         store.ping()
     proxy.restore()
     stores_again_within(store, 3.0)
     store.ping()
-    assert store.load_steps("s") == ["s0", "again"]
+    assert store.load_steps("s") == rows("s0", "again")
     store.close()
 
 
@@ -279,7 +281,7 @@ def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_de
     proxy.freeze()
     began = time.monotonic()
     with pytest.raises(StoreError):
-        store.append_steps("s", 0, ["s0"])
+        store.append_steps("s", 0, rows("s0"))
     assert 0.9 < time.monotonic() - began < 2.0  # the deadline, 2 x 0.5 s, and its watchdog's 0.25 s poll
     proxy.restore()
     stores_again_within(store, 5.0)
@@ -301,7 +303,7 @@ def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgr
     before = backends(postgres_url)
     with psycopg.connect(postgres_url) as blocker:
         blocker.execute("LOCK TABLE steps IN ACCESS EXCLUSIVE MODE")
-        holder = threading.Thread(target=lambda: store.append_steps("s", 0, ["s0"]))  # holds the one connection
+        holder = threading.Thread(target=lambda: store.append_steps("s", 0, rows("s0")))  # holds the one connection
         holder.start()
         waiting = "SELECT count(*) FROM pg_locks WHERE NOT granted"
         deadline = time.monotonic() + 30

@@ -11,7 +11,8 @@ import textwrap
 
 import pytest
 
-from slam_service.store import SessionMissing, SessionRecord, SQLiteStore, StoreError
+from slam_service.store import SessionMissing, SessionRecord, SQLiteStore, StoredStep, StoreError
+from tests.store import rows
 
 # The schemas of files made before versions, written out as those versions' code wrote them.
 BEFORE_TENANTS = """
@@ -56,7 +57,7 @@ def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_pat
     path = tmp_path / "slam.db"
     writer = SQLiteStore(path)
     writer.create_session(SessionRecord("s", None, "{}", 1.0))
-    writer.append_steps("s", 0, ["s0"])
+    writer.append_steps("s", 0, rows("s0"))
     # No close: a crash does not close either. A fresh connection sees the commit.
     assert sqlite3.connect(path).execute("SELECT body FROM steps").fetchall() == [("s0",)]
     writer.close()
@@ -89,11 +90,12 @@ def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_
     store = SQLiteStore(path)
     try:
         assert store.list_sessions("") == [SessionRecord("s", "old", "{}", 1.0, "")]
-        assert store.load_steps("s") == ["a", "b"] and store.count_steps("s") == 2
+        assert store.load_steps("s") == rows("a", "b") and store.count_steps("s") == 2
         if script is WITH_TENANTS:
             assert store.list_sessions("alice") == [SessionRecord("t", None, '{"a": 1}', 2.0, "alice")]
-            assert store.load_steps("t") == ["c"]
-        store.append_steps("s", 2, ["c"], idempotency_key="k")  # keys and snapshots, new in version 2
+            assert store.load_steps("t") == rows("c")
+        store.append_steps("s", 2, rows("c"), idempotency_key="k")  # keys and snapshots, new in version 2
+        assert store.get_step("s", 2) == StoredStep("c", None)  # nothing decided: resolved NULL, new in 3
         store.put_snapshot("s", 3, "v1", b"x")
         store.delete_session("s")
         with pytest.raises(SessionMissing):
@@ -101,7 +103,7 @@ def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_
     finally:
         store.close()
     version = sqlite3.connect(path).execute("PRAGMA user_version").fetchone()[0]
-    assert version == 2
+    assert version == 3
     SQLiteStore(path).close()  # opening a migrated file again changes nothing
     assert sqlite3.connect(path).execute("PRAGMA user_version").fetchone()[0] == version
 

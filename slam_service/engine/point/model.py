@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..interface import SLAM, Resolved, as_sent, decoded
 from ..validation import UNBOUNDED, Bounds, fields
 from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
 from .settings import Settings, Step
@@ -53,6 +54,26 @@ class PointModel:
 
     def check(self, step: Step, k: int) -> None:
         """Any parsed step can be any step: a sighting may be of a new landmark or an old one."""
+
+    def resolve(self, slam: SLAM, steps: Sequence[Step]) -> list[Resolved[Step]]:
+        return as_sent(steps)  # every sighting names its landmark: nothing to decide
+
+    def decode_resolved(self, sent: str, resolved: str | None) -> Resolved[Step]:
+        return decoded(self.decode_step(sent), resolved, self._with_ids)
+
+    @staticmethod
+    def _with_ids(step: Step, ids: tuple[str | None, ...]) -> Step:
+        """``step`` with its sightings' decided ids; a sighting kept aside (None) is left out."""
+        sightings = (m._replace(landmark=i) for m, i in zip(step.measurements, ids, strict=True) if i is not None)
+        return step._replace(measurements=tuple(sightings))
+
+    def loop_closures(self, step: Step) -> tuple[int, ...]:
+        return ()  # revisiting is re-sighting a landmark
+
+    def linear(self, slam: SLAM) -> PointSLAM:
+        if not isinstance(slam, PointSLAM):
+            raise TypeError(f"the point model's engine is a PointSLAM, got {type(slam).__name__}")
+        return slam
 
     def new(self) -> PointSLAM:
         return PointSLAM(self)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
+from ...errors import UnsupportedByModel
+from ..interface import SLAM, LinearSLAM, Resolved, as_sent, decoded
 from ..validation import UNBOUNDED, Bounds
 from .settings import SE2Settings, SE2Step
 from .slam import SE2SLAM, check
@@ -50,6 +53,28 @@ class SE2Model:
 
     def check(self, step: SE2Step, k: int) -> None:
         check(step, k)
+
+    def resolve(self, slam: SLAM, steps: Sequence[SE2Step]) -> list[Resolved[SE2Step]]:
+        return as_sent(steps)  # every sighting names its landmark: nothing to decide
+
+    def decode_resolved(self, sent: str, resolved: str | None) -> Resolved[SE2Step]:
+        return decoded(self.decode_step(sent), resolved, self._with_ids)
+
+    @staticmethod
+    def _with_ids(step: SE2Step, ids: tuple[str | None, ...]) -> SE2Step:
+        """``step`` with its sightings' decided ids; a sighting kept aside (None) is left out."""
+        sightings = (replace(m, landmark=i) for m, i in zip(step.measurements, ids, strict=True) if i is not None)
+        return replace(step, measurements=tuple(sightings))
+
+    def loop_closures(self, step: SE2Step) -> tuple[int, ...]:
+        return tuple(c.pose for c in step.loop_closures)
+
+    def linear(self, slam: SLAM) -> LinearSLAM:
+        raise UnsupportedByModel(
+            self.name,
+            "the se2 model has no linear Ω and ξ: its system is nonlinear, relinearized at each estimate "
+            "(its marginal covariances come with the estimate)",
+        )
 
     def new(self) -> SE2SLAM:
         return SE2SLAM(self.settings)
