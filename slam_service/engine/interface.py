@@ -115,7 +115,7 @@ class LinearSLAM(SLAM, Protocol):
     """An engine whose system is linear: the information form Ω μ = ξ is the whole estimate."""
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:
-        """(Ω, ξ) with rows pose 0 .. steps, then the landmarks in the order of ``landmark_ids``."""
+        """(Ω, ξ), Ω μ = ξ: x and y of each pose 0 .. steps, then of each landmark in ``landmark_ids``' order."""
 
 
 class Model(Protocol):
