@@ -12,9 +12,8 @@ import json
 
 import pytest
 
-from slam_service.engine import parse_settings
+from slam_service.engine import SLAM, parse_settings
 from slam_service.engine.interface import Resolved
-from slam_service.engine.point import PointSLAM
 from slam_service.engine.point.model import PointModel
 from slam_service.errors import QuotaExceeded, SeqConflict
 from slam_service.limits import Limits
@@ -55,7 +54,7 @@ def resolves(monkeypatch) -> list[int]:
     return asked
 
 
-def reference(raws: list[dict]) -> PointSLAM:
+def reference(raws: list[dict]) -> SLAM:
     slam = MODEL.new()
     for raw in raws:
         slam.step(decided_raw(raw))
@@ -69,6 +68,7 @@ def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sen
     assert resolves == [1] * len(RAW)
     want = reference(RAW)
     assert (live.estimate().poses == want.poses()).all() and live.estimate().landmarks == want.landmarks()
+    assert answers[1].landmarks is not None
     assert set(answers[1].landmarks) == {"d1", "d7"}  # the sighted landmarks are those decided
     assert store.load_steps(live.id) == [StoredStep(MODEL.parse_step(raw).to_json(), decisions(raw)) for raw in RAW]
 
@@ -81,7 +81,7 @@ def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deci
     for seq in (2, len(RAW) - 1):  # an older step (answered by a replay) and the newest
         retry = live.step(seq, MODEL.parse_step(RAW[seq]), include_poses=True, landmarks="sighted")
         assert retry.pose == answers[seq].pose and retry.landmarks == answers[seq].landmarks
-        assert (retry.poses == answers[seq].poses).all()
+        assert retry.poses is not None and (retry.poses == answers[seq].poses).all()
     with pytest.raises(SeqConflict, match="taken by a different step"):  # the step as decided is not what was sent
         live.step(1, MODEL.parse_step(decided_raw(RAW[1])))
     assert len(resolves) == asked

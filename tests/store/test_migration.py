@@ -78,6 +78,7 @@ def test_a_database_of_the_old_code_opens_and_every_session_replays_to_the_very_
             model = parse_settings(settings)
             for seq in (0, len(steps) - 1):  # retries, compared with what the old code stored as sent
                 retry = live.step(seq, model.parse_step(steps[seq]), include_poses=True)
+                assert retry.poses is not None and retry.landmarks is not None
                 landmarks = {i: list(xy) for i, xy in retry.landmarks.items()}  # as JSON carried the old answer
                 assert retry.poses.tolist() == old["poses"][seq] and landmarks == old["landmarks"][seq]
             live.step(len(steps), model.parse_step(steps[0]))  # and the session takes new steps
