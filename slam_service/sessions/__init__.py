@@ -14,7 +14,6 @@ Every method here may wait (for a lock, the disk, the database): the API calls
 them from its thread pool, never on the event loop.
 """
 
-from .journal import replay
 from .live import LiveSession
 from .registry import Registry, TenantSessions
 from .results import Counts, Covariance, Estimate, Landmarks, Listed, StepResult
@@ -29,5 +28,4 @@ __all__ = [
     "Registry",
     "StepResult",
     "TenantSessions",
-    "replay",
 ]
