@@ -42,10 +42,7 @@ from clients import recording  # noqa: E402
 from clients.robot import make_data  # noqa: E402
 from slam_service.engine import GraphSLAM  # noqa: E402
 
-DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
-if not DATA.exists():
-    DATA = Path("/work/shared/data")  # a worktree, with shared/ elsewhere
-VICTORIA_PARK = DATA / "victoria_park_linear.jsonl"
+VICTORIA_PARK = ROOT / "data" / "victoria_park_linear.jsonl"
 CACHE = Path(os.environ.get("SLAM_BENCH_CACHE", "/tmp/slam-bench-cache"))
 CHECK_EVERY = 10_000  # steps between exactness checks on W4 and W5
 

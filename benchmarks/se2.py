@@ -38,9 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
 
-DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data")) / "se2"
-if not DATA.exists():
-    DATA = Path("/work/shared/data/se2")
+DATA = ROOT / "data" / "se2"
 SETTINGS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise", "loop_closure_noise")
 CHECKPOINT = 500
 CORRUPT_SHARE = 0.05

@@ -37,7 +37,7 @@ from clients import recording  # noqa: E402
 from slam_service.testing import ServerProcess, SlamService  # noqa: E402
 from slam_service.testing_pg import PostgresCluster  # noqa: E402
 
-VICTORIA_PARK = ROOT.parent / "shared" / "data" / "victoria_park_linear.jsonl"
+VICTORIA_PARK = ROOT / "data" / "victoria_park_linear.jsonl"
 TARGET_P50, TARGET_P99, TARGET_RESTART = 1.25, 2.0, 5.0
 TARGET_POSTGRES, TARGET_W4, TARGET_REBUILD = 1.5, 1.5, 1.0
 TRIVIAL, SQLITE, FULL, POSTGRES = ("trivial FastAPI endpoint", "slam-service", "slam-service SLAM_SYNC=full",

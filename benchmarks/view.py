@@ -2,7 +2,7 @@
 
     python3 benchmarks/view.py                  # 20,000 poses, 50 landmarks
     python3 benchmarks/view.py --poses 2000
-    python3 benchmarks/view.py --se2 ../shared/data/se2/w10000.jsonl
+    python3 benchmarks/view.py --se2 data/se2/w10000.jsonl
 
 Posts one simulated run (clients.robot.make_data) through /data, opens the map
 and prints: the time to the first full drawing, what one refresh costs (the

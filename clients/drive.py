@@ -134,7 +134,7 @@ def parser() -> argparse.ArgumentParser:
                    help="a robust kernel on the loop closures, e.g. cauchy:1 (also for a replay)")
     p.add_argument("--replay", metavar="FILE",
                    help="send a recorded run instead: JSON lines whose header gives the settings "
-                   "(../shared/data), a g2o or TORO pose graph (EDGE_SE2, EDGE2), GTSAM's "
+                   "(data/ in the repository), a g2o or TORO pose graph (EDGE_SE2, EDGE2), GTSAM's "
                    "victoria_park.txt, or the notebook's data list as JSON (settings from the flags above)")
     p.add_argument("--report", metavar="FILE", help="write the result as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the world (needs matplotlib)")

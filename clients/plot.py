@@ -5,7 +5,7 @@ A light grid on a grey square, the robot as a red ``o``, landmarks as ``x``
 both trajectories. Poses with a heading (SE(2)) get a short arrow along it, and
 loop closures are faint segments between the two estimated poses they join
 (made-up ones, when a simulation says which, in red). matplotlib is an optional
-extra (``pip install .[plot]``).
+extra (``.venv/bin/pip install -e '.[plot]'``, as the README installs).
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def require(path: str | Path | None = None) -> None:
     try:
         from matplotlib.backend_bases import FigureCanvasBase
     except ImportError:
-        raise PlotUnavailable("--plot needs matplotlib: pip install 'slam-service[plot]'") from None
+        raise PlotUnavailable("--plot needs matplotlib: .venv/bin/pip install -e '.[plot]'") from None
     suffix = Path(path).suffix.lstrip(".").lower() if path is not None else ""
     formats = FigureCanvasBase.get_supported_filetypes()
     if suffix and suffix not in formats:

@@ -1,5 +1,5 @@
 """Recorded runs for ``slam-drive --replay``: the notebook's ``data`` list, JSON lines
-(either model: ``../shared/data``), or a pose-graph text file (:mod:`clients.formats`).
+(either model: ``data/`` in the repository), or a pose-graph text file (:mod:`clients.formats`).
 
 Either way a run becomes a list of step bodies as the service takes them
 (``{"measurements": [...], "motion": [dx, dy]}``, for SE(2) also

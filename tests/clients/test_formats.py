@@ -1,6 +1,6 @@
 """Pose-graph files (g2o, TORO, GTSAM's victoria_park.txt) read as SE(2) steps.
 
-The standard files are checked against the JSON lines of ../shared/data/se2, which
+The standard files are checked against the JSON lines of data/se2, which
 were made from the same files by GTSAM's own load2D; the small files here against
 poses composed with 3x3 matrices."""
 

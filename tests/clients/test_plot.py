@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -76,3 +77,10 @@ def test_an_unknown_format_is_refused_before_drawing(tmp_path):
         require(tmp_path / "x.bmpx")
     require(tmp_path / "x.svg")
     require(tmp_path / "no-suffix")  # PNG
+
+
+def test_without_matplotlib_the_hint_is_how_this_project_installs(monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib.backend_bases", None)  # an import of it raises ImportError
+    with pytest.raises(PlotUnavailable) as refused:
+        require()
+    assert str(refused.value) == "--plot needs matplotlib: .venv/bin/pip install -e '.[plot]'"

@@ -1,4 +1,4 @@
-"""The simulator against ../shared/SEED-NOTES.md (the notebook's robot)."""
+"""The simulator against docs/notebook.md (the notebook's robot)."""
 
 from __future__ import annotations
 

@@ -3,13 +3,11 @@ from pathlib import Path
 
 import pytest
 
-VICTORIA_PARK = Path(__file__).resolve().parents[3] / "shared" / "data" / "victoria_park_linear.jsonl"
+VICTORIA_PARK = Path(__file__).resolve().parents[2] / "data" / "victoria_park_linear.jsonl"
 
 
 @pytest.fixture(scope="session")
 def victoria_park():
-    """(header, steps) of the real data set beside the checkout (../shared/data)."""
-    if not VICTORIA_PARK.exists():
-        pytest.skip(f"{VICTORIA_PARK} not found")
+    """(header, steps) of the real data set that ships with the project (data/)."""
     header, *lines = VICTORIA_PARK.read_text().splitlines()
     return json.loads(header), [json.loads(line) for line in lines]
