@@ -1,6 +1,6 @@
 # slam-service: the HTTP service on SQLite (or PostgreSQL through SLAM_DB), for the official python:3.11-slim.
 # Build:  docker build --network=host -t slam-service .
-# Run:    see "Running in a container" in README.md.
+# Run:    see "Running in a container" in docs/deployment.md.
 
 # Build stage: install the package and its dependencies into a virtual
 # environment, so the runtime stage gets them without pip caches or sources.
