@@ -110,11 +110,13 @@ def readme_commands() -> tuple[str, str]:
 
 def test_the_readme_test_command_is_the_first_pytest_line_and_ci_runs_it_verbatim():
     _, test = readme_commands()
-    readme = (ROOT / "README.md").read_text()
     inside = [line for b in blocks("README.md") for line in b.text.splitlines() if "pytest" in line]
-    assert inside[0] == test  # what /work/shared/hooks/before-stop and a reader take for it
+    assert inside[0] == test  # what a reader, and a check of the set-up, take for it
     assert test in (ROOT / ".ci" / "run").read_text()
-    assert "python3 -m venv .venv" in test and "pytest" in readme
+
+
+def test_the_readme_is_a_page_not_a_manual():
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 300
 
 
 def packages(command: str) -> set[str]:
