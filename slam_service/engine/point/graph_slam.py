@@ -17,11 +17,12 @@ keeping the constraints, so that the trajectory (a Rauch-Tung-Striebel-like
 backward solve given the landmarks) and Ω, ξ are there on demand.
 
 The prior comes in two kinds, chosen at a fold by the map's size (the answers
-are exact either way): dense (Σ₀, :mod:`.frontier`) while there are at most
+are exact either way): dense (Σ₀, :mod:`.dense_prior`) while there are at most
 ``SPARSE_ABOVE`` landmarks, then sparse for good (Ω of the whole problem
-factored in nested-dissection order, :mod:`.sparse_frontier`): 8 L² bytes
+factored in nested-dissection order, :mod:`.sparse_prior`): 8 L² bytes
 against about 8 · 5 n log₂ n, and a fold that factors Ω anew instead of an
-O(L² |a|) update.
+O(L² |a|) update. Both answer one interface (:mod:`.prior`), which the frontier
+holds; what differs between them is asked of the prior, never decided here.
 """
 
 from __future__ import annotations
@@ -34,12 +35,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..supernodal import Supernodal
 from ..validation import LandmarkId
 from .constraints import Constraints
-from .frontier import ACTIVE_LIMIT, Frontier
+from .dense_prior import ACTIVE_LIMIT, DensePrior
+from .frontier import Frontier
 from .settings import Settings, Step
-from .sparse_frontier import SparseFrontier, active_limit
+from .sparse_prior import SparsePrior
 
 PRIOR_WEIGHT = 1.0  # p_0 pinned to the initial pose with weight 1, as in the notebook
 CONSTRAINT_BYTES = 2 * 5 * 8  # a sighting's five numbers, twice over for array.array's headroom
@@ -70,10 +71,10 @@ class GraphSLAM:
         sparse_active_limit: int | None = None,
     ) -> None:
         """``active_limit``, ``sparse_above`` and ``sparse_active_limit`` tune the solver's speed
-        and memory (see :mod:`.frontier`, :mod:`.sparse_frontier`), never its answer."""
+        and memory (see :mod:`.dense_prior`, :mod:`.sparse_prior`), never its answer."""
         self.settings = Settings(world_size, motion_noise, measurement_noise, initial_pose, noise_model)
         self._constraints = Constraints(self.settings.start, PRIOR_WEIGHT)
-        self._frontier = Frontier(self.settings.start, 1.0 / PRIOR_WEIGHT, active_limit)
+        self._frontier = Frontier(DensePrior(self.settings.start, 1.0 / PRIOR_WEIGHT, active_limit))
         self.sparse_above, self.sparse_active_limit = sparse_above, sparse_active_limit
         self._index: dict[LandmarkId, int] = {}  # landmark id -> 0-based landmark index
         self._ids: list[LandmarkId] = []
@@ -125,31 +126,29 @@ class GraphSLAM:
         frontier.maintain()
         folded = frontier.full
         if folded:
-            self._fold()
+            self._frontier = self._folded()
         if folded or step.measurements:
             self._estimates = None
         return self._frontier.pose()
 
     @property
     def sparse(self) -> bool:
-        """Whether the prior is sparse (Ω factored) rather than dense (Σ₀)."""
-        return isinstance(self._frontier, SparseFrontier)
+        """Whether the prior is sparse (Ω factored) rather than dense (Σ₀): for reports; the
+        solver asks the prior itself."""
+        return isinstance(self._frontier.prior, SparsePrior)
 
     def _folds_sparse(self, landmarks: int) -> bool:
-        """Whether a fold with this many landmarks makes (or keeps) the prior sparse."""
-        return self.sparse or landmarks > self.sparse_above
+        """Whether a fold with this many landmarks leaves a sparse prior. Landmarks are never
+        removed, so from the first such fold on every fold does: sparse for good."""
+        return landmarks > self.sparse_above
 
-    def _sparse_limit(self, variables: int) -> int:
-        return active_limit(variables) if self.sparse_active_limit is None else self.sparse_active_limit
-
-    def _fold(self) -> None:
-        """Fold the active set into the prior: dense while the map is small, then sparse for good."""
-        if self._folds_sparse(len(self._ids)):
-            omega, xi = self._constraints.axis_information(len(self._ids))
-            self._frontier = SparseFrontier(omega.tocsc(), xi, self.steps + 1, len(self._ids),
-                                            self._sparse_limit(omega.shape[0]))
-        else:
-            self._frontier.fold()
+    def _folded(self) -> Frontier:
+        """The frontier with its active set folded into the prior: the first fold past
+        ``sparse_above`` landmarks starts a sparse prior, every other is the prior's own."""
+        landmarks = len(self._ids)
+        if self._folds_sparse(landmarks) and not self._folds_sparse(self._frontier.prior.size - 1):
+            return Frontier(SparsePrior.of(self._constraints, landmarks, self.sparse_active_limit))
+        return self._frontier.fold(self._constraints)
 
     def poses(self) -> np.ndarray:
         """Every pose's estimate, shape (steps + 1, 2), in step order."""
@@ -199,12 +198,11 @@ class GraphSLAM:
         new = len({m.landmark for m in step.measurements if m.landmark not in self._index})
         grown = CONSTRAINT_BYTES * (len(step.measurements) + 1) + _ID_BYTES * new
         frontier, landmarks = self._frontier, len(self._ids) + new
-        # a dense prior grows only by a dense fold, and folds past sparse_above are sparse
-        room = landmarks if self.sparse else min(landmarks, self.sparse_above)
-        bound = frontier.nbytes_with(room, len(step.measurements))
+        # a prior grows in place only by a dense fold, and folds past sparse_above are sparse
+        bound = frontier.nbytes_with(landmarks, len(step.measurements), self.sparse_above)
         if frontier.active.size + len(step.measurements) > frontier.active_limit and self._folds_sparse(landmarks):
             variables = self.steps + 2 + landmarks  # a fold into a sparse prior
-            bound = max(bound, SparseFrontier.estimate(variables, landmarks, self._sparse_limit(variables)))
+            bound = max(bound, SparsePrior.estimate(variables, landmarks, self.sparse_active_limit))
         return held + grown + bound
 
     def mu(self) -> np.ndarray:
@@ -238,13 +236,7 @@ class GraphSLAM:
         whole problem (once per call): O(L path), seconds for tens of thousands.
         """
         eye = np.eye(2)
-        if self.sparse:
-            omega, xi = self._constraints.axis_information(len(self._ids))
-            factor = Supernodal(omega.tocsc(), xi[:, :1])
-            first = self.steps + 1
-            variances = [sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(len(self._ids))]
-        else:
-            variances = self._frontier.landmark_variances().tolist()
+        variances = self._frontier.landmark_variances(self._constraints).tolist()
         return {i: v * eye for i, v in zip(self._ids, variances, strict=False)}
 
     def information(self) -> tuple[sp.csr_matrix, np.ndarray]:

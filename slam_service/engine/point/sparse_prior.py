@@ -1,11 +1,11 @@
-"""The frontier over a sparse prior: for maps too large for a dense Σ₀.
+"""The sparse prior: for maps too large for a dense Σ₀.
 
-:class:`~.frontier.Frontier` keeps the prior as a dense Σ₀ over the pose and
-every landmark, 8 L² bytes and O(L² |a|) a fold: fine for a few thousand
-landmarks, out of reach at 50,000. Here the prior is the whole problem at the
-fold, in information form: Ω over every pose and landmark so far, factored
-(:class:`~..supernodal.Supernodal`, nested-dissection order), and its mean. What
-the active set needs of it is the same as before, and exact:
+:class:`~.dense_prior.DensePrior` keeps Σ₀ over the pose and every landmark,
+8 L² bytes and O(L² |a|) a fold: fine for a few thousand landmarks, out of reach
+at 50,000. Here the prior is the whole problem at the fold, in information form:
+Ω over every pose and landmark so far, factored (:class:`~..supernodal.Supernodal`,
+nested-dissection order), and its mean. What the active set needs of it is the
+same as of the dense one, and exact:
 
 - activating prior variable i: ``Σ₀[i, a]`` and ``Σ₀_ii`` from ``g_i = L⁻¹ e_i``
   (a path in the elimination tree) against the anchors' own paths, kept per
@@ -13,9 +13,9 @@ the active set needs of it is the same as before, and exact:
 - every landmark's mean, ``m₀ + Σ₀[:, a] shift``: one backward pass over L.
 
 A fold does not update Σ₀: it factors Ω anew with everything so far (the active
-set's data included), so nothing is owed.
+set's data included), so nothing is owed, and the frontier starts anew over it.
 
-Indices are the dense frontier's (0: the pose at the fold, i + 1: landmark i);
+Indices are the dense prior's (0: the pose at the fold, i + 1: landmark i);
 in Ω they are offset by the poses before the fold.
 """
 
@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..supernodal import Supernodal
+from .constraints import Constraints
 from .frontier import Frontier
 from .gaussian import Gaussian
 
@@ -38,30 +39,35 @@ def active_limit(variables: int) -> int:
     return int(min(768, max(256, round(384 * (variables / 50_000) ** (1 / 3)))))
 
 
-class SparseFrontier(Frontier):
+class SparsePrior:
     def __init__(self, omega: sp.csc_matrix, xi: np.ndarray, poses: int, landmarks: int,
                  limit: int | None = None) -> None:
         """``omega`` and ``xi`` over ``poses`` poses then ``landmarks`` landmarks; the last pose is the newest.
-        ``limit``: active variables before a fold (default: :func:`active_limit` of Ω's size)."""
+        ``limit``: active variables before a fold (default: :func:`active_limit` of Ω's size), this
+        fold's and the next ones'."""
+        self._limit = limit
         self.active_limit = active_limit(omega.shape[0]) if limit is None else limit
         self._offset = poses - 1  # Ω index of the pose at the fold: frontier index 0
         self._factor = Supernodal(omega, xi, wanted=self._offset)
-        self._m0 = self._factor.solution[self._offset :]
+        self.mean = self._factor.solution[self._offset :]
         del self._factor.solution
-        self._folded = landmarks + 1
-        self._landmarks = landmarks
-        self._owed = None
+        self.size = landmarks + 1
         self._anchors: dict[int, _Through] = {}  # supernode -> the anchors whose paths pass through it
         self._anchor_bytes = 0  # what they hold, kept as they grow (nbytes() is asked every step)
-        self._start()
 
-    def _clear_anchors(self) -> None:
+    @classmethod
+    def of(cls, problem: Constraints, landmarks: int, limit: int | None = None) -> SparsePrior:
+        """The prior over the whole ``problem`` (its ``landmarks`` landmarks), the newest pose as index 0."""
+        omega, xi = problem.axis_information(landmarks)
+        return cls(omega.tocsc(), xi, problem.steps + 1, landmarks, limit)
+
+    def clear_anchors(self) -> None:
         self._anchors = {}
         self._anchor_bytes = 0
 
-    def _prior_anchor(self, i: int) -> tuple[np.ndarray, float]:
+    def anchor(self, i: int, anchors: list[int]) -> tuple[np.ndarray, float]:
         """Σ₀[i, j] = Σ over shared supernodes of g_iᵀ g_j; i's path is kept as the next anchor's."""
-        k = len(self._anchor)
+        k = len(anchors)
         b = np.zeros(k)
         variance = 0.0
         for s, g in self._factor.path(self._offset + i):
@@ -79,13 +85,13 @@ class SparseFrontier(Frontier):
         """L⁻¹ E_a shift, on the supernodes the anchors' paths pass through."""
         return {s: t.paths[:, : t.count] @ shift[t.numbers[: t.count]] for s, t in self._anchors.items()}
 
-    def _prior_shifted(self, shift: np.ndarray) -> np.ndarray:
-        n = self._folded
-        return self._m0[1:n] + self._factor.backward(self._gathered(shift))[1:n]
+    def shifted(self, shift: np.ndarray) -> np.ndarray:
+        n = self.size
+        return self.mean[1:n] + self._factor.backward(self._gathered(shift))[1:n]
 
-    def _prior_shifted_of(self, i: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    def shifted_of(self, i: np.ndarray, shift: np.ndarray) -> np.ndarray:
         """Σ₀[i, a] shift = g_iᵀ (L⁻¹ E_a shift), along i's path alone."""
-        out = self._m0[i].copy()
+        out = self.mean[i].copy()
         for row, j in enumerate(i.tolist()):
             for s, g in self._factor.path(self._offset + j):
                 t = self._anchors.get(s)
@@ -93,34 +99,42 @@ class SparseFrontier(Frontier):
                     out[row] += (g @ t.paths[:, : t.count]) @ shift[t.numbers[: t.count]]
         return out
 
-    def nbytes(self) -> int:
-        held = (self._m0, self._anchor_inv, self._anchor_cov)
-        return self._factor.nbytes() + self._anchor_bytes + sum(x.nbytes for x in held) + self.active.nbytes()
+    def maintain(self) -> None:
+        """Nothing is owed: a fold factors Ω anew."""
 
-    def nbytes_with(self, landmarks: int, sightings: int) -> int:
-        """:meth:`nbytes` once the active set has taken ``sightings`` more variables (no fold)."""
-        active = max(self.active.size + sightings, len(self._anchor_inv))
+    def fold(self, frontier: Frontier, problem: Constraints) -> Frontier:
+        """A new frontier over the whole problem factored anew (the active set's data is in it)."""
+        return Frontier(SparsePrior.of(problem, frontier.landmarks, self._limit))
+
+    def landmark_variances(self, frontier: Frontier, problem: Constraints) -> np.ndarray:
+        """``(Ω⁻¹)_jj = |L⁻¹ e_j|²`` from a factorization of the whole problem (once per call):
+        O(L path), seconds for tens of thousands."""
+        landmarks = frontier.landmarks
+        omega, xi = problem.axis_information(landmarks)
+        factor = Supernodal(omega.tocsc(), xi[:, :1])
+        first = problem.steps + 1
+        return np.array([sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(landmarks)])
+
+    def nbytes(self) -> int:
+        return self._factor.nbytes() + self._anchor_bytes + self.mean.nbytes
+
+    def nbytes_grown(self, landmarks: int, ceiling: int, sightings: int, active: int) -> int:
+        """Ω's factor does not grow between folds: the anchors' paths and the Σ₀ block do."""
         grown = 8 * 4 * active * active  # the anchors' Σ₀ block and its inverse, doubled
         path = 8 * self._factor.longest_path * sightings
-        return (self.nbytes() - self.active.nbytes() + grown + path + 16 * (landmarks + 1 - self._folded)
-                + self.active.nbytes_with(self.active.size + sightings))
+        return grown + path + 16 * (landmarks + 1 - self.size)
 
     @staticmethod
-    def estimate(variables: int, landmarks: int, active_limit: int) -> int:
-        """Bytes a sparse frontier over this many variables is expected to hold: an estimate, not a bound.
+    def estimate(variables: int, landmarks: int, limit: int | None = None) -> int:
+        """Bytes a frontier over a sparse prior of this many variables is expected to hold: an estimate,
+        not a bound. ``limit`` as for the prior itself.
 
         Nested dissection of these planar-like graphs keeps nnz(L) near 4-5 n log₂ n (measured on
         W3-W5: 5.3, 4.8, 4.0); 8 n log₂ n doubles leave room for the inverses of the diagonal blocks.
         """
         factor = 8 * 8 * variables * max(1.0, float(np.log2(variables)))
-        room = active_limit + 1
+        room = (active_limit(variables) if limit is None else limit) + 1
         return int(factor + 8 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
-
-    def landmark_variances(self) -> np.ndarray:
-        raise NotImplementedError("a sparse prior's variances come from the problem (GraphSLAM)")
-
-    def fold(self) -> None:
-        raise NotImplementedError("a sparse prior folds by factoring the problem anew (GraphSLAM)")
 
 
 class _Through:
