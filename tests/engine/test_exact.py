@@ -212,3 +212,8 @@ def test_a_map_that_outgrows_the_dense_prior_continues_exactly_on_a_sparse_one()
     assert not kinds[0] and kinds[-1]
     assert len(slam.landmark_ids) > 30
     assert kinds == sorted(kinds)  # dense, then sparse for good
+
+
+def test_a_negative_sparse_above_is_refused_by_name():
+    with pytest.raises(ValueError, match="sparse_above"):
+        GraphSLAM(world_size=100.0, sparse_above=-1)

@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ...errors import InvalidInput
 from ..validation import LandmarkId
 from .constraints import Constraints
 from .dense_prior import ACTIVE_LIMIT, DensePrior
@@ -73,6 +74,8 @@ class GraphSLAM:
         """``active_limit``, ``sparse_above`` and ``sparse_active_limit`` tune the solver's speed
         and memory (see :mod:`.dense_prior`, :mod:`.sparse_prior`), never its answer."""
         self.settings = Settings(world_size, motion_noise, measurement_noise, initial_pose, noise_model)
+        if sparse_above < 0:  # 0 is the least: sparse from the first fold on
+            raise InvalidInput(f"sparse_above must be at least 0, got {sparse_above!r}")
         self._constraints = Constraints(self.settings.start, PRIOR_WEIGHT)
         self._frontier = Frontier(DensePrior(self.settings.start, 1.0 / PRIOR_WEIGHT, active_limit))
         self.sparse_above, self.sparse_active_limit = sparse_above, sparse_active_limit
