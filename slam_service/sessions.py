@@ -420,6 +420,13 @@ class LiveSession:
             marginals = Covariance(slam.pose_covariance(), slam.landmark_covariances()) if covariance else None
             return _estimate(slam, marginals)
 
+    def history(self) -> tuple[Estimate, list[Step]]:
+        """The estimate and the stored steps it was made of, as one consistent read (an export's)."""
+        with self.locked():
+            slam = self._engine()
+            steps = [self.model.decode_step(text) for text in self._store.load_steps(self.id, stop=slam.steps)]
+            return _estimate(slam), steps
+
     def counts(self) -> Counts:
         with self.locked():
             slam = self._engine()

@@ -13,7 +13,7 @@ import numpy as np
 from fastapi import APIRouter, Body, Depends, Header, Query, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 
-from .. import __version__
+from .. import __version__, export
 from ..config import Config
 from ..errors import InvalidInput
 from ..sessions import Estimate, Landmarks, LiveSession, Registry, StepResult, TenantSessions
@@ -249,3 +249,24 @@ def get_information(
     live = sessions.get(session_id)
     omega, xi, ids = live.information(config.information_limit)
     return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})
+
+
+@router.get(
+    "/sessions/{session_id}/export",
+    response_class=PlainTextResponse,
+    responses={**NOT_FOUND, 200: {"content": {"text/plain": {}, "text/csv": {}},
+                                  "description": "the map as a file (docs/export.md)"}},
+    tags=["steps"],
+)
+def get_export(
+    session_id: str,
+    format: export.Format = Query(description="tum: the trajectory (evo); g2o: the graph as sent (GTSAM readG2o); "
+                                  "csv: poses and landmarks"),
+    sessions: TenantSessions = Depends(deps.sessions),
+) -> PlainTextResponse:
+    """The map out: the estimate, and for g2o every vertex and edge sent."""
+    live = sessions.get(session_id)
+    estimate, steps = live.history()
+    text = export.render(format, live.model, estimate.poses, estimate.landmarks or {}, steps)
+    return PlainTextResponse(text, media_type=export.FORMATS[format], headers={
+        "Content-Disposition": f'attachment; filename="{session_id}.{format}"'})
