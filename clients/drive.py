@@ -19,14 +19,19 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, TextIO, TypedDict
+
+from slam_service import export
+from slam_service.client import BadURL, Client, ServiceError
+from slam_service.engine import parse_settings
+from slam_service.errors import InvalidInput
 
 from . import plot, recording
+from .formats import RecordingError
 from .progress import Progress
 from .recording import StepBody
 from .report import Point, Pose, Result, summary
 from .robot import make_data, make_se2_data
-from .service import BadURL, Robust, ServiceClient, ServiceError
 
 PROGRESS_MIN_STEPS = 50  # shorter runs finish before a bar would tell anything
 
@@ -54,8 +59,23 @@ DEFAULTS: dict[str, dict[str, Any]] = {
             "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.2, 0.02],
             "loop_closure_noise": [0.1, 0.1, 0.01]},
 }
+# the flags that make the simulated world (and the session's settings), by model: a session's name shows those not
+# at their default, so that runs with different flags are told apart in the list
+WORLD_FLAGS = {
+    "point": ("steps", "landmarks", "world_size", "range", "distance", "motion_noise", "measurement_noise"),
+    "se2": ("steps", "landmarks", "world_size", "range", "distance", "motion_noise", "measurement_noise",
+            "loop_closure_noise", "max_turn", "field_of_view", "loop_closure_radius", "loop_closure_skip",
+            "false_loop_closures", "robust"),
+}
 SIGMAS = {"point": {"motion_noise": 1, "measurement_noise": 1},
           "se2": {"motion_noise": 3, "measurement_noise": 2, "loop_closure_noise": 3}}
+
+
+class Robust(TypedDict):
+    """A robust kernel on the loop closures, e.g. ``{"kernel": "cauchy", "scale": 1.0}``."""
+
+    kernel: str
+    scale: float
 
 
 def positive(text: str) -> float:
@@ -137,6 +157,9 @@ def parser() -> argparse.ArgumentParser:
                    "(../shared/data), a g2o or TORO pose graph (EDGE_SE2, EDGE2), GTSAM's "
                    "victoria_park.txt, or the notebook's data list as JSON (settings from the flags above)")
     p.add_argument("--report", metavar="FILE", help="write the result as JSON")
+    p.add_argument("--export", metavar="FILE",
+                   help="write the map the service made: .tum or .txt a TUM trajectory (evo), .g2o the graph "
+                   "(GTSAM's readG2o), .csv poses and landmarks")
     p.add_argument("--plot", metavar="FILE.png", help="draw the world (needs matplotlib)")
     p.add_argument("--timeout", type=positive, default=10.0, metavar="SECONDS", help="per request (%(default)s)")
     p.add_argument("--retry-for", type=positive, default=60.0, metavar="SECONDS",
@@ -184,6 +207,24 @@ def check_writable(path: str, flag: str) -> None:
         target.unlink()
 
 
+def session_name(args: argparse.Namespace) -> str:
+    """``slam-drive MODEL seed N``, then every flag of the world given another value than its default.
+
+    >>> session_name(resolved(parser().parse_args(["--model", "se2", "--steps", "800", "--robust", "cauchy"])))
+    'slam-drive se2 seed 0 --steps 800 --robust cauchy:1'
+    """
+    defaults = {**vars(parser().parse_args([])), **DEFAULTS[args.model]}
+
+    def shown(value: Any) -> str:
+        if isinstance(value, dict):  # a robust kernel
+            return f"{value['kernel']}:{value['scale']:g}"
+        return ",".join(f"{v:g}" for v in value) if isinstance(value, list) else f"{value:g}"
+
+    given = [f"--{key.replace('_', '-')} {shown(getattr(args, key))}" for key in WORLD_FLAGS[args.model]
+             if getattr(args, key) != defaults.get(key)]
+    return " ".join([f"slam-drive {args.model} seed {args.seed}", *given])[:200]  # the service's longest name
+
+
 def simulated(args: argparse.Namespace) -> Plan:
     return simulated_se2(args) if args.model == "se2" else simulated_point(args)
 
@@ -192,7 +233,7 @@ def simulated_point(args: argparse.Namespace) -> Plan:
     world = make_data(args.steps + 1, args.landmarks, args.world_size, args.range,
                       args.motion_noise[0], args.measurement_noise[0], args.distance, seed=args.seed)
     return Plan(
-        name=f"slam-drive seed {args.seed}",
+        name=session_name(args),
         settings={"world_size": args.world_size, "motion_noise": args.motion_noise[0],
                   "measurement_noise": args.measurement_noise[0], "noise_model": "seed"},
         steps=recording.steps_from_data(world.data),
@@ -210,7 +251,7 @@ def simulated_se2(args: argparse.Namespace) -> Plan:
         loop_closure_noise=tuple(args.loop_closure_noise), loop_closure_radius=args.loop_closure_radius,
         loop_closure_skip=args.loop_closure_skip, false_loop_closures=args.false_loop_closures, seed=args.seed)
     return Plan(
-        name=f"slam-drive se2 seed {args.seed}",
+        name=session_name(args),
         settings={**world.settings, "robust": args.robust},
         steps=world.steps,
         true_poses=world.poses,
@@ -221,25 +262,42 @@ def simulated_se2(args: argparse.Namespace) -> Plan:
 
 
 def replayed(args: argparse.Namespace) -> Plan:
+    """The recording's plan, every step checked by the service's own rules first (see :func:`checked`)."""
     rec = recording.load(args.replay)
     name = rec.name or args.replay
     if rec.settings.get("model") == "se2":  # the map fits the data: no world square unless the file has one
         robust = args.robust if args.robust is not None else rec.settings.get("robust")
-        settings = {**rec.settings, "robust": robust}
-        return Plan(name, settings, rec.steps, world_size=settings.get("world_size"), notes=rec.notes)
-    if rec.settings:  # JSON lines of the point model: the header's settings
-        return Plan(name, {"world_size": args.world_size, **rec.settings}, rec.steps, notes=rec.notes)
-    settings = {"world_size": args.world_size, "motion_noise": args.motion_noise[0],
-                "measurement_noise": args.measurement_noise[0], "noise_model": "seed"}
-    return Plan(name, settings, rec.steps, world_size=args.world_size, notes=rec.notes)
+        settings = {**rec.settings, "robust": robust}  # what the header leaves out, the service's defaults
+        plan = Plan(name, settings, rec.steps, world_size=settings.get("world_size"), notes=rec.notes)
+    elif rec.settings:  # JSON lines of the point model: the header's settings
+        plan = Plan(name, {"world_size": args.world_size, **rec.settings}, rec.steps, notes=rec.notes)
+    else:
+        settings = {"world_size": args.world_size, "motion_noise": args.motion_noise[0],
+                    "measurement_noise": args.measurement_noise[0], "noise_model": "seed"}
+        plan = Plan(name, settings, rec.steps, world_size=args.world_size, notes=rec.notes)
+    checked(plan, rec.where, args.replay)
+    return plan
 
 
-def drive(client: ServiceClient, plan: Plan, bar: Progress | None, stream: bool = False) -> Result:
+def checked(plan: Plan, where: Sequence[str], path: str) -> None:
+    """RecordingError naming the file and line of the first setting or step the service would refuse.
+
+    The service's own rules, read here before anything is sent, so that a bad line
+    fails the run without a session left half filled."""
+    try:
+        model = parse_settings(plan.settings)
+    except InvalidInput as error:
+        raise RecordingError(f"{path}: the session's settings: {error}") from None
+    for k, step in enumerate(plan.steps):
+        try:
+            model.check(model.parse_step(step), k)
+        except InvalidInput as error:
+            raise RecordingError(f"{where[k] if k < len(where) else path}: {error}") from None
+
+
+def drive(client: Client, plan: Plan, bar: Progress | None, stream: bool = False) -> Result:
     """Create the session, post every step in order (or stream them), fetch the final estimate."""
-    settings = {key: value for key, value in plan.settings.items() if key != "model"}
-    se2 = plan.settings.get("model") == "se2"
-    create = client.create_se2_session if se2 else client.create_session
-    session_id = str(create(name=plan.name, **settings)["id"])
+    session_id = str(client.create_session(plan.settings, name=plan.name)["id"])
     seq = 0
 
     def advanced() -> None:
@@ -251,7 +309,7 @@ def drive(client: ServiceClient, plan: Plan, bar: Progress | None, stream: bool 
             client.stream_steps(session_id, plan.steps, advanced=advanced)
         else:
             for seq, step in enumerate(plan.steps):
-                client.post_step(session_id, seq, step, landmarks=False)  # the estimate is read once, at the end
+                client.post_step(session_id, seq, step, landmarks="none")  # the estimate is read once, at the end
                 advanced()
     except ServiceError as exc:
         held = client.session(session_id)["counts"]["steps"] if stream else seq
@@ -274,8 +332,11 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
             check_writable(args.plot, "--plot")
         if args.report:
             check_writable(args.report, "--report")
+        if args.export:
+            export.format_of(args.export)
+            check_writable(args.export, "--export")
         plan = replayed(args) if args.replay else simulated(args)
-        client = ServiceClient(args.url, api_key=args.api_key, timeout=args.timeout, retry_for=args.retry_for)
+        client = Client(args.url, api_key=args.api_key, timeout=args.timeout, retry_for=args.retry_for)
     except (OSError, ValueError, plot.PlotUnavailable, BadURL) as exc:
         print(f"slam-drive: {exc}", file=err)
         return 2
@@ -288,6 +349,8 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
     try:
         with client:
             result = drive(client, plan, bar, args.stream)
+            if args.export:
+                exported = client.export(result.session, export.format_of(args.export))
             retried = client.retries
     except BadURL as exc:  # the host name does not resolve: found by the first request
         print(f"slam-drive: {exc}", file=err)
@@ -308,6 +371,8 @@ def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: Tex
     if args.report:
         with open(args.report, "w") as f:
             json.dump(result.to_json(), f, indent=1)
+    if args.export:
+        Path(args.export).write_text(exported)
     if args.plot:
         plot.draw(result, args.plot, world_size=plan.world_size)
     return 0

@@ -27,6 +27,7 @@ class Recording:
     settings: dict[str, Any] = field(default_factory=dict)
     name: str | None = None
     notes: tuple[str, ...] = ()  # what reading the file had to decide, for the user to see
+    where: tuple[str, ...] = ()  # each step's place in the file ("file:line"), for an error to name
 
 
 def steps_from_data(data: list[Any]) -> list[StepBody]:
@@ -72,7 +73,8 @@ def _load_lines(text: str, path: Path) -> Recording:
             raise RecordingError(f"{path}:{n}: a step must have measurements and motion")
     if "steps" in header and header["steps"] != len(body):
         raise RecordingError(f"{path}: the header says {header['steps']} steps, the file has {len(body)}")
-    return Recording(body, _header_settings(header), header.get("name"))
+    where = tuple(f"{path}:{n}" for n, _ in lines[1:])
+    return Recording(body, _header_settings(header), header.get("name"), where=where)
 
 
 def load(path: str | Path) -> Recording:
@@ -85,11 +87,13 @@ def load(path: str | Path) -> Recording:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise RecordingError(f"{path}: not a JSON list ({exc.msg}, line {exc.lineno})") from None
-        return Recording(steps_from_data(data), name=path.stem)
+        steps = steps_from_data(data)
+        return Recording(steps, name=path.stem, where=tuple(f"{path}: data[{i}]" for i in range(len(steps))))
     if start == "{":
         return _load_lines(text, path)
     if start.isalpha():  # a tagged text format: EDGE_SE2 / EDGE2 / ODOMETRY / LANDMARK / BR lines
         graph = formats.load_pose_graph(text, path)
-        return Recording(graph.steps, graph.settings, path.stem, graph.notes)
+        where = tuple(f"{path}: step {k} (the edges into pose {k + 1})" for k in range(len(graph.steps)))
+        return Recording(graph.steps, graph.settings, path.stem, graph.notes, where)
     raise RecordingError(f"{path}: expected JSON lines starting with a header, a JSON list, "
                          "or a g2o / TORO / GTSAM text file")

@@ -17,7 +17,7 @@ import pytest
 
 from clients.drive import drive as drive_plan
 from clients.drive import parser, replayed, resolved, run, simulated
-from clients.service import ServiceClient
+from slam_service.client import Client
 
 
 def drive(*argv: str) -> tuple[int, str, str]:
@@ -55,7 +55,7 @@ def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth():
     closures = [(lc[0], k) for k, s in enumerate(plan.steps) for lc in s["loop_closures"]]
     estimate = [[x + 0.3, y - 0.4, t] for x, y, t in truth]  # 0.5 m off everywhere
     stand_in = StandIn(estimate, {i: list(p) for i, p in plan.true_landmarks.items()}, closures)
-    with ServiceClient("http://127.0.0.1:8000", transport=httpx.MockTransport(stand_in)) as client:
+    with Client("http://127.0.0.1:8000", transport=httpx.MockTransport(stand_in)) as client:
         result = drive_plan(client, plan, None)
     create, *steps, estimate_request = stand_in.requests
     body = json.loads(create.content)
@@ -153,3 +153,70 @@ def test_replay_of_victoria_park_se2_end_to_end(service, tmp_path, shared_data):
     xs = [p[0] for p in r["estimated_poses"]]
     assert max(xs) - min(xs) > 100  # the park is some 270 m across, not a square of 100
     assert math.isfinite(sum(xs))
+
+
+# --- the first week's rough edges ---------------------------------------------------------
+
+SE2_LINES = [{"measurements": [[1, 5.0, 0.3]], "loop_closures": [], "motion": [1.0, 0.0, 0.1]},
+             {"measurements": [[1, 4.2, 0.35]], "loop_closures": [], "motion": [1.0, 0.0, 0.1]},
+             {"measurements": [], "loop_closures": [[0, 2.0, 0.2, 0.2]], "motion": [1.0, 0.0, 0.1]}]
+
+
+def _jsonl(path: Path, header: dict, steps: list) -> Path:
+    path.write_text("".join(json.dumps(record) + "\n" for record in [header, *steps]))
+    return path
+
+
+def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(service, tmp_path):
+    url = service().url
+    code, _, err = drive("--url", url, "--quiet", "--replay", str(_jsonl(tmp_path / "bare.jsonl", {"model": "se2"},
+                                                                          SE2_LINES)))
+    assert code == 0, err
+    with Client(url) as client:
+        (listed,) = client.sessions()
+        assert client.session(listed["id"])["counts"]["steps"] == 3
+        assert listed["motion_noise"] == [0.1, 0.1, 0.02] and listed["initial_pose"] == [0.0, 0.0, 0.0]
+
+
+def test_a_malformed_jsonl_line_fails_the_run_naming_it_and_leaves_no_session(service, tmp_path):
+    url = service().url
+    bad = [SE2_LINES[0], {**SE2_LINES[1], "motion": [1.0, 0.0]}, SE2_LINES[2]]  # line 3: a 2-number motion
+    path = _jsonl(tmp_path / "bad.jsonl", {"model": "se2"}, bad)
+    code, out, err = drive("--url", url, "--replay", str(path))
+    assert code == 2 and out == ""
+    assert f"{path}:3: motion must have 3 elements" in err and "Traceback" not in err
+    closure_ahead = [SE2_LINES[0], {**SE2_LINES[1], "loop_closures": [[1, 1.0, 0.0, 0.0]]}]  # j = k: not earlier
+    code, _, err = drive("--url", url, "--replay", str(_jsonl(tmp_path / "ahead.jsonl", {"model": "se2"},
+                                                              closure_ahead)))
+    assert code == 2 and "ahead.jsonl:3: loop_closures[0]" in err
+    with Client(url) as client:
+        assert client.sessions() == []
+
+
+def test_sessions_from_different_flags_have_different_names(service):
+    url = service().url
+    runs = [("--steps", "30"), ("--steps", "30", "--false-loop-closures", "0.2"),
+            ("--steps", "30", "--robust", "cauchy:2")]
+    for flags in runs:
+        assert drive("--url", url, "--model", "se2", "--quiet", *flags)[0] == 0
+    with Client(url) as client:
+        names = [s["name"] for s in client.sessions()]
+    assert names == ["slam-drive se2 seed 0 --steps 30",
+                     "slam-drive se2 seed 0 --steps 30 --false-loop-closures 0.2",
+                     "slam-drive se2 seed 0 --steps 30 --robust cauchy:2"]
+
+
+def test_export_writes_the_map_in_the_format_its_suffix_names(service, tmp_path):
+    from evo.tools import file_interface  # a test dependency (pyproject's test extra)
+
+    url = service().url
+    for suffix in (".tum", ".g2o", ".csv"):
+        target = tmp_path / f"map{suffix}"
+        code, _, err = drive("--url", url, "--model", "se2", "--steps", "40", "--quiet", "--export", str(target))
+        assert code == 0, err
+        with Client(url) as client:
+            sid = client.sessions()[-1]["id"]
+            assert target.read_text() == client.export(sid, suffix[1:])  # type: ignore[arg-type]
+    assert file_interface.read_tum_trajectory_file(str(tmp_path / "map.tum")).num_poses == 41
+    code, _, err = drive("--url", "http://127.0.0.1:9", "--export", str(tmp_path / "map.ply"))
+    assert code == 2 and "--export" in err and ".g2o" in err
