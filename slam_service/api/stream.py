@@ -13,7 +13,12 @@
   cannot set that header on a WebSocket, offers the subprotocol
   ``bearer.<key>`` (beside ``slam.v1``) instead. Never in the URL.
 - The connection closes only for what cannot go on, with a code a client can
-  act on (see :data:`CLOSE`); the server stopping closes it with 1012.
+  act on (see :data:`CLOSE`); the server stopping closes it with 1012. A binary
+  frame is answered with a Problem (415, ``unsupported_media_type``) after the
+  steps sent before it, then the stream closes with 1003 (RFC 6455's "data it
+  cannot accept").
+- A client that leaves (a closing map page, a stream closed unread) is let go
+  without a word in the log.
 
 At most ``SLAM_MAX_IN_FLIGHT`` steps are read ahead of their answers: past
 that the server stops reading, and TCP holds the client back.
@@ -31,7 +36,7 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
-from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized
+from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized, UnsupportedMediaType
 from ..sessions import Landmarks, LiveSession, StepResult
 from .errors import invalid, problem_body
 from .observe import observed
@@ -49,7 +54,9 @@ CLOSE = {
     "unauthorized": 4401,  # no key, or one not accepted: fix the key
     "not_found": 4404,  # no such session, or deleted meanwhile: stop
     "too_many_streams": 4429,  # the tenant has SLAM_MAX_STREAMS open: wait, or close one
+    "unsupported_media_type": 1003,  # a binary frame: steps are text (JSON)
 }
+BINARY = "a binary frame: send each step as a text message, JSON as POST /steps takes it"
 
 
 def _error_answer(error: SlamError) -> dict[str, Any]:
@@ -57,8 +64,10 @@ def _error_answer(error: SlamError) -> dict[str, Any]:
     return {**body, "status": status}
 
 
-def _read(text: str, max_bytes: int) -> tuple[int | None, Any]:
+def _read(text: str | bytes, max_bytes: int) -> tuple[int | None, Any]:
     """A message as (its seq, its step object) or (None, the error that refuses it)."""
+    if isinstance(text, bytes):
+        return None, UnsupportedMediaType(BINARY)
     if len(text.encode()) > max_bytes:
         size = len(text.encode())
         return None, LimitExceeded("max_body_bytes", f"bytes in the message: {size}, above the limit of {max_bytes}")
@@ -85,7 +94,8 @@ def _answer(
     return live.stream(items, landmarks)
 
 
-Queue = asyncio.Queue[tuple[float, str] | None]  # (when it arrived, the message); None: the client is gone
+# (when it arrived, the message: text, or a binary frame's bytes); None: the client is gone
+Queue = asyncio.Queue[tuple[float, str | bytes] | None]
 
 
 class Streams:
@@ -132,8 +142,14 @@ async def stream(
     async def receive() -> None:
         try:
             while True:
-                text = await websocket.receive_text()
-                await queue.put((time.perf_counter(), text))
+                message = await websocket.receive()
+                if message["type"] == "websocket.disconnect":
+                    return
+                data = message.get("text")
+                if data is None:  # a binary frame: answered in turn, then the stream closes; read no further
+                    await queue.put((time.perf_counter(), message.get("bytes") or b""))
+                    return
+                await queue.put((time.perf_counter(), data))
         except (WebSocketDisconnect, RuntimeError):
             pass
         finally:
@@ -142,6 +158,8 @@ async def stream(
     reader = asyncio.create_task(receive())
     try:
         await _serve(websocket, live, queue, landmarks, tenant, config, registry.metrics)
+    except WebSocketDisconnect:  # gone while answers were sent: nobody left to tell
+        pass
     finally:
         reader.cancel()
         streams.open[tenant] -= 1
@@ -167,6 +185,7 @@ async def follow(websocket: WebSocket, session_id: str) -> None:
         loop.call_soon_threadsafe(_offer, updates, update)
 
     stop = live.follow(told)
+    receiving: asyncio.Task[str] | None = None
     try:
         counts = await run_in_threadpool(live.counts)
         await websocket.send_text(_encode({"steps": counts.steps}))
@@ -184,6 +203,15 @@ async def follow(websocket: WebSocket, session_id: str) -> None:
         await websocket.close(CLOSE["not_found"], str(gone))
     finally:
         stop()
+        if receiving is not None:  # its WebSocketDisconnect (the page left) is retrieved here, so never logged
+            receiving.cancel()
+            receiving.add_done_callback(_retrieved)
+
+
+def _retrieved(task: asyncio.Task[Any]) -> None:
+    """Take a finished task's exception, so that asyncio does not log it as never retrieved."""
+    if not task.cancelled():
+        task.exception()
 
 
 def _offer(updates: asyncio.Queue[dict[str, Any]], update: dict[str, Any]) -> None:
@@ -223,4 +251,7 @@ async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmark
             await websocket.send_text(_encode(body))
         if any(isinstance(r, SessionNotFound) for r in results):
             await websocket.close(CLOSE["not_found"], f"no session {live.id!r}")
+            return
+        if any(isinstance(text, bytes) for _, text in batch):
+            await websocket.close(CLOSE["unsupported_media_type"], BINARY[:123])  # a close reason's bound
             return

@@ -146,3 +146,44 @@ def test_follow_pushes_what_each_step_changed(service):
             pytest.raises(ConnectionClosed) as closed:
         ws.recv(timeout=30)
     assert closed.value.rcvd.code == 4404
+
+
+def test_a_binary_frame_gets_a_problem_then_close_1003_after_the_steps_before_it(service):
+    svc = service()
+    steps = steps_of(make_data(N=4, num_landmarks=3, seed=1).data)
+    sid = new_session(svc)
+    with connect(ws_url(svc, sid)) as ws:
+        ws.send(json.dumps({"seq": 0, **steps[0]}))
+        ws.send(b"\x00\x01 not a step")
+        ws.send(json.dumps({"seq": 1, **steps[1]}))  # after the binary frame: not read
+        first, problem = json.loads(ws.recv(timeout=60)), json.loads(ws.recv(timeout=60))
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=60)
+    assert first["seq"] == 0
+    assert problem["status"] == 415 and problem["code"] == "unsupported_media_type" and "text" in problem["detail"]
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1003
+    assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == 1
+
+
+def test_ordinary_disconnects_leave_no_traceback_in_the_server_log(service):
+    svc = service()
+    steps = steps_of(make_data(N=30, num_landmarks=5, seed=3).data)
+    sid = new_session(svc)
+    follow = ws_url(svc, sid).replace("/stream", "/follow")
+    for _ in range(3):  # map pages that close (1001, "going away", as a browser's tab)
+        with connect(follow) as page:
+            page.recv(timeout=60)
+            page.close(1001)
+    with connect(ws_url(svc, sid)) as ws:  # a stream client that sends and leaves without reading
+        for seq, step in enumerate(steps):
+            ws.send(json.dumps({"seq": seq, **step}))
+    with connect(ws_url(svc, sid)) as ws:
+        ws.close(1001)
+    deadline = time.monotonic() + 30
+    while httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == 0:  # answered, or tried to
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(1.0)  # what the server would print for the rest
+    log = svc.output()
+    for fault in ("Traceback", "Task exception was never retrieved", "Exception in ASGI application"):
+        assert fault not in log, log
