@@ -125,6 +125,8 @@ def _edge(where: str, n: int, tag: str, fields: Sequence[str], read: _Read) -> E
 
 def _landmark(where: str, n: int, fields: Sequence[str], read: _Read) -> Sighting:
     (pose, ident), (x, y, vxx, _, vyy) = _numbers(where, "LANDMARK", fields, 2, 5, "i l x y vxx vxy vyy")
+    if x == 0.0 and y == 0.0:
+        raise RecordingError(f"{where}: LANDMARK at (0, 0), the sensor itself: no bearing (a range must be positive)")
     if abs(vxx - vyy) < 1e-4:
         if not vxx > 0.0:
             raise RecordingError(f"{where}: LANDMARK's covariance needs a positive diagonal, got {vxx}")
@@ -138,8 +140,8 @@ def _landmark(where: str, n: int, fields: Sequence[str], read: _Read) -> Sightin
 def _bearing_range(where: str, n: int, fields: Sequence[str]) -> Sighting:
     (pose, ident), (bearing, distance, sb, sr) = _numbers(
         where, "BR", fields, 2, 4, "i l bearing range sigma_bearing sigma_range")
-    if distance < 0.0 or not (sb > 0.0 and sr > 0.0):
-        raise RecordingError(f"{where}: BR needs a range >= 0 and positive sigmas")
+    if not (distance > 0.0 and sb > 0.0 and sr > 0.0):
+        raise RecordingError(f"{where}: BR needs a positive range (the service's rule) and positive sigmas")
     return Sighting(n, pose, ident, distance, wrap(bearing), (sr, sb))
 
 

@@ -59,7 +59,9 @@ POINT_MEASUREMENT: JsonSchema = {
     "description": "point model: [landmark_id, dx, dy] or with its own noise [.., noise]",
 }
 SE2_MEASUREMENT: JsonSchema = {
-    "type": "array", "prefixItems": [LANDMARK_ID, {**COORDINATE, "minimum": 0}, ANGLE, NOISE, NOISE],
+    "type": "array",
+    "prefixItems": [LANDMARK_ID, {"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate}, ANGLE,
+                    NOISE, NOISE],
     "minItems": 3, "maxItems": 5,
     "description": "SE(2): [landmark_id, range, bearing] or with its own sigmas [.., σrange, σbearing]",
 }

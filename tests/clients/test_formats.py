@@ -121,7 +121,9 @@ def test_bearing_range_records_are_wrapped_and_sparse_ids_renumbered(tmp_path):
     ("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE3:QUAT 0 1\n", ":2: EDGE_SE3:QUAT is not a record replay reads"),
     ("EDGE2 0 1 1 0 0 1 0 1 1 0 0\nEDGE2 2 3 1 0 0 1 0 1 1 0 0\n", "no edge joins poses 1 and 2"),
     ("VERTEX2 0 0 0 0\n", "no EDGE_SE2, EDGE2 or ODOMETRY line"),
-    ("BR 0 1 0.1 -2 0.1 0.1\n", ":1: BR needs a range >= 0"),
+    ("BR 0 1 0.1 -2 0.1 0.1\n", ":1: BR needs a positive range"),
+    ("BR 0 1 0.1 0 0.1 0.1\n", ":1: BR needs a positive range"),
+    ("LANDMARK 0 1 0 0 1 0 1\n", ":1: LANDMARK at (0, 0)"),
 ])
 def test_malformed_files_name_the_line(tmp_path, text, says):
     path = tmp_path / "bad.g2o"

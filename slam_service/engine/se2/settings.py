@@ -3,7 +3,8 @@
 Defaults where the issue gives none: ``motion_noise`` [0.1 m, 0.1 m, 0.02 rad],
 ``measurement_noise`` [0.5 m, 0.05 rad] (a wheeled robot with a laser), no robust
 kernel, no ``world_size``. Angles (bearings, dθ, θ of ``initial_pose``) may be any
-finite number and are kept wrapped to (-π, π], so a step's canonical form is unique.
+finite number and are kept wrapped to (-π, π], so a step's canonical form is unique:
+a bearing of 10 rad is one of 10 - 4π. A range must be positive.
 """
 
 from __future__ import annotations
@@ -233,8 +234,9 @@ def _measurement(item: object, field: str) -> Measurement:
         raise InvalidInput(f"{field}[0] (landmark id) must have at most {MAX_LANDMARK_ID} characters,"
                            f" got {len(name)}")
     distance = number(values[1], f"{field}[1] (range)")
-    if distance < 0.0:
-        raise InvalidInput(f"{field}[1] (range) must be at least 0, got {distance!r}")
+    if not distance > 0.0:  # at range 0 the bearing is undefined, and its factor's Jacobian singular
+        raise InvalidInput(f"{field}[1] (range) must be positive: a landmark at the sensor has no bearing,"
+                           f" got {distance!r}")
     sigmas = None
     if len(values) == 5:
         sigmas = tuple(positive(values[3 + i], f"{field}[{3 + i}] (σ{n})") for i, n in enumerate(RANGE_BEARING))

@@ -65,7 +65,7 @@ def test_bad_settings_name_the_field(raw, words):
     ({"motion": [1, 0, 0], "motion_noise": [1, 1, -1]}, "motion_noise[2] (σθ) must be positive"),
     ({"motion": [1, 0, 0], "measurements": {}}, "measurements must be a list"),
     ({"motion": [1, 0, 0], "measurements": [[1, 2]]}, "measurements[0] must be [id, range, bearing]"),
-    ({"motion": [1, 0, 0], "measurements": [[1, 2, 0], [1, -1.0, 0]]}, "measurements[1][1] (range) must be at least 0"),
+    ({"motion": [1, 0, 0], "measurements": [[1, 2, 0], [1, -1.0, 0]]}, "measurements[1][1] (range) must be positive"),
     ({"motion": [1, 0, 0], "measurements": [[True, 2, 0]]}, "measurements[0][0] (landmark id) must be an int"),
     ({"motion": [1, 0, 0], "measurements": [["", 2, 0]]}, "measurements[0][0] (landmark id) must not be empty"),
     ({"motion": [1, 0, 0], "measurements": [["x" * 129, 2, 0]]}, "at most 128 characters"),
