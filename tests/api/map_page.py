@@ -11,7 +11,9 @@ def view_box(page) -> tuple[float, float, float, float]:
 
 def map_size(page) -> tuple[float, float]:
     """The map's drawing area in pixels (inside its border)."""
-    width, height = page.eval_on_selector("#map", "m => [m.clientWidth, m.clientHeight]")
+    width, height = page.eval_on_selector(  # fractions included: the layout gives the map what is left
+        "#map", "m => { const r = m.getBoundingClientRect(); return [r.width - 2 * m.clientLeft, "
+        "r.height - 2 * m.clientTop]; }")
     return float(width), float(height)
 
 

@@ -202,8 +202,8 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
 
     xs, ys = zip(*estimate["landmarks"].values(), strict=True)
     centre = pixel_of(page, (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2)
-    for _ in range(2):
-        wheel(page, *centre, -500)  # e^1.5: 4.5 times closer, about 40 px a metre
+    while map_size(page)[0] / view_box(page)[2] < 40:  # closer, to about 40 px a metre (e^0.75 a turn)
+        wheel(page, *centre, -500)
     left, top, width, height = view_box(page)
     assert contains((left, top, width, height), estimate["landmarks"].values())
     shown = shown_label_boxes(page)
@@ -285,3 +285,26 @@ def test_the_pages_are_served_without_a_key_and_hold_no_data(svc):
             assert sid not in answer.text and "private name" not in answer.text
         assert http.get("/static/../routes.py").status_code == 404
         assert http.get("/static/view.html").status_code == 404  # pages only at their own addresses
+
+
+@pytest.mark.parametrize("height", [480, 700, 1100])
+def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser, svc, height):
+    errors: list[str] = []
+    world = make_data(N=8, num_landmarks=4, seed=2)
+    with httpx.Client(base_url=svc.url, timeout=30.0) as http:
+        sid = new_session(http, "small")
+        post(http, f"/sessions/{sid}/data", world.data)
+    page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
+    page.set_viewport_size({"width": 1300, "height": height})
+    page.wait_for_selector('#omega[data-annotated="true"]')
+    window, scroll, heatmaps, shown = page.evaluate("""() => {
+        const box = document.querySelector('.heatmaps').getBoundingClientRect();
+        return [innerHeight, document.scrollingElement.scrollHeight, [box.top, box.bottom],
+                getComputedStyle(document.getElementById('omega')).display];
+    }""")
+    top, bottom = heatmaps
+    assert shown != "none" and top < window and bottom <= window  # the heatmaps' box: all in the window
+    assert scroll <= window  # the page itself does not scroll: nothing below the fold
+    _, map_height = map_size(page)
+    assert map_height > 0.35 * window  # and the map keeps most of what is left
+    assert errors == []

@@ -108,6 +108,43 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser, st
     assert errors == []
 
 
+def ellipse_state(page, selector: str) -> tuple[str, str]:
+    """The ellipse's computed fill, and its class."""
+    return page.eval_on_selector(selector, "e => [getComputedStyle(e).fill, e.getAttribute('class') ?? '']")
+
+
+def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(browser):
+    estimate = circuit(laps=1)  # a 60 m x 40 m map
+    big = [[900.0, 0.0, 0.0], [0.0, 600.0, 0.0], [0.0, 0.0, 17.0]]  # 95% semi-axes 73 m and 60 m
+    landmarks = {i: [[0.2, 0.0], [0.0, 0.2]] for i in estimate["landmarks"]}
+    landmarks["0"] = [[900.0, 0.0], [0.0, 900.0]]
+    server = StandIn({**estimate, "covariance": {"pose": big, "landmarks": landmarks}})
+    try:
+        errors: list[str] = []
+        page = open_map(browser, server.url, errors)
+        page.wait_for_selector("#robot ellipse.unbounded")
+        fill, _ = ellipse_state(page, "#robot ellipse")
+        assert fill == "none"  # no tint over the map: its outline only
+        radii = sorted(float(page.get_attribute("#robot ellipse", key)) for key in ("rx", "ry"))
+        assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.array([600.0, 900.0]))), rel=1e-9)  # as it is
+        assert "wider than the whole map" in page.text_content("#stats")
+        assert ellipse_state(page, '[data-landmark="0"] ellipse') == ["none", "unbounded"]
+        fill, kind = ellipse_state(page, '[data-landmark="1"] ellipse')  # a small one keeps its tint
+        assert fill != "none" and "unbounded" not in kind
+        page.screenshot(path="/tmp/view-se2-unbounded.png")
+        assert errors == []
+    finally:
+        server.stop()
+
+
+def test_an_ellipse_within_the_map_keeps_its_tint(browser, stand_in):
+    page = open_map(browser, stand_in.url, [])
+    page.wait_for_selector('#trajectory[data-poses="400"]')
+    fill, kind = ellipse_state(page, "#robot ellipse")
+    assert fill != "none" and "unbounded" not in kind
+    assert "wider than the whole map" not in page.text_content("#stats")
+
+
 def heading_marks(page) -> list[tuple[float, float, float]]:
     """Each heading mark's origin (world units) and its length in pixels, read from its path."""
     d = page.get_attribute("#headings", "d")

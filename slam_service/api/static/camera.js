@@ -31,9 +31,12 @@ export class Camera {
     new ResizeObserver(() => (this.following ? this.fit() : this.apply())).observe(svg);
   }
 
-  // The element's drawing area in pixels (inside its border).
+  // The element's drawing area in pixels (inside its border), fractions included: the map's height is what the
+  // page's layout leaves it, and a rounded size would put the viewBox a fraction of a pixel off.
   size() {
-    return [Math.max(this.svg.clientWidth, 1), Math.max(this.svg.clientHeight, 1)];
+    const box = this.svg.getBoundingClientRect();
+    const { clientLeft: left, clientTop: top } = this.svg; // the border's widths
+    return [Math.max(box.width - 2 * left, 1), Math.max(box.height - 2 * top, 1)];
   }
 
   fittedScale() {

@@ -32,19 +32,22 @@ function element(name, attributes = {}, parent = null) {
   return node;
 }
 
-// The 95% ellipse of the xy block [[a, b], [b, c]] of a covariance: radii and rotation (degrees, y up).
-function ellipse95([[a, b], [, c]]) {
+// The 95% ellipse of the xy block [[a, b], [b, c]] of a covariance: radii (rx >= ry) and rotation (degrees, y up).
+export function ellipse95([[a, b], [, c]]) {
   const mean = (a + c) / 2;
   const spread = Math.hypot((a - c) / 2, b);
   const radius = (variance) => Math.sqrt(CHI2_95 * Math.max(variance, 0));
   return { rx: radius(mean + spread), ry: radius(mean - spread), degrees: (Math.atan2(2 * b, a - c) * 90) / Math.PI };
 }
 
-function placeEllipse(node, [x, y], covariance) {
+// span: the larger side of the map's data box. An ellipse whose smaller diameter is above it covers the whole
+// map: it is drawn as its outline only (class unbounded), not as a tint over everything.
+function placeEllipse(node, [x, y], covariance, span) {
   const { rx, ry, degrees } = ellipse95(covariance);
   // Drawn at (x, -y): the flip turns a rotation of θ into one of -θ.
   for (const [key, value] of Object.entries({ cx: x, cy: -y, rx, ry, transform: `rotate(${-degrees} ${x} ${-y})` }))
     node.setAttribute(key, value);
+  node.classList.toggle("unbounded", 2 * ry > span);
 }
 
 // A mark drawn in pixels at a world point: <g transform=translate(x, -y) rotate><g class=glyph>…
@@ -105,12 +108,19 @@ export class MapView {
     this.coarse.setAttribute("d", pathThrough(poses.filter((_, k) => k % every === 0 || k === poses.length - 1)));
     this.recent.setAttribute("d", pathThrough(poses.slice(-RECENT)));
     if (this.se2) this.drawLoopClosures(loopClosures);
+    const view = this.frame([...poses, ...Object.values(landmarks)]);
     for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id]);
     const [x, y, theta = 0] = poses[poses.length - 1];
-    placeEllipse(this.robot.querySelector("ellipse"), [x, y], covariance.pose);
+    placeEllipse(this.robot.querySelector("ellipse"), [x, y], covariance.pose, this.span());
     place(this.robotAt, x, y, theta);
     this.robot.dataset.pose = (this.se2 ? [x, y, theta] : [x, y]).join(" ");
-    this.camera.show(this.frame([...poses, ...Object.values(landmarks)]));
+    this.camera.show(view);
+  }
+
+  // The larger side of the box of every point drawn so far (world units).
+  span() {
+    const [left, bottom, right, top] = this.dataBox;
+    return Math.max(right - left, top - bottom);
   }
 
   drawLoopClosures(pairs) {
@@ -134,7 +144,7 @@ export class MapView {
       this.landmarks.set(id, mark);
     }
     mark.position = [x, y];
-    placeEllipse(mark.group.querySelector("ellipse"), [x, y], covariance);
+    placeEllipse(mark.group.querySelector("ellipse"), [x, y], covariance, this.span());
     place(mark.at, x, y);
     mark.group.querySelector("title").textContent =
       `landmark ${id}: (${x.toFixed(2)}, ${y.toFixed(2)}), σ = ${Math.sqrt(covariance[0][0]).toFixed(3)}`;

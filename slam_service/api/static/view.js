@@ -9,7 +9,7 @@
 // Where the push cannot be had, the page polls the step count instead.
 import { getJSON, socketProtocols, SOCKET_ROOT } from "./api.js";
 import { heatmap } from "./heatmap.js";
-import { MapView } from "./map.js";
+import { ellipse95, MapView } from "./map.js";
 
 const POLL_MS = 500;
 const COST_FACTOR = 4; // wait at least this many times the last fetch's duration
@@ -21,7 +21,7 @@ const base = `sessions/${encodeURIComponent(id)}`;
 const status = document.getElementById("status");
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
-function showStats(estimate, fetchMs, drawMs) {
+function showStats(estimate, fetchMs, drawMs, map) {
   const [x, y, theta] = estimate.poses[estimate.poses.length - 1];
   const [sx, sy] = [0, 1].map((i) => Math.sqrt(estimate.covariance.pose[i][i]));
   const rows = {
@@ -35,6 +35,7 @@ function showStats(estimate, fetchMs, drawMs) {
     "its σ": theta === undefined
       ? sx.toFixed(3)
       : `x ${sx.toFixed(3)}, y ${sy.toFixed(3)}, θ ${((Math.sqrt(estimate.covariance.pose[2][2]) * 180) / Math.PI).toFixed(2)}°`,
+    "its 95% ellipse": ellipseText(estimate.covariance.pose, map.span()),
     refresh: `fetched in ${fetchMs.toFixed(0)} ms, drawn in ${drawMs.toFixed(0)} ms`,
   };
   document.getElementById("stats").replaceChildren(
@@ -45,6 +46,14 @@ function showStats(estimate, fetchMs, drawMs) {
       return [dt, dd];
     }),
   );
+}
+
+// The newest pose's 95% ellipse in words: its semi-axes, and whether it is wider than the map (then drawn as an
+// outline only, which may lie wholly outside the view).
+function ellipseText(covariance, span) {
+  const { rx, ry } = ellipse95(covariance);
+  const axes = `${rx.toFixed(2)} × ${ry.toFixed(2)}`;
+  return 2 * ry > span ? `${axes}: wider than the whole map, drawn as an outline` : axes;
 }
 
 // The names of a pose's variables in Ω, per model.
@@ -107,7 +116,7 @@ async function follow() {
     estimate = fresh;
     map.draw(estimate);
     const done = performance.now();
-    showStats(estimate, fetched - start, done - fetched);
+    showStats(estimate, fetched - start, done - fetched, map);
     wait = Math.max(POLL_MS, COST_FACTOR * (done - start));
     fetchedAt = done;
     svg.dataset.fetched = estimate.steps; // the steps of the last whole estimate drawn (pushes draw ahead of it)
@@ -132,7 +141,7 @@ async function follow() {
     Object.assign(estimate.landmarks, update.landmarks);
     if (estimate.loop_closures) estimate.loop_closures.push(...update.loop_closures);
     map.draw(estimate);
-    showStats(estimate, 0, performance.now() - start);
+    showStats(estimate, 0, performance.now() - start, map);
     refreshSoon();
   };
 
