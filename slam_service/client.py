@@ -38,7 +38,6 @@ from typing import Any, Generic, Literal, Self, TypeVar
 import httpx
 from websockets.asyncio.client import connect as connect_async
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
-from websockets.sync.client import connect
 
 from . import errors
 
@@ -277,6 +276,7 @@ class _Base:
 
     def __init__(self, url: str, api_key: str | None, timeout: float, retry_for: float) -> None:
         self.url = checked_url(url.rstrip("/"))
+        self.api_key = api_key
         self.headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self.timeout = httpx.Timeout(timeout)
         self.retry_for = retry_for
@@ -412,30 +412,17 @@ class Client(_Base):
         self, session_id: str, steps: Sequence[Step], *, window: int = STREAM_WINDOW,
         advanced: Callable[[], None] = lambda: None,
     ) -> None:
-        """Send ``steps`` (from seq 0) over the session's WebSocket, ``window`` of them in flight at most,
-        each answered after its commit. A dropped connection (a restart, a crash of the service) is
-        opened again and the run resumes where the session is, until ``retry_for`` passes without
-        progress; what is acknowledged is never sent twice. ``advanced`` is called per step answered."""
-        run = _Stream(session_id, steps, window)
-        backoff = _Backoff(self.retry_for, f"stream of {session_id}")
-        while not run.finished():
-            try:
-                run.resume(self.session(session_id)["counts"]["steps"])  # where to resume: the session says
-                with connect(self.stream_url(session_id), additional_headers=self.headers,
-                             open_timeout=self.timeout.connect) as ws:
-                    while not run.finished():
-                        for message in run.to_send():
-                            ws.send(message)
-                        run.answered(ws.recv(timeout=self.timeout.read))
-                        backoff.progress()
-                        advanced()
-                return
-            except ConnectionClosed as exc:
-                failure = run.closed(exc)
-            except (OSError, TimeoutError, InvalidHandshake) as exc:
-                failure = f"{type(exc).__name__}: {exc}"
-            time.sleep(backoff.next(failure))
-            self.retries += 1
+        """:meth:`AsyncClient.stream_steps` (one implementation), run to its end on an event loop of its own."""
+
+        async def streamed() -> None:
+            async with AsyncClient(str(self.url), api_key=self.api_key, timeout=self.timeout.read or 10.0,
+                                   retry_for=self.retry_for) as client:
+                try:
+                    await client.stream_steps(session_id, steps, window=window, advanced=advanced)
+                finally:
+                    self.retries += client.retries
+
+        asyncio.run(streamed())
 
 
 class AsyncClient(_Base):
@@ -504,7 +491,10 @@ class AsyncClient(_Base):
         self, session_id: str, steps: Sequence[Step], *, window: int = STREAM_WINDOW,
         advanced: Callable[[], None] = lambda: None,
     ) -> None:
-        """As :meth:`Client.stream_steps`, on the event loop."""
+        """Send ``steps`` (from seq 0) over the session's WebSocket, ``window`` of them in flight at most,
+        each answered after its commit. A dropped connection (a restart, a crash of the service) is
+        opened again and the run resumes where the session is, until ``retry_for`` passes without
+        progress; what is acknowledged is never sent twice. ``advanced`` is called per step answered."""
         run = _Stream(session_id, steps, window)
         backoff = _Backoff(self.retry_for, f"stream of {session_id}")
         while not run.finished():

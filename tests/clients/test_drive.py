@@ -138,13 +138,22 @@ def test_the_plot_is_written(service, tmp_path):
     assert share("red") > 0.0002 and share("purple") > 0.0002  # some hundred pixels each
 
 
-def test_a_rejected_step_fails_the_run(service, tmp_path):
+def test_a_malformed_step_of_a_data_list_fails_before_anything_is_sent(service, tmp_path):
     data = tmp_path / "bad.json"
     data.write_text(json.dumps([[[[0, 1.0, 2.0]], [1.0, 1.0]], [[[0, 1.0]], [1.0, 1.0]]]))
-    code, out, err = drive("--url", service().url, "--replay", str(data))
-    assert code == 1
-    assert "measurements[0]" in err and "1 of 2 steps acknowledged" in err
-    assert out == ""
+    svc = service()
+    code, out, err = drive("--url", svc.url, "--replay", str(data))
+    assert code == 2 and out == ""
+    assert f"{data}: data[1]: measurements[0]" in err
+    assert httpx.get(f"{svc.url}/sessions").json() == []
+
+
+def test_a_step_the_service_refuses_mid_run_fails_the_run(service, tmp_path):
+    data = tmp_path / "crowded.json"  # step 1 sights two landmarks, above this service's limit of one
+    data.write_text(json.dumps([[[[0, 1.0, 2.0]], [1.0, 1.0]], [[[0, 1.0, 2.0], [1, 2.0, 1.0]], [1.0, 1.0]]]))
+    code, out, err = drive("--url", service(env={"SLAM_MAX_MEASUREMENTS": "1"}).url, "--replay", str(data))
+    assert code == 1 and out == ""
+    assert "SLAM_MAX_MEASUREMENTS" in err and "1 of 2 steps acknowledged" in err
 
 
 def test_no_service_no_success(tmp_path):
