@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
 
 import httpx
 import pytest
@@ -138,3 +139,15 @@ def test_a_stream_refused_for_its_key_raises_unauthorized(service):
         sid = client.create_session(SETTINGS)["id"]
     with Client(svc.url, api_key="wrong", retry_for=1.0) as client, pytest.raises(Unauthorized):
         client.stream_steps(sid, [STEP])
+
+
+def test_the_example_of_docs_client_md_runs_against_a_real_service(service, capsys):
+    text = (Path(__file__).resolve().parents[2] / "docs" / "client.md").read_text()
+    example = text.split("```python\n", 1)[1].split("```", 1)[0]
+    url = service().url
+    exec(compile(example.replace("http://127.0.0.1:8000", url), "docs/client.md", "exec"), {})
+    printed = capsys.readouterr().out
+    assert printed.startswith("7 poses; 6.0 ")  # 6 steps: 3 posted, 3 streamed; the TUM line of pose 6
+    with Client(url) as client:
+        (session,) = client.sessions()
+        assert session["name"] == "my robot" and client.session(session["id"])["counts"]["steps"] == 6

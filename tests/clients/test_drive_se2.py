@@ -9,6 +9,9 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import httpx
@@ -218,5 +221,10 @@ def test_export_writes_the_map_in_the_format_its_suffix_names(service, tmp_path)
             sid = client.sessions()[-1]["id"]
             assert target.read_text() == client.export(sid, suffix[1:])  # type: ignore[arg-type]
     assert file_interface.read_tum_trajectory_file(str(tmp_path / "map.tum")).num_poses == 41
+    # docs/export.md's command; HOME of its own: evo writes its settings there
+    evo_traj = Path(sys.executable).parent / "evo_traj"
+    shown = subprocess.run([str(evo_traj), "tum", str(tmp_path / "map.tum")], capture_output=True, text=True,
+                           env={**os.environ, "HOME": str(tmp_path)}, timeout=120, check=True)
+    assert "41 poses" in shown.stdout
     code, _, err = drive("--url", "http://127.0.0.1:9", "--export", str(tmp_path / "map.ply"))
     assert code == 2 and "--export" in err and ".g2o" in err
