@@ -5,12 +5,13 @@ A light grid on a grey square, the robot as a red ``o``, landmarks as ``x``
 both trajectories. Poses with a heading (SE(2)) get a short arrow along it, and
 loop closures are faint segments between the two estimated poses they join
 (made-up ones, when a simulation says which, in red). matplotlib is an optional
-extra (``pip install .[plot]``).
+extra (the ``plot`` and ``test`` extras carry it).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -81,7 +82,8 @@ def require(path: str | Path | None = None) -> None:
     try:
         from matplotlib.backend_bases import FigureCanvasBase
     except ImportError:
-        raise PlotUnavailable("--plot needs matplotlib: pip install 'slam-service[plot]'") from None
+        # into the very Python that runs slam-drive, however it was installed (a venv, the test extra)
+        raise PlotUnavailable(f"--plot needs matplotlib: {sys.executable} -m pip install matplotlib") from None
     suffix = Path(path).suffix.lstrip(".").lower() if path is not None else ""
     formats = FigureCanvasBase.get_supported_filetypes()
     if suffix and suffix not in formats:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -76,3 +77,11 @@ def test_an_unknown_format_is_refused_before_drawing(tmp_path):
         require(tmp_path / "x.bmpx")
     require(tmp_path / "x.svg")
     require(tmp_path / "no-suffix")  # PNG
+
+
+def test_without_matplotlib_the_hint_installs_it_into_the_python_that_runs_slam_drive(monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib.backend_bases", None)  # import fails: as if not installed
+    with pytest.raises(PlotUnavailable) as missing:
+        require("x.png")
+    assert str(missing.value) == f"--plot needs matplotlib: {sys.executable} -m pip install matplotlib"
+    assert "slam-service[plot]" not in str(missing.value)
