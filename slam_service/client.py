@@ -31,7 +31,8 @@ import asyncio
 import json
 import socket
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Coroutine, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, Self, TypeVar
 
@@ -271,6 +272,18 @@ class _Stream:
         return self.done >= len(self.steps)
 
 
+def _run(work: Coroutine[Any, Any, None]) -> None:
+    """``work`` run to its end: on a loop of its own here, or, where this thread runs one already (a
+    notebook's), in a thread of its own."""
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        asyncio.run(work)  # here, so that Ctrl-C interrupts it
+        return
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(asyncio.run, work).result()
+
+
 class _Base:
     """What both clients hold: the URL, the key, the budgets; and how an answer is judged."""
 
@@ -422,7 +435,7 @@ class Client(_Base):
                 finally:
                     self.retries += client.retries
 
-        asyncio.run(streamed())
+        _run(streamed())
 
 
 class AsyncClient(_Base):

@@ -151,3 +151,17 @@ def test_the_example_of_docs_client_md_runs_against_a_real_service(service, caps
     with Client(url) as client:
         (session,) = client.sessions()
         assert session["name"] == "my robot" and client.session(session["id"])["counts"]["steps"] == 6
+
+
+def test_the_blocking_stream_works_where_an_event_loop_already_runs(service):
+    """As in a notebook, whose cells run inside an event loop."""
+    url = service().url
+    steps = [{"measurements": [[1, 19.46, 23.84]], "motion": [-1.0, -1.5]}] * 5
+
+    async def cell() -> int:
+        with Client(url) as client:
+            sid = client.create_session(SETTINGS)["id"]
+            client.stream_steps(sid, steps)
+            return client.session(sid)["counts"]["steps"]
+
+    assert asyncio.run(cell()) == 5
