@@ -251,10 +251,14 @@ def get_information(
     return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})
 
 
+# response_class Response: with PlainTextResponse FastAPI would document the errors (JSON) as text/plain too
+TEXT: dict[str, Any] = {"schema": {"type": "string"}}
+
+
 @router.get(
     "/sessions/{session_id}/export",
-    response_class=PlainTextResponse,
-    responses={**NOT_FOUND, 200: {"content": {"text/plain": {}, "text/csv": {}},
+    response_class=Response,
+    responses={**NOT_FOUND, 200: {"content": {"text/plain": TEXT, "text/csv": TEXT},
                                   "description": "the map as a file (docs/export.md)"}},
     tags=["steps"],
 )
@@ -263,10 +267,10 @@ def get_export(
     format: export.Format = Query(description="tum: the trajectory (evo); g2o: the graph as sent (GTSAM readG2o); "
                                   "csv: poses and landmarks"),
     sessions: TenantSessions = Depends(deps.sessions),
-) -> PlainTextResponse:
+) -> Response:
     """The map out: the estimate, and for g2o every vertex and edge sent."""
     live = sessions.get(session_id)
     estimate, steps = live.history()
     text = export.render(format, live.model, estimate.poses, estimate.landmarks or {}, steps)
-    return PlainTextResponse(text, media_type=export.FORMATS[format], headers={
+    return Response(text, media_type=export.FORMATS[format], headers={
         "Content-Disposition": f'attachment; filename="{session_id}.{format}"'})
