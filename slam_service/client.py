@@ -31,10 +31,11 @@ import asyncio
 import json
 import socket
 import time
+import uuid
 from collections.abc import Callable, Coroutine, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Generic, Literal, Self, TypeVar
+from typing import Any, Generic, Literal, Self, TypedDict, TypeVar
 
 import httpx
 from websockets.asyncio.client import connect as connect_async
@@ -130,6 +131,44 @@ STREAM_CLOSES: dict[int, type[ServiceError]] = {4401: Unauthorized, 4404: NotFou
 # resolver answers that mean "no such name" (not "try again", EAI_AGAIN, which is retried)
 NO_SUCH_HOST = frozenset(getattr(socket, name) for name in ("EAI_NONAME", "EAI_NODATA", "EAI_SERVICE")
                          if hasattr(socket, name))
+
+
+class Health(TypedDict):
+    status: str
+    version: str
+
+
+class Counts(TypedDict):
+    steps: int
+    poses: int
+    landmarks: int
+
+
+class Session(TypedDict, total=False):
+    """A session as the service answers it: its settings with every default filled in (those of its
+    ``model``), and, but in a list, its ``counts``."""
+
+    id: str
+    name: str | None
+    created_at: float
+    model: Literal["point", "se2"]
+    initial_pose: list[float]
+    motion_noise: float | list[float]
+    measurement_noise: float | list[float]
+    world_size: float | None
+    noise_model: str  # point
+    prior_noise: list[float]  # se2
+    loop_closure_noise: list[float]  # se2
+    robust: dict[str, Any] | None  # se2
+    counts: Counts
+
+
+class StepAnswer(TypedDict, total=False):
+    """What a step is answered with: its ``seq``, the newest ``pose``, and the ``landmarks`` asked for."""
+
+    seq: int
+    pose: list[float]
+    landmarks: dict[str, list[float]]
 
 
 @dataclass(frozen=True)
@@ -314,23 +353,25 @@ class Calls:
     """The API as calls, built once for both clients: each of their methods sends one (``send``)."""
 
     @staticmethod
-    def health() -> Call[dict[str, Any]]:
+    def health() -> Call[Health]:
         return Call("GET", "/healthz", _json)
 
     @staticmethod
     def create_session(
         settings: Mapping[str, Any] | None, name: str | None, idempotency_key: str | None
-    ) -> Call[dict[str, Any]]:
+    ) -> Call[Session]:
+        """With an Idempotency-Key (a new one unless given), so that a retry after a lost answer makes no
+        second session."""
         body = {**(settings or {}), **({"name": name} if name is not None else {})}
-        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
-        return Call("POST", "/sessions", _json, json=body, headers=headers)
+        key = idempotency_key or uuid.uuid4().hex
+        return Call("POST", "/sessions", _json, json=body, headers={"Idempotency-Key": key})
 
     @staticmethod
-    def session(session_id: str) -> Call[dict[str, Any]]:
+    def session(session_id: str) -> Call[Session]:
         return Call("GET", f"/sessions/{session_id}", _json)
 
     @staticmethod
-    def sessions() -> Call[list[dict[str, Any]]]:
+    def sessions() -> Call[list[Session]]:
         return Call("GET", "/sessions", _json)
 
     @staticmethod
@@ -338,7 +379,7 @@ class Calls:
         return Call("DELETE", f"/sessions/{session_id}", lambda response: None)
 
     @staticmethod
-    def post_step(session_id: str, seq: int, step: Step, landmarks: Landmarks) -> Call[dict[str, Any]]:
+    def post_step(session_id: str, seq: int, step: Step, landmarks: Landmarks) -> Call[StepAnswer]:
         params: dict[str, str] = {} if landmarks == "all" else {"landmarks": landmarks}
         return Call("POST", f"/sessions/{session_id}/steps", _json, params=params, json={"seq": seq, **step})
 
@@ -386,22 +427,22 @@ class Client(_Base):
             time.sleep(backoff.next(failure))
             self.retries += 1
 
-    def health(self) -> dict[str, Any]:
+    def health(self) -> Health:
         return self.send(Calls.health())
 
     def create_session(
         self, settings: Mapping[str, Any] | None = None, *, name: str | None = None,
         idempotency_key: str | None = None,
-    ) -> dict[str, Any]:
+    ) -> Session:
         """A new session of the ``settings`` POST /sessions takes (``{"model": "se2"}``, ...; what is left
         out is the service's default); the answer, its ``id`` a string."""
         return self.send(Calls.create_session(settings, name, idempotency_key))
 
-    def session(self, session_id: str) -> dict[str, Any]:
+    def session(self, session_id: str) -> Session:
         """The session's settings and ``counts``."""
         return self.send(Calls.session(session_id))
 
-    def sessions(self) -> list[dict[str, Any]]:
+    def sessions(self) -> list[Session]:
         return self.send(Calls.sessions())
 
     def delete_session(self, session_id: str) -> None:
@@ -409,7 +450,7 @@ class Client(_Base):
 
     def post_step(
         self, session_id: str, seq: int, step: Step, *, landmarks: Landmarks = "all"
-    ) -> dict[str, Any]:
+    ) -> StepAnswer:
         """Apply step ``seq``; ``landmarks`` as ``?landmarks=`` (a long run need not carry every landmark
         back on every step). A retry of the same seq and step answers the first answer again."""
         return self.send(Calls.post_step(session_id, seq, step, landmarks))
@@ -471,19 +512,19 @@ class AsyncClient(_Base):
             await asyncio.sleep(backoff.next(failure))
             self.retries += 1
 
-    async def health(self) -> dict[str, Any]:
+    async def health(self) -> Health:
         return await self.send(Calls.health())
 
     async def create_session(
         self, settings: Mapping[str, Any] | None = None, *, name: str | None = None,
         idempotency_key: str | None = None,
-    ) -> dict[str, Any]:
+    ) -> Session:
         return await self.send(Calls.create_session(settings, name, idempotency_key))
 
-    async def session(self, session_id: str) -> dict[str, Any]:
+    async def session(self, session_id: str) -> Session:
         return await self.send(Calls.session(session_id))
 
-    async def sessions(self) -> list[dict[str, Any]]:
+    async def sessions(self) -> list[Session]:
         return await self.send(Calls.sessions())
 
     async def delete_session(self, session_id: str) -> None:
@@ -491,7 +532,7 @@ class AsyncClient(_Base):
 
     async def post_step(
         self, session_id: str, seq: int, step: Step, *, landmarks: Landmarks = "all"
-    ) -> dict[str, Any]:
+    ) -> StepAnswer:
         return await self.send(Calls.post_step(session_id, seq, step, landmarks))
 
     async def estimate(self, session_id: str) -> Estimate:

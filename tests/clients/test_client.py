@@ -165,3 +165,32 @@ def test_the_blocking_stream_works_where_an_event_loop_already_runs(service):
             return client.session(sid)["counts"]["steps"]
 
     assert asyncio.run(cell()) == 5
+
+
+def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_makes_one_session(service):
+    seen: list[str | None] = []
+    answers = iter([httpx.Response(503, text="restarting"), httpx.Response(502)])
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append(request.headers.get("idempotency-key"))
+        return next(answers, httpx.Response(201, json={"id": "s-1"}))
+
+    with Client("http://127.0.0.1:8000", transport=httpx.MockTransport(handler)) as client:
+        assert client.create_session(SETTINGS)["id"] == "s-1"
+        client.create_session(SETTINGS)
+    assert len(seen) == 4 and seen[0] and seen[0] == seen[1] == seen[2] != seen[3]  # a new key per session
+    url = service().url  # and the service makes one session of a request sent twice with its key
+    with Client(url) as client:
+        first = client.create_session(SETTINGS, idempotency_key="k-1")
+        assert client.create_session(SETTINGS, idempotency_key="k-1")["id"] == first["id"]
+        assert len(client.sessions()) == 1
+
+
+def test_the_async_client_retries_unavailable_answers_too():
+    answers = iter([httpx.Response(503, text="starting"), httpx.Response(200, json={"status": "ok", "version": "x"})])
+
+    async def ask() -> tuple[dict, int]:
+        async with AsyncClient("http://127.0.0.1:8000", transport=httpx.MockTransport(lambda r: next(answers))) as c:
+            return dict(await c.health()), c.retries
+
+    assert asyncio.run(ask()) == ({"status": "ok", "version": "x"}, 1)
