@@ -291,6 +291,13 @@ class LiveSession:
             marginals = Covariance(slam.pose_covariance(), slam.landmark_covariances()) if covariance else None
             return estimate(slam, marginals)
 
+    def history(self) -> tuple[Estimate, list[Any]]:
+        """The estimate and the steps it was made of (as applied: with what resolve decided), as one
+        consistent read (an export's)."""
+        with self.locked():
+            slam = self._engine()
+            return estimate(slam), [stored.step for stored in self._journal.load(stop=slam.steps)]
+
     def counts(self) -> Counts:
         with self.locked():
             slam = self._engine()

@@ -79,8 +79,9 @@ def test_an_unknown_format_is_refused_before_drawing(tmp_path):
     require(tmp_path / "no-suffix")  # PNG
 
 
-def test_without_matplotlib_the_hint_is_how_this_project_installs(monkeypatch):
-    monkeypatch.setitem(sys.modules, "matplotlib.backend_bases", None)  # an import of it raises ImportError
-    with pytest.raises(PlotUnavailable) as refused:
-        require()
-    assert str(refused.value) == "--plot needs matplotlib: .venv/bin/pip install -e '.[plot]'"
+def test_without_matplotlib_the_hint_installs_it_into_the_python_that_runs_slam_drive(monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib.backend_bases", None)  # import fails: as if not installed
+    with pytest.raises(PlotUnavailable) as missing:
+        require("x.png")
+    assert str(missing.value) == f"--plot needs matplotlib: {sys.executable} -m pip install matplotlib"
+    assert "slam-service[plot]" not in str(missing.value)
