@@ -6,11 +6,15 @@ Each fenced block in the pages says by its info string how it is checked:
   a failing command fails the page), against a real ``slam-service`` on a free port of
   127.0.0.1: the pages' ``localhost:8000`` and ``127.0.0.1:8000`` become its address,
   and every other port they name (8001, 8010, 5433, ...) a free one of its own;
-  ``SLAM_URL`` is its address, for a ``slam-drive`` given no ``--url``.
+  ``SLAM_URL`` is its address, for a ``slam-drive`` given no ``--url``; ``.venv/bin/`` is the
+  bin directory of the Python running the tests (in CI, that very ``.venv``), whose ``pip``
+  is kept off the network (``PIP_NO_INDEX``: ``pip install evo`` must find it installed, as
+  the test extra does); ``HOME`` is a directory of the page's own (evo writes its settings
+  there). The pages run side by side, each with its own service and directory.
 - ``console``: its ``$ `` lines are run the same way; the lines below each are what it
   prints, ``…`` standing for anything, and must appear in the output in that order
   (so a printed figure that goes stale fails here).
-- ``python``: run with this interpreter, in the same order.
+- ``python``: run with this interpreter, in the same order (its ports localised alike).
 - ``sh-by FILE``: every line stands verbatim in FILE, which runs it (``.ci/run``, a test).
 - ``sh-like FILE``: FILE, a test or a script ``.ci/run`` runs, does what the block does
   (the container, which needs an image build, minutes, and an engine; GTSAM's files).
@@ -30,23 +34,30 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Iterator
 from contextlib import suppress
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import pytest
 
+if TYPE_CHECKING:
+    from tests.conftest import ServiceFactory
+
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [
     "README.md", "docs/api.md", "docs/models.md", "docs/drive.md", "docs/map.md",
-    "docs/deployment.md", "docs/benchmarks.md", "docs/design.md", "docs/notebook.md",
+    "docs/deployment.md", "docs/benchmarks.md", "docs/design.md", "docs/notebook.md", "docs/client.md",
+    "docs/export.md",
 ]
 RUN = {"sh", "console", "python"}
 KINDS = RUN | {"sh-by", "sh-like", "sh-bench", "sh-by-hand", "text"}
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.M | re.S)
 PORT = re.compile(r"(?<![\d.])(80\d\d|5433)(?!\d)")  # the ports the pages name
+VENV = re.compile(r"(?<![\w/.])\.venv/bin/")  # the README's venv: the one running the tests
 MARK = "@@docs-output@@"
 
 
@@ -165,8 +176,10 @@ def free_port() -> int:
 def script(page_blocks: list[Block], port: int, python_dir: Path) -> str:
     """One bash script for a page's runnable blocks; console commands' output between markers."""
     ports = {"8000": str(port)}
+    bin_dir = f"{Path(sys.executable).parent}/"
 
     def localised(text: str) -> str:
+        text = VENV.sub(bin_dir, text)
         return PORT.sub(lambda m: ports.setdefault(m.group(1), str(free_port())), text)
 
     parts = ["set -euo pipefail"]
@@ -175,7 +188,7 @@ def script(page_blocks: list[Block], port: int, python_dir: Path) -> str:
             parts.append(localised(b.text))
         elif b.kind == "python":
             path = python_dir / f"block-{n}.py"
-            path.write_text(b.text)
+            path.write_text(localised(b.text))
             parts.append(f'"{sys.executable}" {shlex.quote(str(path))}')
         else:
             for line in b.text.splitlines():
@@ -213,29 +226,61 @@ def printed_in_order(wanted: list[str], output: list[str]) -> str | None:
 RUNNABLE = [page for page in PAGES if any(b.kind in RUN for b in blocks(page))]
 
 
-@pytest.mark.parametrize("page", RUNNABLE)
-def test_the_page_s_commands_run_and_print_what_it_says(page, service, tmp_path):
+@dataclass
+class PageRun:
+    """A page's commands, running in a bash of their own against a service of their own."""
+
+    page: str
+    process: subprocess.Popen[str] | None  # None: not run here (see ``skipped``)
+    skipped: str = ""
+
+    def result(self) -> tuple[int, str]:
+        assert self.process
+        output, _ = self.process.communicate(timeout=300)
+        return self.process.returncode, output
+
+
+def start(page: str, service: ServiceFactory, where: Path) -> PageRun:
     if page == "docs/deployment.md" and os.geteuid() != 0 and not os.environ.get("CI"):
-        pytest.skip("its PostgreSQL is started as the postgres user, which needs root")
-    page_blocks = [b for b in blocks(page) if b.kind in RUN]
+        return PageRun(page, None, "its PostgreSQL is started as the postgres user, which needs root")
     svc = service()
     port = urlsplit(svc.url).port
     assert port
-    work = tmp_path / "work"
-    work.mkdir()
+    work = where / "work"
+    work.mkdir(parents=True)
     (work / "data").symlink_to(ROOT / "data")  # the pages run from the repository's root
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    (where / "home").mkdir()  # evo writes its settings under HOME
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+           "HOME": str(where / "home"), "PIP_NO_INDEX": "1"}  # a page's pip install finds what the tests have
     env = {k: v for k, v in env.items() if not k.startswith("SLAM_")} | {"SLAM_URL": svc.url}  # slam-drive's default
-    run = subprocess.Popen(["bash", "-c", script(page_blocks, port, tmp_path)], cwd=work, env=env, text=True,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        output, _ = run.communicate(timeout=300)
-    finally:
-        with suppress(ProcessLookupError):  # what the page started in the background and left (a failure midway)
-            os.killpg(run.pid, signal.SIGKILL)
-    assert run.returncode == 0, f"{page}'s commands failed:\n{output[-3000:]}"
+    page_blocks = [b for b in blocks(page) if b.kind in RUN]
+    process = subprocess.Popen(["bash", "-c", script(page_blocks, port, where)], cwd=work, env=env, text=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    return PageRun(page, process)
+
+
+@pytest.fixture(scope="module")
+def page_runs(module_service: ServiceFactory, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, PageRun]]:
+    """Every page's commands, started at once: most of their time is a client waiting on a service, so the
+    pages run side by side in about the time of the longest (the README's Victoria Park) rather than the sum."""
+    runs = {page: start(page, module_service, tmp_path_factory.mktemp("page")) for page in RUNNABLE}
+    yield runs
+    for run in runs.values():
+        if run.process:
+            with suppress(ProcessLookupError):  # what a page started in the background and left (a failure midway)
+                os.killpg(run.process.pid, signal.SIGKILL)
+            run.process.wait()
+
+
+@pytest.mark.parametrize("page", RUNNABLE)
+def test_the_page_s_commands_run_and_print_what_it_says(page, page_runs):
+    run = page_runs[page]
+    if run.skipped:
+        pytest.skip(run.skipped)
+    code, output = run.result()
+    assert code == 0, f"{page}'s commands failed:\n{output[-3000:]}"
     outputs = output.split(MARK + "\n")[1:-1]
-    runs = expected(page_blocks)
+    runs = expected([b for b in blocks(page) if b.kind in RUN])
     assert len(outputs) == len(runs)
     for (command, wanted), printed in zip(runs, outputs, strict=True):
         missing = printed_in_order(wanted, printed.splitlines())
