@@ -78,7 +78,7 @@ async function showInformation(model) {
     section.hidden = false;
     return true;
   } catch (error) {
-    if (![404, 413, 422].includes(error.status)) throw error; // 404, 422: none for this session's model
+    if (![404, 409, 413, 422].includes(error.status)) throw error; // 409 (se2), 404, 422: none for this model
     section.querySelector(".note").textContent = `Not drawn: ${error.detail}.`;
     section.querySelector(".heatmaps").hidden = true;
     section.hidden = false;
