@@ -130,6 +130,25 @@ def test_the_readme_is_a_page_not_a_manual():
     assert len((ROOT / "README.md").read_text().splitlines()) <= 300
 
 
+def test_the_readme_s_api_table_gives_every_point_setting_the_default_post_sessions_fills_in(app):
+    """Issue 22: the table made ``world_size`` and the noises look required, though ``POST /sessions {}`` works."""
+    (row,) = [line for line in (ROOT / "README.md").read_text().splitlines() if line.startswith("| `POST /sessions`")]
+    assert "`{}`" in row
+    point = row.split("(point: ", 1)[1].split("; se2:", 1)[0]
+    named = dict(re.findall(r'`"(\w+)"` ([\d.]+|`"\w+"`|the world\'s centre)', point))
+    answer = app().client().post("/sessions", json={})
+    assert answer.status_code == 201
+    session = answer.json()
+    assert set(named) == set(session) - {"id", "name", "created_at", "model", "counts"}  # every setting, no other
+    for key, default in named.items():
+        if default == "the world's centre":
+            assert session[key] == [session["world_size"] / 2] * 2
+        elif default.startswith("`"):
+            assert session[key] == default.strip('`"'), key
+        else:
+            assert session[key] == float(default), key
+
+
 def packages(command: str) -> set[str]:
     install = re.search(r"apt-get install -y ([^&]+)", command)
     assert install, command
