@@ -48,11 +48,9 @@ if TYPE_CHECKING:
     from tests.conftest import ServiceFactory
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [
-    "README.md", "docs/api.md", "docs/models.md", "docs/drive.md", "docs/map.md",
-    "docs/deployment.md", "docs/benchmarks.md", "docs/design.md", "docs/notebook.md", "docs/client.md",
-    "docs/export.md",
-]
+# Every page a reader is sent to: a page added to docs/ (or data/) is checked without being listed here.
+PAGES = sorted(str(page.relative_to(ROOT)) for page in [ROOT / "README.md", *ROOT.glob("docs/*.md"),
+                                                         *ROOT.glob("data/**/*.md")])
 RUN = {"sh", "console", "python"}
 KINDS = RUN | {"sh-by", "sh-like", "sh-bench", "sh-by-hand", "text"}
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.M | re.S)
@@ -95,7 +93,7 @@ def of_kind(kind: str, page: str | None = None) -> list[Block]:
 
 
 def test_every_block_says_how_it_is_checked():
-    assert len(ALL) > 20
+    assert len(ALL) > 20 and {"README.md", "docs/client.md", "docs/export.md"} <= set(PAGES)
     unknown = [f"{b} ```{b.kind}" for b in ALL if b.kind not in KINDS]
     assert unknown == [], f"blocks whose info string is none of {sorted(KINDS)}"
     ci = (ROOT / ".ci" / "run").read_text()
