@@ -1,0 +1,445 @@
+"""Data association: which known landmark, if any, each sighting of one step is.
+
+Both models share it; a model only brings its measurement function (:class:`Linear`
+for the point model, :class:`RangeBearing` for SE(2)). Everything is decided from the
+estimate before the step: the robot pose x_r, the candidate landmarks l_1..l_n and
+the joint covariance P of x = (x_r, l_1, ..., l_n).
+
+**Linearization.** Sighting i of landmark j predicts h_j(x) with Jacobian H_j = ∂h_j/∂x
+(rows d, columns the joint state). Its innovation ν_ij = z_i ⊖ h_j (⊖ wraps a bearing
+to (-π, π]) has covariance S_ij = H_j P H_jᵀ + R_i.
+
+**Individual compatibility.** (i, j) passes the gate when
+
+    D²_ij = ν_ijᵀ S_ij⁻¹ ν_ij ≤ χ²_d(p),        p = 0.99 by default.
+
+**Joint compatibility.** A hypothesis H = {(i, j_i)} (mutually exclusive: no landmark
+twice) stacks its innovations ν_H and has S_H = H_H P H_Hᵀ + diag(R_i), whose
+off-diagonal blocks H_j P H_j'ᵀ carry the correlation through the shared pose and
+map. H is jointly compatible when D²_H = ν_Hᵀ S_H⁻¹ ν_H ≤ χ²_{d|H|}(p).
+
+**JCBB** (Neira and Tardós, 2001) searches the interpretation tree, sighting by sighting,
+each either paired with an individually compatible landmark not yet taken or left
+unpaired, and keeps the hypothesis with the most pairings (ties: the smallest D²_H).
+As in the paper a branch whose partial hypothesis (the pairings of sightings 0..i)
+is not jointly compatible is cut, so the answer is the best hypothesis all of whose
+prefixes are jointly compatible; a branch that cannot beat the best found (its
+pairings plus the sightings left that have a candidate) is cut too. D²_H grows by
+one term per pairing through an incremental Cholesky factor of S_H:
+
+    S_H' = [[S_H, Bᵀ], [B, S_jj + R_i]],  L₂₁ = B L⁻ᵀ,  L₂₂ L₂₂ᵀ = S_jj + R_i - L₂₁ L₂₁ᵀ,
+    y₂ = L₂₂⁻¹ (ν_ij - L₂₁ y),  D²_H' = D²_H + |y₂|²        (y = L⁻¹ ν_H)
+
+so that an extension costs O(|H| d²), not a new factorization.
+
+**New or aside.** A sighting left unpaired is a new landmark unless it lies too near a
+*free* known landmark (one no other sighting of the step was paired with) to be a
+new one: D²_ij ≤ χ²_d(p_new), p_new = 0.9999 by default (a looser gate than the
+pairing's). Such a sighting is ambiguous (it may be that landmark, seen with the
+pose off, or a new one beside it): it is kept aside, used for nothing, and reported,
+so that an ambiguous sighting never makes a duplicate landmark. A landmark taken by
+another sighting of the step is no reason to hold one aside: by mutual exclusion
+the sighting cannot be it.
+
+The search is deterministic: sightings in the caller's order, each one's candidates
+by increasing D²_ij (ties by index), strict improvement only; no randomness.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Protocol
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.stats import chi2
+
+GATE_PROBABILITY = 0.99  # a pairing's gate, χ²_d(p)
+NEW_PROBABILITY = 0.9999  # a new landmark lies beyond χ²_d(p_new) of every free landmark
+MAX_NODES = 200_000  # nodes of the interpretation tree searched at most; then the best found
+
+
+@lru_cache(maxsize=256)
+def gate(dimension: int, probability: float = GATE_PROBABILITY) -> float:
+    """χ²_dimension(probability): the squared Mahalanobis distance a Gaussian innovation stays within."""
+    return float(chi2.ppf(probability, dimension))
+
+
+def mahalanobis2(innovation: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """νᵀ S⁻¹ ν for (..., d) innovations and (..., d, d) covariances, by a batched solve."""
+    solved = np.linalg.solve(covariance, innovation[..., None])[..., 0]
+    return np.einsum("...i,...i->...", innovation, solved)
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to (-π, π]."""
+    wrapped = np.remainder(angle + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+class MeasurementModel(Protocol):
+    """What a sighting says about the robot pose and a landmark: h(x_r, l) and its Jacobians."""
+
+    pose_dim: int  # 2 for a point, 3 for (x, y, θ)
+    dim: int  # of a sighting
+
+    def predict(self, pose: np.ndarray, landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """h (n, d), ∂h/∂x_r (n, d, pose_dim) and ∂h/∂l (n, d, 2) for landmarks (n, 2)."""
+
+    def innovation(self, z: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """z ⊖ h, broadcasting over leading axes."""
+
+    def place(self, pose: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Where sightings z (m, d) put their landmarks (m, 2): h⁻¹."""
+
+    def reach(self, z: np.ndarray, noise: np.ndarray, pose_covariance: np.ndarray) -> np.ndarray:
+        """Per sighting, a bound on the std. dev. of ``place`` in the world (m,): noise and pose."""
+
+
+def _largest_sd(covariance: np.ndarray) -> np.ndarray:
+    """√λ_max of (..., k, k) covariances."""
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(covariance)[..., -1], 0.0))
+
+
+class Linear:
+    """The point model: h(p, l) = l - p = (dx, dy); ∂h/∂p = -I, ∂h/∂l = I (exact: h is linear)."""
+
+    pose_dim = 2
+    dim = 2
+
+    def predict(self, pose: np.ndarray, landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = len(landmarks)
+        eye = np.broadcast_to(np.eye(2), (n, 2, 2))
+        return landmarks - pose[:2], -eye, eye
+
+    def innovation(self, z: np.ndarray, h: np.ndarray) -> np.ndarray:
+        return z - h
+
+    def place(self, pose: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return pose[:2] + z
+
+    def reach(self, z: np.ndarray, noise: np.ndarray, pose_covariance: np.ndarray) -> np.ndarray:
+        return _largest_sd(noise) + _largest_sd(pose_covariance)
+
+
+class RangeBearing:
+    """SE(2)'s sighting from pose (t, θ) of l: with δ = l - t, q = |δ|²,
+
+        h = (√q, wrap(atan2(δ_y, δ_x) - θ)),
+        ∂r/∂t = -δᵀ/√q,   ∂r/∂l = δᵀ/√q,   ∂r/∂θ = 0,
+        ∂b/∂t = (δ_y, -δ_x)/q,   ∂b/∂l = (-δ_y, δ_x)/q,   ∂b/∂θ = -1.
+
+    The bearing's innovation is wrapped: a landmark behind the robot, seen at +π - ε
+    and predicted at -π + ε, is 2ε off, not 2π - 2ε.
+    """
+
+    pose_dim = 3
+    dim = 2
+
+    def predict(self, pose: np.ndarray, landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d = landmarks - pose[:2]
+        q = np.einsum("ij,ij->i", d, d)
+        r = np.sqrt(q)
+        h = np.stack([r, wrap(np.arctan2(d[:, 1], d[:, 0]) - pose[2])], axis=1)
+        dl = np.empty((len(d), 2, 2))
+        dl[:, 0] = d / r[:, None]
+        dl[:, 1, 0], dl[:, 1, 1] = -d[:, 1] / q, d[:, 0] / q
+        dp = np.zeros((len(d), 2, 3))
+        dp[:, :, :2] = -dl
+        dp[:, 1, 2] = -1.0
+        return h, dp, dl
+
+    def innovation(self, z: np.ndarray, h: np.ndarray) -> np.ndarray:
+        nu = z - h
+        return np.stack([nu[..., 0], wrap(nu[..., 1])], axis=-1)
+
+    def place(self, pose: np.ndarray, z: np.ndarray) -> np.ndarray:
+        angle = pose[2] + z[:, 1]
+        return pose[:2] + z[:, :1] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+    def reach(self, z: np.ndarray, noise: np.ndarray, pose_covariance: np.ndarray) -> np.ndarray:
+        # along the ray σ_r, across it r (σ_b + σ_θ), and the pose's own position
+        r = z[:, 0]
+        across = r * (np.sqrt(noise[:, 1, 1]) + math.sqrt(max(pose_covariance[2, 2], 0.0)))
+        return np.sqrt(noise[:, 0, 0]) + across + _largest_sd(pose_covariance[:2, :2])
+
+
+def candidates(
+    model: MeasurementModel,
+    pose: np.ndarray,
+    pose_covariance: np.ndarray,
+    landmarks: np.ndarray,
+    landmark_sd: np.ndarray,
+    z: np.ndarray,
+    noise: np.ndarray,
+    probability: float = NEW_PROBABILITY,
+    slack: float = 2.0,
+) -> np.ndarray:
+    """Indices (ascending) of the landmarks (L, 2) that could pass a sighting's gate at ``probability``.
+
+    A cheap Euclidean bound, so that the joint covariance the caller builds, and the
+    search, grow with the landmarks near the sightings rather than with the map: j is
+    a candidate for sighting i when
+
+        |place(z_i) - l_j| ≤ slack · √χ²_2(p) · (reach_i + σ_j)
+
+    with σ_j the largest std. dev. of l_j's marginal (``landmark_sd``). For the point
+    model this is a true bound with slack 1 (the innovation is place(z_i) - l_j and its
+    std. dev. along any direction is at most reach_i + σ_j); for range-bearing it holds
+    to first order, and ``slack`` covers the rest.
+    """
+    if len(landmarks) == 0 or len(z) == 0:
+        return np.empty(0, dtype=np.intp)
+    points = model.place(pose, z)
+    radius = slack * math.sqrt(gate(2, probability)) * (model.reach(z, noise, pose_covariance)[:, None]
+                                                        + landmark_sd[None, :])
+    d2 = ((points[:, None, :] - landmarks[None, :, :]) ** 2).sum(axis=2)
+    return np.flatnonzero((d2 <= radius * radius).any(axis=0))
+
+
+@dataclass(frozen=True)
+class Linearized:
+    """One step's association problem after linearization.
+
+    ``innovation`` (m, n, d): ν_ij = z_i ⊖ h_j; ``predicted`` (n d, n d): H P Hᵀ, the
+    covariance of the stacked predictions (block j, j' = H_j P H_j'ᵀ); ``noise`` (m, d, d): R_i.
+    """
+
+    innovation: np.ndarray
+    predicted: np.ndarray
+    noise: np.ndarray
+
+    @classmethod
+    def build(
+        cls,
+        model: MeasurementModel,
+        pose: np.ndarray,
+        landmarks: np.ndarray,
+        covariance: np.ndarray,
+        z: np.ndarray,
+        noise: np.ndarray,
+    ) -> Linearized:
+        """From the joint state x = (x_r, l_1, ..., l_n) with covariance P (``covariance``)."""
+        n, d, r = len(landmarks), model.dim, model.pose_dim
+        if covariance.shape != (r + 2 * n, r + 2 * n):
+            raise ValueError(f"covariance must be {r + 2 * n}x{r + 2 * n} (pose then {n} landmarks), "
+                             f"got {covariance.shape}")
+        h, dp, dl = model.predict(pose, landmarks.reshape(n, 2))
+        jac = np.zeros((n, d, r + 2 * n))
+        jac[:, :, :r] = dp
+        for j in range(n):
+            jac[j, :, r + 2 * j:r + 2 * j + 2] = dl[j]
+        stacked = jac.reshape(n * d, r + 2 * n)
+        return cls(model.innovation(z[:, None, :], h[None, :, :]), stacked @ covariance @ stacked.T, noise)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        m, n, d = self.innovation.shape
+        return m, n, d
+
+    def block(self, j: int, k: int) -> np.ndarray:
+        d = self.shape[2]
+        return self.predicted[j * d:(j + 1) * d, k * d:(k + 1) * d]
+
+    def individual(self) -> np.ndarray:
+        """D²_ij (m, n): each pairing's squared Mahalanobis distance."""
+        _, n, d = self.shape
+        own = np.stack([self.block(j, j) for j in range(n)]) if n else np.empty((0, d, d))
+        return mahalanobis2(self.innovation, own[None, :, :, :] + self.noise[:, None, :, :])
+
+    def joint(self, pairs: Sequence[tuple[int, int]]) -> float:
+        """D²_H of a hypothesis given as (sighting, landmark) pairs, by one dense solve."""
+        if not pairs:
+            return 0.0
+        d = self.shape[2]
+        nu = np.concatenate([self.innovation[i, j] for i, j in pairs])
+        s = np.block([[self.block(j, k) for _, k in pairs] for _, j in pairs])
+        for a, (i, _) in enumerate(pairs):
+            s[a * d:(a + 1) * d, a * d:(a + 1) * d] += self.noise[i]
+        return float(nu @ cho_solve(cho_factor(s), nu))
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """Per sighting the landmark (index among the candidates) it is paired with, or None; and D²_H."""
+
+    pairs: tuple[int | None, ...]
+    distance: float
+
+    @property
+    def pairings(self) -> int:
+        return sum(j is not None for j in self.pairs)
+
+
+class _Search:
+    """JCBB's depth-first search, with the incremental Cholesky factor of S_H along the path."""
+
+    def __init__(self, problem: Linearized, compatible: list[list[int]], probability: float, max_nodes: int):
+        self.problem, self.compatible, self.probability = problem, compatible, probability
+        m, _, d = problem.shape
+        self.d = d
+        # sightings at or after i that have a candidate: the most pairings a branch at i can still add
+        self.left = np.concatenate([np.cumsum([bool(c) for c in compatible][::-1])[::-1], [0]]).astype(int)
+        self.chol = np.zeros((m * d, m * d))  # L of S_H, leading |H| d rows
+        self.white = np.zeros(m * d)  # y = L⁻¹ ν_H
+        self.path: list[tuple[int, int]] = []
+        self.taken: set[int] = set()
+        self.best: tuple[tuple[int, int], ...] = ()
+        self.best_distance = math.inf
+        self.nodes, self.max_nodes = 0, max_nodes
+
+    def extend(self, i: int, j: int, distance: float) -> float | None:
+        """D²_H of the path plus (i, j), the factor extended in place; None if not jointly compatible."""
+        p, d = self.problem, self.d
+        k = len(self.path) * d
+        own = p.block(j, j) + p.noise[i]
+        nu = p.innovation[i, j]
+        if k:
+            cross = np.concatenate([p.block(j, b) for _, b in self.path], axis=1)  # B, d x k
+            low = solve_triangular(self.chol[:k, :k], cross.T, lower=True).T  # L₂₁ = B L⁻ᵀ
+            own = own - low @ low.T
+            nu = nu - low @ self.white[:k]
+        else:
+            low = np.empty((d, 0))
+        try:
+            corner = np.linalg.cholesky(own)
+        except np.linalg.LinAlgError:  # S_H' not positive definite: numerically degenerate, no pairing
+            return None
+        y = solve_triangular(corner, nu, lower=True)
+        total = distance + float(y @ y)
+        if total > gate(d * (len(self.path) + 1), self.probability):
+            return None
+        self.chol[k:k + d, :k] = low
+        self.chol[k:k + d, k:k + d] = corner
+        self.white[k:k + d] = y
+        return total
+
+    def run(self, i: int, distance: float) -> None:
+        self.nodes += 1
+        pairings = len(self.path)
+        reach = pairings + int(self.left[i])
+        best = len(self.best)
+        if self.nodes > self.max_nodes or reach < best or (reach == best and distance >= self.best_distance):
+            return
+        m = self.problem.shape[0]
+        if i == m or self.left[i] == 0:
+            if pairings > best or distance < self.best_distance:
+                self.best, self.best_distance = tuple(self.path), distance
+            return
+        for j in self.compatible[i]:
+            if j in self.taken:
+                continue
+            total = self.extend(i, j, distance)
+            if total is None:
+                continue
+            self.path.append((i, j))
+            self.taken.add(j)
+            self.run(i + 1, total)
+            self.path.pop()
+            self.taken.discard(j)
+        self.run(i + 1, distance)  # sighting i unpaired
+
+
+def jcbb(
+    problem: Linearized,
+    probability: float = GATE_PROBABILITY,
+    max_nodes: int = MAX_NODES,
+    individual: np.ndarray | None = None,
+) -> Hypothesis:
+    """The largest jointly compatible, mutually exclusive hypothesis (ties: the smallest D²_H).
+
+    ``max_nodes`` bounds the search (the tree is exponential in the worst case): past it
+    the best hypothesis found so far is answered, deterministically.
+    """
+    m, _, d = problem.shape
+    d2 = problem.individual() if individual is None else individual
+    limit = gate(d, probability)
+    compatible = []
+    for i in range(m):
+        js = np.flatnonzero(d2[i] <= limit)
+        compatible.append([int(j) for j in js[np.argsort(d2[i, js], kind="stable")]])
+    search = _Search(problem, compatible, probability, max_nodes)
+    search.run(0, 0.0)
+    pairs: list[int | None] = [None] * m
+    for i, j in search.best:
+        pairs[i] = j
+    return Hypothesis(tuple(pairs), search.best_distance)
+
+
+def nearest_neighbour(problem: Linearized, probability: float = GATE_PROBABILITY,
+                      individual: np.ndarray | None = None) -> Hypothesis:
+    """The peer without joint compatibility: pairings by increasing D²_ij within the same gate,
+    greedily, each sighting and each landmark at most once."""
+    m, n, d = problem.shape
+    d2 = problem.individual() if individual is None else individual
+    order = np.argsort(d2, axis=None, kind="stable")
+    pairs: list[int | None] = [None] * m
+    taken: set[int] = set()
+    limit = gate(d, probability)
+    for flat in order:
+        i, j = divmod(int(flat), n)
+        if d2[i, j] > limit:
+            break
+        if pairs[i] is None and j not in taken:
+            pairs[i] = j
+            taken.add(j)
+    chosen = [(i, j) for i, j in enumerate(pairs) if j is not None]
+    return Hypothesis(tuple(pairs), problem.joint(chosen))
+
+
+def aside(hypothesis: Hypothesis, individual: np.ndarray, dimension: int,
+          probability: float = NEW_PROBABILITY) -> tuple[bool, ...]:
+    """Per sighting: unpaired, yet within χ²_d(p_new) of a landmark no sighting of the step took
+    (``individual``: D²_ij, (m, n))."""
+    free = np.ones(individual.shape[1], dtype=bool)
+    free[[j for j in hypothesis.pairs if j is not None]] = False
+    limit = gate(dimension, probability)
+    near = np.asarray(individual[:, free] <= limit).any(axis=1).tolist()
+    return tuple(bool(near[i]) and j is None for i, j in enumerate(hypothesis.pairs))
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A step's association: per sighting the candidate it is (index) or None; whether kept aside."""
+
+    pairs: tuple[int | None, ...]
+    aside: tuple[bool, ...]
+    distance: float  # D²_H of the pairings
+
+    @property
+    def new(self) -> tuple[bool, ...]:
+        """Per sighting: a new landmark."""
+        return tuple(j is None and not a for j, a in zip(self.pairs, self.aside, strict=True))
+
+
+def associate(
+    model: MeasurementModel,
+    pose: np.ndarray,
+    landmarks: np.ndarray,
+    covariance: np.ndarray,
+    z: np.ndarray,
+    noise: np.ndarray,
+    probability: float = GATE_PROBABILITY,
+    new_probability: float = NEW_PROBABILITY,
+    joint: bool = True,
+) -> Decision:
+    """Decide a step's sightings z (m, d) with noise R (m, d, d) against candidate landmarks (n, 2).
+
+    ``covariance`` is P of (x_r, l_1, ..., l_n), in that order. ``joint=False`` is the
+    nearest-neighbour peer (same gates, no joint compatibility).
+    """
+    if not 0.0 < probability <= new_probability < 1.0:
+        raise ValueError(f"probabilities must satisfy 0 < probability ({probability}) <= new_probability "
+                         f"({new_probability}) < 1")
+    z = np.asarray(z, dtype=float).reshape(-1, model.dim)
+    noise = np.asarray(noise, dtype=float).reshape(len(z), model.dim, model.dim)
+    landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)
+    problem = Linearized.build(model, np.asarray(pose, dtype=float), landmarks, np.asarray(covariance, dtype=float),
+                               z, noise)
+    d2 = problem.individual()
+    hypothesis = (jcbb(problem, probability, individual=d2) if joint
+                  else nearest_neighbour(problem, probability, individual=d2))
+    return Decision(hypothesis.pairs, aside(hypothesis, d2, model.dim, new_probability), hypothesis.distance)
