@@ -397,8 +397,8 @@ def aside(hypothesis: Hypothesis, individual: np.ndarray, dimension: int,
     free = np.ones(individual.shape[1], dtype=bool)
     free[[j for j in hypothesis.pairs if j is not None]] = False
     limit = gate(dimension, probability)
-    near = np.asarray(individual[:, free] <= limit).any(axis=1).tolist()
-    return tuple(bool(near[i]) and j is None for i, j in enumerate(hypothesis.pairs))
+    near = [bool((row[free] <= limit).any()) for row in individual]
+    return tuple(near[i] and j is None for i, j in enumerate(hypothesis.pairs))
 
 
 @dataclass(frozen=True)
