@@ -305,7 +305,8 @@ def test_too_near_to_be_new_is_kept_aside():
 
 
 def test_no_candidates_every_sighting_is_new():
-    decision = associate(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((2, 2)), np.tile(np.eye(2), (2, 1, 1)))
+    noise = np.tile(np.eye(2), (2, 1, 1))
+    decision = associate(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((2, 2)), noise)
     assert decision.pairs == (None, None) and decision.new == (True, True)
 
 

@@ -1,0 +1,530 @@
+"""Data association (engine/association.py) over today's engines, side by side with the run with ids known.
+
+    python3 benchmarks/association.py                       # every row
+    python3 benchmarks/association.py --rows vp-point,synthetic-se2
+    python3 benchmarks/association.py --worlds /tmp/worlds  # where the synthetic worlds are written
+
+The engines cannot take sightings without ids yet, so this is an offline driver: at each
+step it strips the ids, decides them with the association module from the engine's
+estimate before the step, and hands the engine the step with the ids decided (a new
+landmark gets ``~k.i``, step k, sighting i; a sighting kept aside is left out).
+
+The joint covariance P of (pose, candidate landmarks) is not in either engine's public
+interface; the driver computes it from the information matrix (the point model:
+``information()``'s Ω, one axis, factored by CHOLMOD; SE(2): Jᵀ J at the current
+estimate). That scaffold is timed apart and left out of the per-step times, which are
+the decision (candidates, gates, JCBB) plus the engine's own ``apply``: what an engine
+that exposes P of a few variables cheaply (the point model's frontier holds it) would pay.
+
+Rows: Victoria Park with every id removed (both models; σ 0.632 m, 0.05 rad, in both
+runs), and a synthetic world per model that this script writes (twin landmarks 2 to 3
+sighting σ apart, detection probability 0.95, on average one spurious sighting per step,
+uniform in the sensor's field). Peers: the run with ids known, JCBB, and nearest
+neighbour with the same gates (no joint compatibility). BLAS runs on one thread.
+
+Metrics, each sighting having a reference id (the file's or the truth; a spurious
+sighting its own): pairwise precision and recall over pairs of sightings (same landmark
+in both, or not; an aside sighting is paired with none); landmarks found; false
+associations (a sighting paired with a landmark first made by a sighting of another
+reference) as a share of sightings; duplicates (landmarks beyond the first made by the
+sightings of one reference) as a share of the reference landmarks; sightings kept
+aside; ATE (the final trajectory's RMS position error against the truth, synthetic
+only) and the RMS distance to the final trajectory of the run with ids known.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sksparse.cholmod import cholesky, cholesky_AAt
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from slam_service.engine import create  # noqa: E402
+from slam_service.engine.association import (  # noqa: E402
+    Linear,
+    MeasurementModel,
+    RangeBearing,
+    associate,
+    candidates,
+)
+from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
+
+DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
+if not DATA.exists():
+    DATA = Path("/work/shared/data")
+VP_SIGMA = (0.632, 0.05)  # m and rad: the file's Cartesian σ, and that at its mean range of 12.4 m
+
+
+# -- the worlds ------------------------------------------------------------------
+
+
+@dataclass
+class World:
+    """Steps as a session takes them (ids in), the reference id of every sighting, and the truth."""
+
+    name: str
+    model: str  # "point" or "se2"
+    settings: dict[str, Any]
+    steps: list[dict[str, Any]]
+    truth: np.ndarray | None = None  # true poses, (steps + 1, 2 or 3)
+
+    def reference(self) -> list[str]:
+        return [str(m[0]) for s in self.steps for m in s["measurements"]]
+
+
+def victoria_park(model: str) -> World:
+    if model == "point":
+        header, *lines = (DATA / "victoria_park_linear.jsonl").read_text().splitlines()
+        h = json.loads(header)
+        settings = {"model": "point", "noise_model": "gaussian", "initial_pose": h["initial_pose"],
+                    "motion_noise": h["motion_noise"], "measurement_noise": VP_SIGMA[0]}
+    else:
+        header, *lines = (DATA / "se2" / "victoria_park.jsonl").read_text().splitlines()
+        h = json.loads(header)
+        settings = {k: h[k] for k in ("model", "initial_pose", "prior_noise", "motion_noise")}
+        settings["measurement_noise"] = list(VP_SIGMA)
+    return World(f"Victoria Park ({model})", model, settings, [json.loads(line) for line in lines])
+
+
+SYNTHETIC = {"pairs": 30, "radius": 25.0, "band": 6.0, "laps": 5, "step": 1.0, "field": 8.0,
+             "detection": 0.95, "spurious": 1.0}
+
+
+def synthetic(model: str, seed: int = 3) -> World:
+    """Twin landmarks (2 to 3 σ apart) along a circular road, driven around ``laps`` times.
+
+    The point model: σ 0.5 m per axis, motion σ 0.05 m per axis. SE(2): σ 0.3 m and
+    0.05 rad (0.3 m across at 6 m), motion σ (0.05 m, 0.05 m, 0.005 rad). The sensor sees
+    all around within ``field`` m; a landmark in the field is sighted with probability
+    0.95; spurious sightings, Poisson(1) a step, uniform over the field's disc.
+    """
+    c = SYNTHETIC
+    rng = np.random.default_rng(seed)
+    sigma = 0.5 if model == "point" else 0.3
+    angles = np.sort(rng.uniform(0, 2 * np.pi, c["pairs"]))
+    radii = c["radius"] + rng.uniform(-c["band"], c["band"], c["pairs"])
+    centres = np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
+    apart = rng.uniform(2.0, 3.0, c["pairs"]) * sigma
+    turn = rng.uniform(0, np.pi, c["pairs"])
+    offset = 0.5 * apart[:, None] * np.stack([np.cos(turn), np.sin(turn)], axis=1)
+    landmarks = np.concatenate([centres + offset, centres - offset])
+    n = round(c["laps"] * 2 * np.pi * c["radius"] / c["step"])
+    dtheta = c["step"] / c["radius"]
+    theta = np.pi / 2 + dtheta * np.arange(n + 1)
+    poses = np.stack([c["radius"] * np.cos(theta - np.pi / 2), c["radius"] * np.sin(theta - np.pi / 2), theta], 1)
+    poses[:, 2] = np.remainder(poses[:, 2] + np.pi, 2 * np.pi) - np.pi
+    steps = []
+    spurious = 0
+    motion_sd = np.array([0.05, 0.05]) if model == "point" else np.array([0.05, 0.05, 0.005])
+    for k in range(n):
+        p = poses[k]
+        sightings: list[list[Any]] = []
+        d = landmarks - p[:2]
+        seen = np.flatnonzero((np.hypot(d[:, 0], d[:, 1]) <= c["field"]) & (rng.uniform(size=len(d)) < c["detection"]))
+        points = [(f"t{j}", landmarks[j]) for j in seen]
+        for _ in range(rng.poisson(c["spurious"])):
+            r, b = c["field"] * math.sqrt(rng.uniform()), rng.uniform(-np.pi, np.pi)
+            points.append((f"s{spurious}", p[:2] + r * np.array([math.cos(b), math.sin(b)])))
+            spurious += 1
+        for i in rng.permutation(len(points)):
+            ident, point = points[i]
+            if model == "point":
+                z = point - p[:2] + rng.normal(0, sigma, 2)
+                sightings.append([ident, float(z[0]), float(z[1])])
+            else:
+                delta = point - p[:2]
+                r = float(np.hypot(*delta)) + rng.normal(0, sigma)
+                b = math.atan2(delta[1], delta[0]) - p[2] + rng.normal(0, 0.05)
+                sightings.append([ident, max(r, 1e-3), math.remainder(b, 2 * math.pi)])
+        if model == "point":
+            motion = poses[k + 1, :2] - p[:2] + rng.normal(0, motion_sd)
+            steps.append({"measurements": sightings, "motion": motion.tolist()})
+        else:
+            cth, sth = math.cos(p[2]), math.sin(p[2])
+            dx, dy = poses[k + 1, :2] - p[:2]
+            local = np.array([cth * dx + sth * dy, -sth * dx + cth * dy, dtheta]) + rng.normal(0, motion_sd)
+            steps.append({"measurements": sightings, "loop_closures": [], "motion": local.tolist()})
+    if model == "point":
+        settings: dict[str, Any] = {"model": "point", "noise_model": "gaussian", "initial_pose": poses[0, :2].tolist(),
+                                    "motion_noise": 0.05, "measurement_noise": sigma}
+        truth = poses[:, :2]
+    else:
+        settings = {"model": "se2", "initial_pose": poses[0].tolist(), "prior_noise": [1e-3] * 3,
+                    "motion_noise": motion_sd.tolist(), "measurement_noise": [sigma, 0.05]}
+        truth = poses
+    return World(f"synthetic ({model})", model, settings, steps, truth)
+
+
+def write(world: World, folder: Path) -> None:
+    """The steps with every id null (``<name>.jsonl``, header first) and the ids kept aside (``.truth.json``)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = world.name.replace(" ", "_").replace("(", "").replace(")", "")
+    lines = [json.dumps({"name": world.name, **world.settings})]
+    for s in world.steps:
+        lines.append(json.dumps({**s, "measurements": [[None, *m[1:]] for m in s["measurements"]]}))
+    (folder / f"{stem}.jsonl").write_text("\n".join(lines) + "\n")
+    truth = {"ids": [[m[0] if m[0].startswith("t") else None for m in s["measurements"]] for s in world.steps],
+             "poses": None if world.truth is None else world.truth.tolist()}
+    (folder / f"{stem}.truth.json").write_text(json.dumps(truth))
+
+
+# -- the engines, and what the driver reads of them ------------------------------
+
+
+class PointEngine:
+    """The point model (PointSLAM through ``create``); P from Ω of one axis (the axes share it)."""
+
+    model: MeasurementModel = Linear()
+
+    def __init__(self, settings: dict[str, Any]) -> None:
+        self.slam: Any = create(settings)
+        self.pose = np.array(settings["initial_pose"], dtype=float)
+        self.noise = np.eye(2) * settings["measurement_noise"] ** 2
+
+    def parse(self, raw: dict[str, Any]) -> Any:
+        return self.slam.model.parse_step(raw)
+
+    def apply_parsed(self, step: Any) -> None:
+        self.pose = np.array(self.slam.apply(step))
+
+    def sightings(self, raw: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        z = np.array([m[1:3] for m in raw["measurements"]], dtype=float).reshape(-1, 2)
+        return z, np.tile(self.noise, (len(z), 1, 1))
+
+    def ids(self) -> list[str]:
+        return list(self.slam.landmark_ids)
+
+    def map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Landmark means (L, 2), their marginal σ (L,), the pose's covariance."""
+        points = self.slam.landmarks()
+        ids = self.ids()
+        means = np.array([points[i] for i in ids]).reshape(-1, 2)
+        cov = self.slam.landmark_covariances()
+        sd = np.sqrt(np.array([cov[i][0, 0] for i in ids]))
+        return means, sd, self.slam.pose_covariance()
+
+    def joint(self, chosen: np.ndarray) -> np.ndarray:
+        """P of (p_k, l_chosen): Ω⁻¹ of one axis at those variables, ⊗ I₂."""
+        omega, _ = self.slam.information()
+        axis = omega[0::2, 0::2].tocsc()
+        n = self.slam.steps + 1
+        at = np.concatenate([[n - 1], n + chosen])
+        unit = np.zeros((axis.shape[0], len(at)))
+        unit[at, np.arange(len(at))] = 1.0
+        block = cholesky(axis)(unit)[at]
+        return np.kron(block, np.eye(2))  # type: ignore[no-any-return]
+
+    def poses(self) -> np.ndarray:
+        return self.slam.poses()  # type: ignore[no-any-return]
+
+
+class SE2Engine:
+    """SE2SLAM; P from (Jᵀ J)⁻¹ at the current estimate, landmark σ as last known (it only shrinks)."""
+
+    model: MeasurementModel = RangeBearing()
+
+    def __init__(self, settings: dict[str, Any]) -> None:
+        self.settings = SE2Settings.parse(settings)
+        self.slam = SE2SLAM(self.settings)
+        self.noise = np.diag(np.square(self.settings.measurement_noise))
+        self.sd: list[float] = []
+        self._factor: Any = None
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self.slam.graph.poses[-1].copy()  # type: ignore[no-any-return]
+
+    def parse(self, raw: dict[str, Any]) -> Any:
+        return self.settings.parse_step(raw)
+
+    def apply_parsed(self, step: Any) -> None:
+        self._factor = None
+        before = len(self.slam.landmark_ids)
+        self.slam.apply(step)
+        cov = np.zeros((3, 3)) if self._pose_cov is None else self._pose_cov
+        first = {}
+        for m in step.measurements:
+            first.setdefault(m.landmark, m)
+        for name in self.slam.landmark_ids[before:]:  # a new landmark's σ: at most its sighting's reach
+            m = first[name]
+            self.sd.append(float(self.model.reach(np.array([[m.range, m.bearing]]), self.noise[None], cov)[0]))
+
+    def sightings(self, raw: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        z = np.array([m[1:3] for m in raw["measurements"]], dtype=float).reshape(-1, 2)
+        return z, np.tile(self.noise, (len(z), 1, 1))
+
+    def ids(self) -> list[str]:
+        return list(self.slam.landmark_ids)
+
+    _pose_cov: np.ndarray | None = None
+
+    def _solve(self, offsets: np.ndarray, width: np.ndarray) -> np.ndarray:
+        if self._factor is None:
+            a, _, _ = self.slam.graph.linearize()
+            self._factor = cholesky_AAt(a)
+        cols = np.concatenate([o + np.arange(w) for o, w in zip(offsets, width, strict=True)])
+        unit = np.zeros((self.slam.graph.dim, len(cols)))
+        unit[cols, np.arange(len(cols))] = 1.0
+        return self._factor(unit)[cols]  # type: ignore[no-any-return]
+
+    def map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        g = self.slam.graph
+        self._pose_cov = self._solve(g.pose_offset.view[-1:, 0], np.array([3]))
+        return g.landmarks.copy().reshape(-1, 2), np.array(self.sd), self._pose_cov
+
+    def joint(self, chosen: np.ndarray) -> np.ndarray:
+        g = self.slam.graph
+        offsets = np.concatenate([g.pose_offset.view[-1:, 0], g.landmark_offset.view[chosen, 0]])
+        p = self._solve(offsets, np.array([3] + [2] * len(chosen)))
+        for k, j in enumerate(chosen):  # what was learned of the candidates' σ
+            block = p[3 + 2 * k:5 + 2 * k, 3 + 2 * k:5 + 2 * k]
+            self.sd[j] = min(self.sd[j], math.sqrt(max(float(np.linalg.eigvalsh(block)[-1]), 0.0)))
+        return p
+
+    def poses(self) -> np.ndarray:
+        return self.slam.poses()
+
+
+ENGINES: dict[str, Any] = {"point": PointEngine, "se2": SE2Engine}
+
+
+# -- the runs ----------------------------------------------------------------------
+
+
+@dataclass
+class Run:
+    peer: str
+    times: list[float] = field(default_factory=list)  # per step: decision + engine apply
+    scaffold: float = 0.0  # the driver's own P from the information matrix, not in ``times``
+    labels: list[str | None] = field(default_factory=list)  # per sighting: the id given, or None (aside)
+    poses: np.ndarray | None = None
+
+    def ms(self, q: float) -> float:
+        return float(np.percentile(self.times, q) * 1e3)
+
+
+def known(world: World) -> Run:
+    engine = ENGINES[world.model](world.settings)
+    run = Run("ids known")
+    for s in world.steps:
+        parsed = engine.parse(s)
+        t = time.perf_counter()
+        engine.apply_parsed(parsed)
+        run.times.append(time.perf_counter() - t)
+        run.labels.extend(str(m[0]) for m in s["measurements"])
+    run.poses = engine.poses()
+    return run
+
+
+def unknown(world: World, joint: bool) -> Run:
+    engine = ENGINES[world.model](world.settings)
+    run = Run("JCBB" if joint else "nearest neighbour")
+    model = engine.model
+    for k, s in enumerate(world.steps):
+        if not s["measurements"]:
+            parsed = engine.parse(s)
+            t = time.perf_counter()
+            engine.apply_parsed(parsed)
+            run.times.append(time.perf_counter() - t)
+            continue
+        z, noise = engine.sightings(s)
+        ids = engine.ids()
+        t0 = time.perf_counter()
+        means, sd, pose_cov = engine.map() if ids else (np.empty((0, 2)), np.empty(0), None)
+        t1 = time.perf_counter()
+        pose = engine.pose
+        near = candidates(model, pose, pose_cov, means, sd, z, noise) if ids else np.empty(0, dtype=np.intp)
+        t2 = time.perf_counter()
+        cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
+        t3 = time.perf_counter()
+        decision = associate(model, pose, means[near], cov, z, noise, joint=joint)
+        given: list[str | None] = []
+        for i, (j, aside) in enumerate(zip(decision.pairs, decision.aside, strict=True)):
+            if j is not None:
+                given.append(ids[int(near[j])])
+            elif aside:
+                given.append(None)
+            else:
+                name = f"~{k}.{i}"
+                given.append(name)
+        measurements = [[g, *m[1:]] for g, m in zip(given, s["measurements"], strict=True) if g is not None]
+        parsed = engine.parse({**s, "measurements": measurements})
+        t4 = time.perf_counter()
+        engine.apply_parsed(parsed)
+        t5 = time.perf_counter()
+        run.times.append((t2 - t1) + (t4 - t3) + (t5 - t4))
+        run.scaffold += (t1 - t0) + (t3 - t2)
+        run.labels.extend(given)
+    run.poses = engine.poses()
+    return run
+
+
+# -- the metrics -----------------------------------------------------------------
+
+
+def pairs(n: int) -> int:
+    return n * (n - 1) // 2
+
+
+def metrics(run: Run, reference: list[str], spurious: set[str], base: Run, truth: np.ndarray | None) -> dict[str, Any]:
+    table = Counter((e, r) for e, r in zip(run.labels, reference, strict=True) if e is not None)
+    same_both = sum(pairs(c) for c in table.values())
+    same_est = sum(pairs(c) for c in Counter(e for e in run.labels if e is not None).values())
+    same_ref = sum(pairs(c) for c in Counter(reference).values())
+    # each landmark is the reference most of its sightings have (ties: the first seen); a sighting of
+    # another reference is a false association, and a reference that is most of several is duplicated
+    votes: dict[str, Counter[str]] = {}
+    for e, r in zip(run.labels, reference, strict=True):
+        if e is not None:
+            votes.setdefault(e, Counter())[r] += 1
+    maker = {e: c.most_common(1)[0][0] for e, c in votes.items()}
+    false = sum(sum(c.values()) - c[maker[e]] for e, c in votes.items())
+    made_by = Counter(maker.values())
+    true_refs = {r for r in reference if r not in spurious}
+    duplicates = sum(max(0, made_by[r] - 1) for r in true_refs)
+    assert run.poses is not None and base.poses is not None
+    rms = float(np.sqrt(np.mean(np.sum((run.poses[:, :2] - base.poses[:, :2]) ** 2, axis=1))))
+    ate = None if truth is None else float(np.sqrt(np.mean(np.sum((run.poses[:, :2] - truth[:, :2]) ** 2, axis=1))))
+    return {
+        "precision": same_both / same_est if same_est else 1.0,
+        "recall": same_both / same_ref if same_ref else 1.0,
+        "found": len(maker),
+        "spurious made": sum(made_by[r] for r in spurious),
+        "false": false / len(reference),
+        "duplicates": duplicates / len(true_refs),
+        "aside": sum(e is None for e in run.labels) / len(reference),
+        "rms to known": rms,
+        "ate": ate,
+        "total": float(np.sum(run.times)),
+        "p50": run.ms(50),
+        "p99": run.ms(99),
+        "scaffold": run.scaffold,
+    }
+
+
+def row(world: World, peers: list[str]) -> list[tuple[str, dict[str, Any]]]:
+    reference = world.reference()
+    spurious = {r for r in reference if r.startswith("s")} if world.truth is not None else set()
+    base = known(world)
+    out = [("ids known", metrics(base, reference, spurious, base, world.truth))]
+    for peer in peers:
+        run = unknown(world, joint=peer == "jcbb")
+        out.append((run.peer, metrics(run, reference, spurious, base, world.truth)))
+    return out
+
+
+def show(world: World, results: list[tuple[str, dict[str, Any]]]) -> str:
+    true_landmarks = len({r for r in world.reference() if not r.startswith("s")}) if world.truth is not None \
+        else len(set(world.reference()))
+    sightings = len(world.reference())
+    head = (f"\n{world.name}: {len(world.steps)} steps, {sightings} sightings, {true_landmarks} reference landmarks\n"
+            "| peer | precision | recall | landmarks found | false assoc. / sightings | duplicates / landmarks |"
+            " aside / sightings | ATE m | RMS to ids known m | total s | p50 ms | p99 ms | scaffold s |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for peer, m in results:
+        ate = "-" if m["ate"] is None else f"{m['ate']:.3f}"
+        found = f"{m['found']}" + (f" ({m['spurious made']} spurious)" if world.truth is not None else "")
+        lines.append(f"| {peer} | {m['precision']:.2%} | {m['recall']:.2%} | {found} | {m['false']:.2%} |"
+                     f" {m['duplicates']:.2%} | {m['aside']:.2%} | {ate} | {m['rms to known']:.3f} |"
+                     f" {m['total']:.2f} | {m['p50']:.3f} | {m['p99']:.3f} | {m['scaffold']:.1f} |")
+    return "\n".join(lines)
+
+
+def targets(world: World, results: list[tuple[str, dict[str, Any]]]) -> str:
+    by = dict(results)
+    base, ours = by["ids known"], by.get("JCBB")
+    if ours is None:
+        return ""
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    out = []
+    if world.truth is None:  # Victoria Park
+        out += [f"precision >= 99.5%: {ours['precision']:.2%} -> {met(ours['precision'] >= 0.995)}",
+                f"recall >= 98%: {ours['recall']:.2%} -> {met(ours['recall'] >= 0.98)}",
+                f"landmarks found 151 ± 5: {ours['found']} -> {met(abs(ours['found'] - 151) <= 5)}",
+                f"trajectory within 0.5 m RMS of ids known: {ours['rms to known']:.3f} m -> "
+                f"{met(ours['rms to known'] <= 0.5)}",
+                f"total <= 2 x ids known: {ours['total']:.2f} s vs {base['total']:.2f} s -> "
+                f"{met(ours['total'] <= 2 * base['total'])}",
+                f"p99 per step <= 30 ms: {ours['p99']:.2f} ms -> {met(ours['p99'] <= 30)}"]
+    else:
+        out += [f"false associations <= 1% of sightings: {ours['false']:.2%} -> {met(ours['false'] <= 0.01)}",
+                f"duplicates <= 1% of landmarks: {ours['duplicates']:.2%} -> {met(ours['duplicates'] <= 0.01)}",
+                f"ATE <= 1.1 x ids known: {ours['ate']:.3f} m vs {base['ate']:.3f} m -> "
+                f"{met(ours['ate'] <= 1.1 * base['ate'])}"]
+    return "\n".join(f"  {world.name}: {line}" for line in out)
+
+
+def decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int = 300, seed: int = 5) -> str:
+    """p50 of one decision (candidates over the whole map, then JCBB) against the map's size, the
+    map's density and the sightings per step fixed: what grows is the map, not what is near."""
+    rng = np.random.default_rng(seed)
+    model = Linear()
+    lines = ["\ndecision cost against the map's size (point model, density 1 per 100 m², field 8 m)",
+             "| landmarks | p50 ms | p99 ms | candidates per step (mean) |", "|---|---|---|---|"]
+    for size in sizes:
+        side = math.sqrt(size * 100.0)
+        means = rng.uniform(0, side, (size, 2))
+        sd = np.full(size, 0.1)
+        times, counts = [], []
+        for _ in range(steps):
+            pose = rng.uniform(10, side - 10, 2)
+            seen = np.flatnonzero(np.hypot(*(means - pose).T) <= 8.0)
+            z = means[seen] - pose + rng.normal(0, 0.5, (len(seen), 2))
+            noise = np.tile(np.eye(2) * 0.25, (len(z), 1, 1))
+            t = time.perf_counter()
+            near = candidates(model, pose, np.eye(2) * 0.01, means, sd, z, noise)
+            cov = np.eye(2 + 2 * len(near)) * 0.01
+            associate(model, pose, means[near], cov, z, noise)
+            times.append(time.perf_counter() - t)
+            counts.append(len(near))
+        lines.append(f"| {size:,} | {np.percentile(times, 50) * 1e3:.3f} | {np.percentile(times, 99) * 1e3:.3f} |"
+                     f" {np.mean(counts):.1f} |")
+    return "\n".join(lines)
+
+
+ROWS = {"vp-point": lambda: victoria_park("point"), "vp-se2": lambda: victoria_park("se2"),
+        "synthetic-point": lambda: synthetic("point"), "synthetic-se2": lambda: synthetic("se2")}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--rows", default=",".join([*ROWS, "cost"]))
+    parser.add_argument("--peers", default="jcbb,nn")
+    parser.add_argument("--worlds", type=Path, default=Path("/tmp/association-worlds"))
+    args = parser.parse_args()
+    peers = args.peers.split(",")
+    summary = []
+    with threadpool_limits(1):
+        for name in args.rows.split(","):
+            if name == "cost":
+                print(decision_cost(), flush=True)
+                continue
+            world = ROWS[name]()
+            if world.truth is not None:
+                write(world, args.worlds)
+            results = row(world, peers)
+            print(show(world, results), flush=True)
+            summary.append(targets(world, results))
+    print("\nTargets of issue 21 (JCBB):")
+    print("\n".join(s for s in summary if s))
+
+
+if __name__ == "__main__":
+    main()
