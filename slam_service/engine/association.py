@@ -54,7 +54,7 @@ from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.linalg import cho_factor, cho_solve
 from scipy.stats import chi2
 
 GATE_PROBABILITY = 0.99  # a pairing's gate, χ²_d(p)
@@ -228,12 +228,15 @@ class Linearized:
             raise ValueError(f"covariance must be {r + 2 * n}x{r + 2 * n} (pose then {n} landmarks), "
                              f"got {covariance.shape}")
         h, dp, dl = model.predict(pose, landmarks.reshape(n, 2))
-        jac = np.zeros((n, d, r + 2 * n))
-        jac[:, :, :r] = dp
-        for j in range(n):
-            jac[j, :, r + 2 * j:r + 2 * j + 2] = dl[j]
-        stacked = jac.reshape(n * d, r + 2 * n)
-        return cls(model.innovation(z[:, None, :], h[None, :, :]), stacked @ covariance @ stacked.T, noise)
+        # H P Hᵀ block by block, H_j = [∂h/∂x_r, 0, .., ∂h/∂l_j, .., 0]: O(n² d²), no dense H
+        c = covariance
+        pp, pl = c[:r, :r], c[:r, r:].reshape(r, n, 2)
+        ll = c[r:, r:].reshape(n, 2, n, 2)
+        a = np.einsum("jdr,rs,kes->jdke", dp, pp, dp)
+        b = np.einsum("jdr,rkf,kef->jdke", dp, pl, dl)
+        e = np.einsum("jdf,jfkg,keg->jdke", dl, ll, dl)
+        predicted = (a + b + b.transpose(2, 3, 0, 1) + e).reshape(n * d, n * d)
+        return cls(model.innovation(z[:, None, :], h[None, :, :]), predicted, noise)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -286,6 +289,7 @@ class _Search:
         self.chol = np.zeros((m * d, m * d))  # L of S_H, leading |H| d rows
         self.white = np.zeros(m * d)  # y = L⁻¹ ν_H
         self.path: list[tuple[int, int]] = []
+        self.rows: list[int] = []  # rows of H P Hᵀ of the landmarks on the path
         self.taken: set[int] = set()
         self.best: tuple[tuple[int, int], ...] = ()
         self.best_distance = math.inf
@@ -298,8 +302,9 @@ class _Search:
         own = p.block(j, j) + p.noise[i]
         nu = p.innovation[i, j]
         if k:
-            cross = np.concatenate([p.block(j, b) for _, b in self.path], axis=1)  # B, d x k
-            low = solve_triangular(self.chol[:k, :k], cross.T, lower=True).T  # L₂₁ = B L⁻ᵀ
+            cross = p.predicted[j * d:(j + 1) * d, self.rows]  # B, d x k
+            # L₂₁ = B L⁻ᵀ; numpy's solve: scipy's triangular one costs more in checks than it saves here
+            low = np.linalg.solve(self.chol[:k, :k], cross.T).T
             own = own - low @ low.T
             nu = nu - low @ self.white[:k]
         else:
@@ -308,7 +313,7 @@ class _Search:
             corner = np.linalg.cholesky(own)
         except np.linalg.LinAlgError:  # S_H' not positive definite: numerically degenerate, no pairing
             return None
-        y = solve_triangular(corner, nu, lower=True)
+        y = np.linalg.solve(corner, nu)
         total = distance + float(y @ y)
         if total > gate(d * (len(self.path) + 1), self.probability):
             return None
@@ -336,9 +341,11 @@ class _Search:
             if total is None:
                 continue
             self.path.append((i, j))
+            self.rows.extend(range(j * self.d, (j + 1) * self.d))
             self.taken.add(j)
             self.run(i + 1, total)
             self.path.pop()
+            del self.rows[-self.d:]
             self.taken.discard(j)
         self.run(i + 1, distance)  # sighting i unpaired
 
