@@ -33,13 +33,15 @@ one term per pairing through an incremental Cholesky factor of S_H:
 so that an extension costs O(|H| d²), not a new factorization.
 
 **New or aside.** A sighting left unpaired is a new landmark unless it lies too near a
-*free* known landmark (one no other sighting of the step was paired with) to be a
-new one: D²_ij ≤ χ²_d(p_new), p_new = 0.9999 by default (a looser gate than the
-pairing's). Such a sighting is ambiguous (it may be that landmark, seen with the
-pose off, or a new one beside it): it is kept aside, used for nothing, and reported,
-so that an ambiguous sighting never makes a duplicate landmark. A landmark taken by
-another sighting of the step is no reason to hold one aside: by mutual exclusion
-the sighting cannot be it.
+known landmark to be a new one: D²_ij ≤ χ²_d(p_new) for some candidate j, p_new = 0.9999
+by default (a looser gate than the pairing's). Such a sighting is ambiguous (it may be
+that landmark, seen with the pose off, or a new one beside it): it is kept aside, used
+for nothing, and reported, so that an ambiguous sighting never makes a duplicate
+landmark. That holds too for a landmark another sighting of the step was paired with
+(the sighting lost it by mutual exclusion): which of the two is the landmark is itself
+uncertain, and the synthetic benchmark makes six times the duplicates when such a
+sighting is made new instead. The price: a landmark first seen beside a known one, in
+its gate, is made only once it is seen apart from it (or both first in one step).
 
 The search is deterministic: sightings in the caller's order, each one's candidates
 by increasing D²_ij (ties by index), strict improvement only; no randomness.
@@ -58,7 +60,7 @@ from scipy.linalg import cho_factor, cho_solve
 from scipy.stats import chi2
 
 GATE_PROBABILITY = 0.99  # a pairing's gate, χ²_d(p)
-NEW_PROBABILITY = 0.9999  # a new landmark lies beyond χ²_d(p_new) of every free landmark
+NEW_PROBABILITY = 0.9999  # a new landmark lies beyond χ²_d(p_new) of every known one
 MAX_NODES = 200_000  # nodes of the interpretation tree searched at most; then the best found
 
 
@@ -399,12 +401,9 @@ def nearest_neighbour(problem: Linearized, probability: float = GATE_PROBABILITY
 
 def aside(hypothesis: Hypothesis, individual: np.ndarray, dimension: int,
           probability: float = NEW_PROBABILITY) -> tuple[bool, ...]:
-    """Per sighting: unpaired, yet within χ²_d(p_new) of a landmark no sighting of the step took
-    (``individual``: D²_ij, (m, n))."""
-    free = np.ones(individual.shape[1], dtype=bool)
-    free[[j for j in hypothesis.pairs if j is not None]] = False
+    """Per sighting: unpaired, yet within χ²_d(p_new) of a known landmark (``individual``: D²_ij, (m, n))."""
     limit = gate(dimension, probability)
-    near = [bool((row[free] <= limit).any()) for row in individual]
+    near = [bool((row <= limit).any()) for row in individual]
     return tuple(near[i] and j is None for i, j in enumerate(hypothesis.pairs))
 
 

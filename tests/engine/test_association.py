@@ -278,12 +278,12 @@ def test_mutual_exclusion_two_sightings_one_landmark():
     noise = np.tile(np.eye(2) * 0.04, (2, 1, 1))
     decision = associate(model, pose, landmarks, cov, z, noise)
     assert decision.pairs == (None, 0)  # the nearer one
-    assert decision.new == (True, False)  # the other cannot be the landmark taken: a new one, not aside
+    assert decision.aside == (True, False)  # the other: which of the two is the landmark is uncertain
 
 
 def test_too_near_to_be_new_is_kept_aside():
-    """Beyond the pairing gate χ²₂(0.99) = 9.21 but within χ²₂(0.9999) = 18.42 of a free landmark:
-    aside; beyond that: new; near only a landmark another sighting took: new."""
+    """Beyond the pairing gate χ²₂(0.99) = 9.21 but within χ²₂(0.9999) = 18.42 of a known landmark:
+    aside, also when another sighting took that landmark; beyond that: new."""
     model = Linear()
     pose, landmarks = np.zeros(2), np.array([[0.0, 10.0], [30.0, 0.0]])
     cov = _known(2, 0.0, 0.0)
@@ -295,10 +295,10 @@ def test_too_near_to_be_new_is_kept_aside():
     assert decision.pairs == (None, None, 1)
     assert decision.aside == (True, False, False)
     assert decision.new == (False, True, False)
-    # the same sighting when the only landmark near it is taken by a better one: new
+    # the same sighting when the landmark near it is taken by a better one: aside still
     z2 = np.array([[0.0, 10.0 + math.sqrt(12.0)], [0.0, 10.1]])
     d2 = associate(model, pose, landmarks, cov + 1e-12 * np.eye(6), z2, noise[:2])
-    assert d2.pairs == (None, 0) and d2.new == (True, False)
+    assert d2.pairs == (None, 0) and d2.aside == (True, False)
     # and beyond the looser gate: new
     z3 = np.array([[0.0, 10.0 + math.sqrt(19.0)]])
     assert associate(model, pose, landmarks, cov + 1e-12 * np.eye(6), z3, noise[:1]).new == (True,)
