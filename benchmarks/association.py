@@ -55,6 +55,7 @@ sys.path.insert(0, str(ROOT))
 from slam_service.engine import create  # noqa: E402
 from slam_service.engine.association import (  # noqa: E402
     Linear,
+    Linearized,
     MeasurementModel,
     RangeBearing,
     associate,
@@ -350,7 +351,7 @@ def unknown(world: World, joint: bool) -> Run:
         t2 = time.perf_counter()
         cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
         t3 = time.perf_counter()
-        decision = associate(model, pose, means[near], cov, z, noise, joint=joint)
+        decision = associate(Linearized.build(model, pose, means[near], cov, z, noise), joint=joint)
         given: list[str | None] = []
         for i, (j, aside) in enumerate(zip(decision.pairs, decision.aside, strict=True)):
             if j is not None:
@@ -491,7 +492,7 @@ def decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int = 30
             t = time.perf_counter()
             near = candidates(model, pose, np.eye(2) * 0.01, means, sd, z, noise)
             cov = np.eye(2 + 2 * len(near)) * 0.01
-            associate(model, pose, means[near], cov, z, noise)
+            associate(Linearized.build(model, pose, means[near], cov, z, noise))
             times.append(time.perf_counter() - t)
             counts.append(len(near))
         lines.append(f"| {size:,} | {np.percentile(times, 50) * 1e3:.3f} | {np.percentile(times, 99) * 1e3:.3f} |"

@@ -224,12 +224,17 @@ class Linearized:
         z: np.ndarray,
         noise: np.ndarray,
     ) -> Linearized:
-        """From the joint state x = (x_r, l_1, ..., l_n) with covariance P (``covariance``)."""
+        """Sightings z (m, d) with noise R (m, d, d) against candidates l_1..l_n (n, 2), from the joint
+        state x = (x_r, l_1, ..., l_n) with covariance P (``covariance``), in that order."""
+        pose, covariance = np.asarray(pose, dtype=float), np.asarray(covariance, dtype=float)
+        z = np.asarray(z, dtype=float).reshape(-1, model.dim)
+        noise = np.asarray(noise, dtype=float).reshape(len(z), model.dim, model.dim)
+        landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)
         n, d, r = len(landmarks), model.dim, model.pose_dim
         if covariance.shape != (r + 2 * n, r + 2 * n):
             raise ValueError(f"covariance must be {r + 2 * n}x{r + 2 * n} (pose then {n} landmarks), "
                              f"got {covariance.shape}")
-        h, dp, dl = model.predict(pose, landmarks.reshape(n, 2))
+        h, dp, dl = model.predict(pose, landmarks)
         # H P Hᵀ block by block, H_j = [∂h/∂x_r, 0, .., ∂h/∂l_j, .., 0]: O(n² d²), no dense H
         c = covariance
         pp, pl = c[:r, :r], c[:r, r:].reshape(r, n, 2)
@@ -422,30 +427,19 @@ class Decision:
 
 
 def associate(
-    model: MeasurementModel,
-    pose: np.ndarray,
-    landmarks: np.ndarray,
-    covariance: np.ndarray,
-    z: np.ndarray,
-    noise: np.ndarray,
+    problem: Linearized,
     probability: float = GATE_PROBABILITY,
     new_probability: float = NEW_PROBABILITY,
     joint: bool = True,
 ) -> Decision:
-    """Decide a step's sightings z (m, d) with noise R (m, d, d) against candidate landmarks (n, 2).
+    """Decide a step's sightings against its candidate landmarks (``Linearized.build``).
 
-    ``covariance`` is P of (x_r, l_1, ..., l_n), in that order. ``joint=False`` is the
-    nearest-neighbour peer (same gates, no joint compatibility).
+    ``joint=False`` is the nearest-neighbour peer (same gates, no joint compatibility).
     """
     if not 0.0 < probability <= new_probability < 1.0:
         raise ValueError(f"probabilities must satisfy 0 < probability ({probability}) <= new_probability "
                          f"({new_probability}) < 1")
-    z = np.asarray(z, dtype=float).reshape(-1, model.dim)
-    noise = np.asarray(noise, dtype=float).reshape(len(z), model.dim, model.dim)
-    landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)
-    problem = Linearized.build(model, np.asarray(pose, dtype=float), landmarks, np.asarray(covariance, dtype=float),
-                               z, noise)
     d2 = problem.individual()
     hypothesis = (jcbb(problem, probability, individual=d2) if joint
                   else nearest_neighbour(problem, probability, individual=d2))
-    return Decision(hypothesis.pairs, aside(hypothesis, d2, model.dim, new_probability), hypothesis.distance)
+    return Decision(hypothesis.pairs, aside(hypothesis, d2, problem.shape[2], new_probability), hypothesis.distance)

@@ -149,14 +149,19 @@ def random_step(seed: int) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np
     return bearing, x, cov, np.array(z), np.array(noise), landmarks
 
 
+def random_problem(seed: int) -> tuple[Reference, Linearized]:
+    """A random step as the reference sees it and as the module builds it."""
+    bearing, x, cov, z, noise, landmarks = random_step(seed)
+    model = RangeBearing() if bearing else Linear()
+    ref = Reference(bearing, x, len(landmarks), cov, z, noise)
+    return ref, Linearized.build(model, x[:model.pose_dim], landmarks, cov, z, noise)
+
+
 @settings(max_examples=400, deadline=None)
 @given(st.integers(0, 2**32 - 1))
 def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed):
-    bearing, x, cov, z, noise, landmarks = random_step(seed)
-    n, r = len(landmarks), 3 if bearing else 2
-    model = RangeBearing() if bearing else Linear()
-    ref = Reference(bearing, x, n, cov, z, noise)
-    found = jcbb(Linearized.build(model, x[:r], landmarks, cov, z, noise), 0.99)
+    ref, problem = random_problem(seed)
+    found = jcbb(problem, 0.99)
     everything = ref.brute_force(0.99)
     pairings, best, pairs = everything[0]
     assert found.pairings == pairings
@@ -172,12 +177,9 @@ def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed):
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1))
 def test_individual_distances_and_predicted_covariance_against_finite_differences(seed):
-    bearing, x, cov, z, noise, landmarks = random_step(seed)
-    n, r = len(landmarks), 3 if bearing else 2
-    model = RangeBearing() if bearing else Linear()
-    ref = Reference(bearing, x, n, cov, z, noise)
-    d2 = Linearized.build(model, x[:r], landmarks, cov, z, noise).individual()
-    expected = np.array([[ref.d2([(i, j)]) for j in range(n)] for i in range(len(z))])
+    ref, problem = random_problem(seed)
+    d2 = problem.individual()
+    expected = np.array([[ref.d2([(i, j)]) for j in range(ref.n)] for i in range(len(ref.z))])
     np.testing.assert_allclose(d2, expected, rtol=1e-5)
 
 
@@ -209,7 +211,7 @@ def test_a_sighting_pairs_just_inside_the_gate_and_not_just_outside():
         z = (landmark[0] - pose + nu)[None]
         problem = Linearized.build(model, pose, landmark, cov, z, noise)
         assert problem.individual()[0, 0] == pytest.approx(limit * factor, rel=1e-12)
-        decision = associate(model, pose, landmark, cov, z, noise)
+        decision = associate(Linearized.build(model, pose, landmark, cov, z, noise))
         assert decision.pairs == ((0,) if paired else (None,))
 
 
@@ -227,10 +229,10 @@ def test_twin_landmarks_two_sightings_nearest_neighbour_loses_one():
     cov = _known(2, 1e-6, 1e-6)
     z = np.array([[11.5, 0.0], [14.5, 0.0]])
     noise = np.tile(np.eye(2), (2, 1, 1))
-    joint = associate(model, pose, landmarks, cov, z, noise)
+    joint = associate(Linearized.build(model, pose, landmarks, cov, z, noise))
     assert joint.pairs == (0, 1)
     assert joint.distance == pytest.approx(1.5**2 + 2.0**2, rel=1e-5)
-    greedy = associate(model, pose, landmarks, cov, z, noise, joint=False)
+    greedy = associate(Linearized.build(model, pose, landmarks, cov, z, noise), joint=False)
     assert greedy.pairs == (1, None)
 
 
@@ -261,7 +263,7 @@ def test_bearings_around_pi_pair_with_the_landmark_behind():
     z = np.array([[10.0, -math.pi + 0.003]])
     h, _, _ = model.predict(pose, landmarks)
     assert h[0, 1] > 3.1 and z[0, 1] < -3.1
-    decision = associate(model, pose, landmarks, cov, z, noise)
+    decision = associate(Linearized.build(model, pose, landmarks, cov, z, noise))
     assert decision.pairs == (0,)
     ref = Reference(True, np.concatenate([pose, landmarks.ravel()]), 2, cov, z, noise)
     assert decision.distance == pytest.approx(ref.d2([(0, 0)]), rel=1e-6)
@@ -276,7 +278,7 @@ def test_mutual_exclusion_two_sightings_one_landmark():
     cov = _known(1, 0.01, 0.01)
     z = np.array([[5.05, 5.0], [4.98, 5.01]])
     noise = np.tile(np.eye(2) * 0.04, (2, 1, 1))
-    decision = associate(model, pose, landmarks, cov, z, noise)
+    decision = associate(Linearized.build(model, pose, landmarks, cov, z, noise))
     assert decision.pairs == (None, 0)  # the nearer one
     assert decision.aside == (True, False)  # the other: which of the two is the landmark is uncertain
 
@@ -291,29 +293,30 @@ def test_too_near_to_be_new_is_kept_aside():
     z = np.array([[0.0, 10.0 + math.sqrt(12.0)],   # D² 12 to the first: aside
                   [0.0, -20.0],                    # far from both: new
                   [30.0, 0.2]])                    # paired with the second
-    decision = associate(model, pose, landmarks, cov + 1e-12 * np.eye(6), z, noise)
+    decision = associate(Linearized.build(model, pose, landmarks, cov + 1e-12 * np.eye(6), z, noise))
     assert decision.pairs == (None, None, 1)
     assert decision.aside == (True, False, False)
     assert decision.new == (False, True, False)
     # the same sighting when the landmark near it is taken by a better one: aside still
     z2 = np.array([[0.0, 10.0 + math.sqrt(12.0)], [0.0, 10.1]])
-    d2 = associate(model, pose, landmarks, cov + 1e-12 * np.eye(6), z2, noise[:2])
+    d2 = associate(Linearized.build(model, pose, landmarks, cov + 1e-12 * np.eye(6), z2, noise[:2]))
     assert d2.pairs == (None, 0) and d2.aside == (True, False)
     # and beyond the looser gate: new
     z3 = np.array([[0.0, 10.0 + math.sqrt(19.0)]])
-    assert associate(model, pose, landmarks, cov + 1e-12 * np.eye(6), z3, noise[:1]).new == (True,)
+    far = Linearized.build(model, pose, landmarks, cov + 1e-12 * np.eye(6), z3, noise[:1])
+    assert associate(far).new == (True,)
 
 
 def test_no_candidates_every_sighting_is_new():
     noise = np.tile(np.eye(2), (2, 1, 1))
-    decision = associate(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((2, 2)), noise)
+    decision = associate(Linearized.build(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((2, 2)), noise))
     assert decision.pairs == (None, None) and decision.new == (True, True)
 
 
 def test_probabilities_out_of_order_are_refused():
+    problem = Linearized.build(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((1, 2)), np.eye(2)[None])
     with pytest.raises(ValueError, match="new_probability"):
-        associate(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((1, 2)), np.eye(2)[None],
-                  probability=0.99, new_probability=0.9)
+        associate(problem, probability=0.99, new_probability=0.9)
 
 
 @settings(max_examples=200, deadline=None)
@@ -354,7 +357,5 @@ def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed):
 
 
 def test_the_same_step_gives_the_same_decision():
-    bearing, x, cov, z, noise, landmarks = random_step(7)
-    model, r = (RangeBearing(), 3) if bearing else (Linear(), 2)
-    first = associate(model, x[:r], landmarks, cov, z, noise)
-    assert all(associate(model, x[:r], landmarks, cov, z, noise) == first for _ in range(3))
+    first = associate(random_problem(7)[1])
+    assert all(associate(random_problem(7)[1]) == first for _ in range(3))
