@@ -393,6 +393,7 @@ def metrics(run: Run, reference: list[str], spurious: set[str], base: Run, truth
             votes.setdefault(e, Counter())[r] += 1
     maker = {e: c.most_common(1)[0][0] for e, c in votes.items()}
     false = sum(sum(c.values()) - c[maker[e]] for e, c in votes.items())
+    false_spurious = sum(n for e, c in votes.items() for r, n in c.items() if r != maker[e] and r in spurious)
     made_by = Counter(maker.values())
     true_refs = {r for r in reference if r not in spurious}
     duplicates = sum(max(0, made_by[r] - 1) for r in true_refs)
@@ -405,6 +406,7 @@ def metrics(run: Run, reference: list[str], spurious: set[str], base: Run, truth
         "found": len(maker),
         "spurious made": sum(made_by[r] for r in spurious),
         "false": false / len(reference),
+        "false spurious": false_spurious / len(reference),
         "duplicates": duplicates / len(true_refs),
         "aside": sum(e is None for e in run.labels) / len(reference),
         "rms to known": rms,
@@ -432,15 +434,17 @@ def show(world: World, results: list[tuple[str, dict[str, Any]]]) -> str:
         else len(set(world.reference()))
     sightings = len(world.reference())
     head = (f"\n{world.name}: {len(world.steps)} steps, {sightings} sightings, {true_landmarks} reference landmarks\n"
-            "| peer | precision | recall | landmarks found | false assoc. / sightings | duplicates / landmarks |"
+            "| peer | precision | recall | landmarks found | false assoc. / sightings (of spurious ones) |"
+            " duplicates / landmarks |"
             " aside / sightings | ATE m | RMS to ids known m | total s | p50 ms | p99 ms | scaffold s |\n"
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for peer, m in results:
         ate = "-" if m["ate"] is None else f"{m['ate']:.3f}"
         found = f"{m['found']}" + (f" ({m['spurious made']} spurious)" if world.truth is not None else "")
-        lines.append(f"| {peer} | {m['precision']:.2%} | {m['recall']:.2%} | {found} | {m['false']:.2%} |"
-                     f" {m['duplicates']:.2%} | {m['aside']:.2%} | {ate} | {m['rms to known']:.3f} |"
+        lines.append(f"| {peer} | {m['precision']:.2%} | {m['recall']:.2%} | {found} | {m['false']:.2%}"
+                     f" ({m['false spurious']:.2%}) | {m['duplicates']:.2%} | {m['aside']:.2%} | {ate} |"
+                     f" {m['rms to known']:.3f} |"
                      f" {m['total']:.2f} | {m['p50']:.3f} | {m['p99']:.3f} | {m['scaffold']:.1f} |")
     return "\n".join(lines)
 
