@@ -226,10 +226,10 @@ class PointEngine:
         unit = np.zeros((axis.shape[0], len(at)))
         unit[at, np.arange(len(at))] = 1.0
         block = cholesky(axis)(unit)[at]
-        return np.kron(block, np.eye(2))  # type: ignore[no-any-return]
+        return np.kron(block, np.eye(2))
 
     def poses(self) -> np.ndarray:
-        return self.slam.poses()  # type: ignore[no-any-return]
+        return self.slam.poses()
 
 
 class SE2Engine:
@@ -246,7 +246,7 @@ class SE2Engine:
 
     @property
     def pose(self) -> np.ndarray:
-        return self.slam.graph.poses[-1].copy()  # type: ignore[no-any-return]
+        return self.slam.graph.poses[-1].copy()
 
     def parse(self, raw: dict[str, Any]) -> Any:
         return self.settings.parse_step(raw)
@@ -279,7 +279,7 @@ class SE2Engine:
         cols = np.concatenate([o + np.arange(w) for o, w in zip(offsets, width, strict=True)])
         unit = np.zeros((self.slam.graph.dim, len(cols)))
         unit[cols, np.arange(len(cols))] = 1.0
-        return self._factor(unit)[cols]  # type: ignore[no-any-return]
+        return self._factor(unit)[cols]
 
     def map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.slam.graph
@@ -513,7 +513,11 @@ def main() -> None:
     parser.add_argument("--rows", default=",".join([*ROWS, "cost"]))
     parser.add_argument("--peers", default="jcbb,nn")
     parser.add_argument("--worlds", type=Path, default=Path("/tmp/association-worlds"))
+    parser.add_argument("--vp-sigma", default=",".join(map(str, VP_SIGMA)),
+                        help="Victoria Park's σ (m, rad) in both runs; the issue's is the default")
     args = parser.parse_args()
+    global VP_SIGMA
+    VP_SIGMA = tuple(float(v) for v in args.vp_sigma.split(","))
     peers = args.peers.split(",")
     summary = []
     with threadpool_limits(1):
