@@ -66,7 +66,7 @@ from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
 DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
 if not DATA.exists():
     DATA = Path("/work/shared/data")
-VP_SIGMA = (0.632, 0.05)  # m and rad: the file's Cartesian σ, and that at its mean range of 12.4 m
+VP_SIGMA = [0.632, 0.05]  # m and rad: the file's Cartesian σ, and that at its mean range of 12.4 m
 
 
 # -- the worlds ------------------------------------------------------------------
@@ -516,8 +516,7 @@ def main() -> None:
     parser.add_argument("--vp-sigma", default=",".join(map(str, VP_SIGMA)),
                         help="Victoria Park's σ (m, rad) in both runs; the issue's is the default")
     args = parser.parse_args()
-    global VP_SIGMA
-    VP_SIGMA = tuple(float(v) for v in args.vp_sigma.split(","))
+    VP_SIGMA[:] = [float(v) for v in args.vp_sigma.split(",")]
     peers = args.peers.split(",")
     summary = []
     with threadpool_limits(1):
