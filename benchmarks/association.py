@@ -101,7 +101,7 @@ def victoria_park(model: str) -> World:
 
 
 SYNTHETIC = {"pairs": 30, "radius": 25.0, "band": 6.0, "laps": 5, "step": 1.0, "field": 8.0,
-             "detection": 0.95, "spurious": 1.0}
+             "detection": 0.95, "spurious": 1.0, "apart": (2.0, 3.0)}
 
 
 def synthetic(model: str, seed: int = 3) -> World:
@@ -118,7 +118,7 @@ def synthetic(model: str, seed: int = 3) -> World:
     angles = np.sort(rng.uniform(0, 2 * np.pi, c["pairs"]))
     radii = c["radius"] + rng.uniform(-c["band"], c["band"], c["pairs"])
     centres = np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
-    apart = rng.uniform(2.0, 3.0, c["pairs"]) * sigma
+    apart = rng.uniform(*c["apart"], c["pairs"]) * sigma
     turn = rng.uniform(0, np.pi, c["pairs"])
     offset = 0.5 * apart[:, None] * np.stack([np.cos(turn), np.sin(turn)], axis=1)
     landmarks = np.concatenate([centres + offset, centres - offset])
