@@ -1,6 +1,7 @@
-"""The factors of the SE(2) model: whitened residuals, their Jacobians, robust kernels.
+"""The factors of the SE(2) model: one kind a class, its factors rows of arrays.
 
-Every factor is a row of an array, so that a whole kind is evaluated at once.
+Every factor is a row of its kind's arrays (its variables, measurement, 1/σ, whether
+the kind's robust kernel applies, its weight), so that a whole kind is evaluated at once.
 Jacobians are taken with respect to the pose's own coordinates (x, y, θ) and a
 landmark's (x, y), the ones the solver updates additively. Residuals follow GTSAM:
 
@@ -11,18 +12,24 @@ landmark's (x, y), the ones the solver updates additively. Residuals follow GTSA
   q = R(θ)ᵀ (l - t), r = (wrap(atan2(q_y, q_x) - bearing), ‖q‖ - range)
   (``BearingRangeFactor2D``; its order, bearing first)
 
-Each residual is whitened by its standard deviations, r / σ. A robust kernel
-(GTSAM's ``noiseModel.Robust``) acts on the whitened norm e = ‖r / σ‖: the factor's
-error is ρ(e) instead of e²/2, and Gauss-Newton weighs its rows by √w(e).
+Each residual is whitened by its standard deviations, r / σ. A kind's robust kernel
+(kernels.py) acts on the whitened norm e = ‖r / σ‖ of the rows it applies to. Every
+factor i also has a weight s_i (1 unless outlier rejection sets it: 0 for a factor
+that pulls nothing, GNC's weight in between): its error is s_i ρ(e_i) and Gauss-Newton
+weighs its rows by √(s_i w(e_i)).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
 
 import numpy as np
 
 from .geometry import between, log, log_jacobian, wrap
+from .kernels import Kernel, error_and_weight
+from .rows import Rows
+from .variables import Key, LandmarkKey, PoseKey
 
 # a landmark closer to its pose than this gets a bearing Jacobian of this scale, not ∞
 _MIN_RANGE_SQUARED = 1e-18
@@ -102,42 +109,110 @@ def bearing_range_residual(
     return r, jp, jl
 
 
-@dataclass(frozen=True)
-class Kernel:
-    """A robust kernel of GTSAM's ``noiseModel.mEstimator`` on the whitened norm e ≥ 0.
+class FactorKind(ABC):
+    """The factors of one kind as rows: each one's variables (rows of their blocks, of the
+    kinds in ``keys``), measurement, 1/σ (in the residual's order), whether the kernel
+    applies, and its weight s_i."""
 
-    - huber: ρ(e) = e²/2 for e ≤ c, c e - c²/2 beyond; w(e) = 1 for e ≤ c, c/e beyond
-    - cauchy: ρ(e) = (c²/2) log(1 + e²/c²); w(e) = c² / (c² + e²)
-    """
+    keys: tuple[type[Key], ...]  # the kind of each of a factor's variables
+    measured_width: int
+    residual_width: int
 
-    name: str
-    scale: float
+    def __init__(self, kernel: Kernel | None = None) -> None:
+        self.kernel = kernel
+        self.index = Rows(len(self.keys), np.int64)
+        self.measured = Rows(self.measured_width)
+        self.info = Rows(self.residual_width)
+        self.robust = Rows(1, bool)
+        self.weights = Rows(1)
 
-    def loss(self, e: np.ndarray) -> np.ndarray:
-        c = self.scale
-        if self.name == "huber":
-            return np.where(e <= c, 0.5 * e * e, c * e - 0.5 * c * c)
-        return 0.5 * c * c * np.log1p((e / c) ** 2)
+    @property
+    def n(self) -> int:
+        return self.index.n
 
-    def weight(self, e: np.ndarray) -> np.ndarray:
-        c = self.scale
-        if self.name == "huber":
-            return np.where(e <= c, 1.0, c / np.maximum(e, c))
-        return c * c / (c * c + e * e)
+    def _info(self, sigmas: np.ndarray) -> np.ndarray:
+        """1/σ in the residual's order from σ as a step sends them."""
+        return 1.0 / sigmas
+
+    def add(self, index: np.ndarray, measured: np.ndarray, sigmas: np.ndarray, robust: np.ndarray) -> None:
+        self.index.append(index)
+        self.measured.append(measured)
+        self.info.append(self._info(np.asarray(sigmas, dtype=float)))
+        self.robust.append(robust)
+        self.weights.append(np.ones(self.index.n - self.weights.n))
+
+    def truncate(self, n: int) -> None:
+        for rows in (self.index, self.measured, self.info, self.robust, self.weights):
+            rows.truncate(n)
+
+    @abstractmethod
+    def evaluate(self, variables: Sequence[np.ndarray], measured: np.ndarray, jacobians: bool
+                 ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        """The residuals r (k, residual_width) and, if asked (a kind may give them anyway), ∂r/∂ each variable."""
+
+    def residuals(self, variables: Sequence[np.ndarray], first: int, jacobians: bool = True
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Whitened residuals r/σ of the factors from ``first`` on, at ``variables`` (their values,
+        one array per variable, rows aligned with the factors), and the whitened Jacobian
+        [∂r/∂v_1 ... ∂r/∂v_n]/σ (k, residual_width, Σ dims)."""
+        info = self.info.view[first:]
+        r, parts = self.evaluate(variables, self.measured.view[first:], jacobians)
+        if not jacobians or parts is None:
+            return r * info, None
+        return r * info, np.concatenate(parts, axis=2) * info[:, :, None]
+
+    def error_and_weight(self, whitened: np.ndarray, first: int) -> tuple[np.ndarray, np.ndarray]:
+        """Each factor's error s_i ρ(e_i) and its rows' weight s_i w(e_i), from ``first`` on."""
+        error, weight = error_and_weight(whitened, self.robust.view[first:, 0], self.kernel)
+        scale = self.weights.view[first:, 0]
+        return error * scale, weight * scale
+
+    @property
+    def nbytes(self) -> int:
+        return sum(rows.nbytes for rows in (self.index, self.measured, self.info, self.robust, self.weights))
 
 
-KERNELS = ("huber", "cauchy")
+class Prior(FactorKind):
+    """A prior on a pose, measuring its mean."""
+
+    keys = (PoseKey,)
+    measured_width = 3
+    residual_width = 3
+
+    def evaluate(self, variables: Sequence[np.ndarray], measured: np.ndarray, jacobians: bool
+                 ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        r, j = prior_residual(variables[0], measured)
+        return r, [j]
 
 
-def error_and_weight(
-    whitened: np.ndarray, robust: np.ndarray | None, kernel: Kernel | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Each factor's error (e²/2, or ρ(e) where robust) and its row weight w(e) (1 where not)."""
-    squared = np.einsum("ij,ij->i", whitened, whitened)
-    error = 0.5 * squared
-    weight = np.ones(len(squared))
-    if kernel is not None and robust is not None and robust.any():
-        e = np.sqrt(squared[robust])
-        error[robust] = kernel.loss(e)
-        weight[robust] = kernel.weight(e)
-    return error, weight
+class Between(FactorKind):
+    """A relative pose between two poses: odometry and loop closures."""
+
+    keys = (PoseKey, PoseKey)
+    measured_width = 3
+    residual_width = 3
+
+    def evaluate(self, variables: Sequence[np.ndarray], measured: np.ndarray, jacobians: bool
+                 ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        a, b = variables
+        if not jacobians:
+            return between_error(a, b, measured), None
+        r, ja, jb = between_residual(a, b, measured)
+        return r, [ja, jb]
+
+
+class BearingRange(FactorKind):
+    """A sighting of a landmark from a pose, measuring (range, bearing); σ sent as
+    (σrange, σbearing), kept as 1/σ in the residual's order (bearing, range)."""
+
+    keys = (PoseKey, LandmarkKey)
+    measured_width = 2
+    residual_width = 2
+
+    def _info(self, sigmas: np.ndarray) -> np.ndarray:
+        return 1.0 / sigmas[:, ::-1]
+
+    def evaluate(self, variables: Sequence[np.ndarray], measured: np.ndarray, jacobians: bool
+                 ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        r, jp, jl = bearing_range_residual(variables[0], variables[1], measured)
+        return r, [jp, jl]

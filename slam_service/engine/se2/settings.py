@@ -16,7 +16,7 @@ from typing import Any
 
 from ...errors import InvalidInput
 from ..validation import MAX_LANDMARK_ID, is_list, landmark_id, number, positive, unknown
-from .factors import KERNELS, Kernel
+from .kernels import KERNELS, Kernel
 
 Sigmas = tuple[float, ...]
 

@@ -6,13 +6,13 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from sksparse.cholmod import cholesky_AAt
 
 from ...errors import InvalidInput
 from .geometry import compose
 from .graph import FactorGraph
 from .settings import SE2Settings, SE2Step
 from .solver import Solver
+from .variables import Checkpoint, Key, LandmarkKey, PoseKey
 
 
 def check(step: SE2Step, k: int) -> None:
@@ -24,20 +24,27 @@ def check(step: SE2Step, k: int) -> None:
 
 
 class SE2SLAM:
-    """The maximum a posteriori of poses and landmarks after every step (see solver.py)."""
+    """The maximum a posteriori of poses and landmarks after every step (see solver.py).
+
+    Its variables are keyed: p_k is ``PoseKey(k)``, the landmark the client calls "a" is
+    ``LandmarkKey("a")``.
+    """
 
     def __init__(self, settings: SE2Settings) -> None:
         self.settings = settings
         kernel = None if settings.robust is None else settings.robust.function
         self.graph = FactorGraph(np.array(settings.initial_pose), np.array(settings.prior_noise), kernel)
         self.solver = Solver()
-        self.landmark_ids: list[str] = []
-        self._landmark_index: dict[str, int] = {}
         self._closures: list[tuple[int, int]] = []
 
     @property
     def steps(self) -> int:
-        return self.graph.pose_rows.n - 1
+        return self.graph.variables.poses.n - 1
+
+    @property
+    def landmark_ids(self) -> list[str]:
+        """The landmarks' ids in the order they were first seen."""
+        return [key.id for key in self.graph.variables.landmarks.keys if isinstance(key, LandmarkKey)]
 
     def step(self, raw: Mapping[str, Any]) -> tuple[float, float, float]:
         return self.apply(self.settings.parse_step(raw))
@@ -48,49 +55,47 @@ class SE2SLAM:
         check(step, k)
         s = self.settings
         g = self.graph
+        v = g.variables
         robust = s.robust is not None
-        counts = g.counts()
-        pose = g.poses[k].copy()
+        checkpoint = g.checkpoint()
+        at = v.row(PoseKey(k))
+        pose = g.poses[at].copy()
         if step.measurements:
             index = np.empty((len(step.measurements), 2), dtype=np.int64)
-            index[:, 0] = k
+            index[:, 0] = at
             measured = np.array([(m.range, m.bearing) for m in step.measurements])
             for i, m in enumerate(step.measurements):
-                found = self._landmark_index.get(m.landmark)
-                if found is None:  # a first sighting places the landmark where it was seen: a leaf
+                key = LandmarkKey(m.landmark)
+                if key not in v:  # a first sighting places the landmark where it was seen: a leaf
                     local = np.array([[m.range * np.cos(m.bearing), m.range * np.sin(m.bearing), 0.0]])
-                    found = g.add_landmark(compose(pose[None], local)[0, :2])
-                    self._landmark_index[m.landmark] = found
-                    self.landmark_ids.append(m.landmark)
-                index[i, 1] = found
+                    v.add(key, compose(pose[None], local)[0, :2])
+                index[i, 1] = v.row(key)
             sigmas = np.array([m.sigmas or s.measurement_noise for m in step.measurements])
-            g.add_sightings(index, measured, sigmas, np.full(len(index), robust))
+            g.bearing_range.add(index, measured, sigmas, np.full(len(index), robust))
         if step.loop_closures:
             c = step.loop_closures
-            g.add_betweens(np.array([(x.pose, k) for x in c]), np.array([(x.dx, x.dy, x.dtheta) for x in c]),
-                           np.array([x.sigmas or s.closure_noise for x in c]), np.full(len(c), robust))
+            g.between.add(np.array([(v.row(PoseKey(x.pose)), at) for x in c]),
+                          np.array([(x.dx, x.dy, x.dtheta) for x in c]),
+                          np.array([x.sigmas or s.closure_noise for x in c]), np.full(len(c), robust))
             self._closures.extend((x.pose, k) for x in c)
         motion = np.array([step.motion])
-        g.add_pose(compose(pose[None], motion)[0])
-        g.add_betweens(np.array([(k, k + 1)]), motion, np.array([step.motion_noise or s.motion_noise]),
-                       np.zeros(1, dtype=bool))
+        after = v.add(PoseKey(k + 1), compose(pose[None], motion)[0])
+        g.between.add(np.array([(at, after)]), motion, np.array([step.motion_noise or s.motion_noise]),
+                      np.zeros(1, dtype=bool))
         try:
-            first_offset = int(g.pose_offset.view[k + 1, 0]) if g.landmark_rows.n == counts[1] else \
-                int(g.landmark_offset.view[counts[1], 0])
-            leaves = not step.loop_closures and len(step.measurements) == g.landmark_rows.n - counts[1]
-            self.solver.settle(g, counts[2], counts[3], first_offset, leaves)
+            seen = v.landmarks.n - checkpoint.variables[v.position(LandmarkKey)]
+            leaves = not step.loop_closures and len(step.measurements) == seen
+            self.solver.settle(g, checkpoint, leaves)
         except BaseException:  # nothing of the step stays (e.g. CHOLMOD gave up, or an interrupt)
-            self.solver.forget(counts[0], counts[1])
-            self._undo(counts, len(self.landmark_ids) - (g.landmark_rows.n - counts[1]))
+            self.solver.forget(checkpoint)
+            self._undo(checkpoint)
             raise
-        return tuple(float(v) for v in g.poses[k + 1])  # type: ignore[return-value]
+        return tuple(float(x) for x in g.poses[after])  # type: ignore[return-value]
 
-    def _undo(self, counts: tuple[int, int, int, int], landmarks: int) -> None:
-        for name in self.landmark_ids[landmarks:]:
-            del self._landmark_index[name]
-        del self.landmark_ids[landmarks:]
-        self._closures = [(j, k) for j, k in self._closures if k < counts[0] - 1]
-        self.graph.truncate(counts)
+    def _undo(self, checkpoint: Checkpoint) -> None:
+        steps = checkpoint.variables[self.graph.variables.position(PoseKey)] - 1
+        self._closures = [(j, k) for j, k in self._closures if k < steps]
+        self.graph.truncate(checkpoint)
 
     # -- reading ----------------------------------------------------------------
 
@@ -99,9 +104,10 @@ class SE2SLAM:
 
     def landmarks(self, ids: Iterable[str] | None = None) -> dict[str, tuple[float, float]]:
         points = self.graph.landmarks
+        v = self.graph.variables
         if ids is not None:
             return {name: (float(points[i, 0]), float(points[i, 1])) for name in ids
-                    for i in (self._landmark_index[name],)}
+                    for i in (v.row(LandmarkKey(name)),)}
         return {name: (float(points[i, 0]), float(points[i, 1])) for i, name in enumerate(self.landmark_ids)}
 
     def loop_closures(self) -> list[tuple[int, int]]:
@@ -110,28 +116,33 @@ class SE2SLAM:
     def error(self) -> float:
         return self.graph.error()
 
-    def _marginals(self, offsets: np.ndarray, width: int) -> np.ndarray:
-        """Blocks of (J'J)⁻¹ at the current estimate for the variables at ``offsets``, (k, width, width)."""
-        a, _, _ = self.graph.linearize()
-        factor = cholesky_AAt(a)
-        columns = (offsets[:, None] + np.arange(width)).ravel()
-        unit = np.zeros((self.graph.dim, len(columns)))
-        unit[columns, np.arange(len(columns))] = 1.0
-        solved = factor(unit)[columns].reshape(len(offsets), width, len(offsets), width)
-        return np.stack([solved[i, :, i, :] for i in range(len(offsets))])
+    def covariance(self, keys: Sequence[Key]) -> np.ndarray:
+        """The joint marginal covariance of the variables ``keys`` (PoseKey: x, y, θ; LandmarkKey:
+        x, y), (Σ dims × Σ dims) in the order of the keys.
+
+        From the solver's kept Cholesky factor, not refactored (see ``Solver.covariance``): the
+        inverse of the information Σ JᵢᵀWᵢJᵢ with every factor linearized at the solver's
+        linearization point x̄ (robust rows weighted at x̄ too), not at the estimate x̄ ⊕ δ; the
+        two differ by O(‖δ‖), which the solver keeps small (x's error within 1 + τ of a bound
+        of the optimum, else it relinearizes). KeyError for a key not in the graph.
+        """
+        columns = [offset + np.arange(dim) for offset, dim in map(self.graph.variables.offset, keys)]
+        return self.solver.covariance(self.graph, np.concatenate(columns) if columns else np.zeros(0, np.int64))
 
     def pose_covariance(self) -> np.ndarray:
-        return self._marginals(self.graph.pose_offset.view[-1:, 0], 3)[0]
+        """The newest pose's covariance (3 × 3), see ``covariance``."""
+        return self.covariance([PoseKey(self.steps)])
 
     def landmark_covariances(self) -> dict[str, np.ndarray]:
-        if not self.landmark_ids:
-            return {}
-        blocks = self._marginals(self.graph.landmark_offset.view[:, 0], 2)
-        return dict(zip(self.landmark_ids, blocks, strict=False))
+        """Each landmark's own covariance (2 × 2; the diagonal blocks of their joint one), see ``covariance``."""
+        ids = self.landmark_ids
+        joint = self.covariance([LandmarkKey(name) for name in ids])
+        return {name: joint[2 * i:2 * i + 2, 2 * i:2 * i + 2] for i, name in enumerate(ids)}
 
     def nbytes(self, steps: Sequence[SE2Step] = ()) -> int:
         """About the bytes held; with ``steps``, about what they would be after them (their factors and
         variables at the graph's present bytes per factor and variable)."""
-        held = self.graph.nbytes + self.solver.nbytes + 64 * len(self.landmark_ids) + 16 * len(self._closures)
+        landmarks = self.graph.variables.landmarks.n
+        held = self.graph.nbytes + self.solver.nbytes + 64 * landmarks + 16 * len(self._closures)
         grown = sum(len(s.measurements) + len(s.loop_closures) + 2 for s in steps)  # factors and new poses, at most
-        return held + grown * (held // max(1, self.steps + len(self.landmark_ids) + len(self._closures)) + 64)
+        return held + grown * (held // max(1, self.steps + landmarks + len(self._closures)) + 64)

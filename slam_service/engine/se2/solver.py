@@ -40,7 +40,9 @@ import numpy as np
 import scipy.sparse as sp
 from sksparse.cholmod import CholmodError, Factor, analyze_AAt, cholesky_AAt
 
-from .graph import FactorGraph, Rows
+from .graph import FactorGraph, Values
+from .rows import Rows
+from .variables import Checkpoint
 
 TOLERANCE = 0.005  # τ: the estimate's error stays within 1 + τ of a lower bound of the optimum
 FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (a graph of leaves has 0)
@@ -64,9 +66,8 @@ class Solver:
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
         self.placeholder = 1.0
-        self.lin_poses = Rows(3)
-        self.lin_landmarks = Rows(2)
-        self.pending: tuple[int, int, int] | None = None  # the first factors and variable not in the factor yet
+        self.lin: list[Rows] = []  # x̄, one block of rows a variable kind
+        self.pending: Checkpoint | None = None  # where the factors and variables not in the factor yet begin
         self.unverified = 0  # solves since the error was last evaluated
         self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
@@ -74,38 +75,35 @@ class Solver:
 
     # -- the step ---------------------------------------------------------------
 
-    def settle(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int,
-               leaves_only: bool) -> None:
-        """After step k's factors joined (betweens from ``first_between``, sightings from
-        ``first_sighting``, new variables from ``first_offset``), its estimate placed.
+    def settle(self, graph: FactorGraph, since: Checkpoint, leaves_only: bool) -> None:
+        """After step k's factors and variables joined (those after ``since``), its estimate placed.
 
         A step of leaves only is not even added to the factor yet: its factors wait
         for the next step that solves (one rank update for all of them).
         """
-        self.lin_poses.append(graph.poses[self.lin_poses.n:])
-        self.lin_landmarks.append(graph.landmarks[self.lin_landmarks.n:])
+        for rows, values in zip(self.lin, graph.variables.values(), strict=False):
+            rows.append(values[rows.n:])
         if self.pending is None:
-            self.pending = (first_between, first_sighting, first_offset)
+            self.pending = since
         if self.factor is None or graph.dim > self.capacity:
             self.relinearize(graph)
             return
         if leaves_only:  # no error at the estimate, no other variable moves: nothing to solve
             return
         try:
-            self._add(graph, *self.pending)
+            self._add(graph, self.pending)
         except CholmodError:  # a placeholder not replaced by enough information: start over
             self.relinearize(graph)
             return
         self.pending = None
         delta = -self.factor(self.gradient)
-        poses, landmarks = graph.retract(delta[self.position[: graph.dim]], base=self._lin())
-        graph.set_estimate(poses, landmarks)
+        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
         self.unverified += 1
         if self.unverified < self.interval:
             return
         model = self.model_error + 0.5 * float(self.gradient @ delta)
         # IRLS's model lies above a robust loss (its majorizer): then only L bounds the optimum
-        bound = self.lower_bound if graph.kernel is not None else max(self.lower_bound, model)
+        bound = self.lower_bound if graph.robust else max(self.lower_bound, model)
         self.error = graph.error()
         self.unverified = 0
         slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
@@ -116,27 +114,33 @@ class Solver:
         elif slack > 0.75 * self.tolerance:  # the margin is going: look sooner
             self.interval = max(self.interval // 2, 1)
 
-    def forget(self, poses: int, landmarks: int) -> None:
-        """A step failed half-way: drop what it added; the next step relinearizes."""
-        self.lin_poses.truncate(poses)
-        self.lin_landmarks.truncate(landmarks)
+    def forget(self, checkpoint: Checkpoint) -> None:
+        """A step failed half-way: drop what it added after ``checkpoint``; the next step relinearizes."""
+        for rows, n in zip(self.lin, checkpoint.variables, strict=False):
+            rows.truncate(n)
         self.factor = None
         self.pending = None
 
-    def _lin(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.lin_poses.view, self.lin_landmarks.view
+    def _lin(self) -> Values:
+        return tuple(rows.view for rows in self.lin)
 
-    def _add(self, graph: FactorGraph, first_between: int, first_sighting: int, first_offset: int) -> None:
-        """The new factors into the model at x̄, and the new variables' placeholders out."""
-        a, b, error = graph.linearize(first_between, first_sighting, *self._lin())
-        a = self._ordered(a)
-        self.factor.update_inplace(a)
+    def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
+        """The factors after ``since`` into the model at x̄, and the new variables' placeholders out."""
+        a, b, error = self._update(self.factor, graph, since)
         self.gradient += a @ b
         self.model_error += error
-        new = self.position[first_offset:graph.dim]
+
+    def _update(self, factor: Factor, graph: FactorGraph, since: Checkpoint) -> tuple[sp.csc_matrix, np.ndarray, float]:
+        """``factor`` updated with the factors after ``since`` at x̄ (A, in the factor's order, b and their
+        error returned), and the new variables' placeholders taken out."""
+        a, b, error = graph.linearize(since, self._lin())
+        a = self._ordered(a)
+        factor.update_inplace(a)
+        new = self.position[since.dim:graph.dim]
         placeholder = sp.csc_matrix((np.full(len(new), np.sqrt(self.placeholder)), new, np.arange(len(new) + 1)),
                                     shape=(self.capacity, len(new)))
-        self.factor.update_inplace(placeholder, subtract=True)
+        factor.update_inplace(placeholder, subtract=True)
+        return a, b, error
 
     def _ordered(self, a: sp.csc_matrix) -> sp.csc_matrix:
         """A's rows (state offsets) moved to their places in the factor's order, with the room."""
@@ -145,6 +149,37 @@ class Solver:
         out.has_sorted_indices = False
         out.sort_indices()
         return out
+
+    # -- reading ----------------------------------------------------------------
+
+    def covariance(self, graph: FactorGraph, columns: np.ndarray) -> np.ndarray:
+        """Σ = (H⁻¹)[columns, columns], the joint marginal covariance of the state's ``columns``.
+
+        H = L Lᵀ is the kept factor: the information Σ JᵢᵀWᵢJᵢ of every factor at the
+        linearization point x̄ of its variables (the estimate is x̄ ⊕ δ; as in iSAM, the
+        covariance is not relinearized at it). With E the unit columns of ``columns`` in the
+        factor's order, L Lᵀ X = E is solved for X (CHOLMOD applies its permutation P, and
+        ``position`` maps a state index to its place in the order the system was built in),
+        and Σ is X's rows at ``columns``, symmetrized. The factors of steps of leaves only,
+        not in the factor yet, join a copy of it first. Without a factor (before the first
+        step, after a failed one) or when the copy cannot take them, H is factored afresh,
+        at the estimate.
+        """
+        factor, place, size = None, columns, graph.dim
+        if self.factor is not None:
+            factor, place, size = self.factor, self.position[columns], self.capacity
+            if self.pending is not None:
+                try:
+                    factor = factor.copy()
+                    self._update(factor, graph, self.pending)
+                except CholmodError:
+                    factor, place, size = None, columns, graph.dim
+        if factor is None:
+            factor = cholesky_AAt(graph.linearize()[0])
+        unit = np.zeros((size, len(columns)))
+        unit[place, np.arange(len(columns))] = 1.0
+        solved = factor(unit)[place]
+        return 0.5 * (solved + solved.T)
 
     # -- relinearizing ----------------------------------------------------------
 
@@ -171,7 +206,7 @@ class Solver:
         self.solves += 1
         damping = base = 0.0
         bound = self.lower_bound
-        robust = graph.kernel is not None
+        robust = graph.robust
         a, b, error = graph.linearize()
         self._reorder(graph, a)
         factor: Any = None
@@ -193,8 +228,8 @@ class Solver:
                     break
                 damping = 0.0
                 continue
-            poses, landmarks = graph.retract(delta[self.position[: graph.dim]])
-            trial = graph.error(poses, landmarks)
+            moved = graph.retract(delta[self.position[: graph.dim]])
+            trial = graph.error(moved)
             if trial >= error:  # not a descent: damp more (Levenberg-Marquardt) and retry
                 if damping == 0.0:
                     base = INITIAL_DAMPING * float(np.bincount(a.indices, a.data * a.data).mean())
@@ -209,7 +244,7 @@ class Solver:
             done = damping == 0.0 and trial <= (1.0 + 0.5 * self.tolerance) * bound + FLOOR
             if done:  # the model at x̄ (this linearization) with its step δ is the state kept
                 self._keep(graph, factor, gradient, error, delta)
-            graph.set_estimate(poses, landmarks)
+            graph.set_estimate(moved)
             error = trial
             if done:
                 break
@@ -230,14 +265,15 @@ class Solver:
     @property
     def nbytes(self) -> int:
         """The arrays held (the CHOLMOD factor itself, about 12 bytes per entry of L, is not counted)."""
-        return self.lin_poses.nbytes + self.lin_landmarks.nbytes + self.gradient.nbytes + self.position.nbytes
+        return sum(rows.nbytes for rows in self.lin) + self.gradient.nbytes + self.position.nbytes
 
     def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
         self.factor = factor
         self.gradient = gradient
         self.model_error = error
-        self.lin_poses = Rows(3)
-        self.lin_poses.append(graph.poses)
-        self.lin_landmarks = Rows(2)
-        self.lin_landmarks.append(graph.landmarks)
+        self.lin = []
+        for block in graph.variables.blocks:
+            rows = Rows(block.dim)
+            rows.append(block.values.view)
+            self.lin.append(rows)
