@@ -114,6 +114,18 @@ class Solver:
         elif slack > 0.75 * self.tolerance:  # the margin is going: look sooner
             self.interval = max(self.interval // 2, 1)
 
+    def reweigh(self, graph: FactorGraph) -> None:
+        """After factors' weights s_i changed: a lower weight lowers the optimum, so L bounds it no
+        more. Gauss-Newton from the estimate, its bound taken afresh; and again while that lowers
+        the error by more than τ/2 (far from the optimum the model's minimum is no bound)."""
+        error = np.inf
+        while True:
+            self.lower_bound = 0.0
+            self.relinearize(graph)
+            if self.error >= (1.0 - 0.5 * self.tolerance) * error:
+                return
+            error = self.error
+
     def forget(self, checkpoint: Checkpoint) -> None:
         """A step failed half-way: drop what it added after ``checkpoint``; the next step relinearizes."""
         for rows, n in zip(self.lin, checkpoint.variables, strict=False):

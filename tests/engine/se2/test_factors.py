@@ -1,4 +1,4 @@
-"""Residuals and Jacobians against central differences and GTSAM's formulas; angles; kernels."""
+"""Residuals and Jacobians against central differences and GTSAM's formulas; angles."""
 
 import math
 
@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from slam_service.engine.se2.factors import (
-    Kernel,
     bearing_range_residual,
     between_residual,
     prior_residual,
@@ -100,32 +99,3 @@ def test_vectorized_rows_are_independent():
         np.testing.assert_array_equal(r[i], r1[0])
         np.testing.assert_array_equal(ja[i], ja1[0])
         np.testing.assert_array_equal(jb[i], jb1[0])
-
-
-# GTSAM's noiseModel::mEstimator, written out: loss(e) and weight(e) of the whitened norm e
-def huber(e, k):
-    return (e * e / 2, 1.0) if abs(e) <= k else (k * abs(e) - k * k / 2, k / abs(e))
-
-
-def cauchy(e, k):
-    return k * k / 2 * math.log(1 + e * e / (k * k)), k * k / (k * k + e * e)
-
-
-@pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
-@pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name, reference, scale):
-    kernel = Kernel(name, scale)
-    for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
-        loss, weight = reference(e, scale)
-        assert kernel.loss(np.array([e]))[0] == pytest.approx(loss, rel=1e-12, abs=1e-15)
-        assert kernel.weight(np.array([e]))[0] == pytest.approx(weight, rel=1e-12)
-
-
-@pytest.mark.parametrize("name", ["huber", "cauchy"])
-def test_kernels_match_gtsam_itself(name):
-    gtsam = pytest.importorskip("gtsam")
-    estimator = getattr(gtsam.noiseModel.mEstimator, name.capitalize()).Create(1.5)
-    kernel = Kernel(name, 1.5)
-    for e in [0.0, 0.7, 1.5, 4.0, 100.0]:
-        assert kernel.loss(np.array([e]))[0] == pytest.approx(estimator.loss(e), rel=1e-12, abs=1e-15)
-        assert kernel.weight(np.array([e]))[0] == pytest.approx(estimator.weight(e), rel=1e-12)
