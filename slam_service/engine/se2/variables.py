@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from .geometry import wrap
 from .rows import Rows
@@ -101,7 +102,7 @@ class Variables:
         block = self.block(type(key))
         return int(block.offsets.view[self._row[key], 0]), block.dim
 
-    def add(self, key: Key, value: np.ndarray) -> int:
+    def add(self, key: Key, value: npt.ArrayLike) -> int:
         """A new variable, placed last in x; its row in its block."""
         if key in self._row:
             raise ValueError(f"{key} is already a variable")

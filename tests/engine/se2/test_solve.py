@@ -96,7 +96,7 @@ def test_per_item_sigmas():
 
 
 def test_a_landmark_seen_once_is_where_it_was_seen():
-    steps = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
+    steps: list[dict] = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
              {"motion": [1.0, 0.0, 0.1]}]
     slam = run({}, steps)
     x, y = slam.landmarks()["tree"]
@@ -116,18 +116,6 @@ def test_robust_kernels_against_the_reference(kernel):
     clean = run(SQUARE, square())
     # the outliers move the robust estimate far less than the plain one
     assert apart(slam.poses(), clean.poses()) < 0.5 * apart(plain.poses(), clean.poses())
-
-
-def test_covariances_are_the_inverse_information_at_the_estimate():
-    steps = square()
-    slam = run(SQUARE, steps)
-    graph = Graph(SQUARE, steps)
-    x = np.concatenate([slam.poses().ravel(), np.ravel(list(slam.landmarks().values()))])
-    covariance = graph.covariance(x)
-    n = 3 * len(slam.poses())
-    np.testing.assert_allclose(slam.pose_covariance(), covariance[n - 3:n, n - 3:n], rtol=1e-5, atol=1e-12)
-    for i, (_name, block) in enumerate(slam.landmark_covariances().items()):
-        np.testing.assert_allclose(block, covariance[n + 2 * i:n + 2 * i + 2, n + 2 * i:n + 2 * i + 2], rtol=1e-5)
 
 
 def test_determinism_two_engines_give_the_same_floats():

@@ -32,7 +32,8 @@ def test_offsets_in_creation_order_with_each_kind_s_dimension():
 
 
 def test_keys_of_different_kinds_never_meet():
-    assert PoseKey(0) != LandmarkKey("0") and PoseKey(0) != (0, 0) and PoseKey(0, 1) != PoseKey(0)
+    others: list[object] = [LandmarkKey("0"), (0, 0), (0,), PoseKey(0, robot=1)]
+    assert all(PoseKey(0) != other for other in others)
     assert len({PoseKey(3), PoseKey(3), LandmarkKey("3"), PoseKey(3, robot=1)}) == 3
     assert pickle.loads(pickle.dumps(PoseKey(4, 2))) == PoseKey(4, 2)
 
