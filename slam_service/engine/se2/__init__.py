@@ -1,11 +1,14 @@
 """The SE(2) model: poses with a heading, range-bearing sightings, loop closures, relinearized.
 
-geometry (SE(2) maths), factors (residuals, Jacobians, robust kernels), settings
-(what a session and a step say), graph (the factors as arrays), solver (when and how
-to relinearize), slam (the class the service talks to).
+geometry (SE(2) maths), variables (typed keys, the key → offset table, the undo
+checkpoint), factors (one kind a class: rows, residuals, Jacobians, weights), kernels
+(robust losses), settings (what a session and a step say), graph (the variables and the
+factor kinds, linearized), solver (when and how to relinearize; covariances from its
+factor), slam (the class the service talks to).
 """
 
 from .settings import SE2Settings, SE2Step
 from .slam import SE2SLAM
+from .variables import LandmarkKey, PoseKey
 
-__all__ = ["SE2SLAM", "SE2Settings", "SE2Step"]
+__all__ = ["SE2SLAM", "LandmarkKey", "PoseKey", "SE2Settings", "SE2Step"]

@@ -81,6 +81,7 @@ class Solver:
         A step of leaves only is not even added to the factor yet: its factors wait
         for the next step that solves (one rank update for all of them).
         """
+        # before the first relinearization x̄ has no blocks yet: the zip is empty then
         for rows, values in zip(self.lin, graph.variables.values(), strict=False):
             rows.append(values[rows.n:])
         if self.pending is None:
