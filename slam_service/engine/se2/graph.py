@@ -15,15 +15,26 @@ column per residual row) and the residual vector b, so that the Gauss-Newton sys
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 
 from .factors import BearingRange, Between, FactorKind, Prior
 from .kernels import Kernel
-from .variables import Checkpoint, PoseKey, Variables
+from .variables import PoseKey, Variables
 
 Values = tuple[np.ndarray, ...]  # an estimate: one (n, dim) array per variable block
+
+
+class Checkpoint(NamedTuple):
+    """How far the graph reached: what a step that fails rolls back to, and where the
+    factors a solver has not taken in yet begin."""
+
+    variables: tuple[int, ...]  # rows of each variable block
+    factors: tuple[int, ...]  # rows of each factor kind
+    dim: int  # the state's dimension: the offset of the first variable after the checkpoint
+
 
 
 class FactorGraph:

@@ -9,10 +9,10 @@ import numpy as np
 
 from ...errors import InvalidInput
 from .geometry import compose
-from .graph import FactorGraph
+from .graph import Checkpoint, FactorGraph
 from .settings import SE2Settings, SE2Step
 from .solver import Solver
-from .variables import Checkpoint, Key, LandmarkKey, PoseKey
+from .variables import Key, LandmarkKey, PoseKey
 
 
 def check(step: SE2Step, k: int) -> None:

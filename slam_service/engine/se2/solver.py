@@ -40,9 +40,8 @@ import numpy as np
 import scipy.sparse as sp
 from sksparse.cholmod import CholmodError, Factor, analyze_AAt, cholesky_AAt
 
-from .graph import FactorGraph, Values
+from .graph import Checkpoint, FactorGraph, Values
 from .rows import Rows
-from .variables import Checkpoint
 
 TOLERANCE = 0.005  # τ: the estimate's error stays within 1 + τ of a lower bound of the optimum
 FLOOR = 1e-9  # an error this small is rounding, not a reason to solve (a graph of leaves has 0)

@@ -10,7 +10,6 @@ The solver updates them additively, x ⊕ δ = x + δ, angles wrapped.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -61,15 +60,6 @@ class Block:
         for i in self.angles:
             moved[:, i] = wrap(moved[:, i])
         return moved
-
-
-class Checkpoint(NamedTuple):
-    """How far the graph reached: what a step that fails rolls back to, and where the
-    factors a solver has not taken in yet begin."""
-
-    variables: tuple[int, ...]  # rows of each variable block
-    factors: tuple[int, ...]  # rows of each factor kind
-    dim: int  # the state's dimension: the offset of the first variable after the checkpoint
 
 
 class Variables:
