@@ -125,6 +125,7 @@ class FactorKind(ABC):
         self.info = Rows(self.residual_width)
         self.robust = Rows(1, bool)
         self.weights = Rows(1)
+        self.weighted = False  # whether any s_i was set (else the products by 1 are skipped)
 
     @property
     def n(self) -> int:
@@ -140,6 +141,11 @@ class FactorKind(ABC):
         self.info.append(self._info(np.asarray(sigmas, dtype=float)))
         self.robust.append(robust)
         self.weights.append(np.ones(self.index.n - self.weights.n))
+
+    def set_weights(self, rows: np.ndarray, weights: np.ndarray) -> None:
+        """s_i of the factors at ``rows``; the solver takes them in when it relinearizes (``Solver.reweigh``)."""
+        self.weights.view[rows, 0] = weights
+        self.weighted = True
 
     def truncate(self, n: int) -> None:
         for rows in (self.index, self.measured, self.info, self.robust, self.weights):
@@ -164,6 +170,8 @@ class FactorKind(ABC):
     def error_and_weight(self, whitened: np.ndarray, first: int) -> tuple[np.ndarray, np.ndarray]:
         """Each factor's error s_i ρ(e_i) and its rows' weight s_i w(e_i), from ``first`` on."""
         error, weight = error_and_weight(whitened, self.robust.view[first:, 0], self.kernel)
+        if not self.weighted:
+            return error, weight
         scale = self.weights.view[first:, 0]
         return error * scale, weight * scale
 

@@ -46,6 +46,8 @@ class FactorGraph:
         self.between = Between(kernel)
         self.bearing_range = BearingRange(kernel)
         self.kinds: tuple[FactorKind, ...] = (self.prior, self.between, self.bearing_range)
+        # per kind, where each of its variables' blocks is in the estimate's tuple
+        self._positions = [tuple(map(self.variables.position, kind.keys)) for kind in self.kinds]
         first = self.variables.add(PoseKey(0), initial_pose)
         self.prior.add(np.array([[first]]), initial_pose, prior_sigmas, np.zeros(1, dtype=bool))
 
@@ -87,7 +89,7 @@ class FactorGraph:
             index = kind.index.view[first:]
             if not len(index):
                 continue
-            at = [values[self.variables.position(key)][index[:, j]] for j, key in enumerate(kind.keys)]
+            at = [values[position][index[:, j]] for j, position in enumerate(self._positions[i])]
             r, blocks = kind.residuals(at, first, jacobians)
             yield kind, first, r, blocks, index
 
@@ -118,12 +120,15 @@ class FactorGraph:
             root = np.sqrt(w)
             r = r * root[:, None]
             blocks = blocks * root[:, None, None]
-            cols = np.concatenate([self.variables.block(key).columns(index[:, j])
-                                   for j, key in enumerate(kind.keys)], axis=1)
-            if not (np.diff(cols, axis=1) > 0).all():  # CHOLMOD wants each column's rows ascending
-                order = np.argsort(cols, axis=1)
-                cols = np.take_along_axis(cols, order, axis=1)
-                blocks = np.take_along_axis(blocks, order[:, None, :], axis=2)
+            parts = [self.variables.block(key).columns(index[:, j]) for j, key in enumerate(kind.keys)]
+            cols = np.concatenate(parts, axis=1)
+            # CHOLMOD wants each column's rows ascending: the older variable first (two at most so far)
+            assert len(parts) <= 2, "order a factor's variables by offset"
+            if len(parts) == 2 and (later := parts[1][:, 0] < parts[0][:, 0]).any():
+                width = parts[0].shape[1]
+                cols = np.where(later[:, None], np.concatenate(parts[::-1], axis=1), cols)
+                blocks = np.where(later[:, None, None],
+                                  np.concatenate([blocks[:, :, width:], blocks[:, :, :width]], axis=2), blocks)
             datas.append(blocks.ravel())
             indices.append(np.broadcast_to(cols[:, None, :], blocks.shape).ravel())
             counts.append(np.full(r.size, blocks.shape[2]))

@@ -45,6 +45,7 @@ class Block:
         self.keys: list[Key] = []
         self.values = Rows(dim)
         self.offsets = Rows(1, np.int64)
+        self._span = np.arange(dim)
 
     @property
     def n(self) -> int:
@@ -52,7 +53,7 @@ class Block:
 
     def columns(self, rows: np.ndarray | slice) -> np.ndarray:
         """The state indices of the variables at ``rows``, (len(rows), dim)."""
-        return self.offsets.view[rows, 0, None] + np.arange(self.dim)
+        return self.offsets.view[rows, 0, None] + self._span
 
     def retract(self, base: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """base ⊕ δ, δ indexed by state offset."""

@@ -105,7 +105,7 @@ def reweighed(steps: list[dict], weight: float) -> SE2SLAM:
     between = slam.graph.between
     ends = [slam.graph.variables.row(PoseKey(k)) for k in (2, 9)]
     (row,) = np.flatnonzero((between.index.view == ends).all(axis=1))
-    between.weights.view[row] = weight
+    between.set_weights(np.array([row]), np.array([weight]))
     slam.solver.reweigh(slam.graph)
     return slam
 
