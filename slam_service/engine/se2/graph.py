@@ -36,7 +36,6 @@ class Checkpoint(NamedTuple):
     dim: int  # the state's dimension: the offset of the first variable after the checkpoint
 
 
-
 class FactorGraph:
     """Variables and factors; the estimate is the variables' values."""
 
@@ -93,13 +92,10 @@ class FactorGraph:
             r, blocks = kind.residuals(at, first, jacobians)
             yield kind, first, r, blocks, index
 
-    def error(self, values: Values | None = None, since: Checkpoint | None = None) -> float:
-        """Σ of each factor's error (s_i e²/2, or s_i ρ(e) where robust): GTSAM's graph.error.
-
-        With ``since``, only the factors added after it.
-        """
+    def error(self, values: Values | None = None) -> float:
+        """Σ of each factor's error (s_i e²/2, or s_i ρ(e) where robust): GTSAM's graph.error."""
         total = 0.0
-        for kind, first, r, _, _ in self._residuals(values, since, False):
+        for kind, first, r, _, _ in self._residuals(values, None, False):
             total += float(kind.error_and_weight(r, first)[0].sum())
         return total
 
