@@ -131,3 +131,18 @@ def test_a_weight_scales_the_factor_s_information():
     ours = np.concatenate([slam.poses().ravel(), np.ravel(list(slam.landmarks().values()))])
     assert slam.error() == pytest.approx(graph.error(ours), rel=1e-9)
     assert graph.error(ours) <= ACCURACY * graph.error(graph.solve()) + 1e-9
+
+
+def test_pickling_as_snapshots_expect_it():
+    slam = SE2SLAM(SE2Settings.parse(SQUARE))
+    for step in square()[:5]:
+        slam.step(step)
+    with pytest.raises(TypeError):  # a CHOLMOD factor does not pickle: snapshots replay the engine instead
+        pickle.dumps(slam)
+    slam.solver.factor = None  # as after a failed step: then the engine pickles, keys and all
+    copy = pickle.loads(pickle.dumps(slam))
+    for step in square()[5:]:
+        slam.step(step)
+        copy.step(step)
+    assert copy.poses().tobytes() == slam.poses().tobytes() and copy.landmarks() == slam.landmarks()
+    assert copy.covariance([LandmarkKey("a")]).tobytes() == slam.covariance([LandmarkKey("a")]).tobytes()
