@@ -158,6 +158,7 @@ class Run:
     times: list[float] = field(default_factory=list)
     kept: dict[int, object] = field(default_factory=dict)  # step count -> estimate (GTSAM Values)
     extra: str = ""
+    decisions: dict | None = None  # the peer's own outliers, as slam.outliers() answers, where it has them
 
     @property
     def total(self) -> float:
@@ -171,31 +172,42 @@ def checkpoints(n: int) -> list[int]:
     return sorted(set(range(CHECKPOINT, n + 1, CHECKPOINT)) | {n})
 
 
-def run_ours(settings: dict, steps: list[dict], g: Gtsam, robust: dict | None = None) -> Run:
+def run_ours(settings: dict, steps: list[dict], g: Gtsam, robust: dict | None = None,
+             marks: set[int] | None = None, budget: float = math.inf) -> Run:
+    """This engine one step at a time; the estimate kept after each step count in ``marks`` (by default
+    every CHECKPOINT-th and the last); it stops once ``budget`` seconds of steps are spent."""
     s = SE2Settings.parse({**settings, "robust": robust})
     parsed = [s.parse_step(raw) for raw in steps]  # the service parses at its boundary
     slam = SE2SLAM(s)
     out = Run("ours" if robust is None else f"ours, {robust['kernel']}")
-    marks = set(checkpoints(len(steps)))
+    marks = set(checkpoints(len(steps))) if marks is None else marks
+    spent = 0.0
     for k, step in enumerate(parsed):
         t = time.perf_counter()
         slam.apply(step)
         out.times.append(time.perf_counter() - t)
-        if k + 1 in marks:
+        spent += out.times[-1]
+        if k + 1 in marks or spent > budget:
             out.kept[k + 1] = g.values(slam.poses(), slam.landmarks())
+        if spent > budget:
+            break
     out.extra = f"{slam.solver.solves} relinearizations, {slam.solver.iterations} GN iterations"
+    out.decisions = slam.outliers() if hasattr(slam, "outliers") else None
     return out
 
 
-def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default") -> Run:
+def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default", marks: set[int] | None = None,
+              budget: float = math.inf) -> Run:
+    """iSAM2 default one step at a time, kept and stopped as ``run_ours``."""
     gtsam = g.g
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(0.1)
     params.relinearizeSkip = 10
     isam = gtsam.ISAM2(params)
     out = Run(name)
-    marks = set(checkpoints(n))
+    marks = set(checkpoints(n)) if marks is None else marks
     pose = g.steps[0][1].atPose2(g.X(0))
+    spent = 0.0
     for k, (graph, _) in enumerate(g.steps[:n]):
         t = time.perf_counter()
         # new variables start from iSAM2's own estimate of p_k, as ours do from ours
@@ -209,8 +221,11 @@ def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default") -> Run:
         isam.update(graph, values)
         pose = isam.calculateEstimatePose2(g.X(k + 1))
         out.times.append(time.perf_counter() - t)
-        if k + 1 in marks:
+        spent += out.times[-1]
+        if k + 1 in marks or spent > budget:
             out.kept[k + 1] = isam.calculateEstimate()
+        if spent > budget:
+            break
     return out
 
 
