@@ -60,7 +60,7 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from se2 import Gtsam, Run, load, rms, run_isam2, run_ours
+from se2 import CAUCHY, Gtsam, Run, load, rms, run_isam2, run_ours
 
 RESULTS = Path(__file__).resolve().parent / "results"
 POLICIES = ("random", "local", "grouped", "near")
@@ -76,7 +76,6 @@ VICTORIA_NOISE = [0.632455532033676, 0.05]
 PROBABILITY = 0.99
 EVERY = 1000
 SEED = 20
-CAUCHY = {"kernel": "cauchy", "scale": 1.0}
 PEERS = ("ours", "ours-cauchy", "isam2-cauchy", "lm-cauchy", "gnc-tls")
 
 Key = tuple[int, int] | tuple[int, str]  # a loop closure (j, k); a sighting (k, landmark id)
@@ -379,8 +378,12 @@ def misses(row: Row, wrong: frozenset[Key], rate: float, clean_time: float, n: i
     return out
 
 
-def print_header(title: str, clean: Row) -> None:
+def print_header(title: str, clean: Row, beyond: int, real: int) -> None:
+    """``beyond`` of the ``real`` factors lie beyond their gate at the reference optimum: the TLS
+    optimum rejects about as many, so precision is about wrong / (wrong + beyond) at best."""
     print(f"\n## {title}")
+    print(f"at the reference optimum {beyond} of the {real} real candidates lie beyond their χ² gate "
+          f"(p = {PROBABILITY}); a TLS estimate near it rejects them too")
     print(f"clean graph, ours: {clean.total:.1f} s, p99 {clean.p99:.1f} ms, RMS {_f(clean.rms, 4)} m; "
           "targets (rates ≤ 20%): RMS ≤ 0.1 m at the end, ≤ 0.5 m at every 1,000th step, precision and recall "
           "≥ 0.99, total ≤ 1.5 × ours clean, p99 ≤ 50 ms; at 50%: RMS ≤ 1 m, precision and recall ≥ 0.95")
@@ -409,10 +412,12 @@ def closures_table(name: str, noise: str, limit: int | None, policies: tuple[str
     steps = steps[:limit] if limit else steps
     settings = with_noise(settings, noise, name)
     ref = reference(settings, steps, f"{name}-{len(steps)}")
-    clean = online_row(run_ours(settings, steps, Gtsam(settings, steps), None, set(ref.prefixes), math.inf),
-                       Gtsam(settings, steps), steps, ref)
+    g = Gtsam(settings, steps)
+    clean = online_row(run_ours(settings, steps, g, None, set(ref.prefixes), math.inf), g, steps, ref)
     noun = "declared" if noise == "declared" else f"σ × {NOISE_SCALE}"
-    print_header(f"outliers: {name}, {len(steps)} steps, noise {noun}, wrong loop closures added", clean)
+    beyond = len(gate(g, steps, g.values(ref.poses, {})))
+    real = sum(len(s.get("loop_closures", [])) for s in steps)
+    print_header(f"outliers: {name}, {len(steps)} steps, noise {noun}, wrong loop closures added", clean, beyond, real)
     for policy in policies:
         for rate in rates:
             bad = false_closures(steps, policy, rate, ref.poses)
@@ -427,8 +432,11 @@ def sightings_table(limit: int | None, shares: tuple[float, ...], peers: tuple[s
     clean_ref = reference(settings, steps, f"victoria_park-{len(steps)}", None, _starts(settings, steps))
     g = Gtsam(settings, steps)
     clean = online_row(run_ours(settings, steps, g, None, {len(steps)}), g, steps, clean_ref)
+    beyond = len(gate(g, steps, g.values(clean_ref.poses, clean_ref.landmarks)))
+    real = sum(len(s.get("measurements", [])) for s in steps)
     print_header(f"outliers: victoria_park, {len(steps)} steps, sightings σ {VICTORIA_NOISE[0]:.3f} m "
-                 f"{VICTORIA_NOISE[1]} rad, wrong landmark ids (reference: the graph without them)", clean)
+                 f"{VICTORIA_NOISE[1]} rad, wrong landmark ids (reference: the graph without them)", clean,
+                 beyond, real)
     for share in shares:
         bad = wrong_sightings(steps, share)
         ref = reference(settings, bad.kept, f"victoria_park-{len(steps)}-less-{share:g}", None,

@@ -13,9 +13,9 @@ of the three (and of the peers' own errors) is the best known. Accuracy = a peer
 graph.error (GTSAM's, on its estimate) / best known: the worst over the checkpoints,
 and at the end.
 
---corrupt: w10000 with 5% of its loop closures replaced by wrong ones (a random
-earlier pose, seeded), solved with and without robust Cauchy; the final trajectory's
-RMS position distance to the clean optimum (LM on the clean graph).
+--corrupt: w10000 with σ × 0.05 and 5% wrong loop closures added by each of vertigo's
+policies, this engine with and without Cauchy beside GTSAM's GNC-TLS, LM and iSAM2 with
+Cauchy (benchmarks/outliers.py, which has every policy, rate and the sightings).
 BLAS runs on one thread (the machine is shared).
 """
 
@@ -43,7 +43,6 @@ if not DATA.exists():
     DATA = Path("/work/shared/data/se2")
 SETTINGS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise", "loop_closure_noise")
 CHECKPOINT = 500
-CORRUPT_SHARE = 0.05
 CAUCHY = {"kernel": "cauchy", "scale": 1.0}
 
 
@@ -51,22 +50,6 @@ def load(name: str) -> tuple[dict, list[dict]]:
     header, *lines = (DATA / f"{name}.jsonl").read_text().splitlines()
     raw = json.loads(header)
     return {k: raw[k] for k in SETTINGS if k in raw}, [json.loads(line) for line in lines]
-
-
-def corrupt(steps: list[dict], seed: int = 11) -> tuple[list[dict], int]:
-    """5% of the loop closures (chosen with a seeded generator) point at a wrong earlier pose."""
-    rng = np.random.default_rng(seed)
-    where = [(k, i) for k, s in enumerate(steps) for i in range(len(s.get("loop_closures", [])))]
-    chosen = rng.choice(len(where), size=round(CORRUPT_SHARE * len(where)), replace=False)
-    out = [dict(s, loop_closures=[list(c) for c in s.get("loop_closures", [])]) for s in steps]
-    for n in chosen:
-        k, i = where[n]
-        closure = out[k]["loop_closures"][i]
-        wrong = closure[0]
-        while abs(wrong - closure[0]) < 10 and k > 20:
-            wrong = int(rng.integers(0, k))
-        closure[0] = wrong
-    return out, len(chosen)
 
 
 # -- GTSAM's graph of the same steps ---------------------------------------------
@@ -281,32 +264,12 @@ def rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a[:, :2] - b[:, :2]) ** 2, axis=1))))
 
 
-def robustness(limit: int | None) -> None:
-    settings, steps = load("w10000")
-    steps = steps[:limit] if limit else steps
-    n = len(steps)
-    clean = Gtsam(settings, steps)
-    graph, initial = clean.prefix(n)
-    optimum = clean.poses(clean.lm(graph, initial), n + 1)
-    bad, count = corrupt(steps)
-    print(f"\n## robustness: w10000, {count} of its loop closures ({CORRUPT_SHARE:.0%}) replaced by wrong ones "
-          f"(seeded); RMS position distance of the final trajectory to the clean optimum")
-    print("| peer | total s | p99 ms | RMS to clean optimum m | max distance m |")
-    print("|---|---|---|---|---|")
-    plain, robust = Gtsam(settings, bad), Gtsam(settings, bad, CAUCHY)
-    rows = [run_ours(settings, bad, plain), run_ours(settings, bad, robust, CAUCHY),
-            run_isam2(robust, n, "iSAM2 default, cauchy")]
-    for r in rows:
-        poses = (robust if "cauchy" in r.peer else plain).poses(r.kept[n], n + 1)
-        distance = np.sqrt(np.sum((poses[:, :2] - optimum[:, :2]) ** 2, axis=1))
-        print(f"| {r.peer} | {r.total:.1f} | {r.ms(99):.1f} | {rms(poses, optimum):.4f} | {distance.max():.3f} |")
-        sys.stdout.flush()
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default="w10000,victoria_park")
-    parser.add_argument("--corrupt", action="store_true", help="also the robustness rows (w10000)")
+    parser.add_argument("--corrupt", action="store_true",
+                        help="also the outlier rows: w10000, σ × 0.05, 5%% wrong closures of each policy "
+                             "(benchmarks/outliers.py has every option)")
     parser.add_argument("--steps", type=int, default=None, help="only the first N steps (a quick look)")
     args = parser.parse_args()
     with threadpool_limits(1):
@@ -314,7 +277,8 @@ def main() -> None:
             if name:
                 benchmark(name, args.steps)
         if args.corrupt:
-            robustness(args.steps)
+            from outliers import PEERS, POLICIES, closures_table
+            closures_table("w10000", "scaled", args.steps, POLICIES, (0.05,), PEERS, 900.0)
 
 
 if __name__ == "__main__":
