@@ -131,18 +131,35 @@ class RobustKernel:
         return Kernel(self.kernel, self.scale)
 
 
+TLS = "tls"  # truncated least squares (issue 20): its validation is here, the solver has it not yet
+
+
 def _robust(value: object) -> RobustKernel | None:
     if value is None:
         return None
     if not isinstance(value, Mapping):
         raise InvalidInput(f"robust must be null or {{\"kernel\": ..., \"scale\": ...}}, got {value!r}")
-    unknown(value, ("kernel", "scale"), "robust")
     kernel = value.get("kernel")
+    if kernel == TLS:
+        _tls_probability(value)
+        raise InvalidInput("robust.kernel 'tls' is not yet supported by the se2 engine (it cannot decide "
+                           "outliers yet); use huber or cauchy for now")
+    unknown(value, ("kernel", "scale"), "robust")
     if kernel not in KERNELS:
-        raise InvalidInput(f"robust.kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+        raise InvalidInput(f"robust.kernel must be one of {', '.join((*KERNELS, TLS))}, got {kernel!r}")
     if "scale" not in value:
         raise InvalidInput("robust.scale is required (the kernel's c > 0, in whitened units)")
     return RobustKernel(kernel, positive(value["scale"], "robust.scale"))
+
+
+def _tls_probability(value: Mapping[str, Any]) -> float:
+    """p of ``{"kernel": "tls", "probability": p}``, 0 < p < 1 (default 0.99): a factor whose whitened
+    squared residual exceeds χ²_d(p) is an outlier."""
+    unknown(value, ("kernel", "probability"), "robust (with kernel 'tls')")
+    p = number(value.get("probability", 0.99), "robust.probability")
+    if not 0.0 < p < 1.0:
+        raise InvalidInput(f"robust.probability must be between 0 and 1 (exclusive), got {p!r}")
+    return p
 
 
 @dataclass(frozen=True)
