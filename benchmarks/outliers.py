@@ -34,11 +34,14 @@ alignment) and, for sightings, over the landmarks of the reference.
 Decisions: a peer with its own (GNC-TLS: a weight below 0.5; this engine once it has
 ``outliers()``) is judged by them; the others by the gate the contract states: a loop closure or a
 sighting whose whitened squared residual at the final estimate exceeds the χ² quantile of its
-dimension at 0.99 (11.34 for 3, 9.21 for 2), on the declared-or-scaled σ of the run.
+dimension at ``--probability`` (0.99: 11.34 for 3, 9.21 for 2), on the declared-or-scaled σ of the run.
+The table's head says how many real factors lie beyond their gate at the clean optimum: a TLS
+estimate near it rejects them too, which bounds precision (on all of w10000 at σ × 0.05: 142 of
+54,311 at 0.99, 9 at 0.999, 2 at 0.9999).
 
 Peers: this engine as it is (no kernel; Cauchy 1.0) and iSAM2 default with Cauchy, one step at a
 time; GTSAM's batch LM with Cauchy and GNC-TLS (``GncLMOptimizer``, TLS, prior and odometry as known
-inliers, thresholds at probability 0.99, from dead reckoning) on the final graph. Online runs stop
+inliers, thresholds at the same probability, from dead reckoning) on the final graph. Online runs stop
 after ``--budget`` seconds of steps (the row says how far they got). BLAS runs on one thread.
 """
 
@@ -242,7 +245,7 @@ class Row:
 
 
 def gate(g: Gtsam, steps: list[dict], values: object) -> set[Key]:
-    """The loop closures and sightings whose whitened squared residual exceeds χ²_dim(0.99)."""
+    """The loop closures and sightings whose whitened squared residual exceeds χ²_dim(PROBABILITY)."""
     graph, _ = g.prefix(len(steps))
     bounds = {3: chi2.ppf(PROBABILITY, 3), 2: chi2.ppf(PROBABILITY, 2)}
     return {key for i, key in enumerate(factor_keys(steps))
@@ -455,19 +458,27 @@ def _starts(settings: dict, steps: list[dict]) -> Callable[[Gtsam], list[object]
 
 
 def main() -> None:
+    global PROBABILITY
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="w10000's first 3,000 steps, 5%% near, σ × 0.05")
+    parser.add_argument("--quick", action="store_true",
+                        help="w10000's first 3,000 steps, 5%% near, σ × 0.05 (unless given otherwise)")
     parser.add_argument("--data", default="w10000")
     parser.add_argument("--steps", type=int, default=None, help="only the first N steps")
-    parser.add_argument("--noise", default="scaled,declared")
-    parser.add_argument("--policies", default=",".join(POLICIES))
-    parser.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES))
+    parser.add_argument("--noise", default=None, help="scaled,declared (the default)")
+    parser.add_argument("--policies", default=None, help=f"{','.join(POLICIES)} (the default)")
+    parser.add_argument("--rates", default=None, help=f"{','.join(f'{r:g}' for r in RATES)} (the default)")
     parser.add_argument("--peers", default=",".join(PEERS))
     parser.add_argument("--budget", type=float, default=900.0, help="seconds of steps per online run")
     parser.add_argument("--sightings", action="store_true", help="Victoria Park with wrong landmark ids instead")
+    parser.add_argument("--probability", type=float, default=0.99,
+                        help="the gate's χ² probability, for GNC-TLS and for judging the others")
     args = parser.parse_args()
-    if args.quick:
-        args.steps, args.noise, args.policies, args.rates = args.steps or 3000, "scaled", "near", "0.05"
+    PROBABILITY = args.probability
+    quick = args.quick
+    args.steps = args.steps or (3000 if quick else None)
+    args.noise = args.noise or ("scaled" if quick else "scaled,declared")
+    args.policies = args.policies or ("near" if quick else ",".join(POLICIES))
+    args.rates = args.rates or ("0.05" if quick else ",".join(f"{r:g}" for r in RATES))
     peers = tuple(p for p in args.peers.split(",") if p)
     with threadpool_limits(1):
         if args.sightings:
