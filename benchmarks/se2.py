@@ -13,9 +13,9 @@ of the three (and of the peers' own errors) is the best known. Accuracy = a peer
 graph.error (GTSAM's, on its estimate) / best known: the worst over the checkpoints,
 and at the end.
 
---corrupt: w10000 with 5% of its loop closures replaced by wrong ones (a random
-earlier pose, seeded), solved with and without robust Cauchy; the final trajectory's
-RMS position distance to the clean optimum (LM on the clean graph).
+--corrupt: w10000 with σ × 0.05 and 5% wrong loop closures added by each of vertigo's
+policies, this engine with and without Cauchy beside GTSAM's GNC-TLS, LM and iSAM2 with
+Cauchy (benchmarks/outliers.py, which has every policy, rate and the sightings).
 BLAS runs on one thread (the machine is shared).
 """
 
@@ -40,7 +40,6 @@ from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
 DATA = ROOT / "data" / "se2"
 SETTINGS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise", "loop_closure_noise")
 CHECKPOINT = 500
-CORRUPT_SHARE = 0.05
 CAUCHY = {"kernel": "cauchy", "scale": 1.0}
 
 
@@ -48,22 +47,6 @@ def load(name: str) -> tuple[dict, list[dict]]:
     header, *lines = (DATA / f"{name}.jsonl").read_text().splitlines()
     raw = json.loads(header)
     return {k: raw[k] for k in SETTINGS if k in raw}, [json.loads(line) for line in lines]
-
-
-def corrupt(steps: list[dict], seed: int = 11) -> tuple[list[dict], int]:
-    """5% of the loop closures (chosen with a seeded generator) point at a wrong earlier pose."""
-    rng = np.random.default_rng(seed)
-    where = [(k, i) for k, s in enumerate(steps) for i in range(len(s.get("loop_closures", [])))]
-    chosen = rng.choice(len(where), size=round(CORRUPT_SHARE * len(where)), replace=False)
-    out = [dict(s, loop_closures=[list(c) for c in s.get("loop_closures", [])]) for s in steps]
-    for n in chosen:
-        k, i = where[n]
-        closure = out[k]["loop_closures"][i]
-        wrong = closure[0]
-        while abs(wrong - closure[0]) < 10 and k > 20:
-            wrong = int(rng.integers(0, k))
-        closure[0] = wrong
-    return out, len(chosen)
 
 
 # -- GTSAM's graph of the same steps ---------------------------------------------
@@ -155,6 +138,7 @@ class Run:
     times: list[float] = field(default_factory=list)
     kept: dict[int, object] = field(default_factory=dict)  # step count -> estimate (GTSAM Values)
     extra: str = ""
+    decisions: dict | None = None  # the peer's own outliers, as slam.outliers() answers, where it has them
 
     @property
     def total(self) -> float:
@@ -168,31 +152,42 @@ def checkpoints(n: int) -> list[int]:
     return sorted(set(range(CHECKPOINT, n + 1, CHECKPOINT)) | {n})
 
 
-def run_ours(settings: dict, steps: list[dict], g: Gtsam, robust: dict | None = None) -> Run:
+def run_ours(settings: dict, steps: list[dict], g: Gtsam, robust: dict | None = None,
+             marks: set[int] | None = None, budget: float = math.inf) -> Run:
+    """This engine one step at a time; the estimate kept after each step count in ``marks`` (by default
+    every CHECKPOINT-th and the last); it stops once ``budget`` seconds of steps are spent."""
     s = SE2Settings.parse({**settings, "robust": robust})
     parsed = [s.parse_step(raw) for raw in steps]  # the service parses at its boundary
     slam = SE2SLAM(s)
     out = Run("ours" if robust is None else f"ours, {robust['kernel']}")
-    marks = set(checkpoints(len(steps)))
+    marks = set(checkpoints(len(steps))) if marks is None else marks
+    spent = 0.0
     for k, step in enumerate(parsed):
         t = time.perf_counter()
         slam.apply(step)
         out.times.append(time.perf_counter() - t)
-        if k + 1 in marks:
+        spent += out.times[-1]
+        if k + 1 in marks or spent > budget:
             out.kept[k + 1] = g.values(slam.poses(), slam.landmarks())
+        if spent > budget:
+            break
     out.extra = f"{slam.solver.solves} relinearizations, {slam.solver.iterations} GN iterations"
+    out.decisions = slam.outliers() if hasattr(slam, "outliers") else None
     return out
 
 
-def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default") -> Run:
+def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default", marks: set[int] | None = None,
+              budget: float = math.inf) -> Run:
+    """iSAM2 default one step at a time, kept and stopped as ``run_ours``."""
     gtsam = g.g
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(0.1)
     params.relinearizeSkip = 10
     isam = gtsam.ISAM2(params)
     out = Run(name)
-    marks = set(checkpoints(n))
+    marks = set(checkpoints(n)) if marks is None else marks
     pose = g.steps[0][1].atPose2(g.X(0))
+    spent = 0.0
     for k, (graph, _) in enumerate(g.steps[:n]):
         t = time.perf_counter()
         # new variables start from iSAM2's own estimate of p_k, as ours do from ours
@@ -206,8 +201,11 @@ def run_isam2(g: Gtsam, n: int, name: str = "iSAM2 default") -> Run:
         isam.update(graph, values)
         pose = isam.calculateEstimatePose2(g.X(k + 1))
         out.times.append(time.perf_counter() - t)
-        if k + 1 in marks:
+        spent += out.times[-1]
+        if k + 1 in marks or spent > budget:
             out.kept[k + 1] = isam.calculateEstimate()
+        if spent > budget:
+            break
     return out
 
 
@@ -263,32 +261,12 @@ def rms(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a[:, :2] - b[:, :2]) ** 2, axis=1))))
 
 
-def robustness(limit: int | None) -> None:
-    settings, steps = load("w10000")
-    steps = steps[:limit] if limit else steps
-    n = len(steps)
-    clean = Gtsam(settings, steps)
-    graph, initial = clean.prefix(n)
-    optimum = clean.poses(clean.lm(graph, initial), n + 1)
-    bad, count = corrupt(steps)
-    print(f"\n## robustness: w10000, {count} of its loop closures ({CORRUPT_SHARE:.0%}) replaced by wrong ones "
-          f"(seeded); RMS position distance of the final trajectory to the clean optimum")
-    print("| peer | total s | p99 ms | RMS to clean optimum m | max distance m |")
-    print("|---|---|---|---|---|")
-    plain, robust = Gtsam(settings, bad), Gtsam(settings, bad, CAUCHY)
-    rows = [run_ours(settings, bad, plain), run_ours(settings, bad, robust, CAUCHY),
-            run_isam2(robust, n, "iSAM2 default, cauchy")]
-    for r in rows:
-        poses = (robust if "cauchy" in r.peer else plain).poses(r.kept[n], n + 1)
-        distance = np.sqrt(np.sum((poses[:, :2] - optimum[:, :2]) ** 2, axis=1))
-        print(f"| {r.peer} | {r.total:.1f} | {r.ms(99):.1f} | {rms(poses, optimum):.4f} | {distance.max():.3f} |")
-        sys.stdout.flush()
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default="w10000,victoria_park")
-    parser.add_argument("--corrupt", action="store_true", help="also the robustness rows (w10000)")
+    parser.add_argument("--corrupt", action="store_true",
+                        help="also the outlier rows: w10000, σ × 0.05, 5%% wrong closures of each policy "
+                             "(benchmarks/outliers.py has every option)")
     parser.add_argument("--steps", type=int, default=None, help="only the first N steps (a quick look)")
     args = parser.parse_args()
     with threadpool_limits(1):
@@ -296,7 +274,8 @@ def main() -> None:
             if name:
                 benchmark(name, args.steps)
         if args.corrupt:
-            robustness(args.steps)
+            from outliers import PEERS, POLICIES, closures_table
+            closures_table("w10000", "scaled", args.steps, POLICIES, (0.05,), PEERS, 900.0)
 
 
 if __name__ == "__main__":
