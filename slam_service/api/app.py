@@ -12,7 +12,7 @@ from ..config import Config
 from ..metrics import Metrics
 from ..sessions import Registry
 from ..store import Store, open_store
-from . import bodies, errors
+from . import bodies, deps, errors
 from .docs import router as docs_router
 from .observe import Observe
 from .routes import router
@@ -47,12 +47,14 @@ def create_app(config: Config | None = None, store: Store | None = None) -> Fast
         app.state.config = config
         app.state.keys = config.keys
         app.state.streams = Streams()
+        app.state.pool = deps.pool()
         app.state.registry = Registry(
             opened, config.limits, config.lock_timeout, metrics, config.snapshot_every, config.engine_memory
         )
         try:
             yield
         finally:
+            app.state.pool.shutdown(wait=True)  # the steps under way end (committed) before the store closes
             opened.close()
 
     app = FastAPI(

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, Body, Depends, Header, Query, Response
+from fastapi import APIRouter, Body, Depends, Header, Query, Request, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from .. import __version__, export
@@ -107,7 +107,8 @@ def step_answer(result: StepResult) -> dict[str, Any]:
     },
     tags=["steps"],
 )
-def post_step(
+async def post_step(
+    request: Request,
     session_id: str,
     body: StepIn,
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
@@ -118,10 +119,12 @@ def post_step(
 
     A retry (a seq already applied, with the same step) gets the first answer again.
     """
-    # A plain def, so FastAPI runs it in its thread pool: a step may wait for the
-    # session's lock, a replay or a commit, and the event loop must not.
     raw = body.model_dump(exclude={"seq"}, exclude_unset=True)
-    return JSONResponse(step_answer(sessions.step(session_id, body.seq, raw, include == "poses", landmarks)))
+    # In the pool: a step may wait for the session's lock, a replay or a commit, and the event loop must not.
+    result = await deps.in_pool(
+        request.app.state, sessions.step, session_id, body.seq, raw, include == "poses", landmarks
+    )
+    return JSONResponse(step_answer(result))
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])

@@ -33,11 +33,11 @@ from collections import defaultdict
 from typing import Any
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
-from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
 from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized, UnsupportedMediaType
 from ..sessions import Landmarks, LiveSession, StepResult
+from .deps import in_pool
 from .errors import invalid, problem_body
 from .observe import observed
 from .routes import step_answer
@@ -114,7 +114,7 @@ async def _open(websocket: WebSocket, session_id: str) -> tuple[str, LiveSession
         header = next((f"Bearer {p[len(BEARER):]}" for p in offered if p.startswith(BEARER)), None)
     try:
         tenant = websocket.app.state.keys.tenant(header)
-        live = await run_in_threadpool(websocket.app.state.registry.of(tenant).get, session_id)
+        live = await in_pool(websocket.app.state, websocket.app.state.registry.of(tenant).get, session_id)
     except (Unauthorized, SessionNotFound) as error:
         await websocket.close(CLOSE[error.code], str(error))
         return None
@@ -187,7 +187,7 @@ async def follow(websocket: WebSocket, session_id: str) -> None:
     stop = live.follow(told)
     receiving: asyncio.Task[str] | None = None
     try:
-        counts = await run_in_threadpool(live.counts)
+        counts = await in_pool(websocket.app.state, live.counts)
         await websocket.send_text(_encode({"steps": counts.steps}))
         receiving = asyncio.create_task(websocket.receive_text())  # the page sends nothing: this sees it leave
         while True:
@@ -238,7 +238,7 @@ async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmark
                 break
             batch.append(item)
         read = [_read(text, config.limits.max_body_bytes) for _, text in batch]
-        results = await run_in_threadpool(_answer, live, read, landmarks)
+        results = await in_pool(websocket.app.state, _answer, live, read, landmarks)
         answered = time.perf_counter()
         for (arrived, _), result in zip(batch, results, strict=True):
             if isinstance(result, SlamError):
