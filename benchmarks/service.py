@@ -40,6 +40,7 @@ from slam_service.testing_pg import PostgresCluster  # noqa: E402
 VICTORIA_PARK = ROOT / "data" / "victoria_park_linear.jsonl"
 TARGET_P50, TARGET_P99, TARGET_RESTART = 1.25, 2.0, 5.0
 TARGET_POSTGRES, TARGET_W4, TARGET_REBUILD = 1.5, 1.5, 1.0
+SIGHTED = "?landmarks=sighted"
 TRIVIAL, SQLITE, FULL, POSTGRES = ("trivial FastAPI endpoint", "slam-service", "slam-service SLAM_SYNC=full",
                                    "slam-service on PostgreSQL")
 
@@ -88,12 +89,12 @@ def drive(
             client.close()
 
 
-def streamed(svc: SlamService, settings: dict, steps: list[dict], window: int) -> list[float]:
+def streamed(svc: SlamService, settings: dict, steps: list[dict], window: int, query: str = "") -> list[float]:
     """Seconds from each step's send to its answer, over one WebSocket with ``window`` steps in flight."""
     sid = httpx.post(f"{svc.url}/sessions", json=settings).json()["id"]
     sent: list[float] = []
     took: list[float] = []
-    with connect(f"{svc.url.replace('http', 'ws', 1)}/sessions/{sid}/stream") as ws:
+    with connect(f"{svc.url.replace('http', 'ws', 1)}/sessions/{sid}/stream{query}") as ws:
         for seq, step in enumerate(steps):
             while seq - len(took) >= window:
                 ws.recv()
@@ -104,6 +105,24 @@ def streamed(svc: SlamService, settings: dict, steps: list[dict], window: int) -
             ws.recv()
             took.append(time.perf_counter() - sent[len(took)])
     return took
+
+
+def small_map(folder: Path, steps: int) -> tuple[float, float]:
+    """Steps/s on W1 (200 landmarks) with ``?landmarks=sighted``, where a POST is cheapest and the stream's own
+    cost per message shows: POSTed one at a time, then streamed with 32 in flight, to one service."""
+    from benchmarks.engine import WORKLOADS
+
+    work = WORKLOADS["W1"]()
+    data = [{"measurements": m, "motion": d} for m, d in work.data[:steps]]
+    settings = {"world_size": work.world_size, "motion_noise": 2.0, "measurement_noise": 2.0}
+    svc = SlamService(folder / "small.db")
+    try:
+        posted, _ = drive(data, settings, {SQLITE: svc}, SIGHTED)[SQLITE]
+        began = time.perf_counter()
+        streamed(svc, settings, data, 32, SIGHTED)
+        return len(data) / sum(posted), len(data) / (time.perf_counter() - began)
+    finally:
+        svc.kill()
 
 
 def rebuild(steps: int, folder: Path) -> tuple[float, float]:
@@ -167,6 +186,7 @@ def main() -> None:
     p.add_argument("--sessions", type=int, default=100, help="sessions in the restart test")
     p.add_argument("--per-session", type=int, default=2000, help="steps per session in the restart test")
     p.add_argument("--w4-steps", type=int, default=40_000, help="steps of W4 with landmarks=sighted (0: none)")
+    p.add_argument("--small-steps", type=int, default=2000, help="steps of W1 streamed and POSTed (0: none)")
     p.add_argument("--long-session", type=int, default=100_000, help="steps of the session rebuilt (0: none)")
     args = p.parse_args()
 
@@ -201,10 +221,11 @@ def main() -> None:
             pair = {TRIVIAL: trivial(), SQLITE: SlamService(folder / "w4.db")}  # the default limits: W4 fits them
             try:
                 w4 = drive(w4_steps, {"world_size": work.world_size, "motion_noise": 2.0, "measurement_noise": 2.0},
-                           pair, "?landmarks=sighted")
+                           pair, SIGHTED)
             finally:
                 for server in pair.values():
                     server.kill()
+        small = small_map(folder, args.small_steps) if args.small_steps else None
         timing = restart(run.steps, run.settings, args.sessions, args.per_session, folder)
         rebuilt = rebuild(args.long_session, folder) if args.long_session else None
 
@@ -242,6 +263,9 @@ def main() -> None:
           f"{statistics.median(one_by_one) / statistics.median(base):.2f}x the trivial endpoint's (target <= 0.5x)")
     print(f"SLAM_SYNC=full, WebSocket 32 in flight: {len(steps) / full_window_s:.0f} steps/s against {full_rate:.0f} "
           f"POSTed: {len(steps) / full_window_s / full_rate:.1f}x (target >= 3x)")
+    if small is not None:
+        print(f"W1 (a small map), {args.small_steps} steps, ?landmarks=sighted: WebSocket 32 in flight {small[1]:.0f} "
+              f"steps/s against {small[0]:.0f} POSTed: {small[1] / small[0]:.1f}x (target >= 5x)")
     if w4 is not None:
         (trivial_times, _), (ours, size) = w4[TRIVIAL], w4[SQLITE]
         print(f"W4, {len(ours)} steps, ?landmarks=sighted: p50 {ms(statistics.median(ours)).strip()} ms, "
