@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 from collections import Counter
+from collections.abc import Iterable
 from http import HTTPStatus
 
 # Seconds. A step takes a fraction of a millisecond; a replay or an fsync much longer.
@@ -47,17 +48,24 @@ class Metrics:
             self._steps += steps
 
     def request(self, method: str, route: str, status: int, seconds: float, limit: str | None) -> None:
+        self.requests(method, route, [(status, seconds, limit)])
+
+    def requests(self, method: str, route: str, answers: Iterable[tuple[int, float, str | None]]) -> None:
+        """Count answers of one route, each (status, seconds, the limit that refused it): a stream's batch
+        under one take of the lock."""
+        step_route = (method, route) == STEP_ROUTE
         with self._lock:
-            self._requests[method, route, status] += 1
-            if status >= 400:
-                self._rejected[status, reason(status, limit)] += 1
-            if (method, route) == STEP_ROUTE and status == 200:
-                self._step_total += 1
-                self._step_sum += seconds
-                for i, bound in enumerate(BUCKETS):
-                    if seconds <= bound:
-                        self._step_counts[i] += 1
-                        break
+            for status, seconds, limit in answers:
+                self._requests[method, route, status] += 1
+                if status >= 400:
+                    self._rejected[status, reason(status, limit)] += 1
+                if step_route and status == 200:
+                    self._step_total += 1
+                    self._step_sum += seconds
+                    for i, bound in enumerate(BUCKETS):
+                        if seconds <= bound:
+                            self._step_counts[i] += 1
+                            break
 
     def render(self, sessions: int, engines: int = 0, engine_bytes: int = 0) -> str:
         with self._lock:

@@ -4,7 +4,7 @@ The line holds the time, the method, the route's template, the status, the
 duration, the tenant and the limit that refused it: never a header or a raw path
 (a client could put anything there, a key too), so never a key.
 
-It is written straight to stderr, which Python line-buffers (one write a line):
+It is written straight to stderr, which Python line-buffers (one write a request, or a stream's batch):
 the logging module's record and handler cost about as much as the engine's whole step.
 """
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Sequence
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -23,17 +24,22 @@ UNMATCHED = "(unmatched)"  # the route of a request no route took (or refused be
 
 
 def observed(
-    metrics: Metrics, access_log: bool, method: str, route: str, status: int, seconds: float,
-    tenant: str | None, limit: str | None,
+    metrics: Metrics, access_log: bool, method: str, route: str, answers: Sequence[tuple[int, float, str | None]],
+    tenant: str | None,
 ) -> None:
-    """Count an answer in the metrics and, with the access log on, write its line."""
-    metrics.request(method, route, status, seconds, limit)
+    """Count answers of one route, each (status, seconds, the limit that refused it), in the metrics and,
+    with the access log on, write their lines: a request's one, or a stream's batch at once."""
+    metrics.requests(method, route, answers)
     if access_log:
-        line = {"time": round(time.time(), 3), "method": method, "path": route, "status": status,
-                "ms": round(seconds * 1000, 3), "tenant": tenant}
-        if limit:
-            line["limit"] = f"SLAM_{limit.upper()}"
-        sys.stderr.write(_encode(line) + "\n")
+        now = round(time.time(), 3)
+        lines = []
+        for status, seconds, limit in answers:
+            line = {"time": now, "method": method, "path": route, "status": status,
+                    "ms": round(seconds * 1000, 3), "tenant": tenant}
+            if limit:
+                line["limit"] = f"SLAM_{limit.upper()}"
+            lines.append(_encode(line) + "\n")
+        sys.stderr.write("".join(lines))
 
 
 class Observe:
@@ -61,5 +67,5 @@ class Observe:
             seconds = time.perf_counter() - started
             route = getattr(scope.get("route"), "path", UNMATCHED)
             state = scope.get("state", {})
-            observed(self.metrics, self.access_log, scope["method"], route, status, seconds,
-                     state.get("tenant"), state.get("rejected"))
+            observed(self.metrics, self.access_log, scope["method"], route, [(status, seconds, state.get("rejected"))],
+                     state.get("tenant"))

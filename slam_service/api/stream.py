@@ -240,15 +240,18 @@ async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmark
         read = [_read(text, config.limits.max_body_bytes) for _, text in batch]
         results = await in_pool(websocket.app.state, _answer, live, read, landmarks)
         answered = time.perf_counter()
+        texts, counted = [], []
         for (arrived, _), result in zip(batch, results, strict=True):
             if isinstance(result, SlamError):
                 body = _error_answer(result)
                 limit = result.limit if isinstance(result, LimitExceeded) else None
             else:
                 body, limit = step_answer(result), None
-            status = body.get("status", 200)
-            observed(metrics, config.access_log, "WS", ROUTE, status, answered - arrived, tenant, limit)
-            await websocket.send_text(_encode(body))
+            texts.append(_encode(body))
+            counted.append((body.get("status", 200), answered - arrived, limit))
+        observed(metrics, config.access_log, "WS", ROUTE, counted, tenant)  # the batch at once: one take of the lock
+        for text in texts:
+            await websocket.send_text(text)
         if any(isinstance(r, SessionNotFound) for r in results):
             await websocket.close(CLOSE["not_found"], f"no session {live.id!r}")
             return
