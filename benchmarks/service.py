@@ -2,6 +2,7 @@
 
     python3 benchmarks/service.py              # Victoria Park, every step; restart with 100 x 2,000
     python3 benchmarks/service.py --steps 2000 --sessions 20 --w4-steps 0 --long-session 0
+    python3 benchmarks/service.py --steps 2000 --w4-steps 5000 --sessions 5 --per-session 200 --long-session 0
 
 Servers run side by side, posted to in turn, step by step, with one keep-alive
 client each: slam-service on SQLite (default sync, and SLAM_SYNC=full), on a
@@ -10,7 +11,9 @@ database that keeps what it acknowledges), and a trivial FastAPI endpoint
 (benchmarks/trivial.py) that takes the same step bodies and answers with
 bodies of the same size, served the same way. Times are per POST as the client
 sees them. Then W4 (40,000 steps, 10,000 landmarks: benchmarks/engine.py's) with
-``?landmarks=sighted`` beside the trivial endpoint. Then the restart: a database
+``?landmarks=sighted`` beside the trivial endpoint; and W1 (2,000 steps, 200
+landmarks), a small map where a POST is cheap, POSTed and then streamed with
+``?landmarks=sighted``, to one service. Then the restart: a database
 with N sessions of M steps each, the service killed with SIGKILL and started
 again, timed from the start of the process to the first answer; and one session
 of 100,000 steps, whose rebuild loads a snapshot and replays its tail.
