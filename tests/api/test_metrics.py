@@ -101,3 +101,31 @@ def test_the_request_log_can_be_turned_off(app, capsys):
         capsys.readouterr()
         assert served.client().get("/sessions").status_code == 200
         assert len(log_lines(capsys.readouterr().err)) == lines, access_log
+
+
+def test_a_batch_is_counted_as_its_answers_one_by_one():
+    """Metrics.requests (a stream's batch under one lock) counts what as many Metrics.request calls would:
+    the expected counts written out by hand, the step route's histogram included."""
+    from slam_service.metrics import STEP_ROUTE, Metrics
+
+    batch = [(200, 0.0004, None), (200, 0.003, None), (429, 0.002, "max_poses"), (409, 0.001, None)]
+    batched, alone = Metrics(), Metrics()
+    batched.requests(*STEP_ROUTE, batch)
+    for status, seconds, limit in batch:
+        alone.request(*STEP_ROUTE, status, seconds, limit)
+    route = 'method="POST",route="/sessions/{session_id}/steps"'
+    expected = {
+        f"slam_requests_total{{{route},status=\"200\"}}": 2.0,
+        f"slam_requests_total{{{route},status=\"429\"}}": 1.0,
+        f"slam_requests_total{{{route},status=\"409\"}}": 1.0,
+        'slam_rejected_requests_total{status="429",reason="SLAM_MAX_POSES"}': 1.0,
+        'slam_rejected_requests_total{status="409",reason="conflict"}': 1.0,
+        'slam_step_duration_seconds_bucket{le="0.0005"}': 1.0,  # 0.4 ms
+        'slam_step_duration_seconds_bucket{le="0.0025"}': 1.0,  # only 200s are steps: 3 ms is above 2.5 ms
+        'slam_step_duration_seconds_bucket{le="0.005"}': 2.0,
+        "slam_step_duration_seconds_count": 2.0,
+    }
+    for metrics in (batched, alone):
+        found = samples(metrics.render(1))
+        assert {name: found.get(name) for name in expected} == expected
+        assert found["slam_step_duration_seconds_sum"] == pytest.approx(0.0034)
