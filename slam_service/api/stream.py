@@ -33,11 +33,11 @@ from collections import defaultdict
 from typing import Any
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
-from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
 from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized, UnsupportedMediaType
 from ..sessions import Landmarks, LiveSession, StepResult
+from .deps import in_pool
 from .errors import invalid, problem_body
 from .observe import observed
 from .routes import step_answer
@@ -114,7 +114,7 @@ async def _open(websocket: WebSocket, session_id: str) -> tuple[str, LiveSession
         header = next((f"Bearer {p[len(BEARER):]}" for p in offered if p.startswith(BEARER)), None)
     try:
         tenant = websocket.app.state.keys.tenant(header)
-        live = await run_in_threadpool(websocket.app.state.registry.of(tenant).get, session_id)
+        live = await in_pool(websocket.app.state, websocket.app.state.registry.of(tenant).get, session_id)
     except (Unauthorized, SessionNotFound) as error:
         await websocket.close(CLOSE[error.code], str(error))
         return None
@@ -187,7 +187,7 @@ async def follow(websocket: WebSocket, session_id: str) -> None:
     stop = live.follow(told)
     receiving: asyncio.Task[str] | None = None
     try:
-        counts = await run_in_threadpool(live.counts)
+        counts = await in_pool(websocket.app.state, live.counts)
         await websocket.send_text(_encode({"steps": counts.steps}))
         receiving = asyncio.create_task(websocket.receive_text())  # the page sends nothing: this sees it leave
         while True:
@@ -238,17 +238,20 @@ async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmark
                 break
             batch.append(item)
         read = [_read(text, config.limits.max_body_bytes) for _, text in batch]
-        results = await run_in_threadpool(_answer, live, read, landmarks)
+        results = await in_pool(websocket.app.state, _answer, live, read, landmarks)
         answered = time.perf_counter()
+        texts, counted = [], []
         for (arrived, _), result in zip(batch, results, strict=True):
             if isinstance(result, SlamError):
                 body = _error_answer(result)
                 limit = result.limit if isinstance(result, LimitExceeded) else None
             else:
                 body, limit = step_answer(result), None
-            status = body.get("status", 200)
-            observed(metrics, config.access_log, "WS", ROUTE, status, answered - arrived, tenant, limit)
-            await websocket.send_text(_encode(body))
+            texts.append(_encode(body))
+            counted.append((body.get("status", 200), answered - arrived, limit))
+        observed(metrics, config.access_log, "WS", ROUTE, counted, tenant)  # the batch at once: one take of the lock
+        for text in texts:
+            await websocket.send_text(text)
         if any(isinstance(r, SessionNotFound) for r in results):
             await websocket.close(CLOSE["not_found"], f"no session {live.id!r}")
             return
