@@ -169,6 +169,9 @@ class RangeBearing:
         return np.sqrt(noise[:, 0, 0]) + across + _largest_sd(pose_covariance[:2, :2])
 
 
+LINEAR = Linear()  # the point model's (stateless)
+
+
 def candidates(
     model: MeasurementModel,
     pose: np.ndarray,

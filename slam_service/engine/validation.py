@@ -16,6 +16,7 @@ from typing import Any, TypeGuard
 from ..errors import InvalidInput
 
 MAX_LANDMARK_ID = 128  # characters; ids are keys in every answer, so keep them short
+MADE_UP = "~"  # the first character of the ids the engine makes up (data association); no client's id has it
 
 LandmarkId = Hashable  # an int or a non-empty str
 
@@ -47,9 +48,6 @@ class Bounds:
                 f"{field} must be between {self.min_noise:g} and {self.max_noise:g}{self.noise_note}, got {value!r}"
             )
         return value
-
-
-UNBOUNDED = Bounds()
 
 
 UNBOUNDED = Bounds()
@@ -97,11 +95,22 @@ def positive(value: object, field: str) -> float:
     return result
 
 
+def probability(value: object, field: str) -> float:
+    """A number strictly between 0 and 1."""
+    result = number(value, field)
+    if not 0.0 < result < 1.0:
+        raise InvalidInput(f"{field} must be between 0 and 1 (exclusive), got {result!r}")
+    return result
+
+
 def landmark_id(value: object, field: str) -> LandmarkId:
-    """An int (not a bool) or a non-empty str; ints are normalized to ``int``."""
+    """An int (not a bool) or a non-empty str not starting with ``~`` (the engine's own, :data:`MADE_UP`);
+    ints are normalized to ``int``."""
     if isinstance(value, str):
         if not value:
             raise InvalidInput(f"{field} must not be empty")
+        if value.startswith(MADE_UP):
+            raise InvalidInput(f"{field}: landmark ids starting with {MADE_UP} are the service's own, got {value!r}")
         if len(value) > MAX_LANDMARK_ID:
             raise InvalidInput(f"{field} must have at most {MAX_LANDMARK_ID} characters, got {len(value)}")
         if not value.isascii():

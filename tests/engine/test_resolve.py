@@ -31,7 +31,10 @@ def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(mo
     step = model.parse_step(raw)
     decided = model.decode_resolved(step.to_json(), '{"ids":["x7",null]}')
     renamed = {**raw, "measurements": [["x7", *raw["measurements"][0][1:]]]}  # by hand: the first, renamed
-    assert decided.sent == step and decided.step == model.parse_step(renamed) and decided.ids == ("x7", None)
+    want = model.parse_step(renamed)
+    if model is POINT:  # a point step keeps which sightings were kept aside, for its associations
+        want = want._replace(aside=(1,))
+    assert decided.sent == step and decided.step == want and decided.ids == ("x7", None)
     assert decided.landmarks == {"x7"} and decided.to_json() == '{"ids":["x7",null]}'
     with pytest.raises(ValueError, match="zip"):  # one decision a sighting, or the stored text is not this step's
         model.decode_resolved(step.to_json(), '{"ids":["x7"]}')

@@ -150,6 +150,12 @@ class DensePrior:
         s0[:n, :n] = self._s0[:n, :n]
         self.mean, self._s0 = m0, s0
 
+    def block(self, i: list[int], anchors: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(Σ₀[i, anchors], Σ₀[i, i]), read only: nothing is kept as an anchor."""
+        rows = np.array([self._row(v) for v in i]).reshape(len(i), -1)
+        return rows[:, anchors], rows[:, i]
+
+
 
 class _Owed:
     """``Σ₀[1:n, 1:n] -= Rᵀ M R``, applied a block of rows at a time.

@@ -227,6 +227,32 @@ class Frontier:
         prior's own way; see :meth:`.prior.Prior.fold`)."""
         return self.prior.fold(self, problem)
 
+    def joint_covariance(self, landmarks: list[int]) -> np.ndarray:
+        """The per-axis covariance of (p_t, l_landmarks...), (n + 1, n + 1), read only.
+
+        Active variables' entries are P's; a passive landmark b's come from the prior's
+        conditional on the anchors a as :meth:`_activate` finds them, c = Σ₀[b, a] Σ₀[a, a]⁻¹:
+        cov(b, v) = c P[a, v] for an active v, and for passive b, b'
+
+            cov(b, b') = Σ₀[b, b'] - c Σ₀[a, b'] + c P[a, a] c'ᵀ.
+        """
+        a, at = self.active, self._at
+        rows = [r + 1 for r, j in enumerate(landmarks) if j in at]
+        passive = [r + 1 for r, j in enumerate(landmarks) if j not in at]
+        on = np.array([0] + rows, dtype=np.intp)  # the pose, then the active landmarks: their rows here ...
+        held = np.array([0] + [at[landmarks[r - 1]] for r in rows], dtype=np.intp)  # ... and in P
+        out = np.empty((len(landmarks) + 1, len(landmarks) + 1))
+        out[np.ix_(on, on)] = a.rows(held)[:, held]
+        if passive:
+            b, own = self.prior.block([landmarks[r - 1] + 1 for r in passive], self.anchors)
+            c = b @ self.anchor_inverse
+            cross = c @ a.rows(np.array(self.anchor_at, dtype=np.intp))  # cov(b, every active variable)
+            out[np.ix_(passive, on)] = cross[:, held]
+            out[np.ix_(on, passive)] = cross[:, held].T
+            out[np.ix_(passive, passive)] = own - c @ b.T + cross[:, self.anchor_at] @ c.T
+        return out
+
+
 
 def grown(array: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """A larger array with ``array`` in its leading block."""

@@ -246,3 +246,16 @@ class GraphSLAM:
         """(Ω, ξ) in the layout of :meth:`mu`; ``Ω μ = ξ``."""
         return self._constraints.information(len(self._ids))
 
+    def joint_covariance(self, ids: Sequence[LandmarkId]) -> np.ndarray:
+        """The exact covariance of (p_t, l_ids...), the newest pose then these landmarks, x and y of
+        each: Σ ⊗ I₂ in that interleaved order, from the frontier without changing it (nothing is
+        activated). Raises KeyError naming an id that was never sighted."""
+        index = self._index
+        missing = [i for i in ids if i not in index]
+        if missing:
+            raise KeyError(f"landmark {missing[0]!r} was never sighted")
+        return np.kron(self._frontier.joint_covariance([index[i] for i in ids]), np.eye(2))
+
+    def pose(self) -> tuple[float, float]:
+        """The newest pose's estimate, in O(1) (what :meth:`apply` returned)."""
+        return self._frontier.pose()

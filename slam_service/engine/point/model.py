@@ -7,6 +7,7 @@ so that 5 and "5" are one landmark.
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -14,8 +15,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .. import association
 from ..interface import SLAM, Resolved, as_sent, decoded
-from ..validation import UNBOUNDED, Bounds, fields
+from ..validation import MADE_UP, UNBOUNDED, Bounds, fields
 from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
 from .settings import Settings, Step
 
@@ -56,16 +58,81 @@ class PointModel:
         """Any parsed step can be any step: a sighting may be of a new landmark or an old one."""
 
     def resolve(self, slam: SLAM, steps: Sequence[Step]) -> list[Resolved[Step]]:
-        return as_sent(steps)  # every sighting names its landmark: nothing to decide
+        """Each step's sightings without ids decided (:meth:`decide`), step i as following steps < i.
+
+        Deciding step i needs the estimate after the steps before it in ``steps``: those are applied
+        to a copy of the engine, made only when a step after the first has a sighting to decide.
+        """
+        if not any(step.unnamed for step in steps):
+            return as_sent(steps)  # every sighting names its landmark: nothing to decide
+        engine, ahead = self.linear(slam), None
+        out: list[Resolved[Step]] = []
+        for i, step in enumerate(steps):
+            if step.unnamed:
+                if i and ahead is None:
+                    ahead = copy.deepcopy(engine)
+                    for before in out:
+                        ahead.graph.apply(before.step)
+                ids = self.decide(engine if ahead is None else ahead, step)
+                out.append(Resolved(step, self._with_ids(step, ids), ids))
+            else:
+                out.append(Resolved(step, step))
+            if ahead is not None:
+                ahead.graph.apply(out[-1].step)
+        return out
+
+    def decide(self, slam: PointSLAM, step: Step) -> tuple[str | None, ...]:
+        """The id of each of ``step``'s sightings, as step ``slam.steps`` after ``slam``'s.
+
+        A named sighting keeps its id. The unnamed ones are decided together: candidates are the
+        landmarks whose estimate could pass a sighting's gate (a true bound for this linear model),
+        not named elsewhere in the step (mutual exclusion); JCBB pairs them jointly from the exact
+        covariance of (p_k, candidates); an unpaired sighting is kept aside (None) when it lies within
+        the new-landmark gate of a candidate, else it is a new landmark ``~k.i``.
+        """
+        s, graph = self.settings, slam.graph
+        unnamed = [i for i, m in enumerate(step.measurements) if m.landmark is None]
+        named = {m.landmark for m in step.measurements if m.landmark is not None}
+        ids: list[str | None] = [m.landmark for m in step.measurements]  # type: ignore[misc]
+        known = [j for j in slam.landmark_ids if j not in named]
+        decision = None
+        if known:
+            z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
+            noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
+            pose = np.array(graph.pose())
+            means = slam.landmarks(known)
+            variances = slam.landmark_variances()
+            at = association.candidates(
+                association.LINEAR, pose, graph.pose_covariance(), np.array([means[j] for j in known]),
+                np.sqrt([variances[j] for j in known]), z, noise, s.new_landmark_probability, slack=1.0,
+            )
+            chosen = [known[c] for c in at.tolist()]
+            if chosen:
+                problem = association.Linearized.build(
+                    association.LINEAR, pose, np.array([means[j] for j in chosen]),
+                    graph.joint_covariance(chosen), z, noise,
+                )
+                decision = association.associate(problem, s.association_probability, s.new_landmark_probability)
+        for row, i in enumerate(unnamed):
+            j = None if decision is None else decision.pairs[row]
+            if j is not None:
+                ids[i] = chosen[j]
+            elif decision is not None and decision.aside[row]:
+                ids[i] = None
+            else:
+                ids[i] = f"{MADE_UP}{slam.steps}.{i}"
+        return tuple(ids)
 
     def decode_resolved(self, sent: str, resolved: str | None) -> Resolved[Step]:
         return decoded(self.decode_step(sent), resolved, self._with_ids)
 
     @staticmethod
     def _with_ids(step: Step, ids: tuple[str | None, ...]) -> Step:
-        """``step`` with its sightings' decided ids; a sighting kept aside (None) is left out."""
+        """``step`` with its sightings' decided ids; a sighting kept aside (None) is left out (its index
+        kept in ``aside``)."""
         sightings = (m._replace(landmark=i) for m, i in zip(step.measurements, ids, strict=True) if i is not None)
-        return step._replace(measurements=tuple(sightings))
+        aside = tuple(k for k, i in enumerate(ids) if i is None)
+        return step._replace(measurements=tuple(sightings), aside=aside)
 
     def loop_closures(self, step: Step) -> tuple[int, ...]:
         return ()  # revisiting is re-sighting a landmark
@@ -80,7 +147,7 @@ class PointModel:
 
 
 class PointSLAM:
-    """:class:`GraphSLAM` with steps as objects and ids as text."""
+    """:class:`GraphSLAM` with steps as objects and ids as text; sightings without ids decided."""
 
     def __init__(self, model: PointModel) -> None:
         s = model.settings
@@ -88,6 +155,7 @@ class PointSLAM:
         self.graph = GraphSLAM(
             s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose, noise_model=s.noise_model
         )
+        self._associations: list[list[str | None]] = []
 
     @property
     def steps(self) -> int:
@@ -98,10 +166,24 @@ class PointSLAM:
         return self.graph.landmark_ids  # type: ignore[return-value]  # text: every step came through parse_step
 
     def apply(self, step: Step) -> tuple[float, float]:
-        return self.graph.apply(step)
+        """Apply a parsed step; its sightings without ids are decided first (the model's resolve)."""
+        if step.unnamed:
+            step = self.model.resolve(self, [step])[0].step
+        pose = self.graph.apply(step)
+        self._associations.append(step.associations())  # type: ignore[arg-type]  # text ids
+        return pose
 
     def step(self, raw: Mapping[str, Any]) -> tuple[float, float]:
-        return self.graph.apply(self.model.parse_step(raw))
+        return self.apply(self.model.parse_step(raw))
+
+    def associations(self) -> list[list[str | None]]:
+        """Per step so far, the id each of its sightings was given, in order (the client's own where it
+        named one; None: kept aside)."""
+        return [list(ids) for ids in self._associations]
+
+    def landmark_variances(self) -> dict[str, float]:
+        """Each landmark's marginal variance per axis (the axes share it)."""
+        return {i: float(c[0, 0]) for i, c in self.landmark_covariances().items()}
 
     def poses(self) -> np.ndarray:
         return self.graph.poses()

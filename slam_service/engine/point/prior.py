@@ -64,3 +64,7 @@ class Prior(Protocol):
         no more than ``ceiling`` of them folded in place, and the active set has taken ``sightings`` more
         variables, ``active`` at most."""
         ...
+
+    def block(self, i: list[int], anchors: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(Σ₀[i, anchors], Σ₀[i, i]) for prior variables ``i``, read only (nothing kept as an anchor)."""
+        ...

@@ -7,7 +7,8 @@ diagonal, -w between them, and ±w·d to ξ: the x and y axes never mix and shar
 the same weights, so Ω is one matrix for both axes.
 
 A step is validated here, apart from any solver, with the words every model
-shares (:mod:`..validation`).
+shares (:mod:`..validation`). A sighting may come without its id (``[null, dx, dy]``):
+the model's resolve phase decides which landmark it is (:mod:`..association`).
 """
 
 from __future__ import annotations
@@ -18,13 +19,25 @@ from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 from ...errors import InvalidInput
-from ..validation import UNBOUNDED, Bounds, LandmarkId, is_list, landmark_id, number, pair, positive, unknown
+from ..association import GATE_PROBABILITY, NEW_PROBABILITY
+from ..validation import (
+    UNBOUNDED,
+    Bounds,
+    LandmarkId,
+    is_list,
+    landmark_id,
+    number,
+    pair,
+    positive,
+    probability,
+    unknown,
+)
 
 NOISE_MODELS = ("seed", "gaussian")
 
 
 class Measurement(NamedTuple):
-    landmark: LandmarkId
+    landmark: LandmarkId | None  # None: not named, for the resolve phase to decide
     dx: float
     dy: float
     variance: float  # 1 / weight
@@ -37,10 +50,23 @@ class Step(NamedTuple):
     dy: float
     variance: float  # of the motion, 1 / weight
     noise: float | None = None  # the motion's own, as given; None: the session's
+    aside: tuple[int, ...] = ()  # decided: the sightings (indices in what was sent) kept aside, not used
 
     @property
     def landmarks(self) -> set[LandmarkId]:
         return {m.landmark for m in self.measurements}
+
+    @property
+    def unnamed(self) -> bool:
+        """Whether a sighting has no id yet (the resolve phase decides it)."""
+        return any(m.landmark is None for m in self.measurements)
+
+    def associations(self) -> list[LandmarkId | None]:
+        """Per sighting as sent, in order, the landmark it was given; None: kept aside."""
+        given: list[LandmarkId | None] = [m.landmark for m in self.measurements]
+        for i in self.aside:  # ascending: each goes back where it was sent
+            given.insert(i, None)
+        return given
 
     def to_json(self) -> str:
         """The step as the service stores it: ``[measurements, [dx, dy], motion_noise]``."""
@@ -49,7 +75,8 @@ class Step(NamedTuple):
         return json.dumps([measurements, [self.dx, self.dy], self.noise], separators=(",", ":"))
 
 
-SETTINGS_FIELDS = ("world_size", "motion_noise", "measurement_noise", "initial_pose", "noise_model")
+SETTINGS_FIELDS = ("world_size", "motion_noise", "measurement_noise", "initial_pose", "noise_model",
+                   "association_probability", "new_landmark_probability")
 
 
 @dataclass(frozen=True)
@@ -58,6 +85,11 @@ class Settings:
 
     ``seed`` weighs a constraint by 1/noise (the notebook), ``gaussian`` reads the
     noise as a standard deviation σ and weighs by 1/σ².
+
+    Sightings without ids are decided with the gates of :mod:`..association`:
+    ``association_probability`` p pairs a sighting with a landmark within χ²₂(p),
+    and one that pairs with none but lies within χ²₂(``new_landmark_probability``)
+    of a known landmark is kept aside rather than made new.
     """
 
     world_size: float = 100.0
@@ -65,6 +97,8 @@ class Settings:
     measurement_noise: float = 2.0
     initial_pose: tuple[float, float] | None = None
     noise_model: str = "seed"
+    association_probability: float = GATE_PROBABILITY
+    new_landmark_probability: float = NEW_PROBABILITY
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "world_size", positive(self.world_size, "world_size"))
@@ -76,6 +110,13 @@ class Settings:
             raise InvalidInput(
                 f"noise_model must be one of {', '.join(NOISE_MODELS)}, got {self.noise_model!r}"
             )
+        gate = probability(self.association_probability, "association_probability")
+        near = probability(self.new_landmark_probability, "new_landmark_probability")
+        if near < gate:
+            raise InvalidInput(f"new_landmark_probability must be at least association_probability ({gate!r}), "
+                               f"got {near!r}")
+        object.__setattr__(self, "association_probability", gate)
+        object.__setattr__(self, "new_landmark_probability", near)
         centre = self.world_size / 2.0
         pose = (centre, centre) if self.initial_pose is None else pair(self.initial_pose, "initial_pose")
         object.__setattr__(self, "initial_pose", pose)
@@ -119,7 +160,8 @@ class Settings:
 
         One pass: every value is checked (finite, positive, within ``bounds``) and
         normalized (floats; with ``text_ids`` landmark ids as str, so that 5 and "5"
-        are one landmark) as it is read.
+        are one landmark) as it is read. With ``text_ids`` (the model's steps) an id
+        may be null: a sighting for the resolve phase to decide.
         """
         if not is_list(measurements):
             raise InvalidInput(f"measurements must be a list, got {measurements!r}")
@@ -141,9 +183,11 @@ class Settings:
                 raise InvalidInput(
                     f"{field} must have 3 or 4 elements [id, dx, dy(, noise)], got {len(item)}"
                 )
-            landmark = landmark_id(ident, f"{field}[0] (landmark id)")
-            if text_ids and not isinstance(landmark, str):
-                landmark = landmark_id(str(landmark), f"{field}[0] (landmark id)")
+            landmark: LandmarkId | None = None
+            if ident is not None or not text_ids:
+                landmark = landmark_id(ident, f"{field}[0] (landmark id)")
+                if text_ids and not isinstance(landmark, str):
+                    landmark = landmark_id(str(landmark), f"{field}[0] (landmark id)")
             parsed.append(
                 Measurement(
                     landmark,

@@ -136,6 +136,22 @@ class SparsePrior:
         room = (active_limit(variables) if limit is None else limit) + 1
         return int(factor + 8 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
 
+    def block(self, i: list[int], anchors: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(Σ₀[i, anchors], Σ₀[i, i]), read only: Σ₀[u, v] = Σ over shared supernodes of g_uᵀ g_v."""
+        paths = [dict(self._factor.path(self._offset + v)) for v in i]
+        k = len(anchors)
+        cross, own = np.zeros((len(i), k)), np.zeros((len(i), len(i)))
+        for row, path in enumerate(paths):
+            for s, g in path.items():
+                t = self._anchors.get(s)
+                if t is not None and t.count:
+                    cross[row, t.numbers[: t.count]] += g @ t.paths[:, : t.count]
+            for col in range(row + 1):
+                other = paths[col]
+                own[row, col] = own[col, row] = sum(float(g @ other[s]) for s, g in path.items() if s in other)
+        return cross, own
+
+
 
 class _Through:
     """The anchors whose paths pass through one supernode: their g there, a column each, and their numbers."""
