@@ -94,6 +94,8 @@ def step_answer(result: StepResult) -> dict[str, Any]:
         body["landmarks"] = result.landmarks
     if result.poses is not None:
         body["poses"] = result.poses.tolist()
+    if result.associations is not None:
+        body["associations"] = list(result.associations)
     return body
 
 

@@ -55,9 +55,13 @@ LANDMARK_ID: JsonSchema = {
     "anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1, "maxLength": MAX_LANDMARK_ID}]
 }
 POINT_MEASUREMENT: JsonSchema = {
-    "type": "array", "prefixItems": [LANDMARK_ID, COORDINATE, COORDINATE, NOISE], "minItems": 3, "maxItems": 4,
-    "description": "point model: [landmark_id, dx, dy] or with its own noise [.., noise]",
+    "type": "array", "prefixItems": [{"anyOf": [*LANDMARK_ID["anyOf"], {"type": "null"}]}, COORDINATE, COORDINATE,
+                                     NOISE],
+    "minItems": 3, "maxItems": 4,
+    "description": "point model: [landmark_id, dx, dy] or with its own noise [.., noise]; landmark_id null: the "
+                   "service decides which landmark it is (a client's string id may not start with ~)",
 }
+PROBABILITY: JsonSchema = {"type": "number", "exclusiveMinimum": 0, "exclusiveMaximum": 1}
 SE2_MEASUREMENT: JsonSchema = {
     "type": "array",
     "prefixItems": [LANDMARK_ID, {"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate}, ANGLE,
@@ -101,6 +105,14 @@ class PointSessionIn(Strict):
     )
     initial_pose: Any = Field(
         None, description="[x, y] of p0, pinned with weight 1", json_schema_extra={"anyOf": [XY, {"type": "null"}]}
+    )
+    association_probability: Any = Field(
+        0.99, description="a sighting without an id is paired with a landmark within χ²₂ of this probability "
+        "(jointly for a step's sightings)", json_schema_extra=PROBABILITY,
+    )
+    new_landmark_probability: Any = Field(
+        0.9999, description="a sighting paired with none but within χ²₂ of this probability of a known landmark is "
+        "kept aside, not made new (at least association_probability)", json_schema_extra=PROBABILITY,
     )
     name: str | None = Field(None, max_length=200)
 
@@ -195,6 +207,8 @@ class PointSessionOut(Listed):
     measurement_noise: float
     noise_model: str
     initial_pose: Pair
+    association_probability: float
+    new_landmark_probability: float
 
 
 class Robust(BaseModel):
@@ -234,6 +248,11 @@ class StepOut(BaseModel):
         None, description="every landmark (the default), those sighted in the step, or none: ?landmarks="
     )
     poses: list[Pose] | None = Field(None, description="the whole trajectory, with ?include=poses")
+    associations: list[str | None] | None = Field(
+        None, description="when a sighting came without an id ([null, dx, dy]): per sighting in order, the landmark "
+        "it was given (the client's own where it named one; ~k.i a new one the service named, step k sighting i; "
+        "null: kept aside, too near a known landmark to be new, and not used)",
+    )
 
 
 class CovarianceOut(BaseModel):

@@ -434,15 +434,20 @@ def associate(
     probability: float = GATE_PROBABILITY,
     new_probability: float = NEW_PROBABILITY,
     joint: bool = True,
+    taken: Sequence[int] = (),
 ) -> Decision:
     """Decide a step's sightings against its candidate landmarks (``Linearized.build``).
 
     ``joint=False`` is the nearest-neighbour peer (same gates, no joint compatibility).
+    ``taken``: candidates another sighting of the step names (mutual exclusion): never paired,
+    yet a sighting near one is kept aside like one near a candidate a pairing took.
     """
     if not 0.0 < probability <= new_probability < 1.0:
         raise ValueError(f"probabilities must satisfy 0 < probability ({probability}) <= new_probability "
                          f"({new_probability}) < 1")
     d2 = problem.individual()
-    hypothesis = (jcbb(problem, probability, individual=d2) if joint
-                  else nearest_neighbour(problem, probability, individual=d2))
+    free = d2.copy()
+    free[:, list(taken)] = math.inf
+    hypothesis = (jcbb(problem, probability, individual=free) if joint
+                  else nearest_neighbour(problem, probability, individual=free))
     return Decision(hypothesis.pairs, aside(hypothesis, d2, problem.shape[2], new_probability), hypothesis.distance)

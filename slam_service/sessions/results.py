@@ -38,6 +38,7 @@ class StepResult:
     pose: tuple[float, ...]
     landmarks: dict[str, tuple[float, float]] | None  # None: not asked for
     poses: np.ndarray | None  # only when asked for
+    associations: tuple[str | None, ...] | None = None  # the ids resolve gave its sightings; None: all named
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,7 @@ def step_result(
     slam: SLAM, pose: tuple[float, ...], seq: int, step: Resolved[Any], which: Landmarks, poses: bool
 ) -> StepResult:
     """The answer to step ``seq`` once ``slam`` has applied it (and nothing after it)."""
-    return StepResult(seq, pose, _landmarks(slam, which, [step]), slam.poses() if poses else None)
+    return StepResult(seq, pose, _landmarks(slam, which, [step]), slam.poses() if poses else None, step.ids)
 
 
 def estimate(

@@ -85,16 +85,16 @@ class PointModel:
         """The id of each of ``step``'s sightings, as step ``slam.steps`` after ``slam``'s.
 
         A named sighting keeps its id. The unnamed ones are decided together: candidates are the
-        landmarks whose estimate could pass a sighting's gate (a true bound for this linear model),
-        not named elsewhere in the step (mutual exclusion); JCBB pairs them jointly from the exact
-        covariance of (p_k, candidates); an unpaired sighting is kept aside (None) when it lies within
-        the new-landmark gate of a candidate, else it is a new landmark ``~k.i``.
+        landmarks whose estimate could pass a sighting's gate (a true bound for this linear model);
+        JCBB pairs them jointly from the exact covariance of (p_k, candidates), never with one named
+        elsewhere in the step (mutual exclusion); an unpaired sighting is kept aside (None) when it lies
+        within the new-landmark gate of a candidate, else it is a new landmark ``~k.i``.
         """
         s, graph = self.settings, slam.graph
         unnamed = [i for i, m in enumerate(step.measurements) if m.landmark is None]
         named = {m.landmark for m in step.measurements if m.landmark is not None}
         ids: list[str | None] = [m.landmark for m in step.measurements]  # type: ignore[misc]
-        known = [j for j in slam.landmark_ids if j not in named]
+        known = slam.landmark_ids
         decision = None
         if known:
             z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
@@ -112,7 +112,9 @@ class PointModel:
                     association.LINEAR, pose, np.array([means[j] for j in chosen]),
                     graph.joint_covariance(chosen), z, noise,
                 )
-                decision = association.associate(problem, s.association_probability, s.new_landmark_probability)
+                taken = [c for c, j in enumerate(chosen) if j in named]
+                decision = association.associate(problem, s.association_probability, s.new_landmark_probability,
+                                                 taken=taken)
         for row, i in enumerate(unnamed):
             j = None if decision is None else decision.pairs[row]
             if j is not None:

@@ -1,0 +1,253 @@
+"""Sightings without ids in the point model: the resolve phase against references built apart from the engine.
+
+The references: Σ and μ from a dense inverse of Ω (``information()``), and a brute-force search over every
+hypothesis (each sighting paired with any known landmark or with none, none twice) with the gates written out
+here: the most pairings, ties by the smallest joint D², every prefix jointly compatible (JCBB's answer).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from slam_service.engine import parse_settings
+from slam_service.engine.point.graph_slam import GraphSLAM
+from slam_service.errors import InvalidInput
+
+SIGMA = 0.3  # a sighting's σ
+SETTINGS = {"world_size": 40.0, "motion_noise": 0.2, "measurement_noise": SIGMA, "noise_model": "gaussian",
+            "initial_pose": [0.0, 0.0]}
+
+
+def dense(slam) -> tuple[np.ndarray, np.ndarray]:
+    """μ and Σ of the whole problem from a dense inverse of Ω."""
+    omega, xi = slam.information()
+    sigma = np.linalg.inv(omega.toarray())
+    return sigma @ xi, sigma
+
+
+def blocks(slam, sigma: np.ndarray, ids: list[str]) -> list[int]:
+    """Rows of Σ (x of each) of the newest pose, then of ``ids``."""
+    n = slam.steps + 1
+    order = slam.landmark_ids
+    return [2 * (n - 1)] + [2 * (n + order.index(i)) for i in ids]
+
+
+@pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
+def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_nothing(sparse_above):
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(-20, 20, (12, 2))
+    asked = GraphSLAM(40.0, 0.5, 0.4, noise_model="gaussian", active_limit=5, sparse_above=sparse_above)
+    quiet = GraphSLAM(40.0, 0.5, 0.4, noise_model="gaussian", active_limit=5, sparse_above=sparse_above)
+    pose = np.array([20.0, 20.0])
+    for k in range(30):
+        seen = rng.choice(12, 3, replace=False)
+        sightings = [(int(j), *(truth[j] - pose + rng.normal(0, 0.4, 2))) for j in seen]
+        motion = tuple(rng.normal(0, 2.0, 2))
+        asked.step(sightings, motion)
+        quiet.step(sightings, motion)
+        pose = pose + motion
+        ids = asked.landmark_ids
+        wanted = [ids[i] for i in rng.choice(len(ids), min(4, len(ids)), replace=False)]
+        _, sigma = dense(asked)
+        rows = [r + a for r in blocks(asked, sigma, wanted) for a in (0, 1)]
+        assert np.abs(asked.joint_covariance(wanted) - sigma[np.ix_(rows, rows)]).max() < 1e-10, k
+    assert asked.sparse == (sparse_above == 0)
+    assert (asked.mu() == quiet.mu()).all()  # read only: the same floats as an engine never asked
+    with pytest.raises(KeyError, match="never sighted"):
+        asked.joint_covariance([99])
+
+
+def brute_force(mu, sigma, rows, z, variance, p, p_new, taken=()):
+    """Per sighting: the index (into the landmarks of ``rows[1:]``) it is, None aside, or "new"; never one of
+    ``taken`` (named by another sighting of the step), which still counts for the aside rule."""
+    m, n = len(z), len(rows) - 1
+    pose = mu[rows[0]:rows[0] + 2]
+    means = [mu[r:r + 2] for r in rows[1:]]
+
+    def joint(pairs):  # D² of a hypothesis: ν = z_i - (l_j - p), S = H Σ Hᵀ + R, H written out
+        h = np.zeros((2 * len(pairs), len(mu)))
+        nu = np.empty(2 * len(pairs))
+        for a, (i, j) in enumerate(pairs):
+            for axis in (0, 1):
+                h[2 * a + axis, rows[0] + axis] = -1.0
+                h[2 * a + axis, rows[1 + j] + axis] = 1.0
+            nu[2 * a:2 * a + 2] = z[i] - (means[j] - pose)
+        s = h @ sigma @ h.T + np.diag(np.repeat([variance[i] for i, _ in pairs], 2))
+        return float(nu @ np.linalg.solve(s, nu))
+
+    single = np.array([[joint([(i, j)]) for j in range(n)] for i in range(m)]).reshape(m, n)
+    best, best_key = None, None
+    for hyp in itertools.product([None, *range(n)], repeat=m):
+        pairs = [(i, j) for i, j in enumerate(hyp) if j is not None]
+        if len({j for _, j in pairs}) < len(pairs) or any(single[i, j] > chi2.ppf(p, 2) or j in taken
+                                                          for i, j in pairs):
+            continue
+        if any(joint(pairs[:t]) > chi2.ppf(p, 2 * t) for t in range(1, len(pairs) + 1)):
+            continue
+        key = (-len(pairs), joint(pairs))
+        if best_key is None or key < best_key:
+            best, best_key = hyp, key
+    near = (single <= chi2.ppf(p_new, 2)).any(axis=1) if n else np.zeros(m, bool)
+    return [j if j is not None else (None if near[i] else "new") for i, j in enumerate(best)]
+
+
+def check_step(model, slam, raw):
+    """The model's decision for ``raw`` against the brute force over its unnamed sightings and the landmarks
+    it does not name; then ``raw`` applied."""
+    step = model.parse_step(raw)
+    [resolved] = model.resolve(slam, [step])
+    named = {str(m[0]) for m in raw["measurements"] if m[0] is not None}
+    unnamed = [i for i, m in enumerate(raw["measurements"]) if m[0] is None]
+    known = slam.landmark_ids
+    z = [np.array(raw["measurements"][i][1:3]) for i in unnamed]
+    if known:
+        mu, sigma = dense(slam)
+        taken = [j for j, i in enumerate(known) if i in named]
+        want = brute_force(mu, sigma, blocks(slam, sigma, known), z, [SIGMA**2] * len(z), 0.99, 0.9999, taken)
+    else:
+        want = ["new"] * len(z)
+    expected = [None if m[0] is None else str(m[0]) for m in raw["measurements"]]
+    for i, w in zip(unnamed, want, strict=True):
+        expected[i] = f"~{slam.steps}.{i}" if w == "new" else None if w is None else known[w]
+    assert resolved.ids == tuple(expected), slam.steps
+    slam.apply(step)
+    assert slam.associations()[-1] == expected
+    return tuple(expected)
+
+
+def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landmark():
+    model = parse_settings(SETTINGS)
+    slam = model.new()
+    rng = np.random.default_rng(11)
+    truth = rng.uniform(-6, 6, (7, 2))  # dense enough for ambiguous steps: spacing a few σ
+    pose = np.zeros(2)
+    kinds = set()
+    for _ in range(40):
+        seen = rng.choice(7, 3, replace=False)
+        z = [truth[j] - pose + rng.normal(0, SIGMA, 2) for j in seen]
+        if rng.random() < 0.3:
+            z[0] = rng.uniform(-8, 8, 2) - pose  # a spurious sighting
+        motion = rng.normal(0, 0.5, 2)
+        ids = check_step(model, slam, {"measurements": [[None, *map(float, v)] for v in z],
+                                       "motion": list(map(float, motion))})
+        kinds |= {"aside" if i is None else "new" if i.startswith(f"~{slam.steps - 1}.") else "paired" for i in ids}
+        pose = pose + motion
+    assert kinds == {"aside", "new", "paired"}  # the run met every kind of decision
+
+
+def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_twice():
+    model = parse_settings(SETTINGS)
+    slam = model.new()
+    twins = np.array([[3.0, 1.0], [3.0 + 2.5 * SIGMA, 1.0]])  # 2.5 σ apart
+    rng = np.random.default_rng(5)
+    for _ in range(6):  # both named, until the map knows them well
+        slam.step({"measurements": [["a", *(twins[0] + rng.normal(0, SIGMA, 2))],
+                                    ["b", *(twins[1] + rng.normal(0, SIGMA, 2))]], "motion": [0.0, 0.0]})
+    pose = np.array(slam.graph.pose())
+    # each sighting alone would be ambiguous; jointly, the pair is the two twins in this order
+    z = [twins[1] - pose + [-0.25, 0.05], twins[0] - pose + [0.25, -0.05]]
+    ids = check_step(model, slam, {"measurements": [[None, *map(float, v)] for v in z], "motion": [0.0, 0.0]})
+    assert ids == ("b", "a")
+    z = [twins[0] - pose + [0.05, 0.0], twins[0] - pose + [-0.05, 0.02]]  # one twin seen twice: not both "a"
+    ids = check_step(model, slam, {"measurements": [[None, *map(float, v)] for v in z], "motion": [0.0, 0.0]})
+    assert ids.count("a") <= 1
+
+
+def test_a_landmark_re_seen_after_a_loop_is_the_one_first_seen():
+    model = parse_settings({**SETTINGS, "motion_noise": 0.05})
+    slam = model.new()
+    rng = np.random.default_rng(2)
+    ring = 10.0 * np.stack([np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
+                            np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))], axis=1)
+    truth = np.concatenate([ring * 1.3, ring * 0.7])  # two rings of trees around the robot's circle
+    pose, given = ring[0].copy(), {}
+    path = [*ring[1:], *ring[:4]]  # once around, then on past the start
+    for target in path:
+        seen = [j for j in range(len(truth)) if np.linalg.norm(truth[j] - pose) < 5.0]
+        raw = {"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA / 3, 2))] for j in seen],
+               "motion": list(map(float, target - pose))}
+        slam.step(raw)  # too many sightings a step for the brute force: checked against the truth
+        ids = slam.associations()[-1]
+        for j, i in zip(seen, ids, strict=True):
+            if i is not None:
+                given.setdefault(j, set()).add(i)
+        pose = target
+    assert all(len(ids) == 1 for ids in given.values())  # each tree one landmark: no duplicate after the loop
+    assert len(slam.landmark_ids) == len(given)  # and each landmark one tree
+    first = [j for j in range(len(truth)) if np.linalg.norm(truth[j] - ring[0]) < 5.0]
+    assert {next(iter(given[j])) for j in first} <= {i for i in slam.landmark_ids if i.startswith("~0.")}
+
+
+def test_several_steps_at_once_are_decided_each_after_the_ones_before():
+    model = parse_settings(SETTINGS)
+    raws = [{"measurements": [[None, 2.0, 1.0], ["k", -1.0, 0.0]], "motion": [0.5, 0.0]},
+            {"measurements": [[None, 1.5, 1.02], [None, 5.0, 5.0]], "motion": [0.5, 0.0]},
+            {"measurements": [[None, 1.0, 0.98], ["k", -2.0, 0.0], [None, 4.5, 5.0]], "motion": [0.0, 0.0]}]
+    one_by_one = model.new()
+    for raw in raws:
+        check_step(model, one_by_one, raw)
+    slam = model.new()
+    resolved = model.resolve(slam, [model.parse_step(raw) for raw in raws])
+    assert [list(r.ids) for r in resolved] == one_by_one.associations()
+    assert slam.steps == 0  # read only
+    assert one_by_one.associations()[1:] == [["~0.0", "~1.1"], ["~0.0", "k", "~1.1"]]
+
+
+def test_named_and_unnamed_sightings_mix_and_a_named_landmark_is_never_paired_again():
+    model = parse_settings(SETTINGS)
+    slam = model.new()
+    slam.step({"measurements": [["a", 1.0, 1.0]], "motion": [0.0, 0.0]})
+    check_step(model, slam, {"measurements": [["a", 1.0, 1.0], [None, 1.01, 1.0]], "motion": [0.0, 0.0]})
+    check_step(model, slam, {"measurements": [[None, 1.01, 1.0], ["a", 1.0, 1.0]], "motion": [0.0, 0.0]})
+    assert slam.associations() == [["a"], ["a", None], [None, "a"]]  # a cannot be seen twice; too near to be new
+
+
+@pytest.mark.parametrize("raw, field", [
+    ({"measurements": [["~0.0", 1.0, 1.0]], "motion": [0.0, 0.0]}, r"measurements\[0\]\[0\].*service's own"),
+    ({"measurements": [[1, 1.0, 1.0], [True, 1.0, 1.0]], "motion": [0.0, 0.0]}, r"measurements\[1\]\[0\]"),
+    ({"measurements": [[None, 1.0, "x"]], "motion": [0.0, 0.0]}, r"measurements\[0\]\[2\]"),
+])
+def test_a_bad_sighting_is_refused_naming_the_field_and_changes_nothing(raw, field):
+    model = parse_settings(SETTINGS)
+    slam = model.new()
+    slam.step({"measurements": [[None, 1.0, 1.0]], "motion": [0.0, 0.0]})
+    before = slam.graph.mu()
+    with pytest.raises(InvalidInput, match=field):
+        slam.step(raw)
+    assert slam.steps == 1 and (slam.graph.mu() == before).all() and slam.associations() == [["~0.0"]]
+
+
+def test_graph_slam_s_own_steps_still_name_every_landmark():
+    with pytest.raises(InvalidInput, match=r"measurements\[0\]\[0\]"):
+        GraphSLAM().step([(None, 1.0, 1.0)], (0.0, 0.0))
+
+
+@pytest.mark.parametrize("settings, field", [
+    ({"association_probability": 1.0}, "association_probability must be between 0 and 1"),
+    ({"association_probability": "high"}, "association_probability must be a number"),
+    ({"new_landmark_probability": 0.0}, "new_landmark_probability must be between 0 and 1"),
+    ({"association_probability": 0.999, "new_landmark_probability": 0.99},
+     "new_landmark_probability must be at least association_probability"),
+])
+def test_bad_association_settings_are_refused_naming_the_field(settings, field):
+    with pytest.raises(InvalidInput, match=field):
+        parse_settings({**SETTINGS, **settings})
+
+
+def test_the_settings_change_the_gates():
+    loose = parse_settings({**SETTINGS, "association_probability": 0.9999999, "new_landmark_probability": 0.9999999})
+    tight = parse_settings({**SETTINGS, "association_probability": 0.5, "new_landmark_probability": 0.5})
+    raws = [{"measurements": [[None, 1.0, 1.0]], "motion": [0.0, 0.0]},
+            {"measurements": [[None, 1.0 + 4 * SIGMA, 1.0]], "motion": [0.0, 0.0]}]  # 4 σ off, √2-ish σ of S
+    answers = []
+    for model in (loose, tight):
+        slam = model.new()
+        for raw in raws:
+            slam.step(raw)
+        answers.append(slam.associations()[1])
+    assert answers == [["~0.0"], ["~1.0"]]
+    assert loose.to_dict()["association_probability"] == 0.9999999
