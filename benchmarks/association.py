@@ -4,17 +4,16 @@
     python3 benchmarks/association.py --rows vp-point,synthetic-se2
     python3 benchmarks/association.py --worlds /tmp/worlds  # where the synthetic worlds are written
 
-The engines cannot take sightings without ids yet, so this is an offline driver: at each
-step it strips the ids, decides them with the association module from the engine's
-estimate before the step, and hands the engine the step with the ids decided (a new
-landmark gets ``~k.i``, step k, sighting i; a sighting kept aside is left out).
-
-The joint covariance P of (pose, candidate landmarks) is not in either engine's public
-interface; the driver computes it from the information matrix (the point model:
-``information()``'s Ω, one axis, factored by CHOLMOD; SE(2): Jᵀ J at the current
-estimate). That scaffold is timed apart and left out of the per-step times, which are
-the decision (candidates, gates, JCBB) plus the engine's own ``apply``: what an engine
-that exposes P of a few variables cheaply (the point model's frontier holds it) would pay.
+The point model takes sightings without ids itself: its JCBB row is the real engine path,
+each step sent with every id null (``[null, dx, dy]``) and timed whole (resolve, then
+apply), the ids given read from ``associations()``. Its nearest-neighbour peer, and both
+SE(2) peers (SE(2) cannot take them yet), are an offline driver: at each step it strips
+the ids, decides them with the association module from the engine's estimate before the
+step, and hands the engine the step with the ids decided (a new landmark gets ``~k.i``,
+step k, sighting i; a sighting kept aside is left out). For the point model the driver
+reads the joint covariance from the engine (``GraphSLAM.joint_covariance``), timed in;
+for SE(2) it computes it from Jᵀ J at the current estimate, a scaffold timed apart
+and left out of the per-step times.
 
 Rows: Victoria Park with every id removed (both models; σ 0.632 m, 0.05 rad, in both
 runs), and a synthetic world per model that this script writes (twin landmarks 2 to 3
@@ -46,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sksparse.cholmod import cholesky, cholesky_AAt
+from sksparse.cholmod import cholesky_AAt
 from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -218,15 +217,11 @@ class PointEngine:
         return means, sd, self.slam.pose_covariance()
 
     def joint(self, chosen: np.ndarray) -> np.ndarray:
-        """P of (p_k, l_chosen): Ω⁻¹ of one axis at those variables, ⊗ I₂."""
-        omega, _ = self.slam.information()
-        axis = omega[0::2, 0::2].tocsc()
-        n = self.slam.steps + 1
-        at = np.concatenate([[n - 1], n + chosen])
-        unit = np.zeros((axis.shape[0], len(at)))
-        unit[at, np.arange(len(at))] = 1.0
-        block = cholesky(axis)(unit)[at]
-        return np.kron(block, np.eye(2))
+        """P of (p_k, l_chosen), as the engine's frontier holds it."""
+        ids = self.ids()
+        return np.asarray(self.slam.graph.joint_covariance([ids[int(c)] for c in chosen]))
+
+    scaffold = False  # what the driver reads of it is the engine's own: timed in
 
     def poses(self) -> np.ndarray:
         return self.slam.poses()
@@ -330,7 +325,26 @@ def known(world: World) -> Run:
     return run
 
 
+def engine_path(world: World) -> Run:
+    """The point model deciding itself: every id sent as null, each step timed whole."""
+    slam = create({**world.settings, **GATES})
+    run = Run("JCBB")
+    for s in world.steps:
+        raw = {**s, "measurements": [[None, *m[1:]] for m in s["measurements"]]}
+        t = time.perf_counter()
+        slam.step(raw)
+        run.times.append(time.perf_counter() - t)
+    run.labels = [i for ids in slam.associations() for i in ids]
+    run.poses = slam.poses()
+    return run
+
+
+GATES: dict[str, float] = {}  # the point model's association settings, if not the defaults (--gates)
+
+
 def unknown(world: World, joint: bool) -> Run:
+    if world.model == "point" and joint:
+        return engine_path(world)
     engine = ENGINES[world.model](world.settings)
     run = Run("JCBB" if joint else "nearest neighbour")
     model = engine.model
@@ -351,7 +365,9 @@ def unknown(world: World, joint: bool) -> Run:
         t2 = time.perf_counter()
         cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
         t3 = time.perf_counter()
-        decision = associate(Linearized.build(model, pose, means[near], cov, z, noise), joint=joint)
+        decision = associate(Linearized.build(model, pose, means[near], cov, z, noise), joint=joint,
+                             **({"probability": GATES["association_probability"],
+                                 "new_probability": GATES["new_landmark_probability"]} if GATES else {}))
         given: list[str | None] = []
         for i, (j, aside) in enumerate(zip(decision.pairs, decision.aside, strict=True)):
             if j is not None:
@@ -366,8 +382,11 @@ def unknown(world: World, joint: bool) -> Run:
         t4 = time.perf_counter()
         engine.apply_parsed(parsed)
         t5 = time.perf_counter()
-        run.times.append((t2 - t1) + (t4 - t3) + (t5 - t4))
-        run.scaffold += (t1 - t0) + (t3 - t2)
+        if getattr(engine, "scaffold", True):
+            run.times.append((t2 - t1) + (t4 - t3) + (t5 - t4))
+            run.scaffold += (t1 - t0) + (t3 - t2)
+        else:
+            run.times.append(t5 - t0)
         run.labels.extend(given)
     run.poses = engine.poses()
     return run
@@ -515,8 +534,13 @@ def main() -> None:
     parser.add_argument("--worlds", type=Path, default=Path("/tmp/association-worlds"))
     parser.add_argument("--vp-sigma", default=",".join(map(str, VP_SIGMA)),
                         help="Victoria Park's σ (m, rad) in both runs; the issue's is the default")
+    parser.add_argument("--gates", default="",
+                        help="association_probability,new_landmark_probability (default: the sessions' defaults)")
     args = parser.parse_args()
     VP_SIGMA[:] = [float(v) for v in args.vp_sigma.split(",")]
+    if args.gates:
+        GATES.update(zip(("association_probability", "new_landmark_probability"),
+                         map(float, args.gates.split(",")), strict=True))
     peers = args.peers.split(",")
     summary = []
     with threadpool_limits(1):
