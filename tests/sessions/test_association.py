@@ -124,8 +124,8 @@ def test_a_retry_of_a_step_without_ids_is_recognised_and_answered_as_decided(tmp
     for seq in (3, len(RAWS) - 1):  # an older step (a replay answers it) and the newest
         retry = live.step(seq, MODEL.parse_step(RAWS[seq]), landmarks="sighted")
         assert retry == answers[seq]
-    decided = [[client_id(i), *m[1:]] for m, i in zip(RAWS[3]["measurements"], answers[3].associations or (), strict=True)
-               if i is not None]
+    given = answers[3].associations or ()
+    decided = [[client_id(i), *m[1:]] for m, i in zip(RAWS[3]["measurements"], given, strict=True) if i is not None]
     with pytest.raises(SeqConflict, match="taken by a different step"):  # what was decided is not what was sent
         live.step(3, MODEL.parse_step({**RAWS[3], "measurements": decided}))
     assert live.counts().steps == len(RAWS)

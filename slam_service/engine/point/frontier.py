@@ -238,13 +238,13 @@ class Frontier:
         """
         a, at = self.active, self._at
         rows = [r + 1 for r, j in enumerate(landmarks) if j in at]
-        passive = [r + 1 for r, j in enumerate(landmarks) if j not in at]
-        on = np.array([0] + rows, dtype=np.intp)  # the pose, then the active landmarks: their rows here ...
+        passive = np.array([r + 1 for r, j in enumerate(landmarks) if j not in at], dtype=np.intp)
+        on = np.array([0, *rows], dtype=np.intp)  # the pose, then the active landmarks: their rows here ...
         held = np.array([0] + [at[landmarks[r - 1]] for r in rows], dtype=np.intp)  # ... and in P
         out = np.empty((len(landmarks) + 1, len(landmarks) + 1))
         out[np.ix_(on, on)] = a.rows(held)[:, held]
-        if passive:
-            b, own = self.prior.block([landmarks[r - 1] + 1 for r in passive], self.anchors)
+        if len(passive):
+            b, own = self.prior.block([landmarks[r - 1] + 1 for r in passive.tolist()], self.anchors)
             c = b @ self.anchor_inverse
             cross = c @ a.rows(np.array(self.anchor_at, dtype=np.intp))  # cov(b, every active variable)
             out[np.ix_(passive, on)] = cross[:, held]
