@@ -9,8 +9,9 @@ each step sent with every id null (``[null, dx, dy]``) and timed whole (resolve,
 apply), the ids given read from ``associations()``. Its nearest-neighbour peer, and both
 SE(2) peers (SE(2) cannot take them yet), are an offline driver: at each step it strips
 the ids, decides them with the association module from the engine's estimate before the
-step, and hands the engine the step with the ids decided (a new landmark gets ``~k.i``,
-step k, sighting i; a sighting kept aside is left out). For the point model the driver
+step, and hands the engine the step with the ids decided (a new landmark gets ``new k.i``,
+step k, sighting i, as the engine's ``~k.i`` is refused from a client; a sighting kept
+aside is left out). For the point model the driver
 reads the joint covariance from the engine (``GraphSLAM.joint_covariance``), timed in;
 for SE(2) it computes it from Jᵀ J at the current estimate, a scaffold timed apart
 and left out of the per-step times.
@@ -375,7 +376,7 @@ def unknown(world: World, joint: bool) -> Run:
             elif aside:
                 given.append(None)
             else:
-                name = f"~{k}.{i}"
+                name = f"new {k}.{i}"  # a client's name for it: ~k.i is the engine's own, refused from a client
                 given.append(name)
         measurements = [[g, *m[1:]] for g, m in zip(given, s["measurements"], strict=True) if g is not None]
         parsed = engine.parse({**s, "measurements": measurements})
