@@ -251,3 +251,37 @@ def test_the_settings_change_the_gates():
         answers.append(slam.associations()[1])
     assert answers == [["~0.0"], ["~1.0"]]
     assert loose.to_dict()["association_probability"] == 0.9999999
+
+
+def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_every_variance(monkeypatch):
+    """Past SPARSE_ABOVE landmarks the candidates' σ is a bound (the variance as last known): a true bound
+    lets through every landmark the exact one does, so the decisions are the same."""
+    model = parse_settings(SETTINGS)
+    dense_slam, sparse_slam = model.new(), model.new()
+    s = model.settings
+    sparse_slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
+                                  noise_model=s.noise_model, active_limit=6, sparse_above=0)
+    rng = np.random.default_rng(11)
+    truth = rng.uniform(-6, 6, (7, 2))
+    pose = np.zeros(2)
+    raws = []
+    for _ in range(40):
+        seen = rng.choice(7, 3, replace=False)
+        motion = rng.normal(0, 0.5, 2)
+        raws.append({"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
+                     "motion": list(map(float, motion))})
+        pose = pose + motion
+    for raw in raws:
+        dense_slam.step(raw)
+    calls = []
+    original = type(sparse_slam).landmark_covariances
+
+    def counted(self):
+        calls.append(self.graph.sparse)
+        return original(self)
+
+    monkeypatch.setattr(type(sparse_slam), "landmark_covariances", counted)
+    for raw in raws:
+        sparse_slam.step(raw)
+    assert sparse_slam.graph.sparse and sparse_slam.associations() == dense_slam.associations()
+    assert True not in calls  # never the whole problem's variances over the sparse prior

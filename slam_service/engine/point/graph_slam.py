@@ -259,3 +259,7 @@ class GraphSLAM:
     def pose(self) -> tuple[float, float]:
         """The newest pose's estimate, in O(1) (what :meth:`apply` returned)."""
         return self._frontier.pose()
+
+    def pose_variance(self) -> float:
+        """The newest pose's marginal variance per axis, in O(1)."""
+        return self._frontier.pose_variance()

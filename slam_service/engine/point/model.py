@@ -72,13 +72,13 @@ class PointModel:
                 if i and ahead is None:
                     ahead = copy.deepcopy(engine)
                     for before in out:
-                        ahead.graph.apply(before.step)
+                        ahead.apply(before.step)
                 ids = self.decide(engine if ahead is None else ahead, step)
                 out.append(Resolved(step, self._with_ids(step, ids), ids))
             else:
                 out.append(Resolved(step, step))
             if ahead is not None:
-                ahead.graph.apply(out[-1].step)
+                ahead.apply(out[-1].step)
         return out
 
     def decide(self, slam: PointSLAM, step: Step) -> tuple[str | None, ...]:
@@ -101,7 +101,7 @@ class PointModel:
             noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
             pose = np.array(graph.pose())
             means = slam.landmarks(known)
-            variances = slam.landmark_variances()
+            variances = slam.variance_bounds()
             at = association.candidates(
                 association.LINEAR, pose, graph.pose_covariance(), np.array([means[j] for j in known]),
                 np.sqrt([variances[j] for j in known]), z, noise, s.new_landmark_probability, slack=1.0,
@@ -158,6 +158,7 @@ class PointSLAM:
             s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose, noise_model=s.noise_model
         )
         self._associations: list[list[str | None]] = []
+        self._bounds: dict[str, float] = {}  # each landmark's marginal variance as last known: it only shrinks
 
     @property
     def steps(self) -> int:
@@ -171,9 +172,14 @@ class PointSLAM:
         """Apply a parsed step; its sightings without ids are decided first (the model's resolve)."""
         if step.unnamed:
             step = self.model.resolve(self, [step])[0].step
-        pose = self.graph.apply(step)
+        made = [m for m in step.measurements if m.landmark not in self._bounds]
+        if made:  # a new landmark's variance now: p_k's and the sighting's
+            pose = self.graph.pose_variance()
+            for m in made:
+                self._bounds.setdefault(m.landmark, pose + m.variance)  # type: ignore[arg-type]  # text ids
+        pose_k1 = self.graph.apply(step)
         self._associations.append(step.associations())  # type: ignore[arg-type]  # text ids
-        return pose
+        return pose_k1
 
     def step(self, raw: Mapping[str, Any]) -> tuple[float, float]:
         return self.apply(self.model.parse_step(raw))
@@ -183,9 +189,14 @@ class PointSLAM:
         named one; None: kept aside)."""
         return [list(ids) for ids in self._associations]
 
-    def landmark_variances(self) -> dict[str, float]:
-        """Each landmark's marginal variance per axis (the axes share it)."""
-        return {i: float(c[0, 0]) for i, c in self.landmark_covariances().items()}
+    def variance_bounds(self) -> dict[str, float]:
+        """Each landmark's marginal variance per axis, or a bound above it: exact over a dense prior
+        (O(L |a|)); over a sparse one, where exact costs a factorization of the whole problem, the
+        variance as last known (exact at the last dense read, else at the landmark's first sighting),
+        since a marginal variance only shrinks as constraints are added."""
+        if not self.graph.sparse:
+            self._bounds = {i: float(c[0, 0]) for i, c in self.landmark_covariances().items()}
+        return self._bounds
 
     def poses(self) -> np.ndarray:
         return self.graph.poses()
