@@ -301,7 +301,7 @@ class PeakMemory:
         self.base = _status("VmRSS")
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc) -> None:
         self.peak = _status("VmHWM")
 
     @property
@@ -396,7 +396,7 @@ def targets(results: list[Result]) -> list[str]:
     by = {(r.workload, r.peer): r for r in results}
     out = []
 
-    def vs_isam(name: str, factor: float):
+    def vs_isam(name: str, factor: float) -> None:
         o, i = by.get((name, "ours")), by.get((name, "iSAM2"))
         if o and i and i.steps:
             speedup = i.total / o.times[: i.steps].sum()

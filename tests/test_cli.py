@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import os
 import subprocess
+from pathlib import Path
 
 import httpx
 
 from slam_service.testing import slam_service_command
+from tests.conftest import ServiceFactory
 
 
-def test_sigterm_and_ctrl_c_stop_it_cleanly(service):
+def test_sigterm_and_ctrl_c_stop_it_cleanly(service: ServiceFactory) -> None:
     svc = service(forked=False)
     assert svc.stop() == 0
     svc.start()
@@ -18,7 +20,7 @@ def test_sigterm_and_ctrl_c_stop_it_cleanly(service):
     assert svc.output().count("slam-service: stopped") == 2
 
 
-def test_flags_win_over_the_environment(service, tmp_path):
+def test_flags_win_over_the_environment(service: ServiceFactory, tmp_path: Path) -> None:
     env = {"SLAM_DB": str(tmp_path / "env.db"), "SLAM_SYNC": "full"}
     svc = service(db_path=tmp_path / "flag.db", env=env, forked=False)
     httpx.post(f"{svc.url}/sessions", json={})
@@ -26,7 +28,7 @@ def test_flags_win_over_the_environment(service, tmp_path):
     assert (tmp_path / "flag.db").exists() and not (tmp_path / "env.db").exists()
 
 
-def test_bad_settings_exit_2_with_a_message(tmp_path):
+def test_bad_settings_exit_2_with_a_message(tmp_path: Path) -> None:
     bad = [
         (slam_service_command(tmp_path / "no" / "dir" / "slam.db"), {}, "cannot open"),
         (slam_service_command(tmp_path / "slam.db"), {"SLAM_SYNC": "sometimes"}, "SLAM_SYNC"),

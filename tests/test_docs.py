@@ -38,6 +38,8 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from tests.conftest import ServiceFactory
+
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [
     "README.md", "docs/api.md", "docs/models.md", "docs/drive.md", "docs/map.md",
@@ -83,7 +85,7 @@ def of_kind(kind: str, page: str | None = None) -> list[Block]:
     return [b for b in ALL if b.kind == kind and (page is None or b.page == page)]
 
 
-def test_every_block_says_how_it_is_checked():
+def test_every_block_says_how_it_is_checked() -> None:
     assert len(ALL) > 20
     unknown = [f"{b} ```{b.kind}" for b in ALL if b.kind not in KINDS]
     assert unknown == [], f"blocks whose info string is none of {sorted(KINDS)}"
@@ -96,7 +98,7 @@ def test_every_block_says_how_it_is_checked():
 
 
 @pytest.mark.parametrize("block", of_kind("sh-by"), ids=str)
-def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block):
+def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block) -> None:
     runner = (ROOT / block.arg).read_text()
     for line in commands(block.text):
         assert line in runner, f"{block}: {block.arg} does not run {line!r}"
@@ -108,14 +110,14 @@ def readme_commands() -> tuple[str, str]:
     return serve.text.strip(), test.text.strip()
 
 
-def test_the_readme_test_command_is_the_first_pytest_line_and_ci_runs_it_verbatim():
+def test_the_readme_test_command_is_the_first_pytest_line_and_ci_runs_it_verbatim() -> None:
     _, test = readme_commands()
     inside = [line for b in blocks("README.md") for line in b.text.splitlines() if "pytest" in line]
     assert inside[0] == test  # what a reader, and a check of the set-up, take for it
     assert test in (ROOT / ".ci" / "run").read_text()
 
 
-def test_the_readme_is_a_page_not_a_manual():
+def test_the_readme_is_a_page_not_a_manual() -> None:
     assert len((ROOT / "README.md").read_text().splitlines()) <= 300
 
 
@@ -125,7 +127,7 @@ def packages(command: str) -> set[str]:
     return set(install.group(1).split())
 
 
-def test_the_readme_serve_command_is_the_test_set_up_without_the_tests():
+def test_the_readme_serve_command_is_the_test_set_up_without_the_tests() -> None:
     serve, test = readme_commands()
     assert packages(serve) <= packages(test)
     assert packages(test) - packages(serve) == {"chromium", "postgresql"}  # the tests' own
@@ -135,7 +137,7 @@ def test_the_readme_serve_command_is_the_test_set_up_without_the_tests():
 
 
 @pytest.mark.parametrize("line", [line for b in of_kind("sh-bench") for line in commands(b.text)])
-def test_benchmark_command_lines_are_ones_the_scripts_accept(line):
+def test_benchmark_command_lines_are_ones_the_scripts_accept(line) -> None:
     argv = shlex.split(line)
     if argv[:3] == [".venv/bin/pip", "install", "-e"]:
         extra = re.fullmatch(r"\.\[(\w+)\]", argv[3])
@@ -214,7 +216,7 @@ RUNNABLE = [page for page in PAGES if any(b.kind in RUN for b in blocks(page))]
 
 
 @pytest.mark.parametrize("page", RUNNABLE)
-def test_the_page_s_commands_run_and_print_what_it_says(page, service, tmp_path):
+def test_the_page_s_commands_run_and_print_what_it_says(page, service: ServiceFactory, tmp_path: Path) -> None:
     if page == "docs/deployment.md" and os.geteuid() != 0 and not os.environ.get("CI"):
         pytest.skip("its PostgreSQL is started as the postgres user, which needs root")
     page_blocks = [b for b in blocks(page) if b.kind in RUN]

@@ -6,15 +6,18 @@ import hmac
 import io
 import os
 import subprocess
+from pathlib import Path
 
 import httpx
 import pytest
+from httpx import Client
 
 from clients.drive import run
 from slam_service.access import Keys, Unauthorized
 from slam_service.cli import refusal
 from slam_service.config import Config, ConfigError
-from slam_service.testing import slam_service_command
+from slam_service.testing import InProcess, SlamService, slam_service_command
+from tests.conftest import AppFactory, ServiceFactory
 
 ALICE, ALICE_NEW, BOB = "alice-secret-1", "alice-secret-2", "bob-secret"
 KEYS = f"alice:{ALICE}, alice:{ALICE_NEW}, bob:{BOB}"
@@ -26,24 +29,24 @@ def auth(secret: str) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def keyed(module_app):
+def keyed(module_app: AppFactory):
     """The app in process with the keys; each test makes sessions of its own."""
     return module_app(env={"SLAM_API_KEYS": KEYS})
 
 
 @pytest.fixture(scope="module")
-def keyed_process(module_service):
+def keyed_process(module_service: ServiceFactory):
     """A real process with the keys: for what it prints, and for slam-drive, which needs a URL."""
     return module_service(env={"SLAM_API_KEYS": KEYS})
 
 
 @pytest.fixture
-def alice(keyed) -> httpx.Client:
+def alice(keyed: InProcess) -> httpx.Client:
     return keyed.client(headers=auth(ALICE), timeout=30.0)
 
 
 @pytest.fixture
-def bob(keyed) -> httpx.Client:
+def bob(keyed: InProcess) -> httpx.Client:
     return keyed.client(headers=auth(BOB), timeout=30.0)
 
 
@@ -57,7 +60,7 @@ def new_session(client: httpx.Client) -> str:
     {}, auth("wrong"), auth(ALICE + "x"), auth(ALICE[:-1]), {"Authorization": ALICE},
     {"Authorization": f"Basic {ALICE}"}, {"Authorization": "Bearer"},
 ])
-def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed, alice, headers):
+def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed: InProcess, alice: Client, headers) -> None:
     sid = new_session(alice)
     requests = [("GET", "/sessions"), ("POST", "/sessions"), ("GET", f"/sessions/{sid}"),
                 ("DELETE", f"/sessions/{sid}"), ("POST", f"/sessions/{sid}/steps"),
@@ -71,7 +74,7 @@ def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed, alice, headers)
     assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 0
 
 
-def test_what_holds_no_data_needs_no_key(keyed, alice):
+def test_what_holds_no_data_needs_no_key(keyed: InProcess, alice: Client) -> None:
     sid = new_session(alice)
     anyone = keyed.client()
     for path in ["/healthz", "/docs", "/openapi.json", "/", f"/sessions/{sid}/view", "/static/api.js"]:
@@ -81,7 +84,7 @@ def test_what_holds_no_data_needs_no_key(keyed, alice):
                                      "description": "a secret of SLAM_API_KEYS, unless the service runs open"}}
 
 
-def test_another_tenants_session_does_not_exist_for_it(alice, bob):
+def test_another_tenants_session_does_not_exist_for_it(alice: Client, bob: Client) -> None:
     sid = new_session(alice)
     assert alice.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
     before = alice.get(f"/sessions/{sid}/estimate").json()
@@ -103,7 +106,7 @@ def test_another_tenants_session_does_not_exist_for_it(alice, bob):
     assert theirs not in [s["id"] for s in alice.get("/sessions").json()]
 
 
-def test_a_tenants_secrets_are_one_tenant_so_a_secret_can_be_rotated(keyed, alice):
+def test_a_tenants_secrets_are_one_tenant_so_a_secret_can_be_rotated(keyed: InProcess, alice: Client) -> None:
     sid = new_session(alice)
     with keyed.client(headers=auth(ALICE_NEW), timeout=30.0) as rotated:
         assert rotated.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
@@ -112,7 +115,7 @@ def test_a_tenants_secrets_are_one_tenant_so_a_secret_can_be_rotated(keyed, alic
     assert alice.get(f"/sessions/{sid}").status_code == 404
 
 
-def test_slam_drive_with_a_key_drives_its_tenants_session(keyed_process):
+def test_slam_drive_with_a_key_drives_its_tenants_session(keyed_process: SlamService) -> None:
     url = keyed_process.url
     out, err = io.StringIO(), io.StringIO()
     assert run(["--url", url, "--steps", "5", "--api-key", ALICE_NEW], out=out, err=err) == 0, err.getvalue()
@@ -123,7 +126,7 @@ def test_slam_drive_with_a_key_drives_its_tenants_session(keyed_process):
     assert "401" in err.getvalue() or "key" in err.getvalue()
 
 
-def test_the_process_never_prints_a_secret(keyed_process):
+def test_the_process_never_prints_a_secret(keyed_process: SlamService) -> None:
     assert httpx.post(f"{keyed_process.url}/sessions", json={}, headers=auth(ALICE)).status_code == 201
     assert httpx.get(f"{keyed_process.url}/sessions", headers=auth("a-wrong-secret")).status_code == 401
     printed = keyed_process.output()
@@ -133,7 +136,7 @@ def test_the_process_never_prints_a_secret(keyed_process):
     assert ALICE not in repr(Config(api_keys=KEYS)) and ALICE not in repr(Config(api_keys=KEYS).keys)
 
 
-def test_every_secret_is_compared_in_constant_time(monkeypatch):
+def test_every_secret_is_compared_in_constant_time(monkeypatch: pytest.MonkeyPatch) -> None:
     compared = []
 
     def compare_digest(a, b):
@@ -150,13 +153,13 @@ def test_every_secret_is_compared_in_constant_time(monkeypatch):
 
 
 @pytest.mark.parametrize("text", ["alice", "alice:", ":secret", "a:s,b:s"])
-def test_unreadable_keys_are_refused_without_showing_a_secret(text):
+def test_unreadable_keys_are_refused_without_showing_a_secret(text) -> None:
     with pytest.raises(ConfigError, match="SLAM_API_KEYS") as error:
         Config.from_env({"SLAM_API_KEYS": text})
     assert "secret" not in str(error.value).replace("tenant:secret", "").replace("a secret", "")
 
 
-def test_open_mode_listens_beyond_loopback_only_when_told_to():
+def test_open_mode_listens_beyond_loopback_only_when_told_to() -> None:
     assert refusal(Config(host="127.0.0.1")) is None and refusal(Config(host="localhost")) is None
     assert refusal(Config(host="::1")) is None
     for host in ("0.0.0.0", "::", "192.0.2.1"):
@@ -165,14 +168,14 @@ def test_open_mode_listens_beyond_loopback_only_when_told_to():
         assert refusal(Config(host=host, api_keys="alice:s")) is None
 
 
-def test_the_command_refuses_0_0_0_0_without_keys_and_says_why(tmp_path):
+def test_the_command_refuses_0_0_0_0_without_keys_and_says_why(tmp_path: Path) -> None:
     argv = [*slam_service_command(tmp_path / "slam.db"), "--host", "0.0.0.0", "--port", "0"]
     done = subprocess.run(argv, env={**os.environ, "SLAM_API_KEYS": ""}, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "SLAM_ALLOW_OPEN=1" in done.stderr and "SLAM_API_KEYS" in done.stderr
     assert not (tmp_path / "slam.db").exists()
 
 
-def test_open_on_loopback_says_so_and_serves_without_a_key(service):
+def test_open_on_loopback_says_so_and_serves_without_a_key(service: ServiceFactory) -> None:
     svc = service()
     assert "no API keys (SLAM_API_KEYS): open to anyone who reaches 127.0.0.1" in svc.output()
     assert httpx.post(f"{svc.url}/sessions", json={}).status_code == 201

@@ -13,6 +13,8 @@ from websockets.sync.client import connect
 
 from slam_service.engine import create
 from slam_service.errors import InvalidInput
+from slam_service.testing import SlamService
+from tests.conftest import ServiceFactory
 
 SE2 = {"model": "se2"}
 GOOD = {"measurements": [[1, 4.0, 0.3]], "motion": [1.0, 0.0, 0.1]}
@@ -38,22 +40,22 @@ WRAPPED = [
 
 
 @pytest.fixture(scope="module")
-def svc(module_service):
+def svc(module_service: ServiceFactory):
     return module_service()
 
 
-def _session(svc) -> str:
+def _session(svc: SlamService) -> str:
     return httpx.post(f"{svc.url}/sessions", json=SE2).json()["id"]
 
 
-def _stream(svc, sid: str, steps: list[dict]) -> list[dict]:
+def _stream(svc: SlamService, sid: str, steps: list[dict]) -> list[dict]:
     with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{sid}/stream") as ws:
         for seq, step in enumerate(steps):
             ws.send(json.dumps({"seq": seq, **step}))
         return [json.loads(ws.recv(timeout=60)) for _ in steps]
 
 
-def test_a_range_of_zero_is_refused_naming_the_field_on_every_path_and_changes_nothing(svc):
+def test_a_range_of_zero_is_refused_naming_the_field_on_every_path_and_changes_nothing(svc: SlamService) -> None:
     sid = _session(svc)
     posted = httpx.post(f"{svc.url}/sessions/{sid}/steps", json={"seq": 0, **AT_THE_SENSOR})
     assert posted.status_code == 422 and SAYS in posted.json()["detail"]
@@ -68,7 +70,7 @@ def test_a_range_of_zero_is_refused_naming_the_field_on_every_path_and_changes_n
     assert engine.steps == 0
 
 
-def test_angles_of_any_size_are_wrapped_alike_on_every_path(svc):
+def test_angles_of_any_size_are_wrapped_alike_on_every_path(svc: SlamService) -> None:
     engine = create(SE2)
     for step in WRAPPED:
         engine.step(step)

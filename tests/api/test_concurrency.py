@@ -11,12 +11,13 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 
 from clients.robot import make_data
+from tests.conftest import AppFactory
 from tests.helpers import new_session
 
 THREADS = 8
 
 
-def test_racing_appends_apply_one_at_a_time_in_the_order_answered(app):
+def test_racing_appends_apply_one_at_a_time_in_the_order_answered(app: AppFactory) -> None:
     served = app()
     data = make_data(N=161, num_landmarks=10, seed=5).data  # 160 steps, 20 a thread
     sid = new_session(served.client())
@@ -43,7 +44,7 @@ def test_racing_appends_apply_one_at_a_time_in_the_order_answered(app):
         assert http.get(f"/sessions/{sid}/estimate").json() == expected
 
 
-def test_racing_retries_of_one_seq_apply_it_once(app):
+def test_racing_retries_of_one_seq_apply_it_once(app: AppFactory) -> None:
     served = app()
     sid = new_session(served.client())
     step = {"seq": 0, "measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
@@ -59,7 +60,7 @@ def test_racing_retries_of_one_seq_apply_it_once(app):
     assert served.client().get(f"/sessions/{sid}").json()["counts"]["steps"] == 1
 
 
-def test_sessions_raced_in_parallel_each_get_their_own_steps(app):
+def test_sessions_raced_in_parallel_each_get_their_own_steps(app: AppFactory) -> None:
     served = app()
     data = make_data(N=41, num_landmarks=6, seed=9).data
     sids = [new_session(served.client()) for _ in range(THREADS)]

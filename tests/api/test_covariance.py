@@ -9,13 +9,15 @@ from __future__ import annotations
 import httpx
 import numpy as np
 import pytest
+from httpx import Client
 
 from clients.robot import make_data
+from tests.conftest import AppFactory
 from tests.engine.reference import dense_solve
 
 
 @pytest.fixture
-def http(app) -> httpx.Client:
+def http(app: AppFactory) -> httpx.Client:
     return app().client(timeout=30.0)
 
 
@@ -43,7 +45,7 @@ def dense_covariances(settings: dict, data: list) -> tuple[np.ndarray, dict[str,
 
 
 @pytest.mark.parametrize("noise_model", ["seed", "gaussian"])
-def test_covariances_are_the_dense_inverse_of_omega(http, noise_model):
+def test_covariances_are_the_dense_inverse_of_omega(http: Client, noise_model) -> None:
     settings = {"world_size": 100.0, "motion_noise": 1.5, "measurement_noise": 3.0, "noise_model": noise_model}
     data = make_data(N=30, num_landmarks=6, motion_noise=1.5, measurement_noise=3.0, seed=11).data
     # A sighting with its own noise, a motion with its own noise, a landmark seen only once:
@@ -61,7 +63,7 @@ def test_covariances_are_the_dense_inverse_of_omega(http, noise_model):
         np.testing.assert_allclose(answer["covariance"]["landmarks"][ident], expected, rtol=1e-9, atol=1e-12)
 
 
-def test_covariances_shrink_as_a_landmark_is_seen_again(http):
+def test_covariances_shrink_as_a_landmark_is_seen_again(http: Client) -> None:
     settings = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0, "noise_model": "seed"}
     sid = post_steps(http, settings, [[[[1, 10.0, 10.0]], [0.0, 0.0]]])
     once = http.get(f"/sessions/{sid}/estimate?covariance=true").json()["covariance"]["landmarks"]["1"]
@@ -70,7 +72,7 @@ def test_covariances_shrink_as_a_landmark_is_seen_again(http):
     assert twice[0][0] < once[0][0] and twice[0][1] == twice[1][0] == 0.0
 
 
-def test_the_plain_estimate_has_no_covariance(http):
+def test_the_plain_estimate_has_no_covariance(http: Client) -> None:
     sid = post_steps(http, {"world_size": 100.0}, [[[[1, 10.0, 10.0]], [1.0, 0.0]]])
     assert "covariance" not in http.get(f"/sessions/{sid}/estimate").json()
     assert "covariance" not in http.get(f"/sessions/{sid}/estimate?covariance=false").json()

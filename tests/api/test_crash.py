@@ -11,6 +11,7 @@ import httpx
 from clients.robot import make_data
 from slam_service.engine import parse_settings
 from slam_service.store import SQLiteStore, StoredStep
+from tests.conftest import AppFactory, ServiceFactory
 from tests.helpers import SETTINGS, eventually, post_until_acknowledged, steps_of
 
 
@@ -21,7 +22,7 @@ def uninterrupted(http: httpx.Client, steps: list[dict]) -> tuple[list[dict], di
     return answers, http.get(f"/sessions/{sid}/estimate").json()
 
 
-def test_kill_9_mid_stream_then_restart_loses_nothing(service, app):
+def test_kill_9_mid_stream_then_restart_loses_nothing(service: ServiceFactory, app: AppFactory) -> None:
     steps = steps_of(make_data(N=301, num_landmarks=12, world_size=100.0, seed=7).data)
     expected_answers, expected_estimate = uninterrupted(app().client(), steps)
 
@@ -66,7 +67,7 @@ def test_kill_9_mid_stream_then_restart_loses_nothing(service, app):
             assert http.post(f"/sessions/{sid}/steps", json={"seq": len(steps), **steps[0]}).status_code == 200
 
 
-def test_a_step_committed_just_before_the_crash_answers_its_retry(service, app):
+def test_a_step_committed_just_before_the_crash_answers_its_retry(service: ServiceFactory, app: AppFactory) -> None:
     """The window between commit and answer: the step is in the file, the client never heard."""
     steps = steps_of(make_data(N=21, num_landmarks=5, seed=2).data)
     expected_answers, expected_estimate = uninterrupted(app().client(), steps)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import httpx
+from playwright.sync_api import BrowserContext
+
+from tests.conftest import ServiceFactory
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -12,7 +15,7 @@ def operations(url: str) -> set[tuple[str, str]]:
     return {(method.upper(), path) for path, item in paths.items() for method in item}
 
 
-def test_swagger_ui_renders_every_operation_offline(browser, refused, service):
+def test_swagger_ui_renders_every_operation_offline(browser: BrowserContext, refused, service: ServiceFactory) -> None:
     svc = service()
     expected = operations(svc.url)
     page = browser.new_page()
@@ -31,11 +34,11 @@ def test_swagger_ui_renders_every_operation_offline(browser, refused, service):
     assert refused == [] and errors == []
 
 
-def test_there_is_no_redoc(service):
+def test_there_is_no_redoc(service: ServiceFactory) -> None:
     assert httpx.get(f"{service().url}/redoc").status_code == 404  # its logo would come from redoc.ly
 
 
-def test_the_docs_assets_are_served_from_the_installed_package(service):
+def test_the_docs_assets_are_served_from_the_installed_package(service: ServiceFactory) -> None:
     svc = service()
     with httpx.Client(base_url=svc.url) as http:
         page = http.get("/docs").text

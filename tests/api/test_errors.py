@@ -6,13 +6,14 @@ import pytest
 
 from slam_service.api.errors import ALL_CODES, STATUS
 from slam_service.errors import CODES
+from tests.conftest import AppFactory
 
 STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 
 
 @pytest.mark.parametrize("headers", [{"content-type": "application/x-www-form-urlencoded"}, {}],
                          ids=["curl's form type", "none"])
-def test_a_body_not_sent_as_json_is_415_saying_what_to_send(app, headers):
+def test_a_body_not_sent_as_json_is_415_saying_what_to_send(app: AppFactory, headers) -> None:
     client = app().client()
     answer = client.post("/sessions", content=b'{"world_size": 100}', headers=headers)
     assert answer.status_code == 415, answer.text
@@ -21,7 +22,7 @@ def test_a_body_not_sent_as_json_is_415_saying_what_to_send(app, headers):
     assert client.get("/sessions").json() == []  # nothing was created
 
 
-def test_information_above_its_limit_names_the_limit(app):
+def test_information_above_its_limit_names_the_limit(app: AppFactory) -> None:
     client = app({"SLAM_INFORMATION_LIMIT": "2"}).client()
     sid = client.post("/sessions", json={}).json()["id"]
     assert client.post(f"/sessions/{sid}/steps", json=STEP).status_code == 200  # 2 poses and a landmark
@@ -30,7 +31,7 @@ def test_information_above_its_limit_names_the_limit(app):
     assert answer.json()["limit"] == "SLAM_INFORMATION_LIMIT" and answer.json()["code"] == "limit_exceeded"
 
 
-def test_each_code_is_documented_and_each_answer_carries_one(app):
+def test_each_code_is_documented_and_each_answer_carries_one(app: AppFactory) -> None:
     client = app({"SLAM_MAX_BODY_BYTES": "100"}).client()
     problem = client.get("/openapi.json").json()["components"]["schemas"]["Problem"]
     assert sorted(problem["properties"]["code"]["enum"]) == ALL_CODES
@@ -47,6 +48,6 @@ def test_each_code_is_documented_and_each_answer_carries_one(app):
     assert answers["seq_conflict"].json()["expected_seq"] == 0
 
 
-def test_every_error_has_one_status():
+def test_every_error_has_one_status() -> None:
     assert set(STATUS) == set(CODES)
     assert len({kind.code for kind in CODES}) == len(CODES)  # a code names one kind of failure

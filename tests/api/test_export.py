@@ -10,11 +10,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+from pathlib import Path
 
 import gtsam
 import numpy as np
 import pytest
 from evo.tools import file_interface
+
+from tests.conftest import AppFactory
 
 SE2 = {"model": "se2", "motion_noise": [0.1, 0.2, 0.02], "measurement_noise": [0.5, 0.05],
        "loop_closure_noise": [0.3, 0.3, 0.03], "initial_pose": [1.0, 2.0, 0.5]}
@@ -44,7 +47,7 @@ def _session(client, settings, steps):
     return sid, client.get(f"/sessions/{sid}/estimate").json()
 
 
-def _export(client, sid, fmt, tmp_path):
+def _export(client, sid: str, fmt, tmp_path: Path):
     answer = client.get(f"/sessions/{sid}/export", params={"format": fmt})
     assert answer.status_code == 200, answer.text
     path = tmp_path / f"map.{fmt}"
@@ -56,7 +59,7 @@ def _factors(graph):
     return [graph.at(i) for i in range(graph.size())]
 
 
-def test_tum_loads_in_evo_one_pose_per_step_stamped_by_step(app, tmp_path):
+def test_tum_loads_in_evo_one_pose_per_step_stamped_by_step(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     for settings, steps in ((SE2, SE2_STEPS), (POINT, POINT_STEPS)):
         sid, estimate = _session(client, settings, steps)
@@ -72,7 +75,7 @@ def test_tum_loads_in_evo_one_pose_per_step_stamped_by_step(app, tmp_path):
         assert np.allclose(2.0 * np.arctan2(z, w), headings, atol=1e-12)
 
 
-def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app, tmp_path):
+def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     sid, estimate = _session(client, SE2, SE2_STEPS)
     graph, values = gtsam.readG2o(str(_export(client, sid, "g2o", tmp_path)), False)
@@ -111,7 +114,7 @@ def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app, tmp_path):
         assert list(values.atPoint2(gtsam.symbol("l", number[ident]))) == point
 
 
-def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app, tmp_path):
+def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     sid, estimate = _session(client, POINT, POINT_STEPS)
     graph, values = gtsam.readG2o(str(_export(client, sid, "g2o", tmp_path)), False)
@@ -142,7 +145,7 @@ def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app, tmp_p
         assert (p.x(), p.y(), p.theta()) == (x, y, 0.0)
 
 
-def test_csv_has_every_pose_and_landmark(app, tmp_path):
+def test_csv_has_every_pose_and_landmark(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     sid, estimate = _session(client, SE2, SE2_STEPS)
     rows = list(csv.DictReader(io.StringIO(client.get(f"/sessions/{sid}/export?format=csv").text)))
@@ -153,7 +156,7 @@ def test_csv_has_every_pose_and_landmark(app, tmp_path):
     assert found == estimate["landmarks"] and all(r["theta"] == "" for r in rows if r["kind"] == "landmark")
 
 
-def test_an_unknown_format_is_refused_naming_it(app):
+def test_an_unknown_format_is_refused_naming_it(app: AppFactory) -> None:
     client = app().client()
     sid, _ = _session(client, POINT, POINT_STEPS)
     answer = client.get(f"/sessions/{sid}/export?format=ply")

@@ -8,19 +8,21 @@ from typing import Any
 
 import httpx
 import pytest
+from httpx import Client
 
 from clients.robot import make_data
+from tests.conftest import AppFactory
 from tests.helpers import SETTINGS, new_session, steps_of
 
 STEP = {"measurements": [[1, 19.46, 23.84], [2, -13.20, 11.71]], "motion": [-12.26, -15.80]}
 
 
 @pytest.fixture
-def http(app) -> httpx.Client:
+def http(app: AppFactory) -> httpx.Client:
     return app().client(timeout=30.0)
 
 
-def test_a_session_takes_steps_and_reports_them(http):
+def test_a_session_takes_steps_and_reports_them(http: Client) -> None:
     created = http.post("/sessions", json=SETTINGS)
     assert created.status_code == 201
     sid = created.json()["id"]
@@ -45,7 +47,7 @@ def test_a_session_takes_steps_and_reports_them(http):
     assert http.get("/sessions").json() == []
 
 
-def test_the_estimate_comes_close_to_the_truth(http):
+def test_the_estimate_comes_close_to_the_truth(http: Client) -> None:
     world = make_data(N=40, num_landmarks=6, seed=3)
     sid = new_session(http)
     for seq, step in enumerate(steps_of(world.data)):
@@ -58,7 +60,7 @@ def test_the_estimate_comes_close_to_the_truth(http):
         assert math.dist(estimate["landmarks"][str(i)], truth) < 6.0  # noise is uniform within ±2
 
 
-def test_data_appends_the_notebook_list_and_its_steps_answer_retries(http):
+def test_data_appends_the_notebook_list_and_its_steps_answer_retries(http: Client) -> None:
     world = make_data(N=12, num_landmarks=4, seed=1)
     by_data, by_steps = new_session(http), new_session(http)
     answer = http.post(f"/sessions/{by_data}/data", json=world.data)
@@ -72,7 +74,7 @@ def test_data_appends_the_notebook_list_and_its_steps_answer_retries(http):
     assert http.get(f"/sessions/{by_data}").json()["counts"]["steps"] == len(world.data)
 
 
-def test_a_retry_gets_the_first_answer_and_applies_nothing(http):
+def test_a_retry_gets_the_first_answer_and_applies_nothing(http: Client) -> None:
     sid = new_session(http)
     firsts = [
         http.post(f"/sessions/{sid}/steps", json={"seq": seq, **STEP}).json() for seq in range(4)
@@ -90,7 +92,7 @@ def test_a_retry_gets_the_first_answer_and_applies_nothing(http):
     assert again.status_code == 200 and again.json() == first.json()
 
 
-def test_conflicts_name_the_expected_seq_and_change_nothing(http):
+def test_conflicts_name_the_expected_seq_and_change_nothing(http: Client) -> None:
     sid = new_session(http)
     for seq in range(3):
         assert http.post(f"/sessions/{sid}/steps", json={"seq": seq, **STEP}).status_code == 200
@@ -132,7 +134,7 @@ def post_raw(http: httpx.Client, path: str, body: object) -> httpx.Response:
 
 
 @pytest.mark.parametrize("body,field", BAD_STEPS)
-def test_bad_steps_are_refused_naming_the_field_and_change_nothing(http, body, field):
+def test_bad_steps_are_refused_naming_the_field_and_change_nothing(http: Client, body, field) -> None:
     sid = new_session(http)
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
     before = http.get(f"/sessions/{sid}/estimate").json()
@@ -143,7 +145,7 @@ def test_bad_steps_are_refused_naming_the_field_and_change_nothing(http, body, f
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **STEP}).status_code == 200
 
 
-def test_a_bad_step_inside_data_refuses_the_whole_list(http):
+def test_a_bad_step_inside_data_refuses_the_whole_list(http: Client) -> None:
     sid = new_session(http)
     data = [[[[1, 1.0, 2.0]], [1.0, 1.0]], [[[1, NAN, 2.0]], [1.0, 1.0]]]
     answer = post_raw(http, f"/sessions/{sid}/data", data)
@@ -152,7 +154,7 @@ def test_a_bad_step_inside_data_refuses_the_whole_list(http):
     assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == 0
 
 
-def test_malformed_json_and_bad_settings_are_422(http):
+def test_malformed_json_and_bad_settings_are_422(http: Client) -> None:
     sid = new_session(http)
     json_type = {"content-type": "application/json"}
     broken = http.post(f"/sessions/{sid}/steps", content=b'{"measurements": [', headers=json_type)
@@ -171,7 +173,7 @@ def test_malformed_json_and_bad_settings_are_422(http):
     assert http.post(f"/sessions/{sid}/steps?include=everything", json=STEP).status_code == 422
 
 
-def test_unknown_sessions_are_404(http):
+def test_unknown_sessions_are_404(http: Client) -> None:
     for method, path in [
         ("GET", "/sessions/nope"),
         ("DELETE", "/sessions/nope"),
@@ -183,7 +185,7 @@ def test_unknown_sessions_are_404(http):
     assert http.post("/sessions/nope/data", json=[]).status_code == 404
 
 
-def test_information_is_the_notebooks_omega_and_xi(http):
+def test_information_is_the_notebooks_omega_and_xi(http: Client) -> None:
     sid = new_session(http)
     http.post(f"/sessions/{sid}/steps", json={"measurements": [[9, 10.0, -5.0]], "motion": [3.0, 4.0]})
     info = http.get(f"/sessions/{sid}/information").json()
@@ -199,7 +201,7 @@ def test_information_is_the_notebooks_omega_and_xi(http):
         assert sum(a * b for a, b in zip(row, mu, strict=True)) == pytest.approx(target)
 
 
-def test_information_is_413_above_the_limit(app):
+def test_information_is_413_above_the_limit(app: AppFactory) -> None:
     with app(env={"SLAM_INFORMATION_LIMIT": "5"}).client() as http:
         sid = new_session(http)
         http.post(f"/sessions/{sid}/data", json=[[[[1, 1.0, 1.0]], [1.0, 1.0]]] * 3)
@@ -209,7 +211,7 @@ def test_information_is_413_above_the_limit(app):
         assert answer.status_code == 413 and "5" in answer.json()["detail"]
 
 
-def test_the_docs_examples_work(http):
+def test_the_docs_examples_work(http: Client) -> None:
     spec = http.get("/openapi.json").json()
     assert http.get("/docs").status_code == 200
     schemas = spec["components"]["schemas"]
@@ -221,7 +223,7 @@ def test_the_docs_examples_work(http):
     assert http.post(f"/sessions/{sid}/data", json=example).json()["steps"] == 1 + len(example)
 
 
-def test_with_sync_full_steps_retries_and_conflicts_behave_the_same(app):
+def test_with_sync_full_steps_retries_and_conflicts_behave_the_same(app: AppFactory) -> None:
     """SLAM_SYNC=full commits from the thread pool, not the event loop: the same answers."""
     full, normal = app(env={"SLAM_SYNC": "full"}), app()
     answers = []

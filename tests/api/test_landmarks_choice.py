@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from tests.conftest import AppFactory
 
-def test_an_answer_carries_the_landmarks_asked_for_and_the_estimate_is_the_same(app):
+
+def test_an_answer_carries_the_landmarks_asked_for_and_the_estimate_is_the_same(app: AppFactory) -> None:
     first = {"measurements": [[1, 10.0, 5.0], [2, -3.0, 4.0]], "motion": [1.0, 1.0]}
     second = {"measurements": [[2, -4.0, 3.0], [3, 2.0, 2.0]], "motion": [1.0, 0.0]}
     client = app().client()

@@ -12,10 +12,14 @@ import select
 import socket
 from concurrent.futures import ThreadPoolExecutor
 from http.client import HTTPResponse
+from pathlib import Path
 
 import httpx
 import pytest
+from httpx import Client
 
+from slam_service.testing import SlamService
+from tests.conftest import AppFactory, ServiceFactory
 from tests.helpers import eventually, write_locked
 
 TENANTS = 20  # one to a test, so that each starts with no sessions
@@ -32,7 +36,7 @@ def step(*ids: int | str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def limited(module_service):
+def limited(module_service: ServiceFactory):
     return module_service(env={**LIMITS, "SLAM_API_KEYS": KEYS})
 
 
@@ -40,14 +44,14 @@ _tenants = itertools.count()
 
 
 @pytest.fixture
-def http(limited):
+def http(limited: SlamService):
     secret = f"secret-{next(_tenants)}"
     with httpx.Client(base_url=limited.url, headers={"Authorization": f"Bearer {secret}"}, timeout=30.0) as client:
         yield client
 
 
 @pytest.fixture
-def sid(http) -> str:
+def sid(http: Client) -> str:
     created = http.post("/sessions", json={})
     assert created.status_code == 201, created.text
     assert http.post(f"/sessions/{created.json()['id']}/steps", json={"seq": 0, **step(1)}).status_code == 200
@@ -63,7 +67,7 @@ def unchanged(http: httpx.Client, sid: str, before: dict) -> None:
     assert http.get(f"/sessions/{sid}/estimate").json() == before
 
 
-def test_a_body_over_the_limit_is_413_whether_declared_or_streamed(http, sid):
+def test_a_body_over_the_limit_is_413_whether_declared_or_streamed(http: Client, sid: str) -> None:
     before = http.get(f"/sessions/{sid}/estimate").json()
     big = b'{"measurements": [], "motion": [1, 0], "seq": 1' + b" " * 2000 + b"}"
     refused(http.post(f"/sessions/{sid}/steps", content=big, headers={"content-type": "application/json"}),
@@ -77,7 +81,7 @@ def test_a_body_over_the_limit_is_413_whether_declared_or_streamed(http, sid):
     assert answer.json()["seq"] == 1
 
 
-def test_too_many_measurements_in_a_step_is_413(http, sid):
+def test_too_many_measurements_in_a_step_is_413(http: Client, sid: str) -> None:
     before = http.get(f"/sessions/{sid}/estimate").json()
     refused(http.post(f"/sessions/{sid}/steps", json={"seq": 1, **step(1, 2, 3, 4)}), 413, "SLAM_MAX_MEASUREMENTS")
     data = [[step(1)["measurements"], [1, 0]], [step(1, 2, 3, 4)["measurements"], [1, 0]]]
@@ -86,7 +90,7 @@ def test_too_many_measurements_in_a_step_is_413(http, sid):
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **step(1, 2, 3)}).status_code == 200
 
 
-def test_too_many_steps_in_a_data_request_is_413(http, sid):
+def test_too_many_steps_in_a_data_request_is_413(http: Client, sid: str) -> None:
     before = http.get(f"/sessions/{sid}/estimate").json()
     entry = [step(1)["measurements"], [1, 0]]
     refused(http.post(f"/sessions/{sid}/data", json=[entry] * 5), 413, "SLAM_MAX_DATA_STEPS")
@@ -94,7 +98,7 @@ def test_too_many_steps_in_a_data_request_is_413(http, sid):
     assert http.post(f"/sessions/{sid}/data", json=[entry] * 4).json()["steps"] == 5
 
 
-def test_a_session_at_its_poses_is_429_but_still_answers_retries(http, sid):
+def test_a_session_at_its_poses_is_429_but_still_answers_retries(http: Client, sid: str) -> None:
     entry = [step(1)["measurements"], [1, 0]]
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **step(1)}).status_code == 200
     refused(http.post(f"/sessions/{sid}/data", json=[entry] * 4), 429, "SLAM_MAX_POSES")  # 3 + 4 poses
@@ -107,7 +111,7 @@ def test_a_session_at_its_poses_is_429_but_still_answers_retries(http, sid):
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 4, **step(1)}).json()["seq"] == 4  # a retry adds nothing
 
 
-def test_a_session_at_its_landmarks_is_429_for_a_new_one_only(http, sid):
+def test_a_session_at_its_landmarks_is_429_for_a_new_one_only(http: Client, sid: str) -> None:
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 1, **step(1, 2, "3")}).status_code == 200
     before = http.get(f"/sessions/{sid}/estimate").json()
     refused(http.post(f"/sessions/{sid}/steps", json={"seq": 2, **step(2, 4)}), 429, "SLAM_MAX_LANDMARKS")
@@ -115,7 +119,7 @@ def test_a_session_at_its_landmarks_is_429_for_a_new_one_only(http, sid):
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 2, **step(3, 2, 1)}).status_code == 200  # 3 is "3"
 
 
-def test_a_tenant_at_its_sessions_is_429_and_others_are_not(http, limited):
+def test_a_tenant_at_its_sessions_is_429_and_others_are_not(http: Client, limited: SlamService) -> None:
     first = http.post("/sessions", json={}).json()["id"]
     assert http.post("/sessions", json={}).status_code == 201
     refused(http.post("/sessions", json={}), 429, "SLAM_MAX_SESSIONS")
@@ -133,7 +137,7 @@ def test_a_tenant_at_its_sessions_is_429_and_others_are_not(http, limited):
     ("motion[1]", {"measurements": [], "motion": [1, 1e7]}),
     ("motion_noise", {"measurements": [], "motion": [1, 0], "motion_noise": 1000}),
 ])
-def test_numbers_too_large_for_a_world_are_422_naming_the_field(http, sid, field, body):
+def test_numbers_too_large_for_a_world_are_422_naming_the_field(http: Client, sid: str, field, body) -> None:
     before = http.get(f"/sessions/{sid}/estimate").json()
     answer = http.post(f"/sessions/{sid}/steps", json={"seq": 1, **body})
     assert answer.status_code == 422 and answer.json()["detail"].startswith(field), answer.text
@@ -147,7 +151,7 @@ def test_numbers_too_large_for_a_world_are_422_naming_the_field(http, sid, field
     ("world_size", {"world_size": 1e7}), ("initial_pose[0]", {"initial_pose": [-2e6, 0]}),
     ("motion_noise", {"motion_noise": 0.001}), ("measurement_noise", {"measurement_noise": 1e3}),
 ])
-def test_settings_too_large_for_a_world_are_422_naming_the_field(http, field, settings):
+def test_settings_too_large_for_a_world_are_422_naming_the_field(http: Client, field, settings) -> None:
     answer = http.post("/sessions", json=settings)
     assert answer.status_code == 422 and answer.json()["detail"].startswith(field), answer.text
     assert http.get("/sessions").json() == []
@@ -158,7 +162,7 @@ def answered(connection: socket.socket, wait: float) -> bool:
     return bool(select.select([connection], [], [], wait)[0])
 
 
-def test_a_stalled_body_is_408_and_holds_no_lock_meanwhile(http, sid, limited):
+def test_a_stalled_body_is_408_and_holds_no_lock_meanwhile(http: Client, sid: str, limited: SlamService) -> None:
     with socket.create_connection(("127.0.0.1", limited.port), timeout=30) as stalled:
         head = (f"POST /sessions/{sid}/steps HTTP/1.1\r\nHost: x\r\nAuthorization: {http.headers['Authorization']}\r\n"
                 "Content-Type: application/json\r\nContent-Length: 1900\r\n\r\n")
@@ -178,7 +182,7 @@ def test_a_stalled_body_is_408_and_holds_no_lock_meanwhile(http, sid, limited):
     assert http.get(f"/sessions/{sid}").json()["counts"]["steps"] == 2
 
 
-def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(app, tmp_path):
+def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(app: AppFactory, tmp_path: Path) -> None:
     db = tmp_path / "busy.db"
     served = app(env={"SLAM_LOCK_TIMEOUT": "0.05"}, db_path=db)  # the app in process: no socket needed
     client = served.client()
@@ -202,7 +206,7 @@ def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(app, tmp_p
     assert client.post(f"/sessions/{sid}/steps", json=first).json() == waiting.result().json()  # and once only
 
 
-def test_connections_beyond_the_limit_are_503(service):
+def test_connections_beyond_the_limit_are_503(service: ServiceFactory) -> None:
     svc = service(env={"SLAM_MAX_CONNECTIONS": "2"})
     with socket.create_connection(("127.0.0.1", svc.port)), socket.create_connection(("127.0.0.1", svc.port)):
         assert httpx.get(f"{svc.url}/healthz").status_code == 503

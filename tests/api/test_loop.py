@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+from pathlib import Path
 
 import httpx
 
@@ -50,7 +51,7 @@ async def _while_held(store: SlowStore, slow_request, others) -> list[httpx.Resp
     return [await held, *answers]
 
 
-def run(tmp_path, scenario) -> None:
+def run(tmp_path: Path, scenario) -> None:
     store = SlowStore(tmp_path / "slam.db")
 
     async def main() -> None:
@@ -62,7 +63,7 @@ def run(tmp_path, scenario) -> None:
     asyncio.run(main())
 
 
-def test_a_slow_commit_delays_neither_healthz_nor_another_session(tmp_path):
+def test_a_slow_commit_delays_neither_healthz_nor_another_session(tmp_path: Path) -> None:
     async def scenario(client: httpx.AsyncClient, store: SlowStore) -> None:
         slow, other = [(await client.post("/sessions", json={})).json()["id"] for _ in range(2)]
         store.slow = slow
@@ -77,7 +78,7 @@ def test_a_slow_commit_delays_neither_healthz_nor_another_session(tmp_path):
     run(tmp_path, scenario)
 
 
-def test_a_slow_create_delays_no_step(tmp_path):
+def test_a_slow_create_delays_no_step(tmp_path: Path) -> None:
     async def scenario(client: httpx.AsyncClient, store: SlowStore) -> None:
         sid = (await client.post("/sessions", json={})).json()["id"]
         store.slow = "create"

@@ -11,6 +11,8 @@ from typing import Any
 
 import pytest
 
+from tests.conftest import AppFactory
+
 SECRET, OTHER = "metrics-secret-1", "metrics-secret-2"
 STEP: dict[str, Any] = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 SAMPLE = re.compile(r'^([a-z_]+)(\{(?:[a-z_]+="[^"]*",?)*\})? (\S+)$')
@@ -30,7 +32,7 @@ def samples(text: str) -> dict[str, float]:
 
 
 @pytest.fixture
-def traffic(app, capsys):
+def traffic(app: AppFactory, capsys):
     """The app with two tenants after a known mix of answers; its id and what it wrote to stderr."""
     served = app(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
     capsys.readouterr()  # from here on: the traffic's lines only
@@ -50,7 +52,7 @@ def traffic(app, capsys):
     return served, sid, capsys.readouterr().err
 
 
-def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
+def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic) -> None:
     served, sid, _ = traffic
     answer = served.client().get("/metrics")  # no key: counts only
     assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/plain; version=0.0.4")
@@ -75,7 +77,7 @@ def log_lines(printed: str) -> list[dict]:
     return [json.loads(line) for line in printed.splitlines()]
 
 
-def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic):
+def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic) -> None:
     _, sid, printed = traffic
     lines = log_lines(printed)
     assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines] == [
@@ -95,7 +97,7 @@ def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
     assert all(abs(line["time"] - lines[-1]["time"]) < 600 for line in lines)
 
 
-def test_the_request_log_can_be_turned_off(app, capsys):
+def test_the_request_log_can_be_turned_off(app: AppFactory, capsys) -> None:
     for access_log, lines in (("1", 1), ("0", 0)):  # the same request, logged and then not
         served = app(env={"SLAM_ACCESS_LOG": access_log})
         capsys.readouterr()

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 
+from tests.conftest import AppFactory
 
-def test_docs_openapi_and_a_body_refused_before_its_route_runs_are_logged_by_route(app, capsys):
+
+def test_docs_openapi_and_a_body_refused_before_its_route_runs_are_logged_by_route(app: AppFactory, capsys) -> None:
     client = app({"SLAM_MAX_BODY_BYTES": "100"}).client()
     assert client.get("/docs").status_code == 200
     assert client.get("/openapi.json").json()["info"]["title"] == "slam-service"
@@ -19,7 +21,7 @@ def test_docs_openapi_and_a_body_refused_before_its_route_runs_are_logged_by_rou
     assert lines[2]["limit"] == "SLAM_MAX_BODY_BYTES"
 
 
-def test_metrics_report_the_engines_held_and_their_bytes(app):
+def test_metrics_report_the_engines_held_and_their_bytes(app: AppFactory) -> None:
     client = app().client()
     sid = client.post("/sessions", json={}).json()["id"]
     client.post(f"/sessions/{sid}/steps", json={"measurements": [[1, 2.0, 3.0]], "motion": [1.0, 1.0]})

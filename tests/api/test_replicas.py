@@ -17,6 +17,7 @@ import pytest
 
 from clients.robot import make_data
 from slam_service.engine import create
+from tests.conftest import ServiceFactory
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 
@@ -34,7 +35,7 @@ def reference(steps: list[dict]) -> dict:
 
 
 @pytest.fixture
-def replicas(service, postgres_url):
+def replicas(service: ServiceFactory, postgres_url: str):
     """Start ``n`` replicas on one new database."""
     return lambda n=2: [service(db_path=postgres_url) for _ in range(n)]
 
@@ -52,7 +53,7 @@ def post(url: str, path: str, body: object, deadline: float, **headers: str) -> 
         time.sleep(0.05)
 
 
-def test_steps_sent_to_random_replicas_give_the_single_process_estimate(replicas):
+def test_steps_sent_to_random_replicas_give_the_single_process_estimate(replicas) -> None:
     a, b = replicas()
     steps = steps_of(40, seed=3)
     chance = random.Random(7)
@@ -76,7 +77,7 @@ def test_steps_sent_to_random_replicas_give_the_single_process_estimate(replicas
             assert conflict.status_code == 409 and conflict.json()["expected_seq"] == len(steps)
 
 
-def test_a_delete_through_one_replica_is_seen_by_the_other(replicas):
+def test_a_delete_through_one_replica_is_seen_by_the_other(replicas) -> None:
     a, b = replicas()
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
     step = steps_of(1, seed=1)[0]
@@ -88,7 +89,7 @@ def test_a_delete_through_one_replica_is_seen_by_the_other(replicas):
         assert answer.status_code == 404 and answer.json()["code"] == "not_found", answer.text
 
 
-def test_kill_9_of_a_replica_three_times_mid_stream_loses_nothing(replicas):
+def test_kill_9_of_a_replica_three_times_mid_stream_loses_nothing(replicas) -> None:
     a, b = replicas()
     steps = steps_of(60, seed=5)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -106,7 +107,7 @@ def test_kill_9_of_a_replica_three_times_mid_stream_loses_nothing(replicas):
         assert httpx.get(f"{svc.url}/sessions/{sid}/estimate").json() == expected
 
 
-def test_two_clients_racing_on_one_session_through_two_replicas(replicas):
+def test_two_clients_racing_on_one_session_through_two_replicas(replicas) -> None:
     a, b = replicas()
     steps = steps_of(30, seed=9)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -130,7 +131,7 @@ def test_two_clients_racing_on_one_session_through_two_replicas(replicas):
     assert httpx.get(f"{b.url}/sessions/{sid}/estimate").json() == reference(steps)
 
 
-def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas, postgres_cluster):
+def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas, postgres_cluster) -> None:
     (a,) = replicas(1)
     steps = steps_of(20, seed=11)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -149,7 +150,7 @@ def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing
     assert httpx.get(f"{a.url}/sessions/{sid}/estimate").json() == reference(steps)
 
 
-def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(replicas):
+def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(replicas) -> None:
     a, b = replicas()
     first = httpx.post(f"{a.url}/sessions", json=SETTINGS, headers={"Idempotency-Key": "k1"})
     again = httpx.post(f"{b.url}/sessions", json=SETTINGS, headers={"Idempotency-Key": "k1"})
@@ -166,7 +167,7 @@ def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(rep
     assert reused.status_code == 409 and reused.json()["code"] == "idempotency_conflict"
 
 
-def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas, postgres_cluster):
+def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas, postgres_cluster) -> None:
     (a,) = replicas(1)
     assert httpx.get(f"{a.url}/readyz").json()["status"] == "ready"
     postgres_cluster.stop("immediate")

@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import math
 import sqlite3
+from pathlib import Path
 
 import httpx
 import pytest
+
+from tests.conftest import AppFactory
 
 SE2 = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05], "initial_pose": [1, 2, 0.5]}
 STEPS = [
@@ -18,7 +21,7 @@ STEPS = [
 ]
 
 
-def test_an_se2_session_takes_steps_and_answers_poses_with_headings(app):
+def test_an_se2_session_takes_steps_and_answers_poses_with_headings(app: AppFactory) -> None:
     def check(client: httpx.Client) -> None:
         made = client.post("/sessions", json={**SE2, "name": "robot"})
         assert made.status_code == 201, made.text
@@ -61,7 +64,7 @@ BAD_SE2_STEPS = [
 
 
 @pytest.mark.parametrize("step, names", BAD_SE2_STEPS, ids=[names for _, names in BAD_SE2_STEPS])
-def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(app, step, names):
+def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(app: AppFactory, step, names) -> None:
     def check(client: httpx.Client) -> None:
         sid = (client.post("/sessions", json=SE2)).json()["id"]
         client.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEPS[0]})
@@ -81,7 +84,7 @@ def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(app, step, n
     ({"model": "polar"}, "model"),
     ({"world_size": 100, "initial_pose": [1, 2, 3]}, "initial_pose"),
 ])
-def test_bad_settings_of_either_model_are_422_naming_the_field(app, settings, names):
+def test_bad_settings_of_either_model_are_422_naming_the_field(app: AppFactory, settings, names) -> None:
     def check(client: httpx.Client) -> None:
         answer = client.post("/sessions", json=settings)
         assert answer.status_code == 422 and names in answer.json()["detail"], answer.text
@@ -90,7 +93,7 @@ def test_bad_settings_of_either_model_are_422_naming_the_field(app, settings, na
     check(app().client())
 
 
-def test_the_docs_examples_of_both_models_work(app):
+def test_the_docs_examples_of_both_models_work(app: AppFactory) -> None:
     def check(client: httpx.Client) -> None:
         schemas = (client.get("/openapi.json")).json()["components"]["schemas"]
         for session, step in (("PointSessionIn", 0), ("SE2SessionIn", 1)):
@@ -115,7 +118,7 @@ CREATE INDEX sessions_by_tenant ON sessions (tenant, created_at, id);
 """
 
 
-def test_a_database_from_before_models_opens_and_replays_unchanged(app, tmp_path):
+def test_a_database_from_before_models_opens_and_replays_unchanged(app: AppFactory, tmp_path: Path) -> None:
     path = tmp_path / "old.db"
     db = sqlite3.connect(path)
     db.executescript(OLD_SCHEMA)

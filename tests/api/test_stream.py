@@ -11,17 +11,19 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from clients.robot import make_data
+from slam_service.testing import SlamService
+from tests.conftest import ServiceFactory
 from tests.helpers import Reference, steps_of
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 KEY = "s3cret"
 
 
-def ws_url(svc, sid: str, query: str = "") -> str:
+def ws_url(svc: SlamService, sid: str, query: str = "") -> str:
     return f"{svc.url.replace('http://', 'ws://')}/sessions/{sid}/stream{query}"
 
 
-def new_session(svc, headers=None) -> str:
+def new_session(svc: SlamService, headers=None) -> str:
     return httpx.post(f"{svc.url}/sessions", json=SETTINGS, headers=headers).json()["id"]
 
 
@@ -33,7 +35,7 @@ def pipelined(url: str, bodies: list[dict], **options) -> list[str]:
         return [ws.recv(timeout=60) for _ in bodies]
 
 
-def test_pipelined_steps_are_answered_in_order_byte_for_byte_as_posts(service):
+def test_pipelined_steps_are_answered_in_order_byte_for_byte_as_posts(service: ServiceFactory) -> None:
     svc = service()
     steps = steps_of(make_data(N=41, num_landmarks=6, seed=4).data)
     posted, streamed = new_session(svc), new_session(svc)
@@ -44,7 +46,7 @@ def test_pipelined_steps_are_answered_in_order_byte_for_byte_as_posts(service):
     assert httpx.get(f"{svc.url}/sessions/{streamed}/estimate").json() == Reference(steps).estimate()
 
 
-def test_a_bad_step_or_a_conflict_is_a_message_and_the_stream_goes_on(service):
+def test_a_bad_step_or_a_conflict_is_a_message_and_the_stream_goes_on(service: ServiceFactory) -> None:
     svc = service()
     steps = steps_of(make_data(N=6, num_landmarks=4, seed=2).data)
     sid = new_session(svc)
@@ -61,7 +63,7 @@ def test_a_bad_step_or_a_conflict_is_a_message_and_the_stream_goes_on(service):
     assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == 3
 
 
-def test_keys_at_the_handshake_by_header_or_subprotocol_never_the_url(service):
+def test_keys_at_the_handshake_by_header_or_subprotocol_never_the_url(service: ServiceFactory) -> None:
     svc = service(env={"SLAM_API_KEYS": f"alice:{KEY}"})
     sid = new_session(svc, {"Authorization": f"Bearer {KEY}"})
     step = {"seq": 0, **steps_of(make_data(N=2, num_landmarks=2, seed=1).data)[0]}
@@ -77,7 +79,7 @@ def test_keys_at_the_handshake_by_header_or_subprotocol_never_the_url(service):
     assert json.loads(answer[0])["seq"] == 1
 
 
-def test_a_session_unknown_or_deleted_mid_stream_closes_with_4404(service):
+def test_a_session_unknown_or_deleted_mid_stream_closes_with_4404(service: ServiceFactory) -> None:
     svc = service()
     with connect(ws_url(svc, "f" * 32)) as ws, pytest.raises(ConnectionClosed) as closed:
         ws.recv(timeout=30)
@@ -95,7 +97,7 @@ def test_a_session_unknown_or_deleted_mid_stream_closes_with_4404(service):
     assert closed.value.rcvd.code == 4404
 
 
-def test_streams_past_the_tenants_limit_are_closed_with_4429(service):
+def test_streams_past_the_tenants_limit_are_closed_with_4429(service: ServiceFactory) -> None:
     svc = service(env={"SLAM_MAX_STREAMS": "1"})
     sid = new_session(svc)
     with connect(ws_url(svc, sid)) as first:
@@ -107,7 +109,7 @@ def test_streams_past_the_tenants_limit_are_closed_with_4429(service):
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])
-def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(service, sync):
+def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(service: ServiceFactory, sync) -> None:
     svc = service(env={"SLAM_SYNC": sync})
     steps = steps_of(make_data(N=121, num_landmarks=8, seed=7).data)
     sid = new_session(svc)
@@ -131,7 +133,7 @@ def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted
     assert httpx.get(f"{svc.url}/sessions/{sid}/estimate").json() == Reference(steps).estimate()
 
 
-def test_follow_pushes_what_each_step_changed(service):
+def test_follow_pushes_what_each_step_changed(service: ServiceFactory) -> None:
     svc = service()
     sid = new_session(svc)
     steps = steps_of(make_data(N=4, num_landmarks=3, seed=5).data)
@@ -148,7 +150,7 @@ def test_follow_pushes_what_each_step_changed(service):
     assert closed.value.rcvd.code == 4404
 
 
-def test_a_binary_frame_gets_a_problem_then_close_1003_after_the_steps_before_it(service):
+def test_a_binary_frame_gets_a_problem_then_close_1003_after_the_steps_before_it(service: ServiceFactory) -> None:
     svc = service()
     steps = steps_of(make_data(N=4, num_landmarks=3, seed=1).data)
     sid = new_session(svc)
@@ -165,7 +167,7 @@ def test_a_binary_frame_gets_a_problem_then_close_1003_after_the_steps_before_it
     assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == 1
 
 
-def test_ordinary_disconnects_leave_no_traceback_in_the_server_log(service):
+def test_ordinary_disconnects_leave_no_traceback_in_the_server_log(service: ServiceFactory) -> None:
     svc = service()
     steps = steps_of(make_data(N=30, num_landmarks=5, seed=3).data)
     sid = new_session(svc)

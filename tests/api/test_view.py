@@ -10,8 +10,10 @@ from pathlib import Path
 
 import httpx
 import pytest
+from playwright.sync_api import BrowserContext
 
 from clients.robot import make_data
+from slam_service.testing import SlamService
 from tests.api.map_page import (
     drag,
     map_size,
@@ -24,6 +26,7 @@ from tests.api.map_page import (
     wheel,
     world_at,
 )
+from tests.conftest import ServiceFactory
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -34,12 +37,12 @@ CHI2_95 = 5.991464547107979
 
 
 @pytest.fixture
-def svc(service):
+def svc(service: ServiceFactory):
     # Keys are configured so that the pages are tested as they will run on a network.
     return service(env={"SLAM_API_KEYS": f"viewer:{SECRET}"})
 
 
-def open_page(browser, url: str, errors: list[str], key: str | None = SECRET):
+def open_page(browser: BrowserContext, url: str, errors: list[str], key: str | None = SECRET):
     """The page as a user sees it who gave ``key`` earlier in this tab (None: who gave none)."""
     page = browser.new_page()
     if key:
@@ -70,7 +73,7 @@ def drawn_landmarks(page) -> dict[str, float]:
     )
 
 
-def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
+def test_the_map_draws_the_session_and_follows_it_live(browser: BrowserContext, svc: SlamService, tmp_path: Path) -> None:
     world = make_data(N=20, num_landmarks=5, seed=4)
     errors: list[str] = []
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -128,7 +131,7 @@ def assert_fits(page, points) -> None:
     assert max((max(xs) - min(xs)) / width, (max(ys) - min(ys)) / height) > 0.85
 
 
-def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser, svc):
+def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser: BrowserContext, svc: SlamService) -> None:
     errors: list[str] = []
     steps = [[[[k, 10.0, 20.0]], [60.0, 0.0]] for k in range(5)]  # from (50, 50) to (350, 50), a landmark above each
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -144,7 +147,7 @@ def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser, sv
     assert errors == []
 
 
-def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser, svc):
+def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser: BrowserContext, svc: SlamService) -> None:
     errors: list[str] = []
     world = make_data(N=12, num_landmarks=4, seed=3)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -183,7 +186,7 @@ def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser
     assert errors == []
 
 
-def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, svc):
+def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser: BrowserContext, svc: SlamService) -> None:
     errors: list[str] = []
     # 40 landmarks 1 m apart on an 8 x 5 grid: at the world's scale (about 8 px a metre) their ids would pile up.
     grid = [(i, 8.0 + i % 8, 5.0 + i // 8) for i in range(40)]
@@ -212,7 +215,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     assert errors == []
 
 
-def test_the_list_links_to_each_sessions_map(browser, svc):
+def test_the_list_links_to_each_sessions_map(browser: BrowserContext, svc: SlamService) -> None:
     errors: list[str] = []
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         ids = {new_session(http, name): name for name in ("first robot", "second robot")}
@@ -229,7 +232,7 @@ def test_the_list_links_to_each_sessions_map(browser, svc):
     assert errors == []
 
 
-def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
+def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser: BrowserContext, svc: SlamService) -> None:
     """The service refuses the page's data requests without the key; the router only watches."""
     seen: list[tuple[str, str | None]] = []
 
@@ -258,7 +261,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
     assert seen[-1][1] == f"Bearer {SECRET}"
 
 
-def test_a_session_too_large_for_dense_omega_says_so(browser, service):
+def test_a_session_too_large_for_dense_omega_says_so(browser: BrowserContext, service: ServiceFactory) -> None:
     svc = service(env={"SLAM_API_KEYS": f"viewer:{SECRET}", "SLAM_INFORMATION_LIMIT": "10"})
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         sid = new_session(http, "too large")
@@ -270,13 +273,13 @@ def test_a_session_too_large_for_dense_omega_says_so(browser, service):
     assert page.is_hidden("#omega") and page.is_hidden("#xi")
 
 
-def test_a_missing_session_says_so(browser, svc):
+def test_a_missing_session_says_so(browser: BrowserContext, svc: SlamService) -> None:
     page = open_page(browser, f"{svc.url}/sessions/no-such-session/view", [])
     page.wait_for_selector("#status.error")
     assert "no such session" in page.text_content("#status")
 
 
-def test_the_pages_are_served_without_a_key_and_hold_no_data(svc):
+def test_the_pages_are_served_without_a_key_and_hold_no_data(svc: SlamService) -> None:
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         sid = new_session(http, "private name")
         for path in ("/", f"/sessions/{sid}/view", "/static/view.js", "/static/style.css"):
@@ -288,7 +291,7 @@ def test_the_pages_are_served_without_a_key_and_hold_no_data(svc):
 
 
 @pytest.mark.parametrize("height", [480, 700, 1100])
-def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser, svc, height):
+def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser: BrowserContext, svc: SlamService, height) -> None:
     errors: list[str] = []
     world = make_data(N=8, num_landmarks=4, seed=2)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:

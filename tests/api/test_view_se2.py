@@ -14,9 +14,11 @@ from collections.abc import Iterator
 import httpx
 import numpy as np
 import pytest
+from playwright.sync_api import BrowserContext
 
 from tests.api.map_page import map_size, pixel_of, view_box, wheel
 from tests.api.stand_in import SID, StandIn
+from tests.conftest import ServiceFactory
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -49,7 +51,7 @@ def stand_in() -> Iterator[StandIn]:
     server.stop()
 
 
-def open_map(browser, url: str, errors: list[str]):
+def open_map(browser: BrowserContext, url: str, errors: list[str]):
     page = browser.new_page()
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.goto(f"{url}/sessions/{SID}/view")
@@ -61,7 +63,7 @@ def in_view(page, points) -> list:
     return [p for p in points if left <= p[0] <= left + width and top <= -p[1] <= top + height]
 
 
-def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser, stand_in):
+def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: BrowserContext, stand_in) -> None:
     errors: list[str] = []
     estimate = stand_in.estimate
     page = open_map(browser, stand_in.url, errors)
@@ -113,7 +115,7 @@ def ellipse_state(page, selector: str) -> tuple[str, str]:
     return page.eval_on_selector(selector, "e => [getComputedStyle(e).fill, e.getAttribute('class') ?? '']")
 
 
-def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(browser):
+def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(browser: BrowserContext) -> None:
     estimate = circuit(laps=1)  # a 60 m x 40 m map
     big = [[900.0, 0.0, 0.0], [0.0, 600.0, 0.0], [0.0, 0.0, 17.0]]  # 95% semi-axes 73 m and 60 m
     landmarks = {i: [[0.2, 0.0], [0.0, 0.2]] for i in estimate["landmarks"]}
@@ -137,7 +139,7 @@ def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(
         server.stop()
 
 
-def test_an_ellipse_within_the_map_keeps_its_tint(browser, stand_in):
+def test_an_ellipse_within_the_map_keeps_its_tint(browser: BrowserContext, stand_in) -> None:
     page = open_map(browser, stand_in.url, [])
     page.wait_for_selector('#trajectory[data-poses="400"]')
     fill, kind = ellipse_state(page, "#robot ellipse")
@@ -156,7 +158,7 @@ def heading_marks(page) -> list[tuple[float, float, float]]:
     return marks
 
 
-def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in):
+def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser: BrowserContext, stand_in) -> None:
     errors: list[str] = []
     poses = stand_in.estimate["poses"]
     page = open_map(browser, stand_in.url, errors)
@@ -178,7 +180,7 @@ def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in
     assert errors == []
 
 
-def test_a_trajectory_of_7000_poses_stays_visible(browser):
+def test_a_trajectory_of_7000_poses_stays_visible(browser: BrowserContext) -> None:
     """One path does not add up its overlaps: its opacity must not fall with the number of poses."""
     t = np.linspace(0, 40 * math.pi, 7000)
     poses = np.column_stack([100 * np.cos(t) * (1 + t / 200), 100 * np.sin(t)]).tolist()  # point-model poses
@@ -208,7 +210,7 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
         stand_in.stop()
 
 
-def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser, service):
+def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser: BrowserContext, service: ServiceFactory) -> None:
     """Through the service itself: the page draws the poses, heading and loop closures /estimate gives."""
     svc = service()
     settings = {"model": "se2", "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.2, 0.02]}

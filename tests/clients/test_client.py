@@ -23,12 +23,13 @@ from slam_service.client import (
     Unauthorized,
     Unreachable,
 )
+from tests.conftest import ServiceFactory
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 
 
-def test_steps_retried_with_the_same_seq_are_applied_once(service):
+def test_steps_retried_with_the_same_seq_are_applied_once(service: ServiceFactory) -> None:
     with Client(service().url) as client:
         sid = client.create_session(SETTINGS)["id"]
         first = client.post_step(sid, 0, STEP)
@@ -36,7 +37,7 @@ def test_steps_retried_with_the_same_seq_are_applied_once(service):
         assert client.session(sid)["counts"]["steps"] == 1
 
 
-def test_errors_have_their_own_types(service):
+def test_errors_have_their_own_types(service: ServiceFactory) -> None:
     with Client(service().url) as client:
         sid = client.create_session(SETTINGS)["id"]
         client.post_step(sid, 0, STEP)
@@ -52,14 +53,14 @@ def test_errors_have_their_own_types(service):
             client.estimate("no-such-session")
 
 
-def test_unreachable_after_the_retry_budget():
+def test_unreachable_after_the_retry_budget() -> None:
     with Client("http://127.0.0.1:9", retry_for=0.2) as client:  # port 9: nothing listens
         with pytest.raises(Unreachable, match=r"no answer within 0\.2 s"):
             client.health()
         assert client.retries > 0
 
 
-def test_api_key_is_sent_as_a_bearer_token_and_refusal_is_typed():
+def test_api_key_is_sent_as_a_bearer_token_and_refusal_is_typed() -> None:
     seen = []
 
     def handler(request: httpx.Request) -> httpx.Response:
@@ -73,7 +74,7 @@ def test_api_key_is_sent_as_a_bearer_token_and_refusal_is_typed():
     assert seen == ["Bearer k-123"]
 
 
-def test_unavailable_answers_are_retried_until_one_succeeds():
+def test_unavailable_answers_are_retried_until_one_succeeds() -> None:
     answers = iter([httpx.Response(503, text="starting"), httpx.Response(502),
                     httpx.Response(200, json={"status": "ok"})])
     with Client("http://127.0.0.1:8000", transport=httpx.MockTransport(lambda r: next(answers))) as client:
@@ -81,7 +82,7 @@ def test_unavailable_answers_are_retried_until_one_succeeds():
         assert client.retries == 2
 
 
-def test_each_problem_code_raises_its_own_type_with_what_the_caller_needs():
+def test_each_problem_code_raises_its_own_type_with_what_the_caller_needs() -> None:
     problems = {
         "/a": (429, {"detail": "poses", "code": "quota_exceeded", "limit": "SLAM_MAX_POSES"}, QuotaExceeded),
         "/b": (413, {"detail": "big", "code": "limit_exceeded", "limit": "SLAM_MAX_BODY_BYTES"}, LimitExceeded),
@@ -107,7 +108,7 @@ def test_each_problem_code_raises_its_own_type_with_what_the_caller_needs():
     assert issubclass(QuotaExceeded, LimitExceeded)
 
 
-def test_the_async_client_drives_a_session_as_the_sync_one(service):
+def test_the_async_client_drives_a_session_as_the_sync_one(service: ServiceFactory) -> None:
     url = service().url
     steps = [{"measurements": [[1, 19.46 - i, 23.84]], "motion": [-1.0, -1.5]} for i in range(40)]
 
@@ -133,7 +134,7 @@ def test_the_async_client_drives_a_session_as_the_sync_one(service):
             asyncio.run(AsyncClient(url).export("no-such-session", "tum"))
 
 
-def test_a_stream_refused_for_its_key_raises_unauthorized(service):
+def test_a_stream_refused_for_its_key_raises_unauthorized(service: ServiceFactory) -> None:
     svc = service(env={"SLAM_API_KEYS": "me:right"})
     with Client(svc.url, api_key="right") as client:
         sid = client.create_session(SETTINGS)["id"]
@@ -141,7 +142,7 @@ def test_a_stream_refused_for_its_key_raises_unauthorized(service):
         client.stream_steps(sid, [STEP])
 
 
-def test_the_example_of_docs_client_md_runs_against_a_real_service(service, capsys):
+def test_the_example_of_docs_client_md_runs_against_a_real_service(service: ServiceFactory, capsys) -> None:
     text = (Path(__file__).resolve().parents[2] / "docs" / "client.md").read_text()
     example = text.split("```python\n", 1)[1].split("```", 1)[0]
     url = service().url
@@ -153,7 +154,7 @@ def test_the_example_of_docs_client_md_runs_against_a_real_service(service, caps
         assert session["name"] == "my robot" and client.session(session["id"])["counts"]["steps"] == 6
 
 
-def test_the_blocking_stream_works_where_an_event_loop_already_runs(service):
+def test_the_blocking_stream_works_where_an_event_loop_already_runs(service: ServiceFactory) -> None:
     """As in a notebook, whose cells run inside an event loop."""
     url = service().url
     steps = [{"measurements": [[1, 19.46, 23.84]], "motion": [-1.0, -1.5]}] * 5
@@ -167,7 +168,7 @@ def test_the_blocking_stream_works_where_an_event_loop_already_runs(service):
     assert asyncio.run(cell()) == 5
 
 
-def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_makes_one_session(service):
+def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_makes_one_session(service: ServiceFactory) -> None:
     seen: list[str | None] = []
     answers = iter([httpx.Response(503, text="restarting"), httpx.Response(502)])
 
@@ -186,7 +187,7 @@ def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_ma
         assert len(client.sessions()) == 1
 
 
-def test_the_async_client_retries_unavailable_answers_too():
+def test_the_async_client_retries_unavailable_answers_too() -> None:
     answers = iter([httpx.Response(503, text="starting"), httpx.Response(200, json={"status": "ok", "version": "x"})])
 
     async def ask() -> tuple[dict, int]:

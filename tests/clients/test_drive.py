@@ -17,6 +17,7 @@ import pytest
 from clients.drive import parser, run
 from clients.robot import make_data
 from slam_service.engine import GraphSLAM
+from tests.conftest import ServiceFactory
 
 
 def drive(*argv: str) -> tuple[int, str, str]:
@@ -29,7 +30,7 @@ def report(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def test_the_notebook_world_reconstructs_unmirrored(service, tmp_path):
+def test_the_notebook_world_reconstructs_unmirrored(service: ServiceFactory, tmp_path: Path) -> None:
     url = service().url
     for seed in range(4):
         path = tmp_path / f"report-{seed}.json"
@@ -58,7 +59,7 @@ def reference(world, settings: dict) -> tuple[list, dict]:
     return slam.poses().tolist(), {str(k): list(v) for k, v in slam.landmarks().items()}
 
 
-def test_a_long_run_survives_a_crash_and_restart_of_the_service(service, tmp_path):
+def test_a_long_run_survives_a_crash_and_restart_of_the_service(service: ServiceFactory, tmp_path: Path) -> None:
     svc = service()
     path = tmp_path / "report.json"
     result: list = []
@@ -91,7 +92,7 @@ def test_a_long_run_survives_a_crash_and_restart_of_the_service(service, tmp_pat
         np.testing.assert_allclose(r["estimated_landmarks"][ident], landmarks[ident], rtol=0, atol=1e-9)
 
 
-def test_replay_of_a_notebook_data_list_matches_the_simulated_run(service, tmp_path):
+def test_replay_of_a_notebook_data_list_matches_the_simulated_run(service: ServiceFactory, tmp_path: Path) -> None:
     url = service().url
     data = tmp_path / "data.json"
     data.write_text(json.dumps(make_data(seed=5).data))
@@ -106,7 +107,7 @@ def test_replay_of_a_notebook_data_list_matches_the_simulated_run(service, tmp_p
     assert "Estimated Landmarks:" in out and "RMSE" not in out
 
 
-def test_replay_of_victoria_park_completes(service, tmp_path, shared_data):
+def test_replay_of_victoria_park_completes(service: ServiceFactory, tmp_path: Path, shared_data: Path) -> None:
     victoria = shared_data / "victoria_park_linear.jsonl"
     svc = service()
     path = tmp_path / "vp.json"
@@ -121,7 +122,7 @@ def test_replay_of_victoria_park_completes(service, tmp_path, shared_data):
     assert session["counts"]["steps"] == 6968
 
 
-def test_the_plot_is_written(service, tmp_path):
+def test_the_plot_is_written(service: ServiceFactory, tmp_path: Path) -> None:
     image = pytest.importorskip("matplotlib.image")
     from matplotlib.colors import to_rgb
     path = tmp_path / "world.png"
@@ -138,7 +139,7 @@ def test_the_plot_is_written(service, tmp_path):
     assert share("red") > 0.0002 and share("purple") > 0.0002  # some hundred pixels each
 
 
-def test_a_malformed_step_of_a_data_list_fails_before_anything_is_sent(service, tmp_path):
+def test_a_malformed_step_of_a_data_list_fails_before_anything_is_sent(service: ServiceFactory, tmp_path: Path) -> None:
     data = tmp_path / "bad.json"
     data.write_text(json.dumps([[[[0, 1.0, 2.0]], [1.0, 1.0]], [[[0, 1.0]], [1.0, 1.0]]]))
     svc = service()
@@ -148,7 +149,7 @@ def test_a_malformed_step_of_a_data_list_fails_before_anything_is_sent(service, 
     assert httpx.get(f"{svc.url}/sessions").json() == []
 
 
-def test_a_step_the_service_refuses_mid_run_fails_the_run(service, tmp_path):
+def test_a_step_the_service_refuses_mid_run_fails_the_run(service: ServiceFactory, tmp_path: Path) -> None:
     data = tmp_path / "crowded.json"  # step 1 sights two landmarks, above this service's limit of one
     data.write_text(json.dumps([[[[0, 1.0, 2.0]], [1.0, 1.0]], [[[0, 1.0, 2.0], [1, 2.0, 1.0]], [1.0, 1.0]]]))
     code, out, err = drive("--url", service(env={"SLAM_MAX_MEASUREMENTS": "1"}).url, "--replay", str(data))
@@ -156,12 +157,12 @@ def test_a_step_the_service_refuses_mid_run_fails_the_run(service, tmp_path):
     assert "SLAM_MAX_MEASUREMENTS" in err and "1 of 2 steps acknowledged" in err
 
 
-def test_no_service_no_success(tmp_path):
+def test_no_service_no_success(tmp_path: Path) -> None:
     code, out, err = drive("--url", "http://127.0.0.1:9", "--retry-for", "0.2")
     assert code == 1 and "no answer" in err and out == ""
 
 
-def test_bad_arguments_exit_2(tmp_path):
+def test_bad_arguments_exit_2(tmp_path: Path) -> None:
     assert drive("--replay", str(tmp_path / "missing.json"))[0] == 2
     assert drive("--distance", "500")[0] == 2
     with pytest.raises(SystemExit) as exit_:
@@ -169,7 +170,7 @@ def test_bad_arguments_exit_2(tmp_path):
     assert exit_.value.code == 2
 
 
-def test_api_key_comes_from_the_flag_or_the_environment(monkeypatch):
+def test_api_key_comes_from_the_flag_or_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SLAM_API_KEY", "from-env")
     assert parser().parse_args([]).api_key == "from-env"
     assert parser().parse_args(["--api-key", "from-flag"]).api_key == "from-flag"
@@ -185,7 +186,7 @@ def test_api_key_comes_from_the_flag_or_the_environment(monkeypatch):
     ("http://127.0.0.1:99999", "port 99999"),
     ("http://no-such-host.invalid:8000", "does not resolve"),
 ])
-def test_a_url_no_retry_can_fix_fails_at_once(url, says):
+def test_a_url_no_retry_can_fix_fails_at_once(url, says) -> None:
     started = time.monotonic()
     code, out, err = drive("--url", url, "--retry-for", "60")
     assert time.monotonic() - started < 5  # not the 60 s retry window
@@ -193,7 +194,7 @@ def test_a_url_no_retry_can_fix_fails_at_once(url, says):
     assert says in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
 
-def test_a_refused_connection_is_still_retried_for_the_window():
+def test_a_refused_connection_is_still_retried_for_the_window() -> None:
     started = time.monotonic()
     code, _, err = drive("--url", "http://127.0.0.1:9", "--retry-for", "1")
     assert code == 1 and "no answer within 1 s" in err
@@ -212,7 +213,7 @@ def sessions_on(url: str) -> list:
     ("--report", "a-file/report.json", "Not a directory"),
     ("--plot", "world.nosuchformat", "not .nosuchformat"),
 ])
-def test_output_paths_are_checked_before_the_first_step_is_sent(service, tmp_path, flag, name, says):
+def test_output_paths_are_checked_before_the_first_step_is_sent(service: ServiceFactory, tmp_path: Path, flag, name, says) -> None:
     if flag == "--plot":
         pytest.importorskip("matplotlib")
     outputs = tmp_path / "outputs"
@@ -226,7 +227,7 @@ def test_output_paths_are_checked_before_the_first_step_is_sent(service, tmp_pat
     assert sorted(p.name for p in outputs.iterdir()) == ["a-file"]  # and nothing left behind
 
 
-def test_an_existing_report_is_overwritten_not_refused(service, tmp_path):
+def test_an_existing_report_is_overwritten_not_refused(service: ServiceFactory, tmp_path: Path) -> None:
     path = tmp_path / "report.json"
     path.write_text("old")
     code, _, err = drive("--url", service().url, "--report", str(path))
@@ -234,7 +235,7 @@ def test_an_existing_report_is_overwritten_not_refused(service, tmp_path):
     assert "estimated_poses" in report(path)
 
 
-def test_quiet_prints_only_the_summary(service, tmp_path):
+def test_quiet_prints_only_the_summary(service: ServiceFactory, tmp_path: Path) -> None:
     url = service().url
     path = tmp_path / "r.json"
     code, quiet, err = drive("--url", url, "--steps", "300", "--seed", "2", "--quiet", "--report", str(path))
@@ -249,7 +250,7 @@ def test_quiet_prints_only_the_summary(service, tmp_path):
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only directory anyway")
-def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(service, tmp_path):
+def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(service: ServiceFactory, tmp_path: Path) -> None:
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
@@ -262,7 +263,7 @@ def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(se
     assert sessions_on(svc.url) == []
 
 
-def test_slam_drive_stream_sends_the_run_over_the_websocket_and_resumes_after_kill_9(service, tmp_path):
+def test_slam_drive_stream_sends_the_run_over_the_websocket_and_resumes_after_kill_9(service: ServiceFactory, tmp_path: Path) -> None:
     """The same run streamed gives the same estimate as posted; a kill -9 mid-stream is survived."""
     svc = service()
     posted, streamed = tmp_path / "posted.json", tmp_path / "streamed.json"

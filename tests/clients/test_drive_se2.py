@@ -21,6 +21,7 @@ import pytest
 from clients.drive import drive as drive_plan
 from clients.drive import parser, replayed, resolved, run, simulated
 from slam_service.client import Client
+from tests.conftest import ServiceFactory
 
 
 def drive(*argv: str) -> tuple[int, str, str]:
@@ -51,7 +52,7 @@ class StandIn:
                                          "landmarks": self.landmarks, "loop_closures": self.closures})
 
 
-def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth():
+def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth() -> None:
     plan = simulated(args("--model", "se2", "--steps", "300", "--seed", "3", "--false-loop-closures", "0.1",
                           "--robust", "cauchy:2"))
     truth = [list(p) for p in plan.true_poses]
@@ -75,7 +76,7 @@ def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth():
     assert len(result.false_loop_closures) > 0 and set(result.false_loop_closures) <= set(result.loop_closures)
 
 
-def test_se2_flags_take_their_number_of_sigmas():
+def test_se2_flags_take_their_number_of_sigmas() -> None:
     assert args("--model", "se2", "--motion-noise", "0.1,0.2,0.03").motion_noise == [0.1, 0.2, 0.03]
     for argv, says in [(["--model", "se2", "--motion-noise", "0.1"], "--motion-noise takes 3 values"),
                        (["--model", "se2", "--measurement-noise", "1,2,3"], "--measurement-noise takes 2 values"),
@@ -84,14 +85,14 @@ def test_se2_flags_take_their_number_of_sigmas():
         assert code == 2 and says in err and out == ""
 
 
-def test_replay_of_an_se2_jsonl_takes_the_header_settings(shared_data):
+def test_replay_of_an_se2_jsonl_takes_the_header_settings(shared_data: Path) -> None:
     plan = replayed(args("--replay", str(shared_data / "se2" / "w100.jsonl"), "--robust", "huber"))
     assert plan.settings["model"] == "se2" and plan.settings["loop_closure_noise"] == [1.0, 1.0, 1.0]
     assert plan.settings["robust"] == {"kernel": "huber", "scale": 1.0}
     assert plan.world_size is None and len(plan.steps) == 99  # the map fits the data
 
 
-def test_a_malformed_graph_file_fails_before_anything_is_sent(tmp_path):
+def test_a_malformed_graph_file_fails_before_anything_is_sent(tmp_path: Path) -> None:
     bad = tmp_path / "bad.g2o"
     bad.write_text("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 oops\n")
     code, out, err = drive("--url", "http://127.0.0.1:9", "--replay", str(bad))
@@ -104,7 +105,7 @@ def report(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def test_se2_drive_end_to_end_reconstructs_the_world(service, tmp_path):
+def test_se2_drive_end_to_end_reconstructs_the_world(service: ServiceFactory, tmp_path: Path) -> None:
     path, picture = tmp_path / "r.json", tmp_path / "se2.png"
     code, out, err = drive("--url", service().url, "--model", "se2", "--steps", "400", "--seed", "1",
                            "--report", str(path), "--plot", str(picture))
@@ -119,7 +120,7 @@ def test_se2_drive_end_to_end_reconstructs_the_world(service, tmp_path):
     assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service, tmp_path):
+def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service: ServiceFactory, tmp_path: Path) -> None:
     url = service().url
     results = {}
     for name, extra in (("plain", []), ("robust", ["--robust", "cauchy"])):
@@ -133,7 +134,7 @@ def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service, tmp_
 
 
 @pytest.mark.parametrize("source, poses, closures", [("w100.graph", 100, 197), ("example.graph", 95, 0)])
-def test_replay_of_gtsam_graph_files_end_to_end(service, tmp_path, source, poses, closures):
+def test_replay_of_gtsam_graph_files_end_to_end(service: ServiceFactory, tmp_path: Path, source, poses, closures) -> None:
     gtsam_data = pytest.importorskip("gtsam").__file__
     path = tmp_path / "r.json"
     code, _, err = drive("--url", service().url, "--replay", str(Path(gtsam_data).parent / "Data" / source),
@@ -145,7 +146,7 @@ def test_replay_of_gtsam_graph_files_end_to_end(service, tmp_path, source, poses
     assert "left out" in err  # what was sensed at the last pose, said
 
 
-def test_replay_of_victoria_park_se2_end_to_end(service, tmp_path, shared_data):
+def test_replay_of_victoria_park_se2_end_to_end(service: ServiceFactory, tmp_path: Path, shared_data: Path) -> None:
     path = tmp_path / "vp.json"
     code, out, err = drive("--url", service().url, "--replay", str(shared_data / "se2" / "victoria_park.jsonl"),
                            "--quiet", "--report", str(path))
@@ -170,7 +171,7 @@ def _jsonl(path: Path, header: dict, steps: list) -> Path:
     return path
 
 
-def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(service, tmp_path):
+def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(service: ServiceFactory, tmp_path: Path) -> None:
     url = service().url
     code, _, err = drive("--url", url, "--quiet", "--replay", str(_jsonl(tmp_path / "bare.jsonl", {"model": "se2"},
                                                                           SE2_LINES)))
@@ -181,7 +182,7 @@ def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(ser
         assert listed["motion_noise"] == [0.1, 0.1, 0.02] and listed["initial_pose"] == [0.0, 0.0, 0.0]
 
 
-def test_a_malformed_jsonl_line_fails_the_run_naming_it_and_leaves_no_session(service, tmp_path):
+def test_a_malformed_jsonl_line_fails_the_run_naming_it_and_leaves_no_session(service: ServiceFactory, tmp_path: Path) -> None:
     url = service().url
     bad = [SE2_LINES[0], {**SE2_LINES[1], "motion": [1.0, 0.0]}, SE2_LINES[2]]  # line 3: a 2-number motion
     path = _jsonl(tmp_path / "bad.jsonl", {"model": "se2"}, bad)
@@ -196,7 +197,7 @@ def test_a_malformed_jsonl_line_fails_the_run_naming_it_and_leaves_no_session(se
         assert client.sessions() == []
 
 
-def test_sessions_from_different_flags_have_different_names(service):
+def test_sessions_from_different_flags_have_different_names(service: ServiceFactory) -> None:
     url = service().url
     runs = [("--steps", "30"), ("--steps", "30", "--false-loop-closures", "0.2"),
             ("--steps", "30", "--robust", "cauchy:2")]
@@ -209,7 +210,7 @@ def test_sessions_from_different_flags_have_different_names(service):
                      "slam-drive se2 seed 0 --steps 30 --robust cauchy:2"]
 
 
-def test_export_writes_the_map_in_the_format_its_suffix_names(service, tmp_path):
+def test_export_writes_the_map_in_the_format_its_suffix_names(service: ServiceFactory, tmp_path: Path) -> None:
     from evo.tools import file_interface  # a test dependency (pyproject's test extra)
 
     url = service().url

@@ -47,7 +47,7 @@ def assert_same_steps(ours: list[dict], theirs: list[dict]) -> None:
     ("w100.graph", "w100"), ("example.graph", "example"), ("victoria_park.txt", "victoria_park"),
     ("w10000.graph", "w10000"),
 ])
-def test_gtsam_files_give_the_steps_gtsam_read(shared_data, source, recorded):
+def test_gtsam_files_give_the_steps_gtsam_read(shared_data: Path, source, recorded) -> None:
     rec = load(gtsam_data() / source)
     header, steps = jsonl(shared_data / "se2" / f"{recorded}.jsonl")
     assert_same_steps(rec.steps, steps)
@@ -66,7 +66,7 @@ def edge(tag: str, a: int, b: int, noise: str) -> str:
     return f"{tag} {a} {b} " + " ".join(repr(v) for v in relative(TRUTH[a], TRUTH[b])) + " " + noise
 
 
-def test_edges_either_way_read_as_motion_and_loop_closures_from_older_to_newer(tmp_path):
+def test_edges_either_way_read_as_motion_and_loop_closures_from_older_to_newer(tmp_path: Path) -> None:
     info = "100 0 0 400 0 2500"  # g2o: I11 I12 I13 I22 I23 I33 -> sigmas 0.1, 0.05, 0.02
     lines = ["VERTEX_SE2 0 0 0 0", edge("EDGE_SE2", 0, 1, info), edge("EDGE_SE2", 2, 1, info),
              edge("EDGE_SE2", 2, 3, info), edge("EDGE_SE2", 0, 3, info),  # a loop closure, stored old -> new
@@ -85,7 +85,7 @@ def test_edges_either_way_read_as_motion_and_loop_closures_from_older_to_newer(t
     assert rec.settings["initial_pose"] == [0.0, 0.0, 0.0] and rec.notes == ()
 
 
-def test_toro_information_order_and_covariances_and_notes(tmp_path):
+def test_toro_information_order_and_covariances_and_notes(tmp_path: Path) -> None:
     # TORO: I11 I12 I22 I33 I13 I23; a non-zero I12 is dropped, with a note
     toro = "\n".join([edge("EDGE2", 1, 0, "100 5 400 2500 0 0"), edge("EDGE2", 2, 1, "100 0 400 2500 0 0"),
                       edge("EDGE2", 3, 2, "4 0 4 4 0 0")])
@@ -102,7 +102,7 @@ def test_toro_information_order_and_covariances_and_notes(tmp_path):
     assert graph.steps[0]["measurements"] == [[7, 5.0, math.atan2(-4.0, 3.0)]]
 
 
-def test_bearing_range_records_are_wrapped_and_sparse_ids_renumbered(tmp_path):
+def test_bearing_range_records_are_wrapped_and_sparse_ids_renumbered(tmp_path: Path) -> None:
     text = "\n".join([edge("EDGE2", 0, 1, "1 0 1 1 0 0").replace(" 1 ", " 10 ", 1),
                       "BR 10 3 4.0 2.5 0.03 0.1",
                       edge("EDGE2", 1, 2, "1 0 1 1 0 0").replace("EDGE2 1 2", "EDGE2 10 20")])
@@ -125,7 +125,7 @@ def test_bearing_range_records_are_wrapped_and_sparse_ids_renumbered(tmp_path):
     ("BR 0 1 0.1 0 0.1 0.1\n", ":1: BR needs a positive range"),
     ("LANDMARK 0 1 0 0 1 0 1\n", ":1: LANDMARK at (0, 0)"),
 ])
-def test_malformed_files_name_the_line(tmp_path, text, says):
+def test_malformed_files_name_the_line(tmp_path: Path, text, says) -> None:
     path = tmp_path / "bad.g2o"
     path.write_text(text)
     with pytest.raises(RecordingError, match=f"^{path}.*" + says.replace("(", r"\(").replace(")", r"\)")):

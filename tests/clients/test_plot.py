@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ def collections_labelled(fig, prefix: str):
     return [c for c in fig.axes[0].collections if str(c.get_label()).startswith(prefix)]
 
 
-def test_headings_are_arrows_along_theta():
+def test_headings_are_arrows_along_theta() -> None:
     arrows = heading_arrows([(1.0, 2.0, math.pi / 2), (0.0, 0.0, 0.0)], 0.5)
     np.testing.assert_allclose(arrows, [(1.0, 2.0, 0.0, 0.5), (0.0, 0.0, 0.5, 0.0)], atol=1e-15)
     assert heading_arrows([(1.0, 2.0)], 0.5) == []  # the point model has none
@@ -42,7 +43,7 @@ def test_headings_are_arrows_along_theta():
     assert len(many) <= MAX_ARROWS + 1 and many[-1][:2] == (7000.0, 0.0)
 
 
-def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart():
+def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart() -> None:
     r = se2_result()
     fig = figure(r)
     (true_lc,) = collections_labelled(fig, "loop closures")
@@ -58,7 +59,7 @@ def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart()
     np.testing.assert_allclose(np.cos(turn), 1.0)
 
 
-def test_the_view_fits_the_data_when_it_leaves_the_world_square():
+def test_the_view_fits_the_data_when_it_leaves_the_world_square() -> None:
     inside = se2_result()
     assert _bounds(inside, 100.0) == (0.0, 100.0, 0.0, 100.0)
     outside = se2_result(estimated_poses=[(x, y + 200, t) for x, y, t in inside.estimated_poses])
@@ -66,20 +67,20 @@ def test_the_view_fits_the_data_when_it_leaves_the_world_square():
     assert y1 > 220 and x0 <= 0 and x1 >= 100
 
 
-def test_the_se2_picture_is_written(tmp_path):
+def test_the_se2_picture_is_written(tmp_path: Path) -> None:
     path = tmp_path / "se2.png"
     draw(se2_result(), path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_an_unknown_format_is_refused_before_drawing(tmp_path):
+def test_an_unknown_format_is_refused_before_drawing(tmp_path: Path) -> None:
     with pytest.raises(PlotUnavailable, match=r"not \.bmpx"):
         require(tmp_path / "x.bmpx")
     require(tmp_path / "x.svg")
     require(tmp_path / "no-suffix")  # PNG
 
 
-def test_without_matplotlib_the_hint_installs_it_into_the_python_that_runs_slam_drive(monkeypatch):
+def test_without_matplotlib_the_hint_installs_it_into_the_python_that_runs_slam_drive(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib.backend_bases", None)  # import fails: as if not installed
     with pytest.raises(PlotUnavailable) as missing:
         require("x.png")

@@ -18,7 +18,7 @@ def random_pose(rng: random.Random):
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_compose_inverse_between_are_the_matrix_products(seed):
+def test_compose_inverse_between_are_the_matrix_products(seed) -> None:
     rng = random.Random(seed)
     a, b = random_pose(rng), random_pose(rng)
     np.testing.assert_allclose(compose(a, b), pose(matrix(a) @ matrix(b)), atol=1e-12)
@@ -26,7 +26,7 @@ def test_compose_inverse_between_are_the_matrix_products(seed):
     np.testing.assert_allclose(between(a, b), pose(np.linalg.inv(matrix(a)) @ matrix(b)), atol=1e-12)
 
 
-def test_wrap_is_into_minus_pi_exclusive_to_pi_inclusive():
+def test_wrap_is_into_minus_pi_exclusive_to_pi_inclusive() -> None:
     assert wrap(-math.pi) == math.pi and wrap(math.pi) == math.pi
     assert wrap(3 * math.pi) == pytest.approx(math.pi) and wrap(3 * math.pi) > 0
     assert wrap(0.25) == 0.25  # exactly, inside the interval

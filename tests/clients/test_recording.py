@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from clients.recording import RecordingError, load
 
 
-def test_notebook_data_list(tmp_path):
+def test_notebook_data_list(tmp_path: Path) -> None:
     data = [[[[0, 1.5, -2.0]], [3.0, 4.0]], [[], [-1.0, 0.5]]]
     path = tmp_path / "run.json"
     path.write_text(json.dumps(data, indent=2))
@@ -21,7 +22,7 @@ def test_notebook_data_list(tmp_path):
     assert rec.settings == {}
 
 
-def test_json_lines_header_gives_gaussian_settings(tmp_path):
+def test_json_lines_header_gives_gaussian_settings(tmp_path: Path) -> None:
     header = {"name": "t", "steps": 2, "initial_pose": [1.0, 2.0], "motion_noise": 0.1,
               "measurement_noise": 0.6}
     steps = [{"measurements": [[5, 1.0, 1.0]], "motion": [1.0, 0.0]},
@@ -45,14 +46,14 @@ def test_json_lines_header_gives_gaussian_settings(tmp_path):
     ('hello', ":1: hello is not a record replay reads"),
     ('42', "expected JSON lines starting with a header, a JSON list"),
 ])
-def test_bad_files_say_where(tmp_path, text, message):
+def test_bad_files_say_where(tmp_path: Path, text, message) -> None:
     path = tmp_path / "bad"
     path.write_text(text)
     with pytest.raises(RecordingError, match=message):
         load(path)
 
 
-def test_victoria_park_loads(shared_data):
+def test_victoria_park_loads(shared_data: Path) -> None:
     rec = load(shared_data / "victoria_park_linear.jsonl")
     assert len(rec.steps) == 6968
     assert rec.settings["initial_pose"] == [0.0, 0.0]

@@ -29,57 +29,57 @@ def robot(noise_draw: float = 0.5, **kwargs) -> Robot:
     return Robot(rng=FixedRandom(noise_draw), **kwargs)
 
 
-def test_rand_is_uniform_in_minus_one_to_one_half_open():
+def test_rand_is_uniform_in_minus_one_to_one_half_open() -> None:
     assert robot(0.0).rand() == -1.0
     assert robot(0.5).rand() == 0.0
     assert robot(math.nextafter(1.0, 0.0)).rand() < 1.0
 
 
-def test_measurement_is_landmark_minus_robot():
+def test_measurement_is_landmark_minus_robot() -> None:
     r = robot(measurement_range=50.0)
     r.landmarks = [[70, 20], [45, 58]]
     assert r.sense() == [[0, 20.0, -30.0], [1, -5.0, 8.0]]
 
 
-def test_noise_is_added_to_the_measurement():
+def test_noise_is_added_to_the_measurement() -> None:
     r = robot(0.75, measurement_range=50.0, measurement_noise=2.0)  # rand() = 0.5 -> +1.0
     r.landmarks = [[60, 40]]
     assert r.sense() == [[0, 11.0, -9.0]]
 
 
-def test_window_is_square_not_round():
+def test_window_is_square_not_round() -> None:
     r = robot(measurement_range=10.0)
     r.landmarks = [[59, 59], [50, 61], [61, 50]]  # the corner is 12.7 away, yet inside
     assert [m[0] for m in r.sense()] == [0]
 
 
-def test_window_is_tested_after_the_noise():
+def test_window_is_tested_after_the_noise() -> None:
     # rand() = +0.5, noise 2 -> +1 on both axes
     r = robot(0.75, measurement_range=10.0, measurement_noise=2.0)
     r.landmarks = [[59.5, 50], [40.5, 50]]  # true dx 9.5 -> 10.5 (out); -9.5 -> -8.5 (in)
     assert [m[0] for m in r.sense()] == [1]
 
 
-def test_move_adds_noise_and_returns_true_inside():
+def test_move_adds_noise_and_returns_true_inside() -> None:
     r = robot(1.0 - 0.25, motion_noise=2.0)  # rand() = +0.5 -> +1
     assert r.move(10.0, -20.0) is True
     assert (r.x, r.y) == (61.0, 31.0)
 
 
 @pytest.mark.parametrize("dx, dy", [(50.5, 0.0), (-50.5, 0.0), (0.0, 51.0), (0.0, -60.0)])
-def test_move_out_of_the_world_is_refused_and_the_robot_stays(dx, dy):
+def test_move_out_of_the_world_is_refused_and_the_robot_stays(dx, dy) -> None:
     r = robot()
     assert r.move(dx, dy) is False
     assert (r.x, r.y) == (50.0, 50.0)
 
 
-def test_move_onto_the_wall_is_allowed():
+def test_move_onto_the_wall_is_allowed() -> None:
     r = robot()
     assert r.move(50.0, -50.0) is True
     assert (r.x, r.y) == (100.0, 0.0)
 
 
-def test_landmarks_are_integers_inside_the_world():
+def test_landmarks_are_integers_inside_the_world() -> None:
     r = Robot(world_size=30.0, rng=random.Random(1))
     r.make_landmarks(50)
     assert len(r.landmarks) == 50
@@ -87,7 +87,7 @@ def test_landmarks_are_integers_inside_the_world():
 
 
 @pytest.mark.parametrize("N", [2, 20, 101])
-def test_n_poses_take_n_minus_one_steps(N):
+def test_n_poses_take_n_minus_one_steps(N) -> None:
     world = make_data(N, 3, seed=N)
     assert len(world.data) == N - 1
     assert len(world.poses) == N
@@ -95,7 +95,7 @@ def test_n_poses_take_n_minus_one_steps(N):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_data_agrees_with_the_ground_truth(seed):
+def test_data_agrees_with_the_ground_truth(seed) -> None:
     noise, rng = 2.0, 50.0
     world = make_data(60, 6, 100.0, rng, noise, noise, 20.0, seed=seed)
     seen = set()
@@ -111,13 +111,13 @@ def test_data_agrees_with_the_ground_truth(seed):
     assert seen == set(range(6))
 
 
-def test_reproducible_with_a_seed():
+def test_reproducible_with_a_seed() -> None:
     a, b, c = make_data(seed=7), make_data(seed=7), make_data(seed=8)
     assert a == b
     assert a.data != c.data
 
 
-def test_impossible_worlds_are_refused_not_looped_on():
+def test_impossible_worlds_are_refused_not_looped_on() -> None:
     with pytest.raises(ValueError, match="every landmark"):
         make_data(1, 3, seed=0, max_tries=5)  # no step, so no landmark is ever seen
     with pytest.raises(ValueError, match="distance"):
@@ -137,7 +137,7 @@ def residuals(pairs) -> np.ndarray:
     return rows
 
 
-def test_se2_run_is_a_pure_function_of_its_arguments():
+def test_se2_run_is_a_pure_function_of_its_arguments() -> None:
     a, b = make_se2_data(300, seed=4), make_se2_data(300, seed=4)
     assert a == b
     assert make_se2_data(300, seed=5).steps != a.steps
@@ -145,7 +145,7 @@ def test_se2_run_is_a_pure_function_of_its_arguments():
 
 
 @pytest.mark.parametrize("seed", range(10))
-def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed):
+def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed) -> None:
     world = make_se2_data(1500, 0, 60.0, speed=1.5, max_turn=0.25, seed=seed)
     assert all(0.0 <= x <= 60.0 and 0.0 <= y <= 60.0 for x, y, _ in world.poses)
     for a, b in zip(world.poses, world.poses[1:], strict=False):
@@ -153,12 +153,12 @@ def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed):
         assert math.dist(a[:2], b[:2]) <= 1.5 + 1e-12  # an arc's chord is no longer than the arc
 
 
-def test_se2_world_too_small_to_turn_in_is_refused():
+def test_se2_world_too_small_to_turn_in_is_refused() -> None:
     with pytest.raises(ValueError, match="wider"):
         make_se2_data(10, 0, 10.0, speed=2.0, max_turn=0.3)
 
 
-def test_se2_odometry_is_the_true_relative_pose_plus_noise_of_the_told_sigmas():
+def test_se2_odometry_is_the_true_relative_pose_plus_noise_of_the_told_sigmas() -> None:
     sigmas = (0.05, 0.03, 0.01)
     world = make_se2_data(6000, 0, motion_noise=sigmas, seed=1)
     pairs = zip(world.steps, world.poses, world.poses[1:], strict=False)
@@ -169,7 +169,7 @@ def test_se2_odometry_is_the_true_relative_pose_plus_noise_of_the_told_sigmas():
     assert world.settings["initial_pose"] == list(world.poses[0])
 
 
-def test_se2_sightings_are_range_and_counter_clockwise_bearing_within_range_and_field_of_view():
+def test_se2_sightings_are_range_and_counter_clockwise_bearing_within_range_and_field_of_view() -> None:
     noise = (0.2, 0.02)
     world = make_se2_data(3000, 40, sensor_range=15.0, field_of_view=math.radians(120),
                           measurement_noise=noise, seed=2)
@@ -192,7 +192,7 @@ def test_se2_sightings_are_range_and_counter_clockwise_bearing_within_range_and_
     np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=0.02)
 
 
-def test_se2_loop_closures_are_to_the_nearest_earlier_pose_not_one_of_the_last_few():
+def test_se2_loop_closures_are_to_the_nearest_earlier_pose_not_one_of_the_last_few() -> None:
     noise = (0.1, 0.08, 0.01)
     world = make_se2_data(1200, 0, loop_closure_noise=noise, loop_closure_radius=2.5, loop_closure_skip=15, seed=3)
     pairs = []
@@ -206,7 +206,7 @@ def test_se2_loop_closures_are_to_the_nearest_earlier_pose_not_one_of_the_last_f
     assert world.false_loop_closures == []
 
 
-def test_se2_false_loop_closures_are_the_asked_fraction_far_apart_and_leave_the_rest_alone():
+def test_se2_false_loop_closures_are_the_asked_fraction_far_apart_and_leave_the_rest_alone() -> None:
     honest = make_se2_data(1500, 20, seed=6)
     world = make_se2_data(1500, 20, false_loop_closures=0.05, seed=6)
     assert world.poses == honest.poses
@@ -239,7 +239,7 @@ def wrapped_last(r: np.ndarray) -> np.ndarray:
     return r
 
 
-def test_se2_data_fits_its_own_noise_model_under_an_independent_least_squares():
+def test_se2_data_fits_its_own_noise_model_under_an_independent_least_squares() -> None:
     """A batch solve written here (scipy's least_squares over every pose and landmark, with
     the true sigmas): at the optimum, chi2 per degree of freedom is about 1, and the
     trajectory is better than dead reckoning. Wrong frames or signs would not fit."""

@@ -16,7 +16,7 @@ def weight(noise: float, noise_model: str) -> float:
     return 1.0 / noise if noise_model == "seed" else 1.0 / noise**2
 
 
-def triplets(data, start, motion_noise, measurement_noise, noise_model="seed"):
+def triplets(data, start, motion_noise, measurement_noise, noise_model: str="seed"):
     """Ω's entries and ξ for ``data`` = [[measurements, motion(, motion_noise)], ...].
 
     Variables: poses 0..N-1, then landmarks in order of first sighting. Returns
@@ -31,7 +31,7 @@ def triplets(data, start, motion_noise, measurement_noise, noise_model="seed"):
     xi = np.zeros((n_poses + len(ids), 2))
     xi[0] = start
 
-    def constrain(a, b, d, w):  # b - a = d with weight w
+    def constrain(a, b, d, w) -> None:  # b - a = d with weight w
         rows.extend((a, b, a, b))
         cols.extend((a, b, b, a))
         vals.extend((w, w, -w, -w))
@@ -47,7 +47,7 @@ def triplets(data, start, motion_noise, measurement_noise, noise_model="seed"):
     return rows, cols, vals, xi, list(ids)
 
 
-def dense_solve(data, start, motion_noise, measurement_noise, noise_model="seed"):
+def dense_solve(data, start, motion_noise, measurement_noise, noise_model: str="seed"):
     """The notebook's way: a dense Ω, interleaved x0, y0, x1, ..., and a dense inverse."""
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)
@@ -59,7 +59,7 @@ def dense_solve(data, start, motion_noise, measurement_noise, noise_model="seed"
     return mu, omega, xi.ravel(), ids
 
 
-def sparse_solve(data, start, motion_noise, measurement_noise, noise_model="seed"):
+def sparse_solve(data, start, motion_noise, measurement_noise, noise_model: str="seed"):
     """A sparse direct batch solve of the same system (one matrix, two right-hand sides)."""
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)

@@ -72,7 +72,7 @@ def numeric_jacobian(h, x: np.ndarray, j: int, eps: float = 1e-6) -> np.ndarray:
 class Reference:
     """A step's problem built from h, finite-difference Jacobians and P, as a textbook would."""
 
-    def __init__(self, bearing: bool, x: np.ndarray, n: int, cov: np.ndarray, z: np.ndarray, noise: np.ndarray):
+    def __init__(self, bearing: bool, x: np.ndarray, n: int, cov: np.ndarray, z: np.ndarray, noise: np.ndarray) -> None:
         self.h = h_range_bearing if bearing else h_point
         self.bearing = bearing
         self.x, self.n, self.cov, self.z, self.noise = x, n, cov, z, noise
@@ -159,7 +159,7 @@ def random_problem(seed: int) -> tuple[Reference, Linearized]:
 
 @settings(max_examples=400, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed):
+def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed) -> None:
     ref, problem = random_problem(seed)
     found = jcbb(problem, 0.99)
     everything = ref.brute_force(0.99)
@@ -176,21 +176,21 @@ def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed):
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_individual_distances_and_predicted_covariance_against_finite_differences(seed):
+def test_individual_distances_and_predicted_covariance_against_finite_differences(seed) -> None:
     ref, problem = random_problem(seed)
     d2 = problem.individual()
     expected = np.array([[ref.d2([(i, j)]) for j in range(ref.n)] for i in range(len(ref.z))])
     np.testing.assert_allclose(d2, expected, rtol=1e-5)
 
 
-def test_gate_is_the_chi2_quantile():
+def test_gate_is_the_chi2_quantile() -> None:
     assert gate(2, 0.99) == pytest.approx(-2 * math.log(0.01), rel=1e-12)  # 9.2103
     for dof in (2, 4, 6, 8):
         for p in (0.9, 0.99, 0.9999):
             assert gate(dof, p) == pytest.approx(chi2_quantile(dof, p), rel=1e-9)
 
 
-def test_a_sighting_pairs_just_inside_the_gate_and_not_just_outside():
+def test_a_sighting_pairs_just_inside_the_gate_and_not_just_outside() -> None:
     """D² by hand from an explicit covariance: S = P_ll + P_pp - 2 P_pl + R."""
     model = Linear()
     pose, landmark = np.array([1.0, 2.0]), np.array([[4.0, 3.0]])
@@ -221,7 +221,7 @@ def _known(n: int, pose_var: float, landmark_var: float, pose_dim: int = 2) -> n
     return cov
 
 
-def test_twin_landmarks_two_sightings_nearest_neighbour_loses_one():
+def test_twin_landmarks_two_sightings_nearest_neighbour_loses_one() -> None:
     """Twins 2.5 σ apart: z0 is nearer B, but only z0 → A, z1 → B pairs both."""
     model = Linear()
     pose = np.zeros(2)
@@ -236,7 +236,7 @@ def test_twin_landmarks_two_sightings_nearest_neighbour_loses_one():
     assert greedy.pairs == (1, None)
 
 
-def test_twin_landmarks_under_a_pose_error_joint_compatibility_keeps_them_apart():
+def test_twin_landmarks_under_a_pose_error_joint_compatibility_keeps_them_apart() -> None:
     """A shared pose error moves both sightings one way: each is individually compatible with
     both twins, the nearest-neighbour pairing swaps them, the joint one does not."""
     model = Linear()
@@ -252,7 +252,7 @@ def test_twin_landmarks_under_a_pose_error_joint_compatibility_keeps_them_apart(
     assert nearest_neighbour(problem).pairs == (1, 0)
 
 
-def test_bearings_around_pi_pair_with_the_landmark_behind():
+def test_bearings_around_pi_pair_with_the_landmark_behind() -> None:
     """Behind the robot a bearing of π - ε and one of -π + ε are 2ε apart: a gate that compared
     the raw numbers would see 2π and make a duplicate landmark."""
     model = RangeBearing()
@@ -272,7 +272,7 @@ def test_bearings_around_pi_pair_with_the_landmark_behind():
     assert raw @ np.linalg.solve(s, raw) > 1e4
 
 
-def test_mutual_exclusion_two_sightings_one_landmark():
+def test_mutual_exclusion_two_sightings_one_landmark() -> None:
     model = Linear()
     pose, landmarks = np.zeros(2), np.array([[5.0, 5.0]])
     cov = _known(1, 0.01, 0.01)
@@ -283,7 +283,7 @@ def test_mutual_exclusion_two_sightings_one_landmark():
     assert decision.aside == (True, False)  # the other: which of the two is the landmark is uncertain
 
 
-def test_too_near_to_be_new_is_kept_aside():
+def test_too_near_to_be_new_is_kept_aside() -> None:
     """Beyond the pairing gate χ²₂(0.99) = 9.21 but within χ²₂(0.9999) = 18.42 of a known landmark:
     aside, also when another sighting took that landmark; beyond that: new."""
     model = Linear()
@@ -307,13 +307,13 @@ def test_too_near_to_be_new_is_kept_aside():
     assert associate(far).new == (True,)
 
 
-def test_no_candidates_every_sighting_is_new():
+def test_no_candidates_every_sighting_is_new() -> None:
     noise = np.tile(np.eye(2), (2, 1, 1))
     decision = associate(Linearized.build(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((2, 2)), noise))
     assert decision.pairs == (None, None) and decision.new == (True, True)
 
 
-def test_probabilities_out_of_order_are_refused():
+def test_probabilities_out_of_order_are_refused() -> None:
     problem = Linearized.build(Linear(), np.zeros(2), np.empty((0, 2)), np.eye(2), np.ones((1, 2)), np.eye(2)[None])
     with pytest.raises(ValueError, match="new_probability"):
         associate(problem, probability=0.99, new_probability=0.9)
@@ -321,7 +321,7 @@ def test_probabilities_out_of_order_are_refused():
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_candidates_hold_every_landmark_that_can_pass_the_loose_gate(seed):
+def test_candidates_hold_every_landmark_that_can_pass_the_loose_gate(seed) -> None:
     """For the point model the Euclidean bound is exact (slack 1): none that passes is left out."""
     rng = np.random.default_rng(seed)
     n, m = int(rng.integers(1, 30)), int(rng.integers(1, 5))
@@ -340,7 +340,7 @@ def test_candidates_hold_every_landmark_that_can_pass_the_loose_gate(seed):
 
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed):
+def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed) -> None:
     rng = np.random.default_rng(seed)
     n, m = int(rng.integers(1, 30)), int(rng.integers(1, 5))
     pose = np.array([*rng.normal(0, 1, 2), rng.uniform(-math.pi, math.pi)])
@@ -356,6 +356,6 @@ def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed):
     assert passing <= picked
 
 
-def test_the_same_step_gives_the_same_decision():
+def test_the_same_step_gives_the_same_decision() -> None:
     first = associate(random_problem(7)[1])
     assert all(associate(random_problem(7)[1]) == first for _ in range(3))

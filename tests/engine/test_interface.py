@@ -10,7 +10,7 @@ from slam_service.engine.validation import MAX_LANDMARK_ID
 POINT = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
 
 
-def test_ids_become_text_and_numbers_floats():
+def test_ids_become_text_and_numbers_floats() -> None:
     a = POINT.parse_step({"measurements": [[5, 1, 2], ["x", 1.5, -2, 3]], "motion": [3, 4], "motion_noise": 1})
     b = POINT.parse_step({"measurements": [["5", 1.0, 2.0], ["x", 1.5, -2.0, 3.0]], "motion": (3.0, 4.0),
                           "motion_noise": 1.0})
@@ -18,12 +18,12 @@ def test_ids_become_text_and_numbers_floats():
     assert all(type(v) is float for m in a.measurements for v in (m.dx, m.dy))
 
 
-def test_a_stored_step_decodes_to_the_very_step():
+def test_a_stored_step_decodes_to_the_very_step() -> None:
     step = POINT.parse_step({"measurements": [[1, 0.1 + 0.2, 1e-300, 2.5]], "motion": [1 / 3, -0.0]})
     assert POINT.decode_step(step.to_json()) == step
 
 
-def test_settings_round_trip_and_name_the_model():
+def test_settings_round_trip_and_name_the_model() -> None:
     settings = POINT.to_dict()
     assert settings["model"] == "point" and parse_settings(settings) == POINT
     assert parse_settings({k: v for k, v in settings.items() if k != "model"}) == POINT  # files made before models
@@ -35,19 +35,19 @@ def test_settings_round_trip_and_name_the_model():
     ({"motion_noise": None}, "motion_noise"),
     ([1, 2], "settings must be an object"),
 ])
-def test_bad_settings_name_the_field(raw, words):
+def test_bad_settings_name_the_field(raw, words) -> None:
     with pytest.raises(InvalidInput, match=words):
         parse_settings(raw)
 
 
-def test_ids_longer_than_the_limit_are_refused():
+def test_ids_longer_than_the_limit_are_refused() -> None:
     POINT.parse_step({"measurements": [["x" * MAX_LANDMARK_ID, 1.0, 1.0]], "motion": [0.0, 0.0]})
     for long in ("x" * (MAX_LANDMARK_ID + 1), 10 ** MAX_LANDMARK_ID):
         with pytest.raises(InvalidInput, match=r"measurements\[0\]\[0\]"):
             POINT.parse_step({"measurements": [[long, 1.0, 1.0]], "motion": [0.0, 0.0]})
 
 
-def test_bounds_are_checked_in_the_one_parse_and_named():
+def test_bounds_are_checked_in_the_one_parse_and_named() -> None:
     bounds = Bounds(10.0, 0.5, 5.0, " (A)", " (B)")
     POINT.parse_step({"measurements": [[1, 10.0, -10.0, 0.5]], "motion": [10.0, 0.0], "motion_noise": 5.0}, bounds)
     for raw, words in [
@@ -65,7 +65,7 @@ def test_bounds_are_checked_in_the_one_parse_and_named():
         assert words in str(error.value)
 
 
-def test_the_step_answer_and_the_trajectory_agree_to_the_bit():
+def test_the_step_answer_and_the_trajectory_agree_to_the_bit() -> None:
     slam = create({"world_size": 100.0})
     for k in range(40):
         pose = slam.step({"measurements": [[k % 7, 3.0 + k % 3, -2.0], [k % 5 + 10, -1.5, 4.0]], "motion": [1.5, -0.5]})

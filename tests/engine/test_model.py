@@ -38,7 +38,7 @@ def snapshot(slam: GraphSLAM):
 
 
 @pytest.mark.parametrize("measurements, motion, motion_noise, words", BAD_STEPS)
-def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements, motion, motion_noise, words):
+def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements, motion, motion_noise, words) -> None:
     slam = GraphSLAM(world_size=100.0, motion_noise=2.0, measurement_noise=2.0, active_limit=3)
     slam.step([(1, 3.0, 4.0), (2, -1.0, 5.0)], (2.0, 2.0))
     slam.step([(1, 1.0, 2.0)], (2.0, 2.0))
@@ -67,12 +67,12 @@ def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements, motion,
         ({"initial_pose": (1.0, math.nan)}, "initial_pose[1] must be finite"),
     ],
 )
-def test_bad_settings_are_refused_by_name(settings, words):
+def test_bad_settings_are_refused_by_name(settings, words) -> None:
     with pytest.raises(InvalidInput, match=words.replace("[", r"\[").replace("]", r"\]")):
         GraphSLAM(**settings)
 
 
-def test_defaults_pin_the_first_pose_at_the_centre_and_weigh_by_one_over_noise():
+def test_defaults_pin_the_first_pose_at_the_centre_and_weigh_by_one_over_noise() -> None:
     slam = GraphSLAM(world_size=80.0, motion_noise=2.0, measurement_noise=4.0)
     slam.step([("a", 10.0, 0.0)], (5.0, 0.0))
     omega, _xi = slam.information()
@@ -84,13 +84,13 @@ def test_defaults_pin_the_first_pose_at_the_centre_and_weigh_by_one_over_noise()
     assert gaussian.information()[0][0, 0] == pytest.approx(1.0 + 1 / 16.0 + 1 / 4.0)
 
 
-def test_string_and_int_ids_are_distinct_landmarks_in_the_engine():
+def test_string_and_int_ids_are_distinct_landmarks_in_the_engine() -> None:
     slam = GraphSLAM()
     slam.step([(5, 1.0, 1.0), ("5", 2.0, 2.0)], (0.0, 0.0))
     assert slam.landmark_ids == [5, "5"]
 
 
-def test_a_session_with_no_step_has_its_first_pose_and_nothing_else():
+def test_a_session_with_no_step_has_its_first_pose_and_nothing_else() -> None:
     slam = GraphSLAM(world_size=10.0)
     np.testing.assert_array_equal(slam.poses(), [[5.0, 5.0]])
     assert slam.landmarks() == {}

@@ -17,7 +17,7 @@ MODELS = [(POINT, POINT_RAW), (SE2, SE2_RAW)]
 
 
 @pytest.mark.parametrize("model, raw", MODELS, ids=["point", "se2"])
-def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_nothing_to_store(model, raw):
+def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_nothing_to_store(model, raw) -> None:
     slam = model.new()
     step = model.parse_step(raw)
     [resolved] = model.resolve(slam, [step])
@@ -27,7 +27,7 @@ def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_not
 
 
 @pytest.mark.parametrize("model, raw", MODELS, ids=["point", "se2"])
-def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(model, raw):
+def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(model, raw) -> None:
     step = model.parse_step(raw)
     decided = model.decode_resolved(step.to_json(), '{"ids":["x7",null]}')
     renamed = {**raw, "measurements": [["x7", *raw["measurements"][0][1:]]]}  # by hand: the first, renamed
@@ -37,13 +37,13 @@ def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(mo
         model.decode_resolved(step.to_json(), '{"ids":["x7"]}')
 
 
-def test_a_step_names_the_earlier_poses_its_loop_closures_reach():
+def test_a_step_names_the_earlier_poses_its_loop_closures_reach() -> None:
     assert SE2.loop_closures(SE2.parse_step(SE2_RAW)) == (0,)
     assert SE2.loop_closures(SE2.parse_step({"motion": [1.0, 0.0, 0.0]})) == ()
     assert POINT.loop_closures(POINT.parse_step(POINT_RAW)) == ()
 
 
-def test_the_point_model_is_linear_and_the_se2_model_says_it_is_not():
+def test_the_point_model_is_linear_and_the_se2_model_says_it_is_not() -> None:
     slam = POINT.new()
     slam.step(POINT_RAW)
     omega, xi = POINT.linear(slam).information()

@@ -28,7 +28,7 @@ def information(n: int, seed: int) -> sp.csc_matrix:
 
 
 @pytest.mark.parametrize(("n", "seed"), [(1, 0), (2, 1), (40, 2), (300, 3)])
-def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n, seed):
+def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n, seed) -> None:
     omega = information(n, seed)
     rhs = np.random.default_rng(seed).normal(size=(n, 2))
     factor = Supernodal(omega, rhs)
@@ -44,7 +44,7 @@ def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n, se
 
 
 @pytest.mark.parametrize(("n", "seed"), [(3, 4), (200, 5)])
-def test_the_backward_pass_of_a_path_is_a_column_of_the_inverse(n, seed):
+def test_the_backward_pass_of_a_path_is_a_column_of_the_inverse(n, seed) -> None:
     omega = information(n, seed)
     factor = Supernodal(omega, np.zeros((n, 2)))
     sigma = np.linalg.inv(omega.toarray())
@@ -54,7 +54,7 @@ def test_the_backward_pass_of_a_path_is_a_column_of_the_inverse(n, seed):
         np.testing.assert_allclose(column[:, 1], 2 * sigma[:, i], rtol=0, atol=1e-9)
 
 
-def test_a_path_leaves_no_trace_for_the_next():
+def test_a_path_leaves_no_trace_for_the_next() -> None:
     """path() works in a scratch vector that must be all zeros again when it returns."""
     omega = information(120, 6)
     factor = Supernodal(omega, np.zeros((120, 2)))
@@ -67,7 +67,7 @@ def test_a_path_leaves_no_trace_for_the_next():
         np.testing.assert_array_equal(g, h)
 
 
-def test_a_sparse_engine_pickled_mid_run_continues_bit_for_bit():
+def test_a_sparse_engine_pickled_mid_run_continues_bit_for_bit() -> None:
     world = make_data(300, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=9)
     slam = GraphSLAM(world_size=200.0, active_limit=8, sparse_above=0, sparse_active_limit=12)
     for measurements, motion in world.data[:150]:

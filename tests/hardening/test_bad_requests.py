@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import httpx
 
+from tests.conftest import AppFactory
 from tests.helpers import SETTINGS, new_session
 
 NAN, INF = float("nan"), float("inf")
@@ -232,7 +233,7 @@ def problem(http: httpx.Client, sid: str, case: Case) -> str | None:
     return None
 
 
-def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app, figure):
+def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app: AppFactory, figure) -> None:
     table = cases()
     assert len({case.label for case in table}) == len(table)  # each row says what it tries
     with app().client(timeout=30.0) as http:

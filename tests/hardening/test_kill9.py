@@ -17,13 +17,15 @@ import time
 import httpx
 
 from clients.robot import make_data
+from slam_service.testing import SlamService
+from tests.conftest import ServiceFactory
 from tests.helpers import Reference, new_session, post_until_acknowledged, steps_of
 
 KILLS = 20
 SEED = 2026
 
 
-def post_and_kill(svc, http: httpx.Client, sid: str, seq: int, step: dict, delay: float) -> bool:
+def post_and_kill(svc: SlamService, http: httpx.Client, sid: str, seq: int, step: dict, delay: float) -> bool:
     """Send step ``seq`` on a connection of its own, SIGKILL the server ``delay`` seconds later.
 
     True if it was acknowledged. ``http`` is made before the clock starts (a new
@@ -43,13 +45,13 @@ def post_and_kill(svc, http: httpx.Client, sid: str, seq: int, step: dict, delay
     return bool(answers) and answers[0].status_code == 200
 
 
-def read(svc, http: httpx.Client, path: str) -> dict:
+def read(svc: SlamService, http: httpx.Client, path: str) -> dict:
     answer = http.get(path)
     assert answer.status_code == 200, f"GET {path}: {answer.status_code} {answer.text}\n{svc.output()[-4000:]}"
     return answer.json()
 
 
-def test_kill_9_at_random_points_of_a_stream_loses_nothing(service, figure):
+def test_kill_9_at_random_points_of_a_stream_loses_nothing(service: ServiceFactory, figure) -> None:
     rng = random.Random(SEED)
     steps = steps_of(make_data(N=161, num_landmarks=10, seed=SEED).data)  # 160 steps
     reference = Reference(steps)

@@ -20,6 +20,7 @@ import httpx
 import pytest
 
 from clients.robot import make_data
+from tests.conftest import ServiceFactory
 from tests.helpers import SETTINGS, Reference, steps_of
 
 SESSIONS = 50
@@ -91,7 +92,7 @@ async def drive_all(urls: list[str], worlds: list[list[dict]]) -> tuple[list[tup
 
 
 @pytest.mark.parametrize("deployment", ["1 on SQLite", "1 on PostgreSQL", "2 on PostgreSQL"])
-def test_fifty_sessions_in_parallel_lose_and_double_nothing(service, figure, request, deployment):
+def test_fifty_sessions_in_parallel_lose_and_double_nothing(service: ServiceFactory, figure, request: pytest.FixtureRequest, deployment) -> None:
     worlds = [steps_of(make_data(N=STEPS + 1, num_landmarks=8, seed=SEED + i).data) for i in range(SESSIONS)]
     replicas, backend = deployment.split(" on ")
     db = request.getfixturevalue("postgres_url") if backend == "PostgreSQL" else None

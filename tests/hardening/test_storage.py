@@ -26,6 +26,8 @@ import httpx
 import pytest
 
 from clients.robot import make_data
+from slam_service.testing import SlamService
+from tests.conftest import ServiceFactory
 from tests.helpers import SETTINGS, Reference, eventually, new_session, post_until_acknowledged, steps_of, write_locked
 
 STEPS = steps_of(make_data(N=601, num_landmarks=12, seed=8).data)
@@ -121,7 +123,7 @@ def assert_every_write_refused(http: httpx.Client, sid: str, acknowledged: int) 
     assert [s["id"] for s in http.get("/sessions").json()] == [sid]
 
 
-def assert_recovers(svc, sid: str, acknowledged: int, more: int) -> None:
+def assert_recovers(svc: SlamService, sid: str, acknowledged: int, more: int) -> None:
     """The robot sends the refused seq again and goes on; after a kill -9 all of it is still there."""
     with httpx.Client(base_url=svc.url, timeout=10.0) as http:
         for seq in range(acknowledged, acknowledged + more):
@@ -133,7 +135,7 @@ def assert_recovers(svc, sid: str, acknowledged: int, more: int) -> None:
     assert estimate == REFERENCE.estimate(acknowledged + more)
 
 
-def test_a_full_disk_is_a_503_that_loses_nothing_and_passes(service, tmp_path):
+def test_a_full_disk_is_a_503_that_loses_nothing_and_passes(service: ServiceFactory, tmp_path: Path) -> None:
     with small_disk(tmp_path / "disk", "192k") as disk:
         svc = service(db_path=disk / "slam.db")
         with httpx.Client(base_url=svc.url, timeout=10.0) as http:
@@ -152,7 +154,7 @@ def test_a_full_disk_is_a_503_that_loses_nothing_and_passes(service, tmp_path):
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])  # full: steps commit from the thread pool, not the event loop
-def test_a_read_only_database_is_a_503_until_it_is_writable_again(service, immutable_capable, sync):
+def test_a_read_only_database_is_a_503_until_it_is_writable_again(service: ServiceFactory, immutable_capable: Path, sync) -> None:
     svc = service(db_path=immutable_capable / "slam.db", args=("--sync", sync))
     with httpx.Client(base_url=svc.url, timeout=10.0) as http:
         sid = new_session(http)
@@ -164,7 +166,7 @@ def test_a_read_only_database_is_a_503_until_it_is_writable_again(service, immut
     assert_recovers(svc, sid, 10, 20)
 
 
-def test_a_database_locked_by_another_process_holds_up_no_other_request(service):
+def test_a_database_locked_by_another_process_holds_up_no_other_request(service: ServiceFactory) -> None:
     """A backup or an operator's sqlite3 holding the write lock: the step waits for it, the service does not."""
     svc = service(env={"SLAM_LOCK_TIMEOUT": "0.05"})  # a request on the waiting step's session: a 503 at once
     with httpx.Client(base_url=svc.url, timeout=30.0) as http, ThreadPoolExecutor(1) as pool:

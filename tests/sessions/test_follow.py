@@ -3,6 +3,7 @@ its loop closures (pose j to the step's pose k)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from slam_service.engine import parse_settings
@@ -15,7 +16,7 @@ STEPS: list[dict[str, Any]] = [{"measurements": [["a", 3.0, 0.5]], "motion": [1.
          {"measurements": [["a", 2.5, -0.4]], "loop_closures": [[0, 0.1, 1.9, 3.1]], "motion": [1.0, 0.0, 0.0]}]
 
 
-def test_a_follower_is_told_each_steps_pose_sightings_and_loop_closures_until_it_stops(tmp_path):
+def test_a_follower_is_told_each_steps_pose_sightings_and_loop_closures_until_it_stops(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SE2)
     told: list[dict] = []
     stop = live.follow(told.append)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from clients.robot import make_data
@@ -43,12 +45,12 @@ class CountingStore(SQLiteStore):
     def loads(self) -> int:
         return len(self.loaded)
 
-    def load_steps(self, session_id, start=0, stop=None):
+    def load_steps(self, session_id, start: int=0, stop=None):
         self.loaded.append(start)
         return super().load_steps(session_id, start, stop)
 
 
-def test_a_failed_commit_applies_nothing(tmp_path):
+def test_a_failed_commit_applies_nothing(tmp_path: Path) -> None:
     store = FailingStore(tmp_path / "slam.db")
     live = Registry(store).create(SETTINGS)
     steps = bodies(3)
@@ -62,7 +64,7 @@ def test_a_failed_commit_applies_nothing(tmp_path):
     assert live.step(1, steps[1]).seq == 1  # the same seq goes through once the store works
 
 
-def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path, monkeypatch):
+def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     steps = bodies(4)
     reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
     expected = [reference.step(seq, body) for seq, body in enumerate(steps)]
@@ -84,7 +86,7 @@ def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path
     assert live.step(3, steps[3]) == expected[3]
 
 
-def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
+def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     first = Registry(SQLiteStore(path))
     live = first.create(SETTINGS)
@@ -102,7 +104,7 @@ def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
         assert (retry.poses == answers[seq].poses).all()
 
 
-def test_seq_rules(tmp_path):
+def test_seq_rules(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SETTINGS)
     one, two = bodies(2)
     live.step(None, one)
@@ -114,7 +116,7 @@ def test_seq_rules(tmp_path):
     assert live.step(None, two).seq == 1
 
 
-def test_a_deleted_session_is_gone_for_everyone(tmp_path):
+def test_a_deleted_session_is_gone_for_everyone(tmp_path: Path) -> None:
     registry = Registry(SQLiteStore(tmp_path / "slam.db"))
     live = registry.create(SETTINGS)
     registry.delete(live.id)
@@ -124,7 +126,7 @@ def test_a_deleted_session_is_gone_for_everyone(tmp_path):
         registry.get(live.id)
 
 
-def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never_stopped(tmp_path):
+def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never_stopped(tmp_path: Path) -> None:
     settings, steps = SETTINGS, bodies(45)
     never = Registry(SQLiteStore(tmp_path / "never.db"), snapshot_every=10_000).create(settings)
     expected = [never.step(seq, step, include_poses=True) for seq, step in enumerate(steps)]
@@ -143,7 +145,7 @@ def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never
     assert reopened.loaded == [30]  # one load: the tail after the snapshot, never the whole log
 
 
-def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebuilt_alike(tmp_path):
+def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebuilt_alike(tmp_path: Path) -> None:
     steps = bodies(20)
     reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
     expected = [reference.step(seq, step) for seq, step in enumerate(steps)]
@@ -162,7 +164,7 @@ def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebui
     assert [live.loaded for live in sessions] == [True, False, True]
 
 
-def test_a_step_that_would_take_a_session_past_its_memory_quota_is_refused_and_changes_nothing(tmp_path):
+def test_a_step_that_would_take_a_session_past_its_memory_quota_is_refused_and_changes_nothing(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_session_bytes=10**9)).create(SETTINGS)
     steps = bodies(6)
     for seq, step in enumerate(steps[:5]):

@@ -9,6 +9,7 @@ by hand, the steps as the decisions make them.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -37,7 +38,7 @@ def decisions(raw: dict) -> str:
 
 
 @pytest.fixture
-def resolves(monkeypatch) -> list[int]:
+def resolves(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """PointModel.resolve replaced by one that decides; the list it returns counts the steps it was asked."""
     asked: list[int] = []
 
@@ -61,7 +62,7 @@ def reference(raws: list[dict]) -> SLAM:
     return slam
 
 
-def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sent(tmp_path, resolves):
+def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sent(tmp_path: Path, resolves) -> None:
     store = SQLiteStore(tmp_path / "slam.db")
     live = Registry(store).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), landmarks="sighted") for seq, raw in enumerate(RAW)]
@@ -73,7 +74,7 @@ def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sen
     assert store.load_steps(live.id) == [StoredStep(MODEL.parse_step(raw).to_json(), decisions(raw)) for raw in RAW]
 
 
-def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deciding_again(tmp_path, resolves):
+def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deciding_again(tmp_path: Path, resolves) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), include_poses=True, landmarks="sighted")
                for seq, raw in enumerate(RAW)]
@@ -87,7 +88,7 @@ def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deci
     assert len(resolves) == asked
 
 
-def test_a_reopened_store_replays_the_decisions_and_decides_nothing(tmp_path, resolves):
+def test_a_reopened_store_replays_the_decisions_and_decides_nothing(tmp_path: Path, resolves) -> None:
     path = tmp_path / "slam.db"
     live = Registry(SQLiteStore(path)).create(MODEL)
     live.append([MODEL.parse_step(raw) for raw in RAW])  # one run: resolve asked once for all of it
@@ -104,7 +105,7 @@ class SharedSQLiteStore(SQLiteStore):
     exclusive = False
 
 
-def test_an_engine_catches_up_with_another_writers_decisions(tmp_path, resolves):
+def test_an_engine_catches_up_with_another_writers_decisions(tmp_path: Path, resolves) -> None:
     path = tmp_path / "slam.db"
     writer = Registry(SharedSQLiteStore(path)).create(MODEL)
     reader = Registry(SharedSQLiteStore(path)).get(writer.id)
@@ -118,20 +119,20 @@ def test_an_engine_catches_up_with_another_writers_decisions(tmp_path, resolves)
     assert len(resolves) == asked  # caught up from what was stored, not decided again
 
 
-def test_the_limits_count_the_landmarks_as_decided(tmp_path, resolves):
+def test_the_limits_count_the_landmarks_as_decided(tmp_path: Path, resolves) -> None:
     raw = RAW[0]  # sights 0, "aside" and 7: two landmarks once "aside" is kept aside
     live = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_landmarks=2)).create(MODEL)
     live.step(0, MODEL.parse_step(raw))
     assert live.counts().landmarks == 2
 
 
-def test_without_decisions_the_same_step_is_over_the_landmark_quota(tmp_path):
+def test_without_decisions_the_same_step_is_over_the_landmark_quota(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_landmarks=2)).create(MODEL)
     with pytest.raises(QuotaExceeded, match="3 landmarks"):
         live.step(0, MODEL.parse_step(RAW[0]))
 
 
-def test_a_follower_is_told_the_landmarks_as_decided(tmp_path, resolves):
+def test_a_follower_is_told_the_landmarks_as_decided(tmp_path: Path, resolves) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     told: list[dict] = []
     live.follow(told.append)

@@ -14,6 +14,7 @@ from slam_service.store import (
     SeqTaken,
     SessionMissing,
     SessionRecord,
+    Store,
     StoredStep,
     StoreError,
     open_store,
@@ -28,7 +29,7 @@ def record(session_id: str, tenant: str = "") -> SessionRecord:
 
 
 @pytest.fixture
-def replicas(postgres_url):
+def replicas(postgres_url: str):
     """Two stores on one database, as two replicas of the service would hold."""
     pair = [open_store(postgres_url), open_store(postgres_url)]
     yield pair
@@ -56,13 +57,13 @@ def race(*calls):
     return outcomes
 
 
-def test_a_postgresql_url_opens_a_shared_store(postgres_url):
+def test_a_postgresql_url_opens_a_shared_store(postgres_url: str) -> None:
     store = open_store(postgres_url)
     assert isinstance(store, PostgresStore) and not store.exclusive  # replicas must check for others' steps
     store.close()
 
 
-def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas):
+def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas) -> None:
     a, b = replicas
     a.create_session(record("s"))
     for seq in range(20):
@@ -76,7 +77,7 @@ def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas):
     assert a.count_steps("s") == b.count_steps("s") == 20
 
 
-def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas):
+def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas) -> None:
     a, b = replicas
     for n in range(10):
         key = f"k{n}"
@@ -92,7 +93,7 @@ def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas)
     assert a.count_sessions("alice") == 10
 
 
-def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas):
+def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas) -> None:
     a, b = replicas
     a.create_session(record("s"))
     outcomes = race(
@@ -103,7 +104,7 @@ def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas):
     assert a.count_steps("s") == 2
 
 
-def test_a_delete_through_one_replica_is_session_missing_through_the_other(replicas):
+def test_a_delete_through_one_replica_is_session_missing_through_the_other(replicas) -> None:
     a, b = replicas
     a.create_session(record("s"))
     b.append_steps("s", 0, rows("s0"))
@@ -120,7 +121,7 @@ def test_a_delete_through_one_replica_is_session_missing_through_the_other(repli
             call()
 
 
-def test_a_replica_sees_the_steps_another_stored(replicas):
+def test_a_replica_sees_the_steps_another_stored(replicas) -> None:
     a, b = replicas
     a.create_session(record("s"))
     a.append_steps("s", 0, rows("s0", "s1", "s2"))
@@ -131,7 +132,7 @@ def test_a_replica_sees_the_steps_another_stored(replicas):
 
 def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_again_when_it_is_back(
     postgres_cluster,
-):
+) -> None:
     url = postgres_cluster.create_database()
     store = PostgresStore(url, timeout=2.0)
     store.create_session(record("s"))
@@ -164,7 +165,7 @@ def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_a
     store.close()
 
 
-def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cluster):
+def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cluster) -> None:
     url = postgres_cluster.create_database()
     store = PostgresStore(url)
     store.create_session(record("s"))
@@ -181,14 +182,14 @@ def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cl
     store.close()
 
 
-def test_an_unreachable_server_is_a_store_error_within_the_timeout():
+def test_an_unreachable_server_is_a_store_error_within_the_timeout() -> None:
     began = time.monotonic()
     with pytest.raises(StoreError, match=r"cannot open postgresql://nobody@127\.0\.0\.1"):
         PostgresStore(f"postgresql://nobody:secret@127.0.0.1:{_free_port()}/slam", timeout=1.0)
     assert time.monotonic() - began < 5.0
 
 
-def test_the_error_names_the_database_but_not_its_password(postgres_url):
+def test_the_error_names_the_database_but_not_its_password(postgres_url: str) -> None:
     store = open_store(postgres_url)
     with psycopg.connect(postgres_url, autocommit=True) as admin:
         admin.execute("DROP TABLE steps CASCADE")
@@ -201,7 +202,7 @@ def test_the_error_names_the_database_but_not_its_password(postgres_url):
     assert "hunter2" not in str(error.value)
 
 
-def test_a_statement_held_up_by_a_lock_fails_after_the_statement_timeout(postgres_url):
+def test_a_statement_held_up_by_a_lock_fails_after_the_statement_timeout(postgres_url: str) -> None:
     store = PostgresStore(postgres_url, statement_timeout=0.5)
     store.create_session(record("s"))
     with psycopg.connect(postgres_url) as blocker:  # an operator's transaction holding the table
@@ -214,7 +215,7 @@ def test_a_statement_held_up_by_a_lock_fails_after_the_statement_timeout(postgre
     store.close()
 
 
-def test_the_schema_is_versioned_made_once_and_a_newer_one_refused(postgres_url):
+def test_the_schema_is_versioned_made_once_and_a_newer_one_refused(postgres_url: str) -> None:
     open_store(postgres_url).close()
     open_store(postgres_url).close()  # a second start finds it made
     with psycopg.connect(postgres_url, autocommit=True) as admin:
@@ -224,7 +225,7 @@ def test_the_schema_is_versioned_made_once_and_a_newer_one_refused(postgres_url)
         open_store(postgres_url)
 
 
-def test_replicas_starting_together_make_the_schema_once(postgres_url):
+def test_replicas_starting_together_make_the_schema_once(postgres_url: str) -> None:
     outcomes = race(*[lambda: open_store(postgres_url) for _ in range(4)])
     assert all(isinstance(o, PostgresStore) for o in outcomes), outcomes
     for store in outcomes:
@@ -242,7 +243,7 @@ def proxied(postgres_server):
     proxy.close()
 
 
-def stores_again_within(store, seconds: float) -> None:
+def stores_again_within(store: Store, seconds: float) -> None:
     began = time.monotonic()
     while True:
         try:
@@ -253,7 +254,7 @@ def stores_again_within(store, seconds: float) -> None:
             time.sleep(0.05)
 
 
-def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied):
+def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied) -> None:
     proxy, url = proxied
     store = PostgresStore(url)
     store.create_session(record("s"))
@@ -273,7 +274,7 @@ def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_wh
     store.close()
 
 
-def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied):
+def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied) -> None:
     """Neither the server's statement_timeout nor TCP ends this wait: the store's own deadline does."""
     proxy, url = proxied
     store = PostgresStore(url, statement_timeout=0.5, timeout=2.0)
@@ -297,7 +298,7 @@ def backends(url: str) -> set[int]:
     return {pid for (pid,) in rows}
 
 
-def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgres_url):
+def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgres_url: str) -> None:
     store = PostgresStore(postgres_url, pool_size=1, timeout=0.5)
     store.create_session(record("s"))
     before = backends(postgres_url)

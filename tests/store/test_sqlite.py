@@ -8,6 +8,7 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -53,7 +54,7 @@ def old_file(path, script: str):
     return path
 
 
-def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_path):
+def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     writer = SQLiteStore(path)
     writer.create_session(SessionRecord("s", None, "{}", 1.0))
@@ -64,7 +65,7 @@ def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_pat
 
 
 @pytest.mark.parametrize("sync,level", [("normal", 1), ("full", 2)])
-def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
+def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path: Path, sync, level) -> None:
     store = SQLiteStore(tmp_path / "slam.db", sync)
     # WAL is a property of the file: another connection sees it
     assert sqlite3.connect(tmp_path / "slam.db").execute("PRAGMA journal_mode").fetchone() == ("wal",)
@@ -73,7 +74,7 @@ def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
     store.close()
 
 
-def test_bad_sync_and_unopenable_files_are_errors(tmp_path):
+def test_bad_sync_and_unopenable_files_are_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="sync"):
         SQLiteStore(tmp_path / "slam.db", "sometimes")
     with pytest.raises(StoreError, match="cannot open"):
@@ -85,7 +86,7 @@ def test_bad_sync_and_unopenable_files_are_errors(tmp_path):
 
 
 @pytest.mark.parametrize("script", [BEFORE_TENANTS, WITH_TENANTS], ids=["before tenants", "with tenants"])
-def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path, script):
+def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path: Path, script) -> None:
     path = old_file(tmp_path / "old.db", script)
     store = SQLiteStore(path)
     try:
@@ -108,7 +109,7 @@ def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_
     assert sqlite3.connect(path).execute("PRAGMA user_version").fetchone()[0] == version
 
 
-def test_a_file_from_a_newer_version_is_refused_and_left_alone(tmp_path):
+def test_a_file_from_a_newer_version_is_refused_and_left_alone(tmp_path: Path) -> None:
     path = old_file(tmp_path / "new.db", WITH_TENANTS + "PRAGMA user_version = 99;")
     with pytest.raises(StoreError, match="version 99, made by a newer slam-service"):
         SQLiteStore(path)
@@ -126,7 +127,7 @@ HOLDER = textwrap.dedent(
 )
 
 
-def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_path):
+def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
     try:
@@ -143,7 +144,7 @@ def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_p
     store.close()
 
 
-def test_stores_of_one_process_share_its_lock_and_release_it_with_the_last(tmp_path):
+def test_stores_of_one_process_share_its_lock_and_release_it_with_the_last(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     first, second = SQLiteStore(path), SQLiteStore(path)
     first.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +14,7 @@ from slam_service.store import (
     SessionMissing,
     SessionRecord,
     Snapshot,
+    Store,
     StoredStep,
     StoreError,
     open_store,
@@ -24,7 +26,7 @@ def record(session_id: str, created_at: float = 1.0, tenant: str = "") -> Sessio
     return SessionRecord(session_id, f"name {session_id}", '{"world_size": 100.0}', created_at, tenant)
 
 
-def test_sessions_are_created_listed_and_deleted_with_their_steps(store):
+def test_sessions_are_created_listed_and_deleted_with_their_steps(store: Store) -> None:
     store.create_session(record("b", 2.0))
     store.create_session(record("a", 3.0))
     store.append_steps("b", 0, rows("s0", "s1"))
@@ -37,7 +39,7 @@ def test_sessions_are_created_listed_and_deleted_with_their_steps(store):
         store.load_steps("b")
 
 
-def test_a_store_that_works_answers_its_ping(store):
+def test_a_store_that_works_answers_its_ping(store: Store) -> None:
     store.ping()
     store.close()
     with pytest.raises(StoreError):
@@ -45,13 +47,13 @@ def test_a_store_that_works_answers_its_ping(store):
     store.close()  # twice is harmless
 
 
-def test_a_session_record_comes_back_exactly(store):
+def test_a_session_record_comes_back_exactly(store: Store) -> None:
     exact = SessionRecord("x", None, '{"a": "ü ∑ \\u0000"}', 1765876543.123456789, "alice")
     store.create_session(exact)
     assert store.get_session("x") == exact  # the float to the last bit, the text to the last character
 
 
-def test_steps_come_back_in_order_by_index_and_by_range(store):
+def test_steps_come_back_in_order_by_index_and_by_range(store: Store) -> None:
     store.create_session(record("s"))
     assert store.count_steps("s") == 0 and store.load_steps("s") == []
     store.append_steps("s", 0, rows("s0"))
@@ -65,7 +67,7 @@ def test_steps_come_back_in_order_by_index_and_by_range(store):
     assert store.count_steps("s") == 4
 
 
-def test_what_was_decided_comes_back_beside_what_was_sent_one_step_or_many(store):
+def test_what_was_decided_comes_back_beside_what_was_sent_one_step_or_many(store: Store) -> None:
     store.create_session(record("s"))
     decided = [StoredStep("s0", '{"ids":["7"]}'), StoredStep("s1"), StoredStep("s2", '{"ids":[null,"x"]}')]
     store.append_steps("s", 0, decided[:1])  # one step: the backends' single-row statement
@@ -74,7 +76,7 @@ def test_what_was_decided_comes_back_beside_what_was_sent_one_step_or_many(store
     assert store.get_step("s", 0) == decided[0] and store.get_step("s", 1).resolved is None
 
 
-def test_an_append_over_a_stored_index_stores_none_of_its_steps(store):
+def test_an_append_over_a_stored_index_stores_none_of_its_steps(store: Store) -> None:
     store.create_session(record("s"))
     store.append_steps("s", 0, rows("s0", "s1"))
     with pytest.raises(SeqTaken) as error:
@@ -83,7 +85,7 @@ def test_an_append_over_a_stored_index_stores_none_of_its_steps(store):
     assert store.load_steps("s") == rows("s0", "s1") and store.count_steps("s") == 2
 
 
-def test_an_append_past_a_gap_is_refused_and_stores_nothing(store):
+def test_an_append_past_a_gap_is_refused_and_stores_nothing(store: Store) -> None:
     store.create_session(record("s"))
     store.append_steps("s", 0, rows("s0"))
     for first, steps in ((2, rows("s2")), (3, rows("s3", "s4"))):
@@ -94,7 +96,7 @@ def test_an_append_past_a_gap_is_refused_and_stores_nothing(store):
     assert store.load_steps("s") == rows("s0")
 
 
-def test_a_missing_session_is_session_missing_for_every_step_method_and_not_a_store_error(store):
+def test_a_missing_session_is_session_missing_for_every_step_method_and_not_a_store_error(store: Store) -> None:
     store.create_session(record("other"))
     calls = {
         "append at 0": lambda: store.append_steps("ghost", 0, rows("s0")),
@@ -115,14 +117,14 @@ def test_a_missing_session_is_session_missing_for_every_step_method_and_not_a_st
     assert store.count_sessions() == 1 and store.find_request("", "k") is None
 
 
-def test_a_session_id_is_stored_once(store):
+def test_a_session_id_is_stored_once(store: Store) -> None:
     store.create_session(record("s"))
     with pytest.raises(ValueError, match="exists"):
         store.create_session(record("s", 5.0))
     assert store.get_session("s") == record("s")
 
 
-def test_each_tenant_lists_and_counts_only_its_own_sessions(store):
+def test_each_tenant_lists_and_counts_only_its_own_sessions(store: Store) -> None:
     store.create_session(record("a"))
     store.create_session(record("t1", 2.0, "alice"))
     store.create_session(record("t2", 3.0, "alice"))
@@ -132,7 +134,7 @@ def test_each_tenant_lists_and_counts_only_its_own_sessions(store):
     assert (store.count_sessions("alice"), store.count_sessions("bob"), store.count_sessions()) == (2, 0, 3)
 
 
-def test_what_was_committed_is_there_for_another_store_on_the_same_database(store, target):
+def test_what_was_committed_is_there_for_another_store_on_the_same_database(store: Store, target: str) -> None:
     store.create_session(record("s"))
     store.append_steps("s", 0, rows("s0"))
     store.put_snapshot("s", 1, "v1", b"\x00engine")
@@ -144,7 +146,7 @@ def test_what_was_committed_is_there_for_another_store_on_the_same_database(stor
         again.close()
 
 
-def test_a_session_created_with_a_key_is_found_by_its_retry_and_nothing_more_is_made(store):
+def test_a_session_created_with_a_key_is_found_by_its_retry_and_nothing_more_is_made(store: Store) -> None:
     assert store.create_session(record("first", tenant="alice"), idempotency_key="k1") is None
     retry = store.create_session(record("second", 2.0, tenant="alice"), idempotency_key="k1")
     assert retry == KeyedRequest("first", None, 0)
@@ -156,7 +158,7 @@ def test_a_session_created_with_a_key_is_found_by_its_retry_and_nothing_more_is_
     assert store.find_request("carol", "k1") is None and store.count_sessions() == 2
 
 
-def test_steps_appended_with_a_key_are_found_by_its_retry_and_nothing_more_is_stored(store):
+def test_steps_appended_with_a_key_are_found_by_its_retry_and_nothing_more_is_stored(store: Store) -> None:
     store.create_session(record("s", tenant="alice"))
     assert store.append_steps("s", 0, rows("s0", "s1"), idempotency_key="d1") is None
     assert store.append_steps("s", 2, rows("s2"), idempotency_key="d2") is None
@@ -168,7 +170,7 @@ def test_steps_appended_with_a_key_are_found_by_its_retry_and_nothing_more_is_st
     assert store.find_request("", "d1") is None  # the session's tenant owns its keys
 
 
-def test_a_key_is_stored_with_its_steps_or_not_at_all(store):
+def test_a_key_is_stored_with_its_steps_or_not_at_all(store: Store) -> None:
     store.create_session(record("s"))
     store.append_steps("s", 0, rows("s0"))
     with pytest.raises(SeqTaken):
@@ -180,7 +182,7 @@ def test_a_key_is_stored_with_its_steps_or_not_at_all(store):
     assert store.load_steps("s") == rows("s0", "s1")
 
 
-def test_keys_and_snapshots_go_with_their_session(store):
+def test_keys_and_snapshots_go_with_their_session(store: Store) -> None:
     store.create_session(record("s"), idempotency_key="make")
     store.append_steps("s", 0, rows("s0"), idempotency_key="step")
     store.put_snapshot("s", 1, "v1", b"blob")
@@ -192,7 +194,7 @@ def test_keys_and_snapshots_go_with_their_session(store):
     assert store.create_session(record("n"), idempotency_key="make") is None
 
 
-def test_a_snapshot_comes_back_byte_for_byte_and_only_a_later_one_replaces_it(store):
+def test_a_snapshot_comes_back_byte_for_byte_and_only_a_later_one_replaces_it(store: Store) -> None:
     store.create_session(record("s"))
     store.append_steps("s", 0, rows(*(f"s{i}" for i in range(10))))
     assert store.latest_snapshot("s") is None
@@ -207,7 +209,7 @@ def test_a_snapshot_comes_back_byte_for_byte_and_only_a_later_one_replaces_it(st
     assert store.latest_snapshot("s") == Snapshot(3, "v2", b"another format")
 
 
-def test_threads_appending_at_once_each_store_their_own_and_one_wins_each_index(store):
+def test_threads_appending_at_once_each_store_their_own_and_one_wins_each_index(store: Store) -> None:
     store.create_session(record("shared"))
     for t in range(4):
         store.create_session(record(f"own{t}"))
@@ -243,7 +245,7 @@ def test_threads_appending_at_once_each_store_their_own_and_one_wins_each_index(
         assert store.load_steps(f"own{t}") == rows(*(f"{t}:{seq}" for seq in range(25)))
 
 
-def test_open_store_takes_a_postgresql_url_or_a_path(tmp_path):
+def test_open_store_takes_a_postgresql_url_or_a_path(tmp_path: Path) -> None:
     from slam_service.store import SQLiteStore
 
     opened = open_store(tmp_path / "slam.db", "full")

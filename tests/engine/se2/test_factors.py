@@ -18,7 +18,7 @@ from .reference import bearing_range_error, between_error, logmap, matrix
 rng = np.random.default_rng(7)
 
 
-def numeric(f, x, h=1e-4):
+def numeric(f, x, h: float=1e-4):
     """Central differences; h = 1e-4 since the reference log cancels digits at small angles."""
     cols = []
     for i in range(len(x)):
@@ -39,7 +39,7 @@ def poses(n, angles=None):
 ANGLES = [0.0, 1e-9, -3e-5, 0.3, -2.0, math.pi - 1e-3, -math.pi + 1e-3, 3.0]
 
 
-def test_wrap_is_the_angle_of_the_rotation_in_the_half_open_interval():
+def test_wrap_is_the_angle_of_the_rotation_in_the_half_open_interval() -> None:
     values = np.array([0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 7.0, -7.0, 1e3, 2 * math.pi])
     wrapped = wrap(values)
     assert np.all(wrapped > -math.pi) and np.all(wrapped <= math.pi)
@@ -49,7 +49,7 @@ def test_wrap_is_the_angle_of_the_rotation_in_the_half_open_interval():
 
 
 @pytest.mark.parametrize("theta", ANGLES)
-def test_log_compose_between_match_homogeneous_matrices(theta):
+def test_log_compose_between_match_homogeneous_matrices(theta) -> None:
     a, b = poses(1)[0], poses(1, [theta])[0]
     np.testing.assert_allclose(log(b[None])[0], logmap(matrix(b)), atol=1e-9)
     m = matrix(a) @ matrix(b)
@@ -61,7 +61,7 @@ def test_log_compose_between_match_homogeneous_matrices(theta):
 
 
 @pytest.mark.parametrize("theta", ANGLES)
-def test_between_residual_and_jacobians(theta):
+def test_between_residual_and_jacobians(theta) -> None:
     a, measured = poses(1)[0], poses(1)[0]
     # b such that the error's angle is theta: near ±π the residual wraps
     b = compose(compose(a[None], measured[None]), np.array([[0.3, -0.2, theta]]))[0]
@@ -71,7 +71,7 @@ def test_between_residual_and_jacobians(theta):
     np.testing.assert_allclose(jb[0], numeric(lambda x: between_error(a, x, measured), b), atol=1e-5)
 
 
-def test_prior_residual_and_jacobian():
+def test_prior_residual_and_jacobian() -> None:
     p, mean = poses(1)[0], poses(1)[0]
     r, j = prior_residual(p[None], mean[None])
     def reference(x):
@@ -81,7 +81,7 @@ def test_prior_residual_and_jacobian():
 
 
 @pytest.mark.parametrize("bearing", [0.0, 1.0, math.pi - 1e-6, -math.pi + 1e-6])
-def test_bearing_range_residual_and_jacobians(bearing):
+def test_bearing_range_residual_and_jacobians(bearing) -> None:
     p = poses(1)[0]
     landmark = p[:2] + rng.uniform(-8, 8, 2)
     measured = np.array([np.linalg.norm(landmark - p[:2]) + 0.3, bearing])
@@ -92,7 +92,7 @@ def test_bearing_range_residual_and_jacobians(bearing):
     np.testing.assert_allclose(jl[0], numeric(lambda x: bearing_range_error(p, x, *measured), landmark), atol=1e-5)
 
 
-def test_vectorized_rows_are_independent():
+def test_vectorized_rows_are_independent() -> None:
     a, b, m = poses(5), poses(5), poses(5)
     r, ja, jb = between_residual(a, b, m)
     for i in range(5):
@@ -113,7 +113,7 @@ def cauchy(e, k):
 
 @pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
 @pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name, reference, scale):
+def test_kernels_match_gtsam_definitions(name, reference, scale) -> None:
     kernel = Kernel(name, scale)
     for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
         loss, weight = reference(e, scale)
@@ -122,7 +122,7 @@ def test_kernels_match_gtsam_definitions(name, reference, scale):
 
 
 @pytest.mark.parametrize("name", ["huber", "cauchy"])
-def test_kernels_match_gtsam_itself(name):
+def test_kernels_match_gtsam_itself(name) -> None:
     gtsam = pytest.importorskip("gtsam")
     estimator = getattr(gtsam.noiseModel.mEstimator, name.capitalize()).Create(1.5)
     kernel = Kernel(name, 1.5)

@@ -11,7 +11,7 @@ from slam_service.errors import InvalidInput
 GOOD = {"model": "se2", "motion_noise": [0.1, 0.1, 0.02], "measurement_noise": [0.5, 0.05]}
 
 
-def test_settings_round_trip_and_defaults():
+def test_settings_round_trip_and_defaults() -> None:
     s = SE2Settings.parse(GOOD)
     d = s.to_dict()
     assert d["model"] == "se2" and d["initial_pose"] == [0.0, 0.0, 0.0] and d["prior_noise"] == [1e-3] * 3
@@ -23,7 +23,7 @@ def test_settings_round_trip_and_defaults():
     assert robust.initial_pose[2] == pytest.approx(7.0 - 2 * math.pi)
 
 
-def test_step_round_trip_wraps_angles_and_normalizes_ids():
+def test_step_round_trip_wraps_angles_and_normalizes_ids() -> None:
     s = SE2Settings.parse(GOOD)
     step = s.parse_step({"measurements": [[7, 12.1, 0.42], ["7", 3, 4.0, 0.2, 0.01]],
                          "loop_closures": [[0, 1, 2, -4.0, 1, 1, 1]], "motion": [1.0, 0.0, 2 * math.pi + 0.05],
@@ -52,7 +52,7 @@ def test_step_round_trip_wraps_angles_and_normalizes_ids():
     ({"model": "point"}, "model must be 'se2'"),
     ({"speed": 3}, "speed is not a field of the se2 model's settings"),
 ])
-def test_bad_settings_name_the_field(raw, words):
+def test_bad_settings_name_the_field(raw, words) -> None:
     with pytest.raises(InvalidInput) as e:
         SE2Settings.parse(raw)
     assert words in str(e.value)
@@ -78,7 +78,7 @@ def test_bad_settings_name_the_field(raw, words):
     ({"motion": [1, 0, 0], "loop_closures": [[0, 1, 2, 0, 1, 0, 1]]}, "loop_closures[0][5] (σy) must be positive"),
     ({"motion": [1, 0, 0], "seq": 3}, "seq is not a field of a step"),
 ])
-def test_bad_steps_name_the_field_and_change_nothing(raw, words):
+def test_bad_steps_name_the_field_and_change_nothing(raw, words) -> None:
     slam = SE2SLAM(SE2Settings.parse(GOOD))
     slam.step({"measurements": [[1, 3.0, 0.2]], "motion": [1, 0, 0.1]})
     before = (slam.poses(), slam.landmarks(), slam.error(), slam.steps)
@@ -89,7 +89,7 @@ def test_bad_steps_name_the_field_and_change_nothing(raw, words):
     assert before[0].tobytes() == after[0].tobytes() and before[1:] == after[1:]
 
 
-def test_a_loop_closure_to_the_present_or_future_is_refused_before_anything_changes():
+def test_a_loop_closure_to_the_present_or_future_is_refused_before_anything_changes() -> None:
     slam = SE2SLAM(SE2Settings.parse(GOOD))
     for _ in range(3):
         slam.step({"motion": [1, 0, 0]})

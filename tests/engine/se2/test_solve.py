@@ -43,12 +43,12 @@ def compare(settings: dict, steps: list[dict], pose_tolerance: float) -> tuple[S
     return slam, graph, optimum
 
 
-def test_w100_pose_graph():
+def test_w100_pose_graph() -> None:
     settings, steps = load("w100")
     compare(settings, steps, 0.1)
 
 
-def test_example_with_landmarks():
+def test_example_with_landmarks() -> None:
     settings, steps = load("example")
     slam, graph, optimum = compare(settings, steps, 0.1)
     _, landmarks = graph.split(optimum)
@@ -76,7 +76,7 @@ def square(loop_to_zero: bool = True, turns: int = 3) -> list[dict]:
 SQUARE = {"motion_noise": [0.05, 0.05, 0.03], "measurement_noise": [0.02, 0.01], "loop_closure_noise": [0.01] * 3}
 
 
-def test_loop_closures_to_pose_zero_and_headings_across_pi():
+def test_loop_closures_to_pose_zero_and_headings_across_pi() -> None:
     steps = square()
     slam, _, _ = compare(SQUARE, steps, 0.01)
     assert slam.loop_closures() == [(0, 4), (0, 8)]
@@ -85,7 +85,7 @@ def test_loop_closures_to_pose_zero_and_headings_across_pi():
     assert abs(abs(slam.poses()[2, 2]) - math.pi) < 0.2
 
 
-def test_per_item_sigmas():
+def test_per_item_sigmas() -> None:
     steps = square()
     steps[5]["measurements"][0] += [0.5, 0.3]  # a poor sighting
     steps[8]["loop_closures"][0] += [1.0, 1.0, 1.0]  # a weak loop closure
@@ -95,7 +95,7 @@ def test_per_item_sigmas():
     assert not np.allclose(run(SQUARE, steps).poses(), with_defaults.poses())
 
 
-def test_a_landmark_seen_once_is_where_it_was_seen():
+def test_a_landmark_seen_once_is_where_it_was_seen() -> None:
     steps = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
              {"motion": [1.0, 0.0, 0.1]}]
     slam = run({}, steps)
@@ -106,7 +106,7 @@ def test_a_landmark_seen_once_is_where_it_was_seen():
 
 
 @pytest.mark.parametrize("kernel", ["huber", "cauchy"])
-def test_robust_kernels_against_the_reference(kernel):
+def test_robust_kernels_against_the_reference(kernel) -> None:
     steps = square()
     steps[9]["loop_closures"] = [[2, 5.0, -3.0, 2.0]]  # a false loop closure
     steps[6]["measurements"][1][1] += 4.0  # a wrong range
@@ -118,7 +118,7 @@ def test_robust_kernels_against_the_reference(kernel):
     assert apart(slam.poses(), clean.poses()) < 0.5 * apart(plain.poses(), clean.poses())
 
 
-def test_covariances_are_the_inverse_information_at_the_estimate():
+def test_covariances_are_the_inverse_information_at_the_estimate() -> None:
     steps = square()
     slam = run(SQUARE, steps)
     graph = Graph(SQUARE, steps)
@@ -130,7 +130,7 @@ def test_covariances_are_the_inverse_information_at_the_estimate():
         np.testing.assert_allclose(block, covariance[n + 2 * i:n + 2 * i + 2, n + 2 * i:n + 2 * i + 2], rtol=1e-5)
 
 
-def test_determinism_two_engines_give_the_same_floats():
+def test_determinism_two_engines_give_the_same_floats() -> None:
     settings, steps = load("example")
     a, b = run(settings, steps), run(settings, steps)
     assert a.poses().tobytes() == b.poses().tobytes()
@@ -138,7 +138,7 @@ def test_determinism_two_engines_give_the_same_floats():
     assert a.error() == b.error()
 
 
-def test_the_newest_pose_is_returned_and_counted():
+def test_the_newest_pose_is_returned_and_counted() -> None:
     slam = SE2SLAM(SE2Settings.parse({}))
     pose = slam.step({"motion": [1.0, 0.5, 0.25]})
     assert pose == pytest.approx((1.0, 0.5, 0.25))
