@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -50,7 +51,7 @@ CHECK_EVERY = 10_000  # steps between exactness checks on W4 and W5
 @dataclass
 class Workload:
     name: str
-    data: list  # [[measurements, [dx, dy]], ...]
+    data: list[Any]  # [[measurements, [dx, dy]], ...]
     world_size: float
     start: tuple[float, float]
     motion_noise: float
@@ -69,7 +70,7 @@ def simulated(name: str, steps: int, landmarks: int, world: float, seed: int = 1
 
 def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurement_range: float,
                          motion_noise: float, measurement_noise: float, distance: float, seed: int,
-                         every_landmark_seen: bool = True) -> list:
+                         every_landmark_seen: bool = True) -> list[Any]:
     """``clients.robot.make_data(...).data``, the same floats, with numpy doing ``sense()``.
 
     make_data loops in Python over every landmark at every step (W5: 5·10⁹
@@ -172,7 +173,7 @@ def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> 
     return slam  # for timing poses() afterwards
 
 
-def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict]:
+def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict[str, Any]]:
     """The batch solution of the first ``steps`` steps: Ω from tests/engine/reference.py's
     triplets (written apart from the engine), solved by CHOLMOD with one refinement."""
     import scipy.sparse as sp
@@ -234,7 +235,7 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
     graph.add(gtsam.PriorFactorPoint2(X(0), np.array(w.start), gtsam.noiseModel.Isotropic.Sigma(2, 1.0)))
     pose = np.array(w.start, dtype=float)
     values.insert(X(0), pose)
-    seen: set = set()
+    seen: set[Any] = set()
     for k, (measurements, motion) in enumerate(w.data):
         for ident, dx, dy in measurements:
             if ident not in seen:
@@ -251,7 +252,7 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
 
 def notebook(w: Workload) -> Iterator[tuple[float, float]]:
     """Rebuild the dense Ω, ξ of side 2(N + L) and invert it, after every step."""
-    ids: dict = {}
+    ids: dict[str, Any] = {}
     weight = (lambda n: 1.0 / n) if w.noise_model == "seed" else (lambda n: 1.0 / n**2)
     for t in range(1, len(w.data) + 1):
         steps = w.data[:t]
@@ -301,7 +302,7 @@ class PeakMemory:
         self.base = _status("VmRSS")
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.peak = _status("VmHWM")
 
     @property

@@ -28,6 +28,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -44,13 +45,13 @@ CORRUPT_SHARE = 0.05
 CAUCHY = {"kernel": "cauchy", "scale": 1.0}
 
 
-def load(name: str) -> tuple[dict, list[dict]]:
+def load(name: str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     header, *lines = (DATA / f"{name}.jsonl").read_text().splitlines()
     raw = json.loads(header)
     return {k: raw[k] for k in SETTINGS if k in raw}, [json.loads(line) for line in lines]
 
 
-def corrupt(steps: list[dict], seed: int = 11) -> tuple[list[dict], int]:
+def corrupt(steps: list[dict[str, Any]], seed: int = 11) -> tuple[list[dict[str, Any]], int]:
     """5% of the loop closures (chosen with a seeded generator) point at a wrong earlier pose."""
     rng = np.random.default_rng(seed)
     where = [(k, i) for k, s in enumerate(steps) for i in range(len(s.get("loop_closures", [])))]
@@ -72,7 +73,7 @@ def corrupt(steps: list[dict], seed: int = 11) -> tuple[list[dict], int]:
 class Gtsam:
     """The factors of a step list as GTSAM builds them, and the values of dead reckoning."""
 
-    def __init__(self, settings: dict, steps: list[dict], robust: dict | None = None) -> None:
+    def __init__(self, settings: dict[str, Any], steps: list[dict[str, Any]], robust: dict | None = None) -> None:
         import gtsam
 
         self.g = gtsam
@@ -86,9 +87,9 @@ class Gtsam:
                       else gtsam.noiseModel.mEstimator.Huber).Create(robust["scale"])
         wrap = (lambda model: gtsam.noiseModel.Robust.Create(kernel, model)) if kernel else (lambda m: m)
         self.ids: dict[str, int] = {}
-        self.steps: list[tuple] = []  # per step: (factors, new values of dead reckoning)
+        self.steps: list[tuple[Any, ...]] = []  # per step: (factors, new values of dead reckoning)
         self.new_landmarks: list[list[tuple[int, float, float]]] = []  # per step: (index, range, bearing)
-        self.motions: list = []
+        self.motions: list[Any] = []
         pose = gtsam.Pose2(*s.initial_pose)
         first = gtsam.NonlinearFactorGraph()
         first.add(gtsam.PriorFactorPose2(self.X(0), pose, sigmas(np.array(s.prior_noise))))
@@ -121,7 +122,7 @@ class Gtsam:
             self.steps.append((graph, values))
             pending = (gtsam.NonlinearFactorGraph(), gtsam.Values())
 
-    def prefix(self, n: int) -> tuple:
+    def prefix(self, n: int) -> tuple[Any, ...]:
         """The graph and dead-reckoning values of steps 0..n-1."""
         graph, values = self.g.NonlinearFactorGraph(), self.g.Values()
         for f, v in self.steps[:n]:
@@ -140,7 +141,7 @@ class Gtsam:
     def poses(self, values, n: int) -> np.ndarray:
         return np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(self.X(k)) for k in range(n))])
 
-    def lm(self, graph, initial):
+    def lm(self, graph: Any, initial):
         params = self.g.LevenbergMarquardtParams()
         params.setMaxIterations(200)
         return self.g.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
@@ -168,7 +169,7 @@ def checkpoints(n: int) -> list[int]:
     return sorted(set(range(CHECKPOINT, n + 1, CHECKPOINT)) | {n})
 
 
-def run_ours(settings: dict, steps: list[dict], g: Gtsam, robust: dict | None = None) -> Run:
+def run_ours(settings: dict[str, Any], steps: list[dict[str, Any]], g: Gtsam, robust: dict | None = None) -> Run:
     s = SE2Settings.parse({**settings, "robust": robust})
     parsed = [s.parse_step(raw) for raw in steps]  # the service parses at its boundary
     slam = SE2SLAM(s)
@@ -233,7 +234,7 @@ def accuracy(g: Gtsam, runs: list[Run], n: int) -> tuple[dict[str, tuple[float, 
     return {p: (worst[p], final[p]) for p in worst}, best_at, lm_time
 
 
-def table(name: str, runs: list[Run], ratios: dict, best: float, n: int, g: Gtsam) -> None:
+def table(name: str, runs: list[Run], ratios: dict[str, Any], best: float, n: int, g: Gtsam) -> None:
     graph, _ = g.prefix(n)
     base = next(r for r in runs if r.peer.startswith("iSAM2"))
     print(f"\n## {name}: {n} steps, best known error at the end {best:.2f}")

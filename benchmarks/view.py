@@ -30,6 +30,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import httpx
 
@@ -40,6 +41,9 @@ from clients.robot import make_data  # noqa: E402
 from slam_service.testing import SlamService  # noqa: E402
 from tests.api.stand_in import SID, StandIn  # noqa: E402
 from tests.browser import chromium  # noqa: E402
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Page
 
 DATA_STEPS = 5_000  # steps a /data request: within SLAM_MAX_DATA_STEPS and the body limit (SLAM_MAX_BODY_BYTES)
 
@@ -95,18 +99,18 @@ def timed(action) -> float:
     return (time.perf_counter() - start) * 1000
 
 
-def post_data(http: httpx.Client, sid: str, steps: list) -> None:
+def post_data(http: httpx.Client, sid: str, steps: list[Any]) -> None:
     """The steps through /data, in requests within the service's limit on steps a request (SLAM_MAX_DATA_STEPS)."""
     for start in range(0, len(steps), DATA_STEPS):
         http.post(f"/sessions/{sid}/data", json=steps[start : start + DATA_STEPS]).raise_for_status()
 
 
-def step_latencies(http: httpx.Client, sid: str, steps: list, first_seq: int) -> list[float]:
+def step_latencies(http: httpx.Client, sid: str, steps: list[Any], first_seq: int) -> list[float]:
     bodies = [{"seq": seq, "measurements": m, "motion": d} for seq, (m, d) in enumerate(steps, start=first_seq)]
     return [timed(lambda body=body: http.post(f"/sessions/{sid}/steps", json=body)) for body in bodies]
 
 
-def wheel_notches(page, notches: int = 40) -> str:
+def wheel_notches(page: Page, notches: int = 40) -> str:
     times = page.evaluate(WHEEL_NOTCHES, notches)
     return f"{summary([total for _, total in times])}   (layout {summary([layout for layout, _ in times])})"
 
@@ -116,7 +120,7 @@ def summary(times: list[float]) -> str:
     return f"p50 {statistics.median(ordered):7.1f} ms   p99 {ordered[int(0.99 * (len(ordered) - 1))]:7.1f} ms"
 
 
-def composed(path: Path) -> dict:
+def composed(path: Path) -> dict[str, Any]:
     """An SE(2) recording's estimate by dead reckoning: pose k+1 = pose k ⊕ motion k; loop closures as [j, k]."""
     lines = path.read_text().splitlines()
     x, y, theta = json.loads(lines[0])["initial_pose"]

@@ -12,9 +12,13 @@ import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 import pytest
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Route
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [
@@ -44,13 +48,13 @@ LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
 
 
 @contextmanager
-def chromium(profile: Path, timeout_ms: float = 20_000, refused: list[str] | None = None) -> Iterator:
+def chromium(profile: Path, timeout_ms: float = 20_000, refused: list[str] | None = None) -> Iterator[Any]:
     """A Playwright BrowserContext on a fresh profile in ``profile``; requests off loopback go into ``refused``."""
     from playwright.sync_api import sync_playwright
 
     refused = [] if refused is None else refused
 
-    def loopback_only(route) -> None:
+    def loopback_only(route: Route) -> None:
         url = route.request.url
         if urlsplit(url).hostname in LOOPBACK:
             route.fallback()  # to a test's own route, if it set one, else to the server
@@ -77,7 +81,7 @@ def refused() -> list[str]:
 
 
 @pytest.fixture
-def browser(tmp_path: Path, refused: list[str]) -> Iterator:
+def browser(tmp_path: Path, refused: list[str]) -> Iterator[Any]:
     """The browser for a test (import this fixture); skipped off CI when it cannot run, failed in CI.
 
     A page that asked for anything off loopback fails the test's teardown.

@@ -18,7 +18,7 @@ SETTINGS: dict[str, Any] = {"world_size": 100.0, "motion_noise": 2.0, "measureme
 RETRIED = 503  # "come back later": the step was not stored, so the same seq may be sent again
 
 
-def steps_of(data: list) -> list[dict]:
+def steps_of(data: list[Any]) -> list[dict[str, Any]]:
     """The notebook's ``[measurements, motion]`` pairs as the bodies ``POST .../steps`` takes."""
     return [{"measurements": measurements, "motion": motion} for measurements, motion in data]
 
@@ -26,7 +26,7 @@ def steps_of(data: list) -> list[dict]:
 class Reference:
     """An engine fed the same steps here, in the test: what the service must answer, exactly."""
 
-    def __init__(self, steps: list[dict]) -> None:
+    def __init__(self, steps: list[dict[str, Any]]) -> None:
         self.steps = steps
         self.answers = []  # each step's answer, as POST /steps gives it
         slam = GraphSLAM(**SETTINGS)
@@ -34,7 +34,7 @@ class Reference:
             pose = slam.step(step["measurements"], step["motion"])
             self.answers.append({"seq": seq, "pose": list(pose), "landmarks": _landmarks(slam)})
 
-    def estimate(self, count: int | None = None) -> dict:
+    def estimate(self, count: int | None = None) -> dict[str, Any]:
         """``GET /estimate`` after the first ``count`` steps (all by default)."""
         slam = GraphSLAM(**SETTINGS)
         for step in self.steps[:count]:
@@ -54,8 +54,8 @@ def new_session(http: httpx.Client, **settings: object) -> str:
 
 
 def post_until_acknowledged(
-    http: httpx.Client, sid: str, seq: int, step: dict, deadline: float, on_retry=lambda: None
-) -> dict:
+    http: httpx.Client, sid: str, seq: int, step: dict[str, Any], deadline: float, on_retry=lambda: None
+) -> dict[str, Any]:
     """What a robot does: send the same seq with the same step until the service answers it.
 
     No answer or a 503 is tried again (``on_retry`` is called first); anything but

@@ -17,6 +17,6 @@ def test_environment_then_flags() -> None:
     ("SLAM_PORT", "eighty"), ("SLAM_PORT", "70000"), ("SLAM_SYNC", "sometimes"),
     ("SLAM_INFORMATION_LIMIT", "0"), ("SLAM_ACCESS_LOG", "maybe"),
 ])
-def test_bad_values_name_their_variable(name, value) -> None:
+def test_bad_values_name_their_variable(name: str, value: str) -> None:
     with pytest.raises(ConfigError, match=name):
         Config.from_env({name: value})

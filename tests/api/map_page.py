@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
 
-def view_box(page) -> tuple[float, float, float, float]:
+if TYPE_CHECKING:
+    from playwright.sync_api import Page
+
+
+def view_box(page: Page) -> tuple[float, float, float, float]:
     """The map's viewBox: (left, top, width, height) in SVG units, where a world point (x, y) is at (x, -y)."""
     left, top, width, height = map(float, page.get_attribute("#map", "viewBox").split())
     return left, top, width, height
 
 
-def map_size(page) -> tuple[float, float]:
+def map_size(page: Page) -> tuple[float, float]:
     """The map's drawing area in pixels (inside its border)."""
     width, height = page.eval_on_selector(  # fractions included: the layout gives the map what is left
         "#map", "m => { const r = m.getBoundingClientRect(); return [r.width - 2 * m.clientLeft, "
@@ -17,32 +22,32 @@ def map_size(page) -> tuple[float, float]:
     return float(width), float(height)
 
 
-def world_at(page, px: float, py: float) -> tuple[float, float]:
+def world_at(page: Page, px: float, py: float) -> tuple[float, float]:
     """The world point under pixel (px, py) of the map (the viewBox has the element's aspect)."""
     left, top, width, height = view_box(page)
     w, h = map_size(page)
     return left + px * width / w, -(top + py * height / h)
 
 
-def pixel_of(page, x: float, y: float) -> tuple[float, float]:
+def pixel_of(page: Page, x: float, y: float) -> tuple[float, float]:
     """The map's pixel that shows world point (x, y)."""
     left, top, width, height = view_box(page)
     w, h = map_size(page)
     return (x - left) * w / width, (-y - top) * h / height
 
 
-def _on_page(page, px: float, py: float) -> tuple[float, float]:
+def _on_page(page: Page, px: float, py: float) -> tuple[float, float]:
     left, top = page.eval_on_selector(
         "#map", "m => { const r = m.getBoundingClientRect(); return [r.left + m.clientLeft, r.top + m.clientTop]; }"
     )
     return left + px, top + py
 
 
-def _wait_for_new_view(page, before: str) -> None:
+def _wait_for_new_view(page: Page, before: str) -> None:
     page.wait_for_function("before => document.getElementById('map').getAttribute('viewBox') !== before", arg=before)
 
 
-def wheel(page, px: float, py: float, delta: float) -> None:
+def wheel(page: Page, px: float, py: float, delta: float) -> None:
     """Turn the wheel by ``delta`` (negative: zoom in) over pixel (px, py) of the map; wait for the new view."""
     before = page.get_attribute("#map", "viewBox")
     page.mouse.move(*_on_page(page, px, py))
@@ -50,7 +55,7 @@ def wheel(page, px: float, py: float, delta: float) -> None:
     _wait_for_new_view(page, before)
 
 
-def drag(page, start: tuple[float, float], end: tuple[float, float]) -> None:
+def drag(page: Page, start: tuple[float, float], end: tuple[float, float]) -> None:
     """Drag the map from pixel ``start`` to pixel ``end``; wait for the new view."""
     before = page.get_attribute("#map", "viewBox")
     page.mouse.move(*_on_page(page, *start))
@@ -60,7 +65,7 @@ def drag(page, start: tuple[float, float], end: tuple[float, float]) -> None:
     _wait_for_new_view(page, before)
 
 
-def screen_boxes(page, selector: str) -> list[tuple[float, float, float, float]]:
+def screen_boxes(page: Page, selector: str) -> list[tuple[float, float, float, float]]:
     """The screen boxes (left, top, right, bottom) of what ``selector`` selects, as the browser laid them out."""
     return [
         tuple(box)
@@ -71,7 +76,7 @@ def screen_boxes(page, selector: str) -> list[tuple[float, float, float, float]]
     ]
 
 
-def shown_label_boxes(page) -> list[tuple[float, float, float, float]]:
+def shown_label_boxes(page: Page) -> list[tuple[float, float, float, float]]:
     """The screen boxes of the landmark labels the page shows."""
     return screen_boxes(page, ".landmark text:not(.thinned)")
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any
 
 import uvicorn
 from fastapi import FastAPI, HTTPException
@@ -27,13 +28,13 @@ SE2_SETTINGS = {"name": "an SE(2) robot", "model": "se2", "motion_noise": [0.1, 
 class StandIn:
     """A session's settings and estimate over HTTP on loopback, beside the service's own pages."""
 
-    def __init__(self, estimate: dict, settings: dict = SE2_SETTINGS) -> None:
+    def __init__(self, estimate: dict[str, Any], settings: dict[str, Any] = SE2_SETTINGS) -> None:
         self.estimate = estimate
         app = FastAPI()
         app.include_router(view_router)
 
         @app.get("/sessions/{sid}")
-        def session(sid: str) -> dict:
+        def session(sid: str) -> dict[str, Any]:
             self._known(sid)
             counts = {"steps": self.estimate["steps"], "poses": len(self.estimate["poses"])}
             return {"id": sid, **settings, "counts": counts}

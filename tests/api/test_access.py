@@ -7,6 +7,7 @@ import io
 import os
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -60,7 +61,7 @@ def new_session(client: httpx.Client) -> str:
     {}, auth("wrong"), auth(ALICE + "x"), auth(ALICE[:-1]), {"Authorization": ALICE},
     {"Authorization": f"Basic {ALICE}"}, {"Authorization": "Bearer"},
 ])
-def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed: InProcess, alice: Client, headers) -> None:
+def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed: InProcess, alice: Client, headers: dict[str, str]) -> None:
     sid = new_session(alice)
     requests = [("GET", "/sessions"), ("POST", "/sessions"), ("GET", f"/sessions/{sid}"),
                 ("DELETE", f"/sessions/{sid}"), ("POST", f"/sessions/{sid}/steps"),
@@ -139,7 +140,7 @@ def test_the_process_never_prints_a_secret(keyed_process: SlamService) -> None:
 def test_every_secret_is_compared_in_constant_time(monkeypatch: pytest.MonkeyPatch) -> None:
     compared = []
 
-    def compare_digest(a, b):
+    def compare_digest(a: Any, b: Any):
         compared.append(b)
         return a == b
 
@@ -153,7 +154,7 @@ def test_every_secret_is_compared_in_constant_time(monkeypatch: pytest.MonkeyPat
 
 
 @pytest.mark.parametrize("text", ["alice", "alice:", ":secret", "a:s,b:s"])
-def test_unreadable_keys_are_refused_without_showing_a_secret(text) -> None:
+def test_unreadable_keys_are_refused_without_showing_a_secret(text: str) -> None:
     with pytest.raises(ConfigError, match="SLAM_API_KEYS") as error:
         Config.from_env({"SLAM_API_KEYS": text})
     assert "secret" not in str(error.value).replace("tenant:secret", "").replace("a secret", "")

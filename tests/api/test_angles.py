@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any
 
 import httpx
 import numpy as np
@@ -48,7 +49,7 @@ def _session(svc: SlamService) -> str:
     return httpx.post(f"{svc.url}/sessions", json=SE2).json()["id"]
 
 
-def _stream(svc: SlamService, sid: str, steps: list[dict]) -> list[dict]:
+def _stream(svc: SlamService, sid: str, steps: list[dict[str, Any]]) -> list[dict[str, Any]]:
     with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{sid}/stream") as ws:
         for seq, step in enumerate(steps):
             ws.send(json.dumps({"seq": seq, **step}))

@@ -7,6 +7,7 @@ uvicorn: what is raced here is the sessions' locking, not the sockets.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import httpx
 
@@ -22,7 +23,7 @@ def test_racing_appends_apply_one_at_a_time_in_the_order_answered(app: AppFactor
     data = make_data(N=161, num_landmarks=10, seed=5).data  # 160 steps, 20 a thread
     sid = new_session(served.client())
 
-    def post_share(share: list) -> list[tuple[int, list]]:
+    def post_share(share: list[Any]) -> list[tuple[int, list[Any]]]:
         with served.client(timeout=30.0) as http:
             done = []
             for measurements, motion in share:
@@ -65,7 +66,7 @@ def test_sessions_raced_in_parallel_each_get_their_own_steps(app: AppFactory) ->
     data = make_data(N=41, num_landmarks=6, seed=9).data
     sids = [new_session(served.client()) for _ in range(THREADS)]
 
-    def drive(sid: str) -> dict:
+    def drive(sid: str) -> dict[str, Any]:
         with served.client(timeout=30.0) as http:
             for seq, (measurements, motion) in enumerate(data):
                 body = {"seq": seq, "measurements": measurements, "motion": motion}

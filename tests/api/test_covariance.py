@@ -6,6 +6,8 @@ which never imports the engine), and inverted densely, as the notebook would.
 
 from __future__ import annotations
 
+from typing import Any
+
 import httpx
 import numpy as np
 import pytest
@@ -21,7 +23,7 @@ def http(app: AppFactory) -> httpx.Client:
     return app().client(timeout=30.0)
 
 
-def post_steps(http: httpx.Client, settings: dict, data: list) -> str:
+def post_steps(http: httpx.Client, settings: dict[str, Any], data: list[Any]) -> str:
     sid = http.post("/sessions", json=settings).json()["id"]
     for seq, (measurements, motion, *own) in enumerate(data):
         step = {"seq": seq, "measurements": measurements, "motion": motion}
@@ -32,7 +34,7 @@ def post_steps(http: httpx.Client, settings: dict, data: list) -> str:
     return sid
 
 
-def dense_covariances(settings: dict, data: list) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def dense_covariances(settings: dict[str, Any], data: list[Any]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(newest pose's 2x2, landmark id -> 2x2) from a dense inverse of Ω."""
     start = (settings["world_size"] / 2, settings["world_size"] / 2)
     _, omega, _, ids = dense_solve(
@@ -45,7 +47,7 @@ def dense_covariances(settings: dict, data: list) -> tuple[np.ndarray, dict[str,
 
 
 @pytest.mark.parametrize("noise_model", ["seed", "gaussian"])
-def test_covariances_are_the_dense_inverse_of_omega(http: Client, noise_model) -> None:
+def test_covariances_are_the_dense_inverse_of_omega(http: Client, noise_model: str) -> None:
     settings = {"world_size": 100.0, "motion_noise": 1.5, "measurement_noise": 3.0, "noise_model": noise_model}
     data = make_data(N=30, num_landmarks=6, motion_noise=1.5, measurement_noise=3.0, seed=11).data
     # A sighting with its own noise, a motion with its own noise, a landmark seen only once:

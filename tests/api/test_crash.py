@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from functools import partial
+from typing import Any
 
 import httpx
 
@@ -15,7 +16,7 @@ from tests.conftest import AppFactory, ServiceFactory
 from tests.helpers import SETTINGS, eventually, post_until_acknowledged, steps_of
 
 
-def uninterrupted(http: httpx.Client, steps: list[dict]) -> tuple[list[dict], dict]:
+def uninterrupted(http: httpx.Client, steps: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict]:
     """Every step's answer and the final estimate from a run nobody disturbed (the app in process)."""
     sid = http.post("/sessions", json=SETTINGS).json()["id"]
     answers = [http.post(f"/sessions/{sid}/steps", json={"seq": i, **s}).json() for i, s in enumerate(steps)]
@@ -28,7 +29,7 @@ def test_kill_9_mid_stream_then_restart_loses_nothing(service: ServiceFactory, a
 
     svc = service()
     sids = [httpx.post(f"{svc.url}/sessions", json=SETTINGS).json()["id"] for _ in range(2)]
-    answers: dict[str, list[dict]] = {sid: [] for sid in sids}
+    answers: dict[str, list[dict[str, Any]]] = {sid: [] for sid in sids}
     deadline = time.monotonic() + 120.0
     failures: list[BaseException] = []
 

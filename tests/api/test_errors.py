@@ -13,7 +13,7 @@ STEP = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 
 @pytest.mark.parametrize("headers", [{"content-type": "application/x-www-form-urlencoded"}, {}],
                          ids=["curl's form type", "none"])
-def test_a_body_not_sent_as_json_is_415_saying_what_to_send(app: AppFactory, headers) -> None:
+def test_a_body_not_sent_as_json_is_415_saying_what_to_send(app: AppFactory, headers: dict[str, str]) -> None:
     client = app().client()
     answer = client.post("/sessions", content=b'{"world_size": 100}', headers=headers)
     assert answer.status_code == 415, answer.text

@@ -11,6 +11,7 @@ import csv
 import io
 import math
 from pathlib import Path
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -40,14 +41,14 @@ def _wrap(angle: float) -> float:
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
-def _session(client, settings, steps):
+def _session(client: Any, settings: dict[str, Any], steps: Any):
     sid = client.post("/sessions", json=settings).json()["id"]
     for seq, step in enumerate(steps):
         assert client.post(f"/sessions/{sid}/steps", json={"seq": seq, **step}).status_code == 200
     return sid, client.get(f"/sessions/{sid}/estimate").json()
 
 
-def _export(client, sid: str, fmt, tmp_path: Path):
+def _export(client: Any, sid: str, fmt: str, tmp_path: Path):
     answer = client.get(f"/sessions/{sid}/export", params={"format": fmt})
     assert answer.status_code == 200, answer.text
     path = tmp_path / f"map.{fmt}"
@@ -55,7 +56,7 @@ def _export(client, sid: str, fmt, tmp_path: Path):
     return path
 
 
-def _factors(graph):
+def _factors(graph: Any):
     return [graph.at(i) for i in range(graph.size())]
 
 

@@ -134,7 +134,7 @@ def post_raw(http: httpx.Client, path: str, body: object) -> httpx.Response:
 
 
 @pytest.mark.parametrize("body,field", BAD_STEPS)
-def test_bad_steps_are_refused_naming_the_field_and_change_nothing(http: Client, body, field) -> None:
+def test_bad_steps_are_refused_naming_the_field_and_change_nothing(http: Client, body: Any, field: str) -> None:
     sid = new_session(http)
     assert http.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEP}).status_code == 200
     before = http.get(f"/sessions/{sid}/estimate").json()

@@ -13,6 +13,7 @@ import socket
 from concurrent.futures import ThreadPoolExecutor
 from http.client import HTTPResponse
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -31,7 +32,7 @@ LIMITS = {
 KEYS = ",".join(f"t{i}:secret-{i}" for i in range(TENANTS))
 
 
-def step(*ids: int | str) -> dict:
+def step(*ids: int | str) -> dict[str, Any]:
     return {"measurements": [[i, 1.0, 2.0] for i in ids], "motion": [1.0, 0.0]}
 
 
@@ -63,7 +64,7 @@ def refused(answer: httpx.Response, status: int, variable: str) -> None:
     assert answer.json()["limit"] == variable and variable in answer.json()["detail"]
 
 
-def unchanged(http: httpx.Client, sid: str, before: dict) -> None:
+def unchanged(http: httpx.Client, sid: str, before: dict[str, Any]) -> None:
     assert http.get(f"/sessions/{sid}/estimate").json() == before
 
 
@@ -137,7 +138,7 @@ def test_a_tenant_at_its_sessions_is_429_and_others_are_not(http: Client, limite
     ("motion[1]", {"measurements": [], "motion": [1, 1e7]}),
     ("motion_noise", {"measurements": [], "motion": [1, 0], "motion_noise": 1000}),
 ])
-def test_numbers_too_large_for_a_world_are_422_naming_the_field(http: Client, sid: str, field, body) -> None:
+def test_numbers_too_large_for_a_world_are_422_naming_the_field(http: Client, sid: str, field: str, body: Any) -> None:
     before = http.get(f"/sessions/{sid}/estimate").json()
     answer = http.post(f"/sessions/{sid}/steps", json={"seq": 1, **body})
     assert answer.status_code == 422 and answer.json()["detail"].startswith(field), answer.text
@@ -151,7 +152,7 @@ def test_numbers_too_large_for_a_world_are_422_naming_the_field(http: Client, si
     ("world_size", {"world_size": 1e7}), ("initial_pose[0]", {"initial_pose": [-2e6, 0]}),
     ("motion_noise", {"motion_noise": 0.001}), ("measurement_noise", {"measurement_noise": 1e3}),
 ])
-def test_settings_too_large_for_a_world_are_422_naming_the_field(http: Client, field, settings) -> None:
+def test_settings_too_large_for_a_world_are_422_naming_the_field(http: Client, field: str, settings: dict[str, Any]) -> None:
     answer = http.post("/sessions", json=settings)
     assert answer.status_code == 422 and answer.json()["detail"].startswith(field), answer.text
     assert http.get("/sessions").json() == []

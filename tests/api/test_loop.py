@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import threading
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -19,7 +20,7 @@ PATIENCE = 10.0  # seconds: what "not delayed" allows on a loaded machine; the s
 class SlowStore(SQLiteStore):
     """A real SQLite store whose writes for one session (or its creation) wait until released."""
 
-    def __init__(self, path) -> None:
+    def __init__(self, path: Path) -> None:
         super().__init__(path)
         self.slow: str | None = None  # a session id, or "create"
         self.entered = threading.Event()
@@ -30,16 +31,16 @@ class SlowStore(SQLiteStore):
             self.entered.set()
             assert self.release.wait(60), "the test never released the write"
 
-    def append_steps(self, session_id, first_seq, steps, idempotency_key=None):
+    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key=None):
         self._hold(session_id)
         return super().append_steps(session_id, first_seq, steps, idempotency_key)
 
-    def create_session(self, record, idempotency_key=None):
+    def create_session(self, record: Any, idempotency_key=None):
         self._hold("create")
         return super().create_session(record, idempotency_key)
 
 
-async def _while_held(store: SlowStore, slow_request, others) -> list[httpx.Response]:
+async def _while_held(store: SlowStore, slow_request: Any, others: Any) -> list[httpx.Response]:
     """Start ``slow_request``; once its write is held, ``others`` must all be answered; then release it."""
     held = asyncio.create_task(slow_request)
     assert await asyncio.to_thread(store.entered.wait, PATIENCE)
@@ -51,7 +52,7 @@ async def _while_held(store: SlowStore, slow_request, others) -> list[httpx.Resp
     return [await held, *answers]
 
 
-def run(tmp_path: Path, scenario) -> None:
+def run(tmp_path: Path, scenario: Any) -> None:
     store = SlowStore(tmp_path / "slam.db")
 
     async def main() -> None:

@@ -32,7 +32,7 @@ def samples(text: str) -> dict[str, float]:
 
 
 @pytest.fixture
-def traffic(app: AppFactory, capsys):
+def traffic(app: AppFactory, capsys: pytest.CaptureFixture[str]):
     """The app with two tenants after a known mix of answers; its id and what it wrote to stderr."""
     served = app(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
     capsys.readouterr()  # from here on: the traffic's lines only
@@ -72,7 +72,7 @@ def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic) ->
     assert SECRET not in answer.text and sid not in answer.text  # no key, no session id
 
 
-def log_lines(printed: str) -> list[dict]:
+def log_lines(printed: str) -> list[dict[str, Any]]:
     """The request log's JSON lines; every line printed must be one."""
     return [json.loads(line) for line in printed.splitlines()]
 
@@ -97,7 +97,7 @@ def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
     assert all(abs(line["time"] - lines[-1]["time"]) < 600 for line in lines)
 
 
-def test_the_request_log_can_be_turned_off(app: AppFactory, capsys) -> None:
+def test_the_request_log_can_be_turned_off(app: AppFactory, capsys: pytest.CaptureFixture[str]) -> None:
     for access_log, lines in (("1", 1), ("0", 0)):  # the same request, logged and then not
         served = app(env={"SLAM_ACCESS_LOG": access_log})
         capsys.readouterr()

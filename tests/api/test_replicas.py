@@ -11,6 +11,7 @@ import json
 import random
 import threading
 import time
+from typing import Any
 
 import httpx
 import pytest
@@ -18,15 +19,16 @@ import pytest
 from clients.robot import make_data
 from slam_service.engine import create
 from tests.conftest import ServiceFactory
+from tests.pg import PostgresCluster
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 
 
-def steps_of(n: int, seed: int) -> list[dict]:
+def steps_of(n: int, seed: int) -> list[dict[str, Any]]:
     return [{"measurements": m, "motion": d} for m, d in make_data(N=n + 1, num_landmarks=6, seed=seed).data]
 
 
-def reference(steps: list[dict]) -> dict:
+def reference(steps: list[dict[str, Any]]) -> dict[str, Any]:
     """The estimate of an undisturbed run, as /estimate answers it."""
     slam = create(SETTINGS)
     for step in steps:
@@ -131,7 +133,7 @@ def test_two_clients_racing_on_one_session_through_two_replicas(replicas) -> Non
     assert httpx.get(f"{b.url}/sessions/{sid}/estimate").json() == reference(steps)
 
 
-def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas, postgres_cluster) -> None:
+def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas, postgres_cluster: PostgresCluster) -> None:
     (a,) = replicas(1)
     steps = steps_of(20, seed=11)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -167,7 +169,7 @@ def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(rep
     assert reused.status_code == 409 and reused.json()["code"] == "idempotency_conflict"
 
 
-def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas, postgres_cluster) -> None:
+def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas, postgres_cluster: PostgresCluster) -> None:
     (a,) = replicas(1)
     assert httpx.get(f"{a.url}/readyz").json()["status"] == "ready"
     postgres_cluster.stop("immediate")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Any
 
 import httpx
 import pytest
@@ -27,7 +28,7 @@ def new_session(svc: SlamService, headers=None) -> str:
     return httpx.post(f"{svc.url}/sessions", json=SETTINGS, headers=headers).json()["id"]
 
 
-def pipelined(url: str, bodies: list[dict], **options) -> list[str]:
+def pipelined(url: str, bodies: list[dict[str, Any]], **options: Any) -> list[str]:
     """Send every body at once, then read as many answers (as text, to compare bytes)."""
     with connect(url, **options) as ws:
         for body in bodies:
@@ -109,7 +110,7 @@ def test_streams_past_the_tenants_limit_are_closed_with_4429(service: ServiceFac
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])
-def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(service: ServiceFactory, sync) -> None:
+def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(service: ServiceFactory, sync: str) -> None:
     svc = service(env={"SLAM_SYNC": sync})
     steps = steps_of(make_data(N=121, num_landmarks=8, seed=7).data)
     sid = new_session(svc)

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
-from playwright.sync_api import BrowserContext
 
 from clients.robot import make_data
 from slam_service.testing import SlamService
@@ -27,6 +27,9 @@ from tests.api.map_page import (
     world_at,
 )
 from tests.conftest import ServiceFactory
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext, Page, Route
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -53,19 +56,19 @@ def open_page(browser: BrowserContext, url: str, errors: list[str], key: str | N
     return page
 
 
-def new_session(http: httpx.Client, name: str, **settings) -> str:
+def new_session(http: httpx.Client, name: str, **settings: Any) -> str:
     answer = http.post("/sessions", json={"world_size": 100.0, "name": name, **settings}, headers=AUTH)
     assert answer.status_code == 201, answer.text
     return answer.json()["id"]
 
 
-def post(http: httpx.Client, path: str, body) -> dict:
+def post(http: httpx.Client, path: str, body: Any) -> dict[str, Any]:
     answer = http.post(path, json=body, headers=AUTH)
     assert answer.status_code == 200, answer.text
     return answer.json()
 
 
-def drawn_landmarks(page) -> dict[str, float]:
+def drawn_landmarks(page: Page) -> dict[str, float]:
     """landmark id -> the x radius of its ellipse, as drawn."""
     return page.eval_on_selector_all(
         "[data-landmark]",
@@ -112,16 +115,16 @@ def test_the_map_draws_the_session_and_follows_it_live(browser: BrowserContext, 
     assert errors == []
 
 
-def contains(box, points) -> bool:
+def contains(box: Any, points: Any) -> bool:
     left, top, width, height = box
     return all(left <= x <= left + width and top <= -y <= top + height for x, y in points)
 
 
-def drawn_points(estimate: dict) -> list:
+def drawn_points(estimate: dict[str, Any]) -> list[Any]:
     return [point[:2] for point in estimate["poses"]] + list(estimate["landmarks"].values())
 
 
-def assert_fits(page, points) -> None:
+def assert_fits(page: Page, points: Any) -> None:
     """The view holds every point, and the points span most of it one way (a 6% margin each side)."""
     left, top, width, height = view_box(page)
     w, h = map_size(page)
@@ -236,7 +239,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser: Browser
     """The service refuses the page's data requests without the key; the router only watches."""
     seen: list[tuple[str, str | None]] = []
 
-    def watch(route):
+    def watch(route: Route):
         request = route.request
         seen.append((request.url, request.headers.get("authorization")))
         return route.continue_()
@@ -291,7 +294,7 @@ def test_the_pages_are_served_without_a_key_and_hold_no_data(svc: SlamService) -
 
 
 @pytest.mark.parametrize("height", [480, 700, 1100])
-def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser: BrowserContext, svc: SlamService, height) -> None:
+def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser: BrowserContext, svc: SlamService, height: int) -> None:
     errors: list[str] = []
     world = make_data(N=8, num_landmarks=4, seed=2)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:

@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
 import pytest
-from playwright.sync_api import BrowserContext
 
 from tests.api.map_page import map_size, pixel_of, view_box, wheel
 from tests.api.stand_in import SID, StandIn
 from tests.conftest import ServiceFactory
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext, Page
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -26,7 +29,7 @@ CHI2_95 = 5.991464547107979
 POSE_COVARIANCE = [[0.09, 0.04, 0.002], [0.04, 0.05, 0.001], [0.002, 0.001, 0.0004]]
 
 
-def circuit(laps: int, per_lap: int = 200) -> dict:
+def circuit(laps: int, per_lap: int = 200) -> dict[str, Any]:
     """A robot driving laps of a 60 m x 40 m ellipse, heading along it; a loop closure every 5th pose of later laps."""
     t = np.arange(laps * per_lap) * 2 * math.pi / per_lap
     x, y = 30 + 30 * np.cos(t), 20 + 20 * np.sin(t)
@@ -58,12 +61,12 @@ def open_map(browser: BrowserContext, url: str, errors: list[str]):
     return page
 
 
-def in_view(page, points) -> list:
+def in_view(page: Page, points: Any) -> list[Any]:
     left, top, width, height = view_box(page)
     return [p for p in points if left <= p[0] <= left + width and top <= -p[1] <= top + height]
 
 
-def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: BrowserContext, stand_in) -> None:
+def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: BrowserContext, stand_in: StandIn) -> None:
     errors: list[str] = []
     estimate = stand_in.estimate
     page = open_map(browser, stand_in.url, errors)
@@ -110,7 +113,7 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: Br
     assert errors == []
 
 
-def ellipse_state(page, selector: str) -> tuple[str, str]:
+def ellipse_state(page: Page, selector: str) -> tuple[str, str]:
     """The ellipse's computed fill, and its class."""
     return page.eval_on_selector(selector, "e => [getComputedStyle(e).fill, e.getAttribute('class') ?? '']")
 
@@ -139,7 +142,7 @@ def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(
         server.stop()
 
 
-def test_an_ellipse_within_the_map_keeps_its_tint(browser: BrowserContext, stand_in) -> None:
+def test_an_ellipse_within_the_map_keeps_its_tint(browser: BrowserContext, stand_in: StandIn) -> None:
     page = open_map(browser, stand_in.url, [])
     page.wait_for_selector('#trajectory[data-poses="400"]')
     fill, kind = ellipse_state(page, "#robot ellipse")
@@ -147,7 +150,7 @@ def test_an_ellipse_within_the_map_keeps_its_tint(browser: BrowserContext, stand
     assert "wider than the whole map" not in page.text_content("#stats")
 
 
-def heading_marks(page) -> list[tuple[float, float, float]]:
+def heading_marks(page: Page) -> list[tuple[float, float, float]]:
     """Each heading mark's origin (world units) and its length in pixels, read from its path."""
     d = page.get_attribute("#headings", "d")
     width = view_box(page)[2] / map_size(page)[0]  # world units a pixel
@@ -158,7 +161,7 @@ def heading_marks(page) -> list[tuple[float, float, float]]:
     return marks
 
 
-def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser: BrowserContext, stand_in) -> None:
+def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser: BrowserContext, stand_in: StandIn) -> None:
     errors: list[str] = []
     poses = stand_in.estimate["poses"]
     page = open_map(browser, stand_in.url, errors)

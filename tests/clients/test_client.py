@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -112,7 +113,7 @@ def test_the_async_client_drives_a_session_as_the_sync_one(service: ServiceFacto
     url = service().url
     steps = [{"measurements": [[1, 19.46 - i, 23.84]], "motion": [-1.0, -1.5]} for i in range(40)]
 
-    async def drive() -> tuple[dict, Estimate, str, list]:
+    async def drive() -> tuple[dict[str, Any], Estimate, str, list[Any]]:
         async with AsyncClient(url) as client:
             sid = (await client.create_session(SETTINGS, name="async"))["id"]
             first = await client.post_step(sid, 0, steps[0])
@@ -142,7 +143,7 @@ def test_a_stream_refused_for_its_key_raises_unauthorized(service: ServiceFactor
         client.stream_steps(sid, [STEP])
 
 
-def test_the_example_of_docs_client_md_runs_against_a_real_service(service: ServiceFactory, capsys) -> None:
+def test_the_example_of_docs_client_md_runs_against_a_real_service(service: ServiceFactory, capsys: pytest.CaptureFixture[str]) -> None:
     text = (Path(__file__).resolve().parents[2] / "docs" / "client.md").read_text()
     example = text.split("```python\n", 1)[1].split("```", 1)[0]
     url = service().url
@@ -190,7 +191,7 @@ def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_ma
 def test_the_async_client_retries_unavailable_answers_too() -> None:
     answers = iter([httpx.Response(503, text="starting"), httpx.Response(200, json={"status": "ok", "version": "x"})])
 
-    async def ask() -> tuple[dict, int]:
+    async def ask() -> tuple[dict[str, Any], int]:
         async with AsyncClient("http://127.0.0.1:8000", transport=httpx.MockTransport(lambda r: next(answers))) as c:
             return dict(await c.health()), c.retries
 

@@ -9,6 +9,7 @@ import os
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -26,7 +27,7 @@ def drive(*argv: str) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
-def report(path: Path) -> dict:
+def report(path: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
@@ -51,7 +52,7 @@ def test_the_notebook_world_reconstructs_unmirrored(service: ServiceFactory, tmp
         assert f"landmark RMSE {r['landmark_rmse']:.3f}" in out
 
 
-def reference(world, settings: dict) -> tuple[list, dict]:
+def reference(world: Any, settings: dict[str, Any]) -> tuple[list[Any], dict[str, Any]]:
     """The same run through the engine in this process, uninterrupted."""
     slam = GraphSLAM(**settings)
     for measurements, motion in world.data:
@@ -62,7 +63,7 @@ def reference(world, settings: dict) -> tuple[list, dict]:
 def test_a_long_run_survives_a_crash_and_restart_of_the_service(service: ServiceFactory, tmp_path: Path) -> None:
     svc = service()
     path = tmp_path / "report.json"
-    result: list = []
+    result: list[Any] = []
     args = ["--url", svc.url, "--steps", "2000", "--seed", "3", "--report", str(path), "--retry-for", "60"]
     driver = threading.Thread(target=lambda: result.append(drive(*args)), daemon=True)
     driver.start()
@@ -186,7 +187,7 @@ def test_api_key_comes_from_the_flag_or_the_environment(monkeypatch: pytest.Monk
     ("http://127.0.0.1:99999", "port 99999"),
     ("http://no-such-host.invalid:8000", "does not resolve"),
 ])
-def test_a_url_no_retry_can_fix_fails_at_once(url, says) -> None:
+def test_a_url_no_retry_can_fix_fails_at_once(url: str, says: str) -> None:
     started = time.monotonic()
     code, out, err = drive("--url", url, "--retry-for", "60")
     assert time.monotonic() - started < 5  # not the 60 s retry window
@@ -202,7 +203,7 @@ def test_a_refused_connection_is_still_retried_for_the_window() -> None:
     assert time.monotonic() - started >= 0.5
 
 
-def sessions_on(url: str) -> list:
+def sessions_on(url: str) -> list[Any]:
     return httpx.get(f"{url}/sessions", timeout=5).json()
 
 
@@ -213,7 +214,7 @@ def sessions_on(url: str) -> list:
     ("--report", "a-file/report.json", "Not a directory"),
     ("--plot", "world.nosuchformat", "not .nosuchformat"),
 ])
-def test_output_paths_are_checked_before_the_first_step_is_sent(service: ServiceFactory, tmp_path: Path, flag, name, says) -> None:
+def test_output_paths_are_checked_before_the_first_step_is_sent(service: ServiceFactory, tmp_path: Path, flag: str, name: str, says: str) -> None:
     if flag == "--plot":
         pytest.importorskip("matplotlib")
     outputs = tmp_path / "outputs"

@@ -13,6 +13,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -37,7 +38,7 @@ def args(*argv: str):
 class StandIn:
     """Answers as the SE(2) contract says, with the truth as its estimate; keeps every request."""
 
-    def __init__(self, poses, landmarks, closures) -> None:
+    def __init__(self, poses: Any, landmarks, closures: Any) -> None:
         self.requests: list[httpx.Request] = []
         self.poses, self.landmarks, self.closures = poses, landmarks, closures
 
@@ -101,7 +102,7 @@ def test_a_malformed_graph_file_fails_before_anything_is_sent(tmp_path: Path) ->
 
 # --- end to end, against the real service (needs its SE(2) model) ------------------------
 
-def report(path: Path) -> dict:
+def report(path: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
@@ -134,7 +135,7 @@ def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service: Serv
 
 
 @pytest.mark.parametrize("source, poses, closures", [("w100.graph", 100, 197), ("example.graph", 95, 0)])
-def test_replay_of_gtsam_graph_files_end_to_end(service: ServiceFactory, tmp_path: Path, source, poses, closures) -> None:
+def test_replay_of_gtsam_graph_files_end_to_end(service: ServiceFactory, tmp_path: Path, source: str, poses: Any, closures: Any) -> None:
     gtsam_data = pytest.importorskip("gtsam").__file__
     path = tmp_path / "r.json"
     code, _, err = drive("--url", service().url, "--replay", str(Path(gtsam_data).parent / "Data" / source),
@@ -166,7 +167,7 @@ SE2_LINES = [{"measurements": [[1, 5.0, 0.3]], "loop_closures": [], "motion": [1
              {"measurements": [], "loop_closures": [[0, 2.0, 0.2, 0.2]], "motion": [1.0, 0.0, 0.1]}]
 
 
-def _jsonl(path: Path, header: dict, steps: list) -> Path:
+def _jsonl(path: Path, header: dict[str, Any], steps: list[Any]) -> Path:
     path.write_text("".join(json.dumps(record) + "\n" for record in [header, *steps]))
     return path
 

@@ -10,6 +10,7 @@ import importlib.util
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,12 +28,12 @@ def gtsam_data() -> Path:
     return Path(spec.origin).parent / "Data"
 
 
-def jsonl(path: Path) -> tuple[dict, list[dict]]:
+def jsonl(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     header, *steps = (json.loads(line) for line in path.read_text().splitlines())
     return header, steps
 
 
-def assert_same_steps(ours: list[dict], theirs: list[dict]) -> None:
+def assert_same_steps(ours: list[dict[str, Any]], theirs: list[dict[str, Any]]) -> None:
     assert len(ours) == len(theirs)
     for k, (a, b) in enumerate(zip(ours, theirs, strict=False)):
         np.testing.assert_allclose(a["motion"], b["motion"], rtol=0, atol=1e-9, err_msg=f"step {k}")
@@ -47,7 +48,7 @@ def assert_same_steps(ours: list[dict], theirs: list[dict]) -> None:
     ("w100.graph", "w100"), ("example.graph", "example"), ("victoria_park.txt", "victoria_park"),
     ("w10000.graph", "w10000"),
 ])
-def test_gtsam_files_give_the_steps_gtsam_read(shared_data: Path, source, recorded) -> None:
+def test_gtsam_files_give_the_steps_gtsam_read(shared_data: Path, source: str, recorded: Any) -> None:
     rec = load(gtsam_data() / source)
     header, steps = jsonl(shared_data / "se2" / f"{recorded}.jsonl")
     assert_same_steps(rec.steps, steps)
@@ -125,7 +126,7 @@ def test_bearing_range_records_are_wrapped_and_sparse_ids_renumbered(tmp_path: P
     ("BR 0 1 0.1 0 0.1 0.1\n", ":1: BR needs a positive range"),
     ("LANDMARK 0 1 0 0 1 0 1\n", ":1: LANDMARK at (0, 0)"),
 ])
-def test_malformed_files_name_the_line(tmp_path: Path, text, says) -> None:
+def test_malformed_files_name_the_line(tmp_path: Path, text: str, says: str) -> None:
     path = tmp_path / "bad.g2o"
     path.write_text(text)
     with pytest.raises(RecordingError, match=f"^{path}.*" + says.replace("(", r"\(").replace(")", r"\)")):

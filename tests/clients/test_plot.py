@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from clients.report import Result
 pytest.importorskip("matplotlib")
 
 
-def se2_result(n: int = 50, **kwargs) -> Result:
+def se2_result(n: int = 50, **kwargs: Any) -> Result:
     poses = [(10 + 0.5 * k, 20 + 5 * math.sin(k / 5), k / 5) for k in range(n)]
     base = {"session": "s", "estimated_poses": poses, "estimated_landmarks": {"3": (15.0, 22.0)},
             "true_poses": [(x + 0.1, y, t) for x, y, t in poses], "true_landmarks": {"3": (15.0, 21.0)},
@@ -31,7 +32,7 @@ def se2_result(n: int = 50, **kwargs) -> Result:
     return Result(**{**base, **kwargs})
 
 
-def collections_labelled(fig, prefix: str):
+def collections_labelled(fig: Any, prefix: str):
     return [c for c in fig.axes[0].collections if str(c.get_label()).startswith(prefix)]
 
 

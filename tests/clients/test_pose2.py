@@ -18,7 +18,7 @@ def random_pose(rng: random.Random):
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_compose_inverse_between_are_the_matrix_products(seed) -> None:
+def test_compose_inverse_between_are_the_matrix_products(seed: int) -> None:
     rng = random.Random(seed)
     a, b = random_pose(rng), random_pose(rng)
     np.testing.assert_allclose(compose(a, b), pose(matrix(a) @ matrix(b)), atol=1e-12)

@@ -46,7 +46,7 @@ def test_json_lines_header_gives_gaussian_settings(tmp_path: Path) -> None:
     ('hello', ":1: hello is not a record replay reads"),
     ('42', "expected JSON lines starting with a header, a JSON list"),
 ])
-def test_bad_files_say_where(tmp_path: Path, text, message) -> None:
+def test_bad_files_say_where(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "bad"
     path.write_text(text)
     with pytest.raises(RecordingError, match=message):

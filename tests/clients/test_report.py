@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import io
 import math
+from typing import Any
 
 from clients.progress import Progress
 from clients.report import Result, notebook_printout, rmse, summary
 
 
-def result(**kwargs) -> Result:
+def result(**kwargs: Any) -> Result:
     base = {
         "session": "s1",
         "estimated_poses": [(50.0, 50.0), (53.0, 54.0)],

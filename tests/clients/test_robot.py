@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ class FixedRandom(random.Random):
         return self.value
 
 
-def robot(noise_draw: float = 0.5, **kwargs) -> Robot:
+def robot(noise_draw: float = 0.5, **kwargs: Any) -> Robot:
     """A robot at (50, 50) whose every rand() is 2*noise_draw - 1 (0 by default)."""
     return Robot(rng=FixedRandom(noise_draw), **kwargs)
 
@@ -67,7 +68,7 @@ def test_move_adds_noise_and_returns_true_inside() -> None:
 
 
 @pytest.mark.parametrize("dx, dy", [(50.5, 0.0), (-50.5, 0.0), (0.0, 51.0), (0.0, -60.0)])
-def test_move_out_of_the_world_is_refused_and_the_robot_stays(dx, dy) -> None:
+def test_move_out_of_the_world_is_refused_and_the_robot_stays(dx: float, dy: float) -> None:
     r = robot()
     assert r.move(dx, dy) is False
     assert (r.x, r.y) == (50.0, 50.0)
@@ -87,7 +88,7 @@ def test_landmarks_are_integers_inside_the_world() -> None:
 
 
 @pytest.mark.parametrize("N", [2, 20, 101])
-def test_n_poses_take_n_minus_one_steps(N) -> None:
+def test_n_poses_take_n_minus_one_steps(N: int) -> None:
     world = make_data(N, 3, seed=N)
     assert len(world.data) == N - 1
     assert len(world.poses) == N
@@ -95,7 +96,7 @@ def test_n_poses_take_n_minus_one_steps(N) -> None:
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_data_agrees_with_the_ground_truth(seed) -> None:
+def test_data_agrees_with_the_ground_truth(seed: int) -> None:
     noise, rng = 2.0, 50.0
     world = make_data(60, 6, 100.0, rng, noise, noise, 20.0, seed=seed)
     seen = set()
@@ -130,7 +131,7 @@ def angle_difference(a: float, b: float) -> float:
     return math.atan2(math.sin(a - b), math.cos(a - b))
 
 
-def residuals(pairs) -> np.ndarray:
+def residuals(pairs: Any) -> np.ndarray:
     """Rows of measured - true, the angle (last column) wrapped."""
     rows = np.array([np.subtract(m, t) for m, t in pairs])
     rows[:, -1] = [angle_difference(m[-1], t[-1]) for m, t in pairs]
@@ -145,7 +146,7 @@ def test_se2_run_is_a_pure_function_of_its_arguments() -> None:
 
 
 @pytest.mark.parametrize("seed", range(10))
-def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed) -> None:
+def test_se2_robot_stays_in_the_world_and_turns_no_sharper_than_told(seed: int) -> None:
     world = make_se2_data(1500, 0, 60.0, speed=1.5, max_turn=0.25, seed=seed)
     assert all(0.0 <= x <= 60.0 and 0.0 <= y <= 60.0 for x, y, _ in world.poses)
     for a, b in zip(world.poses, world.poses[1:], strict=False):
@@ -259,7 +260,7 @@ def test_se2_data_fits_its_own_noise_model_under_an_independent_least_squares() 
     cj, ck = closures[:, 0].astype(int), closures[:, 1].astype(int)
     sk, sl = sightings[:, 0].astype(int), sightings[:, 1].astype(int)
 
-    def f(v):
+    def f(v: Any):
         poses, marks = v[: 3 * n].reshape(n, 3), v[3 * n:].reshape(-1, 2)
         prior = wrapped_last((poses[0] - s["initial_pose"])[None]) / p_sig
         odometry = wrapped_last(vector_relative(poses[:-1], poses[1:]) - motion) / m_sig

@@ -7,6 +7,8 @@ pose is pinned to ``start`` with weight 1, and μ = Ω⁻¹ξ, per axis.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -16,14 +18,14 @@ def weight(noise: float, noise_model: str) -> float:
     return 1.0 / noise if noise_model == "seed" else 1.0 / noise**2
 
 
-def triplets(data, start, motion_noise, measurement_noise, noise_model: str="seed"):
+def triplets(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"):
     """Ω's entries and ξ for ``data`` = [[measurements, motion(, motion_noise)], ...].
 
     Variables: poses 0..N-1, then landmarks in order of first sighting. Returns
     (rows, cols, vals, xi (n, 2), landmark ids in that order).
     """
     n_poses = len(data) + 1
-    ids: dict = {}
+    ids: dict[str, Any] = {}
     for measurements, *_ in data:
         for m in measurements:
             ids.setdefault(m[0], len(ids))
@@ -31,7 +33,7 @@ def triplets(data, start, motion_noise, measurement_noise, noise_model: str="see
     xi = np.zeros((n_poses + len(ids), 2))
     xi[0] = start
 
-    def constrain(a, b, d, w) -> None:  # b - a = d with weight w
+    def constrain(a: Any, b: Any, d, w) -> None:  # b - a = d with weight w
         rows.extend((a, b, a, b))
         cols.extend((a, b, b, a))
         vals.extend((w, w, -w, -w))
@@ -47,7 +49,7 @@ def triplets(data, start, motion_noise, measurement_noise, noise_model: str="see
     return rows, cols, vals, xi, list(ids)
 
 
-def dense_solve(data, start, motion_noise, measurement_noise, noise_model: str="seed"):
+def dense_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"):
     """The notebook's way: a dense Ω, interleaved x0, y0, x1, ..., and a dense inverse."""
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)
@@ -59,7 +61,7 @@ def dense_solve(data, start, motion_noise, measurement_noise, noise_model: str="
     return mu, omega, xi.ravel(), ids
 
 
-def sparse_solve(data, start, motion_noise, measurement_noise, noise_model: str="seed"):
+def sparse_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"):
     """A sparse direct batch solve of the same system (one matrix, two right-hand sides)."""
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)

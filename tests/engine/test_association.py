@@ -159,7 +159,7 @@ def random_problem(seed: int) -> tuple[Reference, Linearized]:
 
 @settings(max_examples=400, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed) -> None:
+def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed: int) -> None:
     ref, problem = random_problem(seed)
     found = jcbb(problem, 0.99)
     everything = ref.brute_force(0.99)
@@ -176,7 +176,7 @@ def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed) -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_individual_distances_and_predicted_covariance_against_finite_differences(seed) -> None:
+def test_individual_distances_and_predicted_covariance_against_finite_differences(seed: int) -> None:
     ref, problem = random_problem(seed)
     d2 = problem.individual()
     expected = np.array([[ref.d2([(i, j)]) for j in range(ref.n)] for i in range(len(ref.z))])
@@ -321,7 +321,7 @@ def test_probabilities_out_of_order_are_refused() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_candidates_hold_every_landmark_that_can_pass_the_loose_gate(seed) -> None:
+def test_candidates_hold_every_landmark_that_can_pass_the_loose_gate(seed: int) -> None:
     """For the point model the Euclidean bound is exact (slack 1): none that passes is left out."""
     rng = np.random.default_rng(seed)
     n, m = int(rng.integers(1, 30)), int(rng.integers(1, 5))
@@ -340,7 +340,7 @@ def test_candidates_hold_every_landmark_that_can_pass_the_loose_gate(seed) -> No
 
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed) -> None:
+def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed: int) -> None:
     rng = np.random.default_rng(seed)
     n, m = int(rng.integers(1, 30)), int(rng.integers(1, 5))
     pose = np.array([*rng.normal(0, 1, 2), rng.uniform(-math.pi, math.pi)])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -19,7 +21,7 @@ PRIORS = {"dense": {}, "sparse": {"sparse_above": 0, "sparse_active_limit": 12}}
 prior = pytest.mark.parametrize("prior", list(PRIORS))
 
 
-def assert_matches(slam: GraphSLAM, data, world_size, tol: float=1e-9, **model) -> None:
+def assert_matches(slam: GraphSLAM, data: Any, world_size: float, tol: float=1e-9, **model: Any) -> None:
     """poses(), landmarks() and the newest pose against a sparse batch solve."""
     start = slam.settings.start
     poses, landmarks = sparse_solve(data, start, slam.settings.motion_noise,
@@ -33,7 +35,7 @@ def assert_matches(slam: GraphSLAM, data, world_size, tol: float=1e-9, **model) 
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_notebook_world_matches_the_dense_notebook_solve_after_every_step(seed) -> None:
+def test_notebook_world_matches_the_dense_notebook_solve_after_every_step(seed: int) -> None:
     world = make_data(20, 5, 100.0, 50.0, 2.0, 2.0, 20.0, seed=seed)
     slam = GraphSLAM(world_size=100.0, motion_noise=2.0, measurement_noise=2.0)
     for t, (measurements, motion) in enumerate(world.data):
@@ -86,7 +88,7 @@ step = st.tuples(
     sparse_active_limit=st.one_of(st.none(), st.sampled_from([2, 3, 7])),
 )
 def test_random_worlds_match_a_sparse_batch_solve_after_every_step(
-    steps, noise_model, active_limit, motion_noise, measurement_noise, sparse_active_limit
+    steps: Any, noise_model: str, active_limit: int, motion_noise: Any, measurement_noise: Any, sparse_active_limit
 ) -> None:
     sparse = {} if sparse_active_limit is None else {"sparse_above": 0, "sparse_active_limit": sparse_active_limit}
     slam = GraphSLAM(world_size=100.0, motion_noise=motion_noise, measurement_noise=measurement_noise,
@@ -100,7 +102,7 @@ def test_random_worlds_match_a_sparse_batch_solve_after_every_step(
 
 
 @pytest.mark.parametrize(("active_limit", "prior"), [(8, "dense"), (256, "dense"), (8, "sparse")])
-def test_a_large_world_matches_a_sparse_batch_solve(active_limit, prior) -> None:
+def test_a_large_world_matches_a_sparse_batch_solve(active_limit: int, prior: str) -> None:
     world = make_data(2001, 200, 450.0, 50.0, 2.0, 2.0, 20.0, seed=7)
     slam = GraphSLAM(world_size=450.0, active_limit=active_limit, **PRIORS[prior])
     for t, (measurements, motion) in enumerate(world.data):
@@ -112,7 +114,7 @@ def test_a_large_world_matches_a_sparse_batch_solve(active_limit, prior) -> None
 
 @prior
 @pytest.mark.parametrize("active_limit", [8, 256])
-def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(active_limit, prior) -> None:
+def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(active_limit: int, prior: str) -> None:
     """Every landmark in range of every pose: a step's re-sightings outnumber gaussian.RANK."""
     world = make_data(12, 3 * RANK, 100.0, 200.0, 2.0, 2.0, 20.0, seed=5)
     assert max(len(m) for m, _ in world.data) > RANK
@@ -125,7 +127,7 @@ def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense
 
 @prior
 @pytest.mark.parametrize("active_limit", [3, 8, 256])
-def test_the_landmarks_of_a_step_alone_match_a_sparse_batch_solve(active_limit, prior) -> None:
+def test_the_landmarks_of_a_step_alone_match_a_sparse_batch_solve(active_limit: int, prior: str) -> None:
     """landmarks(ids): the ones just sighted (active) and ones seen long ago (passive)."""
     world = make_data(400, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=3)
     slam = GraphSLAM(world_size=200.0, active_limit=active_limit, **PRIORS[prior])
@@ -151,7 +153,7 @@ def test_landmarks_of_an_unknown_id_is_a_key_error_naming_it() -> None:
 
 
 @prior
-def test_reading_the_estimate_or_covariances_changes_no_later_float(prior) -> None:
+def test_reading_the_estimate_or_covariances_changes_no_later_float(prior: str) -> None:
     """The service rebuilds a session by replaying its steps, and a replay reads nothing in between."""
     world = make_data(300, 40, 200.0, 40.0, 2.0, 2.0, 15.0, seed=8)
     quiet, read = (GraphSLAM(world_size=200.0, active_limit=16, **PRIORS[prior]) for _ in range(2))
@@ -165,7 +167,7 @@ def test_reading_the_estimate_or_covariances_changes_no_later_float(prior) -> No
 
 
 @pytest.mark.parametrize("prior", ["dense", "sparse"])
-def test_victoria_park_matches_a_sparse_batch_solve(victoria_park, prior) -> None:
+def test_victoria_park_matches_a_sparse_batch_solve(victoria_park, prior: str) -> None:
     header, steps = victoria_park
     sparse = {"sparse_above": 0} if prior == "sparse" else {}  # the default active set: 7,000 steps
     slam = GraphSLAM(world_size=1.0, motion_noise=header["motion_noise"],
@@ -181,7 +183,7 @@ def test_victoria_park_matches_a_sparse_batch_solve(victoria_park, prior) -> Non
 
 @prior
 @pytest.mark.parametrize("active_limit", [3, 256])
-def test_covariances_are_the_dense_inverse_of_omega(active_limit, prior) -> None:
+def test_covariances_are_the_dense_inverse_of_omega(active_limit: int, prior: str) -> None:
     world = make_data(60, 12, 150.0, 40.0, 2.0, 1.0, 15.0, seed=4)
     slam = GraphSLAM(world_size=150.0, motion_noise=2.0, measurement_noise=1.0, active_limit=active_limit,
                      **PRIORS[prior])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from slam_service.engine import Bounds, InvalidInput, create, parse_settings
@@ -35,7 +37,7 @@ def test_settings_round_trip_and_name_the_model() -> None:
     ({"motion_noise": None}, "motion_noise"),
     ([1, 2], "settings must be an object"),
 ])
-def test_bad_settings_name_the_field(raw, words) -> None:
+def test_bad_settings_name_the_field(raw: dict[str, Any], words: str) -> None:
     with pytest.raises(InvalidInput, match=words):
         parse_settings(raw)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from clients.robot import make_data
@@ -11,7 +13,7 @@ from slam_service.engine import GraphSLAM
 @pytest.mark.parametrize(("active_limit", "sparse"), [(3, {}), (16, {}), (128, {}),
                                                      (8, {"sparse_above": 0, "sparse_active_limit": 30}),
                                                      (8, {"sparse_above": 20, "sparse_active_limit": 5})])
-def test_the_bound_before_a_step_holds_after_it(active_limit, sparse) -> None:
+def test_the_bound_before_a_step_holds_after_it(active_limit: int, sparse: dict[str, Any]) -> None:
     world = make_data(600, 60, 200.0, 40.0, 2.0, 2.0, 15.0, seed=8)
     slam = GraphSLAM(world_size=200.0, active_limit=active_limit, **sparse)
     for measurements, motion in world.data:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -38,7 +39,7 @@ def snapshot(slam: GraphSLAM):
 
 
 @pytest.mark.parametrize("measurements, motion, motion_noise, words", BAD_STEPS)
-def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements, motion, motion_noise, words) -> None:
+def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements: Any, motion: Any, motion_noise: Any, words: str) -> None:
     slam = GraphSLAM(world_size=100.0, motion_noise=2.0, measurement_noise=2.0, active_limit=3)
     slam.step([(1, 3.0, 4.0), (2, -1.0, 5.0)], (2.0, 2.0))
     slam.step([(1, 1.0, 2.0)], (2.0, 2.0))
@@ -67,7 +68,7 @@ def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements, motion,
         ({"initial_pose": (1.0, math.nan)}, "initial_pose[1] must be finite"),
     ],
 )
-def test_bad_settings_are_refused_by_name(settings, words) -> None:
+def test_bad_settings_are_refused_by_name(settings: dict[str, Any], words: str) -> None:
     with pytest.raises(InvalidInput, match=words.replace("[", r"\[").replace("]", r"\]")):
         GraphSLAM(**settings)
 

@@ -77,7 +77,7 @@ def assert_answers(prior: Prior, m0: np.ndarray, s0: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize(("kind", "fold_every"), [("dense", 7), ("dense", 1000), ("sparse", 7)])
-def test_a_folded_prior_holds_the_batch_marginal_over_the_frontier(kind, fold_every) -> None:
+def test_a_folded_prior_holds_the_batch_marginal_over_the_frontier(kind: str, fold_every: int) -> None:
     world = make_data(40, 12, 200.0, 60.0, NOISE, NOISE, 20.0, seed=3)
     frontier, problem = driven(world, kind, fold_every)
     m0, s0 = marginal(world)

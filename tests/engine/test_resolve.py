@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from slam_service.engine import parse_settings
@@ -17,7 +19,7 @@ MODELS = [(POINT, POINT_RAW), (SE2, SE2_RAW)]
 
 
 @pytest.mark.parametrize("model, raw", MODELS, ids=["point", "se2"])
-def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_nothing_to_store(model, raw) -> None:
+def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_nothing_to_store(model: Any, raw: dict[str, Any]) -> None:
     slam = model.new()
     step = model.parse_step(raw)
     [resolved] = model.resolve(slam, [step])
@@ -27,7 +29,7 @@ def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_not
 
 
 @pytest.mark.parametrize("model, raw", MODELS, ids=["point", "se2"])
-def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(model, raw) -> None:
+def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(model: Any, raw: dict[str, Any]) -> None:
     step = model.parse_step(raw)
     decided = model.decode_resolved(step.to_json(), '{"ids":["x7",null]}')
     renamed = {**raw, "measurements": [["x7", *raw["measurements"][0][1:]]]}  # by hand: the first, renamed

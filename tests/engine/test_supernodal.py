@@ -28,7 +28,7 @@ def information(n: int, seed: int) -> sp.csc_matrix:
 
 
 @pytest.mark.parametrize(("n", "seed"), [(1, 0), (2, 1), (40, 2), (300, 3)])
-def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n, seed) -> None:
+def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n: int, seed: int) -> None:
     omega = information(n, seed)
     rhs = np.random.default_rng(seed).normal(size=(n, 2))
     factor = Supernodal(omega, rhs)
@@ -44,7 +44,7 @@ def test_the_paths_give_the_dense_inverse_and_the_solution_the_dense_solve(n, se
 
 
 @pytest.mark.parametrize(("n", "seed"), [(3, 4), (200, 5)])
-def test_the_backward_pass_of_a_path_is_a_column_of_the_inverse(n, seed) -> None:
+def test_the_backward_pass_of_a_path_is_a_column_of_the_inverse(n: int, seed: int) -> None:
     omega = information(n, seed)
     factor = Supernodal(omega, np.zeros((n, 2)))
     sigma = np.linalg.inv(omega.toarray())

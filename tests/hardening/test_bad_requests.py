@@ -12,7 +12,9 @@ its step count and the list of sessions are as before.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import httpx
 
@@ -82,13 +84,13 @@ class Case:
     content_type: str = "application/json"
 
 
-def replaced(base: dict, field: str, value: object) -> dict:
+def replaced(base: dict[str, Any], field: str, value: object) -> dict[str, Any]:
     """``base`` with ``field`` set to ``value`` (removed if MISSING)."""
     body = {k: v for k, v in base.items() if k != field}
     return body if value is MISSING else {**body, field: value}
 
 
-def field_cases(route: str, path: str, base: dict, field: str, values: dict, names: str | None = None):
+def field_cases(route: str, path: str, base: dict[str, Any], field: str, values: dict[str, Any], names: str | None = None):
     for label, value in values.items():
         body = encode(replaced(base, field, value))
         yield Case(f"{route} {field}: {label}", "POST", path, body, names=names or field)
@@ -132,7 +134,7 @@ def step_cases():
         yield Case(f"{route} measurements[1][0]: {label}", "POST", path, encode(body), names="measurements[1][0]")
     for index, values in ((1, NUMBER), (2, NUMBER), (3, NOISE)):
         for label, value in values.items():
-            item: list = [1, 1.0, 2.0, 1.0]
+            item: list[Any] = [1, 1.0, 2.0, 1.0]
             item[index] = value
             body = {**STEP, "measurements": [item[: max(3, index + 1)]]}
             field = f"measurements[0][{index}]"
@@ -169,7 +171,7 @@ def data_cases():
     yield from body_cases(route, path, [{}, 1, "x", None])
 
 
-def body_cases(route: str, path: str, not_the_type: list):
+def body_cases(route: str, path: str, not_the_type: list[Any]):
     """Bodies of the wrong JSON type, that are no JSON, or that come as another content type."""
     for value in not_the_type:
         yield Case(f"{route} body: {json.dumps(value)}", "POST", path, encode(value), names="body")
@@ -206,7 +208,7 @@ def cases() -> list[Case]:
     return [*session_cases(), *step_cases(), *data_cases(), *query_and_route_cases()]
 
 
-def state(http: httpx.Client, sid: str) -> tuple:
+def state(http: httpx.Client, sid: str) -> tuple[Any, ...]:
     return (
         http.get(f"/sessions/{sid}/estimate").json(),
         http.get(f"/sessions/{sid}").json()["counts"],
@@ -233,7 +235,7 @@ def problem(http: httpx.Client, sid: str, case: Case) -> str | None:
     return None
 
 
-def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app: AppFactory, figure) -> None:
+def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app: AppFactory, figure: Callable[[str, object, str], None]) -> None:
     table = cases()
     assert len({case.label for case in table}) == len(table)  # each row says what it tries
     with app().client(timeout=30.0) as http:

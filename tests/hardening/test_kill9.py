@@ -13,6 +13,8 @@ import contextlib
 import random
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 
 import httpx
 
@@ -25,7 +27,7 @@ KILLS = 20
 SEED = 2026
 
 
-def post_and_kill(svc: SlamService, http: httpx.Client, sid: str, seq: int, step: dict, delay: float) -> bool:
+def post_and_kill(svc: SlamService, http: httpx.Client, sid: str, seq: int, step: dict[str, Any], delay: float) -> bool:
     """Send step ``seq`` on a connection of its own, SIGKILL the server ``delay`` seconds later.
 
     True if it was acknowledged. ``http`` is made before the clock starts (a new
@@ -45,13 +47,13 @@ def post_and_kill(svc: SlamService, http: httpx.Client, sid: str, seq: int, step
     return bool(answers) and answers[0].status_code == 200
 
 
-def read(svc: SlamService, http: httpx.Client, path: str) -> dict:
+def read(svc: SlamService, http: httpx.Client, path: str) -> dict[str, Any]:
     answer = http.get(path)
     assert answer.status_code == 200, f"GET {path}: {answer.status_code} {answer.text}\n{svc.output()[-4000:]}"
     return answer.json()
 
 
-def test_kill_9_at_random_points_of_a_stream_loses_nothing(service: ServiceFactory, figure) -> None:
+def test_kill_9_at_random_points_of_a_stream_loses_nothing(service: ServiceFactory, figure: Callable[[str, object, str], None]) -> None:
     rng = random.Random(SEED)
     steps = steps_of(make_data(N=161, num_landmarks=10, seed=SEED).data)  # 160 steps
     reference = Reference(steps)

@@ -15,6 +15,8 @@ import asyncio
 import json
 import random
 import time
+from collections.abc import Callable
+from typing import Any
 
 import httpx
 import pytest
@@ -46,7 +48,7 @@ class Connection:
     async def __aexit__(self, *exc: object) -> None:
         self.writer.close()
 
-    async def post(self, path: str, body: dict) -> tuple[int, bytes]:
+    async def post(self, path: str, body: dict[str, Any]) -> tuple[int, bytes]:
         content = json.dumps(body).encode()
         head = f"POST {path} HTTP/1.1\r\nHost: {self.host}\r\nContent-Type: application/json\r\n"
         self.writer.write(f"{head}Content-Length: {len(content)}\r\n\r\n".encode() + content)
@@ -55,7 +57,7 @@ class Connection:
         return int(lines[0].split()[1]), await self.reader.readexactly(length)
 
 
-async def drive(url: str, other: str, steps: list[dict], rng: random.Random) -> tuple[str, int]:
+async def drive(url: str, other: str, steps: list[dict[str, Any]], rng: random.Random) -> tuple[str, int]:
     """Create a session and post its steps in order through ``url`` (a twin sent at once through ``other``);
     returns (its id, how many requests were retries)."""
     async with Connection(url) as http:
@@ -81,7 +83,7 @@ async def drive(url: str, other: str, steps: list[dict], rng: random.Random) -> 
     return sid, retries
 
 
-async def drive_all(urls: list[str], worlds: list[list[dict]]) -> tuple[list[tuple[str, int]], float]:
+async def drive_all(urls: list[str], worlds: list[list[dict[str, Any]]]) -> tuple[list[tuple[str, int]], float]:
     rng = random.Random(SEED)
     started = time.perf_counter()
     driven = await asyncio.gather(*(
@@ -92,7 +94,7 @@ async def drive_all(urls: list[str], worlds: list[list[dict]]) -> tuple[list[tup
 
 
 @pytest.mark.parametrize("deployment", ["1 on SQLite", "1 on PostgreSQL", "2 on PostgreSQL"])
-def test_fifty_sessions_in_parallel_lose_and_double_nothing(service: ServiceFactory, figure, request: pytest.FixtureRequest, deployment) -> None:
+def test_fifty_sessions_in_parallel_lose_and_double_nothing(service: ServiceFactory, figure: Callable[[str, object, str], None], request: pytest.FixtureRequest, deployment: str) -> None:
     worlds = [steps_of(make_data(N=STEPS + 1, num_landmarks=8, seed=SEED + i).data) for i in range(SESSIONS)]
     replicas, backend = deployment.split(" on ")
     db = request.getfixturevalue("postgres_url") if backend == "PostgreSQL" else None

@@ -68,7 +68,7 @@ def a_real_session(app: FastAPI) -> str:
 @schema.parametrize()
 # derandomize: the same requests on every run, so that CI does not fail by the luck of the draw
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-def test_every_answer_matches_the_openapi_document(case, app: AppFactory) -> None:
+def test_every_answer_matches_the_openapi_document(case: Any, app: AppFactory) -> None:
     params = case.path_parameters or {}
     if "session_id" in params and zlib.crc32(str(params["session_id"]).encode()) % 4:
         params["session_id"] = a_real_session(app)

@@ -18,7 +18,7 @@ STEPS: list[dict[str, Any]] = [{"measurements": [["a", 3.0, 0.5]], "motion": [1.
 
 def test_a_follower_is_told_each_steps_pose_sightings_and_loop_closures_until_it_stops(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SE2)
-    told: list[dict] = []
+    told: list[dict[str, Any]] = []
     stop = live.follow(told.append)
     answers = [live.step(seq, SE2.parse_step(raw), landmarks="sighted") for seq, raw in enumerate(STEPS[:2])]
     stop()
@@ -28,7 +28,7 @@ def test_a_follower_is_told_each_steps_pose_sightings_and_loop_closures_until_it
     assert told[0]["landmarks"] == answers[0].landmarks and told[1]["landmarks"] == {}
     assert [t["loop_closures"] for t in told] == [[], []]
 
-    again: list[dict] = []
+    again: list[dict[str, Any]] = []
     live.follow(again.append)
     live.step(3, SE2.parse_step(STEPS[2]))  # step 3, taken at pose 3, closes a loop to pose 0
     assert again[0]["steps"] == 4 and again[0]["loop_closures"] == [[0, 3]] and set(again[0]["landmarks"]) == {"a"}

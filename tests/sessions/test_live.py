@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -17,7 +18,7 @@ from slam_service.store import SQLiteStore, StoreError
 SETTINGS = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
 
 
-def bodies(n: int, seed: int = 4) -> list:
+def bodies(n: int, seed: int = 4) -> list[Any]:
     data = make_data(N=n + 1, num_landmarks=5, seed=seed).data
     return [SETTINGS.parse_step({"measurements": measurements, "motion": motion}) for measurements, motion in data]
 
@@ -27,7 +28,7 @@ class FailingStore(SQLiteStore):
 
     fail_next = False
 
-    def append_steps(self, session_id, first_seq, steps, idempotency_key=None):
+    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key=None):
         if self.fail_next:
             self.fail_next = False
             raise StoreError("disk full")
@@ -37,7 +38,7 @@ class FailingStore(SQLiteStore):
 class CountingStore(SQLiteStore):
     """A real SQLite store that counts the reads of a session's steps (each replay reads them), and where from."""
 
-    def __init__(self, path) -> None:
+    def __init__(self, path: Path) -> None:
         super().__init__(path)
         self.loaded: list[int] = []
 
@@ -45,7 +46,7 @@ class CountingStore(SQLiteStore):
     def loads(self) -> int:
         return len(self.loaded)
 
-    def load_steps(self, session_id, start: int=0, stop=None):
+    def load_steps(self, session_id: str, start: int=0, stop=None):
         self.loaded.append(start)
         return super().load_steps(session_id, start, stop)
 
@@ -74,7 +75,7 @@ def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path
     live.step(1, steps[1])
     apply = PointSLAM.apply
 
-    def fail_once(self, step):
+    def fail_once(self, step: dict[str, Any]):
         monkeypatch.setattr(PointSLAM, "apply", apply)
         raise MemoryError
 

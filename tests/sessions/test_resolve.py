@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -27,12 +28,12 @@ RAW = [{"measurements": [[i % 3, 10.0 - i, 5.0 + i], ["aside", 1.0, 1.0], [7, -3
        for i in range(6)]
 
 
-def decided_raw(raw: dict) -> dict:
+def decided_raw(raw: dict[str, Any]) -> dict[str, Any]:
     """The step as the test double's decisions make it, written out by hand."""
     return {**raw, "measurements": [[f"d{m[0]}", *m[1:]] for m in raw["measurements"] if m[0] != "aside"]}
 
 
-def decisions(raw: dict) -> str:
+def decisions(raw: dict[str, Any]) -> str:
     return json.dumps({"ids": [None if m[0] == "aside" else f"d{m[0]}" for m in raw["measurements"]]},
                       separators=(",", ":"))
 
@@ -42,7 +43,7 @@ def resolves(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """PointModel.resolve replaced by one that decides; the list it returns counts the steps it was asked."""
     asked: list[int] = []
 
-    def resolve(self, slam, steps):
+    def resolve(self, slam: Any, steps: Any):
         asked.append(len(steps))
         out = []
         for step in steps:
@@ -55,14 +56,14 @@ def resolves(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     return asked
 
 
-def reference(raws: list[dict]) -> SLAM:
+def reference(raws: list[dict[str, Any]]) -> SLAM:
     slam = MODEL.new()
     for raw in raws:
         slam.step(decided_raw(raw))
     return slam
 
 
-def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sent(tmp_path: Path, resolves) -> None:
+def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sent(tmp_path: Path, resolves: list[int]) -> None:
     store = SQLiteStore(tmp_path / "slam.db")
     live = Registry(store).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), landmarks="sighted") for seq, raw in enumerate(RAW)]
@@ -74,7 +75,7 @@ def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sen
     assert store.load_steps(live.id) == [StoredStep(MODEL.parse_step(raw).to_json(), decisions(raw)) for raw in RAW]
 
 
-def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deciding_again(tmp_path: Path, resolves) -> None:
+def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deciding_again(tmp_path: Path, resolves: list[int]) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), include_poses=True, landmarks="sighted")
                for seq, raw in enumerate(RAW)]
@@ -88,7 +89,7 @@ def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deci
     assert len(resolves) == asked
 
 
-def test_a_reopened_store_replays_the_decisions_and_decides_nothing(tmp_path: Path, resolves) -> None:
+def test_a_reopened_store_replays_the_decisions_and_decides_nothing(tmp_path: Path, resolves: list[int]) -> None:
     path = tmp_path / "slam.db"
     live = Registry(SQLiteStore(path)).create(MODEL)
     live.append([MODEL.parse_step(raw) for raw in RAW])  # one run: resolve asked once for all of it
@@ -105,7 +106,7 @@ class SharedSQLiteStore(SQLiteStore):
     exclusive = False
 
 
-def test_an_engine_catches_up_with_another_writers_decisions(tmp_path: Path, resolves) -> None:
+def test_an_engine_catches_up_with_another_writers_decisions(tmp_path: Path, resolves: list[int]) -> None:
     path = tmp_path / "slam.db"
     writer = Registry(SharedSQLiteStore(path)).create(MODEL)
     reader = Registry(SharedSQLiteStore(path)).get(writer.id)
@@ -119,7 +120,7 @@ def test_an_engine_catches_up_with_another_writers_decisions(tmp_path: Path, res
     assert len(resolves) == asked  # caught up from what was stored, not decided again
 
 
-def test_the_limits_count_the_landmarks_as_decided(tmp_path: Path, resolves) -> None:
+def test_the_limits_count_the_landmarks_as_decided(tmp_path: Path, resolves: list[int]) -> None:
     raw = RAW[0]  # sights 0, "aside" and 7: two landmarks once "aside" is kept aside
     live = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_landmarks=2)).create(MODEL)
     live.step(0, MODEL.parse_step(raw))
@@ -132,9 +133,9 @@ def test_without_decisions_the_same_step_is_over_the_landmark_quota(tmp_path: Pa
         live.step(0, MODEL.parse_step(RAW[0]))
 
 
-def test_a_follower_is_told_the_landmarks_as_decided(tmp_path: Path, resolves) -> None:
+def test_a_follower_is_told_the_landmarks_as_decided(tmp_path: Path, resolves: list[int]) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
-    told: list[dict] = []
+    told: list[dict[str, Any]] = []
     live.follow(told.append)
     live.step(0, MODEL.parse_step(RAW[0]))
     assert sorted(told[0]["landmarks"]) == ["d0", "d7"] and told[0]["loop_closures"] == []

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -51,7 +52,7 @@ OLD = textwrap.dedent(
 )
 
 
-def made_by_the_old_code(target: str, tmp_path: Path, sessions: list) -> list[dict]:
+def made_by_the_old_code(target: str, tmp_path: Path, sessions: list[Any]) -> list[dict[str, Any]]:
     tree = tmp_path / BEFORE
     tree.mkdir()
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "slam_service"], capture_output=True)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 from urllib.parse import urlsplit
 
 import psycopg
@@ -21,6 +23,7 @@ from slam_service.store import (
 )
 from slam_service.store.postgres import SCHEMA_VERSION, PostgresStore
 from slam_service.testing_pg import TcpProxy, _free_port
+from tests.pg import PostgresCluster
 from tests.store import rows
 
 
@@ -37,7 +40,7 @@ def replicas(postgres_url: str):
         store.close()
 
 
-def race(*calls):
+def race(*calls: Callable[[], Any]):
     """Run the calls at once (released together by a barrier); each one's result or exception."""
     start = threading.Barrier(len(calls))
     outcomes: list[object] = [None] * len(calls)
@@ -131,7 +134,7 @@ def test_a_replica_sees_the_steps_another_stored(replicas) -> None:
 
 
 def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_again_when_it_is_back(
-    postgres_cluster,
+    postgres_cluster: PostgresCluster,
 ) -> None:
     url = postgres_cluster.create_database()
     store = PostgresStore(url, timeout=2.0)
@@ -165,7 +168,7 @@ def test_a_server_stopped_mid_use_is_a_store_error_at_once_and_the_store_works_a
     store.close()
 
 
-def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cluster) -> None:
+def test_a_quick_restart_of_the_server_costs_at_most_one_failed_call(postgres_cluster: PostgresCluster) -> None:
     url = postgres_cluster.create_database()
     store = PostgresStore(url)
     store.create_session(record("s"))
@@ -254,7 +257,7 @@ def stores_again_within(store: Store, seconds: float) -> None:
             time.sleep(0.05)
 
 
-def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied) -> None:
+def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied: tuple[TcpProxy, str]) -> None:
     proxy, url = proxied
     store = PostgresStore(url)
     store.create_session(record("s"))
@@ -274,7 +277,7 @@ def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_wh
     store.close()
 
 
-def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied) -> None:
+def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied: tuple[TcpProxy, str]) -> None:
     """Neither the server's statement_timeout nor TCP ends this wait: the store's own deadline does."""
     proxy, url = proxied
     store = PostgresStore(url, statement_timeout=0.5, timeout=2.0)

@@ -47,7 +47,7 @@ INSERT INTO steps VALUES ('s', 0, 'a'), ('s', 1, 'b'), ('t', 0, 'c');
 """
 
 
-def old_file(path, script: str):
+def old_file(path: Path, script: str):
     db = sqlite3.connect(path)
     db.executescript(script)
     db.close()
@@ -65,7 +65,7 @@ def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_pat
 
 
 @pytest.mark.parametrize("sync,level", [("normal", 1), ("full", 2)])
-def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path: Path, sync, level) -> None:
+def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path: Path, sync: str, level: str) -> None:
     store = SQLiteStore(tmp_path / "slam.db", sync)
     # WAL is a property of the file: another connection sees it
     assert sqlite3.connect(tmp_path / "slam.db").execute("PRAGMA journal_mode").fetchone() == ("wal",)
@@ -86,7 +86,7 @@ def test_bad_sync_and_unopenable_files_are_errors(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("script", [BEFORE_TENANTS, WITH_TENANTS], ids=["before tenants", "with tenants"])
-def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path: Path, script) -> None:
+def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path: Path, script: str) -> None:
     path = old_file(tmp_path / "old.db", script)
     store = SQLiteStore(path)
     try:

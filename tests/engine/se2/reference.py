@@ -11,11 +11,12 @@ sighting, a landmark placed where it was first seen.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 
-def matrix(p) -> np.ndarray:
+def matrix(p: Any) -> np.ndarray:
     x, y, t = p
     c, s = math.cos(t), math.sin(t)
     return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
@@ -37,11 +38,11 @@ def angle(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def between_error(a, b, measured) -> np.ndarray:
+def between_error(a: Any, b: Any, measured) -> np.ndarray:
     return logmap(np.linalg.inv(matrix(measured)) @ np.linalg.inv(matrix(a)) @ matrix(b))
 
 
-def bearing_range_error(p, landmark, distance, bearing) -> np.ndarray:
+def bearing_range_error(p: Any, landmark, distance, bearing) -> np.ndarray:
     local = np.linalg.inv(matrix(p)) @ np.array([landmark[0], landmark[1], 1.0])
     return np.array([angle(math.atan2(local[1], local[0]) - bearing), math.hypot(local[0], local[1]) - distance])
 
@@ -49,7 +50,7 @@ def bearing_range_error(p, landmark, distance, bearing) -> np.ndarray:
 class Graph:
     """Factors as tuples; the state is one vector: poses 0..N-1 (3 each), then landmarks (2 each)."""
 
-    def __init__(self, header: dict, steps: list[dict]) -> None:
+    def __init__(self, header: dict[str, Any], steps: list[dict[str, Any]]) -> None:
         self.prior = (np.array(header.get("initial_pose", [0.0, 0.0, 0.0]), float),
                       np.array(header.get("prior_noise", [1e-3] * 3), float))
         motion_noise = header.get("motion_noise", [0.1, 0.1, 0.02])
@@ -77,7 +78,7 @@ class Graph:
         self.n_poses = len(poses)
         self.x0 = np.concatenate([np.ravel(poses), np.ravel(landmarks) if landmarks else np.zeros(0)])
 
-    def split(self, x):
+    def split(self, x: Any):
         return x[: 3 * self.n_poses].reshape(-1, 3), x[3 * self.n_poses:].reshape(-1, 2)
 
     def _weights(self, squared: float, robust: bool) -> tuple[float, float]:
@@ -105,14 +106,14 @@ class Graph:
                         np.concatenate([pose(p), point(lm)]), robust))
         return out
 
-    def error(self, x) -> float:
+    def error(self, x: Any) -> float:
         total = 0.0
         for f, index, robust in self.factors():
             r = f(x[index])
             total += self._weights(float(r @ r), robust)[0]
         return total
 
-    def system(self, x, h: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    def system(self, x: Any, h: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
         """Reweighted residual vector and its Jacobian, each factor's by central differences."""
         rows, jac = [], []
         for f, index, robust in self.factors():
@@ -152,11 +153,11 @@ class Graph:
                 damping = max(damping * 10.0, 1e-6)
         return x
 
-    def covariance(self, x) -> np.ndarray:
+    def covariance(self, x: Any) -> np.ndarray:
         _, j = self.system(x)
         return np.linalg.inv(j.T @ j)
 
 
-def compose(p, d) -> np.ndarray:
+def compose(p: Any, d) -> np.ndarray:
     m = matrix(p) @ matrix(d)
     return np.array([m[0, 2], m[1, 2], math.atan2(m[1, 0], m[0, 0])])

@@ -1,6 +1,7 @@
 """Residuals and Jacobians against central differences and GTSAM's formulas; angles; kernels."""
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from .reference import bearing_range_error, between_error, logmap, matrix
 rng = np.random.default_rng(7)
 
 
-def numeric(f, x, h: float=1e-4):
+def numeric(f, x: Any, h: float=1e-4):
     """Central differences; h = 1e-4 since the reference log cancels digits at small angles."""
     cols = []
     for i in range(len(x)):
@@ -29,7 +30,7 @@ def numeric(f, x, h: float=1e-4):
     return np.stack(cols, axis=1)
 
 
-def poses(n, angles=None):
+def poses(n: int, angles=None):
     p = rng.uniform(-5, 5, (n, 3))
     p[:, 2] = rng.uniform(-math.pi, math.pi, n) if angles is None else angles
     return p
@@ -74,7 +75,7 @@ def test_between_residual_and_jacobians(theta) -> None:
 def test_prior_residual_and_jacobian() -> None:
     p, mean = poses(1)[0], poses(1)[0]
     r, j = prior_residual(p[None], mean[None])
-    def reference(x):
+    def reference(x: Any):
         return logmap(np.linalg.inv(matrix(mean)) @ matrix(x))
     np.testing.assert_allclose(r[0], reference(p), atol=1e-9)
     np.testing.assert_allclose(j[0], numeric(reference, p), atol=1e-5)
@@ -113,7 +114,7 @@ def cauchy(e, k):
 
 @pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
 @pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name, reference, scale) -> None:
+def test_kernels_match_gtsam_definitions(name: str, reference, scale) -> None:
     kernel = Kernel(name, scale)
     for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
         loss, weight = reference(e, scale)
@@ -122,7 +123,7 @@ def test_kernels_match_gtsam_definitions(name, reference, scale) -> None:
 
 
 @pytest.mark.parametrize("name", ["huber", "cauchy"])
-def test_kernels_match_gtsam_itself(name) -> None:
+def test_kernels_match_gtsam_itself(name: str) -> None:
     gtsam = pytest.importorskip("gtsam")
     estimator = getattr(gtsam.noiseModel.mEstimator, name.capitalize()).Create(1.5)
     kernel = Kernel(name, 1.5)

@@ -1,6 +1,7 @@
 """Settings and steps: canonical forms, defaults, and bad input named by field with nothing changed."""
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,7 +53,7 @@ def test_step_round_trip_wraps_angles_and_normalizes_ids() -> None:
     ({"model": "point"}, "model must be 'se2'"),
     ({"speed": 3}, "speed is not a field of the se2 model's settings"),
 ])
-def test_bad_settings_name_the_field(raw, words) -> None:
+def test_bad_settings_name_the_field(raw: dict[str, Any], words: str) -> None:
     with pytest.raises(InvalidInput) as e:
         SE2Settings.parse(raw)
     assert words in str(e.value)
@@ -78,7 +79,7 @@ def test_bad_settings_name_the_field(raw, words) -> None:
     ({"motion": [1, 0, 0], "loop_closures": [[0, 1, 2, 0, 1, 0, 1]]}, "loop_closures[0][5] (σy) must be positive"),
     ({"motion": [1, 0, 0], "seq": 3}, "seq is not a field of a step"),
 ])
-def test_bad_steps_name_the_field_and_change_nothing(raw, words) -> None:
+def test_bad_steps_name_the_field_and_change_nothing(raw: dict[str, Any], words: str) -> None:
     slam = SE2SLAM(SE2Settings.parse(GOOD))
     slam.step({"measurements": [[1, 3.0, 0.2]], "motion": [1, 0, 0.1]})
     before = (slam.poses(), slam.landmarks(), slam.error(), slam.steps)
