@@ -43,7 +43,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from sksparse.cholmod import cholesky, cholesky_AAt
@@ -112,13 +112,13 @@ def synthetic(model: str, seed: int = 3) -> World:
     all around within ``field`` m; a landmark in the field is sighted with probability
     0.95; spurious sightings, Poisson(1) a step, uniform over the field's disc.
     """
-    c = SYNTHETIC
+    c: dict[str, Any] = SYNTHETIC
     rng = np.random.default_rng(seed)
     sigma = 0.5 if model == "point" else 0.3
     angles = np.sort(rng.uniform(0, 2 * np.pi, c["pairs"]))
     radii = c["radius"] + rng.uniform(-c["band"], c["band"], c["pairs"])
     centres = np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
-    apart = rng.uniform(*c["apart"], c["pairs"]) * sigma
+    apart = rng.uniform(c["apart"][0], c["apart"][1], c["pairs"]) * sigma
     turn = rng.uniform(0, np.pi, c["pairs"])
     offset = 0.5 * apart[:, None] * np.stack([np.cos(turn), np.sin(turn)], axis=1)
     landmarks = np.concatenate([centres + offset, centres - offset])
@@ -256,7 +256,7 @@ class SE2Engine:
         before = len(self.slam.landmark_ids)
         self.slam.apply(step)
         cov = np.zeros((3, 3)) if self._pose_cov is None else self._pose_cov
-        first = {}
+        first: dict[str, Any] = {}
         for m in step.measurements:
             first.setdefault(m.landmark, m)
         for name in self.slam.landmark_ids[before:]:  # a new landmark's σ: at most its sighting's reach
@@ -347,7 +347,7 @@ def unknown(world: World, joint: bool) -> Run:
         means, sd, pose_cov = engine.map() if ids else (np.empty((0, 2)), np.empty(0), None)
         t1 = time.perf_counter()
         pose = engine.pose
-        near = candidates(model, pose, pose_cov, means, sd, z, noise) if ids else np.empty(0, dtype=np.intp)
+        near = candidates(model, pose, cast(np.ndarray, pose_cov), means, sd, z, noise) if ids else np.empty(0, dtype=np.intp)
         t2 = time.perf_counter()
         cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
         t3 = time.perf_counter()

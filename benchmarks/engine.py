@@ -28,7 +28,7 @@ import pickle
 import random
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,7 +86,7 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
     """
     internal = random.Random(seed).getstate()[1]
     rs = np.random.RandomState()
-    rs.set_state(("MT19937", np.array(internal[:624], dtype=np.uint32), internal[624]))
+    rs.set_state(("MT19937", np.array(internal[:624], dtype=np.uint32), internal[624], 0, 0.0))
     draw = rs.random_sample
     for _ in range(1000):
         x = y = world_size / 2.0
@@ -95,7 +95,7 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
         seen = np.zeros(num_landmarks, dtype=bool)
         heading = draw() * 2.0 * math.pi
         dx, dy = math.cos(heading) * distance, math.sin(heading) * distance
-        data = []
+        data: list[list[Any]] = []
         for _ in range(N - 1):
             noise = (draw(2 * num_landmarks) * 2.0 - 1.0) * measurement_noise
             mx = marks[:, 0] - x + noise[0::2]
@@ -162,7 +162,7 @@ CHECKED = {"W4", "W5"}  # exactness checked every CHECK_EVERY steps as they run
 # -- peers: each yields the newest pose after every step -----------------------
 
 
-def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> Iterator[tuple[float, float]]:
+def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> Generator[tuple[float, float], None, GraphSLAM]:
     slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise,
                      initial_pose=w.start, noise_model=w.noise_model)
     for k, (measurements, motion) in enumerate(w.data, 1):
@@ -180,7 +180,7 @@ def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict[str, Any
     from sksparse.cholmod import cholesky
 
     sys.path.insert(0, str(ROOT / "tests" / "engine"))
-    from reference import triplets
+    from reference import triplets  # type: ignore[import-not-found]  # tests/engine, put on the path above
 
     rows, cols, vals, xi, ids = triplets(w.data[:steps], w.start, w.motion_noise, w.measurement_noise,
                                          w.noise_model)
@@ -228,6 +228,8 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
     params.relinearizeSkip = 1 << 30  # the model is linear: never relinearize
     params.setRelinearizeThreshold(1e9)
     solver = gtsam.ISAM2(params)
+    X: Callable[[int], int]
+    L: Callable[[int], int]
     X, L = (lambda k: gtsam.symbol("x", k)), (lambda j: gtsam.symbol("l", j))
     motion_model = gtsam.noiseModel.Isotropic.Sigma(2, w.sigma(w.motion_noise))
     sight_model = gtsam.noiseModel.Isotropic.Sigma(2, w.sigma(w.measurement_noise))
@@ -253,7 +255,7 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
 def notebook(w: Workload) -> Iterator[tuple[float, float]]:
     """Rebuild the dense Ω, ξ of side 2(N + L) and invert it, after every step."""
     ids: dict[str, Any] = {}
-    weight = (lambda n: 1.0 / n) if w.noise_model == "seed" else (lambda n: 1.0 / n**2)
+    weight: Callable[[float], float] = (lambda n: 1.0 / n) if w.noise_model == "seed" else (lambda n: 1.0 / n**2)
     for t in range(1, len(w.data) + 1):
         steps = w.data[:t]
         for measurements, _ in steps[-1:]:
@@ -296,7 +298,7 @@ class PeakMemory:
     """Highest resident set above the start (C++ peers included), from the kernel's
     own high-water mark, reset at the start: no sampling thread to disturb timings."""
 
-    def __enter__(self):
+    def __enter__(self) -> PeakMemory:
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")  # reset VmHWM to the current resident set
         self.base = _status("VmRSS")
@@ -378,7 +380,7 @@ def table(results: list[Result]) -> str:
             ours_same = ref.times[: r.steps].sum()
             ratio = f"{r.total / ours_same:,.1f}×" + ("" if done else " (partial)")
         diff = "—"
-        if ref is not None and r.peer != "ours" and done and r.last is not None:
+        if ref is not None and r.peer != "ours" and done and r.last is not None and ref.last is not None:
             diff = f"{np.abs(np.subtract(r.last, ref.last)).max():.1e}"
         rows.append((
             r.workload, r.peer, f"{r.steps}" + ("" if done else f"/{r.of} ({r.stopped or 'budget'})"),
@@ -388,6 +390,7 @@ def table(results: list[Result]) -> str:
             f"{r.exact:.1e}" if r.exact is not None else "—",
         ))
     widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
+    line: Callable[[Sequence[object]], str]
     line = lambda row: "| " + " | ".join(str(c).ljust(wd) for c, wd in zip(row, widths, strict=False)) + " |"  # noqa: E731
     return "\n".join([line(rows[0]), "|" + "|".join("-" * (wd + 2) for wd in widths) + "|",
                       *map(line, rows[1:])])

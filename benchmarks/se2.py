@@ -26,6 +26,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,13 +74,13 @@ def corrupt(steps: list[dict[str, Any]], seed: int = 11) -> tuple[list[dict[str,
 class Gtsam:
     """The factors of a step list as GTSAM builds them, and the values of dead reckoning."""
 
-    def __init__(self, settings: dict[str, Any], steps: list[dict[str, Any]], robust: dict | None = None) -> None:
+    def __init__(self, settings: dict[str, Any], steps: list[dict[str, Any]], robust: dict[str, Any] | None = None) -> None:
         import gtsam
 
         self.g = gtsam
         s = SE2Settings.parse({**settings, "robust": robust})
-        self.X = lambda k: gtsam.symbol("x", k)
-        self.L = lambda i: gtsam.symbol("l", i)
+        self.X: Callable[[int], int] = lambda k: gtsam.symbol("x", k)
+        self.L: Callable[[int], int] = lambda i: gtsam.symbol("l", i)
         sigmas = gtsam.noiseModel.Diagonal.Sigmas
         kernel = None
         if robust is not None:
@@ -130,7 +131,7 @@ class Gtsam:
             values.insert(v)
         return graph, values
 
-    def values(self, poses: np.ndarray, landmarks: dict[str, tuple[float, float]]):
+    def values(self, poses: np.ndarray, landmarks: dict[str, tuple[float, float]]) -> Any:
         v = self.g.Values()
         for k, p in enumerate(poses):
             v.insert(self.X(k), self.g.Pose2(*p))
@@ -138,10 +139,10 @@ class Gtsam:
             v.insert(self.L(self.ids[name]), np.array(point))
         return v
 
-    def poses(self, values, n: int) -> np.ndarray:
+    def poses(self, values: Any, n: int) -> np.ndarray:
         return np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(self.X(k)) for k in range(n))])
 
-    def lm(self, graph: Any, initial):
+    def lm(self, graph: Any, initial: Any) -> Any:
         params = self.g.LevenbergMarquardtParams()
         params.setMaxIterations(200)
         return self.g.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
@@ -169,7 +170,7 @@ def checkpoints(n: int) -> list[int]:
     return sorted(set(range(CHECKPOINT, n + 1, CHECKPOINT)) | {n})
 
 
-def run_ours(settings: dict[str, Any], steps: list[dict[str, Any]], g: Gtsam, robust: dict | None = None) -> Run:
+def run_ours(settings: dict[str, Any], steps: list[dict[str, Any]], g: Gtsam, robust: dict[str, Any] | None = None) -> Run:
     s = SE2Settings.parse({**settings, "robust": robust})
     parsed = [s.parse_step(raw) for raw in steps]  # the service parses at its boundary
     slam = SE2SLAM(s)

@@ -29,6 +29,8 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -93,7 +95,7 @@ REPAINT = """async () => {
 }"""
 
 
-def timed(action) -> float:
+def timed(action: Callable[[], object]) -> float:
     start = time.perf_counter()
     action()
     return (time.perf_counter() - start) * 1000
@@ -107,7 +109,7 @@ def post_data(http: httpx.Client, sid: str, steps: list[Any]) -> None:
 
 def step_latencies(http: httpx.Client, sid: str, steps: list[Any], first_seq: int) -> list[float]:
     bodies = [{"seq": seq, "measurements": m, "motion": d} for seq, (m, d) in enumerate(steps, start=first_seq)]
-    return [timed(lambda body=body: http.post(f"/sessions/{sid}/steps", json=body)) for body in bodies]
+    return [timed(partial(http.post, f"/sessions/{sid}/steps", json=body)) for body in bodies]
 
 
 def wheel_notches(page: Page, notches: int = 40) -> str:
@@ -206,7 +208,7 @@ def main() -> None:
                         http.post(f"/sessions/{sid}/steps", json={"seq": seq, "measurements": m, "motion": d})
                         seq, poses = seq + 1, poses + 1
                         drawn = f'#trajectory[data-poses="{poses}"]'
-                        follow.append(timed(lambda drawn=drawn: page.wait_for_selector(drawn)))
+                        follow.append(timed(partial(page.wait_for_selector, drawn)))
                     print(f"a step posted -> drawn:   {summary(follow)}   (pushed over /follow; target p50 <= 150 ms)")
                     watched = step_latencies(http, sid, more[100 + args.follow :][:100], seq)
                     print(f"the page's own refresh: {page.text_content('#stats dd:last-of-type')}")

@@ -98,7 +98,7 @@ def test_every_block_says_how_it_is_checked() -> None:
 
 
 @pytest.mark.parametrize("block", of_kind("sh-by"), ids=str)
-def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block: str) -> None:
+def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block: Block) -> None:
     runner = (ROOT / block.arg).read_text()
     for line in commands(block.text):
         assert line in runner, f"{block}: {block.arg} does not run {line!r}"

@@ -11,6 +11,7 @@ import json
 import random
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import httpx
@@ -18,8 +19,9 @@ import pytest
 
 from clients.robot import make_data
 from slam_service.engine import create
+from slam_service.testing import SlamService
+from slam_service.testing_pg import PostgresCluster
 from tests.conftest import ServiceFactory
-from tests.pg import PostgresCluster
 
 SETTINGS = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0}
 
@@ -36,8 +38,11 @@ def reference(steps: list[dict[str, Any]]) -> dict[str, Any]:
     return json.loads(json.dumps({"steps": slam.steps, "poses": slam.poses().tolist(), "landmarks": slam.landmarks()}))
 
 
+Replicas = Callable[..., list[SlamService]]  # n -> n replicas
+
+
 @pytest.fixture
-def replicas(service: ServiceFactory, postgres_url: str):
+def replicas(service: ServiceFactory, postgres_url: str) -> Replicas:
     """Start ``n`` replicas on one new database."""
     return lambda n=2: [service(db_path=postgres_url) for _ in range(n)]
 
@@ -55,7 +60,7 @@ def post(url: str, path: str, body: object, deadline: float, **headers: str) -> 
         time.sleep(0.05)
 
 
-def test_steps_sent_to_random_replicas_give_the_single_process_estimate(replicas) -> None:
+def test_steps_sent_to_random_replicas_give_the_single_process_estimate(replicas: Replicas) -> None:
     a, b = replicas()
     steps = steps_of(40, seed=3)
     chance = random.Random(7)
@@ -79,7 +84,7 @@ def test_steps_sent_to_random_replicas_give_the_single_process_estimate(replicas
             assert conflict.status_code == 409 and conflict.json()["expected_seq"] == len(steps)
 
 
-def test_a_delete_through_one_replica_is_seen_by_the_other(replicas) -> None:
+def test_a_delete_through_one_replica_is_seen_by_the_other(replicas: Replicas) -> None:
     a, b = replicas()
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
     step = steps_of(1, seed=1)[0]
@@ -91,7 +96,7 @@ def test_a_delete_through_one_replica_is_seen_by_the_other(replicas) -> None:
         assert answer.status_code == 404 and answer.json()["code"] == "not_found", answer.text
 
 
-def test_kill_9_of_a_replica_three_times_mid_stream_loses_nothing(replicas) -> None:
+def test_kill_9_of_a_replica_three_times_mid_stream_loses_nothing(replicas: Replicas) -> None:
     a, b = replicas()
     steps = steps_of(60, seed=5)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -109,7 +114,7 @@ def test_kill_9_of_a_replica_three_times_mid_stream_loses_nothing(replicas) -> N
         assert httpx.get(f"{svc.url}/sessions/{sid}/estimate").json() == expected
 
 
-def test_two_clients_racing_on_one_session_through_two_replicas(replicas) -> None:
+def test_two_clients_racing_on_one_session_through_two_replicas(replicas: Replicas) -> None:
     a, b = replicas()
     steps = steps_of(30, seed=9)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -133,7 +138,7 @@ def test_two_clients_racing_on_one_session_through_two_replicas(replicas) -> Non
     assert httpx.get(f"{b.url}/sessions/{sid}/estimate").json() == reference(steps)
 
 
-def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas, postgres_cluster: PostgresCluster) -> None:
+def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas: Replicas, postgres_cluster: PostgresCluster) -> None:
     (a,) = replicas(1)
     steps = steps_of(20, seed=11)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -152,7 +157,7 @@ def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing
     assert httpx.get(f"{a.url}/sessions/{sid}/estimate").json() == reference(steps)
 
 
-def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(replicas) -> None:
+def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(replicas: Replicas) -> None:
     a, b = replicas()
     first = httpx.post(f"{a.url}/sessions", json=SETTINGS, headers={"Idempotency-Key": "k1"})
     again = httpx.post(f"{b.url}/sessions", json=SETTINGS, headers={"Idempotency-Key": "k1"})
@@ -169,7 +174,7 @@ def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(rep
     assert reused.status_code == 409 and reused.json()["code"] == "idempotency_conflict"
 
 
-def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas, postgres_cluster: PostgresCluster) -> None:
+def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas: Replicas, postgres_cluster: PostgresCluster) -> None:
     (a,) = replicas(1)
     assert httpx.get(f"{a.url}/readyz").json()["status"] == "ready"
     postgres_cluster.stop("immediate")

@@ -21,6 +21,7 @@ from slam_service.client import (
     Rejected,
     SeqConflict,
     ServiceError,
+    Session,
     Unauthorized,
     Unreachable,
 )
@@ -84,7 +85,7 @@ def test_unavailable_answers_are_retried_until_one_succeeds() -> None:
 
 
 def test_each_problem_code_raises_its_own_type_with_what_the_caller_needs() -> None:
-    problems = {
+    problems: dict[str, tuple[int, dict[str, Any], type[ServiceError]]] = {
         "/a": (429, {"detail": "poses", "code": "quota_exceeded", "limit": "SLAM_MAX_POSES"}, QuotaExceeded),
         "/b": (413, {"detail": "big", "code": "limit_exceeded", "limit": "SLAM_MAX_BODY_BYTES"}, LimitExceeded),
         "/c": (409, {"detail": "key", "code": "idempotency_conflict"}, IdempotencyConflict),
@@ -113,7 +114,7 @@ def test_the_async_client_drives_a_session_as_the_sync_one(service: ServiceFacto
     url = service().url
     steps = [{"measurements": [[1, 19.46 - i, 23.84]], "motion": [-1.0, -1.5]} for i in range(40)]
 
-    async def drive() -> tuple[dict[str, Any], Estimate, str, list[Any]]:
+    async def drive() -> tuple[Session, Estimate, str, list[int]]:
         async with AsyncClient(url) as client:
             sid = (await client.create_session(SETTINGS, name="async"))["id"]
             first = await client.post_step(sid, 0, steps[0])
@@ -121,7 +122,7 @@ def test_the_async_client_drives_a_session_as_the_sync_one(service: ServiceFacto
             with pytest.raises(SeqConflict) as conflict:
                 await client.post_step(sid, 5, steps[0])
             assert conflict.value.expected_seq == 1
-            advanced = []
+            advanced: list[int] = []
             await client.stream_steps(sid, steps, advanced=lambda: advanced.append(1))  # resumes at seq 1
             detail = await client.session(sid)
             return detail, await client.estimate(sid), await client.export(sid, "csv"), advanced

@@ -6,6 +6,7 @@ transport (what is sent, in what order); the end-to-end ones run against a real
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import math
@@ -31,14 +32,14 @@ def drive(*argv: str) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
-def args(*argv: str):
+def args(*argv: str) -> argparse.Namespace:
     return resolved(parser().parse_args(list(argv)))
 
 
 class StandIn:
     """Answers as the SE(2) contract says, with the truth as its estimate; keeps every request."""
 
-    def __init__(self, poses: Any, landmarks, closures: Any) -> None:
+    def __init__(self, poses: Any, landmarks: Any, closures: Any) -> None:
         self.requests: list[httpx.Request] = []
         self.poses, self.landmarks, self.closures = poses, landmarks, closures
 
@@ -56,6 +57,7 @@ class StandIn:
 def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth() -> None:
     plan = simulated(args("--model", "se2", "--steps", "300", "--seed", "3", "--false-loop-closures", "0.1",
                           "--robust", "cauchy:2"))
+    assert plan.true_poses is not None and plan.true_landmarks is not None
     truth = [list(p) for p in plan.true_poses]
     closures = [(lc[0], k) for k, s in enumerate(plan.steps) for lc in s["loop_closures"]]
     estimate = [[x + 0.3, y - 0.4, t] for x, y, t in truth]  # 0.5 m off everywhere
@@ -74,6 +76,7 @@ def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth() -> None:
     assert estimate_request.url.path == "/sessions/s-1/estimate"
     assert result.pose_rmse == pytest.approx(0.5)  # ATE: positions only, no alignment
     assert result.landmark_rmse == 0.0
+    assert result.false_loop_closures is not None and result.loop_closures is not None
     assert len(result.false_loop_closures) > 0 and set(result.false_loop_closures) <= set(result.loop_closures)
 
 

@@ -32,7 +32,7 @@ def se2_result(n: int = 50, **kwargs: Any) -> Result:
     return Result(**{**base, **kwargs})
 
 
-def collections_labelled(fig: Any, prefix: str):
+def collections_labelled(fig: Any, prefix: str) -> list[Any]:
     return [c for c in fig.axes[0].collections if str(c.get_label()).startswith(prefix)]
 
 

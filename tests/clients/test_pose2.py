@@ -13,7 +13,7 @@ from clients.pose2 import between, compose, inverse, wrap
 from .se2_reference import matrix, pose
 
 
-def random_pose(rng: random.Random):
+def random_pose(rng: random.Random) -> tuple[float, float, float]:
     return (rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-math.pi, math.pi))
 
 

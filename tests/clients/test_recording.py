@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from clients.recording import RecordingError, load
+from clients.formats import RecordingError
+from clients.recording import load
 
 
 def test_notebook_data_list(tmp_path: Path) -> None:

@@ -57,7 +57,7 @@ def test_window_is_square_not_round() -> None:
 def test_window_is_tested_after_the_noise() -> None:
     # rand() = +0.5, noise 2 -> +1 on both axes
     r = robot(0.75, measurement_range=10.0, measurement_noise=2.0)
-    r.landmarks = [[59.5, 50], [40.5, 50]]  # true dx 9.5 -> 10.5 (out); -9.5 -> -8.5 (in)
+    r.landmarks = [[59.5, 50.0], [40.5, 50.0]]  # true dx 9.5 -> 10.5 (out); -9.5 -> -8.5 (in)
     assert [m[0] for m in r.sense()] == [1]
 
 
@@ -260,7 +260,7 @@ def test_se2_data_fits_its_own_noise_model_under_an_independent_least_squares() 
     cj, ck = closures[:, 0].astype(int), closures[:, 1].astype(int)
     sk, sl = sightings[:, 0].astype(int), sightings[:, 1].astype(int)
 
-    def f(v: Any):
+    def f(v: Any) -> np.ndarray:
         poses, marks = v[: 3 * n].reshape(n, 3), v[3 * n:].reshape(-1, 2)
         prior = wrapped_last((poses[0] - s["initial_pose"])[None]) / p_sig
         odometry = wrapped_last(vector_relative(poses[:-1], poses[1:]) - motion) / m_sig

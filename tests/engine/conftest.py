@@ -1,5 +1,6 @@
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -7,7 +8,7 @@ VICTORIA_PARK = Path(__file__).resolve().parents[2] / "data" / "victoria_park_li
 
 
 @pytest.fixture(scope="session")
-def victoria_park():
+def victoria_park() -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """(header, steps) of the real data set that ships with the project (data/)."""
     header, *lines = VICTORIA_PARK.read_text().splitlines()
     return json.loads(header), [json.loads(line) for line in lines]

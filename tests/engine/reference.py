@@ -18,7 +18,8 @@ def weight(noise: float, noise_model: str) -> float:
     return 1.0 / noise if noise_model == "seed" else 1.0 / noise**2
 
 
-def triplets(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"):
+def triplets(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"
+) -> tuple[list[int], list[int], list[float], np.ndarray, list[str]]:
     """Ω's entries and ξ for ``data`` = [[measurements, motion(, motion_noise)], ...].
 
     Variables: poses 0..N-1, then landmarks in order of first sighting. Returns
@@ -33,7 +34,7 @@ def triplets(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, n
     xi = np.zeros((n_poses + len(ids), 2))
     xi[0] = start
 
-    def constrain(a: Any, b: Any, d, w) -> None:  # b - a = d with weight w
+    def constrain(a: Any, b: Any, d: Any, w: float) -> None:  # b - a = d with weight w
         rows.extend((a, b, a, b))
         cols.extend((a, b, b, a))
         vals.extend((w, w, -w, -w))
@@ -49,7 +50,8 @@ def triplets(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, n
     return rows, cols, vals, xi, list(ids)
 
 
-def dense_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"):
+def dense_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """The notebook's way: a dense Ω, interleaved x0, y0, x1, ..., and a dense inverse."""
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)
@@ -61,7 +63,8 @@ def dense_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any
     return mu, omega, xi.ravel(), ids
 
 
-def sparse_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"):
+def sparse_solve(data: Any, start: Any, motion_noise: Any, measurement_noise: Any, noise_model: str="seed"
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A sparse direct batch solve of the same system (one matrix, two right-hand sides)."""
     rows, cols, vals, xi, ids = triplets(data, start, motion_noise, measurement_noise, noise_model)
     n = len(xi)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -58,7 +59,7 @@ def angle(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def numeric_jacobian(h, x: np.ndarray, j: int, eps: float = 1e-6) -> np.ndarray:
+def numeric_jacobian(h: Callable[[np.ndarray, int], np.ndarray], x: np.ndarray, j: int, eps: float = 1e-6) -> np.ndarray:
     cols = []
     for c in range(len(x)):
         e = np.zeros(len(x))
@@ -122,7 +123,7 @@ def random_step(seed: int) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np
     n = int(rng.integers(1, 5))
     r = 3 if bearing else 2
     pose = np.array([*rng.normal(0, 1, 2), rng.uniform(-math.pi, math.pi)])[:r]
-    centre = pose[:2] + rng.uniform(3, 8) * np.array([math.cos(a := rng.uniform(-math.pi, math.pi)), math.sin(a)])
+    centre = pose[:2] + rng.uniform(3, 8) * np.array([math.cos(t := rng.uniform(-math.pi, math.pi)), math.sin(t)])
     landmarks = centre + rng.normal(0, rng.uniform(0.2, 1.5), (n, 2))
     dim = r + 2 * n
     a = rng.normal(0, 1, (dim, dim)) * rng.uniform(0.05, 0.4)

@@ -17,7 +17,7 @@ from .reference import dense_solve, sparse_solve
 
 # The two priors a fold can leave: dense (Σ₀, the default for small maps) and sparse (Ω factored, for
 # large ones), the sparse one forced from the first fold on, with a small active set to fold often.
-PRIORS = {"dense": {}, "sparse": {"sparse_above": 0, "sparse_active_limit": 12}}
+PRIORS: dict[str, dict[str, Any]] = {"dense": {}, "sparse": {"sparse_above": 0, "sparse_active_limit": 12}}
 prior = pytest.mark.parametrize("prior", list(PRIORS))
 
 
@@ -88,8 +88,10 @@ step = st.tuples(
     sparse_active_limit=st.one_of(st.none(), st.sampled_from([2, 3, 7])),
 )
 def test_random_worlds_match_a_sparse_batch_solve_after_every_step(
-    steps: Any, noise_model: str, active_limit: int, motion_noise: Any, measurement_noise: Any, sparse_active_limit
+    steps: Any, noise_model: str, active_limit: int, motion_noise: Any, measurement_noise: Any,
+    sparse_active_limit: int | None,
 ) -> None:
+    sparse: dict[str, Any]
     sparse = {} if sparse_active_limit is None else {"sparse_above": 0, "sparse_active_limit": sparse_active_limit}
     slam = GraphSLAM(world_size=100.0, motion_noise=motion_noise, measurement_noise=measurement_noise,
                      noise_model=noise_model, active_limit=active_limit, **sparse)
@@ -136,7 +138,7 @@ def test_the_landmarks_of_a_step_alone_match_a_sparse_batch_solve(active_limit: 
         if t % 50 == 49:
             _, truth = sparse_solve(world.data[: t + 1], (100.0, 100.0), 2.0, 2.0)
             sighted = [m[0] for m in measurements]
-            old = slam.landmark_ids[: 5]
+            old: list[Any] = slam.landmark_ids[: 5]
             for ids in (sighted, old, old + sighted + old[:2]):
                 some = slam.landmarks(ids)
                 assert list(some) == list(dict.fromkeys(ids))
@@ -167,7 +169,7 @@ def test_reading_the_estimate_or_covariances_changes_no_later_float(prior: str) 
 
 
 @pytest.mark.parametrize("prior", ["dense", "sparse"])
-def test_victoria_park_matches_a_sparse_batch_solve(victoria_park, prior: str) -> None:
+def test_victoria_park_matches_a_sparse_batch_solve(victoria_park: tuple[dict[str, Any], list[dict[str, Any]]], prior: str) -> None:
     header, steps = victoria_park
     sparse = {"sparse_above": 0} if prior == "sparse" else {}  # the default active set: 7,000 steps
     slam = GraphSLAM(world_size=1.0, motion_noise=header["motion_noise"],

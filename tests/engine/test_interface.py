@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import pytest
 
 from slam_service.engine import Bounds, InvalidInput, create, parse_settings
+from slam_service.engine.point.settings import Step as PointStep
 from slam_service.engine.validation import MAX_LANDMARK_ID
 
 POINT = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
@@ -17,7 +18,7 @@ def test_ids_become_text_and_numbers_floats() -> None:
     b = POINT.parse_step({"measurements": [["5", 1.0, 2.0], ["x", 1.5, -2.0, 3.0]], "motion": (3.0, 4.0),
                           "motion_noise": 1.0})
     assert a == b and a.landmarks == {"5", "x"}
-    assert all(type(v) is float for m in a.measurements for v in (m.dx, m.dy))
+    assert all(type(v) is float for m in cast(PointStep, a).measurements for v in (m.dx, m.dy))
 
 
 def test_a_stored_step_decodes_to_the_very_step() -> None:
@@ -63,7 +64,7 @@ def test_bounds_are_checked_in_the_one_parse_and_named() -> None:
         ({"measurements": []}, "motion is required"),
     ]:
         with pytest.raises(InvalidInput) as error:
-            POINT.parse_step(raw, bounds)
+            POINT.parse_step(cast(dict[str, Any], raw), bounds)
         assert words in str(error.value)
 
 

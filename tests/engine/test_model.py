@@ -34,7 +34,7 @@ BAD_STEPS = [
 ]
 
 
-def snapshot(slam: GraphSLAM):
+def snapshot(slam: GraphSLAM) -> tuple[Any, ...]:
     return slam.steps, slam.landmark_ids, slam.mu().copy(), slam.information()[0].toarray()
 
 

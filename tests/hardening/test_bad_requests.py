@@ -12,7 +12,7 @@ its step count and the list of sessions are as before.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -90,13 +90,13 @@ def replaced(base: dict[str, Any], field: str, value: object) -> dict[str, Any]:
     return body if value is MISSING else {**body, field: value}
 
 
-def field_cases(route: str, path: str, base: dict[str, Any], field: str, values: dict[str, Any], names: str | None = None):
+def field_cases(route: str, path: str, base: dict[str, Any], field: str, values: dict[str, Any], names: str | None = None) -> Iterator[Case]:
     for label, value in values.items():
         body = encode(replaced(base, field, value))
         yield Case(f"{route} {field}: {label}", "POST", path, body, names=names or field)
 
 
-def session_cases():
+def session_cases() -> Iterator[Case]:
     route, path = "create session", "/sessions"
     yield from field_cases(route, path, SETTINGS, "world_size", {**POSITIVE, "null": None})
     for field in ("motion_noise", "measurement_noise"):
@@ -116,7 +116,7 @@ def session_cases():
     yield from body_cases(route, path, [1, "x", None, []])
 
 
-def step_cases():
+def step_cases() -> Iterator[Case]:
     route, path = "step", "/sessions/{sid}/steps"
     seqs = {
         "negative": -1, "fraction": 1.5, "string": "1", "bool": True, "list": [1], "object": {},
@@ -155,7 +155,7 @@ def step_cases():
     yield from body_cases(route, path, [[], 1, "x", None])
 
 
-def data_cases():
+def data_cases() -> Iterator[Case]:
     route, path = "data", "/sessions/{sid}/data"
     good = [[[1, 1.0, 2.0]], [1.0, 1.0]]
     entries = {
@@ -171,7 +171,7 @@ def data_cases():
     yield from body_cases(route, path, [{}, 1, "x", None])
 
 
-def body_cases(route: str, path: str, not_the_type: list[Any]):
+def body_cases(route: str, path: str, not_the_type: list[Any]) -> Iterator[Case]:
     """Bodies of the wrong JSON type, that are no JSON, or that come as another content type."""
     for value in not_the_type:
         yield Case(f"{route} body: {json.dumps(value)}", "POST", path, encode(value), names="body")
@@ -184,7 +184,7 @@ def body_cases(route: str, path: str, not_the_type: list[Any]):
                    content_type=kind)
 
 
-def query_and_route_cases():
+def query_and_route_cases() -> Iterator[Case]:
     for label, value in {"not a boolean": "maybe", "empty": "", "number": "2"}.items():
         path = f"/sessions/{{sid}}/estimate?covariance={value}"
         yield Case(f"estimate ?covariance: {label}", "GET", path, names="covariance")

@@ -33,7 +33,6 @@ from schemathesis.specs.openapi.checks import (
 
 from slam_service.api import create_app
 from slam_service.config import Config
-from tests.conftest import AppFactory
 from tests.helpers import SETTINGS
 
 CHECKS = [
@@ -68,7 +67,7 @@ def a_real_session(app: FastAPI) -> str:
 @schema.parametrize()
 # derandomize: the same requests on every run, so that CI does not fail by the luck of the draw
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-def test_every_answer_matches_the_openapi_document(case: Any, app: AppFactory) -> None:
+def test_every_answer_matches_the_openapi_document(case: Any, app: FastAPI) -> None:
     params = case.path_parameters or {}
     if "session_id" in params and zlib.crc32(str(params["session_id"]).encode()) % 4:
         params["session_id"] = a_real_session(app)

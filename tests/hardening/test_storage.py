@@ -160,7 +160,8 @@ def test_a_read_only_database_is_a_503_until_it_is_writable_again(service: Servi
         sid = new_session(http)
         for seq in range(10):
             assert post_step(http, sid, seq).json() == REFERENCE.answers[seq]
-        with immutable(svc.db, svc.db.with_name(svc.db.name + "-wal")):
+        db = Path(svc.db)
+        with immutable(db, db.with_name(db.name + "-wal")):
             assert_every_write_refused(http, sid, 10)
             assert_every_write_refused(http, sid, 10)  # and again: a failure leaves no half-open transaction
     assert_recovers(svc, sid, 10, 20)

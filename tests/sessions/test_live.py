@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
+import numpy as np
 import pytest
 
 from clients.robot import make_data
@@ -13,7 +14,7 @@ from slam_service.engine.point import PointSLAM
 from slam_service.errors import QuotaExceeded, SeqConflict, SessionNotFound
 from slam_service.limits import Limits
 from slam_service.sessions import Registry
-from slam_service.store import SQLiteStore, StoreError
+from slam_service.store import Snapshot, SQLiteStore, StoredStep, StoreError
 
 SETTINGS = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
 
@@ -28,7 +29,7 @@ class FailingStore(SQLiteStore):
 
     fail_next = False
 
-    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key=None):
+    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key: str | None = None) -> Any:
         if self.fail_next:
             self.fail_next = False
             raise StoreError("disk full")
@@ -46,7 +47,7 @@ class CountingStore(SQLiteStore):
     def loads(self) -> int:
         return len(self.loaded)
 
-    def load_steps(self, session_id: str, start: int=0, stop=None):
+    def load_steps(self, session_id: str, start: int=0, stop: int | None = None) -> list[StoredStep]:
         self.loaded.append(start)
         return super().load_steps(session_id, start, stop)
 
@@ -75,7 +76,7 @@ def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path
     live.step(1, steps[1])
     apply = PointSLAM.apply
 
-    def fail_once(self, step: dict[str, Any]):
+    def fail_once(self: object, step: dict[str, Any]) -> None:
         monkeypatch.setattr(PointSLAM, "apply", apply)
         raise MemoryError
 
@@ -102,7 +103,7 @@ def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path: Path
     for seq in (0, 17, 29):  # retries of old and newest steps, answered by replay
         retry = again.step(seq, bodies(30)[seq], include_poses=True)
         assert retry.pose == answers[seq].pose and retry.landmarks == answers[seq].landmarks
-        assert (retry.poses == answers[seq].poses).all()
+        assert np.all(retry.poses == answers[seq].poses)
 
 
 def test_seq_rules(tmp_path: Path) -> None:
@@ -137,12 +138,12 @@ def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never
     for seq, step in enumerate(steps[:33]):
         live.step(seq, step)
     reopened = CountingStore(path)
-    assert reopened.latest_snapshot(live.id).seq == 30  # the last multiple of 10 crossed
+    assert cast(Snapshot, reopened.latest_snapshot(live.id)).seq == 30  # the last multiple of 10 crossed
     again = Registry(reopened, snapshot_every=10).get(live.id)
     answers = [again.step(32, steps[32], include_poses=True)]  # the newest step's retry, from the snapshot and tail
     answers += [again.step(seq, step, include_poses=True) for seq, step in enumerate(steps[33:], 33)]
     for got, want in zip(answers, expected[32:], strict=True):
-        assert got.pose == want.pose and got.landmarks == want.landmarks and (got.poses == want.poses).all()
+        assert got.pose == want.pose and got.landmarks == want.landmarks and np.all(got.poses == want.poses)
     assert reopened.loaded == [30]  # one load: the tail after the snapshot, never the whole log
 
 

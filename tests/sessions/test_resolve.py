@@ -43,9 +43,9 @@ def resolves(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """PointModel.resolve replaced by one that decides; the list it returns counts the steps it was asked."""
     asked: list[int] = []
 
-    def resolve(self, slam: Any, steps: Any):
+    def resolve(self: object, slam: Any, steps: Any) -> list[Resolved[Any]]:
         asked.append(len(steps))
-        out = []
+        out: list[Resolved[Any]] = []
         for step in steps:
             ids = tuple(None if m.landmark == "aside" else f"d{m.landmark}" for m in step.measurements)
             kept = tuple(m._replace(landmark=i) for m, i in zip(step.measurements, ids, strict=True) if i)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, cast
 from urllib.parse import urlsplit
 
 import psycopg
@@ -22,8 +22,7 @@ from slam_service.store import (
     open_store,
 )
 from slam_service.store.postgres import SCHEMA_VERSION, PostgresStore
-from slam_service.testing_pg import TcpProxy, _free_port
-from tests.pg import PostgresCluster
+from slam_service.testing_pg import ExternalServer, PostgresCluster, TcpProxy, _free_port
 from tests.store import rows
 
 
@@ -32,7 +31,7 @@ def record(session_id: str, tenant: str = "") -> SessionRecord:
 
 
 @pytest.fixture
-def replicas(postgres_url: str):
+def replicas(postgres_url: str) -> Iterator[list[Store]]:
     """Two stores on one database, as two replicas of the service would hold."""
     pair = [open_store(postgres_url), open_store(postgres_url)]
     yield pair
@@ -40,7 +39,7 @@ def replicas(postgres_url: str):
         store.close()
 
 
-def race(*calls: Callable[[], Any]):
+def race(*calls: Callable[..., Any]) -> list[Any]:
     """Run the calls at once (released together by a barrier); each one's result or exception."""
     start = threading.Barrier(len(calls))
     outcomes: list[object] = [None] * len(calls)
@@ -66,7 +65,7 @@ def test_a_postgresql_url_opens_a_shared_store(postgres_url: str) -> None:
     store.close()
 
 
-def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas) -> None:
+def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas: list[Store]) -> None:
     a, b = replicas
     a.create_session(record("s"))
     for seq in range(20):
@@ -80,7 +79,7 @@ def test_two_replicas_racing_on_one_seq_store_exactly_one(replicas) -> None:
     assert a.count_steps("s") == b.count_steps("s") == 20
 
 
-def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas) -> None:
+def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas: list[Store]) -> None:
     a, b = replicas
     for n in range(10):
         key = f"k{n}"
@@ -96,7 +95,7 @@ def test_two_replicas_racing_with_one_idempotency_key_make_one_session(replicas)
     assert a.count_sessions("alice") == 10
 
 
-def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas) -> None:
+def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas: list[Store]) -> None:
     a, b = replicas
     a.create_session(record("s"))
     outcomes = race(
@@ -107,11 +106,12 @@ def test_two_replicas_racing_with_one_key_for_steps_store_them_once(replicas) ->
     assert a.count_steps("s") == 2
 
 
-def test_a_delete_through_one_replica_is_session_missing_through_the_other(replicas) -> None:
+def test_a_delete_through_one_replica_is_session_missing_through_the_other(replicas: list[Store]) -> None:
     a, b = replicas
     a.create_session(record("s"))
     b.append_steps("s", 0, rows("s0"))
     assert a.delete_session("s")
+    call: Callable[[], object]
     for call in (
         lambda: b.append_steps("s", 1, rows("s1")),
         lambda: b.append_steps("s", 0, rows("s0")),
@@ -124,7 +124,7 @@ def test_a_delete_through_one_replica_is_session_missing_through_the_other(repli
             call()
 
 
-def test_a_replica_sees_the_steps_another_stored(replicas) -> None:
+def test_a_replica_sees_the_steps_another_stored(replicas: list[Store]) -> None:
     a, b = replicas
     a.create_session(record("s"))
     a.append_steps("s", 0, rows("s0", "s1", "s2"))
@@ -238,10 +238,10 @@ def test_replicas_starting_together_make_the_schema_once(postgres_url: str) -> N
 
 
 @pytest.fixture
-def proxied(postgres_server):
+def proxied(postgres_server: PostgresCluster | ExternalServer) -> Iterator[tuple[TcpProxy, str]]:
     """A database reached through a proxy on loopback, which the test may cut or freeze."""
     url = postgres_server.create_database()
-    proxy = TcpProxy(urlsplit(url).port)
+    proxy = TcpProxy(cast(int, urlsplit(url).port))
     yield proxy, proxy.url_of(url)
     proxy.close()
 
@@ -311,7 +311,7 @@ def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgr
         holder.start()
         waiting = "SELECT count(*) FROM pg_locks WHERE NOT granted"
         deadline = time.monotonic() + 30
-        while blocker.execute(waiting).fetchone()[0] == 0:  # until the holder's insert waits on the lock
+        while cast("tuple[int]", blocker.execute(waiting).fetchone())[0] == 0:  # until the holder's insert waits on the lock
             assert time.monotonic() < deadline and holder.is_alive()
             time.sleep(0.01)
         with pytest.raises(StoreError, match="couldn't get a connection"):

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import IO, cast
 
 import pytest
 
@@ -47,7 +48,7 @@ INSERT INTO steps VALUES ('s', 0, 'a'), ('s', 1, 'b'), ('t', 0, 'c');
 """
 
 
-def old_file(path: Path, script: str):
+def old_file(path: Path, script: str) -> Path:
     db = sqlite3.connect(path)
     db.executescript(script)
     db.close()
@@ -131,7 +132,7 @@ def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_p
     path = tmp_path / "slam.db"
     holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
     try:
-        assert holder.stdout.readline() == "open\n"
+        assert cast(IO[str], holder.stdout).readline() == "open\n"
         with pytest.raises(StoreError) as refused:
             SQLiteStore(path)
         message = str(refused.value)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import pytest
 
@@ -73,7 +75,7 @@ def test_what_was_decided_comes_back_beside_what_was_sent_one_step_or_many(store
     store.append_steps("s", 0, decided[:1])  # one step: the backends' single-row statement
     store.append_steps("s", 1, decided[1:])  # many, NULL among them
     assert store.load_steps("s") == decided
-    assert store.get_step("s", 0) == decided[0] and store.get_step("s", 1).resolved is None
+    assert store.get_step("s", 0) == decided[0] and cast(StoredStep, store.get_step("s", 1)).resolved is None
 
 
 def test_an_append_over_a_stored_index_stores_none_of_its_steps(store: Store) -> None:
@@ -98,7 +100,7 @@ def test_an_append_past_a_gap_is_refused_and_stores_nothing(store: Store) -> Non
 
 def test_a_missing_session_is_session_missing_for_every_step_method_and_not_a_store_error(store: Store) -> None:
     store.create_session(record("other"))
-    calls = {
+    calls: dict[str, Callable[[], object]] = {
         "append at 0": lambda: store.append_steps("ghost", 0, rows("s0")),
         "append at 3": lambda: store.append_steps("ghost", 3, rows("s3", "s4")),
         "append with a key": lambda: store.append_steps("ghost", 0, rows("s0"), idempotency_key="k"),
@@ -130,7 +132,7 @@ def test_each_tenant_lists_and_counts_only_its_own_sessions(store: Store) -> Non
     store.create_session(record("t2", 3.0, "alice"))
     assert [r.id for r in store.list_sessions("alice")] == ["t1", "t2"]
     assert [r.id for r in store.list_sessions("")] == ["a"] and store.list_sessions("bob") == []
-    assert store.get_session("t1").tenant == "alice"
+    assert cast(SessionRecord, store.get_session("t1")).tenant == "alice"
     assert (store.count_sessions("alice"), store.count_sessions("bob"), store.count_sessions()) == (2, 0, 3)
 
 

@@ -11,6 +11,7 @@ sighting, a landmark placed where it was first seen.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,11 +39,11 @@ def angle(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def between_error(a: Any, b: Any, measured) -> np.ndarray:
+def between_error(a: Any, b: Any, measured: Any) -> np.ndarray:
     return logmap(np.linalg.inv(matrix(measured)) @ np.linalg.inv(matrix(a)) @ matrix(b))
 
 
-def bearing_range_error(p: Any, landmark, distance, bearing) -> np.ndarray:
+def bearing_range_error(p: Any, landmark: Any, distance: float, bearing: float) -> np.ndarray:
     local = np.linalg.inv(matrix(p)) @ np.array([landmark[0], landmark[1], 1.0])
     return np.array([angle(math.atan2(local[1], local[0]) - bearing), math.hypot(local[0], local[1]) - distance])
 
@@ -57,9 +58,11 @@ class Graph:
         closure_noise = header.get("loop_closure_noise") or motion_noise
         sighting_noise = header.get("measurement_noise", [0.5, 0.05])
         self.kernel = header.get("robust")
-        self.betweens, self.sightings, self.ids = [], [], {}
+        self.betweens: list[tuple[Any, ...]] = []
+        self.sightings: list[tuple[Any, ...]] = []
+        self.ids: dict[str, int] = {}
         poses = [self.prior[0]]
-        landmarks = []
+        landmarks: list[np.ndarray] = []
         for k, step in enumerate(steps):
             for m in step.get("measurements", []):
                 name = str(m[0])
@@ -78,7 +81,7 @@ class Graph:
         self.n_poses = len(poses)
         self.x0 = np.concatenate([np.ravel(poses), np.ravel(landmarks) if landmarks else np.zeros(0)])
 
-    def split(self, x: Any):
+    def split(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
         return x[: 3 * self.n_poses].reshape(-1, 3), x[3 * self.n_poses:].reshape(-1, 2)
 
     def _weights(self, squared: float, robust: bool) -> tuple[float, float]:
@@ -90,13 +93,14 @@ class Graph:
             return (0.5 * squared, 1.0) if e <= c else (c * e - 0.5 * c * c, c / e)
         return 0.5 * c * c * math.log(1.0 + squared / (c * c)), c * c / (c * c + squared)
 
-    def factors(self) -> list[tuple[object, np.ndarray, bool]]:
+    def factors(self) -> list[tuple[Callable[..., np.ndarray], np.ndarray, bool]]:
         """(whitened residual of the factor's own variables, their indices in x, robust)."""
-        def pose(k):
+        def pose(k: int) -> np.ndarray:
             return np.arange(3 * k, 3 * k + 3)
-        def point(i):
+        def point(i: int) -> np.ndarray:
             return np.arange(3 * self.n_poses + 2 * i, 3 * self.n_poses + 2 * i + 2)
         mean, sigma = self.prior
+        out: list[tuple[Callable[..., np.ndarray], np.ndarray, bool]]
         out = [(lambda v, m=mean, s=sigma: logmap(np.linalg.inv(matrix(m)) @ matrix(v)) / s, pose(0), False)]
         for a, b, measured, sigma, robust in self.betweens:
             out.append((lambda v, m=measured, s=sigma: between_error(v[:3], v[3:], m) / s,
@@ -158,6 +162,6 @@ class Graph:
         return np.linalg.inv(j.T @ j)
 
 
-def compose(p: Any, d) -> np.ndarray:
+def compose(p: Any, d: Any) -> np.ndarray:
     m = matrix(p) @ matrix(d)
     return np.array([m[0, 2], m[1, 2], math.atan2(m[1, 0], m[0, 0])])

@@ -1,6 +1,7 @@
 """Residuals and Jacobians against central differences and GTSAM's formulas; angles; kernels."""
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,7 @@ from .reference import bearing_range_error, between_error, logmap, matrix
 rng = np.random.default_rng(7)
 
 
-def numeric(f, x: Any, h: float=1e-4):
+def numeric(f: Callable[[Any], np.ndarray], x: Any, h: float=1e-4) -> np.ndarray:
     """Central differences; h = 1e-4 since the reference log cancels digits at small angles."""
     cols = []
     for i in range(len(x)):
@@ -30,7 +31,7 @@ def numeric(f, x: Any, h: float=1e-4):
     return np.stack(cols, axis=1)
 
 
-def poses(n: int, angles=None):
+def poses(n: int, angles: Any = None) -> np.ndarray:
     p = rng.uniform(-5, 5, (n, 3))
     p[:, 2] = rng.uniform(-math.pi, math.pi, n) if angles is None else angles
     return p
@@ -50,7 +51,7 @@ def test_wrap_is_the_angle_of_the_rotation_in_the_half_open_interval() -> None:
 
 
 @pytest.mark.parametrize("theta", ANGLES)
-def test_log_compose_between_match_homogeneous_matrices(theta) -> None:
+def test_log_compose_between_match_homogeneous_matrices(theta: float) -> None:
     a, b = poses(1)[0], poses(1, [theta])[0]
     np.testing.assert_allclose(log(b[None])[0], logmap(matrix(b)), atol=1e-9)
     m = matrix(a) @ matrix(b)
@@ -62,7 +63,7 @@ def test_log_compose_between_match_homogeneous_matrices(theta) -> None:
 
 
 @pytest.mark.parametrize("theta", ANGLES)
-def test_between_residual_and_jacobians(theta) -> None:
+def test_between_residual_and_jacobians(theta: float) -> None:
     a, measured = poses(1)[0], poses(1)[0]
     # b such that the error's angle is theta: near ±π the residual wraps
     b = compose(compose(a[None], measured[None]), np.array([[0.3, -0.2, theta]]))[0]
@@ -75,14 +76,14 @@ def test_between_residual_and_jacobians(theta) -> None:
 def test_prior_residual_and_jacobian() -> None:
     p, mean = poses(1)[0], poses(1)[0]
     r, j = prior_residual(p[None], mean[None])
-    def reference(x: Any):
+    def reference(x: Any) -> np.ndarray:
         return logmap(np.linalg.inv(matrix(mean)) @ matrix(x))
     np.testing.assert_allclose(r[0], reference(p), atol=1e-9)
     np.testing.assert_allclose(j[0], numeric(reference, p), atol=1e-5)
 
 
 @pytest.mark.parametrize("bearing", [0.0, 1.0, math.pi - 1e-6, -math.pi + 1e-6])
-def test_bearing_range_residual_and_jacobians(bearing) -> None:
+def test_bearing_range_residual_and_jacobians(bearing: float) -> None:
     p = poses(1)[0]
     landmark = p[:2] + rng.uniform(-8, 8, 2)
     measured = np.array([np.linalg.norm(landmark - p[:2]) + 0.3, bearing])
@@ -104,17 +105,17 @@ def test_vectorized_rows_are_independent() -> None:
 
 
 # GTSAM's noiseModel::mEstimator, written out: loss(e) and weight(e) of the whitened norm e
-def huber(e, k):
+def huber(e: float, k: float) -> tuple[float, float]:
     return (e * e / 2, 1.0) if abs(e) <= k else (k * abs(e) - k * k / 2, k / abs(e))
 
 
-def cauchy(e, k):
+def cauchy(e: float, k: float) -> tuple[float, float]:
     return k * k / 2 * math.log(1 + e * e / (k * k)), k * k / (k * k + e * e)
 
 
 @pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
 @pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name: str, reference, scale) -> None:
+def test_kernels_match_gtsam_definitions(name: str, reference: Callable[[float, float], tuple[float, float]], scale: float) -> None:
     kernel = Kernel(name, scale)
     for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
         loss, weight = reference(e, scale)

@@ -97,7 +97,7 @@ def test_per_item_sigmas() -> None:
 
 
 def test_a_landmark_seen_once_is_where_it_was_seen() -> None:
-    steps = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
+    steps: list[dict[str, Any]] = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
              {"motion": [1.0, 0.0, 0.1]}]
     slam = run({}, steps)
     x, y = slam.landmarks()["tree"]
@@ -107,7 +107,7 @@ def test_a_landmark_seen_once_is_where_it_was_seen() -> None:
 
 
 @pytest.mark.parametrize("kernel", ["huber", "cauchy"])
-def test_robust_kernels_against_the_reference(kernel) -> None:
+def test_robust_kernels_against_the_reference(kernel: str) -> None:
     steps = square()
     steps[9]["loop_closures"] = [[2, 5.0, -3.0, 2.0]]  # a false loop closure
     steps[6]["measurements"][1][1] += 4.0  # a wrong range
