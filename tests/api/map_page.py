@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page
@@ -10,7 +10,7 @@ if TYPE_CHECKING:
 
 def view_box(page: Page) -> tuple[float, float, float, float]:
     """The map's viewBox: (left, top, width, height) in SVG units, where a world point (x, y) is at (x, -y)."""
-    left, top, width, height = map(float, page.get_attribute("#map", "viewBox").split())
+    left, top, width, height = map(float, cast(str, page.get_attribute("#map", "viewBox")).split())
     return left, top, width, height
 
 
@@ -43,7 +43,7 @@ def _on_page(page: Page, px: float, py: float) -> tuple[float, float]:
     return left + px, top + py
 
 
-def _wait_for_new_view(page: Page, before: str) -> None:
+def _wait_for_new_view(page: Page, before: str | None) -> None:
     page.wait_for_function("before => document.getElementById('map').getAttribute('viewBox') !== before", arg=before)
 
 

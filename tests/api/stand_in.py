@@ -40,7 +40,7 @@ class StandIn:
             return {"id": sid, **settings, "counts": counts}
 
         @app.get("/sessions/{sid}/estimate")
-        def estimate(sid: str, covariance: bool = False) -> JSONResponse:  # as is: 10,000 poses encode in ms
+        def session_estimate(sid: str, covariance: bool = False) -> JSONResponse:  # as is: 10,000 poses encode in ms
             self._known(sid)
             answer = self.estimate if covariance else {k: v for k, v in self.estimate.items() if k != "covariance"}
             return JSONResponse(answer)

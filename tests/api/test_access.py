@@ -14,9 +14,10 @@ import pytest
 from httpx import Client
 
 from clients.drive import run
-from slam_service.access import Keys, Unauthorized
+from slam_service.access import Keys
 from slam_service.cli import refusal
 from slam_service.config import Config, ConfigError
+from slam_service.errors import Unauthorized
 from slam_service.testing import InProcess, SlamService, slam_service_command
 from tests.conftest import AppFactory, ServiceFactory
 
@@ -30,13 +31,13 @@ def auth(secret: str) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def keyed(module_app: AppFactory):
+def keyed(module_app: AppFactory) -> InProcess:
     """The app in process with the keys; each test makes sessions of its own."""
     return module_app(env={"SLAM_API_KEYS": KEYS})
 
 
 @pytest.fixture(scope="module")
-def keyed_process(module_service: ServiceFactory):
+def keyed_process(module_service: ServiceFactory) -> SlamService:
     """A real process with the keys: for what it prints, and for slam-drive, which needs a URL."""
     return module_service(env={"SLAM_API_KEYS": KEYS})
 
@@ -138,9 +139,9 @@ def test_the_process_never_prints_a_secret(keyed_process: SlamService) -> None:
 
 
 def test_every_secret_is_compared_in_constant_time(monkeypatch: pytest.MonkeyPatch) -> None:
-    compared = []
+    compared: list[Any] = []
 
-    def compare_digest(a: Any, b: Any):
+    def compare_digest(a: Any, b: Any) -> bool:
         compared.append(b)
         return a == b
 

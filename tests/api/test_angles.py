@@ -41,7 +41,7 @@ WRAPPED = [
 
 
 @pytest.fixture(scope="module")
-def svc(module_service: ServiceFactory):
+def svc(module_service: ServiceFactory) -> SlamService:
     return module_service()
 
 

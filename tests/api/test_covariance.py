@@ -6,6 +6,7 @@ which never imports the engine), and inverted densely, as the notebook would.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import httpx
@@ -42,7 +43,7 @@ def dense_covariances(settings: dict[str, Any], data: list[Any]) -> tuple[np.nda
     )
     sigma = np.linalg.inv(omega)
     n = len(data) + 1
-    block = lambda v: sigma[2 * v : 2 * v + 2, 2 * v : 2 * v + 2]  # noqa: E731
+    block: Callable[[int], np.ndarray] = lambda v: sigma[2 * v : 2 * v + 2, 2 * v : 2 * v + 2]  # noqa: E731
     return block(n - 1), {str(ident): block(n + j) for j, ident in enumerate(ids)}
 
 

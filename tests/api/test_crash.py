@@ -16,7 +16,7 @@ from tests.conftest import AppFactory, ServiceFactory
 from tests.helpers import SETTINGS, eventually, post_until_acknowledged, steps_of
 
 
-def uninterrupted(http: httpx.Client, steps: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict]:
+def uninterrupted(http: httpx.Client, steps: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Every step's answer and the final estimate from a run nobody disturbed (the app in process)."""
     sid = http.post("/sessions", json=SETTINGS).json()["id"]
     answers = [http.post(f"/sessions/{sid}/steps", json={"seq": i, **s}).json() for i, s in enumerate(steps)]
@@ -81,8 +81,8 @@ def test_a_step_committed_just_before_the_crash_answers_its_retry(service: Servi
     svc.kill()
     # What the service had committed when it died: the last step, written as it writes it.
     store = SQLiteStore(svc.db)
-    step = parse_settings(SETTINGS).parse_step(steps[-1])
-    store.append_steps(sid, len(steps) - 1, [StoredStep(step.to_json())])
+    parsed = parse_settings(SETTINGS).parse_step(steps[-1])
+    store.append_steps(sid, len(steps) - 1, [StoredStep(parsed.to_json())])
     store.close()
     svc.restart()
 

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import httpx
-from playwright.sync_api import BrowserContext
 
 from tests.conftest import ServiceFactory
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -29,7 +33,7 @@ def test_swagger_ui_renders_every_operation_offline(browser: BrowserContext, ref
         " b.querySelector('.opblock-summary-path').dataset.path])",
     )
     assert {tuple(pair) for pair in shown} == expected and len(shown) == len(expected)
-    assert "Online Graph SLAM" in page.text_content(".information-container")
+    assert "Online Graph SLAM" in cast(str, page.text_content(".information-container"))
     page.screenshot(path="/tmp/docs.png")
     assert refused == [] and errors == []
 

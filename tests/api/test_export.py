@@ -20,9 +20,9 @@ from evo.tools import file_interface
 
 from tests.conftest import AppFactory
 
-SE2 = {"model": "se2", "motion_noise": [0.1, 0.2, 0.02], "measurement_noise": [0.5, 0.05],
+SE2: dict[str, Any] = {"model": "se2", "motion_noise": [0.1, 0.2, 0.02], "measurement_noise": [0.5, 0.05],
        "loop_closure_noise": [0.3, 0.3, 0.03], "initial_pose": [1.0, 2.0, 0.5]}
-SE2_STEPS = [
+SE2_STEPS: list[dict[str, Any]] = [
     {"measurements": [[7, 12.1, 0.42], ["tree", 5.0, -1.0, 0.25, 0.01]], "motion": [1.0, 0.0, 0.05]},
     {"measurements": [[7, 11.2, 0.40]], "motion": [1.0, 0.1, 7.0]},  # dθ 7 rad: sent, wrapped
     {"measurements": [], "loop_closures": [[0, 2.0, 0.1, 0.15]], "motion": [0.5, 0.0, -0.1],
@@ -30,8 +30,8 @@ SE2_STEPS = [
     {"measurements": [["tree", 4.0, 9.0]], "loop_closures": [[1, 1.0, 0.0, 0.1, 0.5, 0.6, 0.07]],
      "motion": [0.5, 0.0, 0.0]},
 ]
-POINT = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 3.0, "noise_model": "gaussian"}
-POINT_STEPS = [
+POINT: dict[str, Any] = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 3.0, "noise_model": "gaussian"}
+POINT_STEPS: list[dict[str, Any]] = [
     {"measurements": [[1, 19.46, 23.84], ["b", -13.2, 11.71, 1.5]], "motion": [-12.26, -15.8]},
     {"measurements": [[1, 31.5, 39.1]], "motion": [-12.0, -15.0], "motion_noise": 4.0},
 ]
@@ -41,14 +41,14 @@ def _wrap(angle: float) -> float:
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
-def _session(client: Any, settings: dict[str, Any], steps: Any):
+def _session(client: Any, settings: dict[str, Any], steps: Any) -> tuple[str, dict[str, Any]]:
     sid = client.post("/sessions", json=settings).json()["id"]
     for seq, step in enumerate(steps):
         assert client.post(f"/sessions/{sid}/steps", json={"seq": seq, **step}).status_code == 200
     return sid, client.get(f"/sessions/{sid}/estimate").json()
 
 
-def _export(client: Any, sid: str, fmt: str, tmp_path: Path):
+def _export(client: Any, sid: str, fmt: str, tmp_path: Path) -> Path:
     answer = client.get(f"/sessions/{sid}/export", params={"format": fmt})
     assert answer.status_code == 200, answer.text
     path = tmp_path / f"map.{fmt}"
@@ -56,7 +56,7 @@ def _export(client: Any, sid: str, fmt: str, tmp_path: Path):
     return path
 
 
-def _factors(graph: Any):
+def _factors(graph: Any) -> list[Any]:
     return [graph.at(i) for i in range(graph.size())]
 
 
@@ -84,7 +84,8 @@ def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app: AppFactory, tmp_pa
     number = {ident: len(poses) + i for i, ident in enumerate(landmarks)}  # the documented numbering
 
     # what was sent, as (keys, measured, sigmas); defaults from SE2
-    between, bearing_range = {}, {}
+    between: dict[tuple[int, ...], Any] = {}
+    bearing_range: dict[tuple[int, ...], Any] = {}
     for k, step in enumerate(SE2_STEPS):
         between[(k, k + 1)] = (step["motion"], step.get("motion_noise", SE2["motion_noise"]))
         for j, *rest in step.get("loop_closures", []):
@@ -121,7 +122,8 @@ def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app: AppFa
     graph, values = gtsam.readG2o(str(_export(client, sid, "g2o", tmp_path)), False)
     poses, landmarks = estimate["poses"], estimate["landmarks"]
     number = {ident: len(poses) + i for i, ident in enumerate(landmarks)}
-    sent_motions, sent_sightings = {}, {}
+    sent_motions: dict[tuple[int, ...], Any] = {}
+    sent_sightings: dict[tuple[int, ...], Any] = {}
     for k, step in enumerate(POINT_STEPS):
         sigma = step.get("motion_noise", POINT["motion_noise"])  # gaussian: information 1/σ²
         sent_motions[(k, k + 1)] = (step["motion"], sigma)

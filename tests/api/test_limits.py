@@ -10,10 +10,11 @@ import itertools
 import json
 import select
 import socket
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from http.client import HTTPResponse
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import pytest
@@ -37,7 +38,7 @@ def step(*ids: int | str) -> dict[str, Any]:
 
 
 @pytest.fixture(scope="module")
-def limited(module_service: ServiceFactory):
+def limited(module_service: ServiceFactory) -> SlamService:
     return module_service(env={**LIMITS, "SLAM_API_KEYS": KEYS})
 
 
@@ -45,7 +46,7 @@ _tenants = itertools.count()
 
 
 @pytest.fixture
-def http(limited: SlamService):
+def http(limited: SlamService) -> Iterator[httpx.Client]:
     secret = f"secret-{next(_tenants)}"
     with httpx.Client(base_url=limited.url, headers={"Authorization": f"Bearer {secret}"}, timeout=30.0) as client:
         yield client
@@ -197,10 +198,11 @@ def test_a_busy_session_is_503_with_retry_after_once_the_wait_is_over(app: AppFa
             answer = client.get(f"/sessions/{sid}/estimate")
             return answer if answer.status_code == 503 else None
 
+        busy: list[httpx.Response | None]
         busy = [eventually(estimate_refused, "the waiting step holding its session"),
                 client.post(f"/sessions/{sid}/steps", json=first), client.delete(f"/sessions/{sid}")]
         assert not waiting.done()
-    for answer in busy:
+    for answer in cast(list[httpx.Response], busy):
         assert answer.status_code == 503 and answer.headers["Retry-After"] == "1", answer.text
         assert "busy" in answer.json()["detail"]
     assert waiting.result().json()["seq"] == 0  # the lock free again, the waiting step went in

@@ -31,11 +31,11 @@ class SlowStore(SQLiteStore):
             self.entered.set()
             assert self.release.wait(60), "the test never released the write"
 
-    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key=None):
+    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key: str | None = None) -> Any:
         self._hold(session_id)
         return super().append_steps(session_id, first_seq, steps, idempotency_key)
 
-    def create_session(self, record: Any, idempotency_key=None):
+    def create_session(self, record: Any, idempotency_key: str | None = None) -> Any:
         self._hold("create")
         return super().create_session(record, idempotency_key)
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from slam_service.testing import InProcess
 from tests.conftest import AppFactory
 
 SECRET, OTHER = "metrics-secret-1", "metrics-secret-2"
@@ -32,7 +33,7 @@ def samples(text: str) -> dict[str, float]:
 
 
 @pytest.fixture
-def traffic(app: AppFactory, capsys: pytest.CaptureFixture[str]):
+def traffic(app: AppFactory, capsys: pytest.CaptureFixture[str]) -> tuple[InProcess, str, str]:
     """The app with two tenants after a known mix of answers; its id and what it wrote to stderr."""
     served = app(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
     capsys.readouterr()  # from here on: the traffic's lines only
@@ -52,7 +53,7 @@ def traffic(app: AppFactory, capsys: pytest.CaptureFixture[str]):
     return served, sid, capsys.readouterr().err
 
 
-def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic) -> None:
+def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic: tuple[InProcess, str, str]) -> None:
     served, sid, _ = traffic
     answer = served.client().get("/metrics")  # no key: counts only
     assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/plain; version=0.0.4")
@@ -77,7 +78,7 @@ def log_lines(printed: str) -> list[dict[str, Any]]:
     return [json.loads(line) for line in printed.splitlines()]
 
 
-def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic) -> None:
+def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic: tuple[InProcess, str, str]) -> None:
     _, sid, printed = traffic
     lines = log_lines(printed)
     assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines] == [

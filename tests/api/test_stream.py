@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
+from websockets.frames import Close
 from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
 from clients.robot import make_data
 from slam_service.testing import SlamService
@@ -24,7 +26,7 @@ def ws_url(svc: SlamService, sid: str, query: str = "") -> str:
     return f"{svc.url.replace('http://', 'ws://')}/sessions/{sid}/stream{query}"
 
 
-def new_session(svc: SlamService, headers=None) -> str:
+def new_session(svc: SlamService, headers: dict[str, str] | None = None) -> str:
     return httpx.post(f"{svc.url}/sessions", json=SETTINGS, headers=headers).json()["id"]
 
 
@@ -69,10 +71,10 @@ def test_keys_at_the_handshake_by_header_or_subprotocol_never_the_url(service: S
     sid = new_session(svc, {"Authorization": f"Bearer {KEY}"})
     step = {"seq": 0, **steps_of(make_data(N=2, num_landmarks=2, seed=1).data)[0]}
     for options in ({}, {"additional_headers": {"Authorization": "Bearer wrong"}}):
-        with connect(ws_url(svc, sid), **options) as ws, pytest.raises(ConnectionClosed) as closed:
+        with connect(ws_url(svc, sid), **cast(dict[str, Any], options)) as ws, pytest.raises(ConnectionClosed) as closed:
             ws.recv(timeout=30)
-        assert closed.value.rcvd.code == 4401
-    with connect(ws_url(svc, sid), subprotocols=["slam.v1", f"bearer.{KEY}"]) as ws:
+        assert cast(Close, closed.value.rcvd).code == 4401
+    with connect(ws_url(svc, sid), subprotocols=[Subprotocol("slam.v1"), Subprotocol(f"bearer.{KEY}")]) as ws:
         assert ws.subprotocol == "slam.v1"
         ws.send(json.dumps(step))
         assert json.loads(ws.recv(timeout=30))["seq"] == 0
@@ -84,7 +86,7 @@ def test_a_session_unknown_or_deleted_mid_stream_closes_with_4404(service: Servi
     svc = service()
     with connect(ws_url(svc, "f" * 32)) as ws, pytest.raises(ConnectionClosed) as closed:
         ws.recv(timeout=30)
-    assert closed.value.rcvd.code == 4404
+    assert cast(Close, closed.value.rcvd).code == 4404
     sid = new_session(svc)
     steps = steps_of(make_data(N=4, num_landmarks=2, seed=3).data)
     with connect(ws_url(svc, sid)) as ws:
@@ -95,7 +97,7 @@ def test_a_session_unknown_or_deleted_mid_stream_closes_with_4404(service: Servi
         assert json.loads(ws.recv(timeout=30))["code"] == "not_found"
         with pytest.raises(ConnectionClosed) as closed:
             ws.recv(timeout=30)
-    assert closed.value.rcvd.code == 4404
+    assert cast(Close, closed.value.rcvd).code == 4404
 
 
 def test_streams_past_the_tenants_limit_are_closed_with_4429(service: ServiceFactory) -> None:
@@ -106,7 +108,7 @@ def test_streams_past_the_tenants_limit_are_closed_with_4429(service: ServiceFac
         first.recv(timeout=30)  # the first is open and served
         with connect(ws_url(svc, sid)) as second, pytest.raises(ConnectionClosed) as closed:
             second.recv(timeout=30)
-    assert closed.value.rcvd.code == 4429 and "SLAM_MAX_STREAMS" in closed.value.rcvd.reason
+    assert cast(Close, closed.value.rcvd).code == 4429 and "SLAM_MAX_STREAMS" in cast(Close, closed.value.rcvd).reason
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])
@@ -148,7 +150,7 @@ def test_follow_pushes_what_each_step_changed(service: ServiceFactory) -> None:
     with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{'f' * 32}/follow") as ws, \
             pytest.raises(ConnectionClosed) as closed:
         ws.recv(timeout=30)
-    assert closed.value.rcvd.code == 4404
+    assert cast(Close, closed.value.rcvd).code == 4404
 
 
 def test_a_binary_frame_gets_a_problem_then_close_1003_after_the_steps_before_it(service: ServiceFactory) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import httpx
 import pytest
@@ -40,18 +40,18 @@ CHI2_95 = 5.991464547107979
 
 
 @pytest.fixture
-def svc(service: ServiceFactory):
+def svc(service: ServiceFactory) -> SlamService:
     # Keys are configured so that the pages are tested as they will run on a network.
     return service(env={"SLAM_API_KEYS": f"viewer:{SECRET}"})
 
 
-def open_page(browser: BrowserContext, url: str, errors: list[str], key: str | None = SECRET):
+def open_page(browser: BrowserContext, url: str, errors: list[str], key: str | None = SECRET) -> Page:
     """The page as a user sees it who gave ``key`` earlier in this tab (None: who gave none)."""
     page = browser.new_page()
     if key:
         page.add_init_script(f"sessionStorage.setItem('slam-service-key', {key!r})")
     page.on("pageerror", lambda error: errors.append(str(error)))
-    page.on("console", lambda message: message.type == "error" and errors.append(message.text))
+    page.on("console", lambda message: errors.append(message.text) if message.type == "error" else None)
     page.goto(url)
     return page
 
@@ -98,7 +98,7 @@ def test_the_map_draws_the_session_and_follows_it_live(browser: BrowserContext, 
     for ident, radius in drawn.items():  # each ellipse is the 95% region of the service's covariance
         variance = final["covariance"]["landmarks"][ident][0][0]
         assert radius == pytest.approx(math.sqrt(CHI2_95 * variance), rel=1e-6)
-    x, y = map(float, page.get_attribute("#robot", "data-pose").split())
+    x, y = map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())
     assert (x, y) == pytest.approx(tuple(final["poses"][-1]), abs=1e-9)
     # The data in the world (up to 10 m beyond its edges, where estimates of poses at the edge stray): the
     # world's square is drawn and in view, and so is every point.
@@ -201,7 +201,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser: B
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
     page.wait_for_selector('#landmarks [data-landmark="39"]')
     shown = shown_label_boxes(page)
-    assert 0 < len(shown) < 40 and int(page.get_attribute("#landmarks", "data-labels")) == len(shown)
+    assert 0 < len(shown) < 40 and int(cast(str, page.get_attribute("#landmarks", "data-labels"))) == len(shown)
     assert overlapping(shown) == []
     crosses = screen_boxes(page, ".landmark .x")
     assert len(crosses) == 40 and not any(overlap(label, x) for label in shown for x in crosses)  # no id hides an x
@@ -239,7 +239,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser: Browser
     """The service refuses the page's data requests without the key; the router only watches."""
     seen: list[tuple[str, str | None]] = []
 
-    def watch(route: Route):
+    def watch(route: Route) -> None:
         request = route.request
         seen.append((request.url, request.headers.get("authorization")))
         return route.continue_()
@@ -250,7 +250,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser: Browser
     browser.route(lambda url: url.startswith(f"{svc.url}/sessions") and not url.endswith("/view"), watch)
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [], key=None)
     page.wait_for_selector("#key-form:not([hidden])")
-    assert "needs an access key" in page.text_content("#key-form")
+    assert "needs an access key" in cast(str, page.text_content("#key-form"))
     page.fill("#key-form input", "a wrong key")
     page.click("#key-form button")
     page.wait_for_selector("#key-form:not([hidden]) >> text=refused")
@@ -272,14 +272,14 @@ def test_a_session_too_large_for_dense_omega_says_so(browser: BrowserContext, se
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [])
     page.wait_for_selector('#trajectory[data-poses="12"]')
     page.wait_for_selector("#information:not([hidden])")
-    assert "Not drawn" in page.text_content("#information .note") and "up to 10" in page.text_content("#information")
+    assert "Not drawn" in cast(str, page.text_content("#information .note")) and "up to 10" in cast(str, page.text_content("#information"))
     assert page.is_hidden("#omega") and page.is_hidden("#xi")
 
 
 def test_a_missing_session_says_so(browser: BrowserContext, svc: SlamService) -> None:
     page = open_page(browser, f"{svc.url}/sessions/no-such-session/view", [])
     page.wait_for_selector("#status.error")
-    assert "no such session" in page.text_content("#status")
+    assert "no such session" in cast(str, page.text_content("#status"))
 
 
 def test_the_pages_are_served_without_a_key_and_hold_no_data(svc: SlamService) -> None:

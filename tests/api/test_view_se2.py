@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import httpx
 import numpy as np
@@ -54,7 +54,7 @@ def stand_in() -> Iterator[StandIn]:
     server.stop()
 
 
-def open_map(browser: BrowserContext, url: str, errors: list[str]):
+def open_map(browser: BrowserContext, url: str, errors: list[str]) -> Page:
     page = browser.new_page()
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.goto(f"{url}/sessions/{SID}/view")
@@ -72,7 +72,7 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: Br
     page = open_map(browser, stand_in.url, errors)
     page.wait_for_selector('#trajectory[data-poses="400"]')
     x, y, theta = estimate["poses"][-1]
-    assert list(map(float, page.get_attribute("#robot", "data-pose").split())) == pytest.approx([x, y, theta])
+    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx([x, y, theta])
 
     # The arrow's tip, as the browser puts it on screen, points along θ (y up).
     origin, tip = page.eval_on_selector(
@@ -88,12 +88,12 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: Br
 
     # The pose's 95% ellipse comes from the xy block of its 3x3 covariance.
     xy = np.array(POSE_COVARIANCE)[:2, :2]
-    radii = sorted(float(page.get_attribute("#robot ellipse", key)) for key in ("rx", "ry"))
+    radii = sorted(float(cast(str, page.get_attribute("#robot ellipse", key))) for key in ("rx", "ry"))
     assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.linalg.eigvalsh(xy))), rel=1e-9)
 
     # Loop closures: one faint segment each, hidden and shown again by the toggle.
     assert page.get_attribute("#loop-closures", "data-count") == str(len(estimate["loop_closures"])) == "40"
-    assert page.get_attribute("#loop-closures", "d").count("M") == 40
+    assert cast(str, page.get_attribute("#loop-closures", "d")).count("M") == 40
     page.uncheck("#loops-toggle input")
     assert page.is_hidden("#loop-closures")
     page.check("#loops-toggle input")
@@ -103,12 +103,12 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: Br
     points = [p[:2] for p in estimate["poses"]] + list(estimate["landmarks"].values())
     assert page.locator("#grid .world").count() == 0 and len(in_view(page, points)) == len(points)
     assert page.is_visible(".legend .se2") and page.is_hidden(".legend .point")
-    assert "θ" in page.text_content("#stats") and page.text_content("#status") == "live"
+    assert "θ" in cast(str, page.text_content("#stats")) and page.text_content("#status") == "live"
 
     # The page follows the session: a new pose is drawn.
     stand_in.estimate = {**estimate, "steps": 400, "poses": [*estimate["poses"], [x + 1, y, 0.0]]}
     page.wait_for_selector('#trajectory[data-poses="401"]')
-    assert list(map(float, page.get_attribute("#robot", "data-pose").split())) == pytest.approx([x + 1, y, 0.0])
+    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx([x + 1, y, 0.0])
     page.screenshot(path="/tmp/view-se2.png")
     assert errors == []
 
@@ -130,10 +130,10 @@ def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(
         page.wait_for_selector("#robot ellipse.unbounded")
         fill, _ = ellipse_state(page, "#robot ellipse")
         assert fill == "none"  # no tint over the map: its outline only
-        radii = sorted(float(page.get_attribute("#robot ellipse", key)) for key in ("rx", "ry"))
+        radii = sorted(float(cast(str, page.get_attribute("#robot ellipse", key))) for key in ("rx", "ry"))
         assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.array([600.0, 900.0]))), rel=1e-9)  # as it is
-        assert "wider than the whole map" in page.text_content("#stats")
-        assert ellipse_state(page, '[data-landmark="0"] ellipse') == ["none", "unbounded"]
+        assert "wider than the whole map" in cast(str, page.text_content("#stats"))
+        assert ellipse_state(page, '[data-landmark="0"] ellipse') == ("none", "unbounded")
         fill, kind = ellipse_state(page, '[data-landmark="1"] ellipse')  # a small one keeps its tint
         assert fill != "none" and "unbounded" not in kind
         page.screenshot(path="/tmp/view-se2-unbounded.png")
@@ -147,12 +147,12 @@ def test_an_ellipse_within_the_map_keeps_its_tint(browser: BrowserContext, stand
     page.wait_for_selector('#trajectory[data-poses="400"]')
     fill, kind = ellipse_state(page, "#robot ellipse")
     assert fill != "none" and "unbounded" not in kind
-    assert "wider than the whole map" not in page.text_content("#stats")
+    assert "wider than the whole map" not in cast(str, page.text_content("#stats"))
 
 
 def heading_marks(page: Page) -> list[tuple[float, float, float]]:
     """Each heading mark's origin (world units) and its length in pixels, read from its path."""
-    d = page.get_attribute("#headings", "d")
+    d = cast(str, page.get_attribute("#headings", "d"))
     width = view_box(page)[2] / map_size(page)[0]  # world units a pixel
     marks = []
     for arrow in d.split("M")[1::2]:  # every arrow is "M origin L tip" then "M back L tip L back"
@@ -168,7 +168,7 @@ def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser: BrowserC
     page.wait_for_selector('#trajectory[data-poses="400"]')
     fitted = heading_marks(page)
     assert 10 < len(fitted) < 200  # two laps on top of each other: at most one a lap's stretch of 30 px
-    assert int(page.get_attribute("#headings", "data-count")) == len(fitted)
+    assert int(cast(str, page.get_attribute("#headings", "data-count"))) == len(fitted)
     assert all(length == pytest.approx(11, rel=1e-6) for *_, length in fitted)
 
     x, y, _ = poses[50]
@@ -201,7 +201,7 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser: BrowserContext) -> No
         assert page.is_visible("#trajectory") and page.is_hidden("#trajectory-coarse")
 
         # While the view moves, a trajectory through every 5th pose (and the newest) stands in for it.
-        path = page.get_attribute("#trajectory-coarse", "d")
+        path = cast(str, page.get_attribute("#trajectory-coarse", "d"))
         coarse = [tuple(map(float, point.split())) for point in path[1:].split("L")]
         expected = [*poses[::5], poses[-1]] if 6999 % 5 else poses[::5]
         assert len(coarse) == len(expected) <= 1501
@@ -228,7 +228,7 @@ def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser: Browse
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.goto(f"{svc.url}/sessions/{sid}/view")
     page.wait_for_selector('#trajectory[data-poses="101"]')
-    drawn = list(map(float, page.get_attribute("#robot", "data-pose").split()))
+    drawn = list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split()))
     assert drawn == pytest.approx(estimate["poses"][-1])
     assert page.get_attribute("#loop-closures", "data-count") == str(len(estimate["loop_closures"])) == "12"
     assert page.locator("#grid .world").count() == 0 and page.is_visible(".legend .se2")

@@ -57,7 +57,7 @@ def test_window_is_square_not_round() -> None:
 def test_window_is_tested_after_the_noise() -> None:
     # rand() = +0.5, noise 2 -> +1 on both axes
     r = robot(0.75, measurement_range=10.0, measurement_noise=2.0)
-    r.landmarks = [[59.5, 50.0], [40.5, 50.0]]  # true dx 9.5 -> 10.5 (out); -9.5 -> -8.5 (in)
+    r.landmarks = [[59.5, 50], [40.5, 50]]  # type: ignore[list-item]  # true dx 9.5 -> 10.5 (out); -9.5 -> -8.5 (in)
     assert [m[0] for m in r.sense()] == [1]
 
 
