@@ -347,7 +347,8 @@ def unknown(world: World, joint: bool) -> Run:
         means, sd, pose_cov = engine.map() if ids else (np.empty((0, 2)), np.empty(0), None)
         t1 = time.perf_counter()
         pose = engine.pose
-        near = candidates(model, pose, cast(np.ndarray, pose_cov), means, sd, z, noise) if ids else np.empty(0, dtype=np.intp)
+        near = (candidates(model, pose, cast(np.ndarray, pose_cov), means, sd, z, noise) if ids
+                else np.empty(0, dtype=np.intp))
         t2 = time.perf_counter()
         cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
         t3 = time.perf_counter()

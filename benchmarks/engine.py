@@ -162,7 +162,9 @@ CHECKED = {"W4", "W5"}  # exactness checked every CHECK_EVERY steps as they run
 # -- peers: each yields the newest pose after every step -----------------------
 
 
-def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> Generator[tuple[float, float], None, GraphSLAM]:
+def ours(
+    w: Workload, check: Callable[[int, GraphSLAM], None] | None = None
+) -> Generator[tuple[float, float], None, GraphSLAM]:
     slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise,
                      initial_pose=w.start, noise_model=w.noise_model)
     for k, (measurements, motion) in enumerate(w.data, 1):

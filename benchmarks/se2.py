@@ -74,7 +74,9 @@ def corrupt(steps: list[dict[str, Any]], seed: int = 11) -> tuple[list[dict[str,
 class Gtsam:
     """The factors of a step list as GTSAM builds them, and the values of dead reckoning."""
 
-    def __init__(self, settings: dict[str, Any], steps: list[dict[str, Any]], robust: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, settings: dict[str, Any], steps: list[dict[str, Any]], robust: dict[str, Any] | None = None
+    ) -> None:
         import gtsam
 
         self.g = gtsam
@@ -170,7 +172,9 @@ def checkpoints(n: int) -> list[int]:
     return sorted(set(range(CHECKPOINT, n + 1, CHECKPOINT)) | {n})
 
 
-def run_ours(settings: dict[str, Any], steps: list[dict[str, Any]], g: Gtsam, robust: dict[str, Any] | None = None) -> Run:
+def run_ours(
+    settings: dict[str, Any], steps: list[dict[str, Any]], g: Gtsam, robust: dict[str, Any] | None = None
+) -> Run:
     s = SE2Settings.parse({**settings, "robust": robust})
     parsed = [s.parse_step(raw) for raw in steps]  # the service parses at its boundary
     slam = SE2SLAM(s)

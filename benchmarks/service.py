@@ -130,7 +130,9 @@ def rebuild(steps: int, folder: Path) -> tuple[float, float]:
     return seconds[0], seconds[1]
 
 
-def restart(steps: list[dict[str, Any]], settings: dict[str, Any], sessions: int, per_session: int, folder: Path) -> dict[str, Any]:
+def restart(
+    steps: list[dict[str, Any]], settings: dict[str, Any], sessions: int, per_session: int, folder: Path
+) -> dict[str, Any]:
     """Seconds from starting the process to the first answers, with a database of sessions."""
     svc = SlamService(folder / "restart.db")
     chunk = [[s["measurements"], s["motion"]] for s in steps[:per_session]]

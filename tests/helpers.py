@@ -54,7 +54,8 @@ def new_session(http: httpx.Client, **settings: object) -> str:
 
 
 def post_until_acknowledged(
-    http: httpx.Client, sid: str, seq: int, step: dict[str, Any], deadline: float, on_retry: Callable[[], None] = lambda: None
+    http: httpx.Client, sid: str, seq: int, step: dict[str, Any], deadline: float,
+    on_retry: Callable[[], None] = lambda: None,
 ) -> dict[str, Any]:
     """What a robot does: send the same seq with the same step until the service answers it.
 

@@ -62,7 +62,9 @@ def new_session(client: httpx.Client) -> str:
     {}, auth("wrong"), auth(ALICE + "x"), auth(ALICE[:-1]), {"Authorization": ALICE},
     {"Authorization": f"Basic {ALICE}"}, {"Authorization": "Bearer"},
 ])
-def test_no_key_or_a_wrong_one_is_401_on_every_data_route(keyed: InProcess, alice: Client, headers: dict[str, str]) -> None:
+def test_no_key_or_a_wrong_one_is_401_on_every_data_route(
+    keyed: InProcess, alice: Client, headers: dict[str, str]
+) -> None:
     sid = new_session(alice)
     requests = [("GET", "/sessions"), ("POST", "/sessions"), ("GET", f"/sessions/{sid}"),
                 ("DELETE", f"/sessions/{sid}"), ("POST", f"/sessions/{sid}/steps"),

@@ -19,7 +19,9 @@ def operations(url: str) -> set[tuple[str, str]]:
     return {(method.upper(), path) for path, item in paths.items() for method in item}
 
 
-def test_swagger_ui_renders_every_operation_offline(browser: BrowserContext, refused: list[str], service: ServiceFactory) -> None:
+def test_swagger_ui_renders_every_operation_offline(
+    browser: BrowserContext, refused: list[str], service: ServiceFactory
+) -> None:
     svc = service()
     expected = operations(svc.url)
     page = browser.new_page()

@@ -153,7 +153,9 @@ def test_numbers_too_large_for_a_world_are_422_naming_the_field(http: Client, si
     ("world_size", {"world_size": 1e7}), ("initial_pose[0]", {"initial_pose": [-2e6, 0]}),
     ("motion_noise", {"motion_noise": 0.001}), ("measurement_noise", {"measurement_noise": 1e3}),
 ])
-def test_settings_too_large_for_a_world_are_422_naming_the_field(http: Client, field: str, settings: dict[str, Any]) -> None:
+def test_settings_too_large_for_a_world_are_422_naming_the_field(
+    http: Client, field: str, settings: dict[str, Any]
+) -> None:
     answer = http.post("/sessions", json=settings)
     assert answer.status_code == 422 and answer.json()["detail"].startswith(field), answer.text
     assert http.get("/sessions").json() == []

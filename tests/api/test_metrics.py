@@ -78,7 +78,9 @@ def log_lines(printed: str) -> list[dict[str, Any]]:
     return [json.loads(line) for line in printed.splitlines()]
 
 
-def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic: tuple[InProcess, str, str]) -> None:
+def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
+    traffic: tuple[InProcess, str, str]
+) -> None:
     _, sid, printed = traffic
     lines = log_lines(printed)
     assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines] == [

@@ -9,7 +9,9 @@ import pytest
 from tests.conftest import AppFactory
 
 
-def test_docs_openapi_and_a_body_refused_before_its_route_runs_are_logged_by_route(app: AppFactory, capsys: pytest.CaptureFixture[str]) -> None:
+def test_docs_openapi_and_a_body_refused_before_its_route_runs_are_logged_by_route(
+    app: AppFactory, capsys: pytest.CaptureFixture[str]
+) -> None:
     client = app({"SLAM_MAX_BODY_BYTES": "100"}).client()
     assert client.get("/docs").status_code == 200
     assert client.get("/openapi.json").json()["info"]["title"] == "slam-service"

@@ -138,7 +138,9 @@ def test_two_clients_racing_on_one_session_through_two_replicas(replicas: Replic
     assert httpx.get(f"{b.url}/sessions/{sid}/estimate").json() == reference(steps)
 
 
-def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(replicas: Replicas, postgres_cluster: PostgresCluster) -> None:
+def test_postgresql_stopped_mid_stream_is_503_with_retry_after_and_loses_nothing(
+    replicas: Replicas, postgres_cluster: PostgresCluster
+) -> None:
     (a,) = replicas(1)
     steps = steps_of(20, seed=11)
     sid = httpx.post(f"{a.url}/sessions", json=SETTINGS).json()["id"]
@@ -174,7 +176,9 @@ def test_an_idempotency_key_makes_one_session_and_one_append_across_replicas(rep
     assert reused.status_code == 409 and reused.json()["code"] == "idempotency_conflict"
 
 
-def test_readiness_says_whether_the_database_answers_while_liveness_stays(replicas: Replicas, postgres_cluster: PostgresCluster) -> None:
+def test_readiness_says_whether_the_database_answers_while_liveness_stays(
+    replicas: Replicas, postgres_cluster: PostgresCluster
+) -> None:
     (a,) = replicas(1)
     assert httpx.get(f"{a.url}/readyz").json()["status"] == "ready"
     postgres_cluster.stop("immediate")

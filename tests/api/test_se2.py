@@ -65,7 +65,9 @@ BAD_SE2_STEPS = [
 
 
 @pytest.mark.parametrize("step, names", BAD_SE2_STEPS, ids=[names for _, names in BAD_SE2_STEPS])
-def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(app: AppFactory, step: dict[str, Any], names: Any) -> None:
+def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(
+    app: AppFactory, step: dict[str, Any], names: Any
+) -> None:
     def check(client: httpx.Client) -> None:
         sid = (client.post("/sessions", json=SE2)).json()["id"]
         client.post(f"/sessions/{sid}/steps", json={"seq": 0, **STEPS[0]})
@@ -85,7 +87,9 @@ def test_a_bad_se2_step_is_422_naming_the_field_and_changes_nothing(app: AppFact
     ({"model": "polar"}, "model"),
     ({"world_size": 100, "initial_pose": [1, 2, 3]}, "initial_pose"),
 ])
-def test_bad_settings_of_either_model_are_422_naming_the_field(app: AppFactory, settings: dict[str, Any], names: Any) -> None:
+def test_bad_settings_of_either_model_are_422_naming_the_field(
+    app: AppFactory, settings: dict[str, Any], names: Any
+) -> None:
     def check(client: httpx.Client) -> None:
         answer = client.post("/sessions", json=settings)
         assert answer.status_code == 422 and names in answer.json()["detail"], answer.text

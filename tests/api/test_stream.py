@@ -71,7 +71,7 @@ def test_keys_at_the_handshake_by_header_or_subprotocol_never_the_url(service: S
     sid = new_session(svc, {"Authorization": f"Bearer {KEY}"})
     step = {"seq": 0, **steps_of(make_data(N=2, num_landmarks=2, seed=1).data)[0]}
     for options in ({}, {"additional_headers": {"Authorization": "Bearer wrong"}}):
-        with connect(ws_url(svc, sid), **cast(dict[str, Any], options)) as ws, pytest.raises(ConnectionClosed) as closed:
+        with connect(ws_url(svc, sid), **cast(Any, options)) as ws, pytest.raises(ConnectionClosed) as closed:
             ws.recv(timeout=30)
         assert cast(Close, closed.value.rcvd).code == 4401
     with connect(ws_url(svc, sid), subprotocols=[Subprotocol("slam.v1"), Subprotocol(f"bearer.{KEY}")]) as ws:
@@ -112,7 +112,9 @@ def test_streams_past_the_tenants_limit_are_closed_with_4429(service: ServiceFac
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])
-def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(service: ServiceFactory, sync: str) -> None:
+def test_kill_9_mid_stream_then_resume_from_expected_seq_gives_the_uninterrupted_estimate(
+    service: ServiceFactory, sync: str
+) -> None:
     svc = service(env={"SLAM_SYNC": sync})
     steps = steps_of(make_data(N=121, num_landmarks=8, seed=7).data)
     sid = new_session(svc)

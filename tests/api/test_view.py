@@ -76,7 +76,9 @@ def drawn_landmarks(page: Page) -> dict[str, float]:
     )
 
 
-def test_the_map_draws_the_session_and_follows_it_live(browser: BrowserContext, svc: SlamService, tmp_path: Path) -> None:
+def test_the_map_draws_the_session_and_follows_it_live(
+    browser: BrowserContext, svc: SlamService, tmp_path: Path
+) -> None:
     world = make_data(N=20, num_landmarks=5, seed=4)
     errors: list[str] = []
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -150,7 +152,9 @@ def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser: Br
     assert errors == []
 
 
-def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser: BrowserContext, svc: SlamService) -> None:
+def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(
+    browser: BrowserContext, svc: SlamService
+) -> None:
     errors: list[str] = []
     world = make_data(N=12, num_landmarks=4, seed=3)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -189,7 +193,9 @@ def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser
     assert errors == []
 
 
-def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser: BrowserContext, svc: SlamService) -> None:
+def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(
+    browser: BrowserContext, svc: SlamService
+) -> None:
     errors: list[str] = []
     # 40 landmarks 1 m apart on an 8 x 5 grid: at the world's scale (about 8 px a metre) their ids would pile up.
     grid = [(i, 8.0 + i % 8, 5.0 + i // 8) for i in range(40)]
@@ -272,7 +278,8 @@ def test_a_session_too_large_for_dense_omega_says_so(browser: BrowserContext, se
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [])
     page.wait_for_selector('#trajectory[data-poses="12"]')
     page.wait_for_selector("#information:not([hidden])")
-    assert "Not drawn" in cast(str, page.text_content("#information .note")) and "up to 10" in cast(str, page.text_content("#information"))
+    assert "Not drawn" in cast(str, page.text_content("#information .note"))
+    assert "up to 10" in cast(str, page.text_content("#information"))
     assert page.is_hidden("#omega") and page.is_hidden("#xi")
 
 
@@ -294,7 +301,9 @@ def test_the_pages_are_served_without_a_key_and_hold_no_data(svc: SlamService) -
 
 
 @pytest.mark.parametrize("height", [480, 700, 1100])
-def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser: BrowserContext, svc: SlamService, height: int) -> None:
+def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(
+    browser: BrowserContext, svc: SlamService, height: int
+) -> None:
     errors: list[str] = []
     world = make_data(N=8, num_landmarks=4, seed=2)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:

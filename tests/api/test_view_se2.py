@@ -66,13 +66,16 @@ def in_view(page: Page, points: Any) -> list[Any]:
     return [p for p in points if left <= p[0] <= left + width and top <= -p[1] <= top + height]
 
 
-def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: BrowserContext, stand_in: StandIn) -> None:
+def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(
+    browser: BrowserContext, stand_in: StandIn
+) -> None:
     errors: list[str] = []
     estimate = stand_in.estimate
     page = open_map(browser, stand_in.url, errors)
     page.wait_for_selector('#trajectory[data-poses="400"]')
     x, y, theta = estimate["poses"][-1]
-    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx([x, y, theta])
+    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx(
+        [x, y, theta])
 
     # The arrow's tip, as the browser puts it on screen, points along θ (y up).
     origin, tip = page.eval_on_selector(
@@ -108,7 +111,8 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser: Br
     # The page follows the session: a new pose is drawn.
     stand_in.estimate = {**estimate, "steps": 400, "poses": [*estimate["poses"], [x + 1, y, 0.0]]}
     page.wait_for_selector('#trajectory[data-poses="401"]')
-    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx([x + 1, y, 0.0])
+    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx(
+        [x + 1, y, 0.0])
     page.screenshot(path="/tmp/view-se2.png")
     assert errors == []
 
@@ -213,7 +217,9 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser: BrowserContext) -> No
         stand_in.stop()
 
 
-def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser: BrowserContext, service: ServiceFactory) -> None:
+def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(
+    browser: BrowserContext, service: ServiceFactory
+) -> None:
     """Through the service itself: the page draws the poses, heading and loop closures /estimate gives."""
     svc = service()
     settings = {"model": "se2", "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.2, 0.02]}

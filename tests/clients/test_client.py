@@ -144,7 +144,9 @@ def test_a_stream_refused_for_its_key_raises_unauthorized(service: ServiceFactor
         client.stream_steps(sid, [STEP])
 
 
-def test_the_example_of_docs_client_md_runs_against_a_real_service(service: ServiceFactory, capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_example_of_docs_client_md_runs_against_a_real_service(
+    service: ServiceFactory, capsys: pytest.CaptureFixture[str]
+) -> None:
     text = (Path(__file__).resolve().parents[2] / "docs" / "client.md").read_text()
     example = text.split("```python\n", 1)[1].split("```", 1)[0]
     url = service().url
@@ -170,7 +172,9 @@ def test_the_blocking_stream_works_where_an_event_loop_already_runs(service: Ser
     assert asyncio.run(cell()) == 5
 
 
-def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_makes_one_session(service: ServiceFactory) -> None:
+def test_a_create_retried_after_a_lost_answer_carries_one_idempotency_key_and_makes_one_session(
+    service: ServiceFactory
+) -> None:
     seen: list[str | None] = []
     answers = iter([httpx.Response(503, text="restarting"), httpx.Response(502)])
 

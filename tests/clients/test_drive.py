@@ -214,7 +214,9 @@ def sessions_on(url: str) -> list[Any]:
     ("--report", "a-file/report.json", "Not a directory"),
     ("--plot", "world.nosuchformat", "not .nosuchformat"),
 ])
-def test_output_paths_are_checked_before_the_first_step_is_sent(service: ServiceFactory, tmp_path: Path, flag: str, name: str, says: str) -> None:
+def test_output_paths_are_checked_before_the_first_step_is_sent(
+    service: ServiceFactory, tmp_path: Path, flag: str, name: str, says: str
+) -> None:
     if flag == "--plot":
         pytest.importorskip("matplotlib")
     outputs = tmp_path / "outputs"
@@ -251,7 +253,9 @@ def test_quiet_prints_only_the_summary(service: ServiceFactory, tmp_path: Path) 
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only directory anyway")
-def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(service: ServiceFactory, tmp_path: Path) -> None:
+def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(
+    service: ServiceFactory, tmp_path: Path
+) -> None:
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
@@ -264,7 +268,9 @@ def test_a_report_into_a_read_only_directory_is_refused_before_the_first_step(se
     assert sessions_on(svc.url) == []
 
 
-def test_slam_drive_stream_sends_the_run_over_the_websocket_and_resumes_after_kill_9(service: ServiceFactory, tmp_path: Path) -> None:
+def test_slam_drive_stream_sends_the_run_over_the_websocket_and_resumes_after_kill_9(
+    service: ServiceFactory, tmp_path: Path
+) -> None:
     """The same run streamed gives the same estimate as posted; a kill -9 mid-stream is survived."""
     svc = service()
     posted, streamed = tmp_path / "posted.json", tmp_path / "streamed.json"

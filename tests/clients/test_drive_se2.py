@@ -138,7 +138,9 @@ def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service: Serv
 
 
 @pytest.mark.parametrize("source, poses, closures", [("w100.graph", 100, 197), ("example.graph", 95, 0)])
-def test_replay_of_gtsam_graph_files_end_to_end(service: ServiceFactory, tmp_path: Path, source: str, poses: Any, closures: Any) -> None:
+def test_replay_of_gtsam_graph_files_end_to_end(
+    service: ServiceFactory, tmp_path: Path, source: str, poses: Any, closures: Any
+) -> None:
     gtsam_data = pytest.importorskip("gtsam").__file__
     path = tmp_path / "r.json"
     code, _, err = drive("--url", service().url, "--replay", str(Path(gtsam_data).parent / "Data" / source),
@@ -175,7 +177,9 @@ def _jsonl(path: Path, header: dict[str, Any], steps: list[Any]) -> Path:
     return path
 
 
-def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(service: ServiceFactory, tmp_path: Path) -> None:
+def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(
+    service: ServiceFactory, tmp_path: Path
+) -> None:
     url = service().url
     code, _, err = drive("--url", url, "--quiet", "--replay", str(_jsonl(tmp_path / "bare.jsonl", {"model": "se2"},
                                                                           SE2_LINES)))
@@ -186,7 +190,9 @@ def test_replay_of_a_header_naming_only_the_model_takes_the_service_defaults(ser
         assert listed["motion_noise"] == [0.1, 0.1, 0.02] and listed["initial_pose"] == [0.0, 0.0, 0.0]
 
 
-def test_a_malformed_jsonl_line_fails_the_run_naming_it_and_leaves_no_session(service: ServiceFactory, tmp_path: Path) -> None:
+def test_a_malformed_jsonl_line_fails_the_run_naming_it_and_leaves_no_session(
+    service: ServiceFactory, tmp_path: Path
+) -> None:
     url = service().url
     bad = [SE2_LINES[0], {**SE2_LINES[1], "motion": [1.0, 0.0]}, SE2_LINES[2]]  # line 3: a 2-number motion
     path = _jsonl(tmp_path / "bad.jsonl", {"model": "se2"}, bad)

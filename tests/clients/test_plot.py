@@ -81,7 +81,9 @@ def test_an_unknown_format_is_refused_before_drawing(tmp_path: Path) -> None:
     require(tmp_path / "no-suffix")  # PNG
 
 
-def test_without_matplotlib_the_hint_installs_it_into_the_python_that_runs_slam_drive(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_matplotlib_the_hint_installs_it_into_the_python_that_runs_slam_drive(
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib.backend_bases", None)  # import fails: as if not installed
     with pytest.raises(PlotUnavailable) as missing:
         require("x.png")

@@ -59,7 +59,9 @@ def angle(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def numeric_jacobian(h: Callable[[np.ndarray, int], np.ndarray], x: np.ndarray, j: int, eps: float = 1e-6) -> np.ndarray:
+def numeric_jacobian(
+    h: Callable[[np.ndarray, int], np.ndarray], x: np.ndarray, j: int, eps: float = 1e-6
+) -> np.ndarray:
     cols = []
     for c in range(len(x)):
         e = np.zeros(len(x))

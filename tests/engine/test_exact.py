@@ -116,7 +116,9 @@ def test_a_large_world_matches_a_sparse_batch_solve(active_limit: int, prior: st
 
 @prior
 @pytest.mark.parametrize("active_limit", [8, 256])
-def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(active_limit: int, prior: str) -> None:
+def test_steps_with_more_sightings_than_the_pending_updates_hold_match_the_dense_solve(
+    active_limit: int, prior: str
+) -> None:
     """Every landmark in range of every pose: a step's re-sightings outnumber gaussian.RANK."""
     world = make_data(12, 3 * RANK, 100.0, 200.0, 2.0, 2.0, 20.0, seed=5)
     assert max(len(m) for m, _ in world.data) > RANK
@@ -169,7 +171,9 @@ def test_reading_the_estimate_or_covariances_changes_no_later_float(prior: str) 
 
 
 @pytest.mark.parametrize("prior", ["dense", "sparse"])
-def test_victoria_park_matches_a_sparse_batch_solve(victoria_park: tuple[dict[str, Any], list[dict[str, Any]]], prior: str) -> None:
+def test_victoria_park_matches_a_sparse_batch_solve(
+    victoria_park: tuple[dict[str, Any], list[dict[str, Any]]], prior: str
+) -> None:
     header, steps = victoria_park
     sparse = {"sparse_above": 0} if prior == "sparse" else {}  # the default active set: 7,000 steps
     slam = GraphSLAM(world_size=1.0, motion_noise=header["motion_noise"],

@@ -39,7 +39,9 @@ def snapshot(slam: GraphSLAM) -> tuple[Any, ...]:
 
 
 @pytest.mark.parametrize("measurements, motion, motion_noise, words", BAD_STEPS)
-def test_a_bad_step_is_refused_by_name_and_changes_nothing(measurements: Any, motion: Any, motion_noise: Any, words: str) -> None:
+def test_a_bad_step_is_refused_by_name_and_changes_nothing(
+    measurements: Any, motion: Any, motion_noise: Any, words: str
+) -> None:
     slam = GraphSLAM(world_size=100.0, motion_noise=2.0, measurement_noise=2.0, active_limit=3)
     slam.step([(1, 3.0, 4.0), (2, -1.0, 5.0)], (2.0, 2.0))
     slam.step([(1, 1.0, 2.0)], (2.0, 2.0))

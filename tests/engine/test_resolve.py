@@ -19,7 +19,9 @@ MODELS = [(POINT, POINT_RAW), (SE2, SE2_RAW)]
 
 
 @pytest.mark.parametrize("model, raw", MODELS, ids=["point", "se2"])
-def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_nothing_to_store(model: Any, raw: dict[str, Any]) -> None:
+def test_a_step_whose_sightings_name_their_landmarks_resolves_to_itself_with_nothing_to_store(
+    model: Any, raw: dict[str, Any]
+) -> None:
     slam = model.new()
     step = model.parse_step(raw)
     [resolved] = model.resolve(slam, [step])

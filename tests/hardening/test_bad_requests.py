@@ -90,7 +90,9 @@ def replaced(base: dict[str, Any], field: str, value: object) -> dict[str, Any]:
     return body if value is MISSING else {**body, field: value}
 
 
-def field_cases(route: str, path: str, base: dict[str, Any], field: str, values: dict[str, Any], names: str | None = None) -> Iterator[Case]:
+def field_cases(
+    route: str, path: str, base: dict[str, Any], field: str, values: dict[str, Any], names: str | None = None
+) -> Iterator[Case]:
     for label, value in values.items():
         body = encode(replaced(base, field, value))
         yield Case(f"{route} {field}: {label}", "POST", path, body, names=names or field)
@@ -235,7 +237,9 @@ def problem(http: httpx.Client, sid: str, case: Case) -> str | None:
     return None
 
 
-def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app: AppFactory, figure: Callable[[str, object, str], None]) -> None:
+def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(
+    app: AppFactory, figure: Callable[[str, object, str], None]
+) -> None:
     table = cases()
     assert len({case.label for case in table}) == len(table)  # each row says what it tries
     with app().client(timeout=30.0) as http:

@@ -53,7 +53,9 @@ def read(svc: SlamService, http: httpx.Client, path: str) -> dict[str, Any]:
     return answer.json()
 
 
-def test_kill_9_at_random_points_of_a_stream_loses_nothing(service: ServiceFactory, figure: Callable[[str, object, str], None]) -> None:
+def test_kill_9_at_random_points_of_a_stream_loses_nothing(
+    service: ServiceFactory, figure: Callable[[str, object, str], None]
+) -> None:
     rng = random.Random(SEED)
     steps = steps_of(make_data(N=161, num_landmarks=10, seed=SEED).data)  # 160 steps
     reference = Reference(steps)

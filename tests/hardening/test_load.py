@@ -94,7 +94,9 @@ async def drive_all(urls: list[str], worlds: list[list[dict[str, Any]]]) -> tupl
 
 
 @pytest.mark.parametrize("deployment", ["1 on SQLite", "1 on PostgreSQL", "2 on PostgreSQL"])
-def test_fifty_sessions_in_parallel_lose_and_double_nothing(service: ServiceFactory, figure: Callable[[str, object, str], None], request: pytest.FixtureRequest, deployment: str) -> None:
+def test_fifty_sessions_in_parallel_lose_and_double_nothing(
+    service: ServiceFactory, figure: Callable[[str, object, str], None], request: pytest.FixtureRequest, deployment: str
+) -> None:
     worlds = [steps_of(make_data(N=STEPS + 1, num_landmarks=8, seed=SEED + i).data) for i in range(SESSIONS)]
     replicas, backend = deployment.split(" on ")
     db = request.getfixturevalue("postgres_url") if backend == "PostgreSQL" else None

@@ -154,7 +154,9 @@ def test_a_full_disk_is_a_503_that_loses_nothing_and_passes(service: ServiceFact
 
 
 @pytest.mark.parametrize("sync", ["normal", "full"])  # full: steps commit from the thread pool, not the event loop
-def test_a_read_only_database_is_a_503_until_it_is_writable_again(service: ServiceFactory, immutable_capable: Path, sync: str) -> None:
+def test_a_read_only_database_is_a_503_until_it_is_writable_again(
+    service: ServiceFactory, immutable_capable: Path, sync: str
+) -> None:
     svc = service(db_path=immutable_capable / "slam.db", args=("--sync", sync))
     with httpx.Client(base_url=svc.url, timeout=10.0) as http:
         sid = new_session(http)

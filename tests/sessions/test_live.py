@@ -66,7 +66,9 @@ def test_a_failed_commit_applies_nothing(tmp_path: Path) -> None:
     assert live.step(1, steps[1]).seq == 1  # the same seq goes through once the store works
 
 
-def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     steps = bodies(4)
     reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
     expected = [reference.step(seq, body) for seq, body in enumerate(steps)]

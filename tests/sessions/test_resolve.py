@@ -63,7 +63,9 @@ def reference(raws: list[dict[str, Any]]) -> SLAM:
     return slam
 
 
-def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sent(tmp_path: Path, resolves: list[int]) -> None:
+def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sent(
+    tmp_path: Path, resolves: list[int]
+) -> None:
     store = SQLiteStore(tmp_path / "slam.db")
     live = Registry(store).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), landmarks="sighted") for seq, raw in enumerate(RAW)]
@@ -75,7 +77,9 @@ def test_what_resolve_decides_is_applied_answered_and_stored_beside_what_was_sen
     assert store.load_steps(live.id) == [StoredStep(MODEL.parse_step(raw).to_json(), decisions(raw)) for raw in RAW]
 
 
-def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deciding_again(tmp_path: Path, resolves: list[int]) -> None:
+def test_a_retry_is_what_the_client_sent_and_is_answered_as_decided_without_deciding_again(
+    tmp_path: Path, resolves: list[int]
+) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), include_poses=True, landmarks="sighted")
                for seq, raw in enumerate(RAW)]

@@ -65,7 +65,9 @@ def made_by_the_old_code(target: str, tmp_path: Path, sessions: list[Any]) -> li
     return json.loads(old.stdout)
 
 
-def test_a_database_of_the_old_code_opens_and_every_session_replays_to_the_very_floats(target: str, tmp_path: Path) -> None:
+def test_a_database_of_the_old_code_opens_and_every_session_replays_to_the_very_floats(
+    target: str, tmp_path: Path
+) -> None:
     sessions = [(POINT, POINT_STEPS), (SE2, SE2_STEPS)]
     made = made_by_the_old_code(target, tmp_path, sessions)
     store = open_store(target)  # migrates: the resolved column, NULL for every old step

@@ -257,7 +257,9 @@ def stores_again_within(store: Store, seconds: float) -> None:
             time.sleep(0.05)
 
 
-def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(proxied: tuple[TcpProxy, str]) -> None:
+def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_when_the_path_is_back(
+    proxied: tuple[TcpProxy, str]
+) -> None:
     proxy, url = proxied
     store = PostgresStore(url)
     store.create_session(record("s"))
@@ -277,7 +279,9 @@ def test_a_cut_between_store_and_database_is_a_store_error_at_once_and_healed_wh
     store.close()
 
 
-def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(proxied: tuple[TcpProxy, str]) -> None:
+def test_a_database_that_acknowledges_but_never_answers_fails_the_call_at_its_deadline(
+    proxied: tuple[TcpProxy, str]
+) -> None:
     """Neither the server's statement_timeout nor TCP ends this wait: the store's own deadline does."""
     proxy, url = proxied
     store = PostgresStore(url, statement_timeout=0.5, timeout=2.0)
@@ -311,7 +315,7 @@ def test_a_pool_too_small_for_the_load_is_a_store_error_but_not_an_outage(postgr
         holder.start()
         waiting = "SELECT count(*) FROM pg_locks WHERE NOT granted"
         deadline = time.monotonic() + 30
-        while cast("tuple[int]", blocker.execute(waiting).fetchone())[0] == 0:  # until the holder's insert waits on the lock
+        while cast(Any, blocker.execute(waiting).fetchone())[0] == 0:  # until the holder's insert waits on the lock
             assert time.monotonic() < deadline and holder.is_alive()
             time.sleep(0.01)
         with pytest.raises(StoreError, match="couldn't get a connection"):

@@ -87,7 +87,9 @@ def test_bad_sync_and_unopenable_files_are_errors(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("script", [BEFORE_TENANTS, WITH_TENANTS], ids=["before tenants", "with tenants"])
-def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path: Path, script: str) -> None:
+def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(
+    tmp_path: Path, script: str
+) -> None:
     path = old_file(tmp_path / "old.db", script)
     store = SQLiteStore(path)
     try:

@@ -115,7 +115,9 @@ def cauchy(e: float, k: float) -> tuple[float, float]:
 
 @pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
 @pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name: str, reference: Callable[[float, float], tuple[float, float]], scale: float) -> None:
+def test_kernels_match_gtsam_definitions(
+    name: str, reference: Callable[[float, float], tuple[float, float]], scale: float
+) -> None:
     kernel = Kernel(name, scale)
     for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
         loss, weight = reference(e, scale)

@@ -29,7 +29,9 @@ def apart(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(difference).max())
 
 
-def compare(settings: dict[str, Any], steps: list[dict[str, Any]], pose_tolerance: float) -> tuple[SE2SLAM, Graph, np.ndarray]:
+def compare(
+    settings: dict[str, Any], steps: list[dict[str, Any]], pose_tolerance: float
+) -> tuple[SE2SLAM, Graph, np.ndarray]:
     slam = run(settings, steps)
     graph = Graph(settings, steps)
     optimum = graph.solve()
