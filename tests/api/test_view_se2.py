@@ -117,7 +117,7 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(
     assert errors == []
 
 
-def ellipse_state(page: Page, selector: str) -> tuple[str, str]:
+def ellipse_state(page: Page, selector: str) -> list[str]:
     """The ellipse's computed fill, and its class."""
     return page.eval_on_selector(selector, "e => [getComputedStyle(e).fill, e.getAttribute('class') ?? '']")
 
@@ -137,7 +137,7 @@ def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(
         radii = sorted(float(cast(str, page.get_attribute("#robot ellipse", key))) for key in ("rx", "ry"))
         assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.array([600.0, 900.0]))), rel=1e-9)  # as it is
         assert "wider than the whole map" in cast(str, page.text_content("#stats"))
-        assert ellipse_state(page, '[data-landmark="0"] ellipse') == ("none", "unbounded")
+        assert ellipse_state(page, '[data-landmark="0"] ellipse') == ["none", "unbounded"]
         fill, kind = ellipse_state(page, '[data-landmark="1"] ellipse')  # a small one keeps its tint
         assert fill != "none" and "unbounded" not in kind
         page.screenshot(path="/tmp/view-se2-unbounded.png")
