@@ -28,9 +28,10 @@ import pickle
 import random
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -50,7 +51,7 @@ CHECK_EVERY = 10_000  # steps between exactness checks on W4 and W5
 @dataclass
 class Workload:
     name: str
-    data: list  # [[measurements, [dx, dy]], ...]
+    data: list[Any]  # [[measurements, [dx, dy]], ...]
     world_size: float
     start: tuple[float, float]
     motion_noise: float
@@ -69,7 +70,7 @@ def simulated(name: str, steps: int, landmarks: int, world: float, seed: int = 1
 
 def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurement_range: float,
                          motion_noise: float, measurement_noise: float, distance: float, seed: int,
-                         every_landmark_seen: bool = True) -> list:
+                         every_landmark_seen: bool = True) -> list[Any]:
     """``clients.robot.make_data(...).data``, the same floats, with numpy doing ``sense()``.
 
     make_data loops in Python over every landmark at every step (W5: 5·10⁹
@@ -85,7 +86,7 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
     """
     internal = random.Random(seed).getstate()[1]
     rs = np.random.RandomState()
-    rs.set_state(("MT19937", np.array(internal[:624], dtype=np.uint32), internal[624]))
+    rs.set_state(("MT19937", np.array(internal[:624], dtype=np.uint32), internal[624], 0, 0.0))
     draw = rs.random_sample
     for _ in range(1000):
         x = y = world_size / 2.0
@@ -94,7 +95,7 @@ def make_data_vectorized(N: int, num_landmarks: int, world_size: float, measurem
         seen = np.zeros(num_landmarks, dtype=bool)
         heading = draw() * 2.0 * math.pi
         dx, dy = math.cos(heading) * distance, math.sin(heading) * distance
-        data = []
+        data: list[list[Any]] = []
         for _ in range(N - 1):
             noise = (draw(2 * num_landmarks) * 2.0 - 1.0) * measurement_noise
             mx = marks[:, 0] - x + noise[0::2]
@@ -161,7 +162,9 @@ CHECKED = {"W4", "W5"}  # exactness checked every CHECK_EVERY steps as they run
 # -- peers: each yields the newest pose after every step -----------------------
 
 
-def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> Iterator[tuple[float, float]]:
+def ours(
+    w: Workload, check: Callable[[int, GraphSLAM], None] | None = None
+) -> Generator[tuple[float, float], None, GraphSLAM]:
     slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise,
                      initial_pose=w.start, noise_model=w.noise_model)
     for k, (measurements, motion) in enumerate(w.data, 1):
@@ -172,14 +175,14 @@ def ours(w: Workload, check: Callable[[int, GraphSLAM], None] | None = None) -> 
     return slam  # for timing poses() afterwards
 
 
-def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict]:
+def sparse_reference(w: Workload, steps: int) -> tuple[np.ndarray, dict[str, Any]]:
     """The batch solution of the first ``steps`` steps: Ω from tests/engine/reference.py's
     triplets (written apart from the engine), solved by CHOLMOD with one refinement."""
     import scipy.sparse as sp
     from sksparse.cholmod import cholesky
 
     sys.path.insert(0, str(ROOT / "tests" / "engine"))
-    from reference import triplets
+    from reference import triplets  # type: ignore[import-not-found]  # tests/engine, put on the path above
 
     rows, cols, vals, xi, ids = triplets(w.data[:steps], w.start, w.motion_noise, w.measurement_noise,
                                          w.noise_model)
@@ -227,6 +230,8 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
     params.relinearizeSkip = 1 << 30  # the model is linear: never relinearize
     params.setRelinearizeThreshold(1e9)
     solver = gtsam.ISAM2(params)
+    X: Callable[[int], int]
+    L: Callable[[int], int]
     X, L = (lambda k: gtsam.symbol("x", k)), (lambda j: gtsam.symbol("l", j))
     motion_model = gtsam.noiseModel.Isotropic.Sigma(2, w.sigma(w.motion_noise))
     sight_model = gtsam.noiseModel.Isotropic.Sigma(2, w.sigma(w.measurement_noise))
@@ -234,7 +239,7 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
     graph.add(gtsam.PriorFactorPoint2(X(0), np.array(w.start), gtsam.noiseModel.Isotropic.Sigma(2, 1.0)))
     pose = np.array(w.start, dtype=float)
     values.insert(X(0), pose)
-    seen: set = set()
+    seen: set[Any] = set()
     for k, (measurements, motion) in enumerate(w.data):
         for ident, dx, dy in measurements:
             if ident not in seen:
@@ -251,8 +256,8 @@ def isam2(w: Workload) -> Iterator[tuple[float, float]]:
 
 def notebook(w: Workload) -> Iterator[tuple[float, float]]:
     """Rebuild the dense Ω, ξ of side 2(N + L) and invert it, after every step."""
-    ids: dict = {}
-    weight = (lambda n: 1.0 / n) if w.noise_model == "seed" else (lambda n: 1.0 / n**2)
+    ids: dict[str, Any] = {}
+    weight: Callable[[float], float] = (lambda n: 1.0 / n) if w.noise_model == "seed" else (lambda n: 1.0 / n**2)
     for t in range(1, len(w.data) + 1):
         steps = w.data[:t]
         for measurements, _ in steps[-1:]:
@@ -295,13 +300,13 @@ class PeakMemory:
     """Highest resident set above the start (C++ peers included), from the kernel's
     own high-water mark, reset at the start: no sampling thread to disturb timings."""
 
-    def __enter__(self):
+    def __enter__(self) -> PeakMemory:
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")  # reset VmHWM to the current resident set
         self.base = _status("VmRSS")
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.peak = _status("VmHWM")
 
     @property
@@ -377,7 +382,7 @@ def table(results: list[Result]) -> str:
             ours_same = ref.times[: r.steps].sum()
             ratio = f"{r.total / ours_same:,.1f}×" + ("" if done else " (partial)")
         diff = "—"
-        if ref is not None and r.peer != "ours" and done and r.last is not None:
+        if ref is not None and r.peer != "ours" and done and r.last is not None and ref.last is not None:
             diff = f"{np.abs(np.subtract(r.last, ref.last)).max():.1e}"
         rows.append((
             r.workload, r.peer, f"{r.steps}" + ("" if done else f"/{r.of} ({r.stopped or 'budget'})"),
@@ -387,6 +392,7 @@ def table(results: list[Result]) -> str:
             f"{r.exact:.1e}" if r.exact is not None else "—",
         ))
     widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
+    line: Callable[[Sequence[object]], str]
     line = lambda row: "| " + " | ".join(str(c).ljust(wd) for c, wd in zip(row, widths, strict=False)) + " |"  # noqa: E731
     return "\n".join([line(rows[0]), "|" + "|".join("-" * (wd + 2) for wd in widths) + "|",
                       *map(line, rows[1:])])
@@ -396,7 +402,7 @@ def targets(results: list[Result]) -> list[str]:
     by = {(r.workload, r.peer): r for r in results}
     out = []
 
-    def vs_isam(name: str, factor: float):
+    def vs_isam(name: str, factor: float) -> None:
         o, i = by.get((name, "ours")), by.get((name, "iSAM2"))
         if o and i and i.steps:
             speedup = i.total / o.times[: i.steps].sum()

@@ -44,6 +44,8 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from tests.conftest import AppFactory
+
 if TYPE_CHECKING:
     from tests.conftest import ServiceFactory
 
@@ -92,7 +94,7 @@ def of_kind(kind: str, page: str | None = None) -> list[Block]:
     return [b for b in ALL if b.kind == kind and (page is None or b.page == page)]
 
 
-def test_every_block_says_how_it_is_checked():
+def test_every_block_says_how_it_is_checked() -> None:
     assert len(ALL) > 20 and {"README.md", "docs/client.md", "docs/export.md"} <= set(PAGES)
     unknown = [f"{b} ```{b.kind}" for b in ALL if b.kind not in KINDS]
     assert unknown == [], f"blocks whose info string is none of {sorted(KINDS)}"
@@ -105,7 +107,7 @@ def test_every_block_says_how_it_is_checked():
 
 
 @pytest.mark.parametrize("block", of_kind("sh-by"), ids=str)
-def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block):
+def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block) -> None:
     runner = (ROOT / block.arg).read_text()
     for line in commands(block.text):
         assert line in runner, f"{block}: {block.arg} does not run {line!r}"
@@ -117,18 +119,18 @@ def readme_commands() -> tuple[str, str]:
     return serve.text.strip(), test.text.strip()
 
 
-def test_the_readme_test_command_is_the_first_pytest_line_and_ci_runs_it_verbatim():
+def test_the_readme_test_command_is_the_first_pytest_line_and_ci_runs_it_verbatim() -> None:
     _, test = readme_commands()
     inside = [line for b in blocks("README.md") for line in b.text.splitlines() if "pytest" in line]
     assert inside[0] == test  # what a reader, and a check of the set-up, take for it
     assert test in (ROOT / ".ci" / "run").read_text()
 
 
-def test_the_readme_is_a_page_not_a_manual():
+def test_the_readme_is_a_page_not_a_manual() -> None:
     assert len((ROOT / "README.md").read_text().splitlines()) <= 300
 
 
-def test_the_readme_s_api_table_gives_every_point_setting_the_default_post_sessions_fills_in(app):
+def test_the_readme_s_api_table_gives_every_point_setting_the_default_post_sessions_fills_in(app: AppFactory) -> None:
     """Issue 22: the table made ``world_size`` and the noises look required, though ``POST /sessions {}`` works."""
     (row,) = [line for line in (ROOT / "README.md").read_text().splitlines() if line.startswith("| `POST /sessions`")]
     assert "`{}`" in row
@@ -153,7 +155,7 @@ def packages(command: str) -> set[str]:
     return set(install.group(1).split())
 
 
-def test_the_readme_serve_command_is_the_test_set_up_without_the_tests():
+def test_the_readme_serve_command_is_the_test_set_up_without_the_tests() -> None:
     serve, test = readme_commands()
     assert packages(serve) <= packages(test)
     assert packages(test) - packages(serve) == {"chromium", "postgresql"}  # the tests' own
@@ -163,7 +165,7 @@ def test_the_readme_serve_command_is_the_test_set_up_without_the_tests():
 
 
 @pytest.mark.parametrize("line", [line for b in of_kind("sh-bench") for line in commands(b.text)])
-def test_benchmark_command_lines_are_ones_the_scripts_accept(line):
+def test_benchmark_command_lines_are_ones_the_scripts_accept(line) -> None:
     argv = shlex.split(line)
     if argv[:3] == [".venv/bin/pip", "install", "-e"]:
         extra = re.fullmatch(r"\.\[(\w+)\]", argv[3])
@@ -290,7 +292,7 @@ def page_runs(module_service: ServiceFactory, tmp_path_factory: pytest.TempPathF
 
 
 @pytest.mark.parametrize("page", RUNNABLE)
-def test_the_page_s_commands_run_and_print_what_it_says(page, page_runs):
+def test_the_page_s_commands_run_and_print_what_it_says(page, page_runs) -> None:
     run = page_runs[page]
     if run.skipped:
         pytest.skip(run.skipped)

@@ -12,6 +12,7 @@ import httpx
 from websockets.sync.client import connect
 
 from slam_service.engine import parse_settings
+from tests.conftest import ServiceFactory
 
 SETTINGS = {"world_size": 40.0, "motion_noise": 0.2, "measurement_noise": 0.3, "noise_model": "gaussian",
             "initial_pose": [0.0, 0.0], "association_probability": 0.995, "new_landmark_probability": 0.9999}
@@ -29,7 +30,9 @@ def expected() -> list[list[str | None]]:
     return slam.associations()
 
 
-def test_posted_and_streamed_steps_answer_the_ids_given_and_bad_input_is_refused_naming_the_field(service):
+def test_posted_and_streamed_steps_answer_the_ids_given_and_bad_input_is_refused_naming_the_field(
+    service: ServiceFactory
+) -> None:
     svc = service()
     want = expected()
     assert want[1][0] == want[2][2] == "~0.0" and want[2][0] == "~1.1" and None in want[1]  # the run is telling

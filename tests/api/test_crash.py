@@ -5,29 +5,31 @@ from __future__ import annotations
 import threading
 import time
 from functools import partial
+from typing import Any
 
 import httpx
 
 from clients.robot import make_data
 from slam_service.engine import parse_settings
 from slam_service.store import SQLiteStore, StoredStep
+from tests.conftest import AppFactory, ServiceFactory
 from tests.helpers import SETTINGS, eventually, post_until_acknowledged, steps_of
 
 
-def uninterrupted(http: httpx.Client, steps: list[dict]) -> tuple[list[dict], dict]:
+def uninterrupted(http: httpx.Client, steps: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Every step's answer and the final estimate from a run nobody disturbed (the app in process)."""
     sid = http.post("/sessions", json=SETTINGS).json()["id"]
     answers = [http.post(f"/sessions/{sid}/steps", json={"seq": i, **s}).json() for i, s in enumerate(steps)]
     return answers, http.get(f"/sessions/{sid}/estimate").json()
 
 
-def test_kill_9_mid_stream_then_restart_loses_nothing(service, app):
+def test_kill_9_mid_stream_then_restart_loses_nothing(service: ServiceFactory, app: AppFactory) -> None:
     steps = steps_of(make_data(N=301, num_landmarks=12, world_size=100.0, seed=7).data)
     expected_answers, expected_estimate = uninterrupted(app().client(), steps)
 
     svc = service()
     sids = [httpx.post(f"{svc.url}/sessions", json=SETTINGS).json()["id"] for _ in range(2)]
-    answers: dict[str, list[dict]] = {sid: [] for sid in sids}
+    answers: dict[str, list[dict[str, Any]]] = {sid: [] for sid in sids}
     deadline = time.monotonic() + 120.0
     failures: list[BaseException] = []
 
@@ -66,7 +68,7 @@ def test_kill_9_mid_stream_then_restart_loses_nothing(service, app):
             assert http.post(f"/sessions/{sid}/steps", json={"seq": len(steps), **steps[0]}).status_code == 200
 
 
-def test_a_step_committed_just_before_the_crash_answers_its_retry(service, app):
+def test_a_step_committed_just_before_the_crash_answers_its_retry(service: ServiceFactory, app: AppFactory) -> None:
     """The window between commit and answer: the step is in the file, the client never heard."""
     steps = steps_of(make_data(N=21, num_landmarks=5, seed=2).data)
     expected_answers, expected_estimate = uninterrupted(app().client(), steps)
@@ -79,8 +81,8 @@ def test_a_step_committed_just_before_the_crash_answers_its_retry(service, app):
     svc.kill()
     # What the service had committed when it died: the last step, written as it writes it.
     store = SQLiteStore(svc.db)
-    step = parse_settings(SETTINGS).parse_step(steps[-1])
-    store.append_steps(sid, len(steps) - 1, [StoredStep(step.to_json())])
+    parsed = parse_settings(SETTINGS).parse_step(steps[-1])
+    store.append_steps(sid, len(steps) - 1, [StoredStep(parsed.to_json())])
     store.close()
     svc.restart()
 

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import httpx
+
+from tests.conftest import ServiceFactory
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -12,7 +19,9 @@ def operations(url: str) -> set[tuple[str, str]]:
     return {(method.upper(), path) for path, item in paths.items() for method in item}
 
 
-def test_swagger_ui_renders_every_operation_offline(browser, refused, service):
+def test_swagger_ui_renders_every_operation_offline(
+    browser: BrowserContext, refused: list[str], service: ServiceFactory
+) -> None:
     svc = service()
     expected = operations(svc.url)
     page = browser.new_page()
@@ -26,16 +35,16 @@ def test_swagger_ui_renders_every_operation_offline(browser, refused, service):
         " b.querySelector('.opblock-summary-path').dataset.path])",
     )
     assert {tuple(pair) for pair in shown} == expected and len(shown) == len(expected)
-    assert "Online Graph SLAM" in page.text_content(".information-container")
+    assert "Online Graph SLAM" in cast(str, page.text_content(".information-container"))
     page.screenshot(path="/tmp/docs.png")
     assert refused == [] and errors == []
 
 
-def test_there_is_no_redoc(service):
+def test_there_is_no_redoc(service: ServiceFactory) -> None:
     assert httpx.get(f"{service().url}/redoc").status_code == 404  # its logo would come from redoc.ly
 
 
-def test_the_docs_assets_are_served_from_the_installed_package(service):
+def test_the_docs_assets_are_served_from_the_installed_package(service: ServiceFactory) -> None:
     svc = service()
     with httpx.Client(base_url=svc.url) as http:
         page = http.get("/docs").text

@@ -10,15 +10,19 @@ from __future__ import annotations
 import csv
 import io
 import math
+from pathlib import Path
+from typing import Any
 
 import gtsam
 import numpy as np
 import pytest
 from evo.tools import file_interface
 
-SE2 = {"model": "se2", "motion_noise": [0.1, 0.2, 0.02], "measurement_noise": [0.5, 0.05],
+from tests.conftest import AppFactory
+
+SE2: dict[str, Any] = {"model": "se2", "motion_noise": [0.1, 0.2, 0.02], "measurement_noise": [0.5, 0.05],
        "loop_closure_noise": [0.3, 0.3, 0.03], "initial_pose": [1.0, 2.0, 0.5]}
-SE2_STEPS = [
+SE2_STEPS: list[dict[str, Any]] = [
     {"measurements": [[7, 12.1, 0.42], ["tree", 5.0, -1.0, 0.25, 0.01]], "motion": [1.0, 0.0, 0.05]},
     {"measurements": [[7, 11.2, 0.40]], "motion": [1.0, 0.1, 7.0]},  # dθ 7 rad: sent, wrapped
     {"measurements": [], "loop_closures": [[0, 2.0, 0.1, 0.15]], "motion": [0.5, 0.0, -0.1],
@@ -26,8 +30,8 @@ SE2_STEPS = [
     {"measurements": [["tree", 4.0, 9.0]], "loop_closures": [[1, 1.0, 0.0, 0.1, 0.5, 0.6, 0.07]],
      "motion": [0.5, 0.0, 0.0]},
 ]
-POINT = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 3.0, "noise_model": "gaussian"}
-POINT_STEPS = [
+POINT: dict[str, Any] = {"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 3.0, "noise_model": "gaussian"}
+POINT_STEPS: list[dict[str, Any]] = [
     {"measurements": [[1, 19.46, 23.84], ["b", -13.2, 11.71, 1.5]], "motion": [-12.26, -15.8]},
     {"measurements": [[1, 31.5, 39.1]], "motion": [-12.0, -15.0], "motion_noise": 4.0},
 ]
@@ -37,14 +41,14 @@ def _wrap(angle: float) -> float:
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
-def _session(client, settings, steps):
+def _session(client: Any, settings: dict[str, Any], steps: Any) -> tuple[str, dict[str, Any]]:
     sid = client.post("/sessions", json=settings).json()["id"]
     for seq, step in enumerate(steps):
         assert client.post(f"/sessions/{sid}/steps", json={"seq": seq, **step}).status_code == 200
     return sid, client.get(f"/sessions/{sid}/estimate").json()
 
 
-def _export(client, sid, fmt, tmp_path):
+def _export(client: Any, sid: str, fmt: str, tmp_path: Path) -> Path:
     answer = client.get(f"/sessions/{sid}/export", params={"format": fmt})
     assert answer.status_code == 200, answer.text
     path = tmp_path / f"map.{fmt}"
@@ -52,11 +56,11 @@ def _export(client, sid, fmt, tmp_path):
     return path
 
 
-def _factors(graph):
+def _factors(graph: Any) -> list[Any]:
     return [graph.at(i) for i in range(graph.size())]
 
 
-def test_tum_loads_in_evo_one_pose_per_step_stamped_by_step(app, tmp_path):
+def test_tum_loads_in_evo_one_pose_per_step_stamped_by_step(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     for settings, steps in ((SE2, SE2_STEPS), (POINT, POINT_STEPS)):
         sid, estimate = _session(client, settings, steps)
@@ -72,7 +76,7 @@ def test_tum_loads_in_evo_one_pose_per_step_stamped_by_step(app, tmp_path):
         assert np.allclose(2.0 * np.arctan2(z, w), headings, atol=1e-12)
 
 
-def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app, tmp_path):
+def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     sid, estimate = _session(client, SE2, SE2_STEPS)
     graph, values = gtsam.readG2o(str(_export(client, sid, "g2o", tmp_path)), False)
@@ -80,7 +84,8 @@ def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app, tmp_path):
     number = {ident: len(poses) + i for i, ident in enumerate(landmarks)}  # the documented numbering
 
     # what was sent, as (keys, measured, sigmas); defaults from SE2
-    between, bearing_range = {}, {}
+    between: dict[tuple[int, ...], Any] = {}
+    bearing_range: dict[tuple[int, ...], Any] = {}
     for k, step in enumerate(SE2_STEPS):
         between[(k, k + 1)] = (step["motion"], step.get("motion_noise", SE2["motion_noise"]))
         for j, *rest in step.get("loop_closures", []):
@@ -111,13 +116,14 @@ def test_se2_g2o_loads_in_gtsam_and_equals_what_was_sent(app, tmp_path):
         assert list(values.atPoint2(gtsam.symbol("l", number[ident]))) == point
 
 
-def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app, tmp_path):
+def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     sid, estimate = _session(client, POINT, POINT_STEPS)
     graph, values = gtsam.readG2o(str(_export(client, sid, "g2o", tmp_path)), False)
     poses, landmarks = estimate["poses"], estimate["landmarks"]
     number = {ident: len(poses) + i for i, ident in enumerate(landmarks)}
-    sent_motions, sent_sightings = {}, {}
+    sent_motions: dict[tuple[int, ...], Any] = {}
+    sent_sightings: dict[tuple[int, ...], Any] = {}
     for k, step in enumerate(POINT_STEPS):
         sigma = step.get("motion_noise", POINT["motion_noise"])  # gaussian: information 1/σ²
         sent_motions[(k, k + 1)] = (step["motion"], sigma)
@@ -142,7 +148,7 @@ def test_point_g2o_is_se2_with_heading_zero_and_its_sightings_as_sent(app, tmp_p
         assert (p.x(), p.y(), p.theta()) == (x, y, 0.0)
 
 
-def test_csv_has_every_pose_and_landmark(app, tmp_path):
+def test_csv_has_every_pose_and_landmark(app: AppFactory, tmp_path: Path) -> None:
     client = app().client()
     sid, estimate = _session(client, SE2, SE2_STEPS)
     rows = list(csv.DictReader(io.StringIO(client.get(f"/sessions/{sid}/export?format=csv").text)))
@@ -153,7 +159,7 @@ def test_csv_has_every_pose_and_landmark(app, tmp_path):
     assert found == estimate["landmarks"] and all(r["theta"] == "" for r in rows if r["kind"] == "landmark")
 
 
-def test_an_unknown_format_is_refused_naming_it(app):
+def test_an_unknown_format_is_refused_naming_it(app: AppFactory) -> None:
     client = app().client()
     sid, _ = _session(client, POINT, POINT_STEPS)
     answer = client.get(f"/sessions/{sid}/export?format=ply")

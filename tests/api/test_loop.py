@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import threading
+from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -18,7 +20,7 @@ PATIENCE = 10.0  # seconds: what "not delayed" allows on a loaded machine; the s
 class SlowStore(SQLiteStore):
     """A real SQLite store whose writes for one session (or its creation) wait until released."""
 
-    def __init__(self, path) -> None:
+    def __init__(self, path: Path) -> None:
         super().__init__(path)
         self.slow: str | None = None  # a session id, or "create"
         self.entered = threading.Event()
@@ -29,16 +31,16 @@ class SlowStore(SQLiteStore):
             self.entered.set()
             assert self.release.wait(60), "the test never released the write"
 
-    def append_steps(self, session_id, first_seq, steps, idempotency_key=None):
+    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key: str | None = None) -> Any:
         self._hold(session_id)
         return super().append_steps(session_id, first_seq, steps, idempotency_key)
 
-    def create_session(self, record, idempotency_key=None):
+    def create_session(self, record: Any, idempotency_key: str | None = None) -> Any:
         self._hold("create")
         return super().create_session(record, idempotency_key)
 
 
-async def _while_held(store: SlowStore, slow_request, others) -> list[httpx.Response]:
+async def _while_held(store: SlowStore, slow_request: Any, others: Any) -> list[httpx.Response]:
     """Start ``slow_request``; once its write is held, ``others`` must all be answered; then release it."""
     held = asyncio.create_task(slow_request)
     assert await asyncio.to_thread(store.entered.wait, PATIENCE)
@@ -50,7 +52,7 @@ async def _while_held(store: SlowStore, slow_request, others) -> list[httpx.Resp
     return [await held, *answers]
 
 
-def run(tmp_path, scenario) -> None:
+def run(tmp_path: Path, scenario: Any) -> None:
     store = SlowStore(tmp_path / "slam.db")
 
     async def main() -> None:
@@ -62,7 +64,7 @@ def run(tmp_path, scenario) -> None:
     asyncio.run(main())
 
 
-def test_a_slow_commit_delays_neither_healthz_nor_another_session(tmp_path):
+def test_a_slow_commit_delays_neither_healthz_nor_another_session(tmp_path: Path) -> None:
     async def scenario(client: httpx.AsyncClient, store: SlowStore) -> None:
         slow, other = [(await client.post("/sessions", json={})).json()["id"] for _ in range(2)]
         store.slow = slow
@@ -77,7 +79,7 @@ def test_a_slow_commit_delays_neither_healthz_nor_another_session(tmp_path):
     run(tmp_path, scenario)
 
 
-def test_a_slow_create_delays_no_step(tmp_path):
+def test_a_slow_create_delays_no_step(tmp_path: Path) -> None:
     async def scenario(client: httpx.AsyncClient, store: SlowStore) -> None:
         sid = (await client.post("/sessions", json={})).json()["id"]
         store.slow = "create"

@@ -11,6 +11,9 @@ from typing import Any
 
 import pytest
 
+from slam_service.testing import InProcess
+from tests.conftest import AppFactory
+
 SECRET, OTHER = "metrics-secret-1", "metrics-secret-2"
 STEP: dict[str, Any] = {"measurements": [[1, 19.46, 23.84]], "motion": [-12.26, -15.80]}
 SAMPLE = re.compile(r'^([a-z_]+)(\{(?:[a-z_]+="[^"]*",?)*\})? (\S+)$')
@@ -30,7 +33,7 @@ def samples(text: str) -> dict[str, float]:
 
 
 @pytest.fixture
-def traffic(app, capsys):
+def traffic(app: AppFactory, capsys: pytest.CaptureFixture[str]) -> tuple[InProcess, str, str]:
     """The app with two tenants after a known mix of answers; its id and what it wrote to stderr."""
     served = app(env={"SLAM_API_KEYS": f"one:{SECRET},two:{OTHER}", "SLAM_MAX_MEASUREMENTS": "2"})
     capsys.readouterr()  # from here on: the traffic's lines only
@@ -50,7 +53,7 @@ def traffic(app, capsys):
     return served, sid, capsys.readouterr().err
 
 
-def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
+def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic: tuple[InProcess, str, str]) -> None:
     served, sid, _ = traffic
     answer = served.client().get("/metrics")  # no key: counts only
     assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/plain; version=0.0.4")
@@ -70,12 +73,14 @@ def test_metrics_count_steps_latency_sessions_and_refusals_by_reason(traffic):
     assert SECRET not in answer.text and sid not in answer.text  # no key, no session id
 
 
-def log_lines(printed: str) -> list[dict]:
+def log_lines(printed: str) -> list[dict[str, Any]]:
     """The request log's JSON lines; every line printed must be one."""
     return [json.loads(line) for line in printed.splitlines()]
 
 
-def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(traffic):
+def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
+    traffic: tuple[InProcess, str, str]
+) -> None:
     _, sid, printed = traffic
     lines = log_lines(printed)
     assert [(line["method"], line["path"], line["status"], line["tenant"]) for line in lines] == [
@@ -95,7 +100,7 @@ def test_one_json_line_per_request_with_its_route_status_and_tenant_never_a_key(
     assert all(abs(line["time"] - lines[-1]["time"]) < 600 for line in lines)
 
 
-def test_the_request_log_can_be_turned_off(app, capsys):
+def test_the_request_log_can_be_turned_off(app: AppFactory, capsys: pytest.CaptureFixture[str]) -> None:
     for access_log, lines in (("1", 1), ("0", 0)):  # the same request, logged and then not
         served = app(env={"SLAM_ACCESS_LOG": access_log})
         capsys.readouterr()
@@ -103,7 +108,7 @@ def test_the_request_log_can_be_turned_off(app, capsys):
         assert len(log_lines(capsys.readouterr().err)) == lines, access_log
 
 
-def test_a_batch_is_counted_as_its_answers_one_by_one():
+def test_a_batch_is_counted_as_its_answers_one_by_one() -> None:
     """Metrics.requests (a stream's batch under one lock) counts what as many Metrics.request calls would:
     the expected counts written out by hand, the step route's histogram included."""
     from slam_service.metrics import STEP_ROUTE, Metrics

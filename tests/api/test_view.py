@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import httpx
 import pytest
 
 from clients.robot import make_data
+from slam_service.testing import SlamService
 from tests.api.map_page import (
     drag,
     map_size,
@@ -24,6 +26,10 @@ from tests.api.map_page import (
     wheel,
     world_at,
 )
+from tests.conftest import ServiceFactory
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext, Page, Route
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -34,35 +40,35 @@ CHI2_95 = 5.991464547107979
 
 
 @pytest.fixture
-def svc(service):
+def svc(service: ServiceFactory) -> SlamService:
     # Keys are configured so that the pages are tested as they will run on a network.
     return service(env={"SLAM_API_KEYS": f"viewer:{SECRET}"})
 
 
-def open_page(browser, url: str, errors: list[str], key: str | None = SECRET):
+def open_page(browser: BrowserContext, url: str, errors: list[str], key: str | None = SECRET) -> Page:
     """The page as a user sees it who gave ``key`` earlier in this tab (None: who gave none)."""
     page = browser.new_page()
     if key:
         page.add_init_script(f"sessionStorage.setItem('slam-service-key', {key!r})")
     page.on("pageerror", lambda error: errors.append(str(error)))
-    page.on("console", lambda message: message.type == "error" and errors.append(message.text))
+    page.on("console", lambda message: errors.append(message.text) if message.type == "error" else None)
     page.goto(url)
     return page
 
 
-def new_session(http: httpx.Client, name: str, **settings) -> str:
+def new_session(http: httpx.Client, name: str, **settings: Any) -> str:
     answer = http.post("/sessions", json={"world_size": 100.0, "name": name, **settings}, headers=AUTH)
     assert answer.status_code == 201, answer.text
     return answer.json()["id"]
 
 
-def post(http: httpx.Client, path: str, body) -> dict:
+def post(http: httpx.Client, path: str, body: Any) -> dict[str, Any]:
     answer = http.post(path, json=body, headers=AUTH)
     assert answer.status_code == 200, answer.text
     return answer.json()
 
 
-def drawn_landmarks(page) -> dict[str, float]:
+def drawn_landmarks(page: Page) -> dict[str, float]:
     """landmark id -> the x radius of its ellipse, as drawn."""
     return page.eval_on_selector_all(
         "[data-landmark]",
@@ -70,7 +76,9 @@ def drawn_landmarks(page) -> dict[str, float]:
     )
 
 
-def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
+def test_the_map_draws_the_session_and_follows_it_live(
+    browser: BrowserContext, svc: SlamService, tmp_path: Path
+) -> None:
     world = make_data(N=20, num_landmarks=5, seed=4)
     errors: list[str] = []
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -92,7 +100,7 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
     for ident, radius in drawn.items():  # each ellipse is the 95% region of the service's covariance
         variance = final["covariance"]["landmarks"][ident][0][0]
         assert radius == pytest.approx(math.sqrt(CHI2_95 * variance), rel=1e-6)
-    x, y = map(float, page.get_attribute("#robot", "data-pose").split())
+    x, y = map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())
     assert (x, y) == pytest.approx(tuple(final["poses"][-1]), abs=1e-9)
     # The data in the world (up to 10 m beyond its edges, where estimates of poses at the edge stray): the
     # world's square is drawn and in view, and so is every point.
@@ -109,16 +117,16 @@ def test_the_map_draws_the_session_and_follows_it_live(browser, svc, tmp_path):
     assert errors == []
 
 
-def contains(box, points) -> bool:
+def contains(box: Any, points: Any) -> bool:
     left, top, width, height = box
     return all(left <= x <= left + width and top <= -y <= top + height for x, y in points)
 
 
-def drawn_points(estimate: dict) -> list:
+def drawn_points(estimate: dict[str, Any]) -> list[Any]:
     return [point[:2] for point in estimate["poses"]] + list(estimate["landmarks"].values())
 
 
-def assert_fits(page, points) -> None:
+def assert_fits(page: Page, points: Any) -> None:
     """The view holds every point, and the points span most of it one way (a 6% margin each side)."""
     left, top, width, height = view_box(page)
     w, h = map_size(page)
@@ -128,7 +136,7 @@ def assert_fits(page, points) -> None:
     assert max((max(xs) - min(xs)) / width, (max(ys) - min(ys)) / height) > 0.85
 
 
-def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser, svc):
+def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser: BrowserContext, svc: SlamService) -> None:
     errors: list[str] = []
     steps = [[[[k, 10.0, 20.0]], [60.0, 0.0]] for k in range(5)]  # from (50, 50) to (350, 50), a landmark above each
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -144,7 +152,9 @@ def test_the_map_fits_the_data_not_the_world_when_the_data_leaves_it(browser, sv
     assert errors == []
 
 
-def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser, svc):
+def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(
+    browser: BrowserContext, svc: SlamService
+) -> None:
     errors: list[str] = []
     world = make_data(N=12, num_landmarks=4, seed=3)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
@@ -183,7 +193,9 @@ def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(browser
     assert errors == []
 
 
-def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, svc):
+def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(
+    browser: BrowserContext, svc: SlamService
+) -> None:
     errors: list[str] = []
     # 40 landmarks 1 m apart on an 8 x 5 grid: at the world's scale (about 8 px a metre) their ids would pile up.
     grid = [(i, 8.0 + i % 8, 5.0 + i // 8) for i in range(40)]
@@ -195,7 +207,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
     page.wait_for_selector('#landmarks [data-landmark="39"]')
     shown = shown_label_boxes(page)
-    assert 0 < len(shown) < 40 and int(page.get_attribute("#landmarks", "data-labels")) == len(shown)
+    assert 0 < len(shown) < 40 and int(cast(str, page.get_attribute("#landmarks", "data-labels"))) == len(shown)
     assert overlapping(shown) == []
     crosses = screen_boxes(page, ".landmark .x")
     assert len(crosses) == 40 and not any(overlap(label, x) for label in shown for x in crosses)  # no id hides an x
@@ -212,7 +224,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(browser, s
     assert errors == []
 
 
-def test_the_list_links_to_each_sessions_map(browser, svc):
+def test_the_list_links_to_each_sessions_map(browser: BrowserContext, svc: SlamService) -> None:
     errors: list[str] = []
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         ids = {new_session(http, name): name for name in ("first robot", "second robot")}
@@ -229,11 +241,11 @@ def test_the_list_links_to_each_sessions_map(browser, svc):
     assert errors == []
 
 
-def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
+def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser: BrowserContext, svc: SlamService) -> None:
     """The service refuses the page's data requests without the key; the router only watches."""
     seen: list[tuple[str, str | None]] = []
 
-    def watch(route):
+    def watch(route: Route) -> None:
         request = route.request
         seen.append((request.url, request.headers.get("authorization")))
         return route.continue_()
@@ -244,7 +256,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
     browser.route(lambda url: url.startswith(f"{svc.url}/sessions") and not url.endswith("/view"), watch)
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [], key=None)
     page.wait_for_selector("#key-form:not([hidden])")
-    assert "needs an access key" in page.text_content("#key-form")
+    assert "needs an access key" in cast(str, page.text_content("#key-form"))
     page.fill("#key-form input", "a wrong key")
     page.click("#key-form button")
     page.wait_for_selector("#key-form:not([hidden]) >> text=refused")
@@ -258,7 +270,7 @@ def test_the_pages_ask_for_the_key_and_send_it_only_in_a_header(browser, svc):
     assert seen[-1][1] == f"Bearer {SECRET}"
 
 
-def test_a_session_too_large_for_dense_omega_says_so(browser, service):
+def test_a_session_too_large_for_dense_omega_says_so(browser: BrowserContext, service: ServiceFactory) -> None:
     svc = service(env={"SLAM_API_KEYS": f"viewer:{SECRET}", "SLAM_INFORMATION_LIMIT": "10"})
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         sid = new_session(http, "too large")
@@ -266,17 +278,18 @@ def test_a_session_too_large_for_dense_omega_says_so(browser, service):
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", [])
     page.wait_for_selector('#trajectory[data-poses="12"]')
     page.wait_for_selector("#information:not([hidden])")
-    assert "Not drawn" in page.text_content("#information .note") and "up to 10" in page.text_content("#information")
+    assert "Not drawn" in cast(str, page.text_content("#information .note"))
+    assert "up to 10" in cast(str, page.text_content("#information"))
     assert page.is_hidden("#omega") and page.is_hidden("#xi")
 
 
-def test_a_missing_session_says_so(browser, svc):
+def test_a_missing_session_says_so(browser: BrowserContext, svc: SlamService) -> None:
     page = open_page(browser, f"{svc.url}/sessions/no-such-session/view", [])
     page.wait_for_selector("#status.error")
-    assert "no such session" in page.text_content("#status")
+    assert "no such session" in cast(str, page.text_content("#status"))
 
 
-def test_the_pages_are_served_without_a_key_and_hold_no_data(svc):
+def test_the_pages_are_served_without_a_key_and_hold_no_data(svc: SlamService) -> None:
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:
         sid = new_session(http, "private name")
         for path in ("/", f"/sessions/{sid}/view", "/static/view.js", "/static/style.css"):
@@ -288,7 +301,9 @@ def test_the_pages_are_served_without_a_key_and_hold_no_data(svc):
 
 
 @pytest.mark.parametrize("height", [480, 700, 1100])
-def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(browser, svc, height):
+def test_omega_and_xi_are_in_sight_beside_the_map_at_any_window_height(
+    browser: BrowserContext, svc: SlamService, height: int
+) -> None:
     errors: list[str] = []
     world = make_data(N=8, num_landmarks=4, seed=2)
     with httpx.Client(base_url=svc.url, timeout=30.0) as http:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any, cast
 
 import httpx
 import numpy as np
@@ -17,6 +18,10 @@ import pytest
 
 from tests.api.map_page import map_size, pixel_of, view_box, wheel
 from tests.api.stand_in import SID, StandIn
+from tests.conftest import ServiceFactory
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext, Page
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
 
@@ -24,7 +29,7 @@ CHI2_95 = 5.991464547107979
 POSE_COVARIANCE = [[0.09, 0.04, 0.002], [0.04, 0.05, 0.001], [0.002, 0.001, 0.0004]]
 
 
-def circuit(laps: int, per_lap: int = 200) -> dict:
+def circuit(laps: int, per_lap: int = 200) -> dict[str, Any]:
     """A robot driving laps of a 60 m x 40 m ellipse, heading along it; a loop closure every 5th pose of later laps."""
     t = np.arange(laps * per_lap) * 2 * math.pi / per_lap
     x, y = 30 + 30 * np.cos(t), 20 + 20 * np.sin(t)
@@ -49,25 +54,28 @@ def stand_in() -> Iterator[StandIn]:
     server.stop()
 
 
-def open_map(browser, url: str, errors: list[str]):
+def open_map(browser: BrowserContext, url: str, errors: list[str]) -> Page:
     page = browser.new_page()
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.goto(f"{url}/sessions/{SID}/view")
     return page
 
 
-def in_view(page, points) -> list:
+def in_view(page: Page, points: Any) -> list[Any]:
     left, top, width, height = view_box(page)
     return [p for p in points if left <= p[0] <= left + width and top <= -p[1] <= top + height]
 
 
-def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser, stand_in):
+def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(
+    browser: BrowserContext, stand_in: StandIn
+) -> None:
     errors: list[str] = []
     estimate = stand_in.estimate
     page = open_map(browser, stand_in.url, errors)
     page.wait_for_selector('#trajectory[data-poses="400"]')
     x, y, theta = estimate["poses"][-1]
-    assert list(map(float, page.get_attribute("#robot", "data-pose").split())) == pytest.approx([x, y, theta])
+    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx(
+        [x, y, theta])
 
     # The arrow's tip, as the browser puts it on screen, points along θ (y up).
     origin, tip = page.eval_on_selector(
@@ -83,12 +91,12 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser, st
 
     # The pose's 95% ellipse comes from the xy block of its 3x3 covariance.
     xy = np.array(POSE_COVARIANCE)[:2, :2]
-    radii = sorted(float(page.get_attribute("#robot ellipse", key)) for key in ("rx", "ry"))
+    radii = sorted(float(cast(str, page.get_attribute("#robot ellipse", key))) for key in ("rx", "ry"))
     assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.linalg.eigvalsh(xy))), rel=1e-9)
 
     # Loop closures: one faint segment each, hidden and shown again by the toggle.
     assert page.get_attribute("#loop-closures", "data-count") == str(len(estimate["loop_closures"])) == "40"
-    assert page.get_attribute("#loop-closures", "d").count("M") == 40
+    assert cast(str, page.get_attribute("#loop-closures", "d")).count("M") == 40
     page.uncheck("#loops-toggle input")
     assert page.is_hidden("#loop-closures")
     page.check("#loops-toggle input")
@@ -98,22 +106,23 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(browser, st
     points = [p[:2] for p in estimate["poses"]] + list(estimate["landmarks"].values())
     assert page.locator("#grid .world").count() == 0 and len(in_view(page, points)) == len(points)
     assert page.is_visible(".legend .se2") and page.is_hidden(".legend .point")
-    assert "θ" in page.text_content("#stats") and page.text_content("#status") == "live"
+    assert "θ" in cast(str, page.text_content("#stats")) and page.text_content("#status") == "live"
 
     # The page follows the session: a new pose is drawn.
     stand_in.estimate = {**estimate, "steps": 400, "poses": [*estimate["poses"], [x + 1, y, 0.0]]}
     page.wait_for_selector('#trajectory[data-poses="401"]')
-    assert list(map(float, page.get_attribute("#robot", "data-pose").split())) == pytest.approx([x + 1, y, 0.0])
+    assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx(
+        [x + 1, y, 0.0])
     page.screenshot(path="/tmp/view-se2.png")
     assert errors == []
 
 
-def ellipse_state(page, selector: str) -> tuple[str, str]:
+def ellipse_state(page: Page, selector: str) -> list[str]:
     """The ellipse's computed fill, and its class."""
     return page.eval_on_selector(selector, "e => [getComputedStyle(e).fill, e.getAttribute('class') ?? '']")
 
 
-def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(browser):
+def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(browser: BrowserContext) -> None:
     estimate = circuit(laps=1)  # a 60 m x 40 m map
     big = [[900.0, 0.0, 0.0], [0.0, 600.0, 0.0], [0.0, 0.0, 17.0]]  # 95% semi-axes 73 m and 60 m
     landmarks = {i: [[0.2, 0.0], [0.0, 0.2]] for i in estimate["landmarks"]}
@@ -125,9 +134,9 @@ def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(
         page.wait_for_selector("#robot ellipse.unbounded")
         fill, _ = ellipse_state(page, "#robot ellipse")
         assert fill == "none"  # no tint over the map: its outline only
-        radii = sorted(float(page.get_attribute("#robot ellipse", key)) for key in ("rx", "ry"))
+        radii = sorted(float(cast(str, page.get_attribute("#robot ellipse", key))) for key in ("rx", "ry"))
         assert radii == pytest.approx(sorted(np.sqrt(CHI2_95 * np.array([600.0, 900.0]))), rel=1e-9)  # as it is
-        assert "wider than the whole map" in page.text_content("#stats")
+        assert "wider than the whole map" in cast(str, page.text_content("#stats"))
         assert ellipse_state(page, '[data-landmark="0"] ellipse') == ["none", "unbounded"]
         fill, kind = ellipse_state(page, '[data-landmark="1"] ellipse')  # a small one keeps its tint
         assert fill != "none" and "unbounded" not in kind
@@ -137,17 +146,17 @@ def test_an_ellipse_wider_than_the_whole_map_is_an_outline_and_the_stats_say_so(
         server.stop()
 
 
-def test_an_ellipse_within_the_map_keeps_its_tint(browser, stand_in):
+def test_an_ellipse_within_the_map_keeps_its_tint(browser: BrowserContext, stand_in: StandIn) -> None:
     page = open_map(browser, stand_in.url, [])
     page.wait_for_selector('#trajectory[data-poses="400"]')
     fill, kind = ellipse_state(page, "#robot ellipse")
     assert fill != "none" and "unbounded" not in kind
-    assert "wider than the whole map" not in page.text_content("#stats")
+    assert "wider than the whole map" not in cast(str, page.text_content("#stats"))
 
 
-def heading_marks(page) -> list[tuple[float, float, float]]:
+def heading_marks(page: Page) -> list[tuple[float, float, float]]:
     """Each heading mark's origin (world units) and its length in pixels, read from its path."""
-    d = page.get_attribute("#headings", "d")
+    d = cast(str, page.get_attribute("#headings", "d"))
     width = view_box(page)[2] / map_size(page)[0]  # world units a pixel
     marks = []
     for arrow in d.split("M")[1::2]:  # every arrow is "M origin L tip" then "M back L tip L back"
@@ -156,14 +165,14 @@ def heading_marks(page) -> list[tuple[float, float, float]]:
     return marks
 
 
-def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in):
+def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser: BrowserContext, stand_in: StandIn) -> None:
     errors: list[str] = []
     poses = stand_in.estimate["poses"]
     page = open_map(browser, stand_in.url, errors)
     page.wait_for_selector('#trajectory[data-poses="400"]')
     fitted = heading_marks(page)
     assert 10 < len(fitted) < 200  # two laps on top of each other: at most one a lap's stretch of 30 px
-    assert int(page.get_attribute("#headings", "data-count")) == len(fitted)
+    assert int(cast(str, page.get_attribute("#headings", "data-count"))) == len(fitted)
     assert all(length == pytest.approx(11, rel=1e-6) for *_, length in fitted)
 
     x, y, _ = poses[50]
@@ -178,7 +187,7 @@ def test_headings_along_the_trajectory_are_thinned_by_the_zoom(browser, stand_in
     assert errors == []
 
 
-def test_a_trajectory_of_7000_poses_stays_visible(browser):
+def test_a_trajectory_of_7000_poses_stays_visible(browser: BrowserContext) -> None:
     """One path does not add up its overlaps: its opacity must not fall with the number of poses."""
     t = np.linspace(0, 40 * math.pi, 7000)
     poses = np.column_stack([100 * np.cos(t) * (1 + t / 200), 100 * np.sin(t)]).tolist()  # point-model poses
@@ -196,7 +205,7 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
         assert page.is_visible("#trajectory") and page.is_hidden("#trajectory-coarse")
 
         # While the view moves, a trajectory through every 5th pose (and the newest) stands in for it.
-        path = page.get_attribute("#trajectory-coarse", "d")
+        path = cast(str, page.get_attribute("#trajectory-coarse", "d"))
         coarse = [tuple(map(float, point.split())) for point in path[1:].split("L")]
         expected = [*poses[::5], poses[-1]] if 6999 % 5 else poses[::5]
         assert len(coarse) == len(expected) <= 1501
@@ -208,7 +217,9 @@ def test_a_trajectory_of_7000_poses_stays_visible(browser):
         stand_in.stop()
 
 
-def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser, service):
+def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(
+    browser: BrowserContext, service: ServiceFactory
+) -> None:
     """Through the service itself: the page draws the poses, heading and loop closures /estimate gives."""
     svc = service()
     settings = {"model": "se2", "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.2, 0.02]}
@@ -223,7 +234,7 @@ def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(browser, servic
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.goto(f"{svc.url}/sessions/{sid}/view")
     page.wait_for_selector('#trajectory[data-poses="101"]')
-    drawn = list(map(float, page.get_attribute("#robot", "data-pose").split()))
+    drawn = list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split()))
     assert drawn == pytest.approx(estimate["poses"][-1])
     assert page.get_attribute("#loop-closures", "data-count") == str(len(estimate["loop_closures"])) == "12"
     assert page.locator("#grid .world").count() == 0 and page.is_visible(".legend .se2")

@@ -37,7 +37,7 @@ def blocks(slam, sigma: np.ndarray, ids: list[str]) -> list[int]:
 
 
 @pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
-def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_nothing(sparse_above):
+def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_nothing(sparse_above) -> None:
     rng = np.random.default_rng(3)
     truth = rng.uniform(-20, 20, (12, 2))
     asked = GraphSLAM(40.0, 0.5, 0.4, noise_model="gaussian", active_limit=5, sparse_above=sparse_above)
@@ -119,7 +119,7 @@ def check_step(model, slam, raw):
     return tuple(expected)
 
 
-def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landmark():
+def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landmark() -> None:
     model = parse_settings(SETTINGS)
     slam = model.new()
     rng = np.random.default_rng(11)
@@ -139,7 +139,7 @@ def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landma
     assert kinds == {"aside", "new", "paired"}  # the run met every kind of decision
 
 
-def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_twice():
+def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_twice() -> None:
     model = parse_settings(SETTINGS)
     slam = model.new()
     twins = np.array([[3.0, 1.0], [3.0 + 2.5 * SIGMA, 1.0]])  # 2.5 σ apart
@@ -157,7 +157,7 @@ def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_tw
     assert ids.count("a") <= 1
 
 
-def test_a_landmark_re_seen_after_a_loop_is_the_one_first_seen():
+def test_a_landmark_re_seen_after_a_loop_is_the_one_first_seen() -> None:
     model = parse_settings({**SETTINGS, "motion_noise": 0.05})
     slam = model.new()
     rng = np.random.default_rng(2)
@@ -182,7 +182,7 @@ def test_a_landmark_re_seen_after_a_loop_is_the_one_first_seen():
     assert {next(iter(given[j])) for j in first} <= {i for i in slam.landmark_ids if i.startswith("~0.")}
 
 
-def test_several_steps_at_once_are_decided_each_after_the_ones_before():
+def test_several_steps_at_once_are_decided_each_after_the_ones_before() -> None:
     model = parse_settings(SETTINGS)
     raws = [{"measurements": [[None, 2.0, 1.0], ["k", -1.0, 0.0]], "motion": [0.5, 0.0]},
             {"measurements": [[None, 1.5, 1.02], [None, 5.0, 5.0]], "motion": [0.5, 0.0]},
@@ -197,7 +197,7 @@ def test_several_steps_at_once_are_decided_each_after_the_ones_before():
     assert one_by_one.associations()[1:] == [["~0.0", "~1.1"], ["~0.0", "k", "~1.1"]]
 
 
-def test_named_and_unnamed_sightings_mix_and_a_named_landmark_is_never_paired_again():
+def test_named_and_unnamed_sightings_mix_and_a_named_landmark_is_never_paired_again() -> None:
     model = parse_settings(SETTINGS)
     slam = model.new()
     slam.step({"measurements": [["a", 1.0, 1.0]], "motion": [0.0, 0.0]})
@@ -211,7 +211,7 @@ def test_named_and_unnamed_sightings_mix_and_a_named_landmark_is_never_paired_ag
     ({"measurements": [[1, 1.0, 1.0], [True, 1.0, 1.0]], "motion": [0.0, 0.0]}, r"measurements\[1\]\[0\]"),
     ({"measurements": [[None, 1.0, "x"]], "motion": [0.0, 0.0]}, r"measurements\[0\]\[2\]"),
 ])
-def test_a_bad_sighting_is_refused_naming_the_field_and_changes_nothing(raw, field):
+def test_a_bad_sighting_is_refused_naming_the_field_and_changes_nothing(raw, field) -> None:
     model = parse_settings(SETTINGS)
     slam = model.new()
     slam.step({"measurements": [[None, 1.0, 1.0]], "motion": [0.0, 0.0]})
@@ -221,7 +221,7 @@ def test_a_bad_sighting_is_refused_naming_the_field_and_changes_nothing(raw, fie
     assert slam.steps == 1 and (slam.graph.mu() == before).all() and slam.associations() == [["~0.0"]]
 
 
-def test_graph_slam_s_own_steps_still_name_every_landmark():
+def test_graph_slam_s_own_steps_still_name_every_landmark() -> None:
     with pytest.raises(InvalidInput, match=r"measurements\[0\]\[0\]"):
         GraphSLAM().step([(None, 1.0, 1.0)], (0.0, 0.0))
 
@@ -233,12 +233,12 @@ def test_graph_slam_s_own_steps_still_name_every_landmark():
     ({"association_probability": 0.999, "new_landmark_probability": 0.99},
      "new_landmark_probability must be at least association_probability"),
 ])
-def test_bad_association_settings_are_refused_naming_the_field(settings, field):
+def test_bad_association_settings_are_refused_naming_the_field(settings, field) -> None:
     with pytest.raises(InvalidInput, match=field):
         parse_settings({**SETTINGS, **settings})
 
 
-def test_the_settings_change_the_gates():
+def test_the_settings_change_the_gates() -> None:
     loose = parse_settings({**SETTINGS, "association_probability": 0.9999999, "new_landmark_probability": 0.9999999})
     tight = parse_settings({**SETTINGS, "association_probability": 0.5, "new_landmark_probability": 0.5})
     raws = [{"measurements": [[None, 1.0, 1.0]], "motion": [0.0, 0.0]},
@@ -253,7 +253,9 @@ def test_the_settings_change_the_gates():
     assert loose.to_dict()["association_probability"] == 0.9999999
 
 
-def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_every_variance(monkeypatch):
+def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_every_variance(
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Past SPARSE_ABOVE landmarks the candidates' σ is a bound (the variance as last known): a true bound
     lets through every landmark the exact one does, so the decisions are the same."""
     model = parse_settings(SETTINGS)

@@ -12,10 +12,13 @@ its step count and the list of sessions are as before.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import httpx
 
+from tests.conftest import AppFactory
 from tests.helpers import SETTINGS, new_session
 
 NAN, INF = float("nan"), float("inf")
@@ -81,19 +84,21 @@ class Case:
     content_type: str = "application/json"
 
 
-def replaced(base: dict, field: str, value: object) -> dict:
+def replaced(base: dict[str, Any], field: str, value: object) -> dict[str, Any]:
     """``base`` with ``field`` set to ``value`` (removed if MISSING)."""
     body = {k: v for k, v in base.items() if k != field}
     return body if value is MISSING else {**body, field: value}
 
 
-def field_cases(route: str, path: str, base: dict, field: str, values: dict, names: str | None = None):
+def field_cases(
+    route: str, path: str, base: dict[str, Any], field: str, values: dict[str, Any], names: str | None = None
+) -> Iterator[Case]:
     for label, value in values.items():
         body = encode(replaced(base, field, value))
         yield Case(f"{route} {field}: {label}", "POST", path, body, names=names or field)
 
 
-def session_cases():
+def session_cases() -> Iterator[Case]:
     route, path = "create session", "/sessions"
     yield from field_cases(route, path, SETTINGS, "world_size", {**POSITIVE, "null": None})
     for field in ("motion_noise", "measurement_noise"):
@@ -113,7 +118,7 @@ def session_cases():
     yield from body_cases(route, path, [1, "x", None, []])
 
 
-def step_cases():
+def step_cases() -> Iterator[Case]:
     route, path = "step", "/sessions/{sid}/steps"
     seqs = {
         "negative": -1, "fraction": 1.5, "string": "1", "bool": True, "list": [1], "object": {},
@@ -131,7 +136,7 @@ def step_cases():
         yield Case(f"{route} measurements[1][0]: {label}", "POST", path, encode(body), names="measurements[1][0]")
     for index, values in ((1, NUMBER), (2, NUMBER), (3, NOISE)):
         for label, value in values.items():
-            item: list = [1, 1.0, 2.0, 1.0]
+            item: list[Any] = [1, 1.0, 2.0, 1.0]
             item[index] = value
             body = {**STEP, "measurements": [item[: max(3, index + 1)]]}
             field = f"measurements[0][{index}]"
@@ -152,7 +157,7 @@ def step_cases():
     yield from body_cases(route, path, [[], 1, "x", None])
 
 
-def data_cases():
+def data_cases() -> Iterator[Case]:
     route, path = "data", "/sessions/{sid}/data"
     good = [[[1, 1.0, 2.0]], [1.0, 1.0]]
     entries = {
@@ -168,7 +173,7 @@ def data_cases():
     yield from body_cases(route, path, [{}, 1, "x", None])
 
 
-def body_cases(route: str, path: str, not_the_type: list):
+def body_cases(route: str, path: str, not_the_type: list[Any]) -> Iterator[Case]:
     """Bodies of the wrong JSON type, that are no JSON, or that come as another content type."""
     for value in not_the_type:
         yield Case(f"{route} body: {json.dumps(value)}", "POST", path, encode(value), names="body")
@@ -181,7 +186,7 @@ def body_cases(route: str, path: str, not_the_type: list):
                    content_type=kind)
 
 
-def query_and_route_cases():
+def query_and_route_cases() -> Iterator[Case]:
     for label, value in {"not a boolean": "maybe", "empty": "", "number": "2"}.items():
         path = f"/sessions/{{sid}}/estimate?covariance={value}"
         yield Case(f"estimate ?covariance: {label}", "GET", path, names="covariance")
@@ -205,7 +210,7 @@ def cases() -> list[Case]:
     return [*session_cases(), *step_cases(), *data_cases(), *query_and_route_cases()]
 
 
-def state(http: httpx.Client, sid: str) -> tuple:
+def state(http: httpx.Client, sid: str) -> tuple[Any, ...]:
     return (
         http.get(f"/sessions/{sid}/estimate").json(),
         http.get(f"/sessions/{sid}").json()["counts"],
@@ -232,7 +237,9 @@ def problem(http: httpx.Client, sid: str, case: Case) -> str | None:
     return None
 
 
-def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(app, figure):
+def test_every_bad_request_is_a_documented_4xx_and_changes_nothing(
+    app: AppFactory, figure: Callable[[str, object, str], None]
+) -> None:
     table = cases()
     assert len({case.label for case in table}) == len(table)  # each row says what it tries
     with app().client(timeout=30.0) as http:

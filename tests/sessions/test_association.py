@@ -8,6 +8,8 @@ estimate, an engine fed the steps with the decided ids written in by hand.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -60,7 +62,7 @@ def by_hand(associations: list[list[str | None]]):
     return slam
 
 
-def test_a_session_answers_the_ids_it_decided_and_the_estimate_is_the_steps_with_them(tmp_path):
+def test_a_session_answers_the_ids_it_decided_and_the_estimate_is_the_steps_with_them(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), landmarks="sighted") for seq, raw in enumerate(RAWS)]
     want = direct()
@@ -72,14 +74,14 @@ def test_a_session_answers_the_ids_it_decided_and_the_estimate_is_the_steps_with
     assert set(answers[-1].landmarks or {}) == {i for i in want[-1] if i is not None}
 
 
-def test_a_step_with_every_id_named_answers_no_associations(tmp_path):
+def test_a_step_with_every_id_named_answers_no_associations(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     answer = live.step(0, MODEL.parse_step({"measurements": [["a", 1.0, 1.0]], "motion": [0.0, 0.0]}))
     assert answer.associations is None
 
 
 @pytest.mark.parametrize("snapshot_every", [1000, 5], ids=["replayed from the log", "from a snapshot"])
-def test_a_reopened_store_gives_the_same_ids_and_floats(tmp_path, snapshot_every):
+def test_a_reopened_store_gives_the_same_ids_and_floats(tmp_path: Path, snapshot_every) -> None:
     path = tmp_path / "slam.db"
     live = Registry(SQLiteStore(path), snapshot_every=snapshot_every).create(MODEL)
     for seq, raw in enumerate(RAWS):
@@ -98,7 +100,7 @@ class SharedSQLiteStore(SQLiteStore):
     exclusive = False
 
 
-def test_another_replica_catches_up_with_the_same_ids(tmp_path):
+def test_another_replica_catches_up_with_the_same_ids(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     writer = Registry(SharedSQLiteStore(path)).create(MODEL)
     reader = Registry(SharedSQLiteStore(path)).get(writer.id)
@@ -118,7 +120,7 @@ def test_another_replica_catches_up_with_the_same_ids(tmp_path):
     assert list(reader.step(len(RAWS), MODEL.parse_step(nxt)).associations or ()) == mirror.associations()[-1]
 
 
-def test_a_retry_of_a_step_without_ids_is_recognised_and_answered_as_decided(tmp_path):
+def test_a_retry_of_a_step_without_ids_is_recognised_and_answered_as_decided(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     answers = [live.step(seq, MODEL.parse_step(raw), landmarks="sighted") for seq, raw in enumerate(RAWS)]
     for seq in (3, len(RAWS) - 1):  # an older step (a replay answers it) and the newest
@@ -131,14 +133,14 @@ def test_a_retry_of_a_step_without_ids_is_recognised_and_answered_as_decided(tmp
     assert live.counts().steps == len(RAWS)
 
 
-def test_a_batch_of_steps_without_ids_is_decided_in_order(tmp_path):
+def test_a_batch_of_steps_without_ids_is_decided_in_order(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     live.append([MODEL.parse_step(raw) for raw in RAWS])
     _, steps = live.history()
     assert [s.associations() for s in steps] == direct()
 
 
-def test_a_bad_sighting_changes_nothing(tmp_path):
+def test_a_bad_sighting_changes_nothing(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(MODEL)
     live.step(0, MODEL.parse_step(RAWS[0]))
     before = live.estimate()

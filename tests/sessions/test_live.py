@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
 import pytest
 
 from clients.robot import make_data
@@ -10,12 +14,12 @@ from slam_service.engine.point import PointSLAM
 from slam_service.errors import QuotaExceeded, SeqConflict, SessionNotFound
 from slam_service.limits import Limits
 from slam_service.sessions import Registry
-from slam_service.store import SQLiteStore, StoreError
+from slam_service.store import Snapshot, SQLiteStore, StoredStep, StoreError
 
 SETTINGS = parse_settings({"world_size": 100.0, "motion_noise": 2.0, "measurement_noise": 2.0})
 
 
-def bodies(n: int, seed: int = 4) -> list:
+def bodies(n: int, seed: int = 4) -> list[Any]:
     data = make_data(N=n + 1, num_landmarks=5, seed=seed).data
     return [SETTINGS.parse_step({"measurements": measurements, "motion": motion}) for measurements, motion in data]
 
@@ -25,7 +29,7 @@ class FailingStore(SQLiteStore):
 
     fail_next = False
 
-    def append_steps(self, session_id, first_seq, steps, idempotency_key=None):
+    def append_steps(self, session_id: str, first_seq: int, steps: Any, idempotency_key: str | None = None) -> Any:
         if self.fail_next:
             self.fail_next = False
             raise StoreError("disk full")
@@ -35,7 +39,7 @@ class FailingStore(SQLiteStore):
 class CountingStore(SQLiteStore):
     """A real SQLite store that counts the reads of a session's steps (each replay reads them), and where from."""
 
-    def __init__(self, path) -> None:
+    def __init__(self, path: Path) -> None:
         super().__init__(path)
         self.loaded: list[int] = []
 
@@ -43,12 +47,12 @@ class CountingStore(SQLiteStore):
     def loads(self) -> int:
         return len(self.loaded)
 
-    def load_steps(self, session_id, start=0, stop=None):
+    def load_steps(self, session_id: str, start: int=0, stop: int | None = None) -> list[StoredStep]:
         self.loaded.append(start)
         return super().load_steps(session_id, start, stop)
 
 
-def test_a_failed_commit_applies_nothing(tmp_path):
+def test_a_failed_commit_applies_nothing(tmp_path: Path) -> None:
     store = FailingStore(tmp_path / "slam.db")
     live = Registry(store).create(SETTINGS)
     steps = bodies(3)
@@ -62,7 +66,9 @@ def test_a_failed_commit_applies_nothing(tmp_path):
     assert live.step(1, steps[1]).seq == 1  # the same seq goes through once the store works
 
 
-def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path, monkeypatch):
+def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     steps = bodies(4)
     reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
     expected = [reference.step(seq, body) for seq, body in enumerate(steps)]
@@ -72,7 +78,7 @@ def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path
     live.step(1, steps[1])
     apply = PointSLAM.apply
 
-    def fail_once(self, step):
+    def fail_once(self: object, step: dict[str, Any]) -> None:
         monkeypatch.setattr(PointSLAM, "apply", apply)
         raise MemoryError
 
@@ -84,7 +90,7 @@ def test_a_failure_after_the_commit_rebuilds_the_session_from_the_store(tmp_path
     assert live.step(3, steps[3]) == expected[3]
 
 
-def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
+def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     first = Registry(SQLiteStore(path))
     live = first.create(SETTINGS)
@@ -99,10 +105,10 @@ def test_a_reopened_store_replays_to_the_same_floats_on_first_use(tmp_path):
     for seq in (0, 17, 29):  # retries of old and newest steps, answered by replay
         retry = again.step(seq, bodies(30)[seq], include_poses=True)
         assert retry.pose == answers[seq].pose and retry.landmarks == answers[seq].landmarks
-        assert (retry.poses == answers[seq].poses).all()
+        assert np.all(retry.poses == answers[seq].poses)
 
 
-def test_seq_rules(tmp_path):
+def test_seq_rules(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db")).create(SETTINGS)
     one, two = bodies(2)
     live.step(None, one)
@@ -114,7 +120,7 @@ def test_seq_rules(tmp_path):
     assert live.step(None, two).seq == 1
 
 
-def test_a_deleted_session_is_gone_for_everyone(tmp_path):
+def test_a_deleted_session_is_gone_for_everyone(tmp_path: Path) -> None:
     registry = Registry(SQLiteStore(tmp_path / "slam.db"))
     live = registry.create(SETTINGS)
     registry.delete(live.id)
@@ -124,7 +130,7 @@ def test_a_deleted_session_is_gone_for_everyone(tmp_path):
         registry.get(live.id)
 
 
-def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never_stopped(tmp_path):
+def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never_stopped(tmp_path: Path) -> None:
     settings, steps = SETTINGS, bodies(45)
     never = Registry(SQLiteStore(tmp_path / "never.db"), snapshot_every=10_000).create(settings)
     expected = [never.step(seq, step, include_poses=True) for seq, step in enumerate(steps)]
@@ -134,16 +140,16 @@ def test_a_session_rebuilt_from_a_snapshot_answers_bit_for_bit_as_one_that_never
     for seq, step in enumerate(steps[:33]):
         live.step(seq, step)
     reopened = CountingStore(path)
-    assert reopened.latest_snapshot(live.id).seq == 30  # the last multiple of 10 crossed
+    assert cast(Snapshot, reopened.latest_snapshot(live.id)).seq == 30  # the last multiple of 10 crossed
     again = Registry(reopened, snapshot_every=10).get(live.id)
     answers = [again.step(32, steps[32], include_poses=True)]  # the newest step's retry, from the snapshot and tail
     answers += [again.step(seq, step, include_poses=True) for seq, step in enumerate(steps[33:], 33)]
     for got, want in zip(answers, expected[32:], strict=True):
-        assert got.pose == want.pose and got.landmarks == want.landmarks and (got.poses == want.poses).all()
+        assert got.pose == want.pose and got.landmarks == want.landmarks and np.all(got.poses == want.poses)
     assert reopened.loaded == [30]  # one load: the tail after the snapshot, never the whole log
 
 
-def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebuilt_alike(tmp_path):
+def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebuilt_alike(tmp_path: Path) -> None:
     steps = bodies(20)
     reference = Registry(SQLiteStore(tmp_path / "reference.db")).create(SETTINGS)
     expected = [reference.step(seq, step) for seq, step in enumerate(steps)]
@@ -162,7 +168,7 @@ def test_engines_past_the_memory_budget_are_dropped_least_recent_first_and_rebui
     assert [live.loaded for live in sessions] == [True, False, True]
 
 
-def test_a_step_that_would_take_a_session_past_its_memory_quota_is_refused_and_changes_nothing(tmp_path):
+def test_a_step_that_would_take_a_session_past_its_memory_quota_is_refused_and_changes_nothing(tmp_path: Path) -> None:
     live = Registry(SQLiteStore(tmp_path / "slam.db"), Limits(max_session_bytes=10**9)).create(SETTINGS)
     steps = bodies(6)
     for seq, step in enumerate(steps[:5]):

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -51,7 +52,7 @@ OLD = textwrap.dedent(
 )
 
 
-def made_by_the_old_code(target: str, tmp_path: Path, sessions: list) -> list[dict]:
+def made_by_the_old_code(target: str, tmp_path: Path, sessions: list[Any]) -> list[dict[str, Any]]:
     tree = tmp_path / BEFORE
     tree.mkdir()
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "slam_service"], capture_output=True)
@@ -64,7 +65,9 @@ def made_by_the_old_code(target: str, tmp_path: Path, sessions: list) -> list[di
     return json.loads(old.stdout)
 
 
-def test_a_database_of_the_old_code_opens_and_every_session_replays_to_the_very_floats(target, tmp_path):
+def test_a_database_of_the_old_code_opens_and_every_session_replays_to_the_very_floats(
+    target: str, tmp_path: Path
+) -> None:
     sessions = [(POINT, POINT_STEPS), (SE2, SE2_STEPS)]
     made = made_by_the_old_code(target, tmp_path, sessions)
     store = open_store(target)  # migrates: the resolved column, NULL for every old step

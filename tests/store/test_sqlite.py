@@ -8,6 +8,8 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
+from typing import IO, cast
 
 import pytest
 
@@ -46,14 +48,14 @@ INSERT INTO steps VALUES ('s', 0, 'a'), ('s', 1, 'b'), ('t', 0, 'c');
 """
 
 
-def old_file(path, script: str):
+def old_file(path: Path, script: str) -> Path:
     db = sqlite3.connect(path)
     db.executescript(script)
     db.close()
     return path
 
 
-def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_path):
+def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     writer = SQLiteStore(path)
     writer.create_session(SessionRecord("s", None, "{}", 1.0))
@@ -64,7 +66,7 @@ def test_what_was_committed_is_in_the_file_for_a_plain_sqlite_connection(tmp_pat
 
 
 @pytest.mark.parametrize("sync,level", [("normal", 1), ("full", 2)])
-def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
+def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path: Path, sync: str, level: str) -> None:
     store = SQLiteStore(tmp_path / "slam.db", sync)
     # WAL is a property of the file: another connection sees it
     assert sqlite3.connect(tmp_path / "slam.db").execute("PRAGMA journal_mode").fetchone() == ("wal",)
@@ -73,7 +75,7 @@ def test_sync_modes_set_wal_and_the_synchronous_level(tmp_path, sync, level):
     store.close()
 
 
-def test_bad_sync_and_unopenable_files_are_errors(tmp_path):
+def test_bad_sync_and_unopenable_files_are_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="sync"):
         SQLiteStore(tmp_path / "slam.db", "sometimes")
     with pytest.raises(StoreError, match="cannot open"):
@@ -85,7 +87,9 @@ def test_bad_sync_and_unopenable_files_are_errors(tmp_path):
 
 
 @pytest.mark.parametrize("script", [BEFORE_TENANTS, WITH_TENANTS], ids=["before tenants", "with tenants"])
-def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(tmp_path, script):
+def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_new_tables(
+    tmp_path: Path, script: str
+) -> None:
     path = old_file(tmp_path / "old.db", script)
     store = SQLiteStore(path)
     try:
@@ -108,7 +112,7 @@ def test_a_file_from_before_schema_versions_opens_reads_unchanged_and_takes_the_
     assert sqlite3.connect(path).execute("PRAGMA user_version").fetchone()[0] == version
 
 
-def test_a_file_from_a_newer_version_is_refused_and_left_alone(tmp_path):
+def test_a_file_from_a_newer_version_is_refused_and_left_alone(tmp_path: Path) -> None:
     path = old_file(tmp_path / "new.db", WITH_TENANTS + "PRAGMA user_version = 99;")
     with pytest.raises(StoreError, match="version 99, made by a newer slam-service"):
         SQLiteStore(path)
@@ -126,11 +130,11 @@ HOLDER = textwrap.dedent(
 )
 
 
-def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_path):
+def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
     try:
-        assert holder.stdout.readline() == "open\n"
+        assert cast(IO[str], holder.stdout).readline() == "open\n"
         with pytest.raises(StoreError) as refused:
             SQLiteStore(path)
         message = str(refused.value)
@@ -143,7 +147,7 @@ def test_a_second_process_is_refused_naming_the_first_until_the_first_dies(tmp_p
     store.close()
 
 
-def test_stores_of_one_process_share_its_lock_and_release_it_with_the_last(tmp_path):
+def test_stores_of_one_process_share_its_lock_and_release_it_with_the_last(tmp_path: Path) -> None:
     path = tmp_path / "slam.db"
     first, second = SQLiteStore(path), SQLiteStore(path)
     first.close()

@@ -11,11 +11,13 @@ sighting, a landmark placed where it was first seen.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 
-def matrix(p) -> np.ndarray:
+def matrix(p: Any) -> np.ndarray:
     x, y, t = p
     c, s = math.cos(t), math.sin(t)
     return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
@@ -37,11 +39,11 @@ def angle(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def between_error(a, b, measured) -> np.ndarray:
+def between_error(a: Any, b: Any, measured: Any) -> np.ndarray:
     return logmap(np.linalg.inv(matrix(measured)) @ np.linalg.inv(matrix(a)) @ matrix(b))
 
 
-def bearing_range_error(p, landmark, distance, bearing) -> np.ndarray:
+def bearing_range_error(p: Any, landmark: Any, distance: float, bearing: float) -> np.ndarray:
     local = np.linalg.inv(matrix(p)) @ np.array([landmark[0], landmark[1], 1.0])
     return np.array([angle(math.atan2(local[1], local[0]) - bearing), math.hypot(local[0], local[1]) - distance])
 
@@ -49,16 +51,18 @@ def bearing_range_error(p, landmark, distance, bearing) -> np.ndarray:
 class Graph:
     """Factors as tuples; the state is one vector: poses 0..N-1 (3 each), then landmarks (2 each)."""
 
-    def __init__(self, header: dict, steps: list[dict]) -> None:
+    def __init__(self, header: dict[str, Any], steps: list[dict[str, Any]]) -> None:
         self.prior = (np.array(header.get("initial_pose", [0.0, 0.0, 0.0]), float),
                       np.array(header.get("prior_noise", [1e-3] * 3), float))
         motion_noise = header.get("motion_noise", [0.1, 0.1, 0.02])
         closure_noise = header.get("loop_closure_noise") or motion_noise
         sighting_noise = header.get("measurement_noise", [0.5, 0.05])
         self.kernel = header.get("robust")
-        self.betweens, self.sightings, self.ids = [], [], {}
+        self.betweens: list[tuple[Any, ...]] = []
+        self.sightings: list[tuple[Any, ...]] = []
+        self.ids: dict[str, int] = {}
         poses = [self.prior[0]]
-        landmarks = []
+        landmarks: list[np.ndarray] = []
         for k, step in enumerate(steps):
             for m in step.get("measurements", []):
                 name = str(m[0])
@@ -77,7 +81,7 @@ class Graph:
         self.n_poses = len(poses)
         self.x0 = np.concatenate([np.ravel(poses), np.ravel(landmarks) if landmarks else np.zeros(0)])
 
-    def split(self, x):
+    def split(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
         return x[: 3 * self.n_poses].reshape(-1, 3), x[3 * self.n_poses:].reshape(-1, 2)
 
     def _weights(self, squared: float, robust: bool) -> tuple[float, float]:
@@ -89,13 +93,14 @@ class Graph:
             return (0.5 * squared, 1.0) if e <= c else (c * e - 0.5 * c * c, c / e)
         return 0.5 * c * c * math.log(1.0 + squared / (c * c)), c * c / (c * c + squared)
 
-    def factors(self) -> list[tuple[object, np.ndarray, bool]]:
+    def factors(self) -> list[tuple[Callable[..., np.ndarray], np.ndarray, bool]]:
         """(whitened residual of the factor's own variables, their indices in x, robust)."""
-        def pose(k):
+        def pose(k: int) -> np.ndarray:
             return np.arange(3 * k, 3 * k + 3)
-        def point(i):
+        def point(i: int) -> np.ndarray:
             return np.arange(3 * self.n_poses + 2 * i, 3 * self.n_poses + 2 * i + 2)
         mean, sigma = self.prior
+        out: list[tuple[Callable[..., np.ndarray], np.ndarray, bool]]
         out = [(lambda v, m=mean, s=sigma: logmap(np.linalg.inv(matrix(m)) @ matrix(v)) / s, pose(0), False)]
         for a, b, measured, sigma, robust in self.betweens:
             out.append((lambda v, m=measured, s=sigma: between_error(v[:3], v[3:], m) / s,
@@ -105,14 +110,14 @@ class Graph:
                         np.concatenate([pose(p), point(lm)]), robust))
         return out
 
-    def error(self, x) -> float:
+    def error(self, x: Any) -> float:
         total = 0.0
         for f, index, robust in self.factors():
             r = f(x[index])
             total += self._weights(float(r @ r), robust)[0]
         return total
 
-    def system(self, x, h: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    def system(self, x: Any, h: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
         """Reweighted residual vector and its Jacobian, each factor's by central differences."""
         rows, jac = [], []
         for f, index, robust in self.factors():
@@ -152,11 +157,11 @@ class Graph:
                 damping = max(damping * 10.0, 1e-6)
         return x
 
-    def covariance(self, x) -> np.ndarray:
+    def covariance(self, x: Any) -> np.ndarray:
         _, j = self.system(x)
         return np.linalg.inv(j.T @ j)
 
 
-def compose(p, d) -> np.ndarray:
+def compose(p: Any, d: Any) -> np.ndarray:
     m = matrix(p) @ matrix(d)
     return np.array([m[0, 2], m[1, 2], math.atan2(m[1, 0], m[0, 0])])

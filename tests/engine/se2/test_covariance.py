@@ -43,7 +43,7 @@ KEYS: list[Key] = [PoseKey(12), LandmarkKey("a"), PoseKey(3), LandmarkKey("7"), 
 
 
 @pytest.mark.parametrize("robust", [None, {"kernel": "cauchy", "scale": 1.0}, {"kernel": "huber", "scale": 0.5}])
-def test_the_joint_covariance_of_a_few_variables_is_the_dense_inverse(robust):
+def test_the_joint_covariance_of_a_few_variables_is_the_dense_inverse(robust) -> None:
     steps = square()
     steps[6]["measurements"][1][1] += 0.5  # a poor range, that a kernel weighs down
     settings = {**SQUARE, "robust": robust}
@@ -60,7 +60,7 @@ def test_the_joint_covariance_of_a_few_variables_is_the_dense_inverse(robust):
     np.testing.assert_array_equal(joint, joint.T)
 
 
-def test_factors_not_in_the_factor_yet_join_a_copy_and_nothing_changes():
+def test_factors_not_in_the_factor_yet_join_a_copy_and_nothing_changes() -> None:
     steps = square()
     leaves: list[dict] = [{"measurements": [["far", 3.0, 0.4]], "motion": [0.5, 0.0, 0.1]}, {"motion": [0.5, 0.1, 0.0]}]
     slam = run(SQUARE, steps + leaves)
@@ -76,7 +76,7 @@ def test_factors_not_in_the_factor_yet_join_a_copy_and_nothing_changes():
     assert slam.poses().tobytes() == unasked.poses().tobytes() and slam.landmarks() == unasked.landmarks()
 
 
-def test_without_a_factor_the_covariance_is_at_the_estimate():
+def test_without_a_factor_the_covariance_is_at_the_estimate() -> None:
     prior = [1e-3, 2e-3, 0.01]
     fresh = SE2SLAM(SE2Settings.parse({"prior_noise": prior}))
     np.testing.assert_allclose(fresh.pose_covariance(), np.diag(np.square(prior)), rtol=1e-12)
@@ -88,7 +88,7 @@ def test_without_a_factor_the_covariance_is_at_the_estimate():
     np.testing.assert_allclose(slam.covariance(keys), expected, rtol=1e-7, atol=1e-12)
 
 
-def test_a_dataset_s_landmarks_and_poses_far_apart():
+def test_a_dataset_s_landmarks_and_poses_far_apart() -> None:
     settings, steps = load("example")
     slam = run(settings, steps)
     graph = Graph(settings, steps)
@@ -101,7 +101,7 @@ def test_a_dataset_s_landmarks_and_poses_far_apart():
     assert np.abs(slam.covariance(keys) - at_estimate).max() < 0.1 * np.abs(at_estimate).max()
 
 
-def test_an_unknown_key_is_a_key_error():
+def test_an_unknown_key_is_a_key_error() -> None:
     slam = run(SQUARE, square()[:2])
     with pytest.raises(KeyError):
         slam.covariance([PoseKey(5)])

@@ -19,7 +19,7 @@ def cauchy(e, k):
 
 @pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
 @pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name, reference, scale):
+def test_kernels_match_gtsam_definitions(name, reference, scale) -> None:
     kernel = Kernel(name, scale)
     for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
         loss, weight = reference(e, scale)
@@ -28,7 +28,7 @@ def test_kernels_match_gtsam_definitions(name, reference, scale):
 
 
 @pytest.mark.parametrize("name", ["huber", "cauchy"])
-def test_kernels_match_gtsam_itself(name):
+def test_kernels_match_gtsam_itself(name) -> None:
     gtsam = pytest.importorskip("gtsam")
     estimator = getattr(gtsam.noiseModel.mEstimator, name.capitalize()).Create(1.5)
     kernel = Kernel(name, 1.5)
@@ -37,7 +37,7 @@ def test_kernels_match_gtsam_itself(name):
         assert kernel.weight(np.array([e]))[0] == pytest.approx(estimator.weight(e), rel=1e-12)
 
 
-def test_the_kernel_applies_only_to_the_robust_rows():
+def test_the_kernel_applies_only_to_the_robust_rows() -> None:
     whitened = np.array([[3.0, 4.0], [3.0, 4.0], [0.3, 0.4]])  # e = 5, 5, 0.5
     error, weight = error_and_weight(whitened, np.array([True, False, True]), Kernel("cauchy", 1.0))
     np.testing.assert_allclose(error, [0.5 * math.log(26.0), 12.5, 0.5 * math.log(1.25)], rtol=1e-14)

@@ -13,7 +13,7 @@ from .reference import Graph
 from .test_solve import ACCURACY, SQUARE, square
 
 
-def test_offsets_in_creation_order_with_each_kind_s_dimension():
+def test_offsets_in_creation_order_with_each_kind_s_dimension() -> None:
     v = Variables()
     v.add(PoseKey(0), [0.0, 0.0, 0.0])
     v.add(LandmarkKey("a"), [1.0, 2.0])
@@ -31,14 +31,14 @@ def test_offsets_in_creation_order_with_each_kind_s_dimension():
         v.offset(PoseKey(2))
 
 
-def test_keys_of_different_kinds_never_meet():
+def test_keys_of_different_kinds_never_meet() -> None:
     others: list[object] = [LandmarkKey("0"), (0, 0), (0,), PoseKey(0, robot=1)]
     assert all(PoseKey(0) != other for other in others)
     assert len({PoseKey(3), PoseKey(3), LandmarkKey("3"), PoseKey(3, robot=1)}) == 3
     assert pickle.loads(pickle.dumps(PoseKey(4, 2))) == PoseKey(4, 2)
 
 
-def test_truncate_forgets_the_keys_and_reuses_their_offsets():
+def test_truncate_forgets_the_keys_and_reuses_their_offsets() -> None:
     v = Variables()
     v.add(PoseKey(0), [0.0, 0.0, 0.0])
     counts, dim = v.counts(), v.dim
@@ -52,7 +52,7 @@ def test_truncate_forgets_the_keys_and_reuses_their_offsets():
     assert copy.offset(PoseKey(1)) == (3, 3) and copy.poses.keys == [PoseKey(0), PoseKey(1)]
 
 
-def test_a_step_that_fails_half_way_leaves_nothing_behind(monkeypatch):
+def test_a_step_that_fails_half_way_leaves_nothing_behind(monkeypatch: pytest.MonkeyPatch) -> None:
     steps = square()
     slam = SE2SLAM(SE2Settings.parse(SQUARE))
     for step in steps[:6]:
@@ -110,7 +110,7 @@ def reweighed(steps: list[dict], weight: float) -> SE2SLAM:
     return slam
 
 
-def test_a_factor_of_weight_zero_pulls_nothing():
+def test_a_factor_of_weight_zero_pulls_nothing() -> None:
     steps, clean = false_closure()
     graph = Graph(SQUARE, clean)
     best = graph.error(graph.solve())
@@ -122,7 +122,7 @@ def test_a_factor_of_weight_zero_pulls_nothing():
         assert (slam.error() == pytest.approx(graph.error(ours), rel=1e-9)) == near
 
 
-def test_a_weight_scales_the_factor_s_information():
+def test_a_weight_scales_the_factor_s_information() -> None:
     steps, _ = false_closure()
     slam = reweighed(steps, 0.25)
     doubled = square()
@@ -133,7 +133,7 @@ def test_a_weight_scales_the_factor_s_information():
     assert graph.error(ours) <= ACCURACY * graph.error(graph.solve()) + 1e-9
 
 
-def test_pickling_as_snapshots_expect_it():
+def test_pickling_as_snapshots_expect_it() -> None:
     slam = SE2SLAM(SE2Settings.parse(SQUARE))
     for step in square()[:5]:
         slam.step(step)
