@@ -1,11 +1,13 @@
 """The figures these tests measure (crashes survived, inputs tried, throughput), kept for the report.
 
 Each is printed past pytest's capture, so it shows with or without ``-s``, and
-merged into one JSON file (``SLAM_HARDENING_FIGURES``, default in the temp dir).
+merged into one JSON file (``SLAM_HARDENING_FIGURES``, default in the temp dir),
+under a lock: the suite runs in several worker processes (pytest-xdist).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import tempfile
@@ -20,9 +22,11 @@ FIGURES = Path(os.environ.get("SLAM_HARDENING_FIGURES", Path(tempfile.gettempdir
 @pytest.fixture
 def figure(capsys: pytest.CaptureFixture[str]) -> Callable[[str, object, str], None]:
     def record(name: str, value: object, line: str) -> None:
-        figures = json.loads(FIGURES.read_text()) if FIGURES.exists() else {}
-        figures[name] = value
-        FIGURES.write_text(json.dumps(figures, indent=1) + "\n")
+        with FIGURES.with_suffix(".lock").open("w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            figures = json.loads(FIGURES.read_text()) if FIGURES.exists() else {}
+            figures[name] = value
+            FIGURES.write_text(json.dumps(figures, indent=1) + "\n")
         with capsys.disabled():
             print(f"\n[hardening] {line}", flush=True)
 
