@@ -61,6 +61,7 @@ from slam_service.engine.association import (  # noqa: E402
     associate,
     candidates,
 )
+from slam_service.engine.point import PointSLAM  # noqa: E402
 from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
 
 DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
@@ -279,12 +280,12 @@ class SE2Engine:
 
     def map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.slam.graph
-        self._pose_cov = self._solve(g.pose_offset.view[-1:, 0], np.array([3]))
+        self._pose_cov = self._solve(g.variables.poses.offsets.view[-1:, 0], np.array([3]))
         return g.landmarks.copy().reshape(-1, 2), np.array(self.sd), self._pose_cov
 
     def joint(self, chosen: np.ndarray) -> np.ndarray:
-        g = self.slam.graph
-        offsets = np.concatenate([g.pose_offset.view[-1:, 0], g.landmark_offset.view[chosen, 0]])
+        v = self.slam.graph.variables
+        offsets = np.concatenate([v.poses.offsets.view[-1:, 0], v.landmarks.offsets.view[chosen, 0]])
         p = self._solve(offsets, np.array([3] + [2] * len(chosen)))
         for k, j in enumerate(chosen):  # what was learned of the candidates' σ
             block = p[3 + 2 * k:5 + 2 * k, 3 + 2 * k:5 + 2 * k]
@@ -328,7 +329,7 @@ def known(world: World) -> Run:
 
 def engine_path(world: World) -> Run:
     """The point model deciding itself: every id sent as null, each step timed whole."""
-    slam = create({**world.settings, **GATES})
+    slam = cast(PointSLAM, create({**world.settings, **GATES}))
     run = Run("JCBB")
     for s in world.steps:
         raw = {**s, "measurements": [[None, *m[1:]] for m in s["measurements"]]}
@@ -368,8 +369,9 @@ def unknown(world: World, joint: bool) -> Run:
         cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
         t3 = time.perf_counter()
         decision = associate(Linearized.build(model, pose, means[near], cov, z, noise), joint=joint,
-                             **({"probability": GATES["association_probability"],
-                                 "new_probability": GATES["new_landmark_probability"]} if GATES else {}))
+                             **cast(dict[str, Any], {"probability": GATES["association_probability"],
+                                                     "new_probability": GATES["new_landmark_probability"]}
+                                    if GATES else {}))
         given: list[str | None] = []
         for i, (j, aside) in enumerate(zip(decision.pairs, decision.aside, strict=True)):
             if j is not None:

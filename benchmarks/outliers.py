@@ -56,6 +56,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -63,7 +64,7 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from se2 import CAUCHY, Gtsam, Run, load, rms, run_isam2, run_ours
+from se2 import CAUCHY, Gtsam, Run, load, rms, run_isam2, run_ours  # type: ignore[import-not-found]  # put on the path above
 
 RESULTS = Path(__file__).resolve().parent / "results"
 POLICIES = ("random", "local", "grouped", "near")
@@ -82,6 +83,7 @@ SEED = 20
 PEERS = ("ours", "ours-cauchy", "isam2-cauchy", "lm-cauchy", "gnc-tls")
 
 Key = tuple[int, int] | tuple[int, str]  # a loop closure (j, k); a sighting (k, landmark id)
+Optimizer = Callable[[object, object], tuple[object, set[Key]]]  # (graph, initial) -> (values, rejected)
 
 
 # -- the generator ---------------------------------------------------------------
@@ -92,12 +94,12 @@ class Corrupted:
     """Steps with wrong factors in them, the keys of the wrong ones, and the steps a perfect
     rejection would leave (the clean steps less what was replaced)."""
 
-    steps: list[dict]
+    steps: list[dict[str, Any]]
     wrong: frozenset[Key]
-    kept: list[dict]
+    kept: list[dict[str, Any]]
 
 
-def _copy(steps: list[dict]) -> list[dict]:
+def _copy(steps: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [dict(s, loop_closures=[list(c) for c in s.get("loop_closures", [])],
                  measurements=[list(m) for m in s.get("measurements", [])]) for s in steps]
 
@@ -106,7 +108,7 @@ def _seeded(*labels: object) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(hashlib.sha256(repr((SEED, *labels)).encode()).digest()[:8], "little"))
 
 
-def false_closures(steps: list[dict], policy: str, rate: float, optimum: np.ndarray) -> Corrupted:
+def false_closures(steps: list[dict[str, Any]], policy: str, rate: float, optimum: np.ndarray) -> Corrupted:
     """``rate`` × (real closures) wrong closures added by ``policy``; ``optimum`` (n+1, 3) places ``near``."""
     rng = _seeded("closures", policy, rate)
     real = [c[1:4] for s in steps for c in s.get("loop_closures", [])]
@@ -151,7 +153,7 @@ def false_closures(steps: list[dict], policy: str, rate: float, optimum: np.ndar
     return Corrupted(out, frozenset(wrong), steps)
 
 
-def wrong_sightings(steps: list[dict], share: float) -> Corrupted:
+def wrong_sightings(steps: list[dict[str, Any]], share: float) -> Corrupted:
     """``share`` of the sightings given another landmark's id, one seen in the last 500 steps."""
     rng = _seeded("sightings", share)
     where = [(k, i) for k, s in enumerate(steps) for i in range(len(s.get("measurements", [])))]
@@ -175,7 +177,7 @@ def wrong_sightings(steps: list[dict], share: float) -> Corrupted:
     return Corrupted(out, frozenset(wrong), kept)
 
 
-def with_noise(settings: dict, noise: str, name: str) -> dict:
+def with_noise(settings: dict[str, Any], noise: str, name: str) -> dict[str, Any]:
     if name == "victoria_park":
         return {**settings, "measurement_noise": VICTORIA_NOISE}
     if noise == "declared":
@@ -184,7 +186,7 @@ def with_noise(settings: dict, noise: str, name: str) -> dict:
                            for k in ("motion_noise", "loop_closure_noise") if k in settings}}
 
 
-def factor_keys(steps: list[dict]) -> Iterator[Key | None]:
+def factor_keys(steps: list[dict[str, Any]]) -> Iterator[Key | None]:
     """The key of every factor in the order ``Gtsam`` adds them (None: the prior and the odometry)."""
     yield None
     for k, s in enumerate(steps):
@@ -205,7 +207,7 @@ class Reference:
     prefixes: dict[int, np.ndarray]  # step count c -> the clean prefix's optimal poses (c+1, 3)
 
 
-def reference(settings: dict, steps: list[dict], label: str, every: int | None = EVERY,
+def reference(settings: dict[str, Any], steps: list[dict[str, Any]], label: str, every: int | None = EVERY,
               starts: Callable[[Gtsam], list[object]] | None = None) -> Reference:
     """The optimum of ``steps`` (LM; the lowest error over the extra ``starts``), cached by content."""
     digest = hashlib.sha256(json.dumps([settings, steps, every]).encode()).hexdigest()[:16]
@@ -244,7 +246,7 @@ class Row:
     rejected: set[Key] | None = None
 
 
-def gate(g: Gtsam, steps: list[dict], values: object) -> set[Key]:
+def gate(g: Gtsam, steps: list[dict[str, Any]], values: object) -> set[Key]:
     """The loop closures and sightings whose whitened squared residual exceeds χ²_dim(PROBABILITY)."""
     graph, _ = g.prefix(len(steps))
     bounds = {3: chi2.ppf(PROBABILITY, 3), 2: chi2.ppf(PROBABILITY, 2)}
@@ -260,7 +262,7 @@ def landmark_rms(g: Gtsam, values: object, ref: Reference) -> float | None:
     return float(np.sqrt(np.mean(np.sum((ours - np.array([ref.landmarks[i] for i in common])) ** 2, axis=1))))
 
 
-def online_row(run: Run, g: Gtsam, steps: list[dict], ref: Reference) -> Row:
+def online_row(run: Run, g: Gtsam, steps: list[dict[str, Any]], ref: Reference) -> Row:
     done = len(run.times)
     row = Row(run.peer, done, run.total, run.ms(99))
     reached = [c for c in ref.prefixes if c in run.kept]
@@ -277,7 +279,7 @@ def online_row(run: Run, g: Gtsam, steps: list[dict], ref: Reference) -> Row:
     return row
 
 
-def batch_row(peer: str, g: Gtsam, steps: list[dict], ref: Reference, optimize: Callable) -> Row:
+def batch_row(peer: str, g: Gtsam, steps: list[dict[str, Any]], ref: Reference, optimize: Optimizer) -> Row:
     """``optimize(graph, dead reckoning)`` -> (values, rejected) timed; the plain graph of ``g``."""
     graph, dead_reckoning = g.prefix(len(steps))
     t = time.perf_counter()
@@ -289,7 +291,7 @@ def batch_row(peer: str, g: Gtsam, steps: list[dict], ref: Reference, optimize: 
     return row
 
 
-def lm_cauchy(cauchy: Gtsam, plain: Gtsam, steps: list[dict]) -> Callable:
+def lm_cauchy(cauchy: Gtsam, plain: Gtsam, steps: list[dict[str, Any]]) -> Optimizer:
     """GTSAM's LM on the Cauchy graph from dead reckoning, judged by the gate on the plain one."""
     def optimize(_: object, initial: object) -> tuple[object, set[Key]]:
         values = cauchy.lm(cauchy.prefix(len(steps))[0], initial)
@@ -297,7 +299,7 @@ def lm_cauchy(cauchy: Gtsam, plain: Gtsam, steps: list[dict]) -> Callable:
     return optimize
 
 
-def gnc_tls(g: Gtsam, steps: list[dict]) -> Callable:
+def gnc_tls(g: Gtsam, steps: list[dict[str, Any]]) -> Optimizer:
     """GTSAM's GNC-TLS from dead reckoning, the prior and the odometry known inliers."""
     gtsam = g.g
     keys = list(factor_keys(steps))
@@ -315,7 +317,9 @@ def gnc_tls(g: Gtsam, steps: list[dict]) -> Callable:
     return optimize
 
 
-def peers_rows(settings: dict, steps: list[dict], ref: Reference, peers: tuple[str, ...], budget: float) -> list[Row]:
+def peers_rows(
+    settings: dict[str, Any], steps: list[dict[str, Any]], ref: Reference, peers: tuple[str, ...], budget: float
+) -> list[Row]:
     plain = Gtsam(settings, steps)
     cauchy = Gtsam(settings, steps, CAUCHY) if {"isam2-cauchy", "lm-cauchy"} & set(peers) else None
     marks = set(ref.prefixes) | {len(steps)}
@@ -448,7 +452,7 @@ def sightings_table(limit: int | None, shares: tuple[float, ...], peers: tuple[s
         peers_rows(settings, bad.steps, ref, peers, budget)
 
 
-def _starts(settings: dict, steps: list[dict]) -> Callable[[Gtsam], list[object]]:
+def _starts(settings: dict[str, Any], steps: list[dict[str, Any]]) -> Callable[[Gtsam], list[object]]:
     """Extra LM starts for a reference, since one start can land in another minimum: iSAM2's answer
     and ours on the same steps."""
     def starts(g: Gtsam) -> list[object]:

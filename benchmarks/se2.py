@@ -26,8 +26,10 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -43,7 +45,7 @@ CHECKPOINT = 500
 CAUCHY = {"kernel": "cauchy", "scale": 1.0}
 
 
-def load(name: str) -> tuple[dict, list[dict]]:
+def load(name: str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     header, *lines = (DATA / f"{name}.jsonl").read_text().splitlines()
     raw = json.loads(header)
     return {k: raw[k] for k in SETTINGS if k in raw}, [json.loads(line) for line in lines]
@@ -55,13 +57,15 @@ def load(name: str) -> tuple[dict, list[dict]]:
 class Gtsam:
     """The factors of a step list as GTSAM builds them, and the values of dead reckoning."""
 
-    def __init__(self, settings: dict, steps: list[dict], robust: dict | None = None) -> None:
+    def __init__(
+        self, settings: dict[str, Any], steps: list[dict[str, Any]], robust: dict[str, Any] | None = None
+    ) -> None:
         import gtsam
 
         self.g = gtsam
         s = SE2Settings.parse({**settings, "robust": robust})
-        self.X = lambda k: gtsam.symbol("x", k)
-        self.L = lambda i: gtsam.symbol("l", i)
+        self.X: Callable[[int], int] = lambda k: gtsam.symbol("x", k)
+        self.L: Callable[[int], int] = lambda i: gtsam.symbol("l", i)
         sigmas = gtsam.noiseModel.Diagonal.Sigmas
         kernel = None
         if robust is not None:
@@ -69,9 +73,9 @@ class Gtsam:
                       else gtsam.noiseModel.mEstimator.Huber).Create(robust["scale"])
         wrap = (lambda model: gtsam.noiseModel.Robust.Create(kernel, model)) if kernel else (lambda m: m)
         self.ids: dict[str, int] = {}
-        self.steps: list[tuple] = []  # per step: (factors, new values of dead reckoning)
+        self.steps: list[tuple[Any, Any]] = []  # per step: (factors, new values of dead reckoning)
         self.new_landmarks: list[list[tuple[int, float, float]]] = []  # per step: (index, range, bearing)
-        self.motions: list = []
+        self.motions: list[Any] = []
         pose = gtsam.Pose2(*s.initial_pose)
         first = gtsam.NonlinearFactorGraph()
         first.add(gtsam.PriorFactorPose2(self.X(0), pose, sigmas(np.array(s.prior_noise))))
@@ -104,7 +108,7 @@ class Gtsam:
             self.steps.append((graph, values))
             pending = (gtsam.NonlinearFactorGraph(), gtsam.Values())
 
-    def prefix(self, n: int) -> tuple:
+    def prefix(self, n: int) -> tuple[Any, Any]:
         """The graph and dead-reckoning values of steps 0..n-1."""
         graph, values = self.g.NonlinearFactorGraph(), self.g.Values()
         for f, v in self.steps[:n]:
@@ -112,7 +116,7 @@ class Gtsam:
             values.insert(v)
         return graph, values
 
-    def values(self, poses: np.ndarray, landmarks: dict[str, tuple[float, float]]):
+    def values(self, poses: np.ndarray, landmarks: dict[str, tuple[float, float]]) -> Any:
         v = self.g.Values()
         for k, p in enumerate(poses):
             v.insert(self.X(k), self.g.Pose2(*p))
@@ -120,10 +124,10 @@ class Gtsam:
             v.insert(self.L(self.ids[name]), np.array(point))
         return v
 
-    def poses(self, values, n: int) -> np.ndarray:
+    def poses(self, values: Any, n: int) -> np.ndarray:
         return np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(self.X(k)) for k in range(n))])
 
-    def lm(self, graph, initial):
+    def lm(self, graph: Any, initial: Any) -> Any:
         params = self.g.LevenbergMarquardtParams()
         params.setMaxIterations(200)
         return self.g.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
@@ -138,7 +142,7 @@ class Run:
     times: list[float] = field(default_factory=list)
     kept: dict[int, object] = field(default_factory=dict)  # step count -> estimate (GTSAM Values)
     extra: str = ""
-    decisions: dict | None = None  # the peer's own outliers, as slam.outliers() answers, where it has them
+    decisions: dict[str, Any] | None = None  # the peer's own outliers, as slam.outliers() answers, where it has them
 
     @property
     def total(self) -> float:
@@ -152,7 +156,7 @@ def checkpoints(n: int) -> list[int]:
     return sorted(set(range(CHECKPOINT, n + 1, CHECKPOINT)) | {n})
 
 
-def run_ours(settings: dict, steps: list[dict], g: Gtsam, robust: dict | None = None,
+def run_ours(settings: dict[str, Any], steps: list[dict[str, Any]], g: Gtsam, robust: dict[str, Any] | None = None,
              marks: set[int] | None = None, budget: float = math.inf) -> Run:
     """This engine one step at a time; the estimate kept after each step count in ``marks`` (by default
     every CHECKPOINT-th and the last); it stops once ``budget`` seconds of steps are spent."""
@@ -231,7 +235,7 @@ def accuracy(g: Gtsam, runs: list[Run], n: int) -> tuple[dict[str, tuple[float, 
     return {p: (worst[p], final[p]) for p in worst}, best_at, lm_time
 
 
-def table(name: str, runs: list[Run], ratios: dict, best: float, n: int, g: Gtsam) -> None:
+def table(name: str, runs: list[Run], ratios: dict[str, Any], best: float, n: int, g: Gtsam) -> None:
     graph, _ = g.prefix(n)
     base = next(r for r in runs if r.peer.startswith("iSAM2"))
     print(f"\n## {name}: {n} steps, best known error at the end {best:.2f}")
@@ -274,7 +278,7 @@ def main() -> None:
             if name:
                 benchmark(name, args.steps)
         if args.corrupt:
-            from outliers import PEERS, POLICIES, closures_table
+            from outliers import PEERS, POLICIES, closures_table  # type: ignore[import-not-found]  # beside this file
             closures_table("w10000", "scaled", args.steps, POLICIES, (0.05,), PEERS, 900.0)
 
 

@@ -31,6 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 from websockets.sync.client import connect
@@ -60,7 +61,7 @@ def trivial() -> ServerProcess:
 
 
 def drive(
-    steps: list[dict], settings: dict, servers: dict[str, ServerProcess], query: str = ""
+    steps: list[dict[str, Any]], settings: dict[str, Any], servers: dict[str, ServerProcess], query: str = ""
 ) -> dict[str, tuple[list[float], int]]:
     """Post every step to each server in turn; per server the times and bytes answered."""
     clients = {name: httpx.Client(base_url=s.url, timeout=60.0) for name, s in servers.items()}
@@ -94,7 +95,9 @@ def drive(
             client.close()
 
 
-def streamed(svc: SlamService, settings: dict, steps: list[dict], window: int, query: str = "") -> list[float]:
+def streamed(
+    svc: SlamService, settings: dict[str, Any], steps: list[dict[str, Any]], window: int, query: str = ""
+) -> list[float]:
     """Seconds from each step's send to its answer, over one WebSocket with ``window`` steps in flight."""
     sid = httpx.post(f"{svc.url}/sessions", json=settings).json()["id"]
     sent: list[float] = []
@@ -155,7 +158,9 @@ def rebuild(steps: int, folder: Path) -> tuple[float, float]:
     return seconds[0], seconds[1]
 
 
-def restart(steps: list[dict], settings: dict, sessions: int, per_session: int, folder: Path) -> dict:
+def restart(
+    steps: list[dict[str, Any]], settings: dict[str, Any], sessions: int, per_session: int, folder: Path
+) -> dict[str, Any]:
     """Seconds from starting the process to the first answers, with a database of sessions."""
     svc = SlamService(folder / "restart.db")
     chunk = [[s["measurements"], s["motion"]] for s in steps[:per_session]]

@@ -107,7 +107,7 @@ def test_every_block_says_how_it_is_checked() -> None:
 
 
 @pytest.mark.parametrize("block", of_kind("sh-by"), ids=str)
-def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block) -> None:
+def test_sh_by_blocks_stand_verbatim_in_the_file_that_runs_them(block: Block) -> None:
     runner = (ROOT / block.arg).read_text()
     for line in commands(block.text):
         assert line in runner, f"{block}: {block.arg} does not run {line!r}"
@@ -165,7 +165,7 @@ def test_the_readme_serve_command_is_the_test_set_up_without_the_tests() -> None
 
 
 @pytest.mark.parametrize("line", [line for b in of_kind("sh-bench") for line in commands(b.text)])
-def test_benchmark_command_lines_are_ones_the_scripts_accept(line) -> None:
+def test_benchmark_command_lines_are_ones_the_scripts_accept(line: str) -> None:
     argv = shlex.split(line)
     if argv[:3] == [".venv/bin/pip", "install", "-e"]:
         extra = re.fullmatch(r"\.\[(\w+)\]", argv[3])
@@ -292,7 +292,7 @@ def page_runs(module_service: ServiceFactory, tmp_path_factory: pytest.TempPathF
 
 
 @pytest.mark.parametrize("page", RUNNABLE)
-def test_the_page_s_commands_run_and_print_what_it_says(page, page_runs) -> None:
+def test_the_page_s_commands_run_and_print_what_it_says(page: str, page_runs: dict[str, PageRun]) -> None:
     run = page_runs[page]
     if run.skipped:
         pytest.skip(run.skipped)

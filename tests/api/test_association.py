@@ -7,11 +7,13 @@ brute force in tests/engine/test_association_point.py).
 from __future__ import annotations
 
 import json
+from typing import cast
 
 import httpx
 from websockets.sync.client import connect
 
 from slam_service.engine import parse_settings
+from slam_service.engine.point import PointSLAM
 from tests.conftest import ServiceFactory
 
 SETTINGS = {"world_size": 40.0, "motion_noise": 0.2, "measurement_noise": 0.3, "noise_model": "gaussian",
@@ -24,7 +26,7 @@ STEPS = [
 
 
 def expected() -> list[list[str | None]]:
-    slam = parse_settings(SETTINGS).new()
+    slam = cast(PointSLAM, parse_settings(SETTINGS).new())
     for step in STEPS:
         slam.step(step)
     return slam.associations()

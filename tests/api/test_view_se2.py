@@ -241,5 +241,5 @@ def test_a_real_se2_session_is_drawn_as_the_service_estimates_it(
     # GET /information is 409 for SE(2) (no linear Ω, ξ): the page says so beside the map, not as a failure
     page.wait_for_selector("#information:not([hidden]), #status.error")
     assert page.get_attribute("#status", "class") != "error", page.text_content("#status")
-    assert "Not drawn: the se2 model has no linear Ω and ξ" in page.text_content("#information .note")
+    assert "Not drawn: the se2 model has no linear Ω and ξ" in cast(str, page.text_content("#information .note"))
     assert errors == []

@@ -8,12 +8,15 @@ here: the most pairings, ties by the smallest joint D², every prefix jointly co
 from __future__ import annotations
 
 import itertools
+from collections.abc import Hashable, Sequence
+from typing import Any, cast
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
 from slam_service.engine import parse_settings
+from slam_service.engine.point import PointModel, PointSLAM
 from slam_service.engine.point.graph_slam import GraphSLAM
 from slam_service.errors import InvalidInput
 
@@ -22,22 +25,22 @@ SETTINGS = {"world_size": 40.0, "motion_noise": 0.2, "measurement_noise": SIGMA,
             "initial_pose": [0.0, 0.0]}
 
 
-def dense(slam) -> tuple[np.ndarray, np.ndarray]:
+def dense(slam: GraphSLAM | PointSLAM) -> tuple[np.ndarray, np.ndarray]:
     """μ and Σ of the whole problem from a dense inverse of Ω."""
     omega, xi = slam.information()
     sigma = np.linalg.inv(omega.toarray())
     return sigma @ xi, sigma
 
 
-def blocks(slam, sigma: np.ndarray, ids: list[str]) -> list[int]:
+def blocks(slam: GraphSLAM | PointSLAM, sigma: np.ndarray, ids: Sequence[Hashable]) -> list[int]:
     """Rows of Σ (x of each) of the newest pose, then of ``ids``."""
     n = slam.steps + 1
-    order = slam.landmark_ids
+    order: Sequence[Hashable] = slam.landmark_ids
     return [2 * (n - 1)] + [2 * (n + order.index(i)) for i in ids]
 
 
 @pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
-def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_nothing(sparse_above) -> None:
+def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_nothing(sparse_above: int) -> None:
     rng = np.random.default_rng(3)
     truth = rng.uniform(-20, 20, (12, 2))
     asked = GraphSLAM(40.0, 0.5, 0.4, noise_model="gaussian", active_limit=5, sparse_above=sparse_above)
@@ -61,14 +64,18 @@ def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_
         asked.joint_covariance([99])
 
 
-def brute_force(mu, sigma, rows, z, variance, p, p_new, taken=()):
+def brute_force(
+    mu: np.ndarray, sigma: np.ndarray, rows: list[int], z: list[np.ndarray], variance: list[float], p: float,
+    p_new: float, taken: Sequence[int] = ()
+) -> list[int | str | None]:
     """Per sighting: the index (into the landmarks of ``rows[1:]``) it is, None aside, or "new"; never one of
     ``taken`` (named by another sighting of the step), which still counts for the aside rule."""
     m, n = len(z), len(rows) - 1
     pose = mu[rows[0]:rows[0] + 2]
     means = [mu[r:r + 2] for r in rows[1:]]
 
-    def joint(pairs):  # D² of a hypothesis: ν = z_i - (l_j - p), S = H Σ Hᵀ + R, H written out
+    def joint(pairs: list[tuple[int, int]]) -> float:
+        # D² of a hypothesis: ν = z_i - (l_j - p), S = H Σ Hᵀ + R, H written out
         h = np.zeros((2 * len(pairs), len(mu)))
         nu = np.empty(2 * len(pairs))
         for a, (i, j) in enumerate(pairs):
@@ -80,6 +87,8 @@ def brute_force(mu, sigma, rows, z, variance, p, p_new, taken=()):
         return float(nu @ np.linalg.solve(s, nu))
 
     single = np.array([[joint([(i, j)]) for j in range(n)] for i in range(m)]).reshape(m, n)
+    best: tuple[int | None, ...] | None
+    best_key: tuple[int, float] | None
     best, best_key = None, None
     for hyp in itertools.product([None, *range(n)], repeat=m):
         pairs = [(i, j) for i, j in enumerate(hyp) if j is not None]
@@ -92,10 +101,11 @@ def brute_force(mu, sigma, rows, z, variance, p, p_new, taken=()):
         if best_key is None or key < best_key:
             best, best_key = hyp, key
     near = (single <= chi2.ppf(p_new, 2)).any(axis=1) if n else np.zeros(m, bool)
-    return [j if j is not None else (None if near[i] else "new") for i, j in enumerate(best)]
+    return [j if j is not None else (None if near[i] else "new")
+            for i, j in enumerate(cast(tuple[int | None, ...], best))]
 
 
-def check_step(model, slam, raw):
+def check_step(model: PointModel, slam: PointSLAM, raw: dict[str, Any]) -> tuple[str | None, ...]:
     """The model's decision for ``raw`` against the brute force over its unnamed sightings and the landmarks
     it does not name; then ``raw`` applied."""
     step = model.parse_step(raw)
@@ -112,7 +122,7 @@ def check_step(model, slam, raw):
         want = ["new"] * len(z)
     expected = [None if m[0] is None else str(m[0]) for m in raw["measurements"]]
     for i, w in zip(unnamed, want, strict=True):
-        expected[i] = f"~{slam.steps}.{i}" if w == "new" else None if w is None else known[w]
+        expected[i] = f"~{slam.steps}.{i}" if w == "new" else None if w is None else known[cast(int, w)]
     assert resolved.ids == tuple(expected), slam.steps
     slam.apply(step)
     assert slam.associations()[-1] == expected
@@ -120,7 +130,7 @@ def check_step(model, slam, raw):
 
 
 def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landmark() -> None:
-    model = parse_settings(SETTINGS)
+    model = cast(PointModel, parse_settings(SETTINGS))
     slam = model.new()
     rng = np.random.default_rng(11)
     truth = rng.uniform(-6, 6, (7, 2))  # dense enough for ambiguous steps: spacing a few σ
@@ -140,7 +150,7 @@ def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landma
 
 
 def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_twice() -> None:
-    model = parse_settings(SETTINGS)
+    model = cast(PointModel, parse_settings(SETTINGS))
     slam = model.new()
     twins = np.array([[3.0, 1.0], [3.0 + 2.5 * SIGMA, 1.0]])  # 2.5 σ apart
     rng = np.random.default_rng(5)
@@ -158,12 +168,13 @@ def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_tw
 
 
 def test_a_landmark_re_seen_after_a_loop_is_the_one_first_seen() -> None:
-    model = parse_settings({**SETTINGS, "motion_noise": 0.05})
+    model = cast(PointModel, parse_settings({**SETTINGS, "motion_noise": 0.05}))
     slam = model.new()
     rng = np.random.default_rng(2)
     ring = 10.0 * np.stack([np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
                             np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))], axis=1)
     truth = np.concatenate([ring * 1.3, ring * 0.7])  # two rings of trees around the robot's circle
+    given: dict[int, set[str]]
     pose, given = ring[0].copy(), {}
     path = [*ring[1:], *ring[:4]]  # once around, then on past the start
     for target in path:
@@ -183,7 +194,7 @@ def test_a_landmark_re_seen_after_a_loop_is_the_one_first_seen() -> None:
 
 
 def test_several_steps_at_once_are_decided_each_after_the_ones_before() -> None:
-    model = parse_settings(SETTINGS)
+    model = cast(PointModel, parse_settings(SETTINGS))
     raws = [{"measurements": [[None, 2.0, 1.0], ["k", -1.0, 0.0]], "motion": [0.5, 0.0]},
             {"measurements": [[None, 1.5, 1.02], [None, 5.0, 5.0]], "motion": [0.5, 0.0]},
             {"measurements": [[None, 1.0, 0.98], ["k", -2.0, 0.0], [None, 4.5, 5.0]], "motion": [0.0, 0.0]}]
@@ -192,13 +203,13 @@ def test_several_steps_at_once_are_decided_each_after_the_ones_before() -> None:
         check_step(model, one_by_one, raw)
     slam = model.new()
     resolved = model.resolve(slam, [model.parse_step(raw) for raw in raws])
-    assert [list(r.ids) for r in resolved] == one_by_one.associations()
+    assert [list(cast(tuple[str | None, ...], r.ids)) for r in resolved] == one_by_one.associations()
     assert slam.steps == 0  # read only
     assert one_by_one.associations()[1:] == [["~0.0", "~1.1"], ["~0.0", "k", "~1.1"]]
 
 
 def test_named_and_unnamed_sightings_mix_and_a_named_landmark_is_never_paired_again() -> None:
-    model = parse_settings(SETTINGS)
+    model = cast(PointModel, parse_settings(SETTINGS))
     slam = model.new()
     slam.step({"measurements": [["a", 1.0, 1.0]], "motion": [0.0, 0.0]})
     check_step(model, slam, {"measurements": [["a", 1.0, 1.0], [None, 1.01, 1.0]], "motion": [0.0, 0.0]})
@@ -211,8 +222,8 @@ def test_named_and_unnamed_sightings_mix_and_a_named_landmark_is_never_paired_ag
     ({"measurements": [[1, 1.0, 1.0], [True, 1.0, 1.0]], "motion": [0.0, 0.0]}, r"measurements\[1\]\[0\]"),
     ({"measurements": [[None, 1.0, "x"]], "motion": [0.0, 0.0]}, r"measurements\[0\]\[2\]"),
 ])
-def test_a_bad_sighting_is_refused_naming_the_field_and_changes_nothing(raw, field) -> None:
-    model = parse_settings(SETTINGS)
+def test_a_bad_sighting_is_refused_naming_the_field_and_changes_nothing(raw: dict[str, Any], field: str) -> None:
+    model = cast(PointModel, parse_settings(SETTINGS))
     slam = model.new()
     slam.step({"measurements": [[None, 1.0, 1.0]], "motion": [0.0, 0.0]})
     before = slam.graph.mu()
@@ -233,14 +244,16 @@ def test_graph_slam_s_own_steps_still_name_every_landmark() -> None:
     ({"association_probability": 0.999, "new_landmark_probability": 0.99},
      "new_landmark_probability must be at least association_probability"),
 ])
-def test_bad_association_settings_are_refused_naming_the_field(settings, field) -> None:
+def test_bad_association_settings_are_refused_naming_the_field(settings: dict[str, Any], field: str) -> None:
     with pytest.raises(InvalidInput, match=field):
         parse_settings({**SETTINGS, **settings})
 
 
 def test_the_settings_change_the_gates() -> None:
-    loose = parse_settings({**SETTINGS, "association_probability": 0.9999999, "new_landmark_probability": 0.9999999})
-    tight = parse_settings({**SETTINGS, "association_probability": 0.5, "new_landmark_probability": 0.5})
+    loose = cast(PointModel, parse_settings({**SETTINGS, "association_probability": 0.9999999,
+                                            "new_landmark_probability": 0.9999999}))
+    tight = cast(PointModel, parse_settings({**SETTINGS, "association_probability": 0.5,
+                                            "new_landmark_probability": 0.5}))
     raws = [{"measurements": [[None, 1.0, 1.0]], "motion": [0.0, 0.0]},
             {"measurements": [[None, 1.0 + 4 * SIGMA, 1.0]], "motion": [0.0, 0.0]}]  # 4 σ off, √2-ish σ of S
     answers = []
@@ -258,7 +271,7 @@ def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_ev
 ) -> None:
     """Past SPARSE_ABOVE landmarks the candidates' σ is a bound (the variance as last known): a true bound
     lets through every landmark the exact one does, so the decisions are the same."""
-    model = parse_settings(SETTINGS)
+    model = cast(PointModel, parse_settings(SETTINGS))
     dense_slam, sparse_slam = model.new(), model.new()
     s = model.settings
     sparse_slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
@@ -278,7 +291,7 @@ def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_ev
     calls = []
     original = type(sparse_slam).landmark_covariances
 
-    def counted(self):
+    def counted(self: PointSLAM) -> dict[str, np.ndarray]:
         calls.append(self.graph.sparse)
         return original(self)
 

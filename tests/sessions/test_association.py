@@ -9,11 +9,13 @@ estimate, an engine fed the steps with the decided ids written in by hand.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
 
-from slam_service.engine import parse_settings
+from slam_service.engine import SLAM, parse_settings
+from slam_service.engine.point import PointSLAM
 from slam_service.errors import InvalidInput, SeqConflict
 from slam_service.sessions import Registry
 from slam_service.store import SQLiteStore
@@ -23,13 +25,16 @@ SETTINGS = {"world_size": 40.0, "motion_noise": 0.2, "measurement_noise": 0.3, "
 MODEL = parse_settings(SETTINGS)
 
 
-def raws(n: int = 24) -> list[dict]:
+def raws(n: int = 24) -> list[dict[str, Any]]:
     rng = np.random.default_rng(7)
     truth = rng.uniform(-5, 5, (6, 2))
+    out: list[dict[str, Any]]
     pose, out = np.zeros(2), []
     for _ in range(n):
         seen = rng.choice(6, 3, replace=False)
-        measurements = [[None, *map(float, truth[j] - pose + rng.normal(0, 0.3, 2))] for j in seen]
+        measurements: list[list[str | float | None]] = [
+            [None, *map(float, truth[j] - pose + rng.normal(0, 0.3, 2))] for j in seen
+        ]
         measurements[0][0] = f"t{seen[0]}" if rng.random() < 0.2 else None  # now and then a named one
         if len(out) % 4 == 3:  # a sighting off a landmark by about 3.5 σ: kept aside, or new
             measurements.append([None, *map(float, truth[seen[1]] - pose + (1.1, 0.0))])
@@ -43,7 +48,7 @@ RAWS = raws()
 
 
 def direct() -> list[list[str | None]]:
-    slam = MODEL.new()
+    slam = cast(PointSLAM, MODEL.new())
     for raw in RAWS:
         slam.step(raw)
     return slam.associations()
@@ -53,7 +58,7 @@ def client_id(i: str) -> str:
     return "made-up " + i[1:] if i.startswith("~") else i  # a client may not name a landmark ~k.i
 
 
-def by_hand(associations: list[list[str | None]]):
+def by_hand(associations: list[list[str | None]]) -> SLAM:
     """An engine fed the steps with the ids written in (as a client may name them), those kept aside left out."""
     slam = MODEL.new()
     for raw, ids in zip(RAWS, associations, strict=True):
@@ -81,7 +86,7 @@ def test_a_step_with_every_id_named_answers_no_associations(tmp_path: Path) -> N
 
 
 @pytest.mark.parametrize("snapshot_every", [1000, 5], ids=["replayed from the log", "from a snapshot"])
-def test_a_reopened_store_gives_the_same_ids_and_floats(tmp_path: Path, snapshot_every) -> None:
+def test_a_reopened_store_gives_the_same_ids_and_floats(tmp_path: Path, snapshot_every: int) -> None:
     path = tmp_path / "slam.db"
     live = Registry(SQLiteStore(path), snapshot_every=snapshot_every).create(MODEL)
     for seq, raw in enumerate(RAWS):
@@ -113,7 +118,7 @@ def test_another_replica_catches_up_with_the_same_ids(tmp_path: Path) -> None:
     assert [s.associations() for s in steps] == direct()
     # the reader appends next: it decides from the engine it caught up, as the writer would have
     nxt = {"measurements": [[None, 0.5, 0.5]], "motion": [0.0, 0.0]}
-    mirror = MODEL.new()
+    mirror = cast(PointSLAM, MODEL.new())
     for raw in RAWS:
         mirror.step(raw)
     mirror.step(nxt)

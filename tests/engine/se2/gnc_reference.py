@@ -33,13 +33,14 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 from scipy.stats import chi2
 
 from .reference import Graph, compose
 
-Key = tuple  # a loop closure (j, k); a sighting (k, landmark id)
+Key = tuple[int, int] | tuple[int, str]  # a loop closure (j, k); a sighting (k, landmark id)
 MU_STEP = 1.4
 WEIGHT_TOLERANCE = 1e-4
 MAX_ROUNDS = 200
@@ -113,7 +114,7 @@ class Problem:
     """A graph of steps (the service's format; reference.Graph reads them) with its candidates, their
     keys and gates, its factors in the order prior, betweens, sightings."""
 
-    def __init__(self, header: dict, steps: list[dict], probability: float = 0.99) -> None:
+    def __init__(self, header: dict[str, Any], steps: list[dict[str, Any]], probability: float = 0.99) -> None:
         g = Graph({k: v for k, v in header.items() if k != "robust"}, steps)
         self.x0 = g.x0
         names = {i: name for name, i in g.ids.items()}
@@ -186,7 +187,7 @@ class Problem:
         return 0.5 * float(np.sum(np.where(self.candidate, np.minimum(u, self.gates), u)))
 
     def outliers(self, inlier: np.ndarray) -> frozenset[Key]:
-        return frozenset(k for k, c, i in zip(self.keys, self.candidate, inlier, strict=True) if c and not i)
+        return frozenset(cast(Key, k) for k, c, i in zip(self.keys, self.candidate, inlier, strict=True) if c and not i)
 
 
 def tls_weights(u: np.ndarray, gates: np.ndarray, mu: float) -> np.ndarray:
@@ -263,8 +264,8 @@ class Case:
     outliers then (a decision may change as later steps bring evidence)."""
 
     name: str
-    header: dict
-    steps: list[dict]
+    header: dict[str, Any]
+    steps: list[dict[str, Any]]
     outliers: frozenset[Key]
     prefixes: dict[int, frozenset[Key]] = field(default_factory=dict)
 
@@ -287,12 +288,12 @@ def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _steps(seed: int, loops: float, closures: list[tuple[int, int]], wrong: dict[tuple[int, int], list[float]],
            sightings: dict[int, list[tuple[str, np.ndarray]]] | None = None,
            wrong_sightings: dict[int, tuple[str, np.ndarray]] | None = None,
-           motion_noise: list[float] = MOTION_NOISE) -> tuple[dict, list[dict]]:
+           motion_noise: list[float] = MOTION_NOISE) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Noisy steps along the square: true closures (j, k) measured with noise, ``wrong`` ones as
     given; sightings of true landmark positions, a wrong one naming ``id`` but measuring ``point``."""
     rng = np.random.default_rng(seed)
     truth = _truth(loops)
-    steps: list[dict] = [{"measurements": [], "loop_closures": [], "motion": []} for _ in truth[:-1]]
+    steps: list[dict[str, Any]] = [{"measurements": [], "loop_closures": [], "motion": []} for _ in truth[:-1]]
     for k, step in enumerate(steps):
         step["motion"] = list(_relative(truth[k], truth[k + 1]) + rng.normal(0.0, motion_noise))
     for j, k in closures:
@@ -300,7 +301,7 @@ def _steps(seed: int, loops: float, closures: list[tuple[int, int]], wrong: dict
     for (j, k), measured in wrong.items():
         steps[k]["loop_closures"].append([j, *measured])
 
-    def sighting(k: int, name: str, point: np.ndarray) -> list:
+    def sighting(k: int, name: str, point: np.ndarray) -> list[Any]:
         local = _relative(truth[k], np.array([point[0], point[1], 0.0]))
         distance, bearing = math.hypot(local[0], local[1]), math.atan2(local[1], local[0])
         return [name, *(np.array([distance, bearing]) + rng.normal(0.0, SIGHTING_NOISE))]

@@ -6,6 +6,7 @@ linearized at; JᵀJ and its inverse are dense numpy.
 """
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -43,7 +44,7 @@ KEYS: list[Key] = [PoseKey(12), LandmarkKey("a"), PoseKey(3), LandmarkKey("7"), 
 
 
 @pytest.mark.parametrize("robust", [None, {"kernel": "cauchy", "scale": 1.0}, {"kernel": "huber", "scale": 0.5}])
-def test_the_joint_covariance_of_a_few_variables_is_the_dense_inverse(robust) -> None:
+def test_the_joint_covariance_of_a_few_variables_is_the_dense_inverse(robust: dict[str, Any] | None) -> None:
     steps = square()
     steps[6]["measurements"][1][1] += 0.5  # a poor range, that a kernel weighs down
     settings = {**SQUARE, "robust": robust}
@@ -62,14 +63,15 @@ def test_the_joint_covariance_of_a_few_variables_is_the_dense_inverse(robust) ->
 
 def test_factors_not_in_the_factor_yet_join_a_copy_and_nothing_changes() -> None:
     steps = square()
-    leaves: list[dict] = [{"measurements": [["far", 3.0, 0.4]], "motion": [0.5, 0.0, 0.1]}, {"motion": [0.5, 0.1, 0.0]}]
+    leaves: list[dict[str, Any]] = [{"measurements": [["far", 3.0, 0.4]], "motion": [0.5, 0.0, 0.1]},
+                                    {"motion": [0.5, 0.1, 0.0]}]
     slam = run(SQUARE, steps + leaves)
     assert slam.solver.pending is not None  # the leaves' factors wait for the next step that solves
     keys: list[Key] = [PoseKey(14), LandmarkKey("far"), PoseKey(12)]
     expected = dense_covariance(Graph(SQUARE, steps + leaves), linearization_point(slam), keys)
     np.testing.assert_allclose(slam.covariance(keys), expected, rtol=1e-7, atol=1e-12)
     # asking changed nothing: the engine goes on as one that was never asked
-    more: list[dict] = square()[:4]
+    more: list[dict[str, Any]] = square()[:4]
     for step in more:
         slam.step(step)
     unasked = run(SQUARE, steps + leaves + more)

@@ -1,6 +1,7 @@
 """Residuals and Jacobians against central differences and GTSAM's formulas; angles."""
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from .reference import bearing_range_error, between_error, logmap, matrix
 rng = np.random.default_rng(7)
 
 
-def numeric(f, x, h: float=1e-4):
+def numeric(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, h: float=1e-4) -> np.ndarray:
     """Central differences; h = 1e-4 since the reference log cancels digits at small angles."""
     cols = []
     for i in range(len(x)):
@@ -28,7 +29,7 @@ def numeric(f, x, h: float=1e-4):
     return np.stack(cols, axis=1)
 
 
-def poses(n, angles=None):
+def poses(n: int, angles: list[float] | None = None) -> np.ndarray:
     p = rng.uniform(-5, 5, (n, 3))
     p[:, 2] = rng.uniform(-math.pi, math.pi, n) if angles is None else angles
     return p
@@ -48,7 +49,7 @@ def test_wrap_is_the_angle_of_the_rotation_in_the_half_open_interval() -> None:
 
 
 @pytest.mark.parametrize("theta", ANGLES)
-def test_log_compose_between_match_homogeneous_matrices(theta) -> None:
+def test_log_compose_between_match_homogeneous_matrices(theta: float) -> None:
     a, b = poses(1)[0], poses(1, [theta])[0]
     np.testing.assert_allclose(log(b[None])[0], logmap(matrix(b)), atol=1e-9)
     m = matrix(a) @ matrix(b)
@@ -60,7 +61,7 @@ def test_log_compose_between_match_homogeneous_matrices(theta) -> None:
 
 
 @pytest.mark.parametrize("theta", ANGLES)
-def test_between_residual_and_jacobians(theta) -> None:
+def test_between_residual_and_jacobians(theta: float) -> None:
     a, measured = poses(1)[0], poses(1)[0]
     # b such that the error's angle is theta: near ±π the residual wraps
     b = compose(compose(a[None], measured[None]), np.array([[0.3, -0.2, theta]]))[0]
@@ -73,14 +74,14 @@ def test_between_residual_and_jacobians(theta) -> None:
 def test_prior_residual_and_jacobian() -> None:
     p, mean = poses(1)[0], poses(1)[0]
     r, j = prior_residual(p[None], mean[None])
-    def reference(x):
+    def reference(x: np.ndarray) -> np.ndarray:
         return logmap(np.linalg.inv(matrix(mean)) @ matrix(x))
     np.testing.assert_allclose(r[0], reference(p), atol=1e-9)
     np.testing.assert_allclose(j[0], numeric(reference, p), atol=1e-5)
 
 
 @pytest.mark.parametrize("bearing", [0.0, 1.0, math.pi - 1e-6, -math.pi + 1e-6])
-def test_bearing_range_residual_and_jacobians(bearing) -> None:
+def test_bearing_range_residual_and_jacobians(bearing: float) -> None:
     p = poses(1)[0]
     landmark = p[:2] + rng.uniform(-8, 8, 2)
     measured = np.array([np.linalg.norm(landmark - p[:2]) + 0.3, bearing])

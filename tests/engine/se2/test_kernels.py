@@ -1,6 +1,7 @@
 """The robust kernels against GTSAM's definitions, written out, and GTSAM itself."""
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -9,17 +10,19 @@ from slam_service.engine.se2.kernels import Kernel, error_and_weight
 
 
 # GTSAM's noiseModel::mEstimator, written out: loss(e) and weight(e) of the whitened norm e
-def huber(e, k):
+def huber(e: float, k: float) -> tuple[float, float]:
     return (e * e / 2, 1.0) if abs(e) <= k else (k * abs(e) - k * k / 2, k / abs(e))
 
 
-def cauchy(e, k):
+def cauchy(e: float, k: float) -> tuple[float, float]:
     return k * k / 2 * math.log(1 + e * e / (k * k)), k * k / (k * k + e * e)
 
 
 @pytest.mark.parametrize("name,reference", [("huber", huber), ("cauchy", cauchy)])
 @pytest.mark.parametrize("scale", [0.5, 1.345, 3.0])
-def test_kernels_match_gtsam_definitions(name, reference, scale) -> None:
+def test_kernels_match_gtsam_definitions(
+    name: str, reference: Callable[[float, float], tuple[float, float]], scale: float
+) -> None:
     kernel = Kernel(name, scale)
     for e in [0.0, 0.1, 0.5, 1.345, 2.0, 10.0, 1e4]:
         loss, weight = reference(e, scale)
@@ -28,7 +31,7 @@ def test_kernels_match_gtsam_definitions(name, reference, scale) -> None:
 
 
 @pytest.mark.parametrize("name", ["huber", "cauchy"])
-def test_kernels_match_gtsam_itself(name) -> None:
+def test_kernels_match_gtsam_itself(name: str) -> None:
     gtsam = pytest.importorskip("gtsam")
     estimator = getattr(gtsam.noiseModel.mEstimator, name.capitalize()).Create(1.5)
     kernel = Kernel(name, 1.5)

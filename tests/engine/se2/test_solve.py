@@ -1,6 +1,7 @@
 """The engine's estimate against an independent batch Gauss-Newton (reference.py) on small graphs."""
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from .reference import Graph
 ACCURACY = 1.01
 
 
-def run(settings: dict, steps: list[dict]) -> SE2SLAM:
+def run(settings: dict[str, Any], steps: list[dict[str, Any]]) -> SE2SLAM:
     slam = SE2SLAM(SE2Settings.parse(settings))
     for step in steps:
         slam.step(step)
@@ -28,7 +29,9 @@ def apart(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(difference).max())
 
 
-def compare(settings: dict, steps: list[dict], pose_tolerance: float) -> tuple[SE2SLAM, Graph, np.ndarray]:
+def compare(
+    settings: dict[str, Any], steps: list[dict[str, Any]], pose_tolerance: float
+) -> tuple[SE2SLAM, Graph, np.ndarray]:
     slam = run(settings, steps)
     graph = Graph(settings, steps)
     optimum = graph.solve()
@@ -55,7 +58,7 @@ def test_example_with_landmarks() -> None:
     np.testing.assert_allclose(np.array(list(slam.landmarks().values())), landmarks, atol=0.05)
 
 
-def square(loop_to_zero: bool = True, turns: int = 3) -> list[dict]:
+def square(loop_to_zero: bool = True, turns: int = 3) -> list[dict[str, Any]]:
     """A robot driving a unit square `turns` times, seeing two posts, closing loops to pose 0."""
     rng = np.random.default_rng(3)
     steps = []
@@ -96,7 +99,7 @@ def test_per_item_sigmas() -> None:
 
 
 def test_a_landmark_seen_once_is_where_it_was_seen() -> None:
-    steps: list[dict] = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
+    steps: list[dict[str, Any]] = [{"measurements": [["tree", 5.0, 0.5]], "motion": [1.0, 0.0, 0.1]},
              {"motion": [1.0, 0.0, 0.1]}]
     slam = run({}, steps)
     x, y = slam.landmarks()["tree"]
@@ -106,7 +109,7 @@ def test_a_landmark_seen_once_is_where_it_was_seen() -> None:
 
 
 @pytest.mark.parametrize("kernel", ["huber", "cauchy"])
-def test_robust_kernels_against_the_reference(kernel) -> None:
+def test_robust_kernels_against_the_reference(kernel: str) -> None:
     steps = square()
     steps[9]["loop_closures"] = [[2, 5.0, -3.0, 2.0]]  # a false loop closure
     steps[6]["measurements"][1][1] += 4.0  # a wrong range

@@ -1,6 +1,7 @@
 """The key → (offset, dimension) table, the factor kinds' rows, and a failed step's undo."""
 
 import pickle
+from typing import Any
 
 import numpy as np
 import pytest
@@ -59,7 +60,7 @@ def test_a_step_that_fails_half_way_leaves_nothing_behind(monkeypatch: pytest.Mo
         slam.step(step)
     before = (slam.graph.checkpoint(), slam.poses(), slam.landmarks(), slam.loop_closures())
 
-    def interrupted(self, graph):
+    def interrupted(self: object, graph: object) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(Solver, "relinearize", interrupted)
@@ -88,7 +89,7 @@ def test_a_step_that_fails_half_way_leaves_nothing_behind(monkeypatch: pytest.Mo
 FALSE = [2, 0.3, 0.8, -1.47]
 
 
-def false_closure() -> tuple[list[dict], list[dict]]:
+def false_closure() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The square with a false loop closure at step 9 (p_2 to p_9 is (0, 1, -π/2)), and without it."""
     steps = square()
     steps[9]["loop_closures"] = [FALSE]
@@ -97,7 +98,7 @@ def false_closure() -> tuple[list[dict], list[dict]]:
     return steps, clean
 
 
-def reweighed(steps: list[dict], weight: float) -> SE2SLAM:
+def reweighed(steps: list[dict[str, Any]], weight: float) -> SE2SLAM:
     """The engine on ``steps``, the loop closure of step 9 given ``weight``, relinearized."""
     slam = SE2SLAM(SE2Settings.parse(SQUARE))
     for step in steps:
