@@ -28,8 +28,9 @@ Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf
 class Supernodal:
     """L of Ω (symmetric positive definite, CSC), with Ω's solution for ``rhs``.
 
-    :meth:`backward` answers for the variables from ``wanted`` on (a frontier wants the
-    newest pose and the landmarks, not the past poses, which are mostly leaves of the tree).
+    :meth:`path` and :meth:`backward` answer for the variables from ``wanted`` on (a frontier
+    wants the newest pose and the landmarks, not the past poses, which are mostly leaves of
+    the tree), and only their supernodes are kept.
     """
 
     def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray, wanted: int = 0) -> None:
@@ -39,21 +40,19 @@ class Supernodal:
         self.iperm[factor.P()] = np.arange(omega.shape[0])
         lower = factor.L().tocsc()
         del factor
-        self._split(lower)
         self.wanted = wanted
-        # the supernodes holding a wanted variable and their ancestors, root first: all a backward pass needs
-        needed = np.zeros(len(self.blocks), dtype=bool)
-        needed[self.of[self.iperm[wanted:]]] = True
-        for s in range(len(self.blocks)):
-            if needed[s] and self.parent[s] != -1:
-                needed[self.parent[s]] = True
-        self._needed = np.flatnonzero(needed)[::-1].tolist()
-        held = sum(b.size for b in self.blocks) * 8 + sum(r.nbytes for r in self.rows)
-        held += sum(i.nbytes for i in self.inverses)
-        self._nbytes = held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 72 * len(self.blocks)
+        self._split(lower)
+        del lower
+        held = sum(b.size for b in self.blocks.values()) * 8 + sum(r.nbytes for r in self.rows.values())
+        held += sum(i.nbytes for i in self.inverses.values())
+        self._nbytes = held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 72 * len(self.widths)
 
     def _split(self, lower: sp.csc_matrix) -> None:
-        """L's columns grouped into supernodes (nested patterns), each a dense block."""
+        """L's columns grouped into supernodes (nested patterns), each a dense block.
+
+        Only the supernodes a wanted variable's path passes through are kept (its own and
+        their ancestors): the others (most past poses') are never read, and are most of L.
+        """
         lower.sort_indices()
         indptr, indices = lower.indptr, lower.indices
         counts = np.diff(indptr)
@@ -68,28 +67,41 @@ class Supernodal:
         widths = np.diff(np.append(first, n))
         heights = counts[first]
         self.of = np.repeat(np.arange(len(first)), widths)  # column -> supernode
+        # a supernode's parent is that of its last column, whose pattern is the first's less the frontal rows
+        up = parent[first + widths - 1]
+        self.parent = np.where(up >= 0, self.of[np.maximum(up, 0)], -1).tolist()
+        # the supernodes holding a wanted variable and their ancestors (children come before parents),
+        # root first: all that a path or a backward pass visits
+        needed = np.zeros(len(first), dtype=bool)
+        needed[self.of[self.iperm[self.wanted :]]] = True
+        for s in range(len(first)):
+            if needed[s] and self.parent[s] != -1:
+                needed[self.parent[s]] = True
+        kept = np.flatnonzero(needed)
+        self._needed = kept[::-1].tolist()
         local = np.arange(n) - first[self.of]  # column's place within its supernode
-        # block s is heights[s] x widths[s], stored column-major at offsets[s] of one buffer
-        sizes = heights * widths
+        # block s is heights[s] x widths[s], stored column-major at offsets[s] of one buffer (empty if not kept)
+        sizes = np.where(needed, heights * widths, 0)
         offsets = np.concatenate(([0], np.cumsum(sizes)))
         dest = offsets[self.of] + local * heights[self.of] + local  # where a column's diagonal goes
         flat = np.zeros(offsets[-1])
-        flat[np.repeat(dest - indptr[:-1], counts) + np.arange(indptr[-1])] = lower.data
-        self.blocks = [flat[offsets[s] : offsets[s + 1]].reshape(widths[s], heights[s]).T
-                       for s in range(len(first))]
-        self.rows = [indices[indptr[c] : indptr[c] + h].copy() for c, h in zip(first.tolist(), heights.tolist(),
-                                                                             strict=True)]
+        entries = np.repeat(needed[self.of], counts)  # L's entries in kept columns
+        at = np.repeat(dest - indptr[:-1], counts)
+        at += np.arange(indptr[-1])
+        flat[at[entries]] = lower.data[entries]
+        del at, entries
         self.widths = widths.tolist()
+        self.blocks = {s: flat[offsets[s] : offsets[s + 1]].reshape(widths[s], heights[s]).T for s in kept.tolist()}
+        self.rows = {s: indices[indptr[first[s]] : indptr[first[s]] + heights[s]].copy() for s in kept.tolist()}
         # L_FF⁻¹ of each block, so that a step along a path is two products (a triangular
         # solve through scipy costs tens of microseconds in its checks alone)
-        self.inverses = [_inverse(b[:w]) for b, w in zip(self.blocks, self.widths, strict=True)]
-        self.parent = [int(self.of[r[w]]) if len(r) > w else -1 for r, w in zip(self.rows, self.widths, strict=True)]
+        self.inverses = {s: _inverse(b[: self.widths[s]]) for s, b in self.blocks.items()}
         self._scratch = np.zeros(n)
         # the most columns a path can have: what one more anchor may keep
-        reach = [0] * len(self.blocks)
-        for s in range(len(self.blocks) - 1, -1, -1):
-            up = self.parent[s]
-            reach[s] = self.widths[s] + (reach[up] if up != -1 else 0)
+        reach = [0] * len(first)
+        for s in range(len(first) - 1, -1, -1):
+            p = self.parent[s]
+            reach[s] = self.widths[s] + (reach[p] if p != -1 else 0)
         self.longest_path = max(reach, default=0)
 
     @property
@@ -101,7 +113,10 @@ class Supernodal:
         return self._nbytes
 
     def path(self, variable: int) -> Path:
-        """g = L⁻¹ P' e_variable, supernode by supernode from the variable's up to the root."""
+        """g = L⁻¹ P' e_variable, supernode by supernode from the variable's up to the root
+        (a wanted variable: the others' supernodes are not kept)."""
+        if variable < self.wanted:
+            raise IndexError(f"variable {variable} is below the wanted ones ({self.wanted} on)")
         x = self._scratch  # zero outside a call: every entry set below is consumed on the way up
         column = int(self.iperm[variable])
         x[column] = 1.0

@@ -78,3 +78,24 @@ def test_a_sparse_engine_pickled_mid_run_continues_bit_for_bit():
         assert slam.step(measurements, motion) == copy.step(measurements, motion)
     assert slam.landmarks() == copy.landmarks()
     assert (slam.poses() == copy.poses()).all()
+
+
+@pytest.mark.parametrize(("n", "seed"), [(60, 7), (300, 8)])
+def test_a_factor_for_some_variables_keeps_their_paths_alone_and_they_are_exact(n, seed):
+    """With ``wanted``, only the supernodes on those variables' paths are kept: their paths and the
+    backward pass still give the dense inverse, a path of another variable is refused, and it holds less."""
+    omega = information(n, seed)
+    wanted = n // 2
+    factor = Supernodal(omega, np.zeros((n, 2)), wanted=wanted)
+    sigma = np.linalg.inv(omega.toarray())
+    paths = {i: dict(factor.path(i)) for i in range(wanted, n)}
+    for i in range(wanted, n, 3):
+        for j in range(i, n, 5):
+            shared = paths[i].keys() & paths[j].keys()
+            assert sum(float(paths[i][s] @ paths[j][s]) for s in shared) == pytest.approx(sigma[i, j], abs=1e-9)
+    column = factor.backward({s: np.column_stack((g, -g)) for s, g in factor.path(n - 2)})
+    np.testing.assert_allclose(column[:, 0], sigma[wanted:, n - 2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(column[:, 1], -sigma[wanted:, n - 2], rtol=0, atol=1e-9)
+    with pytest.raises(IndexError, match="below the wanted"):
+        factor.path(wanted - 1)
+    assert factor.nbytes() < Supernodal(omega, np.zeros((n, 2))).nbytes()

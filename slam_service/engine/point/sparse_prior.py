@@ -111,8 +111,8 @@ class SparsePrior:
         O(L path), seconds for tens of thousands."""
         landmarks = frontier.landmarks
         omega, xi = problem.axis_information(landmarks)
-        factor = Supernodal(omega.tocsc(), xi[:, :1])
         first = problem.steps + 1
+        factor = Supernodal(omega.tocsc(), xi[:, :1], wanted=first)
         return np.array([sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(landmarks)])
 
     def nbytes(self) -> int:
