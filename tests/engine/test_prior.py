@@ -34,7 +34,7 @@ def driven(world: World, kind: str, fold_every: int) -> tuple[Frontier, Constrai
                 frontier.observe([frontier.position(index[ident])], [(mx, my)], [NOISE])
             else:
                 index[ident] = frontier.new_landmark(mx, my, NOISE)
-            problem.add_sighting(t, index[ident], mx, my, 1.0 / NOISE)
+            problem.add_sightings(t, [index[ident]], [mx], [my], [1.0 / NOISE])
         frontier.move(dx, dy, NOISE)
         problem.add_motion(dx, dy, 1.0 / NOISE)
         frontier.maintain()

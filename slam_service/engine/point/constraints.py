@@ -39,12 +39,14 @@ class Constraints:
                 self.sight_dx, self.sight_dy, self.sight_w)
         return sum(a.buffer_info()[1] * a.itemsize for a in held)
 
-    def add_sighting(self, pose: int, landmark: int, dx: float, dy: float, weight: float) -> None:
-        self.sight_pose.append(pose)
-        self.sight_landmark.append(landmark)
-        self.sight_dx.append(dx)
-        self.sight_dy.append(dy)
-        self.sight_w.append(weight)
+    def add_sightings(self, pose: int, landmarks: list[int], dx: list[float], dy: list[float],
+                      weights: list[float]) -> None:
+        """One step's sightings, all at ``pose``: a few calls a step rather than five a sighting."""
+        self.sight_pose.extend([pose] * len(landmarks))
+        self.sight_landmark.extend(landmarks)
+        self.sight_dx.extend(dx)
+        self.sight_dy.extend(dy)
+        self.sight_w.extend(weights)
 
     def add_motion(self, dx: float, dy: float, weight: float) -> None:
         self.motion_dx.append(dx)

@@ -48,7 +48,7 @@ class DensePrior:
             self._anchor_rows = np.empty((room, len(self._s0)))  # Σ₀[anchor, :], row by row
         self._kept = 0
 
-    def anchor(self, i: int, anchors: list[int]) -> tuple[np.ndarray, float]:
+    def anchor(self, i: int, anchors: np.ndarray) -> tuple[np.ndarray, float]:
         row = self._row(i)  # Σ₀ is symmetric: a row is a column, and contiguous
         k = self._kept
         if k == len(self._anchor_rows):

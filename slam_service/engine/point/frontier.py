@@ -45,6 +45,7 @@ class Frontier:
         self.prior = prior
         self.landmarks = prior.size - 1  # landmarks so far; those of index size - 1 on are active
         self._anchor_inv = self._anchor_cov = np.empty((0, 0))
+        self._anchor_index = self._anchor_position = np.empty(0, dtype=np.intp)
         self.active = Gaussian()
         self.begin()
 
@@ -54,19 +55,21 @@ class Frontier:
         """Active = (p_t, p₀), the same variable twice until the first motion."""
         prior = self.prior
         self.active_limit = prior.active_limit
-        self.anchors: list[int] = []  # prior indices of the old variables in the active set ...
+        room = self.active_limit + 1
+        if len(self._anchor_inv) != room:
+            self._anchor_inv = np.empty((room, room))  # Σ₀[anchor, anchor]⁻¹, leading block
+            self._anchor_cov = np.empty((room, room))  # Σ₀[anchor, anchor], leading block
+            self._anchor_index = np.empty(room, dtype=np.intp)  # prior indices of the old variables in the active set
+            self._anchor_position = np.empty(room, dtype=np.intp)  # ... and their positions in it
+        self._anchor_count = 0
         prior.clear_anchors()
         _, s = prior.anchor(0, self.anchors)
         m = prior.mean[0]
         self.active.clear()
         self.active.append(m, np.empty(0), s)
         self.active.append(m, np.array([s]), s)
-        self.anchors.append(0)
-        self.anchor_at = [1]  # ... and their positions in it
-        room = self.active_limit + 1
-        if len(self._anchor_inv) != room:
-            self._anchor_inv = np.empty((room, room))  # Σ₀[anchor, anchor]⁻¹, leading block
-            self._anchor_cov = np.empty((room, room))  # Σ₀[anchor, anchor], leading block
+        self._anchor_index[0], self._anchor_position[0] = 0, 1
+        self._anchor_count = 1
         self._anchor_inv[0, 0] = 1.0 / s
         self._anchor_cov[0, 0] = s
         self._at: dict[int, int] = {}  # landmark -> position in the active set
@@ -122,7 +125,7 @@ class Frontier:
         the active set c P[a, :], variance Σ₀_ii - c Σ₀[a, i] + c P[a, a] cᵀ.
         """
         a, anchor, at, prior = self.active, self.anchors, self.anchor_at, self.prior
-        k = len(anchor)
+        k = self._anchor_count
         b, variance = prior.anchor(i, anchor)
         c = b @ self._anchor_inv[:k, :k]
         conditional = variance - c @ b
@@ -136,27 +139,40 @@ class Frontier:
         if k == len(self._anchor_inv):
             self._anchor_inv = grown(self._anchor_inv, (2 * k, 2 * k))
             self._anchor_cov = grown(self._anchor_cov, (2 * k, 2 * k))
+            self._anchor_index = np.concatenate((self._anchor_index, np.empty(k, dtype=np.intp)))
+            self._anchor_position = np.concatenate((self._anchor_position, np.empty(k, dtype=np.intp)))
         inv = self._anchor_inv
-        inv[:k, :k] += np.multiply.outer(c / conditional, c)
-        inv[:k, k] = inv[k, :k] = -c / conditional
+        scaled = c / conditional
+        inv[:k, :k] += np.multiply.outer(scaled, c)
+        inv[:k, k] = inv[k, :k] = -scaled
         inv[k, k] = 1.0 / conditional
         cov = self._anchor_cov
         cov[:k, k] = cov[k, :k] = b
         cov[k, k] = variance
-        anchor.append(i)
-        at.append(position)
+        self._anchor_index[k], self._anchor_position[k] = i, position
+        self._anchor_count = k + 1
         return position
+
+    @property
+    def anchors(self) -> np.ndarray:
+        """The prior indices of the old variables in the active set (a view: read it, do not keep it)."""
+        return self._anchor_index[: self._anchor_count]
+
+    @property
+    def anchor_at(self) -> np.ndarray:
+        """Their positions in the active set (a view, likewise)."""
+        return self._anchor_position[: self._anchor_count]
 
     @property
     def anchor_inverse(self) -> np.ndarray:
         """W = Σ₀[a, a]⁻¹."""
-        k = len(self.anchors)
+        k = self._anchor_count
         return self._anchor_inv[:k, :k]
 
     @property
     def anchor_block(self) -> np.ndarray:
         """Σ₀[a, a], as the anchors' activations found it."""
-        k = len(self.anchors)
+        k = self._anchor_count
         return self._anchor_cov[:k, :k]
 
     # -- the whole frontier ------------------------------------------------------

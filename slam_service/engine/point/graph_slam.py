@@ -110,8 +110,7 @@ class GraphSLAM:
     def apply(self, step: Step) -> tuple[float, float]:
         """Apply a step already validated by ``settings.parse_step``; return p_{k+1}."""
         frontier, constraints, index = self._frontier, self._constraints, self._index
-        k = constraints.steps
-        seen, z, variance = [], [], []
+        seen, z, variance, js = [], [], [], []
         for m in step.measurements:
             j = index.get(m.landmark)
             if j is None:
@@ -121,7 +120,11 @@ class GraphSLAM:
                 seen.append(frontier.position(j))
                 z.append((m.dx, m.dy))
                 variance.append(m.variance)
-            constraints.add_sighting(k, j, m.dx, m.dy, 1.0 / m.variance)
+            js.append(j)
+        if js:
+            ms = step.measurements
+            constraints.add_sightings(constraints.steps, js, [m.dx for m in ms], [m.dy for m in ms],
+                                      [1.0 / m.variance for m in ms])
         if seen:
             frontier.observe(seen, z, variance)
         frontier.move(step.dx, step.dy, step.variance)

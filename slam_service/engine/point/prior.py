@@ -32,7 +32,7 @@ class Prior(Protocol):
     def clear_anchors(self) -> None:
         """Forget the anchors kept (a new active set begins)."""
 
-    def anchor(self, i: int, anchors: list[int]) -> tuple[np.ndarray, float]:
+    def anchor(self, i: int, anchors: np.ndarray) -> tuple[np.ndarray, float]:
         """(Σ₀[i, anchors], Σ₀_ii); i is kept as the next anchor."""
         ...
 

@@ -65,7 +65,7 @@ class SparsePrior:
         self._anchors = {}
         self._anchor_bytes = 0
 
-    def anchor(self, i: int, anchors: list[int]) -> tuple[np.ndarray, float]:
+    def anchor(self, i: int, anchors: np.ndarray) -> tuple[np.ndarray, float]:
         """Σ₀[i, j] = Σ over shared supernodes of g_iᵀ g_j; i's path is kept as the next anchor's."""
         k = len(anchors)
         b = np.zeros(k)
