@@ -426,6 +426,7 @@ def targets(results: list[Result]) -> list[str]:
         out.append(f"W5: runs to the end in at most 30 minutes: {o.steps}/{o.of} steps in {o.total:.0f} s -> "
                    f"{_met(done and o.total <= 1800)}" + ("" if done else f" (stopped by the {o.stopped})"))
         out.append(f"W5: memory at most 1.5 GB above the start: {o.peak_mb:.1f} MB -> {_met(o.peak_mb <= 1536)}")
+        out.append(f"W5: no step over 500 ms: max {o.times.max() * 1e3:.1f} ms -> {_met(o.times.max() <= 0.5)}")
     for name in sorted(CHECKED):
         o = by.get((name, "ours"))
         if o and o.exact is not None and math.isnan(o.exact):
