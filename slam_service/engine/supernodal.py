@@ -84,12 +84,13 @@ class Supernodal:
         sizes = np.where(needed, heights * widths, 0)
         offsets = np.concatenate(([0], np.cumsum(sizes)))
         dest = offsets[self.of] + local * heights[self.of] + local  # where a column's diagonal goes
-        flat = np.zeros(offsets[-1])
-        entries = np.repeat(needed[self.of], counts)  # L's entries in kept columns
+        trash = offsets[-1]  # one slot past the blocks, for the entries of the columns not kept
+        flat = np.zeros(trash + 1)
         at = np.repeat(dest - indptr[:-1], counts)
         at += np.arange(indptr[-1])
-        flat[at[entries]] = lower.data[entries]
-        del at, entries
+        at[np.repeat(~needed[self.of], counts)] = trash  # in place: no copies of L's entries
+        flat[at] = lower.data
+        del at
         self.widths = widths.tolist()
         self.blocks = {s: flat[offsets[s] : offsets[s + 1]].reshape(widths[s], heights[s]).T for s in kept.tolist()}
         self.rows = {s: indices[indptr[first[s]] : indptr[first[s]] + heights[s]].copy() for s in kept.tolist()}
