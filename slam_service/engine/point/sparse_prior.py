@@ -65,7 +65,7 @@ class SparsePrior:
         self._anchors = {}
         self._anchor_bytes = 0
 
-    def anchor(self, i: int, anchors: list[int]) -> tuple[np.ndarray, float]:
+    def anchor(self, i: int, anchors: np.ndarray) -> tuple[np.ndarray, float]:
         """Σ₀[i, j] = Σ over shared supernodes of g_iᵀ g_j; i's path is kept as the next anchor's."""
         k = len(anchors)
         b = np.zeros(k)
@@ -111,8 +111,8 @@ class SparsePrior:
         O(L path), seconds for tens of thousands."""
         landmarks = frontier.landmarks
         omega, xi = problem.axis_information(landmarks)
-        factor = Supernodal(omega.tocsc(), xi[:, :1])
         first = problem.steps + 1
+        factor = Supernodal(omega.tocsc(), xi[:, :1], wanted=first)
         return np.array([sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(landmarks)])
 
     def nbytes(self) -> int:
