@@ -64,7 +64,7 @@ def assert_answers(prior: Prior, m0: np.ndarray, s0: np.ndarray) -> None:
     prior.clear_anchors()
     anchors: list[int] = []
     for i in [0, size - 1, 2, 5, 1]:
-        b, variance = prior.anchor(i, anchors)
+        b, variance = prior.anchor(i, np.array(anchors, dtype=np.intp))
         np.testing.assert_allclose(b, s0[i, anchors], rtol=0, atol=1e-9)
         assert variance == pytest.approx(s0[i, i], abs=1e-9)
         anchors.append(i)

@@ -81,7 +81,7 @@ def test_a_sparse_engine_pickled_mid_run_continues_bit_for_bit() -> None:
 
 
 @pytest.mark.parametrize(("n", "seed"), [(60, 7), (300, 8)])
-def test_a_factor_for_some_variables_keeps_their_paths_alone_and_they_are_exact(n, seed):
+def test_a_factor_for_some_variables_keeps_their_paths_alone_and_they_are_exact(n: int, seed: int) -> None:
     """With ``wanted``, only the supernodes on those variables' paths are kept: their paths and the
     backward pass still give the dense inverse, a path of another variable is refused, and it holds less."""
     omega = information(n, seed)

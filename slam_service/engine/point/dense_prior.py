@@ -150,7 +150,7 @@ class DensePrior:
         s0[:n, :n] = self._s0[:n, :n]
         self.mean, self._s0 = m0, s0
 
-    def block(self, i: list[int], anchors: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    def block(self, i: list[int], anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Σ₀[i, anchors], Σ₀[i, i]), read only: nothing is kept as an anchor."""
         rows = np.array([self._row(v) for v in i]).reshape(len(i), -1)
         return rows[:, anchors], rows[:, i]

@@ -65,6 +65,6 @@ class Prior(Protocol):
         variables, ``active`` at most."""
         ...
 
-    def block(self, i: list[int], anchors: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    def block(self, i: list[int], anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Σ₀[i, anchors], Σ₀[i, i]) for prior variables ``i``, read only (nothing kept as an anchor)."""
         ...

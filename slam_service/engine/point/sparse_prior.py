@@ -136,7 +136,7 @@ class SparsePrior:
         room = (active_limit(variables) if limit is None else limit) + 1
         return int(factor + 8 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
 
-    def block(self, i: list[int], anchors: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    def block(self, i: list[int], anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Σ₀[i, anchors], Σ₀[i, i]), read only: Σ₀[u, v] = Σ over shared supernodes of g_uᵀ g_v."""
         paths = [dict(self._factor.path(self._offset + v)) for v in i]
         k = len(anchors)
