@@ -263,7 +263,7 @@ class CovarianceOut(BaseModel):
 class EstimateOut(BaseModel):
     steps: int
     poses: list[Pose]
-    landmarks: dict[str, Pair]
+    landmarks: dict[str, Pair] | None = Field(None, description="every landmark; absent with ?landmarks=none")
     loop_closures: list[list[int]] | None = Field(None, description="SE(2): [j, k] for each loop closure")
     covariance: CovarianceOut | None = Field(None, description="with ?covariance=true")
 

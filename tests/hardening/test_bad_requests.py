@@ -57,9 +57,10 @@ NUMBER = {**NOT_A_NUMBER, **NOT_FINITE, "1e300": 1e300}  # 1e300: finite, but no
 POSITIVE = {**NUMBER, "negative": -1.0, "zero": 0}
 NOISE = {**POSITIVE, "1e-300": 1e-300}  # a weight of 1e300 would swamp every other (SLAM_MIN_NOISE)
 BIG_BODY = b"[" + b" " * (4 * 1024 * 1024) + b"]"  # above SLAM_MAX_BODY_BYTES, 4 MiB
+# (null is not here: in the point model it is a sighting without an id, which the service decides)
 LANDMARK_ID = {
-    "empty": "", "float": 1.5, "bool": True, "null": None, "list": [1], "object": {}, "NaN": NAN,
-    "too long": "x" * 129, "lone surrogate": "\ud800",
+    "empty": "", "float": 1.5, "bool": True, "list": [1], "object": {}, "NaN": NAN,
+    "too long": "x" * 129, "lone surrogate": "\ud800", "the service's own form": "~0.1",
 }
 PAIR = {
     "string": "1,1", "object": {"x": 1}, "number": 1.0, "empty": [], "one": [1.0], "three": [1.0, 1.0, 1.0],
