@@ -99,6 +99,17 @@ class FactorGraph:
             total += float(kind.error_and_weight(r, first)[0].sum())
         return total
 
+    def whitened(self, kinds: tuple[FactorKind, ...]) -> list[np.ndarray]:
+        """The whitened residuals r_i/σ_i of every factor of each of ``kinds`` at the estimate (weights aside)."""
+        values = self.variables.values()
+        out = []
+        for kind in kinds:
+            i = self.kinds.index(kind)
+            index = kind.index.view
+            at = [values[position][index[:, j]] for j, position in enumerate(self._positions[i])]
+            out.append(kind.residuals(at, 0, False)[0] if len(index) else np.zeros((0, kind.residual_width)))
+        return out
+
     def linearize(self, since: Checkpoint | None = None, values: Values | None = None
                   ) -> tuple[sp.csc_matrix, np.ndarray, float]:
         """A = Jᵀ (dim × rows, CSC), b (rows,) and the error, at the estimate (or at ``values``).

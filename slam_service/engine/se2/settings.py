@@ -132,19 +132,28 @@ class RobustKernel:
         return Kernel(self.kernel, self.scale)
 
 
-TLS = "tls"  # truncated least squares (issue 20): its validation is here, the solver has it not yet
+TLS = "tls"  # truncated least squares (issue 20): outliers decided and left out (outliers.py)
 
 
-def _robust(value: object) -> RobustKernel | None:
+@dataclass(frozen=True)
+class TruncatedLeastSquares:
+    """``{"kernel": "tls", "probability": p}``: a loop closure or sighting whose whitened squared
+    residual exceeds χ²_d(p) at the estimate is an outlier and pulls nothing."""
+
+    probability: float = 0.99
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kernel": TLS, "probability": self.probability}
+
+
+def _robust(value: object) -> RobustKernel | TruncatedLeastSquares | None:
     if value is None:
         return None
     if not isinstance(value, Mapping):
         raise InvalidInput(f"robust must be null or {{\"kernel\": ..., \"scale\": ...}}, got {value!r}")
     kernel = value.get("kernel")
     if kernel == TLS:
-        _tls_probability(value)
-        raise InvalidInput("robust.kernel 'tls' is not yet supported by the se2 engine (it cannot decide "
-                           "outliers yet); use huber or cauchy for now")
+        return TruncatedLeastSquares(_tls_probability(value))
     unknown(value, ("kernel", "scale"), "robust")
     if kernel not in KERNELS:
         raise InvalidInput(f"robust.kernel must be one of {', '.join((*KERNELS, TLS))}, got {kernel!r}")
@@ -172,7 +181,7 @@ class SE2Settings:
     motion_noise: Sigmas = (0.1, 0.1, 0.02)
     measurement_noise: Sigmas = (0.5, 0.05)
     loop_closure_noise: Sigmas | None = None  # None: motion_noise
-    robust: RobustKernel | None = None
+    robust: RobustKernel | TruncatedLeastSquares | None = None
     world_size: float | None = None
 
     @classmethod

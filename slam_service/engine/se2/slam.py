@@ -10,7 +10,8 @@ import numpy as np
 from ...errors import InvalidInput
 from .geometry import compose
 from .graph import Checkpoint, FactorGraph
-from .settings import SE2Settings, SE2Step
+from .outliers import Decisions
+from .settings import RobustKernel, SE2Settings, SE2Step, TruncatedLeastSquares
 from .solver import Solver
 from .variables import Key, LandmarkKey, PoseKey
 
@@ -23,6 +24,16 @@ def check(step: SE2Step, k: int) -> None:
                                f" got {closure.pose}")
 
 
+def _number(key: Key) -> int:
+    assert isinstance(key, PoseKey)
+    return key.index
+
+
+def _name(key: Key) -> str:
+    assert isinstance(key, LandmarkKey)
+    return key.id
+
+
 class SE2SLAM:
     """The maximum a posteriori of poses and landmarks after every step (see solver.py).
 
@@ -32,9 +43,12 @@ class SE2SLAM:
 
     def __init__(self, settings: SE2Settings) -> None:
         self.settings = settings
-        kernel = None if settings.robust is None else settings.robust.function
+        robust = settings.robust
+        kernel = robust.function if isinstance(robust, RobustKernel) else None
         self.graph = FactorGraph(np.array(settings.initial_pose), np.array(settings.prior_noise), kernel)
         self.solver = Solver()
+        self.tls = (Decisions(self.graph, robust.probability)
+                    if isinstance(robust, TruncatedLeastSquares) else None)
         self._closures: list[tuple[int, int]] = []
 
     @property
@@ -85,16 +99,24 @@ class SE2SLAM:
         try:
             seen = v.landmarks.n - checkpoint.variables[v.position(LandmarkKey)]
             leaves = not step.loop_closures and len(step.measurements) == seen
+            weights = None if self.tls is None else [kind.weights.view.copy() for kind in self.tls.kinds]
             self.solver.settle(g, checkpoint, leaves)
+            if self.tls is not None:
+                self.tls.decide(g, self.solver, k, checkpoint)
         except BaseException:  # nothing of the step stays (e.g. CHOLMOD gave up, or an interrupt)
             self.solver.forget(checkpoint)
             self._undo(checkpoint)
+            if self.tls is not None and weights is not None:  # the old factors' decisions as they were
+                for kind, w in zip(self.tls.kinds, weights, strict=True):
+                    kind.weights.view[: len(w)] = w[: kind.n]
             raise
         return tuple(float(x) for x in g.poses[after])  # type: ignore[return-value]
 
     def _undo(self, checkpoint: Checkpoint) -> None:
         steps = checkpoint.variables[self.graph.variables.position(PoseKey)] - 1
         self._closures = [(j, k) for j, k in self._closures if k < steps]
+        if self.tls is not None:
+            self.tls.truncate(checkpoint, self.graph)
         self.graph.truncate(checkpoint)
 
     # -- reading ----------------------------------------------------------------
@@ -112,6 +134,21 @@ class SE2SLAM:
 
     def loop_closures(self) -> list[tuple[int, int]]:
         return list(self._closures)
+
+    def outliers(self) -> dict[str, list[list[int | str]]]:
+        """The factors judged outliers now (none without ``tls``): loop closures as [j, k] (pose j seen
+        from pose k), sightings as [k, landmark id], each in the order the factors arrived."""
+        out: dict[str, list[list[int | str]]] = {"loop_closures": [], "measurements": []}
+        if self.tls is None:
+            return out
+        g = self.graph
+        poses = g.variables.poses.keys
+        for j, k in g.between.index.view[self.tls.outlier(g.between)]:
+            out["loop_closures"].append([_number(poses[j]), _number(poses[k])])
+        names = g.variables.landmarks.keys
+        for k, i in g.bearing_range.index.view[self.tls.outlier(g.bearing_range)]:
+            out["measurements"].append([_number(poses[k]), _name(names[i])])
+        return out
 
     def error(self) -> float:
         return self.graph.error()

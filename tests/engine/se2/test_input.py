@@ -53,9 +53,6 @@ def test_step_round_trip_wraps_angles_and_normalizes_ids():
     ({"robust": {"kernel": "tls", "probability": "high"}}, "robust.probability must be a number"),
     ({"robust": {"kernel": "tls", "probability": float("nan")}}, "robust.probability must be finite"),
     ({"robust": {"kernel": "tls", "scale": 1}}, "scale is not a field of robust (with kernel 'tls')"),
-    # valid, but the engine does not decide outliers yet: refused, never silently taken as no kernel
-    ({"robust": {"kernel": "tls", "probability": 0.99}}, "robust.kernel 'tls' is not yet supported"),
-    ({"robust": {"kernel": "tls"}}, "robust.kernel 'tls' is not yet supported"),
     ({"world_size": 0}, "world_size must be positive"),
     ({"model": "point"}, "model must be 'se2'"),
     ({"speed": 3}, "speed is not a field of the se2 model's settings"),
