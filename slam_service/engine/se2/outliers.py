@@ -141,8 +141,8 @@ class Decisions:
                 solver.reweigh(graph)
                 u = self._squared(graph)
                 ua = np.concatenate([uk[rows] for uk, rows in zip(u, active, strict=True)])
-                done = previous is not None and _binary(w) and _binary(previous)
-                if done and np.array_equal(np.round(w), np.round(previous)):
+                if (previous is not None and _binary(w) and _binary(previous)
+                        and np.array_equal(np.round(w), np.round(previous))):
                     break
                 previous = w
                 mu *= MU_STEP
