@@ -79,7 +79,7 @@ VICTORIA_NOISE = [0.632455532033676, 0.05]
 PROBABILITY = 0.99
 EVERY = 1000
 SEED = 20
-PEERS = ("ours", "ours-cauchy", "isam2-cauchy", "lm-cauchy", "gnc-tls")
+PEERS = ("ours-tls", "ours", "ours-cauchy", "isam2-cauchy", "lm-cauchy", "gnc-tls")
 
 Key = tuple[int, int] | tuple[int, str]  # a loop closure (j, k); a sighting (k, landmark id)
 
@@ -315,16 +315,23 @@ def gnc_tls(g: Gtsam, steps: list[dict]) -> Callable:
     return optimize
 
 
+def tls() -> dict:
+    """This engine's truncated least squares at the run's probability."""
+    return {"kernel": "tls", "probability": PROBABILITY}
+
+
 def peers_rows(settings: dict, steps: list[dict], ref: Reference, peers: tuple[str, ...], budget: float) -> list[Row]:
     plain = Gtsam(settings, steps)
     cauchy = Gtsam(settings, steps, CAUCHY) if {"isam2-cauchy", "lm-cauchy"} & set(peers) else None
     marks = set(ref.prefixes) | {len(steps)}
     rows = []
     for peer in peers:
-        if peer == "ours":
-            rows.append(online_row(run_ours(settings, steps, plain, None, marks, budget), plain, steps, ref))
-        elif peer == "ours-cauchy":
-            rows.append(online_row(run_ours(settings, steps, plain, CAUCHY, marks, budget), plain, steps, ref))
+        if peer in ("ours", "ours-cauchy"):
+            run = run_ours(settings, steps, plain, None if peer == "ours" else CAUCHY, marks, budget)
+            run.decisions = None  # no decisions of its own without tls: judged by the gate
+            rows.append(online_row(run, plain, steps, ref))
+        elif peer == "ours-tls":
+            rows.append(online_row(run_ours(settings, steps, plain, tls(), marks, budget), plain, steps, ref))
         elif peer == "isam2-cauchy":
             assert cauchy is not None
             run = run_isam2(cauchy, len(steps), "iSAM2 default, cauchy", marks, budget)
