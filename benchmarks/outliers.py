@@ -63,7 +63,7 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from se2 import CAUCHY, Gtsam, Run, load, rms, run_isam2, run_ours
+from se2 import CAUCHY, Gtsam, Run, accuracy, load, rms, run_isam2, run_ours, table
 
 RESULTS = Path(__file__).resolve().parent / "results"
 POLICIES = ("random", "local", "grouped", "near")
@@ -455,6 +455,24 @@ def sightings_table(limit: int | None, shares: tuple[float, ...], peers: tuple[s
         peers_rows(settings, bad.steps, ref, peers, budget)
 
 
+def clean_table(names: tuple[str, ...], limit: int | None) -> None:
+    """The clean SE(2) benchmark (benchmarks/se2.py's table) with tls on beside off: on clean data tls
+    must change nothing measurable; the notes say what it rejected and how far its estimate is."""
+    for name in names:
+        settings, steps = load(name)
+        steps = steps[:limit] if limit else steps
+        n = len(steps)
+        g = Gtsam(settings, steps)
+        off, on = run_ours(settings, steps, g), run_ours(settings, steps, g, tls())
+        assert on.decisions is not None
+        rejected = len(on.decisions["loop_closures"]) + len(on.decisions["measurements"])
+        moved = rms(g.poses(on.kept[n], n + 1), g.poses(off.kept[n], n + 1))
+        on.extra += f"; {rejected} rejected, final poses {moved:.2g} m RMS from tls off"
+        runs = [off, on, run_isam2(g, n)]
+        ratios, best_at, _ = accuracy(g, runs, n)
+        table(name, runs, ratios, best_at[n], n, g)
+
+
 def _starts(settings: dict, steps: list[dict]) -> Callable[[Gtsam], list[object]]:
     """Extra LM starts for a reference, since one start can land in another minimum: iSAM2's answer
     and ours on the same steps."""
@@ -476,6 +494,8 @@ def main() -> None:
     parser.add_argument("--rates", default=None, help=f"{','.join(f'{r:g}' for r in RATES)} (the default)")
     parser.add_argument("--peers", default=",".join(PEERS))
     parser.add_argument("--budget", type=float, default=900.0, help="seconds of steps per online run")
+    parser.add_argument("--clean", default=None, metavar="DATA",
+                        help="instead: the clean benchmark (se2.py's table) with tls on and off, e.g. w100,example")
     parser.add_argument("--sightings", action="store_true", help="Victoria Park with wrong landmark ids instead")
     parser.add_argument("--probability", type=float, default=0.99,
                         help="the gate's χ² probability, for GNC-TLS and for judging the others")
@@ -488,6 +508,9 @@ def main() -> None:
     args.rates = args.rates or ("0.05" if quick else ",".join(f"{r:g}" for r in RATES))
     peers = tuple(p for p in args.peers.split(",") if p)
     with threadpool_limits(1):
+        if args.clean:
+            clean_table(tuple(args.clean.split(",")), args.steps)
+            return
         if args.sightings:
             sightings_table(args.steps, SIGHTING_SHARES, peers, args.budget)
             return

@@ -99,15 +99,17 @@ class FactorGraph:
             total += float(kind.error_and_weight(r, first)[0].sum())
         return total
 
-    def whitened(self, kinds: tuple[FactorKind, ...]) -> list[np.ndarray]:
-        """The whitened residuals r_i/σ_i of every factor of each of ``kinds`` at the estimate (weights aside)."""
+    def whitened(self, kinds: tuple[FactorKind, ...], since: Checkpoint | None = None) -> list[np.ndarray]:
+        """The whitened residuals r_i/σ_i of the factors of each of ``kinds`` (those after ``since``, all
+        without it) at the estimate, weights aside."""
         values = self.variables.values()
         out = []
         for kind in kinds:
             i = self.kinds.index(kind)
-            index = kind.index.view
+            first = 0 if since is None else since.factors[i]
+            index = kind.index.view[first:]
             at = [values[position][index[:, j]] for j, position in enumerate(self._positions[i])]
-            out.append(kind.residuals(at, 0, False)[0] if len(index) else np.zeros((0, kind.residual_width)))
+            out.append(kind.residuals(at, first, False)[0] if len(index) else np.zeros((0, kind.residual_width)))
         return out
 
     def linearize(self, since: Checkpoint | None = None, values: Values | None = None

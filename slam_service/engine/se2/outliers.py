@@ -8,9 +8,12 @@ inliers: the truncated least-squares problem
 
     min_x  Σ_known ½‖r_i(x)‖² + Σ_candidates ½ min(‖r_i(x)‖², c̄²_i).
 
-After each step's solve the decisions are checked against their gates. When none contradicts
-its gate (an inlier above it, an outlier below) nothing more is done: on clean data, every step,
-so that ``tls`` there is the computation without a kernel plus one pass over the residuals. Else
+After each step's solve the decisions are checked against their gates: the step's new candidates
+always, every candidate whenever the solver has evaluated the error at the estimate since the last
+check (each relinearization, and every 1st to 4th solve: between those the estimate is the
+quadratic model's, which the solver vouched for). When none contradicts its gate (an inlier above
+it, an outlier below) nothing more is done: on clean data, every step, so that ``tls`` there is
+the computation without a kernel plus a pass over the residuals when the solver made one. Else
 graduated non-convexity (Yang, Antonante, Tzoumas, Carlone 2020, TLS case) decides an *active
 set* jointly on the engine's own solver: the step's new candidates, the candidates that crossed
 their gate, and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure
@@ -65,6 +68,7 @@ class Decisions:
         self.gates = tuple(float(chi2.ppf(probability, kind.residual_width)) for kind in self.kinds)
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
         self.rounds = 0  # GNC rounds run, for the benchmark
+        self.checked = 0  # the solver's count of error evaluations at the last full check
 
     def outlier(self, kind: FactorKind) -> np.ndarray:
         """Whether each factor of ``kind`` (a candidate kind) is an outlier now."""
@@ -74,19 +78,25 @@ class Decisions:
         for kind, changed in zip(self.kinds, self.changed, strict=True):
             changed.truncate(min(changed.n, checkpoint.factors[graph.kinds.index(kind)]))
 
-    def _squared(self, graph: FactorGraph) -> list[np.ndarray]:
-        """u_i = ‖r_i‖² of every factor of each candidate kind at the estimate (weights aside)."""
-        return [np.einsum("ij,ij->i", r, r) for r in graph.whitened(self.kinds)]
+    def _squared(self, graph: FactorGraph, since: Checkpoint | None = None) -> list[np.ndarray]:
+        """u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``, all without) at the
+        estimate, weights aside."""
+        return [np.einsum("ij,ij->i", r, r) for r in graph.whitened(self.kinds, since)]
 
     def decide(self, graph: FactorGraph, solver: Solver, step: int, since: Checkpoint) -> None:
         """After step ``step``'s solve: its new candidates decided, old decisions revisited (see above)."""
         new = []
         for kind, changed in zip(self.kinds, self.changed, strict=True):
             changed.append(np.full(kind.n - changed.n, step))
-            first = since.factors[graph.kinds.index(kind)]
-            new.append(np.arange(kind.n) >= first)
+            new.append(np.arange(kind.n) >= since.factors[graph.kinds.index(kind)])
+        if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
+            u = self._squared(graph, since)
+            if not any((kind.robust.view[kind.n - len(uk):, 0] & (uk > gate)).any()
+                       for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)):
+                return
         for _ in range(PASSES):
             u = self._squared(graph)
+            self.checked = solver.checks
             crossed, active = [], []
             for kind, gate, changed, fresh, uk in zip(self.kinds, self.gates, self.changed, new, u, strict=True):
                 candidate = kind.robust.view[:, 0]
@@ -98,6 +108,7 @@ class Decisions:
             if not any(c.any() for c in crossed):
                 return
             self._gnc(graph, solver, [np.flatnonzero(a) for a in active], step)
+        self.checked = solver.checks
 
     def _set(self, rows: list[np.ndarray], weights: list[np.ndarray], u: list[np.ndarray]) -> None:
         for kind, r, w in zip(self.kinds, rows, weights, strict=True):

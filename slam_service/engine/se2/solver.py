@@ -70,6 +70,7 @@ class Solver:
         self.unverified = 0  # solves since the error was last evaluated
         self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
+        self.checks = 0  # evaluations of the error at the estimate (each relinearization's included)
         self.iterations = 0
 
     # -- the step ---------------------------------------------------------------
@@ -105,6 +106,7 @@ class Solver:
         # IRLS's model lies above a robust loss (its majorizer): then only L bounds the optimum
         bound = self.lower_bound if graph.robust else max(self.lower_bound, model)
         self.error = graph.error()
+        self.checks += 1
         self.unverified = 0
         slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
         if self.error > (1.0 + self.tolerance) * bound + FLOOR:
@@ -216,6 +218,7 @@ class Solver:
     def relinearize(self, graph: FactorGraph) -> None:
         """Gauss-Newton on everything at the estimate, reordered; the last linearization is kept."""
         self.solves += 1
+        self.checks += 1
         damping = base = 0.0
         bound = self.lower_bound
         robust = graph.robust
