@@ -291,6 +291,8 @@ def page_runs(module_service: ServiceFactory, tmp_path_factory: pytest.TempPathF
             run.process.wait()
 
 
+# one worker runs every page (pytest-xdist): the fixture starts them all, and each test waits for its own
+@pytest.mark.xdist_group("docs-pages")
 @pytest.mark.parametrize("page", RUNNABLE)
 def test_the_page_s_commands_run_and_print_what_it_says(page: str, page_runs: dict[str, PageRun]) -> None:
     run = page_runs[page]
