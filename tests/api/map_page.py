@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING, cast
 
 if TYPE_CHECKING:
@@ -43,13 +44,27 @@ def _on_page(page: Page, px: float, py: float) -> tuple[float, float]:
     return left + px, top + py
 
 
+def settled(page: Page, quiet: float = 0.25, limit: float = 10.0) -> str | None:
+    """The map's viewBox once it has not changed for ``quiet`` seconds: the page may still fit the view to
+    its layout after the first draw, which a loaded machine can delay past the first look."""
+    last = page.get_attribute("#map", "viewBox")
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        page.wait_for_timeout(quiet * 1000)
+        now = page.get_attribute("#map", "viewBox")
+        if now == last:
+            break
+        last = now
+    return last
+
+
 def _wait_for_new_view(page: Page, before: str | None) -> None:
     page.wait_for_function("before => document.getElementById('map').getAttribute('viewBox') !== before", arg=before)
 
 
 def wheel(page: Page, px: float, py: float, delta: float) -> None:
     """Turn the wheel by ``delta`` (negative: zoom in) over pixel (px, py) of the map; wait for the new view."""
-    before = page.get_attribute("#map", "viewBox")
+    before = settled(page)
     page.mouse.move(*_on_page(page, px, py))
     page.mouse.wheel(0, delta)
     _wait_for_new_view(page, before)
@@ -57,7 +72,7 @@ def wheel(page: Page, px: float, py: float, delta: float) -> None:
 
 def drag(page: Page, start: tuple[float, float], end: tuple[float, float]) -> None:
     """Drag the map from pixel ``start`` to pixel ``end``; wait for the new view."""
-    before = page.get_attribute("#map", "viewBox")
+    before = settled(page)
     page.mouse.move(*_on_page(page, *start))
     page.mouse.down()
     page.mouse.move(*_on_page(page, *end), steps=5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, cast
 
 import httpx
+import pytest
 
 from tests.conftest import ServiceFactory
 
@@ -12,6 +13,8 @@ if TYPE_CHECKING:
     from playwright.sync_api import BrowserContext
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
+# the browser tests one after another in one worker: a page's timing suffers when Chromiums share two cores
+pytestmark = pytest.mark.xdist_group("browser")
 
 
 def operations(url: str) -> set[tuple[str, str]]:

@@ -21,6 +21,7 @@ from tests.api.map_page import (
     overlapping,
     pixel_of,
     screen_boxes,
+    settled,
     shown_label_boxes,
     view_box,
     wheel,
@@ -32,6 +33,8 @@ if TYPE_CHECKING:
     from playwright.sync_api import BrowserContext, Page, Route
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
+# the browser tests one after another in one worker: a page's timing suffers when Chromiums share two cores
+pytestmark = pytest.mark.xdist_group("browser")
 
 SECRET = "view-test-secret"
 AUTH = {"Authorization": f"Bearer {SECRET}"}
@@ -162,6 +165,7 @@ def test_the_wheel_zooms_about_the_pointer_a_drag_pans_and_fit_goes_back(
         post(http, f"/sessions/{sid}/data", world.data[:10])
         page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
         page.wait_for_selector('#trajectory[data-poses="11"]')
+        settled(page)
         fitted = view_box(page)
 
         under = world_at(page, 300, 200)

@@ -24,6 +24,8 @@ if TYPE_CHECKING:
     from playwright.sync_api import BrowserContext, Page
 
 pytest_plugins = ("tests.browser",)  # its fixtures: browser, refused
+# the browser tests one after another in one worker: a page's timing suffers when Chromiums share two cores
+pytestmark = pytest.mark.xdist_group("browser")
 
 CHI2_95 = 5.991464547107979
 POSE_COVARIANCE = [[0.09, 0.04, 0.002], [0.04, 0.05, 0.001], [0.002, 0.001, 0.0004]]
