@@ -35,7 +35,7 @@ import uuid
 from collections.abc import Callable, Coroutine, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Generic, Literal, Self, TypedDict, TypeVar
+from typing import Any, Generic, Literal, Self, TypedDict, TypeVar, cast
 
 import httpx
 from websockets.asyncio.client import connect as connect_async
@@ -163,22 +163,44 @@ class Session(TypedDict, total=False):
     counts: Counts
 
 
+class Factors(TypedDict):
+    """Loop closures as [j, k] (step k's, to pose j) and sightings as [k, landmark id] (step k's)."""
+
+    loop_closures: list[list[int]]
+    measurements: list[list[int | str]]
+
+
 class StepAnswer(TypedDict, total=False):
-    """What a step is answered with: its ``seq``, the newest ``pose``, and the ``landmarks`` asked for."""
+    """What a step is answered with: its ``seq``, the newest ``pose``, the ``landmarks`` asked for; where the
+    step had sightings without ids, ``associations`` (per sighting, the id it was given; None: kept aside);
+    where the session decides outliers (SE(2), ``robust: {"kernel": "tls"}``), ``rejected``: which of the
+    step's own loop closures and sightings were judged outliers once it was applied."""
 
     seq: int
     pose: list[float]
     landmarks: dict[str, list[float]]
+    associations: list[str | None]
+    rejected: Factors
+
+
+@dataclass(frozen=True)
+class Outliers:
+    """The factors a session judges outliers now: loop closures (j, k), sightings (k, landmark id)."""
+
+    loop_closures: list[tuple[int, int]]
+    measurements: list[tuple[int, str]]
 
 
 @dataclass(frozen=True)
 class Estimate:
     """The full μ: every pose in step order ([x, y] or [x, y, θ]), every landmark by id
-    (as a string), and for SE(2) the loop closures as (j, k) pose pairs."""
+    (as a string), and for SE(2) the loop closures as (j, k) pose pairs; ``outliers`` where the
+    session decides them (SE(2) with ``robust: {"kernel": "tls"}``), else None."""
 
     poses: list[tuple[float, ...]]
     landmarks: dict[str, tuple[float, float]]
     loop_closures: list[tuple[int, int]]
+    outliers: Outliers | None = None
 
 
 def checked_url(url: str) -> httpx.URL:
@@ -235,7 +257,13 @@ def _estimate(response: httpx.Response) -> Estimate:
         poses=[tuple(float(v) for v in pose) for pose in body["poses"]],
         landmarks={str(k): (float(x), float(y)) for k, (x, y) in body["landmarks"].items()},
         loop_closures=[(int(j), int(k)) for j, k in body.get("loop_closures", [])],
+        outliers=_outliers(body["outliers"]) if "outliers" in body else None,
     )
+
+
+def _outliers(body: Factors) -> Outliers:
+    return Outliers(loop_closures=[(int(j), int(k)) for j, k in body["loop_closures"]],
+                    measurements=[(int(k), str(i)) for k, i in body["measurements"]])
 
 
 def _json(response: httpx.Response) -> Any:
@@ -294,11 +322,12 @@ class _Stream:
         self.sent = max(self.sent, stop)
         return messages
 
-    def answered(self, text: str | bytes) -> None:
+    def answered(self, text: str | bytes) -> StepAnswer:
         answer = json.loads(text)
         if "status" in answer:
             raise error_for(answer["status"], answer, f"stream of {self.session_id}")
         self.done = answer["seq"] + 1
+        return cast(StepAnswer, answer)
 
     def closed(self, exc: ConnectionClosed) -> str:
         """What a closed connection means: an exception for what no retry fixes, else the failure to retry on."""
@@ -464,7 +493,7 @@ class Client(_Base):
 
     def stream_steps(
         self, session_id: str, steps: Sequence[Step], *, window: int = STREAM_WINDOW,
-        advanced: Callable[[], None] = lambda: None,
+        advanced: Callable[[], None] = lambda: None, answered: Callable[[StepAnswer], None] = lambda answer: None,
     ) -> None:
         """:meth:`AsyncClient.stream_steps` (one implementation), run to its end on an event loop of its own."""
 
@@ -472,7 +501,8 @@ class Client(_Base):
             async with AsyncClient(str(self.url), api_key=self.api_key, timeout=self.timeout.read or 10.0,
                                    retry_for=self.retry_for) as client:
                 try:
-                    await client.stream_steps(session_id, steps, window=window, advanced=advanced)
+                    await client.stream_steps(session_id, steps, window=window, advanced=advanced,
+                                              answered=answered)
                 finally:
                     self.retries += client.retries
 
@@ -543,12 +573,15 @@ class AsyncClient(_Base):
 
     async def stream_steps(
         self, session_id: str, steps: Sequence[Step], *, window: int = STREAM_WINDOW,
-        advanced: Callable[[], None] = lambda: None,
+        advanced: Callable[[], None] = lambda: None, answered: Callable[[StepAnswer], None] = lambda answer: None,
     ) -> None:
         """Send ``steps`` (from seq 0) over the session's WebSocket, ``window`` of them in flight at most,
         each answered after its commit. A dropped connection (a restart, a crash of the service) is
         opened again and the run resumes where the session is, until ``retry_for`` passes without
-        progress; what is acknowledged is never sent twice. ``advanced`` is called per step answered."""
+        progress; what is acknowledged is never sent twice. ``advanced`` is called per step answered,
+        ``answered`` with its answer (as :meth:`post_step` returns it). A step the session held when a
+        connection was opened again, but whose answer was lost with the old one, is not answered here:
+        :meth:`post_step` of its seq and step answers it (a retry)."""
         run = _Stream(session_id, steps, window)
         backoff = _Backoff(self.retry_for, f"stream of {session_id}")
         while not run.finished():
@@ -559,8 +592,9 @@ class AsyncClient(_Base):
                     while not run.finished():
                         for message in run.to_send():
                             await ws.send(message)
-                        run.answered(await asyncio.wait_for(ws.recv(), self.timeout.read))
+                        answer = run.answered(await asyncio.wait_for(ws.recv(), self.timeout.read))
                         backoff.progress()
+                        answered(answer)
                         advanced()
                 return
             except ConnectionClosed as exc:

@@ -84,6 +84,8 @@ def _estimate(estimate: Estimate, loop_closures: bool) -> dict[str, Any]:
     if estimate.covariance is not None:
         landmarks = {i: c.tolist() for i, c in estimate.covariance.landmarks.items()}
         body["covariance"] = {"pose": estimate.covariance.pose.tolist(), "landmarks": landmarks}
+    if estimate.outliers is not None:
+        body["outliers"] = estimate.outliers
     return body
 
 
@@ -96,6 +98,8 @@ def step_answer(result: StepResult) -> dict[str, Any]:
         body["poses"] = result.poses.tolist()
     if result.associations is not None:
         body["associations"] = list(result.associations)
+    if result.rejected is not None:
+        body["rejected"] = result.rejected
     return body
 
 

@@ -135,10 +135,14 @@ class SE2SessionIn(Strict):
     loop_closure_noise: Any = Field(None, description="[σx, σy, σθ] of a loop closure (default: motion_noise)",
                                     json_schema_extra={"anyOf": [SIGMAS3, {"type": "null"}]})
     robust: Any = Field(
-        None, description="a robust kernel for sightings and loop closures, as GTSAM's noiseModel.Robust",
+        None, description="a robust kernel for sightings and loop closures, as GTSAM's noiseModel.Robust; or tls: "
+        "a loop closure or sighting whose whitened squared residual exceeds the χ² quantile of its dimension at "
+        "probability (default 0.99) is an outlier and pulls nothing (the estimate's outliers, a step's rejected)",
         json_schema_extra={"anyOf": [{"type": "object", "additionalProperties": False, "required": ["kernel", "scale"],
                                       "properties": {"kernel": {"enum": ["huber", "cauchy"]},
                                                      "scale": {"type": "number", "exclusiveMinimum": 0}}},
+                                     {"type": "object", "additionalProperties": False, "required": ["kernel"],
+                                      "properties": {"kernel": {"const": "tls"}, "probability": PROBABILITY}},
                                      {"type": "null"}]},
     )
     world_size: Any = Field(None, description="optional: the map's first frame; the map fits the data",
@@ -216,6 +220,11 @@ class Robust(BaseModel):
     scale: float
 
 
+class TruncatedLeastSquares(BaseModel):
+    kernel: Literal["tls"]
+    probability: float
+
+
 class SE2SessionOut(Listed):
     model: Literal["se2"]
     initial_pose: Pose
@@ -223,7 +232,7 @@ class SE2SessionOut(Listed):
     motion_noise: list[float]
     measurement_noise: list[float]
     loop_closure_noise: list[float]
-    robust: Robust | None
+    robust: Annotated[Robust | TruncatedLeastSquares, Field(discriminator="kernel")] | None
     world_size: float | None
 
 
@@ -241,6 +250,17 @@ class SE2SessionDetail(SE2SessionOut):
 SessionDetail = Annotated[PointSessionDetail | SE2SessionDetail, Field(discriminator="model")]
 
 
+LoopClosureKey = list[int]  # [j, k]: the loop closure of step k to pose j
+SightingKey = list[int | str]  # [k, landmark id]: a sighting of step k
+
+
+class Outliers(BaseModel):
+    """Factors judged outliers, each named as it arrived (the same lists as ``slam.outliers()``)."""
+
+    loop_closures: list[LoopClosureKey] = Field(description="[j, k]: the loop closure of step k to pose j")
+    measurements: list[SightingKey] = Field(description="[k, landmark id]: step k's sighting of that landmark")
+
+
 class StepOut(BaseModel):
     seq: int
     pose: Pose = Field(description="the newest pose, the one this step's motion created: [x, y] or [x, y, θ]")
@@ -252,6 +272,11 @@ class StepOut(BaseModel):
         None, description="when a sighting came without an id ([null, dx, dy]): per sighting in order, the landmark "
         "it was given (the client's own where it named one; ~k.i a new one the service named, step k sighting i; "
         "null: kept aside, too near a known landmark to be new, and not used)",
+    )
+    rejected: Outliers | None = Field(
+        None, description="in a session that decides outliers (SE(2) with robust tls), on every step: which of this "
+        "step's own loop closures and sightings were judged outliers once it was applied (empty lists: none). A later "
+        "step may revise it: the estimate's outliers are today's decisions",
     )
 
 
@@ -266,6 +291,10 @@ class EstimateOut(BaseModel):
     landmarks: dict[str, Pair] | None = Field(None, description="every landmark; absent with ?landmarks=none")
     loop_closures: list[list[int]] | None = Field(None, description="SE(2): [j, k] for each loop closure")
     covariance: CovarianceOut | None = Field(None, description="with ?covariance=true")
+    outliers: Outliers | None = Field(
+        None, description="in a session that decides outliers (SE(2) with robust tls): the loop closures and sightings "
+        "judged outliers now; absent in every other session (no kernel, huber or cauchy: every factor pulls)",
+    )
 
 
 class InformationOut(BaseModel):

@@ -38,6 +38,10 @@ class Step(Protocol):
 
 S = TypeVar("S", bound=Step)
 
+# The factors a session judges outliers: loop closures as [j, k] (pose j seen from pose k), sightings as
+# [k, landmark id] (seen from pose k), each in the order the factors arrived.
+Outliers = dict[str, list[list[int | str]]]
+
 
 @dataclass(frozen=True)
 class Resolved(Generic[S]):
@@ -148,6 +152,10 @@ class Model(Protocol):
 
     def loop_closures(self, step: Step) -> tuple[int, ...]:
         """The earlier pose j of each of the step's loop closures (pose j to the step's pose)."""
+
+    def outliers(self, slam: SLAM) -> Outliers | None:
+        """``{"loop_closures": [[j, k], ...], "measurements": [[k, id], ...]}``: the factors ``slam`` judges
+        outliers now; None when this model, with these settings, decides no outliers."""
 
     def linear(self, slam: SLAM) -> LinearSLAM:
         """``slam`` as the linear system Ω μ = ξ it is; UnsupportedByModel if this model's is not linear."""

@@ -7,6 +7,7 @@ from typing import Any
 
 from ..engine import SLAM, Model
 from ..engine.interface import Resolved
+from .results import of_step
 
 Follower = Callable[[dict[str, Any]], None]
 
@@ -35,10 +36,14 @@ class Followers:
         return stop
 
     def tell(self, slam: SLAM, pose: tuple[float, ...], step: Resolved[Any]) -> None:
-        """What ``step``, just applied to ``slam``, changed: the newest pose and the landmarks it sighted.
+        """What ``step``, just applied to ``slam``, changed: the newest pose, the landmarks it sighted, its loop
+        closures and, where the session decides outliers, which of its own it rejected.
         (Every past pose moves a little too; a follower fetches the whole estimate when it needs it.)"""
         k = slam.steps - 1  # the pose the step's sightings and loop closures were taken at
         update = {"steps": slam.steps, "pose": list(pose), "landmarks": slam.landmarks(sorted(step.landmarks)),
                   "loop_closures": [[j, k] for j in self._model.loop_closures(step.step)]}
+        rejected = of_step(self._model.outliers(slam), k)
+        if rejected is not None:  # a session that decides outliers: which of the step's own it rejected
+            update["rejected"] = rejected
         for follower in self._told:
             follower(update)

@@ -229,7 +229,7 @@ class LiveSession:
                 done: list[Resolved[Any]] = []
                 self._append(slam, [step], applied=done.append)
                 assert self._pose is not None
-                return step_result(slam, self._pose, n, done[0], landmarks, include_poses)
+                return step_result(slam, self._pose, n, done[0], landmarks, include_poses, self.model.outliers(slam))
             except SeqTaken:  # another replica stored step n first: ours may be its retry, else a conflict
                 if seq is None:
                     raise SeqConflict(n, slam.steps, "was taken by another writer meanwhile") from None
@@ -241,14 +241,14 @@ class LiveSession:
             raise SeqConflict(seq, n, "is taken by a different step")
         if seq == n - 1:
             assert self._pose is not None
-            return step_result(slam, self._pose, seq, stored, landmarks, include_poses)
+            return step_result(slam, self._pose, seq, stored, landmarks, include_poses, self.model.outliers(slam))
         return None
 
     def _older(self, seq: int, include_poses: bool, landmarks: Landmarks) -> StepResult:
         """The answer to a retry of step ``seq``: a function of steps 0..seq only, and the engine is
         deterministic, so replaying them gives it again exactly."""
         old, pose, steps = self._journal.replay(seq + 1)
-        return step_result(old, pose, seq, steps[seq], landmarks, include_poses)
+        return step_result(old, pose, seq, steps[seq], landmarks, include_poses, self.model.outliers(old))
 
     def stream(
         self, items: Sequence[tuple[int | None, Step | SlamError]], landmarks: Landmarks = "all"
@@ -264,7 +264,7 @@ class LiveSession:
         with self.locked():
             slam = self._engine()
             if not steps:  # nothing to store: the estimate as it is
-                return estimate(slam, None, landmarks)
+                return estimate(slam, None, landmarks, outliers=self.model.outliers(slam))
             earlier = self._store.find_request(self.record.tenant, key) if key is not None else None
             if earlier is None:
                 done: list[Resolved[Any]] = []
@@ -273,23 +273,23 @@ class LiveSession:
                 except SeqTaken:
                     raise SeqConflict(slam.steps, slam.steps, "was taken by another writer meanwhile") from None
                 if earlier is None:
-                    return estimate(slam, None, landmarks, done)
+                    return estimate(slam, None, landmarks, done, self.model.outliers(slam))
             if earlier.session_id != self.id or earlier.first_seq is None or earlier.count != len(steps):
                 raise IdempotencyConflict(
                     f"the Idempotency-Key was used for another request (session {earlier.session_id})"
                 )
             first, stop = earlier.first_seq, earlier.first_seq + earlier.count
             if stop == slam.steps:
-                return estimate(slam, None, landmarks, self._journal.load(first, stop))
+                return estimate(slam, None, landmarks, self._journal.load(first, stop), self.model.outliers(slam))
         # The first answer was the estimate after step stop - 1: a replay of the steps up to it gives it again.
         old, _, committed = self._journal.replay(stop)
-        return estimate(old, None, landmarks, committed[first:])
+        return estimate(old, None, landmarks, committed[first:], self.model.outliers(old))
 
     def estimate(self, covariance: bool = False) -> Estimate:
         with self.locked():
             slam = self._engine()
             marginals = Covariance(slam.pose_covariance(), slam.landmark_covariances()) if covariance else None
-            return estimate(slam, marginals)
+            return estimate(slam, marginals, outliers=self.model.outliers(slam))
 
     def history(self) -> tuple[Estimate, list[Any]]:
         """The estimate and the steps it was made of (as applied: with what resolve decided), as one

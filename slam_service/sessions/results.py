@@ -9,7 +9,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..engine import SLAM
-from ..engine.interface import Resolved
+from ..engine.interface import Outliers, Resolved
 from ..store import SessionRecord
 
 Landmarks = Literal["all", "sighted", "none"]  # which landmarks an answer to new steps carries
@@ -30,6 +30,7 @@ class Estimate:
     landmarks: dict[str, tuple[float, float]] | None  # None: not asked for
     loop_closures: list[tuple[int, int]]
     covariance: Covariance | None = None  # only when asked for
+    outliers: Outliers | None = None  # None: the session decides no outliers
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class StepResult:
     landmarks: dict[str, tuple[float, float]] | None  # None: not asked for
     poses: np.ndarray | None  # only when asked for
     associations: tuple[str | None, ...] | None = None  # the ids resolve gave its sightings; None: all named
+    rejected: Outliers | None = None  # its own factors judged outliers once it was applied; None: none decided
 
 
 @dataclass(frozen=True)
@@ -63,15 +65,29 @@ def _landmarks(slam: SLAM, which: Landmarks, steps: Sequence[Resolved[Any]]) -> 
     return slam.landmarks(sorted(set().union(*(step.landmarks for step in steps))))
 
 
+def of_step(outliers: Outliers | None, k: int) -> Outliers | None:
+    """Those of ``outliers`` that step ``k`` brought: its loop closures [j, k] and its sightings [k, id]."""
+    if outliers is None:
+        return None
+    return {"loop_closures": [pair for pair in outliers["loop_closures"] if pair[1] == k],
+            "measurements": [pair for pair in outliers["measurements"] if pair[0] == k]}
+
+
 def step_result(
-    slam: SLAM, pose: tuple[float, ...], seq: int, step: Resolved[Any], which: Landmarks, poses: bool
+    slam: SLAM, pose: tuple[float, ...], seq: int, step: Resolved[Any], which: Landmarks, poses: bool,
+    outliers: Outliers | None = None,
 ) -> StepResult:
-    """The answer to step ``seq`` once ``slam`` has applied it (and nothing after it)."""
-    return StepResult(seq, pose, _landmarks(slam, which, [step]), slam.poses() if poses else None, step.ids)
+    """The answer to step ``seq`` once ``slam`` has applied it (and nothing after it); ``outliers``, what
+    ``slam``'s model judges outliers now (None: it decides none), gives the step's own ``rejected``."""
+    return StepResult(seq, pose, _landmarks(slam, which, [step]), slam.poses() if poses else None, step.ids,
+                      of_step(outliers, seq))
 
 
 def estimate(
-    slam: SLAM, covariance: Covariance | None = None, which: Landmarks = "all", steps: Sequence[Resolved[Any]] = ()
+    slam: SLAM, covariance: Covariance | None = None, which: Landmarks = "all", steps: Sequence[Resolved[Any]] = (),
+    outliers: Outliers | None = None,
 ) -> Estimate:
-    """The estimate after ``steps`` (the landmarks they sighted when ``which`` is "sighted")."""
-    return Estimate(slam.steps, slam.poses(), _landmarks(slam, which, steps), slam.loop_closures(), covariance)
+    """The estimate after ``steps`` (the landmarks they sighted when ``which`` is "sighted"), with the
+    ``outliers`` its model judges now (None: it decides none)."""
+    return Estimate(slam.steps, slam.poses(), _landmarks(slam, which, steps), slam.loop_closures(), covariance,
+                    outliers)

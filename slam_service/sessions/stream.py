@@ -45,7 +45,8 @@ def answer(
                 step: Resolved[Any], slam: SLAM = slam, n: int = n, answers: list[StepResult | SlamError] = answers
             ) -> None:
                 assert live._pose is not None
-                answers.append(step_result(slam, live._pose, n + len(answers), step, landmarks, False))
+                answers.append(step_result(slam, live._pose, n + len(answers), step, landmarks, False,
+                                           live.model.outliers(slam)))
 
             try:
                 live._append(slam, run, applied=answered)

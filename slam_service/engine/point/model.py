@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import association
-from ..interface import SLAM, Resolved, as_sent, decoded
+from ..interface import SLAM, Outliers, Resolved, as_sent, decoded
 from ..validation import MADE_UP, UNBOUNDED, Bounds, fields
 from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
 from .settings import Settings, Step
@@ -138,6 +138,9 @@ class PointModel:
 
     def loop_closures(self, step: Step) -> tuple[int, ...]:
         return ()  # revisiting is re-sighting a landmark
+
+    def outliers(self, slam: SLAM) -> Outliers | None:
+        return None  # every factor pulls: no robust setting
 
     def linear(self, slam: SLAM) -> PointSLAM:
         if not isinstance(slam, PointSLAM):

@@ -8,9 +8,9 @@ from dataclasses import replace
 from typing import Any
 
 from ...errors import UnsupportedByModel
-from ..interface import SLAM, LinearSLAM, Resolved, as_sent, decoded
+from ..interface import SLAM, LinearSLAM, Outliers, Resolved, as_sent, decoded
 from ..validation import UNBOUNDED, Bounds
-from .settings import SE2Settings, SE2Step
+from .settings import SE2Settings, SE2Step, TruncatedLeastSquares
 from .slam import SE2SLAM, check
 
 
@@ -68,6 +68,13 @@ class SE2Model:
 
     def loop_closures(self, step: SE2Step) -> tuple[int, ...]:
         return tuple(c.pose for c in step.loop_closures)
+
+    def outliers(self, slam: SLAM) -> Outliers | None:
+        """``slam.outliers()`` with ``robust: {"kernel": "tls"}``; None with another kernel or none."""
+        if not isinstance(self.settings.robust, TruncatedLeastSquares):
+            return None
+        assert isinstance(slam, SE2SLAM)
+        return slam.outliers()
 
     def linear(self, slam: SLAM) -> LinearSLAM:
         raise UnsupportedByModel(
