@@ -17,12 +17,12 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO, TypedDict
 
 from slam_service import export
-from slam_service.client import BadURL, Client, ServiceError
+from slam_service.client import BadURL, Client, ServiceError, StepAnswer
 from slam_service.engine import parse_settings
 from slam_service.errors import InvalidInput
 
@@ -30,7 +30,7 @@ from . import plot, recording
 from .formats import RecordingError
 from .progress import Progress
 from .recording import StepBody
-from .report import Point, Pose, Result, summary
+from .report import Associations, Point, Pose, Result, summary
 from .robot import make_data, make_se2_data
 
 PROGRESS_MIN_STEPS = 50  # shorter runs finish before a bar would tell anything
@@ -48,6 +48,7 @@ class Plan:
     world_size: float | None = None  # the square to draw; None: the data's extent
     false_loop_closures: list[tuple[int, int]] | None = None  # (j, k) of the simulated false ones
     notes: tuple[str, ...] = ()  # what reading the recording had to decide
+    true_ids: list[list[str]] | None = None  # --unknown-ids: per step, each sighting's id before it was dropped
 
 
 # Each model's simulated world when a flag is not given: the notebook's for the point
@@ -62,20 +63,26 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 # the flags that make the simulated world (and the session's settings), by model: a session's name shows those not
 # at their default, so that runs with different flags are told apart in the list
 WORLD_FLAGS = {
-    "point": ("steps", "landmarks", "world_size", "range", "distance", "motion_noise", "measurement_noise"),
+    "point": ("steps", "landmarks", "world_size", "range", "distance", "motion_noise", "measurement_noise",
+              "unknown_ids"),
     "se2": ("steps", "landmarks", "world_size", "range", "distance", "motion_noise", "measurement_noise",
             "loop_closure_noise", "max_turn", "field_of_view", "loop_closure_radius", "loop_closure_skip",
-            "false_loop_closures", "robust"),
+            "false_loop_closures", "robust", "unknown_ids"),
 }
 SIGMAS = {"point": {"motion_noise": 1, "measurement_noise": 1},
           "se2": {"motion_noise": 3, "measurement_noise": 2, "loop_closure_noise": 3}}
 
 
-class Robust(TypedDict):
-    """A robust kernel on the loop closures, e.g. ``{"kernel": "cauchy", "scale": 1.0}``."""
+class Robust(TypedDict, total=False):
+    """A robust setting: ``{"kernel": "cauchy", "scale": 1.0}`` (or huber), or ``{"kernel": "tls",
+    "probability": 0.99}``: outliers decided and left out."""
 
     kernel: str
     scale: float
+    probability: float
+
+
+NO_ROBUST = "none"  # --robust none: no kernel, even where a default would set one
 
 
 def positive(text: str) -> float:
@@ -90,17 +97,21 @@ def positives(text: str) -> list[float]:
     return [positive(part) for part in text.split(",")]
 
 
-def fraction(text: str) -> float:
+def share(text: str) -> float:
     value = float(text)
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    if not 0.0 <= value < math.inf:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
     return value
 
 
-def robust_kernel(text: str) -> Robust:
-    """``KERNEL`` or ``KERNEL:SCALE`` (scale 1 by default)."""
-    kernel, _, scale = text.partition(":")
-    return {"kernel": kernel, "scale": positive(scale) if scale else 1.0}
+def robust_kernel(text: str) -> Robust | str:
+    """``KERNEL`` or ``KERNEL:SCALE`` (scale 1 by default), ``tls`` or ``tls:PROBABILITY``, or ``none``."""
+    kernel, _, value = text.partition(":")
+    if kernel == NO_ROBUST and not value:
+        return NO_ROBUST
+    if kernel == "tls":
+        return {"kernel": kernel, **({"probability": float(value)} if value else {})}  # the service checks it
+    return {"kernel": kernel, "scale": positive(value) if value else 1.0}
 
 
 def parser() -> argparse.ArgumentParser:
@@ -148,10 +159,17 @@ def parser() -> argparse.ArgumentParser:
                    help="a loop closure to the nearest earlier pose within this (%(default)s)")
     g.add_argument("--loop-closure-skip", type=int, default=20, metavar="STEPS",
                    help="not to one of the last STEPS poses (%(default)s)")
-    g.add_argument("--false-loop-closures", type=fraction, default=0.0, metavar="FRACTION",
-                   help="this fraction of all loop closures made up (seeded) (%(default)s)")
+    g.add_argument("--false-loop-closures", type=share, default=0.0, metavar="F",
+                   help="add F times as many made-up loop closures as there are true ones (seeded; near identity, "
+                   "to an older pose not adjacent), with --robust tls unless --robust is given; the summary gives "
+                   "the precision and recall of the service's rejection (%(default)s)")
     g.add_argument("--robust", type=robust_kernel, metavar="KERNEL[:SCALE]",
-                   help="a robust kernel on the loop closures, e.g. cauchy:1 (also for a replay)")
+                   help="a robust setting for loop closures and sightings: cauchy[:SCALE], huber[:SCALE], "
+                   "tls[:PROBABILITY] (outliers decided and left out), or none (also for a replay)")
+    p.add_argument("--unknown-ids", action="store_true",
+                   help="send every sighting without its id (null): the service decides which landmark each is; the "
+                   "summary gives the pairwise association precision and recall against the ids dropped, and the "
+                   "landmarks found (also for a replay)")
     p.add_argument("--replay", metavar="FILE",
                    help="send a recorded run instead: JSON lines whose header gives the settings "
                    "(data/ in the repository), a g2o or TORO pose graph (EDGE_SE2, EDGE2), GTSAM's "
@@ -216,17 +234,39 @@ def session_name(args: argparse.Namespace) -> str:
     defaults = {**vars(parser().parse_args([])), **DEFAULTS[args.model]}
 
     def shown(value: Any) -> str:
-        if isinstance(value, dict):  # a robust kernel
-            return f"{value['kernel']}:{value['scale']:g}"
+        if isinstance(value, dict):  # a robust setting
+            number = value.get("scale", value.get("probability"))
+            return value["kernel"] + ("" if number is None else f":{number:g}")
+        if isinstance(value, bool | str):
+            return "" if isinstance(value, bool) else value
         return ",".join(f"{v:g}" for v in value) if isinstance(value, list) else f"{value:g}"
 
-    given = [f"--{key.replace('_', '-')} {shown(getattr(args, key))}" for key in WORLD_FLAGS[args.model]
+    given = [f"--{key.replace('_', '-')} {shown(getattr(args, key))}".rstrip() for key in WORLD_FLAGS[args.model]
              if getattr(args, key) != defaults.get(key)]
     return " ".join([f"slam-drive {args.model} seed {args.seed}", *given])[:200]  # the service's longest name
 
 
 def simulated(args: argparse.Namespace) -> Plan:
-    return simulated_se2(args) if args.model == "se2" else simulated_point(args)
+    plan = simulated_se2(args) if args.model == "se2" else simulated_point(args)
+    if args.unknown_ids:
+        plan = without_ids(plan)
+        checked(plan, (), "--unknown-ids")
+    return plan
+
+
+def without_ids(plan: Plan) -> Plan:
+    """``plan`` with every sighting's id sent as null, the ids left out kept as the truth (as text, the
+    service's form: 5 and "5" are one landmark)."""
+    steps = [{**step, "measurements": [[None, *m[1:]] for m in step["measurements"]]} for step in plan.steps]
+    truth = [[str(m[0]) for m in step["measurements"]] for step in plan.steps]
+    return replace(plan, steps=steps, true_ids=truth)
+
+
+def robust_setting(args: argparse.Namespace, default: Robust | None) -> Robust | None:
+    """The session's robust setting: ``--robust``'s (``none``: no kernel), else ``default``."""
+    if args.robust == NO_ROBUST:
+        return None
+    return args.robust if args.robust is not None else default
 
 
 def simulated_point(args: argparse.Namespace) -> Plan:
@@ -250,9 +290,10 @@ def simulated_se2(args: argparse.Namespace) -> Plan:
         motion_noise=tuple(args.motion_noise), measurement_noise=tuple(args.measurement_noise),
         loop_closure_noise=tuple(args.loop_closure_noise), loop_closure_radius=args.loop_closure_radius,
         loop_closure_skip=args.loop_closure_skip, false_loop_closures=args.false_loop_closures, seed=args.seed)
+    tls: Robust | None = {"kernel": "tls"} if args.false_loop_closures > 0 else None  # to decide them
     return Plan(
         name=session_name(args),
-        settings={**world.settings, "robust": args.robust},
+        settings={**world.settings, "robust": robust_setting(args, tls)},
         steps=world.steps,
         true_poses=world.poses,
         true_landmarks={str(i): point for i, point in world.landmarks.items()},
@@ -266,8 +307,7 @@ def replayed(args: argparse.Namespace) -> Plan:
     rec = recording.load(args.replay)
     name = rec.name or args.replay
     if rec.settings.get("model") == "se2":  # the map fits the data: no world square unless the file has one
-        robust = args.robust if args.robust is not None else rec.settings.get("robust")
-        settings = {**rec.settings, "robust": robust}  # what the header leaves out, the service's defaults
+        settings = {**rec.settings, "robust": robust_setting(args, rec.settings.get("robust"))}  # the rest: defaults
         plan = Plan(name, settings, rec.steps, world_size=settings.get("world_size"), notes=rec.notes)
     elif rec.settings:  # JSON lines of the point model: the header's settings
         plan = Plan(name, {"world_size": args.world_size, **rec.settings}, rec.steps, notes=rec.notes)
@@ -275,6 +315,8 @@ def replayed(args: argparse.Namespace) -> Plan:
         settings = {"world_size": args.world_size, "motion_noise": args.motion_noise[0],
                     "measurement_noise": args.measurement_noise[0], "noise_model": "seed"}
         plan = Plan(name, settings, rec.steps, world_size=args.world_size, notes=rec.notes)
+    if args.unknown_ids:
+        plan = without_ids(plan)
     checked(plan, rec.where, args.replay)
     return plan
 
@@ -299,18 +341,25 @@ def drive(client: Client, plan: Plan, bar: Progress | None, stream: bool = False
     """Create the session, post every step in order (or stream them), fetch the final estimate."""
     session_id = str(client.create_session(plan.settings, name=plan.name)["id"])
     seq = 0
+    answers: dict[int, StepAnswer] = {}
 
     def advanced() -> None:
         if bar is not None:
             bar.advance(f"({client.retries} retried)" if client.retries else "")
 
+    def answered(answer: StepAnswer) -> None:
+        answers[answer["seq"]] = answer
+
     try:
         if stream:
-            client.stream_steps(session_id, plan.steps, advanced=advanced)
+            client.stream_steps(session_id, plan.steps, advanced=advanced, answered=answered)
         else:
             for seq, step in enumerate(plan.steps):
-                client.post_step(session_id, seq, step, landmarks="none")  # the estimate is read once, at the end
+                answered(client.post_step(session_id, seq, step, landmarks="none"))  # the estimate: once, at the end
                 advanced()
+        if plan.true_ids is not None:  # answers lost with a dropped stream: a retry of the same step answers again
+            for seq in (k for k in range(len(plan.steps)) if k not in answers):
+                answered(client.post_step(session_id, seq, plan.steps[seq], landmarks="none"))
     except ServiceError as exc:
         held = client.session(session_id)["counts"]["steps"] if stream else seq
         exc.add_note(f"session {session_id}: {held} of {len(plan.steps)} steps acknowledged")
@@ -319,8 +368,14 @@ def drive(client: Client, plan: Plan, bar: Progress | None, stream: bool = False
         if bar is not None:
             bar.finish()
     estimate = client.estimate(session_id)
+    outliers = estimate.outliers
+    associations = None if plan.true_ids is None else Associations(
+        plan.true_ids, [answers[k].get("associations", []) for k in range(len(plan.steps))])
     return Result(session_id, estimate.poses, estimate.landmarks, plan.true_poses, plan.true_landmarks,
-                  loop_closures=estimate.loop_closures, false_loop_closures=plan.false_loop_closures)
+                  loop_closures=estimate.loop_closures, false_loop_closures=plan.false_loop_closures,
+                  rejected_loop_closures=None if outliers is None else outliers.loop_closures,
+                  rejected_measurements=None if outliers is None else outliers.measurements,
+                  associations=associations)
 
 
 def run(argv: Sequence[str] | None = None, *, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:

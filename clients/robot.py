@@ -253,9 +253,9 @@ def make_se2_data(
     Step k senses at pose k (landmarks; a loop closure to the nearest earlier pose
     j ≤ k - ``loop_closure_skip`` within ``loop_closure_radius``, if any), then
     moves: ``motion`` is p_k⁻¹ ∘ p_{k+1} plus noise. With ``false_loop_closures``
-    = f, false ones are added, round(f n / (1 - f)) for n true ones so that f of
-    all are false: a pose j far from k and a made-up relative pose, drawn after
-    the run so that the true data is the same whatever f.
+    = f, round(f n) false ones are added for the n true ones (see
+    :func:`_false_loop_closures`), each sent with the step of its later pose, drawn
+    after the run so that the true data is the same whatever f.
     """
     if steps < 0 or num_landmarks < 0:
         raise ValueError("steps and landmarks must not be negative")
@@ -263,8 +263,8 @@ def make_se2_data(
         raise ValueError(
             f"loop closures skip at least the pose itself: loop_closure_skip >= 1, got {loop_closure_skip}"
         )
-    if not 0.0 <= false_loop_closures < 1.0:
-        raise ValueError(f"the fraction of false loop closures must be in [0, 1), got {false_loop_closures}")
+    if not 0.0 <= false_loop_closures < math.inf:
+        raise ValueError(f"the share of false loop closures must be finite and not negative, got {false_loop_closures}")
     rng = random.Random(seed)
     landmarks = {i: (rng.uniform(0.0, world_size), rng.uniform(0.0, world_size)) for i in range(num_landmarks)}
     centre = world_size / 2.0
@@ -285,9 +285,8 @@ def make_se2_data(
         positions[k + 1] = poses[-1][:2]
         bodies.append({"measurements": measurements, "loop_closures": closures,
                        "motion": noisy_pose(rng, between(poses[k], poses[k + 1]), motion_noise)})
-    true_count = sum(len(b["loop_closures"]) for b in bodies)
-    false = _false_loop_closures(round(false_loop_closures * true_count / (1.0 - false_loop_closures)),
-                                 poses, loop_closure_radius, loop_closure_skip, rng)
+    taken = {(c[0], k) for k, b in enumerate(bodies) for c in b["loop_closures"]}
+    false = _false_loop_closures(round(false_loop_closures * len(taken)), poses, taken, rng)
     for j, k, relative in false:
         bodies[k]["loop_closures"].append([j, *relative])
     settings = {"model": "se2", "initial_pose": list(poses[0]), "motion_noise": list(motion_noise),
@@ -296,23 +295,27 @@ def make_se2_data(
     return SE2World(bodies, poses, landmarks, sorted((j, k) for j, k, _ in false), settings)
 
 
+FALSE_CLOSURE_SIGMAS = (0.3, 0.3, math.radians(10.0))  # a made-up closure's measurement: near identity
+
+
 def _false_loop_closures(
-    count: int, poses: Sequence[Pose], radius: float, skip: int, rng: random.Random
+    count: int, poses: Sequence[Pose], taken: set[tuple[int, int]], rng: random.Random
 ) -> list[tuple[int, int, list[float]]]:
-    """``count`` made-up loop closures (j, k, relative pose): j ≤ k - skip with the true
-    poses more than three radii apart, the relative pose as near as a true one looks."""
+    """``count`` made-up loop closures (j, k, relative pose), as vertigo's ``random`` policy makes them: k
+    uniform over the steps, j uniform over the older poses not adjacent to k (0..k-2), the relative pose near
+    identity (x, y ~ N(0, 0.3 m), θ ~ N(0, 10°)): a place recognizer saying "here again" of the wrong place.
+    No (j, k) twice, nor one a true closure has."""
     steps = len(poses) - 1
     made: list[tuple[int, int, list[float]]] = []
-    for _ in range(100 * count):  # a bound, not a target: the world may have no far pairs
-        if len(made) == count:
-            break
-        k = rng.randrange(skip, steps) if steps > skip else None
-        if k is None:
-            break
-        j = rng.randrange(0, k - skip + 1)
-        if math.dist(poses[j][:2], poses[k][:2]) <= 3.0 * radius:
+    seen = {(j, k) for j, k in taken if j <= k - 2}
+    room = max(0, steps - 2) * max(0, steps - 1) // 2 - len(seen)  # pairs 0 <= j <= k - 2, 2 <= k < steps
+    if count > room:
+        raise ValueError(f"{count} false loop closures asked, but the run has room for {room}")
+    while len(made) < count:
+        k = rng.randrange(2, steps)
+        j = rng.randrange(0, k - 1)
+        if (j, k) in seen:
             continue
-        distance, direction = radius * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
-        made.append((j, k, [distance * math.cos(direction), distance * math.sin(direction),
-                            rng.uniform(-math.pi, math.pi)]))
+        seen.add((j, k))
+        made.append((j, k, [rng.gauss(0.0, s) for s in FALSE_CLOSURE_SIGMAS]))
     return made
