@@ -25,6 +25,8 @@ from clients.drive import parser, replayed, resolved, run, simulated
 from slam_service.client import Client
 from tests.conftest import ServiceFactory
 
+from .se2_reference import relative as se2_relative
+
 
 def drive(*argv: str) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
@@ -80,6 +82,24 @@ def test_se2_run_sends_the_contract_and_reports_ate_against_the_truth() -> None:
     assert len(result.false_loop_closures) > 0 and set(result.false_loop_closures) <= set(result.loop_closures)
 
 
+def test_the_robust_setting_is_tls_for_made_up_closures_unless_the_flag_says_otherwise(tmp_path: Path) -> None:
+    def robust(*argv: str) -> Any:
+        return simulated(args("--model", "se2", "--steps", "60", *argv)).settings["robust"]
+
+    assert robust() is None
+    assert robust("--false-loop-closures", "0.2") == {"kernel": "tls"}  # the service's probability, 0.99
+    assert robust("--false-loop-closures", "0.2", "--robust", "tls:0.999") == {"kernel": "tls", "probability": 0.999}
+    assert robust("--false-loop-closures", "0.2", "--robust", "cauchy") == {"kernel": "cauchy", "scale": 1.0}
+    assert robust("--false-loop-closures", "0.2", "--robust", "none") is None
+    header = {"model": "se2", "robust": {"kernel": "huber", "scale": 2.0}}
+    path = tmp_path / "robust.jsonl"
+    path.write_text("".join(json.dumps(line) + "\n" for line in [header, *SE2_LINES]))
+    assert replayed(args("--replay", str(path))).settings["robust"] == header["robust"]
+    assert replayed(args("--replay", str(path), "--robust", "none")).settings["robust"] is None
+    with pytest.raises(SystemExit, match="2"):  # argparse's exit status for a bad flag
+        parser().parse_args(["--model", "se2", "--false-loop-closures", "-1"])
+
+
 def test_se2_flags_take_their_number_of_sigmas() -> None:
     assert args("--model", "se2", "--motion-noise", "0.1,0.2,0.03").motion_noise == [0.1, 0.2, 0.03]
     for argv, says in [(["--model", "se2", "--motion-noise", "0.1"], "--motion-noise takes 3 values"),
@@ -124,17 +144,35 @@ def test_se2_drive_end_to_end_reconstructs_the_world(service: ServiceFactory, tm
     assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_se2_false_loop_closures_need_the_robust_kernel_end_to_end(service: ServiceFactory, tmp_path: Path) -> None:
+def made_up(plan: Any) -> set[tuple[int, int]]:
+    """The loop closures that are not true, found from the truth: their measurement is metres from the true
+    p_j⁻¹ p_k (a true one is within a few σ of 0.1 m)."""
+    poses = plan.true_poses
+    return {(lc[0], k) for k, step in enumerate(plan.steps) for lc in step["loop_closures"]
+            if math.dist(lc[1:3], se2_relative(poses[lc[0]], poses[k])[:2]) > 1.0}
+
+
+def test_se2_false_loop_closures_are_rejected_under_tls_and_scored_against_the_truth(
+    service: ServiceFactory, tmp_path: Path
+) -> None:
     url = service().url
-    results = {}
-    for name, extra in (("plain", []), ("robust", ["--robust", "cauchy"])):
+    flags = ("--model", "se2", "--steps", "300", "--seed", "1", "--false-loop-closures", "0.1", "--quiet")
+    false = made_up(simulated(args(*flags)))
+    assert len(false) >= 3
+    results, printed = {}, {}
+    for name, extra in (("plain", ["--robust", "none"]), ("tls", [])):  # tls: the default with made-up closures
         path = tmp_path / f"{name}.json"
-        code, _, err = drive("--url", url, "--model", "se2", "--steps", "400", "--seed", "1",
-                             "--false-loop-closures", "0.05", "--quiet", "--report", str(path), *extra)
+        code, printed[name], err = drive("--url", url, *flags, "--report", str(path), *extra)
         assert code == 0, err
         results[name] = report(path)
-    assert results["robust"]["pose_rmse"] < 2.0
-    assert results["plain"]["pose_rmse"] > 3 * results["robust"]["pose_rmse"]
+    tls, plain = results["tls"], results["plain"]
+    assert {tuple(pair) for pair in tls["false_loop_closures"]} == false
+    rejected = {tuple(pair) for pair in tls["rejected_loop_closures"]}
+    assert tls["rejection_precision"] == len(rejected & false) / len(rejected)
+    assert tls["rejection_recall"] == len(rejected & false) / len(false) >= 0.75
+    assert tls["pose_rmse"] < 1.0 and plain["pose_rmse"] > 3 * tls["pose_rmse"]
+    assert plain["rejected_loop_closures"] is None and "outliers:" not in printed["plain"]  # no decisions made
+    assert f"({len(rejected & false)} of the {len(false)} made up): precision" in printed["tls"]
 
 
 @pytest.mark.parametrize("source, poses, closures", [("w100.graph", 100, 197), ("example.graph", 95, 0)])

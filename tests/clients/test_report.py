@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from clients.progress import Progress
-from clients.report import Result, notebook_printout, rmse, summary
+from clients.report import Associations, Result, notebook_printout, rmse, summary
 
 
 def result(**kwargs: Any) -> Result:
@@ -34,7 +34,47 @@ def test_result_rmses_and_json() -> None:
     assert doc["session"] == "s1" and doc["pose_rmse"] == r.pose_rmse
     assert set(doc) == {"session", "true_poses", "estimated_poses", "true_landmarks",
                         "estimated_landmarks", "pose_rmse", "landmark_rmse", "loop_closures",
-                        "false_loop_closures"}
+                        "false_loop_closures", "rejected_loop_closures", "rejected_measurements",
+                        "rejection_precision", "rejection_recall", "associations", "association_precision",
+                        "association_recall", "landmarks_found", "landmarks_true", "sightings_aside"}
+    assert doc["rejection_precision"] is None and doc["association_precision"] is None  # nothing decided
+
+
+def test_rejection_is_scored_against_the_closures_made_up() -> None:
+    r = result(loop_closures=[(0, 30), (5, 40), (2, 45), (9, 50)], false_loop_closures=[(5, 40), (2, 45)],
+               rejected_loop_closures=[(5, 40), (9, 50), (1, 60)], rejected_measurements=[(3, "2")])
+    assert r.rejection == (1 / 3, 1 / 2)  # 1 of the 3 rejected is made up; 1 of the 2 made up is rejected
+    doc = r.to_json()
+    assert (doc["rejection_precision"], doc["rejection_recall"]) == (1 / 3, 1 / 2)
+    assert "outliers: 3 loop closures rejected (1 of the 2 made up): precision 0.333, recall 0.500; " \
+           "1 sightings rejected" in summary(r, brief=True)
+    assert result(rejected_loop_closures=[], false_loop_closures=[(5, 40)]).rejection == (None, 0.0)
+
+
+def brute_force_pairs(truth: list[str], given: list[str | None]) -> tuple[float, float]:
+    """Precision and recall over every pair of sightings, counted one pair at a time."""
+    pairs = [(a, b) for a in range(len(truth)) for b in range(a)]
+    same = {p for p in pairs if truth[p[0]] == truth[p[1]]}
+    made = {p for p in pairs if given[p[0]] is not None and given[p[0]] == given[p[1]]}
+    return len(same & made) / len(made), len(same & made) / len(same)
+
+
+def test_associations_are_scored_over_pairs_of_sightings() -> None:
+    truth = [["1", "2"], ["1", "3"], ["2", "1", "3"], ["3"]]
+    given: list[list[str | None]] = [["~0.0", "~0.1"], ["~0.0", "~1.1"], ["~0.1", "~0.1", None], ["~1.1"]]
+    a = Associations(truth, given)
+    flat_truth = [t for ts in truth for t in ts]
+    flat_given = [g for gs in given for g in gs]
+    assert (a.precision, a.recall) == brute_force_pairs(flat_truth, flat_given) == (3 / 5, 3 / 7)
+    assert (a.found, a.true, a.aside) == (3, 3, 1)
+    assert a.maker() == {"~0.0": "1", "~0.1": "2", "~1.1": "3"}  # ~0.1: two of "2", one of "1"
+    r = result(estimated_landmarks={"~0.0": (1.0, 2.0), "~0.1": (3.0, 4.0)}, associations=a,
+               true_landmarks={"1": (1.0, 1.0), "2": (3.0, 4.0)})
+    assert r.landmark_rmse == math.sqrt(1 / 2)  # each found landmark against the one most of its sightings are
+    text = summary(r)
+    assert "associations (pairs of sightings, against the ids left out): precision 0.600, recall 0.429; " \
+           "landmarks found 3 (true 3), 1 sightings kept aside" in text
+    assert any(line.split()[:2] == ["~0.1", "(2)"] and line.endswith("0.000") for line in text.splitlines())
 
 
 def test_without_ground_truth_only_estimates() -> None:

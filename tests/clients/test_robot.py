@@ -207,25 +207,32 @@ def test_se2_loop_closures_are_to_the_nearest_earlier_pose_not_one_of_the_last_f
     assert world.false_loop_closures == []
 
 
-def test_se2_false_loop_closures_are_the_asked_fraction_far_apart_and_leave_the_rest_alone() -> None:
+def test_se2_false_loop_closures_are_the_asked_share_near_identity_and_leave_the_rest_alone() -> None:
     honest = make_se2_data(1500, 20, seed=6)
-    world = make_se2_data(1500, 20, false_loop_closures=0.05, seed=6)
+    world = make_se2_data(1500, 20, false_loop_closures=0.2, seed=6)
     assert world.poses == honest.poses
-    true_count = sum(len(s["loop_closures"]) for s in honest.steps)
+    true_pairs = {(lc[0], k) for k, s in enumerate(honest.steps) for lc in s["loop_closures"]}
     false = world.false_loop_closures
-    assert len(false) == round(0.05 * true_count / 0.95) > 10
-    for k, (ours, theirs) in enumerate(zip(world.steps, honest.steps, strict=False)):
+    assert len(false) == round(0.2 * len(true_pairs)) > 100  # added: a share of the true ones
+    assert len(set(false)) == len(false) and not set(false) & true_pairs
+    made = []
+    for k, (ours, theirs) in enumerate(zip(world.steps, honest.steps, strict=True)):
         assert ours["motion"] == theirs["motion"] and ours["measurements"] == theirs["measurements"]
         assert ours["loop_closures"][: len(theirs["loop_closures"])] == theirs["loop_closures"]
-        added = [(lc[0], k) for lc in ours["loop_closures"][len(theirs["loop_closures"]):]]
-        assert all(pair in false for pair in added)
-    for j, k in false:
-        assert j <= k - 20 and math.dist(world.poses[j][:2], world.poses[k][:2]) > 3 * 3.0
-    with pytest.raises(ValueError, match="fraction"):
-        make_se2_data(10, false_loop_closures=1.0)
+        made += [(lc[0], k, lc[1:]) for lc in ours["loop_closures"][len(theirs["loop_closures"]):]]
+    assert sorted((j, k) for j, k, _ in made) == false
+    assert all(0 <= j <= k - 2 for j, k in false)  # older, not adjacent
+    measured = np.array([m for *_, m in made])
+    np.testing.assert_allclose(measured.mean(axis=0), 0.0, atol=0.05)  # near identity ...
+    np.testing.assert_allclose(measured.std(axis=0), [0.3, 0.3, math.radians(10)], rtol=0.15)  # ... as vertigo's
+    wrong_by = [math.dist(m[:2], relative(world.poses[j], world.poses[k])[:2]) for j, k, m in made]
+    assert np.median(wrong_by) > 10.0  # metres off the truth: a loop closure that is not
+    with pytest.raises(ValueError, match="share"):
+        make_se2_data(10, false_loop_closures=-0.1)
+    with pytest.raises(ValueError, match="room"):
+        make_se2_data(3, loop_closure_skip=1, loop_closure_radius=100.0, false_loop_closures=5.0)
     with pytest.raises(ValueError, match="loop_closure_skip >= 1"):
         make_se2_data(10, loop_closure_skip=0)
-
 
 def vector_relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rows a_i^-1 b_i, written out: R(θa)ᵀ (tb - ta), θb - θa (wrapped)."""
