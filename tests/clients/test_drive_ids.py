@@ -81,7 +81,7 @@ def test_a_replay_without_ids_is_scored_against_the_file_s_ids(service: ServiceF
     header = {**plan.settings, "name": "a recorded point run"}
     path.write_text("".join(json.dumps(line) + "\n" for line in [header, *plan.steps]))
     report = tmp_path / "r.json"
-    code, out, err = drive("--url", service().url, "--replay", str(path), "--unknown-ids", "--quiet",
+    code, _, err = drive("--url", service().url, "--replay", str(path), "--unknown-ids", "--quiet",
                            "--report", str(report))
     assert code == 0, err
     r = json.loads(report.read_text())
