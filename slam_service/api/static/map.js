@@ -74,6 +74,7 @@ export class MapView {
     this.recent = svg.querySelector("#recent");
     this.headings = svg.querySelector("#headings");
     this.loopClosures = svg.querySelector("#loop-closures");
+    this.rejectedClosures = svg.querySelector("#rejected-closures");
     this.layer = svg.querySelector("#landmarks");
     this.robot = svg.querySelector("#robot");
     const [at, glyph] = anchor(this.robot);
@@ -100,14 +101,15 @@ export class MapView {
     return [Math.min(0, box[0]), Math.min(0, box[1]), Math.max(w, box[2]), Math.max(w, box[3])];
   }
 
-  draw({ poses, landmarks, covariance, loop_closures: loopClosures = [] }) {
+  // outliers: the factors the session judges outliers ({loop_closures, measurements}), where it decides them.
+  draw({ poses, landmarks, covariance, loop_closures: loopClosures = [], outliers = null }) {
     this.poses = poses;
     this.trajectory.setAttribute("d", pathThrough(poses));
     this.trajectory.dataset.poses = poses.length;
     const every = Math.ceil(poses.length / WHILE_MOVING);
     this.coarse.setAttribute("d", pathThrough(poses.filter((_, k) => k % every === 0 || k === poses.length - 1)));
     this.recent.setAttribute("d", pathThrough(poses.slice(-RECENT)));
-    if (this.se2) this.drawLoopClosures(loopClosures);
+    if (this.se2) this.drawLoopClosures(loopClosures, outliers?.loop_closures ?? []);
     const view = this.frame([...poses, ...Object.values(landmarks)]);
     for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id]);
     const [x, y, theta = 0] = poses[poses.length - 1];
@@ -123,20 +125,33 @@ export class MapView {
     return Math.max(right - left, top - bottom);
   }
 
-  drawLoopClosures(pairs) {
+  // The loop closures judged outliers apart from the others: each rejected [j, k] takes one of the pairs [j, k].
+  drawLoopClosures(pairs, rejected) {
     const at = (k) => `${this.poses[k][0].toFixed(3)} ${(-this.poses[k][1]).toFixed(3)}`;
-    this.loopClosures.setAttribute("d", pairs.map(([j, k]) => `M${at(j)}L${at(k)}`).join(""));
-    this.loopClosures.dataset.count = pairs.length;
+    const left = new Map();
+    for (const [j, k] of rejected) left.set(`${j} ${k}`, (left.get(`${j} ${k}`) ?? 0) + 1);
+    const kept = pairs.filter(([j, k]) => {
+      const n = left.get(`${j} ${k}`) ?? 0;
+      if (n > 0) left.set(`${j} ${k}`, n - 1);
+      return n === 0;
+    });
+    const segments = (list) => list.map(([j, k]) => `M${at(j)}L${at(k)}`).join("");
+    this.loopClosures.setAttribute("d", segments(kept));
+    this.loopClosures.dataset.count = kept.length;
+    this.rejectedClosures.setAttribute("d", segments(rejected));
+    this.rejectedClosures.dataset.count = rejected.length;
   }
 
   drawLandmark(id, [x, y], covariance) {
     let mark = this.landmarks.get(id);
     if (!mark) {
-      const group = element("g", { class: "landmark" }, this.layer);
+      const madeUp = id.startsWith("~"); // the service's own id: a sighting without one made it
+      const group = element("g", { class: madeUp ? "landmark made-up" : "landmark" }, this.layer);
       group.dataset.landmark = id;
       element("ellipse", {}, group);
       const [at, glyph] = anchor(group);
       element("path", { class: "x", d: "M-5 -5L5 5M-5 5L5 -5" }, glyph);
+      if (madeUp) element("circle", { class: "ring", r: 8 }, glyph);
       const label = element("text", { x: LABEL.dx, y: LABEL.dy }, glyph);
       label.textContent = id;
       element("title", {}, group);
@@ -146,8 +161,9 @@ export class MapView {
     mark.position = [x, y];
     placeEllipse(mark.group.querySelector("ellipse"), [x, y], covariance, this.span());
     place(mark.at, x, y);
+    const kind = id.startsWith("~") ? "landmark made up by the service" : "landmark";
     mark.group.querySelector("title").textContent =
-      `landmark ${id}: (${x.toFixed(2)}, ${y.toFixed(2)}), σ = ${Math.sqrt(covariance[0][0]).toFixed(3)}`;
+      `${kind} ${id}: (${x.toFixed(2)}, ${y.toFixed(2)}), σ = ${Math.sqrt(covariance[0][0]).toFixed(3)}`;
   }
 
   // Everything whose look depends on the view: the grid, which labels have room, the headings.

@@ -29,6 +29,10 @@ function showStats(estimate, fetchMs, drawMs, map) {
     poses: estimate.poses.length,
     landmarks: Object.keys(estimate.landmarks).length,
     ...(estimate.loop_closures && { "loop closures": estimate.loop_closures.length }),
+    ...(estimate.outliers && {
+      "rejected": `${estimate.outliers.loop_closures.length} loop closures, ${estimate.outliers.measurements.length} sightings`,
+    }),
+    ...(madeUp(estimate) && { "made up": `${madeUp(estimate)} landmarks` }),
     "newest pose": theta === undefined
       ? `(${x.toFixed(2)}, ${y.toFixed(2)})`
       : `(${x.toFixed(2)}, ${y.toFixed(2)}), θ ${((theta * 180) / Math.PI).toFixed(1)}°`,
@@ -47,6 +51,9 @@ function showStats(estimate, fetchMs, drawMs, map) {
     }),
   );
 }
+
+// How many landmarks the service made up (ids ~k.i, for sightings without ids).
+const madeUp = (estimate) => Object.keys(estimate.landmarks).filter((id) => id.startsWith("~")).length;
 
 // The newest pose's 95% ellipse in words: its semi-axes, and whether it is wider than the map (then drawn as an
 // outline only, which may lie wholly outside the view).
@@ -101,6 +108,16 @@ async function follow() {
   loops.hidden = model !== "se2";
   loops.querySelector("input").onchange = (event) =>
     svg.querySelector("#loop-closures").toggleAttribute("hidden", !event.target.checked); // an SVG element has no .hidden
+  const rejected = document.getElementById("rejected-toggle");
+  rejected.querySelector("input").onchange = (event) =>
+    svg.querySelector("#rejected-closures").toggleAttribute("hidden", !event.target.checked);
+  // What only some sessions have: outlier decisions (robust tls), landmarks the service made up.
+  const showKinds = () => {
+    const decides = model === "se2" && Boolean(estimate.outliers);
+    rejected.hidden = !decides;
+    document.querySelector(".legend .outliers").hidden = !decides;
+    document.querySelector(".legend .made-up").hidden = madeUp(estimate) === 0;
+  };
   let estimate = null;
   let wait = POLL_MS;
   let dense = true;
@@ -115,6 +132,7 @@ async function follow() {
     if (estimate && fresh.steps < estimate.steps) return; // pushes ran ahead of this fetch: keep them
     estimate = fresh;
     map.draw(estimate);
+    showKinds();
     const done = performance.now();
     showStats(estimate, fetched - start, done - fetched, map);
     wait = Math.max(POLL_MS, COST_FACTOR * (done - start));
@@ -140,7 +158,12 @@ async function follow() {
     estimate.poses.push(update.pose);
     Object.assign(estimate.landmarks, update.landmarks);
     if (estimate.loop_closures) estimate.loop_closures.push(...update.loop_closures);
+    if (estimate.outliers && update.rejected) { // the step's own; older decisions come with the next fetch
+      estimate.outliers.loop_closures.push(...update.rejected.loop_closures);
+      estimate.outliers.measurements.push(...update.rejected.measurements);
+    }
     map.draw(estimate);
+    showKinds();
     showStats(estimate, 0, performance.now() - start, map);
     refreshSoon();
   };
