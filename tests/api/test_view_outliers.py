@@ -25,7 +25,7 @@ pytestmark = pytest.mark.xdist_group("browser")  # the browser tests one after a
 def segments(page: Page, selector: str) -> list[tuple[float, ...]]:
     """The path's segments "Mx yLx y" as (x0, y0, x1, y1) in world units (the page draws (x, -y))."""
     d = cast(str, page.get_attribute(selector, "d"))
-    out = []
+    out: list[tuple[float, ...]] = []
     for part in d.split("M")[1:]:
         (x0, y0), (x1, y1) = (map(float, point.split()) for point in part.split("L"))
         out.append((x0, -y0, x1, -y1))
