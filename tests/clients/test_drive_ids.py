@@ -6,8 +6,6 @@ ids the service answered, as the report gives them.
 
 from __future__ import annotations
 
-import argparse
-import io
 import json
 from pathlib import Path
 from typing import Any
@@ -15,20 +13,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from clients.drive import parser, resolved, run, simulated
+from clients.drive import simulated
 from slam_service.engine import parse_settings
 from slam_service.errors import InvalidInput
 from tests.conftest import ServiceFactory
 
-
-def drive(*argv: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = run(list(argv), out=out, err=err)
-    return code, out.getvalue(), err.getvalue()
-
-
-def args(*argv: str) -> argparse.Namespace:
-    return resolved(parser().parse_args(list(argv)))
+from .test_drive_se2 import args, drive
 
 
 def pairwise(truth: list[str], given: list[str | None]) -> tuple[float, float]:
