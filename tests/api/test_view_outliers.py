@@ -64,12 +64,19 @@ def test_rejected_loop_closures_are_drawn_apart_and_toggled(browser: BrowserCont
     rejected, accepted = stroke(page, "#rejected-closures"), stroke(page, "#loop-closures")
     assert rejected[0] != accepted[0] and rejected[1] != "none" and accepted[1] == "none"
 
-    assert page.is_visible("#rejected-toggle") and page.is_visible(".legend .outliers")
+    k, name = test_outliers.WRONG_SIGHTING  # the wrong sighting: from its pose to the landmark it named, dotted
+    assert estimate["outliers"]["measurements"] == [[k, name]]
+    (sighting,) = segments(page, "#rejected-sightings")
+    assert sighting == pytest.approx((*poses[k][:2], *estimate["landmarks"][name]), abs=1e-3)
+    assert stroke(page, "#rejected-sightings")[1] not in ("none", rejected[1])
+
+    assert page.is_visible("#rejected-toggle") and page.locator(".legend .outliers:visible").count() == 2
     assert "1 loop closures, 1 sightings" in cast(str, page.text_content("#stats"))
     page.uncheck("#rejected-toggle input")
-    assert page.is_hidden("#rejected-closures") and page.is_visible("#loop-closures")
+    assert page.is_hidden("#rejected-closures") and page.is_hidden("#rejected-sightings")
+    assert page.is_visible("#loop-closures")
     page.check("#rejected-toggle input")
-    assert page.is_visible("#rejected-closures")
+    assert page.is_visible("#rejected-closures") and page.is_visible("#rejected-sightings")
     page.uncheck("#loops-toggle input")  # the other toggle leaves the rejected ones alone
     assert page.is_hidden("#loop-closures") and page.is_visible("#rejected-closures")
     assert page.is_hidden(".legend .made-up")  # every landmark here is the client's own
@@ -86,8 +93,9 @@ def test_a_session_that_decides_no_outliers_shows_no_rejected_toggle(
     page = browser.new_page()
     page.goto(f"{svc.url}/sessions/{sid}/view")
     page.wait_for_selector('#map[data-fetched="50"]')
-    assert page.is_hidden("#rejected-toggle") and page.is_hidden(".legend .outliers")
+    assert page.is_hidden("#rejected-toggle") and page.locator(".legend .outliers:visible").count() == 0
     assert page.get_attribute("#rejected-closures", "data-count") == "0"
+    assert page.get_attribute("#rejected-sightings", "data-count") == "0"
     assert page.get_attribute("#loop-closures", "data-count") == "3"  # steps 40 and 45: three closures, all drawn
 
 
@@ -113,4 +121,5 @@ def test_landmarks_the_service_made_up_are_drawn_as_such(browser: BrowserContext
     assert mine != theirs
     assert page.is_visible(".legend .made-up") and "2 landmarks" in cast(str, page.text_content("#stats"))
     assert "made up by the service" in cast(str, page.text_content('[data-landmark="~1.1"] title'))
+    page.screenshot(path="/tmp/view-made-up.png")
     assert errors == []

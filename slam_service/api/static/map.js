@@ -75,6 +75,7 @@ export class MapView {
     this.headings = svg.querySelector("#headings");
     this.loopClosures = svg.querySelector("#loop-closures");
     this.rejectedClosures = svg.querySelector("#rejected-closures");
+    this.rejectedSightings = svg.querySelector("#rejected-sightings");
     this.layer = svg.querySelector("#landmarks");
     this.robot = svg.querySelector("#robot");
     const [at, glyph] = anchor(this.robot);
@@ -109,7 +110,10 @@ export class MapView {
     const every = Math.ceil(poses.length / WHILE_MOVING);
     this.coarse.setAttribute("d", pathThrough(poses.filter((_, k) => k % every === 0 || k === poses.length - 1)));
     this.recent.setAttribute("d", pathThrough(poses.slice(-RECENT)));
-    if (this.se2) this.drawLoopClosures(loopClosures, outliers?.loop_closures ?? []);
+    if (this.se2) {
+      this.drawLoopClosures(loopClosures, outliers?.loop_closures ?? []);
+      this.drawRejectedSightings(outliers?.measurements ?? [], landmarks);
+    }
     const view = this.frame([...poses, ...Object.values(landmarks)]);
     for (const [id, position] of Object.entries(landmarks)) this.drawLandmark(id, position, covariance.landmarks[id]);
     const [x, y, theta = 0] = poses[poses.length - 1];
@@ -140,6 +144,14 @@ export class MapView {
     this.loopClosures.dataset.count = kept.length;
     this.rejectedClosures.setAttribute("d", segments(rejected));
     this.rejectedClosures.dataset.count = rejected.length;
+  }
+
+  // Each rejected sighting [k, id]: from pose k to the landmark it named.
+  drawRejectedSightings(sightings, landmarks) {
+    const drawn = sightings.filter(([k, id]) => this.poses[k] && landmarks[id]);
+    const at = ([x, y]) => `${x.toFixed(3)} ${(-y).toFixed(3)}`;
+    this.rejectedSightings.setAttribute("d", drawn.map(([k, id]) => `M${at(this.poses[k])}L${at(landmarks[id])}`).join(""));
+    this.rejectedSightings.dataset.count = drawn.length;
   }
 
   drawLandmark(id, [x, y], covariance) {

@@ -109,13 +109,15 @@ async function follow() {
   loops.querySelector("input").onchange = (event) =>
     svg.querySelector("#loop-closures").toggleAttribute("hidden", !event.target.checked); // an SVG element has no .hidden
   const rejected = document.getElementById("rejected-toggle");
-  rejected.querySelector("input").onchange = (event) =>
-    svg.querySelector("#rejected-closures").toggleAttribute("hidden", !event.target.checked);
+  rejected.querySelector("input").onchange = (event) => {
+    for (const path of svg.querySelectorAll("#rejected-closures, #rejected-sightings"))
+      path.toggleAttribute("hidden", !event.target.checked);
+  };
   // What only some sessions have: outlier decisions (robust tls), landmarks the service made up.
   const showKinds = () => {
     const decides = model === "se2" && Boolean(estimate.outliers);
     rejected.hidden = !decides;
-    document.querySelector(".legend .outliers").hidden = !decides;
+    for (const item of document.querySelectorAll(".legend .outliers")) item.hidden = !decides;
     document.querySelector(".legend .made-up").hidden = madeUp(estimate) === 0;
   };
   let estimate = null;
