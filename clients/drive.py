@@ -163,7 +163,7 @@ def parser() -> argparse.ArgumentParser:
                    help="add F times as many made-up loop closures as there are true ones (seeded; near identity, "
                    "to an older pose not adjacent), with --robust tls unless --robust is given; the summary gives "
                    "the precision and recall of the service's rejection (%(default)s)")
-    g.add_argument("--robust", type=robust_kernel, metavar="KERNEL[:SCALE]",
+    g.add_argument("--robust", type=robust_kernel, metavar="KERNEL[:VALUE]",
                    help="a robust setting for loop closures and sightings: cauchy[:SCALE], huber[:SCALE], "
                    "tls[:PROBABILITY] (outliers decided and left out), or none (also for a replay)")
     p.add_argument("--unknown-ids", action="store_true",

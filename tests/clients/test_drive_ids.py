@@ -108,3 +108,11 @@ def test_se2_without_ids_is_refused_before_anything_is_sent_while_the_engine_ref
         pytest.skip("the SE(2) engine takes sightings without ids: the run above covers it")
     code, out, err = drive("--url", "http://127.0.0.1:9", "--model", "se2", "--steps", "5", "--unknown-ids")
     assert code == 2 and out == "" and "--unknown-ids: measurements[0][0] (landmark id)" in err
+
+
+def test_a_run_without_ids_is_named_so() -> None:
+    from clients.drive import session_name
+
+    assert session_name(args("--unknown-ids")) == "slam-drive point seed 0 --unknown-ids"
+    assert session_name(args("--model", "se2", "--false-loop-closures", "0.1", "--robust", "tls:0.999")) == \
+        "slam-drive se2 seed 0 --false-loop-closures 0.1 --robust tls:0.999"
