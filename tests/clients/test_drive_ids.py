@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from clients.drive import simulated
+from clients.drive import session_name, simulated
 from slam_service.engine import parse_settings
 from slam_service.errors import InvalidInput
 from tests.conftest import ServiceFactory
@@ -111,8 +111,6 @@ def test_se2_without_ids_is_refused_before_anything_is_sent_while_the_engine_ref
 
 
 def test_a_run_without_ids_is_named_so() -> None:
-    from clients.drive import session_name
-
     assert session_name(args("--unknown-ids")) == "slam-drive point seed 0 --unknown-ids"
     assert session_name(args("--model", "se2", "--false-loop-closures", "0.1", "--robust", "tls:0.999")) == \
         "slam-drive se2 seed 0 --false-loop-closures 0.1 --robust tls:0.999"
