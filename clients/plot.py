@@ -4,7 +4,8 @@ A light grid on a grey square, the robot as a red ``o``, landmarks as ``x``
 (the true ones purple, as in the notebook); here also the estimated landmarks and
 both trajectories. Poses with a heading (SE(2)) get a short arrow along it, and
 loop closures are faint segments between the two estimated poses they join
-(made-up ones, when a simulation says which, in red). matplotlib is an optional
+(made-up ones, when a simulation says which, in red; those the service rejected
+under a wide grey band). matplotlib is an optional
 extra (the ``plot`` and ``test`` extras carry it).
 """
 
@@ -67,6 +68,12 @@ def loop_closure_segments(result: Result) -> tuple[Segments, Segments]:
     return segments
 
 
+def rejected_segments(result: Result) -> Segments:
+    """Segments of the loop closures the service judged outliers, between estimated poses j and k."""
+    poses = result.estimated_poses
+    return [[tuple(poses[j][:2]), tuple(poses[k][:2])] for j, k in result.rejected_loop_closures or ()]
+
+
 def _cell(span: float) -> float:
     """A round grid spacing (1, 2, 5 × 10^k) giving at most MAX_CELLS cells."""
     raw = span / MAX_CELLS
@@ -127,6 +134,10 @@ def figure(result: Result, *, world_size: float | None = None) -> Figure:
     if false_lc:
         ax.add_collection(LineCollection(false_lc, colors="red", linewidths=0.8, alpha=0.5, linestyles="dashed",
                                          label=f"made-up loop closures ({len(false_lc)})"))
+    rejected = rejected_segments(result)
+    if rejected:  # under the others, wide and pale: a made-up one the service rejected shows red in grey
+        ax.add_collection(LineCollection(rejected, colors="0.55", linewidths=3.0, alpha=0.35, zorder=0.5,
+                                         label=f"rejected by the service ({len(rejected)})"))
     length = ARROW * max(x1 - x0, y1 - y0)
 
     def arrows(poses: Sequence[Pose], colour: str, label: str | None) -> None:

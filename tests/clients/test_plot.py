@@ -53,6 +53,10 @@ def test_loop_closures_are_segments_between_estimated_poses_made_up_ones_apart()
     np.testing.assert_allclose(true_lc.get_segments(), [[p[0][:2], p[30][:2]], [p[2][:2], p[45][:2]]])
     np.testing.assert_allclose(false_lc.get_segments(), [[p[5][:2], p[40][:2]]])
     assert true_lc.get_alpha() < 0.5  # faint
+    assert collections_labelled(fig, "rejected") == []  # a session that decided none
+    (rejected,) = collections_labelled(figure(se2_result(rejected_loop_closures=[(5, 40), (0, 30)])), "rejected")
+    np.testing.assert_allclose(rejected.get_segments(), [[p[5][:2], p[40][:2]], [p[0][:2], p[30][:2]]])
+    assert rejected.get_label() == "rejected by the service (2)"
     (headings,) = collections_labelled(fig, "estimated headings")
     np.testing.assert_allclose(headings.X, [x for x, _, _ in p])
     turn = np.arctan2(headings.V, headings.U) - [t for _, _, t in p]
