@@ -50,7 +50,7 @@ by increasing D²_ij (ties by index), strict improvement only; no randomness.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol
@@ -451,3 +451,42 @@ def associate(
     hypothesis = (jcbb(problem, probability, individual=free) if joint
                   else nearest_neighbour(problem, probability, individual=free))
     return Decision(hypothesis.pairs, aside(hypothesis, d2, problem.shape[2], new_probability), hypothesis.distance)
+
+
+def identify(
+    model: MeasurementModel,
+    pose: np.ndarray,
+    pose_covariance: np.ndarray,
+    known: Sequence[str],
+    means: np.ndarray,
+    sd: np.ndarray,
+    z: np.ndarray,
+    noise: np.ndarray,
+    new: Sequence[str],
+    joint_covariance: Callable[[list[str]], np.ndarray],
+    named: Collection[str] = (),
+    probability: float = GATE_PROBABILITY,
+    new_probability: float = NEW_PROBABILITY,
+    slack: float = 2.0,
+    joint: bool = True,
+) -> list[str | None]:
+    """A step's sightings z (m, d) without ids, decided from the estimate before the step: per sighting
+    the known landmark it is, None (kept aside), or ``new[i]`` (a new landmark).
+
+    ``known``: the landmarks' ids in the order of first sighting, with their ``means`` (L, 2) and a
+    bound ``sd`` (L,) above each one's largest marginal σ (:func:`candidates`); ``joint_covariance``
+    (ids) the covariance of (x_r, l_ids), read only for the candidates, so that the decision grows with
+    the landmarks near the sightings. ``named``: landmarks another sighting of the step names (mutual
+    exclusion: never paired, yet counted for the aside rule). ``joint=False``: nearest neighbour.
+    """
+    if not len(known) or not len(z):
+        return list(new)
+    at = candidates(model, pose, pose_covariance, means, sd, z, noise, new_probability, slack)
+    chosen = [known[c] for c in at.tolist()]
+    if not chosen:
+        return list(new)
+    problem = Linearized.build(model, pose, means[at], joint_covariance(chosen), z, noise)
+    taken = [c for c, j in enumerate(chosen) if j in named]
+    decision = associate(problem, probability, new_probability, joint, taken)
+    return [made if j is None and not kept else None if j is None else chosen[j]
+            for j, kept, made in zip(decision.pairs, decision.aside, new, strict=True)]

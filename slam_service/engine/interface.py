@@ -14,6 +14,7 @@ stored decisions (``decode_resolved``) and never decides again.
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -65,6 +66,48 @@ class Resolved(Generic[S]):
 def as_sent(steps: Sequence[S]) -> list[Resolved[S]]:
     """``steps`` resolved with nothing to decide: each sighting names its landmark."""
     return [Resolved(step, step) for step in steps]
+
+
+class Unnamed(Step, Protocol):
+    @property
+    def unnamed(self) -> bool:
+        """Whether a sighting has no id yet (the resolve phase decides it)."""
+
+
+U = TypeVar("U", bound=Unnamed)
+E = TypeVar("E", bound="SLAM")
+
+
+def in_turn(
+    slam: E,
+    steps: Sequence[U],
+    decide: Callable[[E, U], tuple[str | None, ...]],
+    with_ids: Callable[[U, tuple[str | None, ...]], U],
+) -> list[Resolved[U]]:
+    """Each step's sightings without ids decided (``decide``: each sighting's id, None kept aside), step i
+    as following steps < i; ``with_ids`` makes the step the engine applies.
+
+    Deciding step i needs the estimate after the steps before it in ``steps``: those are applied to a copy
+    of the engine (``copy.deepcopy``), made only when a step after the first has a sighting to decide, so
+    that a batch whose later steps name every landmark pays nothing. ``slam`` itself is not changed.
+    """
+    if not any(step.unnamed for step in steps):
+        return as_sent(steps)  # every sighting names its landmark: nothing to decide
+    ahead: E | None = None
+    out: list[Resolved[U]] = []
+    for i, step in enumerate(steps):
+        if step.unnamed:
+            if i and ahead is None:
+                ahead = copy.deepcopy(slam)
+                for before in out:
+                    ahead.apply(before.step)
+            ids = decide(slam if ahead is None else ahead, step)
+            out.append(Resolved(step, with_ids(step, ids), ids))
+        else:
+            out.append(Resolved(step, step))
+        if ahead is not None:
+            ahead.apply(out[-1].step)
+    return out
 
 
 def decoded(sent: S, resolved: str | None, decide: Callable[[S, tuple[str | None, ...]], S]) -> Resolved[S]:

@@ -7,7 +7,6 @@ so that 5 and "5" are one landmark.
 
 from __future__ import annotations
 
-import copy
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -16,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import association
-from ..interface import SLAM, Resolved, as_sent, decoded
+from ..interface import SLAM, Resolved, decoded, in_turn
 from ..validation import MADE_UP, UNBOUNDED, Bounds, fields
 from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
 from .settings import Settings, Step
@@ -58,28 +57,9 @@ class PointModel:
         """Any parsed step can be any step: a sighting may be of a new landmark or an old one."""
 
     def resolve(self, slam: SLAM, steps: Sequence[Step]) -> list[Resolved[Step]]:
-        """Each step's sightings without ids decided (:meth:`decide`), step i as following steps < i.
-
-        Deciding step i needs the estimate after the steps before it in ``steps``: those are applied
-        to a copy of the engine, made only when a step after the first has a sighting to decide.
-        """
-        if not any(step.unnamed for step in steps):
-            return as_sent(steps)  # every sighting names its landmark: nothing to decide
-        engine, ahead = self.linear(slam), None
-        out: list[Resolved[Step]] = []
-        for i, step in enumerate(steps):
-            if step.unnamed:
-                if i and ahead is None:
-                    ahead = copy.deepcopy(engine)
-                    for before in out:
-                        ahead.apply(before.step)
-                ids = self.decide(engine if ahead is None else ahead, step)
-                out.append(Resolved(step, self._with_ids(step, ids), ids))
-            else:
-                out.append(Resolved(step, step))
-            if ahead is not None:
-                ahead.apply(out[-1].step)
-        return out
+        """Each step's sightings without ids decided (:meth:`decide`), step i as following steps < i
+        (:func:`..interface.in_turn`)."""
+        return in_turn(self.linear(slam), steps, self.decide, self._with_ids)
 
     def decide(self, slam: PointSLAM, step: Step) -> tuple[str | None, ...]:
         """The id of each of ``step``'s sightings, as step ``slam.steps`` after ``slam``'s.
@@ -95,34 +75,20 @@ class PointModel:
         named = {m.landmark for m in step.measurements if m.landmark is not None}
         ids: list[str | None] = [m.landmark for m in step.measurements]  # type: ignore[misc]
         known = slam.landmark_ids
-        decision = None
+        decided: list[str | None] = [f"{MADE_UP}{slam.steps}.{i}" for i in unnamed]
         if known:
             z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
             noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
-            pose = np.array(graph.pose())
             means = slam.landmarks(known)
             variances = slam.variance_bounds()
-            at = association.candidates(
-                association.LINEAR, pose, graph.pose_covariance(), np.array([means[j] for j in known]),
-                np.sqrt([variances[j] for j in known]), z, noise, s.new_landmark_probability, slack=1.0,
+            decided = association.identify(
+                association.LINEAR, np.array(graph.pose()), graph.pose_covariance(), known,
+                np.array([means[j] for j in known]), np.sqrt([variances[j] for j in known]), z, noise,
+                decided, graph.joint_covariance, named,  # type: ignore[arg-type]  # text ids
+                s.association_probability, s.new_landmark_probability, slack=1.0,
             )
-            chosen = [known[c] for c in at.tolist()]
-            if chosen:
-                problem = association.Linearized.build(
-                    association.LINEAR, pose, np.array([means[j] for j in chosen]),
-                    graph.joint_covariance(chosen), z, noise,
-                )
-                taken = [c for c, j in enumerate(chosen) if j in named]
-                decision = association.associate(problem, s.association_probability, s.new_landmark_probability,
-                                                 taken=taken)
-        for row, i in enumerate(unnamed):
-            j = None if decision is None else decision.pairs[row]
-            if j is not None:
-                ids[i] = chosen[j]
-            elif decision is not None and decision.aside[row]:
-                ids[i] = None
-            else:
-                ids[i] = f"{MADE_UP}{slam.steps}.{i}"
+        for i, given in zip(unnamed, decided, strict=True):
+            ids[i] = given
         return tuple(ids)
 
     def decode_resolved(self, sent: str, resolved: str | None) -> Resolved[Step]:

@@ -24,12 +24,12 @@ from ..validation import (
     UNBOUNDED,
     Bounds,
     LandmarkId,
+    association_probabilities,
     is_list,
     landmark_id,
     number,
     pair,
     positive,
-    probability,
     unknown,
 )
 
@@ -110,11 +110,7 @@ class Settings:
             raise InvalidInput(
                 f"noise_model must be one of {', '.join(NOISE_MODELS)}, got {self.noise_model!r}"
             )
-        gate = probability(self.association_probability, "association_probability")
-        near = probability(self.new_landmark_probability, "new_landmark_probability")
-        if near < gate:
-            raise InvalidInput(f"new_landmark_probability must be at least association_probability ({gate!r}), "
-                               f"got {near!r}")
+        gate, near = association_probabilities(self.association_probability, self.new_landmark_probability)
         object.__setattr__(self, "association_probability", gate)
         object.__setattr__(self, "new_landmark_probability", near)
         centre = self.world_size / 2.0

@@ -5,6 +5,10 @@ Defaults where the issue gives none: ``motion_noise`` [0.1 m, 0.1 m, 0.02 rad],
 kernel, no ``world_size``. Angles (bearings, dθ, θ of ``initial_pose``) may be any
 finite number and are kept wrapped to (-π, π], so a step's canonical form is unique:
 a bearing of 10 rad is one of 10 - 4π. A range must be positive.
+
+A sighting may come without its id (``[null, range, bearing]``): the model's resolve
+phase decides which landmark it is (:mod:`..association`), with the session's gates
+``association_probability`` (0.99) and ``new_landmark_probability`` (0.9999).
 """
 
 from __future__ import annotations
@@ -16,14 +20,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from ...errors import InvalidInput
-from ..validation import MAX_LANDMARK_ID, is_list, landmark_id, number, positive, unknown
+from ..association import GATE_PROBABILITY, NEW_PROBABILITY
+from ..validation import MAX_LANDMARK_ID, association_probabilities, is_list, landmark_id, number, positive, unknown
 from .kernels import KERNELS, Kernel
 
 Sigmas = tuple[float, ...]
 
 
 SETTINGS_KEYS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise",
-                 "loop_closure_noise", "robust", "world_size")
+                 "loop_closure_noise", "robust", "world_size", "association_probability", "new_landmark_probability")
 STEP_KEYS = ("measurements", "loop_closures", "motion", "motion_noise")
 
 
@@ -68,7 +73,7 @@ def _delta(items: tuple[object, ...], field: str, first: int) -> tuple[float, fl
 class Measurement:
     """A range-bearing sighting of ``landmark`` from p_k; ``sigmas`` (σrange, σbearing) or None."""
 
-    landmark: str
+    landmark: str | None  # None: not named, for the resolve phase to decide
     range: float
     bearing: float
     sigmas: Sigmas | None = None
@@ -99,6 +104,20 @@ class SE2Step:
     loop_closures: tuple[LoopClosure, ...]
     motion: tuple[float, float, float]
     motion_noise: Sigmas | None = None
+    aside: tuple[int, ...] = ()  # decided: the sightings (indices in what was sent) kept aside, not used
+    decided: bool = False  # whether its sightings' ids were decided (the resolve phase's, or stored)
+
+    @property
+    def unnamed(self) -> bool:
+        """Whether a sighting has no id yet (the resolve phase decides it)."""
+        return any(m.landmark is None for m in self.measurements)
+
+    def associations(self) -> list[str | None]:
+        """Per sighting as sent, in order, the landmark it was given; None: kept aside."""
+        given: list[str | None] = [m.landmark for m in self.measurements]
+        for i in self.aside:  # ascending: each goes back where it was sent
+            given.insert(i, None)
+        return given
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -111,7 +130,7 @@ class SE2Step:
         return out
 
     @property
-    def landmarks(self) -> set[str]:
+    def landmarks(self) -> set[str | None]:
         return {m.landmark for m in self.measurements}
 
     def to_json(self) -> str:
@@ -183,6 +202,8 @@ class SE2Settings:
     loop_closure_noise: Sigmas | None = None  # None: motion_noise
     robust: RobustKernel | TruncatedLeastSquares | None = None
     world_size: float | None = None
+    association_probability: float = GATE_PROBABILITY  # the gates of sightings without ids (association.py)
+    new_landmark_probability: float = NEW_PROBABILITY
 
     @classmethod
     def parse(cls, raw: Mapping[str, Any]) -> SE2Settings:
@@ -195,6 +216,8 @@ class SE2Settings:
         motion = _sigmas(raw["motion_noise"], "motion_noise", POSE) if "motion_noise" in raw else d.motion_noise
         closure = raw.get("loop_closure_noise")
         size = raw.get("world_size")
+        gate, near = association_probabilities(raw.get("association_probability", d.association_probability),
+                                               raw.get("new_landmark_probability", d.new_landmark_probability))
         return cls(
             initial_pose=_pose(raw["initial_pose"], "initial_pose") if "initial_pose" in raw else d.initial_pose,
             prior_noise=_sigmas(raw["prior_noise"], "prior_noise", POSE) if "prior_noise" in raw else d.prior_noise,
@@ -204,6 +227,8 @@ class SE2Settings:
             loop_closure_noise=motion if closure is None else _sigmas(closure, "loop_closure_noise", POSE),
             robust=_robust(raw.get("robust")),
             world_size=None if size is None else positive(size, "world_size"),
+            association_probability=gate,
+            new_landmark_probability=near,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -216,6 +241,8 @@ class SE2Settings:
             "loop_closure_noise": list(self.closure_noise),
             "robust": None if self.robust is None else self.robust.to_dict(),
             "world_size": self.world_size,
+            "association_probability": self.association_probability,
+            "new_landmark_probability": self.new_landmark_probability,
         }
 
     @property
@@ -254,9 +281,8 @@ def _measurement(item: object, field: str) -> Measurement:
         raise InvalidInput(f"{field} must be [id, range, bearing] or [id, range, bearing, σrange, σbearing],"
                            f" got {item!r}")
     values: tuple[Any, ...] = tuple(item)
-    ident = landmark_id(values[0], f"{field}[0] (landmark id)")
-    name = str(ident)
-    if len(name) > MAX_LANDMARK_ID:
+    name = None if values[0] is None else str(landmark_id(values[0], f"{field}[0] (landmark id)"))
+    if name is not None and len(name) > MAX_LANDMARK_ID:
         raise InvalidInput(f"{field}[0] (landmark id) must have at most {MAX_LANDMARK_ID} characters,"
                            f" got {len(name)}")
     distance = number(values[1], f"{field}[1] (range)")
