@@ -107,7 +107,7 @@ def _se2_edges(settings: SE2Settings, k: int, step: SE2Step, number: Mapping[str
              for c in step.loop_closures]
     for m in step.measurements:
         s_range, s_bearing = m.sigmas or settings.measurement_noise
-        lines.append(_line("BR", k, number[m.landmark], m.bearing, m.range, s_bearing, s_range))
+        lines.append(_line("BR", k, number[str(m.landmark)], m.bearing, m.range, s_bearing, s_range))
     lines.append(_line("EDGE_SE2", k, k + 1, *step.motion, *_information(step.motion_noise or settings.motion_noise)))
     return lines
 

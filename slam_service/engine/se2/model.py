@@ -1,4 +1,8 @@
-"""The SE(2) model behind the common interface (:mod:`..interface`), within a caller's bounds."""
+"""The SE(2) model behind the common interface (:mod:`..interface`), within a caller's bounds.
+
+Sightings without ids (``[null, range, bearing]``) are decided in the resolve phase
+(:meth:`SE2Model.decide`, :mod:`..association`), from the estimate before the step.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from ...errors import UnsupportedByModel
-from ..interface import SLAM, LinearSLAM, Resolved, as_sent, decoded
-from ..validation import UNBOUNDED, Bounds
+from .. import association
+from ..interface import SLAM, LinearSLAM, Resolved, decoded, in_turn
+from ..validation import MADE_UP, UNBOUNDED, Bounds
 from .settings import SE2Settings, SE2Step
 from .slam import SE2SLAM, check
 
@@ -55,16 +62,51 @@ class SE2Model:
         check(step, k)
 
     def resolve(self, slam: SLAM, steps: Sequence[SE2Step]) -> list[Resolved[SE2Step]]:
-        return as_sent(steps)  # every sighting names its landmark: nothing to decide
+        """Each step's sightings without ids decided (:meth:`decide`), step i as following steps < i
+        (:func:`..interface.in_turn`)."""
+        return in_turn(self.engine(slam), steps, self.decide, self._with_ids)
+
+    def decide(self, slam: SE2SLAM, step: SE2Step, joint: bool = True) -> tuple[str | None, ...]:
+        """The id of each of ``step``'s sightings, as step k = ``slam.steps`` after ``slam``'s.
+
+        A named sighting keeps its id. The unnamed ones are decided together from the estimate before
+        the step (:func:`..association.identify`): range-bearing from the pose x_r = (t, θ) = p_k;
+        candidates the landmarks whose mean lies within the bound of a sighting's gate (a vectorized
+        O(L) pass over the landmarks' means and σ bounds, ``SE2SLAM.landmark_sd``); the joint
+        covariance of (p_k, candidates) read from the solver's factor (``SE2SLAM.joint_covariance``);
+        JCBB with the session's gates (``joint=False``: nearest neighbour, the benchmark's peer), never
+        pairing a landmark named elsewhere in the step; an unpaired sighting within the new-landmark gate
+        of a candidate is kept aside (None), else it is a new landmark ``~k.i``.
+        """
+        s = self.settings
+        unnamed = [i for i, m in enumerate(step.measurements) if m.landmark is None]
+        named = {m.landmark for m in step.measurements if m.landmark is not None}
+        ids: list[str | None] = [m.landmark for m in step.measurements]
+        decided: list[str | None] = [f"{MADE_UP}{slam.steps}.{i}" for i in unnamed]
+        known = slam.landmark_ids
+        if known and unnamed:
+            sightings = [step.measurements[i] for i in unnamed]
+            z = np.array([(m.range, m.bearing) for m in sightings])
+            noise = np.array([np.diag(np.square(m.sigmas or s.measurement_noise)) for m in sightings])
+            decided = association.identify(
+                RANGE_BEARING, slam.graph.poses[slam.steps].copy(), slam.pose_covariance(), known,
+                slam.graph.landmarks.copy(), slam.landmark_sd(), z, noise, decided,  # type: ignore[arg-type]
+                slam.joint_covariance, named, s.association_probability, s.new_landmark_probability, joint=joint,
+            )
+        for i, given in zip(unnamed, decided, strict=True):
+            ids[i] = given
+        return tuple(ids)
 
     def decode_resolved(self, sent: str, resolved: str | None) -> Resolved[SE2Step]:
         return decoded(self.decode_step(sent), resolved, self._with_ids)
 
     @staticmethod
     def _with_ids(step: SE2Step, ids: tuple[str | None, ...]) -> SE2Step:
-        """``step`` with its sightings' decided ids; a sighting kept aside (None) is left out."""
+        """``step`` with its sightings' decided ids; a sighting kept aside (None) is left out (its index
+        kept in ``aside``)."""
         sightings = (replace(m, landmark=i) for m, i in zip(step.measurements, ids, strict=True) if i is not None)
-        return replace(step, measurements=tuple(sightings))
+        aside = tuple(k for k, i in enumerate(ids) if i is None)
+        return replace(step, measurements=tuple(sightings), aside=aside, decided=True)
 
     def loop_closures(self, step: SE2Step) -> tuple[int, ...]:
         return tuple(c.pose for c in step.loop_closures)
@@ -76,8 +118,16 @@ class SE2Model:
             "(its marginal covariances come with the estimate)",
         )
 
+    def engine(self, slam: SLAM) -> SE2SLAM:
+        if not isinstance(slam, SE2SLAM):
+            raise TypeError(f"the se2 model's engine is an SE2SLAM, got {type(slam).__name__}")
+        return slam
+
     def new(self) -> SE2SLAM:
         return SE2SLAM(self.settings)
+
+
+RANGE_BEARING = association.RangeBearing()  # stateless
 
 
 def _bounded(step: SE2Step, bounds: Bounds) -> None:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from ...errors import InvalidInput
+from ..association import RangeBearing
 from .geometry import compose
 from .graph import Checkpoint, FactorGraph
 from .outliers import Decisions
@@ -50,6 +52,25 @@ class SE2SLAM:
         self.tls = (Decisions(self.graph, robust.probability)
                     if isinstance(robust, TruncatedLeastSquares) else None)
         self._closures: list[tuple[int, int]] = []
+        self._associations: list[list[str | None]] = []
+        # each landmark's largest marginal σ, a bound above it (a marginal only shrinks as factors come):
+        # its first sighting's reach; kept from the first step whose ids were decided on (None before)
+        self._sd: list[float] | None = None
+        self._pose_covariance: tuple[int, np.ndarray] | None = None  # p_k's, read at step k (a function of it)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> SE2SLAM:
+        """A copy that continues as this engine does, float for float: CHOLMOD's factor is copied by its
+        own ``copy`` (it does not pickle), everything else deeply."""
+        factor = self.solver.factor
+        twin = type(self).__new__(type(self))
+        memo[id(self)] = twin
+        self.solver.factor = None
+        try:
+            twin.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        finally:
+            self.solver.factor = factor
+        twin.solver.factor = None if factor is None else factor.copy()
+        return twin
 
     @property
     def steps(self) -> int:
@@ -64,12 +85,25 @@ class SE2SLAM:
         return self.apply(self.settings.parse_step(raw))
 
     def apply(self, step: SE2Step) -> tuple[float, float, float]:
-        """Add step k's factors (sightings and loop closures at p_k, the motion to p_{k+1}), then settle."""
+        """Add step k's factors (sightings and loop closures at p_k, the motion to p_{k+1}), then settle.
+
+        Its sightings without ids are decided first (the model's resolve)."""
         k = self.steps
         check(step, k)
+        if step.unnamed:
+            from .model import SE2Model  # the model makes this engine: imported here, not at the top
+
+            step = SE2Model(self.settings).resolve(self, [step])[0].step
+        if step.decided and self._sd is None:  # a session that named every landmark until now
+            self._sd = self.landmark_sd().tolist()
         s = self.settings
         g = self.graph
         v = g.variables
+        first: dict[str | None, Any] = {}  # each new landmark's first sighting, in the order they are added
+        for m in step.measurements if self._sd is not None else ():
+            if LandmarkKey(str(m.landmark)) not in v:
+                first.setdefault(m.landmark, m)
+        bounds = self._first_sd(list(first.values())) if first else []
         robust = s.robust is not None
         checkpoint = g.checkpoint()
         at = v.row(PoseKey(k))
@@ -79,7 +113,7 @@ class SE2SLAM:
             index[:, 0] = at
             measured = np.array([(m.range, m.bearing) for m in step.measurements])
             for i, m in enumerate(step.measurements):
-                key = LandmarkKey(m.landmark)
+                key = LandmarkKey(str(m.landmark))  # decided above: every sighting is named
                 if key not in v:  # a first sighting places the landmark where it was seen: a leaf
                     local = np.array([[m.range * np.cos(m.bearing), m.range * np.sin(m.bearing), 0.0]])
                     v.add(key, compose(pose[None], local)[0, :2])
@@ -110,7 +144,18 @@ class SE2SLAM:
                 for kind, w in zip(self.tls.kinds, weights, strict=True):
                     kind.weights.view[: len(w)] = w[: kind.n]
             raise
+        if self._sd is not None:
+            self._sd.extend(bounds)
+        self._associations.append(step.associations())
+        self._pose_covariance = None
         return tuple(float(x) for x in g.poses[after])  # type: ignore[return-value]
+
+    def _first_sd(self, sightings: Sequence[Any]) -> list[float]:
+        """Each new landmark's σ bound from the sighting that places it at p_k: its reach (σ_r, r (σ_b + σ_θ)
+        and p_k's own spread; association.RangeBearing.reach), the σ of h⁻¹ to first order."""
+        z = np.array([(m.range, m.bearing) for m in sightings])
+        noise = np.array([np.diag(np.square(m.sigmas or self.settings.measurement_noise)) for m in sightings])
+        return RangeBearing().reach(z, noise, self.pose_covariance()).tolist()
 
     def _undo(self, checkpoint: Checkpoint) -> None:
         steps = checkpoint.variables[self.graph.variables.position(PoseKey)] - 1
@@ -167,8 +212,38 @@ class SE2SLAM:
         return self.solver.covariance(self.graph, np.concatenate(columns) if columns else np.zeros(0, np.int64))
 
     def pose_covariance(self) -> np.ndarray:
-        """The newest pose's covariance (3 × 3), see ``covariance``."""
-        return self.covariance([PoseKey(self.steps)])
+        """The newest pose's covariance (3 × 3), see ``covariance``; read once a step (resolve's read is
+        apply's)."""
+        k = self.steps
+        if self._pose_covariance is None or self._pose_covariance[0] != k:
+            self._pose_covariance = (k, self.covariance([PoseKey(k)]))
+        return self._pose_covariance[1].copy()
+
+    def joint_covariance(self, ids: Sequence[str]) -> np.ndarray:
+        """The joint covariance of (p_k, l_ids), p_k the newest pose, see ``covariance``: what a decision
+        on step k's sightings without ids reads (its cost: one solve with the kept factor per column,
+        3 + 2 len(ids) columns, after a copy of the factor when steps of leaves only are pending)."""
+        return self.covariance([PoseKey(self.steps), *(LandmarkKey(i) for i in ids)])
+
+    def landmark_sd(self, chunk: int = 256) -> np.ndarray:
+        """Per landmark (``landmark_ids``' order), a bound above its marginal's largest σ: kept once a
+        step's ids were decided (each landmark's first sighting's reach; a marginal only shrinks), else
+        exact now, ``chunk`` landmarks a solve."""
+        if self._sd is not None:
+            return np.array(self._sd)
+        keys = self.graph.variables.landmarks.keys
+        out = []
+        for at in range(0, len(keys), chunk):
+            joint = self.covariance(keys[at:at + chunk])
+            n = len(joint) // 2
+            own = joint.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
+            out.append(np.sqrt(np.maximum(np.linalg.eigvalsh(own)[:, -1], 0.0)))
+        return np.concatenate(out) if out else np.zeros(0)
+
+    def associations(self) -> list[list[str | None]]:
+        """Per step so far, the id each of its sightings was given, in order (the client's own where it
+        named one, ``~k.i`` a landmark the engine made, None: kept aside)."""
+        return [list(ids) for ids in self._associations]
 
     def landmark_covariances(self) -> dict[str, np.ndarray]:
         """Each landmark's own covariance (2 × 2; the diagonal blocks of their joint one), see ``covariance``."""
