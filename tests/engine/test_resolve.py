@@ -37,10 +37,9 @@ def test_stored_decisions_rename_the_sightings_and_leave_out_those_kept_aside(mo
     decided = model.decode_resolved(step.to_json(), '{"ids":["x7",null]}')
     renamed = {**raw, "measurements": [["x7", *raw["measurements"][0][1:]]]}  # by hand: the first, renamed
     want = model.parse_step(renamed)
-    if model is POINT:  # a step keeps which sightings were kept aside, for its associations
-        want = want._replace(aside=(1,))
-    else:  # and an SE(2) step that its ids were decided (its landmarks' σ bounds are kept from then on)
-        want = replace(want, aside=(1,), decided=True)
+    # a step keeps which sightings were kept aside, for its associations; an SE(2) step also that its ids
+    # were decided (its landmarks' σ bounds are kept from then on)
+    want = want._replace(aside=(1,)) if model is POINT else replace(want, aside=(1,), decided=True)
     assert decided.sent == step and decided.step == want and decided.ids == ("x7", None)
     assert decided.landmarks == {"x7"} and decided.to_json() == '{"ids":["x7",null]}'
     with pytest.raises(ValueError, match="zip"):  # one decision a sighting, or the stored text is not this step's
