@@ -64,10 +64,11 @@ POINT_MEASUREMENT: JsonSchema = {
 PROBABILITY: JsonSchema = {"type": "number", "exclusiveMinimum": 0, "exclusiveMaximum": 1}
 SE2_MEASUREMENT: JsonSchema = {
     "type": "array",
-    "prefixItems": [LANDMARK_ID, {"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate}, ANGLE,
-                    NOISE, NOISE],
+    "prefixItems": [{"anyOf": [*LANDMARK_ID["anyOf"], {"type": "null"}]},
+                    {"type": "number", "exclusiveMinimum": 0, "maximum": _LIMITS.max_coordinate}, ANGLE, NOISE, NOISE],
     "minItems": 3, "maxItems": 5,
-    "description": "SE(2): [landmark_id, range, bearing] or with its own sigmas [.., σrange, σbearing]",
+    "description": "SE(2): [landmark_id, range, bearing] or with its own sigmas [.., σrange, σbearing]; landmark_id "
+                   "null: the service decides which landmark it is (a client's string id may not start with ~)",
 }
 LOOP_CLOSURE: JsonSchema = {
     "type": "array", "prefixItems": [INDEX, COORDINATE, COORDINATE, ANGLE, NOISE, NOISE, NOISE],
@@ -84,7 +85,20 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")  # a misspelt field is an error, not a silent default
 
 
-class PointSessionIn(Strict):
+class Gates(Strict):
+    """The gates of sightings without ids, in every model (docs/association.md)."""
+
+    association_probability: Any = Field(
+        0.99, description="a sighting without an id is paired with a landmark within χ²₂ of this probability "
+        "(jointly for a step's sightings)", json_schema_extra=PROBABILITY,
+    )
+    new_landmark_probability: Any = Field(
+        0.9999, description="a sighting paired with none but within χ²₂ of this probability of a known landmark is "
+        "kept aside, not made new (at least association_probability)", json_schema_extra=PROBABILITY,
+    )
+
+
+class PointSessionIn(Gates):
     """The notebook's model: points without a heading, motions and sightings as world-frame (dx, dy)."""
 
     # Any: an unknown model is read as this one's and refused by the engine, which names the models it has
@@ -106,20 +120,12 @@ class PointSessionIn(Strict):
     initial_pose: Any = Field(
         None, description="[x, y] of p0, pinned with weight 1", json_schema_extra={"anyOf": [XY, {"type": "null"}]}
     )
-    association_probability: Any = Field(
-        0.99, description="a sighting without an id is paired with a landmark within χ²₂ of this probability "
-        "(jointly for a step's sightings)", json_schema_extra=PROBABILITY,
-    )
-    new_landmark_probability: Any = Field(
-        0.9999, description="a sighting paired with none but within χ²₂ of this probability of a known landmark is "
-        "kept aside, not made new (at least association_probability)", json_schema_extra=PROBABILITY,
-    )
     name: str | None = Field(None, max_length=200)
 
     model_config = ConfigDict(json_schema_extra={"examples": [SESSION_EXAMPLE]})
 
 
-class SE2SessionIn(Strict):
+class SE2SessionIn(Gates):
     """Poses with a heading: odometry in the robot's frame, range-bearing sightings, loop closures.
     Noises are standard deviations, diagonal."""
 
@@ -225,6 +231,8 @@ class SE2SessionOut(Listed):
     loop_closure_noise: list[float]
     robust: Robust | None
     world_size: float | None
+    association_probability: float
+    new_landmark_probability: float
 
 
 SessionOut = Annotated[PointSessionOut | SE2SessionOut, Field(discriminator="model")]

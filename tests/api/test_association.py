@@ -1,19 +1,20 @@
 """Sightings without ids through a real server process: POST and the stream answer ``associations``.
 
 The reference for the ids: the engine fed the same steps in this process (its decisions are checked against a
-brute force in tests/engine/test_association_point.py).
+brute force in tests/engine/test_association_point.py and tests/engine/se2/test_association.py).
 """
 
 from __future__ import annotations
 
 import json
-from typing import cast
+from typing import Any, cast
 
 import httpx
 from websockets.sync.client import connect
 
 from slam_service.engine import parse_settings
 from slam_service.engine.point import PointSLAM
+from slam_service.engine.se2 import SE2SLAM
 from tests.conftest import ServiceFactory
 
 SETTINGS = {"world_size": 40.0, "motion_noise": 0.2, "measurement_noise": 0.3, "noise_model": "gaussian",
@@ -25,9 +26,9 @@ STEPS = [
 ]
 
 
-def expected() -> list[list[str | None]]:
-    slam = cast(PointSLAM, parse_settings(SETTINGS).new())
-    for step in STEPS:
+def expected(settings: dict[str, Any] = SETTINGS, steps: list[dict[str, Any]] = STEPS) -> list[list[str | None]]:
+    slam = cast(PointSLAM | SE2SLAM, parse_settings(settings).new())
+    for step in steps:
         slam.step(step)
     return slam.associations()
 
@@ -68,3 +69,46 @@ def test_posted_and_streamed_steps_answer_the_ids_given_and_bad_input_is_refused
         refused = httpx.post(f"{svc.url}/sessions", json={**SETTINGS, **settings})
         assert refused.status_code == 422 and field in refused.json()["detail"], refused.text
     assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == len(STEPS) + 1
+
+
+SE2 = {"model": "se2", "motion_noise": [0.05, 0.05, 0.01], "measurement_noise": [0.1, 0.02],
+       "association_probability": 0.995}
+SE2_STEPS = [  # a tree ahead-left, a post behind (bearing ±π), a named one; the tree and k re-seen after a turn
+    {"measurements": [[None, 4.0, 0.5], [None, 3.0, 3.13], ["k", 2.0, -1.0]], "motion": [0.0, 0.0, 0.0]},
+    {"measurements": [[None, 3.0, -3.13], [None, 4.02, 0.5], [None, 4.0, 0.555]], "motion": [0.5, 0.0, 0.3]},
+    {"measurements": [["k", 1.777, -1.538], [None, 3.57, 0.268], [None, 9.0, 0.0]], "motion": [0.0, 0.0, 0.0]},
+]
+
+
+def test_an_se2_session_answers_the_ids_given_posted_or_sent_at_once_and_a_retry_is_recognised(
+    service: ServiceFactory
+) -> None:
+    svc = service()
+    want = expected(SE2, SE2_STEPS)
+    assert want[1:] == [["~0.1", "~0.0", None], ["k", "~0.0", "~2.2"]]  # re-seen across ±π, aside, new: telling
+    created = httpx.post(f"{svc.url}/sessions", json=SE2)
+    assert created.status_code == 201, created.text
+    sid = created.json()["id"]
+    assert created.json()["association_probability"] == 0.995 and created.json()["new_landmark_probability"] == 0.9999
+    answers = [httpx.post(f"{svc.url}/sessions/{sid}/steps", json={"seq": i, **s}).json()
+               for i, s in enumerate(SE2_STEPS)]
+    assert [a["associations"] for a in answers] == want
+    retry = httpx.post(f"{svc.url}/sessions/{sid}/steps", json={"seq": 1, **SE2_STEPS[1]})
+    assert retry.status_code == 200 and retry.json()["associations"] == want[1]
+    assert set(answers[-1]["landmarks"]) == {i for ids in want for i in ids if i is not None}
+
+    at_once = httpx.post(f"{svc.url}/sessions", json=SE2).json()["id"]  # /data: each step after the ones before
+    sent = httpx.post(f"{svc.url}/sessions/{at_once}/data", json=SE2_STEPS)
+    assert sent.status_code == 200, sent.text
+    assert sent.json()["landmarks"] == answers[-1]["landmarks"]
+
+    for body, field in [
+        ({"measurements": [[1.5, 3.0, 0.1]], "motion": [0, 0, 0]}, "measurements[0][0] (landmark id)"),
+        ({"measurements": [[None, 3.0, 0.1]], "loop_closures": [[None, 0, 0, 0]], "motion": [0, 0, 0]},
+         "loop_closures[0][0] (pose)"),
+    ]:
+        refused = httpx.post(f"{svc.url}/sessions/{sid}/steps", json=body)
+        assert refused.status_code == 422 and field in refused.json()["detail"], refused.text
+    refused = httpx.post(f"{svc.url}/sessions", json={**SE2, "new_landmark_probability": 0.5})
+    assert refused.status_code == 422 and "new_landmark_probability" in refused.json()["detail"], refused.text
+    assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == len(SE2_STEPS)
