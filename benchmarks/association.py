@@ -4,17 +4,17 @@
     python3 benchmarks/association.py --rows vp-point,synthetic-se2
     python3 benchmarks/association.py --worlds /tmp/worlds  # where the synthetic worlds are written
 
-The point model takes sightings without ids itself: its JCBB row is the real engine path,
-each step sent with every id null (``[null, dx, dy]``) and timed whole (resolve, then
-apply), the ids given read from ``associations()``. Its nearest-neighbour peer, and both
-SE(2) peers (SE(2) cannot take them yet), are an offline driver: at each step it strips
-the ids, decides them with the association module from the engine's estimate before the
-step, and hands the engine the step with the ids decided (a new landmark gets ``new k.i``,
+Both models take sightings without ids themselves: the JCBB rows are the real engine
+path, each step sent with every id null (``[null, dx, dy]``, ``[null, range, bearing]``)
+and timed whole (resolve, then apply), the ids given read from ``associations()``.
+SE(2)'s nearest-neighbour peer is the same engine path with the model's decision made
+with ``joint=False`` (``SE2Model.decide``), then the decided step applied. The point
+model's nearest-neighbour peer is an offline driver: at each step it strips the ids,
+decides them with the association module from the engine's estimate before the step
+(the joint covariance read from the engine, ``GraphSLAM.joint_covariance``, timed in),
+and hands the engine the step with the ids decided (a new landmark gets ``new k.i``,
 step k, sighting i, as the engine's ``~k.i`` is refused from a client; a sighting kept
-aside is left out). For the point model the driver
-reads the joint covariance from the engine (``GraphSLAM.joint_covariance``), timed in;
-for SE(2) it computes it from Jᵀ J at the current estimate, a scaffold timed apart
-and left out of the per-step times.
+aside is left out).
 
 Rows: Victoria Park with every id removed (both models; σ 0.632 m, 0.05 rad, in both
 runs), and a synthetic world per model that this script writes (twin landmarks 2 to 3
@@ -46,7 +46,6 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-from sksparse.cholmod import cholesky_AAt
 from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,12 +56,12 @@ from slam_service.engine.association import (  # noqa: E402
     Linear,
     Linearized,
     MeasurementModel,
-    RangeBearing,
     associate,
     candidates,
 )
 from slam_service.engine.point import PointSLAM  # noqa: E402
-from slam_service.engine.se2 import SE2SLAM, SE2Settings  # noqa: E402
+from slam_service.engine.se2 import SE2SLAM  # noqa: E402
+from slam_service.engine.se2.model import SE2Model  # noqa: E402
 
 DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
 if not DATA.exists():
@@ -230,67 +229,16 @@ class PointEngine:
 
 
 class SE2Engine:
-    """SE2SLAM; P from (Jᵀ J)⁻¹ at the current estimate, landmark σ as last known (it only shrinks)."""
-
-    model: MeasurementModel = RangeBearing()
+    """SE2SLAM, for the run with ids known (the SE(2) runs without ids go through the engine: ``se2_path``)."""
 
     def __init__(self, settings: dict[str, Any]) -> None:
-        self.settings = SE2Settings.parse(settings)
-        self.slam = SE2SLAM(self.settings)
-        self.noise = np.diag(np.square(self.settings.measurement_noise))
-        self.sd: list[float] = []
-        self._factor: Any = None
-
-    @property
-    def pose(self) -> np.ndarray:
-        return self.slam.graph.poses[-1].copy()
+        self.slam = cast(SE2SLAM, create(settings))
 
     def parse(self, raw: dict[str, Any]) -> Any:
-        return self.settings.parse_step(raw)
+        return self.slam.settings.parse_step(raw)
 
     def apply_parsed(self, step: Any) -> None:
-        self._factor = None
-        before = len(self.slam.landmark_ids)
         self.slam.apply(step)
-        cov = np.zeros((3, 3)) if self._pose_cov is None else self._pose_cov
-        first: dict[str, Any] = {}
-        for m in step.measurements:
-            first.setdefault(m.landmark, m)
-        for name in self.slam.landmark_ids[before:]:  # a new landmark's σ: at most its sighting's reach
-            m = first[name]
-            self.sd.append(float(self.model.reach(np.array([[m.range, m.bearing]]), self.noise[None], cov)[0]))
-
-    def sightings(self, raw: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        z = np.array([m[1:3] for m in raw["measurements"]], dtype=float).reshape(-1, 2)
-        return z, np.tile(self.noise, (len(z), 1, 1))
-
-    def ids(self) -> list[str]:
-        return list(self.slam.landmark_ids)
-
-    _pose_cov: np.ndarray | None = None
-
-    def _solve(self, offsets: np.ndarray, width: np.ndarray) -> np.ndarray:
-        if self._factor is None:
-            a, _, _ = self.slam.graph.linearize()
-            self._factor = cholesky_AAt(a)
-        cols = np.concatenate([o + np.arange(w) for o, w in zip(offsets, width, strict=True)])
-        unit = np.zeros((self.slam.graph.dim, len(cols)))
-        unit[cols, np.arange(len(cols))] = 1.0
-        return self._factor(unit)[cols]
-
-    def map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        g = self.slam.graph
-        self._pose_cov = self._solve(g.variables.poses.offsets.view[-1:, 0], np.array([3]))
-        return g.landmarks.copy().reshape(-1, 2), np.array(self.sd), self._pose_cov
-
-    def joint(self, chosen: np.ndarray) -> np.ndarray:
-        v = self.slam.graph.variables
-        offsets = np.concatenate([v.poses.offsets.view[-1:, 0], v.landmarks.offsets.view[chosen, 0]])
-        p = self._solve(offsets, np.array([3] + [2] * len(chosen)))
-        for k, j in enumerate(chosen):  # what was learned of the candidates' σ
-            block = p[3 + 2 * k:5 + 2 * k, 3 + 2 * k:5 + 2 * k]
-            self.sd[j] = min(self.sd[j], math.sqrt(max(float(np.linalg.eigvalsh(block)[-1]), 0.0)))
-        return p
 
     def poses(self) -> np.ndarray:
         return self.slam.poses()
@@ -341,10 +289,33 @@ def engine_path(world: World) -> Run:
     return run
 
 
-GATES: dict[str, float] = {}  # the point model's association settings, if not the defaults (--gates)
+GATES: dict[str, float] = {}  # the sessions' association settings, if not the defaults (--gates)
+
+
+def se2_path(world: World, joint: bool) -> Run:
+    """SE(2) deciding itself, every id sent null, each step timed whole (resolve, then apply): JCBB is
+    ``SE2SLAM.step``; nearest neighbour the model's same decision with ``joint=False``, then apply."""
+    slam = cast(SE2SLAM, create({**world.settings, **GATES}))
+    model = SE2Model(slam.settings)
+    run = Run("JCBB" if joint else "nearest neighbour")
+    for s in world.steps:
+        raw = {**s, "measurements": [[None, *m[1:]] for m in s["measurements"]]}
+        t = time.perf_counter()
+        step = model.parse_step(raw)
+        if joint or not step.unnamed:
+            slam.apply(step)
+        else:
+            ids = model.decide(slam, step, joint=False)
+            slam.apply(model.decode_resolved(step.to_json(), json.dumps({"ids": ids})).step)
+        run.times.append(time.perf_counter() - t)
+    run.labels = [i for ids in slam.associations() for i in ids]
+    run.poses = slam.poses()
+    return run
 
 
 def unknown(world: World, joint: bool) -> Run:
+    if world.model == "se2":
+        return se2_path(world, joint)
     if world.model == "point" and joint:
         return engine_path(world)
     engine = ENGINES[world.model](world.settings)
@@ -527,13 +498,53 @@ def decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int = 30
     return "\n".join(lines)
 
 
+def se2_decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int = 200, seed: int = 7) -> str:
+    """p50 of a step without ids through the SE(2) engine against the map's size, its density (1 landmark
+    per 100 m²) and the sensor (8 m all around) fixed: step 0 names every landmark from afar with tiny σ (a
+    survey: the map is known well, so its σ bounds are small), then the robot drives 1 m a step through the
+    middle of the map, every id null. Timed apart: the decision (``resolve``) and the step's apply."""
+    rng = np.random.default_rng(seed)
+    lines = ["\nSE(2) decision cost against the map's size (density 1 per 100 m², field 8 m, through the engine)",
+             "| landmarks | resolve p50 ms | resolve p99 ms | apply p50 ms | sightings per step (mean) |",
+             "|---|---|---|---|---|"]
+    for size in sizes:
+        side = math.sqrt(size * 100.0)
+        points = rng.uniform(-side / 2, side / 2, (size, 2))
+        slam = cast(SE2SLAM, create({"model": "se2", "measurement_noise": [0.1, 0.01]}))
+        model = SE2Model(slam.settings)
+        survey = [[f"m{j}", float(np.hypot(*p)), math.atan2(p[1], p[0]), 1e-3, 1e-6] for j, p in enumerate(points)]
+        start = -min(side / 2 - 10.0, steps / 2)
+        slam.step({"measurements": survey, "motion": [start, 0.0, 0.0]})
+        pose = np.array([start, 0.0])
+        resolve, apply, seen_count = [], [], []
+        for _ in range(steps):
+            d = points - pose
+            seen = np.flatnonzero(np.hypot(d[:, 0], d[:, 1]) <= 8.0)
+            z = [[None, float(np.hypot(*d[j]) + rng.normal(0, 0.1)), math.atan2(d[j, 1], d[j, 0]) + rng.normal(0, 0.01)]
+                 for j in seen]
+            motion = [1.0 + rng.normal(0, 0.01), rng.normal(0, 0.01), rng.normal(0, 0.002)]
+            step = model.parse_step({"measurements": z, "motion": motion})
+            t0 = time.perf_counter()
+            [decided] = model.resolve(slam, [step])
+            t1 = time.perf_counter()
+            slam.apply(decided.step)
+            t2 = time.perf_counter()
+            resolve.append(t1 - t0)
+            apply.append(t2 - t1)
+            seen_count.append(len(seen))
+            pose = pose + np.array([1.0, 0.0])
+        lines.append(f"| {size:,} | {np.percentile(resolve, 50) * 1e3:.2f} | {np.percentile(resolve, 99) * 1e3:.2f} |"
+                     f" {np.percentile(apply, 50) * 1e3:.2f} | {np.mean(seen_count):.1f} |")
+    return "\n".join(lines)
+
+
 ROWS = {"vp-point": lambda: victoria_park("point"), "vp-se2": lambda: victoria_park("se2"),
         "synthetic-point": lambda: synthetic("point"), "synthetic-se2": lambda: synthetic("se2")}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--rows", default=",".join([*ROWS, "cost"]))
+    parser.add_argument("--rows", default=",".join([*ROWS, "cost", "cost-se2"]))
     parser.add_argument("--peers", default="jcbb,nn")
     parser.add_argument("--worlds", type=Path, default=Path("/tmp/association-worlds"))
     parser.add_argument("--vp-sigma", default=",".join(map(str, VP_SIGMA)),
@@ -551,6 +562,9 @@ def main() -> None:
         for name in args.rows.split(","):
             if name == "cost":
                 print(decision_cost(), flush=True)
+                continue
+            if name == "cost-se2":
+                print(se2_decision_cost(), flush=True)
                 continue
             world = ROWS[name]()
             if world.truth is not None:
