@@ -467,21 +467,23 @@ def identify(
     named: Collection[str] = (),
     probability: float = GATE_PROBABILITY,
     new_probability: float = NEW_PROBABILITY,
-    slack: float = 2.0,
+    slack: float = 0.0,
     joint: bool = True,
 ) -> list[str | None]:
     """A step's sightings z (m, d) without ids, decided from the estimate before the step: per sighting
     the known landmark it is, None (kept aside), or ``new[i]`` (a new landmark).
 
     ``known``: the landmarks' ids in the order of first sighting, with their ``means`` (L, 2) and a
-    bound ``sd`` (L,) above each one's largest marginal σ (:func:`candidates`); ``joint_covariance``
+    bound ``sd`` (L,) above each one's largest marginal σ, the candidates :func:`gated` (``slack`` 0)
+    or :func:`candidates` with that ``slack``; ``joint_covariance``
     (ids) the covariance of (x_r, l_ids), read only for the candidates, so that the decision grows with
     the landmarks near the sightings. ``named``: landmarks another sighting of the step names (mutual
     exclusion: never paired, yet counted for the aside rule). ``joint=False``: nearest neighbour.
     """
     if not len(known) or not len(z):
         return list(new)
-    at = candidates(model, pose, pose_covariance, means, sd, z, noise, new_probability, slack)
+    at = (candidates(model, pose, pose_covariance, means, sd, z, noise, new_probability, slack) if slack
+          else gated(model, pose, pose_covariance, means, sd, z, noise, new_probability))
     chosen = [known[c] for c in at.tolist()]
     if not chosen:
         return list(new)
@@ -490,3 +492,34 @@ def identify(
     decision = associate(problem, probability, new_probability, joint, taken)
     return [made if j is None and not kept else None if j is None else chosen[j]
             for j, kept, made in zip(decision.pairs, decision.aside, new, strict=True)]
+
+
+def gated(
+    model: MeasurementModel,
+    pose: np.ndarray,
+    pose_covariance: np.ndarray,
+    landmarks: np.ndarray,
+    landmark_sd: np.ndarray,
+    z: np.ndarray,
+    noise: np.ndarray,
+    probability: float = NEW_PROBABILITY,
+) -> np.ndarray:
+    """Indices (ascending) of the landmarks (L, 2) that could pass a sighting's gate at ``probability``:
+    the gate itself, with S_ij bounded above without the joint covariance. With P_rr the pose's
+    covariance and σ_j above l_j's largest marginal σ, whatever the cross-covariance P_rj,
+
+        S_ij = H_r P_rr H_rᵀ + H_r P_rj H_jᵀ + H_j P_jr H_rᵀ + H_j P_jj H_jᵀ + R_i
+             ⪯ 2 H_r P_rr H_rᵀ + 2 σ_j² H_j H_jᵀ + R_i = S'_ij        (Cov(a + b) ⪯ 2 Cov a + 2 Cov b)
+
+    so D²_ij ≥ ν_ijᵀ S'_ij⁻¹ ν_ij, and a landmark beyond the gate with S' is beyond it with S: the
+    candidates are exactly the ones the decision can use, at the same linearization. O(m L) 2x2 solves,
+    vectorized, from the means and σ bounds only.
+    """
+    if len(landmarks) == 0 or len(z) == 0:
+        return np.empty(0, dtype=np.intp)
+    h, dp, dl = model.predict(pose, landmarks)
+    bound = 2.0 * (np.einsum("jdr,rs,jes->jde", dp, pose_covariance, dp)
+                   + (landmark_sd**2)[:, None, None] * np.einsum("jdf,jef->jde", dl, dl))
+    nu = model.innovation(z[:, None, :], h[None, :, :])
+    d2 = mahalanobis2(nu, bound[None, :, :, :] + noise[:, None, :, :])
+    return np.flatnonzero((d2 <= gate(model.dim, probability)).any(axis=0))

@@ -53,8 +53,8 @@ class SE2SLAM:
                     if isinstance(robust, TruncatedLeastSquares) else None)
         self._closures: list[tuple[int, int]] = []
         self._associations: list[list[str | None]] = []
-        # each landmark's largest marginal σ, a bound above it (a marginal only shrinks as factors come):
-        # its first sighting's reach; kept from the first step whose ids were decided on (None before)
+        # a bound above each landmark's largest marginal σ (``_reach``), kept from the first step whose ids
+        # were decided on (None before)
         self._sd: list[float] | None = None
         self._pose_covariance: tuple[int, np.ndarray] | None = None  # p_k's, read at step k (a function of it)
 
@@ -99,11 +99,12 @@ class SE2SLAM:
         s = self.settings
         g = self.graph
         v = g.variables
-        first: dict[str | None, Any] = {}  # each new landmark's first sighting, in the order they are added
-        for m in step.measurements if self._sd is not None else ():
-            if LandmarkKey(str(m.landmark)) not in v:
-                first.setdefault(m.landmark, m)
-        bounds = self._first_sd(list(first.values())) if first else []
+        bounds: dict[str, float] = {}  # per landmark sighted, its bound after the step (new ones in order)
+        if self._sd is not None and step.measurements:
+            for m, reach in zip(step.measurements, self._reach(step.measurements), strict=True):
+                name = str(m.landmark)
+                known = self._sd[v.row(LandmarkKey(name))] if LandmarkKey(name) in v else reach
+                bounds[name] = min(bounds.get(name, known), known, reach)
         robust = s.robust is not None
         checkpoint = g.checkpoint()
         at = v.row(PoseKey(k))
@@ -145,14 +146,25 @@ class SE2SLAM:
                     kind.weights.view[: len(w)] = w[: kind.n]
             raise
         if self._sd is not None:
-            self._sd.extend(bounds)
+            for name, bound in bounds.items():
+                row = v.row(LandmarkKey(name))
+                if row < len(self._sd):
+                    self._sd[row] = bound
+                else:
+                    self._sd.append(bound)
         self._associations.append(step.associations())
         self._pose_covariance = None
         return tuple(float(x) for x in g.poses[after])  # type: ignore[return-value]
 
-    def _first_sd(self, sightings: Sequence[Any]) -> list[float]:
-        """Each new landmark's σ bound from the sighting that places it at p_k: its reach (σ_r, r (σ_b + σ_θ)
-        and p_k's own spread; association.RangeBearing.reach), the σ of h⁻¹ to first order."""
+    def _reach(self, sightings: Sequence[Any]) -> list[float]:
+        """Per sighting from p_k, a bound above the largest σ of where it puts its landmark, h⁻¹(p_k, z): its
+        reach (σ_r, r (σ_b + σ_θ) and p_k's own spread; association.RangeBearing.reach), to first order.
+
+        It bounds the landmark's marginal σ from then on: the landmark given p_k's marginal and this
+        sighting alone has that spread, and every other factor only shrinks a marginal. So a landmark's
+        bound is the least reach of its sightings (from the first step whose ids were decided), a function
+        of the steps alone: an engine rebuilt from them keeps the same bounds, and decides the same.
+        """
         z = np.array([(m.range, m.bearing) for m in sightings])
         noise = np.array([np.diag(np.square(m.sigmas or self.settings.measurement_noise)) for m in sightings])
         return RangeBearing().reach(z, noise, self.pose_covariance()).tolist()
@@ -227,8 +239,8 @@ class SE2SLAM:
 
     def landmark_sd(self, chunk: int = 256) -> np.ndarray:
         """Per landmark (``landmark_ids``' order), a bound above its marginal's largest σ: kept once a
-        step's ids were decided (each landmark's first sighting's reach; a marginal only shrinks), else
-        exact now, ``chunk`` landmarks a solve."""
+        step's ids were decided (the least reach of its sightings since, ``_reach``), else exact now,
+        ``chunk`` landmarks a solve."""
         if self._sd is not None:
             return np.array(self._sd)
         keys = self.graph.variables.landmarks.keys

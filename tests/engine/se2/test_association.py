@@ -23,7 +23,7 @@ from scipy.stats import chi2
 
 from slam_service import snapshots
 from slam_service.engine import parse_settings
-from slam_service.engine.association import Linearized, RangeBearing
+from slam_service.engine.association import Linearized, RangeBearing, gated
 from slam_service.engine.se2 import SE2SLAM
 from slam_service.engine.se2.model import SE2Model
 from slam_service.engine.se2.variables import LandmarkKey, PoseKey
@@ -190,6 +190,12 @@ def test_the_joint_block_is_the_dense_inverse_and_the_gates_are_the_chi_square_b
     pairs = [(0, slam.landmark_ids.index("t0")), (1, slam.landmark_ids.index("t3"))]
     np.testing.assert_allclose(engine.joint(pairs), problem.joint(pairs), rtol=1e-5)
     assert by_hand[0, pairs[0][1]] < chi2.ppf(0.99, 2) < by_hand[0].max()  # the gate cuts between them
+    # the candidates: every landmark within the new-landmark gate by hand, from the means and σ bounds alone
+    for p_new in (0.9999, 0.9, 0.5):
+        near = set(np.flatnonzero((by_hand <= chi2.ppf(p_new, 2)).any(axis=0)).tolist())
+        at = gated(RangeBearing(), slam.poses()[-1], slam.pose_covariance(), means, slam.landmark_sd(),
+                   np.array(z), np.array([R, R]), p_new)
+        assert near <= set(at.tolist()) and len(at) < len(means), (p_new, near, at)
 
 
 def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landmark() -> None:
