@@ -357,16 +357,16 @@ def test_a_bad_step_is_refused_naming_the_field_and_changes_nothing(
     assert (slam.landmarks(), slam.associations()) == before[1:]
 
 
-@pytest.mark.parametrize("settings, field", [
-    ({"association_probability": 1.0}, "association_probability must be between 0 and 1"),
-    ({"association_probability": "high"}, "association_probability must be a number"),
-    ({"new_landmark_probability": 0.0}, "new_landmark_probability must be between 0 and 1"),
-    ({"association_probability": 0.999, "new_landmark_probability": 0.99},
-     "new_landmark_probability must be at least association_probability"),
+@pytest.mark.parametrize("gates", [
+    {"association_probability": 1.0}, {"association_probability": "high"}, {"new_landmark_probability": 0.0},
+    {"association_probability": 0.999, "new_landmark_probability": 0.99},
 ])
-def test_bad_association_settings_are_refused_naming_the_field(settings: dict[str, Any], field: str) -> None:
-    with pytest.raises(InvalidInput, match=field):
-        parse_settings({**SETTINGS, **settings})
+def test_bad_gates_are_refused_naming_the_field_in_the_point_model_s_words(gates: dict[str, Any]) -> None:
+    with pytest.raises(InvalidInput) as se2:
+        parse_settings({**SETTINGS, **gates})
+    with pytest.raises(InvalidInput) as point:  # its messages are tested in tests/engine/test_association_point.py
+        parse_settings({"model": "point", **gates})
+    assert str(se2.value) == str(point.value) and str(se2.value).split()[0] in gates
 
 
 def test_the_settings_change_the_gates_and_come_back() -> None:
