@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -56,7 +56,7 @@ class SE2SLAM:
         # a bound above each landmark's largest marginal σ (``_reach``), kept from the first step whose ids
         # were decided on (None before)
         self._sd: list[float] | None = None
-        self._pose_covariance: tuple[int, np.ndarray] | None = None  # p_k's, read at step k (a function of it)
+        self._read: dict[str, tuple[int, np.ndarray]] = {}  # what step k read of the estimate (a function of it)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> SE2SLAM:
         """A copy that continues as this engine does, float for float: CHOLMOD's factor is copied by its
@@ -153,7 +153,7 @@ class SE2SLAM:
                 else:
                     self._sd.append(bound)
         self._associations.append(step.associations())
-        self._pose_covariance = None
+        self._read.clear()
         return tuple(float(x) for x in g.poses[after])  # type: ignore[return-value]
 
     def _reach(self, sightings: Sequence[Any]) -> list[float]:
@@ -226,10 +226,14 @@ class SE2SLAM:
     def pose_covariance(self) -> np.ndarray:
         """The newest pose's covariance (3 × 3), see ``covariance``; read once a step (resolve's read is
         apply's)."""
+        return self._once("pose", lambda: self.covariance([PoseKey(self.steps)]))
+
+    def _once(self, name: str, read: Callable[[], np.ndarray]) -> np.ndarray:
+        """``read()`` once a step: resolve's read is apply's (the same floats, read once)."""
         k = self.steps
-        if self._pose_covariance is None or self._pose_covariance[0] != k:
-            self._pose_covariance = (k, self.covariance([PoseKey(k)]))
-        return self._pose_covariance[1].copy()
+        if name not in self._read or self._read[name][0] != k:
+            self._read[name] = (k, read())
+        return self._read[name][1].copy()
 
     def joint_covariance(self, ids: Sequence[str]) -> np.ndarray:
         """The joint covariance of (p_k, l_ids), p_k the newest pose, see ``covariance``: what a decision
@@ -243,6 +247,9 @@ class SE2SLAM:
         ``chunk`` landmarks a solve."""
         if self._sd is not None:
             return np.array(self._sd)
+        return self._once("sd", lambda: self._exact_sd(chunk))
+
+    def _exact_sd(self, chunk: int) -> np.ndarray:
         keys = self.graph.variables.landmarks.keys
         out = []
         for at in range(0, len(keys), chunk):
