@@ -80,7 +80,7 @@ SE2_STEPS = [  # a tree ahead-left, a post behind (bearing ±π), a named one; t
 ]
 
 
-def test_an_se2_session_answers_the_ids_given_posted_or_sent_at_once_and_a_retry_is_recognised(
+def test_an_se2_session_answers_the_ids_given_posted_streamed_or_sent_at_once_and_a_retry_is_recognised(
     service: ServiceFactory
 ) -> None:
     svc = service()
@@ -101,6 +101,11 @@ def test_an_se2_session_answers_the_ids_given_posted_or_sent_at_once_and_a_retry
     sent = httpx.post(f"{svc.url}/sessions/{at_once}/data", json=SE2_STEPS)
     assert sent.status_code == 200, sent.text
     assert sent.json()["landmarks"] == answers[-1]["landmarks"]
+    streamed = httpx.post(f"{svc.url}/sessions", json=SE2).json()["id"]
+    with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{streamed}/stream") as ws:
+        for i, s in enumerate(SE2_STEPS):
+            ws.send(json.dumps({"seq": i, **s}))
+        assert [json.loads(ws.recv(timeout=60))["associations"] for _ in SE2_STEPS] == want
 
     for body, field in [
         ({"measurements": [[1.5, 3.0, 0.1]], "motion": [0, 0, 0]}, "measurements[0][0] (landmark id)"),
