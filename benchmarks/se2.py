@@ -87,6 +87,7 @@ class Gtsam:
             graph, values = pending
             self.new_landmarks.append([])
             for m in step.measurements:
+                assert m.landmark is not None  # the data sets name every landmark
                 if m.landmark not in self.ids:
                     self.ids[m.landmark] = len(self.ids)
                     self.new_landmarks[-1].append((self.ids[m.landmark], m.range, m.bearing))

@@ -33,6 +33,15 @@ def expected(settings: dict[str, Any] = SETTINGS, steps: list[dict[str, Any]] = 
     return slam.associations()
 
 
+def streamed(url: str, settings: dict[str, Any], steps: list[dict[str, Any]]) -> list[list[str | None]]:
+    """The ``associations`` a new session's stream answers to ``steps``."""
+    sid = httpx.post(f"{url}/sessions", json=settings).json()["id"]
+    with connect(f"{url.replace('http://', 'ws://')}/sessions/{sid}/stream") as ws:
+        for i, s in enumerate(steps):
+            ws.send(json.dumps({"seq": i, **s}))
+        return [json.loads(ws.recv(timeout=60))["associations"] for _ in steps]
+
+
 def test_posted_and_streamed_steps_answer_the_ids_given_and_bad_input_is_refused_naming_the_field(
     service: ServiceFactory
 ) -> None:
@@ -51,11 +60,7 @@ def test_posted_and_streamed_steps_answer_the_ids_given_and_bad_input_is_refused
     named = httpx.post(f"{svc.url}/sessions/{sid}/steps", json={"measurements": [["k", 1.0, 1.0]], "motion": [0, 0]})
     assert "associations" not in named.json()  # nothing decided: every sighting named its landmark
 
-    streamed = httpx.post(f"{svc.url}/sessions", json=SETTINGS).json()["id"]
-    with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{streamed}/stream") as ws:
-        for i, s in enumerate(STEPS):
-            ws.send(json.dumps({"seq": i, **s}))
-        assert [json.loads(ws.recv(timeout=60))["associations"] for _ in STEPS] == want
+    assert streamed(svc.url, SETTINGS, STEPS) == want
 
     for body, field in [
         ({"measurements": [["~0.0", 1.0, 1.0]], "motion": [0, 0]}, "measurements[0][0] (landmark id): landmark ids"),
@@ -101,11 +106,7 @@ def test_an_se2_session_answers_the_ids_given_posted_streamed_or_sent_at_once_an
     sent = httpx.post(f"{svc.url}/sessions/{at_once}/data", json=SE2_STEPS)
     assert sent.status_code == 200, sent.text
     assert sent.json()["landmarks"] == answers[-1]["landmarks"]
-    streamed = httpx.post(f"{svc.url}/sessions", json=SE2).json()["id"]
-    with connect(f"{svc.url.replace('http://', 'ws://')}/sessions/{streamed}/stream") as ws:
-        for i, s in enumerate(SE2_STEPS):
-            ws.send(json.dumps({"seq": i, **s}))
-        assert [json.loads(ws.recv(timeout=60))["associations"] for _ in SE2_STEPS] == want
+    assert streamed(svc.url, SE2, SE2_STEPS) == want
 
     for body, field in [
         ({"measurements": [[1.5, 3.0, 0.1]], "motion": [0, 0, 0]}, "measurements[0][0] (landmark id)"),
