@@ -14,8 +14,6 @@ import numpy as np
 import pytest
 
 from clients.drive import session_name, simulated
-from slam_service.engine import parse_settings
-from slam_service.errors import InvalidInput
 from tests.conftest import ServiceFactory
 
 from .test_drive_se2 import args, drive
@@ -79,17 +77,6 @@ def test_a_replay_without_ids_is_scored_against_the_file_s_ids(service: ServiceF
     assert r["true_landmarks"] is None and r["landmark_rmse"] is None  # a recording has no truth but its ids
 
 
-def se2_takes_sightings_without_ids() -> bool:
-    try:
-        parse_settings({"model": "se2"}).parse_step({"measurements": [[None, 5.0, 0.1]], "motion": [1.0, 0.0, 0.0]})
-    except InvalidInput:
-        return False
-    return True
-
-
-@pytest.mark.skipif(not se2_takes_sightings_without_ids(),
-                    reason="the SE(2) engine refuses sightings without ids ([null, range, bearing]) until branch "
-                    "se2-assoc lands; this runs by itself once it takes them")
 def test_the_se2_robot_without_ids_is_scored_against_its_own_ids(service: ServiceFactory, tmp_path: Path) -> None:
     flags = ("--model", "se2", "--steps", "150", "--landmarks", "20", "--seed", "4")
     truth = true_ids(simulated(args(*flags)).steps)
@@ -101,13 +88,6 @@ def test_the_se2_robot_without_ids_is_scored_against_its_own_ids(service: Servic
     assert all(g is None or g.startswith("~") for step in r["associations"] for g in step)
     assert r["association_precision"] > 0.9 and r["association_recall"] > 0.8
     assert np.isfinite(r["pose_rmse"])
-
-
-def test_se2_without_ids_is_refused_before_anything_is_sent_while_the_engine_refuses_them(tmp_path: Path) -> None:
-    if se2_takes_sightings_without_ids():
-        pytest.skip("the SE(2) engine takes sightings without ids: the run above covers it")
-    code, out, err = drive("--url", "http://127.0.0.1:9", "--model", "se2", "--steps", "5", "--unknown-ids")
-    assert code == 2 and out == "" and "--unknown-ids: measurements[0][0] (landmark id)" in err
 
 
 def test_a_run_without_ids_is_named_so() -> None:

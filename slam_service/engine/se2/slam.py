@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+import copy
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from ...errors import InvalidInput
+from ..association import RangeBearing
 from .geometry import compose
 from .graph import Checkpoint, FactorGraph
 from .outliers import Decisions
@@ -50,6 +52,25 @@ class SE2SLAM:
         self.tls = (Decisions(self.graph, robust.probability)
                     if isinstance(robust, TruncatedLeastSquares) else None)
         self._closures: list[tuple[int, int]] = []
+        self._associations: list[list[str | None]] = []
+        # a bound above each landmark's largest marginal σ (``_reach``), kept from the first step whose ids
+        # were decided on (None before)
+        self._sd: list[float] | None = None
+        self._read: dict[str, tuple[int, np.ndarray]] = {}  # what step k read of the estimate (a function of it)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> SE2SLAM:
+        """A copy that continues as this engine does, float for float: CHOLMOD's factor is copied by its
+        own ``copy`` (it does not pickle), everything else deeply."""
+        factor = self.solver.factor
+        twin = type(self).__new__(type(self))
+        memo[id(self)] = twin
+        self.solver.factor = None
+        try:
+            twin.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        finally:
+            self.solver.factor = factor
+        twin.solver.factor = None if factor is None else factor.copy()
+        return twin
 
     @property
     def steps(self) -> int:
@@ -64,12 +85,26 @@ class SE2SLAM:
         return self.apply(self.settings.parse_step(raw))
 
     def apply(self, step: SE2Step) -> tuple[float, float, float]:
-        """Add step k's factors (sightings and loop closures at p_k, the motion to p_{k+1}), then settle."""
+        """Add step k's factors (sightings and loop closures at p_k, the motion to p_{k+1}), then settle.
+
+        Its sightings without ids are decided first (the model's resolve)."""
         k = self.steps
         check(step, k)
+        if step.unnamed:
+            from .model import SE2Model  # the model makes this engine: imported here, not at the top
+
+            step = SE2Model(self.settings).resolve(self, [step])[0].step
+        if step.decided and self._sd is None:  # a session that named every landmark until now
+            self._sd = self.landmark_sd().tolist()
         s = self.settings
         g = self.graph
         v = g.variables
+        bounds: dict[str, float] = {}  # per landmark sighted, its bound after the step (new ones in order)
+        if self._sd is not None and step.measurements:
+            for m, reach in zip(step.measurements, self._reach(step.measurements), strict=True):
+                name = str(m.landmark)
+                known = self._sd[v.row(LandmarkKey(name))] if LandmarkKey(name) in v else reach
+                bounds[name] = min(bounds.get(name, known), known, reach)
         robust = s.robust is not None
         checkpoint = g.checkpoint()
         at = v.row(PoseKey(k))
@@ -79,7 +114,7 @@ class SE2SLAM:
             index[:, 0] = at
             measured = np.array([(m.range, m.bearing) for m in step.measurements])
             for i, m in enumerate(step.measurements):
-                key = LandmarkKey(m.landmark)
+                key = LandmarkKey(str(m.landmark))  # decided above: every sighting is named
                 if key not in v:  # a first sighting places the landmark where it was seen: a leaf
                     local = np.array([[m.range * np.cos(m.bearing), m.range * np.sin(m.bearing), 0.0]])
                     v.add(key, compose(pose[None], local)[0, :2])
@@ -110,7 +145,29 @@ class SE2SLAM:
                 for kind, w in zip(self.tls.kinds, weights, strict=True):
                     kind.weights.view[: len(w)] = w[: kind.n]
             raise
+        if self._sd is not None:
+            for name, bound in bounds.items():
+                row = v.row(LandmarkKey(name))
+                if row < len(self._sd):
+                    self._sd[row] = bound
+                else:
+                    self._sd.append(bound)
+        self._associations.append(step.associations())
+        self._read.clear()
         return tuple(float(x) for x in g.poses[after])  # type: ignore[return-value]
+
+    def _reach(self, sightings: Sequence[Any]) -> list[float]:
+        """Per sighting from p_k, a bound above the largest σ of where it puts its landmark, h⁻¹(p_k, z): its
+        reach (σ_r, r (σ_b + σ_θ) and p_k's own spread; association.RangeBearing.reach), to first order.
+
+        It bounds the landmark's marginal σ from then on: the landmark given p_k's marginal and this
+        sighting alone has that spread, and every other factor only shrinks a marginal. So a landmark's
+        bound is the least reach of its sightings (from the first step whose ids were decided), a function
+        of the steps alone: an engine rebuilt from them keeps the same bounds, and decides the same.
+        """
+        z = np.array([(m.range, m.bearing) for m in sightings])
+        noise = np.array([np.diag(np.square(m.sigmas or self.settings.measurement_noise)) for m in sightings])
+        return RangeBearing().reach(z, noise, self.pose_covariance()).tolist()
 
     def _undo(self, checkpoint: Checkpoint) -> None:
         steps = checkpoint.variables[self.graph.variables.position(PoseKey)] - 1
@@ -167,8 +224,45 @@ class SE2SLAM:
         return self.solver.covariance(self.graph, np.concatenate(columns) if columns else np.zeros(0, np.int64))
 
     def pose_covariance(self) -> np.ndarray:
-        """The newest pose's covariance (3 × 3), see ``covariance``."""
-        return self.covariance([PoseKey(self.steps)])
+        """The newest pose's covariance (3 × 3), see ``covariance``; read once a step (resolve's read is
+        apply's)."""
+        return self._once("pose", lambda: self.covariance([PoseKey(self.steps)]))
+
+    def _once(self, name: str, read: Callable[[], np.ndarray]) -> np.ndarray:
+        """``read()`` once a step: resolve's read is apply's (the same floats, read once)."""
+        k = self.steps
+        if name not in self._read or self._read[name][0] != k:
+            self._read[name] = (k, read())
+        return self._read[name][1].copy()
+
+    def joint_covariance(self, ids: Sequence[str]) -> np.ndarray:
+        """The joint covariance of (p_k, l_ids), p_k the newest pose, see ``covariance``: what a decision
+        on step k's sightings without ids reads (its cost: one solve with the kept factor per column,
+        3 + 2 len(ids) columns, after a copy of the factor when steps of leaves only are pending)."""
+        return self.covariance([PoseKey(self.steps), *(LandmarkKey(i) for i in ids)])
+
+    def landmark_sd(self, chunk: int = 256) -> np.ndarray:
+        """Per landmark (``landmark_ids``' order), a bound above its marginal's largest σ: kept once a
+        step's ids were decided (the least reach of its sightings since, ``_reach``), else exact now,
+        ``chunk`` landmarks a solve."""
+        if self._sd is not None:
+            return np.array(self._sd)
+        return self._once("sd", lambda: self._exact_sd(chunk))
+
+    def _exact_sd(self, chunk: int) -> np.ndarray:
+        keys = self.graph.variables.landmarks.keys
+        out = []
+        for at in range(0, len(keys), chunk):
+            joint = self.covariance(keys[at:at + chunk])
+            n = len(joint) // 2
+            own = joint.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
+            out.append(np.sqrt(np.maximum(np.linalg.eigvalsh(own)[:, -1], 0.0)))
+        return np.concatenate(out) if out else np.zeros(0)
+
+    def associations(self) -> list[list[str | None]]:
+        """Per step so far, the id each of its sightings was given, in order (the client's own where it
+        named one, ``~k.i`` a landmark the engine made, None: kept aside)."""
+        return [list(ids) for ids in self._associations]
 
     def landmark_covariances(self) -> dict[str, np.ndarray]:
         """Each landmark's own covariance (2 × 2; the diagonal blocks of their joint one), see ``covariance``."""
