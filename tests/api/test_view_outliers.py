@@ -7,7 +7,7 @@ tests/api/test_association.py (sightings without ids), so what must be drawn is 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import httpx
 import pytest
@@ -99,27 +99,36 @@ def test_a_session_that_decides_no_outliers_shows_no_rejected_toggle(
     assert page.get_attribute("#loop-closures", "data-count") == "3"  # steps 40 and 45: three closures, all drawn
 
 
-def test_landmarks_the_service_made_up_are_drawn_as_such(browser: BrowserContext, service: ServiceFactory) -> None:
+@pytest.mark.parametrize(("settings", "steps"), [(test_association.SETTINGS, test_association.STEPS),
+                                                  (test_association.SE2, test_association.SE2_STEPS)],
+                         ids=["point", "se2"])
+def test_landmarks_the_service_made_up_are_drawn_as_such(
+    browser: BrowserContext, service: ServiceFactory, settings: dict[str, Any], steps: list[dict[str, Any]]
+) -> None:
     svc = service()
-    sid = httpx.post(f"{svc.url}/sessions", json=test_association.SETTINGS).json()["id"]
-    for k, step in enumerate(test_association.STEPS):
+    sid = httpx.post(f"{svc.url}/sessions", json=settings).json()["id"]
+    for k, step in enumerate(steps):
         assert httpx.post(f"{svc.url}/sessions/{sid}/steps", json={"seq": k, **step}).status_code == 200
     landmarks = httpx.get(f"{svc.url}/sessions/{sid}/estimate").json()["landmarks"]
-    assert set(landmarks) == {"~0.0", "k", "~1.1"}  # the client named k; the service made up the others
+    named = {m[0] for step in steps for m in step["measurements"] if m[0] is not None}
+    assert named == {"k"}  # the client named k; the service made up the others (~step.sighting)
+    made_up_ids = sorted(set(landmarks) - named)
+    assert len(made_up_ids) >= 2 and all(i.startswith("~") for i in made_up_ids)
     errors: list[str] = []
     page = browser.new_page()
     page.on("pageerror", lambda error: errors.append(str(error)))
     page.goto(f"{svc.url}/sessions/{sid}/view")
-    page.wait_for_selector(f'#map[data-fetched="{len(test_association.STEPS)}"]')
+    page.wait_for_selector(f'#map[data-fetched="{len(steps)}"]')
     made_up = page.eval_on_selector_all("#landmarks .made-up", "gs => gs.map(g => g.dataset.landmark)")
-    assert sorted(made_up) == ["~0.0", "~1.1"]
+    assert sorted(made_up) == made_up_ids
     assert page.locator('[data-landmark="k"].made-up').count() == 0
-    assert page.locator('[data-landmark="~0.0"] .ring').count() == 1
+    assert page.locator(f'[data-landmark="{made_up_ids[0]}"] .ring').count() == 1
     assert page.locator('[data-landmark="k"] .ring').count() == 0
     mine, theirs = (page.eval_on_selector(f'[data-landmark="{i}"] .x', "x => getComputedStyle(x).stroke")
-                    for i in ("k", "~0.0"))
+                    for i in ("k", made_up_ids[0]))
     assert mine != theirs
-    assert page.is_visible(".legend .made-up") and "2 landmarks" in cast(str, page.text_content("#stats"))
-    assert "made up by the service" in cast(str, page.text_content('[data-landmark="~1.1"] title'))
+    assert page.is_visible(".legend .made-up")
+    assert f"{len(made_up_ids)} landmarks" in cast(str, page.text_content("#stats"))
+    assert "made up by the service" in cast(str, page.text_content(f'[data-landmark="{made_up_ids[-1]}"] title'))
     page.screenshot(path="/tmp/view-made-up.png")
     assert errors == []
