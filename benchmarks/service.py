@@ -67,8 +67,8 @@ def drive(
     clients = {name: httpx.Client(base_url=s.url, timeout=60.0) for name, s in servers.items()}
     try:
         paths = {}
-        for name, server in servers.items():
-            if isinstance(server, SlamService):
+        for name in servers:
+            if name != TRIVIAL:
                 sid = clients[name].post("/sessions", json=settings).json()["id"]
                 paths[name] = f"/sessions/{sid}/steps{query}"
         results: dict[str, tuple[list[float], int]] = {name: ([], 0) for name in servers}
@@ -93,6 +93,70 @@ def drive(
     finally:
         for client in clients.values():
             client.close()
+
+
+STEP_ROUTE = "/sessions/{session_id}/steps"
+PHASE_NAMES = {
+    "outside": "HTTP outside the app (uvicorn, sockets, the client)",
+    "app": "the app's own (middleware, routing, answer sent)",
+    "body": "body read, JSON parsed",
+    "validation": "validation and dependencies",
+    "pool": "hop to the thread pool and back",
+    "sessions": "sessions (lock, parse, checks, journal)",
+    "store": "store",
+    "engine": "engine",
+    "serialization": "serialization (the answer's JSON)",
+}
+
+
+def profile(
+    steps: list[dict[str, Any]], settings: dict[str, Any], databases: dict[str, str | Path], folder: Path,
+    query: str = "",
+) -> dict[str, dict[str, list[float]]]:
+    """Seconds per phase of each POSTed step (benchmarks/profiled.py), the client's round trip less the
+    app's time as "outside": of the trivial endpoint and of the service on each of ``databases``, posted
+    to in turn."""
+    script = [sys.executable, str(ROOT / "benchmarks" / "profiled.py")]
+    outs = {name: folder / f"phases-{i}.json" for i, name in enumerate([TRIVIAL, *databases])}
+    servers = {TRIVIAL: ServerProcess([*script, "--out", str(outs[TRIVIAL]), "--trivial"])}
+    try:
+        for name, db in databases.items():
+            servers[name] = ServerProcess([*script, "--out", str(outs[name]), "--host", "127.0.0.1", "--db", str(db)])
+        results = drive(steps, settings, servers, query)
+    finally:
+        for server in servers.values():
+            server.stop()
+    profiles = {}
+    for name, (times, _) in results.items():
+        route = "/steps" if name == TRIVIAL else STEP_ROUTE
+        records = [r for r in json.loads(outs[name].read_text()) if r["route"] == route]
+        assert len(records) == len(times), (name, len(records), len(times))
+        phases: dict[str, list[float]] = {phase: [] for phase in PHASE_NAMES}
+        for record, took in zip(records, times, strict=True):
+            phases["outside"].append(took - sum(v for k, v in record.items() if k in PHASE_NAMES))
+            for phase in list(PHASE_NAMES)[1:]:
+                phases[phase].append(record.get(phase, 0.0))
+        profiles[name] = phases
+    return profiles
+
+
+def print_profile(title: str, profiles: dict[str, dict[str, list[float]]]) -> None:
+    """One row a phase, per backend: its median and mean (µs) and its share of the mean step."""
+    print(title)
+    header = " | ".join(f"{name} p50 µs | mean µs | share" for name in profiles)
+    print(f"| phase | {header} |")
+    print("|---|" + "---|---|---|" * len(profiles))
+    totals = {name: sum(statistics.fmean(v) for v in phases.values()) for name, phases in profiles.items()}
+    for phase, label in PHASE_NAMES.items():
+        cells = []
+        for name, phases in profiles.items():
+            mean = statistics.fmean(phases[phase])
+            cells.append(f"{statistics.median(phases[phase]) * 1e6:.0f} | {mean * 1e6:.0f} | "
+                         f"{mean / totals[name]:.1%}")
+        print(f"| {label} | {' | '.join(cells)} |")
+    steps = [statistics.median([sum(r) for r in zip(*phases.values(), strict=True)]) for phases in profiles.values()]
+    print("| the step, as the client sees it | " + " | ".join(f"{s * 1e6:.0f} | {totals[n] * 1e6:.0f} | 100%"
+                                                         for s, n in zip(steps, profiles, strict=True)) + " |")
 
 
 def streamed(
