@@ -153,9 +153,9 @@ def install(records: list[dict[str, Any]]) -> None:
                 route = getattr(scope.get("route"), "path", "")
                 records.append({"method": scope["method"], "route": route, **_spent})
 
-        serve(timed_app, *args, **kwargs)
+        serve(timed_app, *args, **kwargs)  # type: ignore[arg-type]  # uvicorn serves any ASGI app
 
-    cli.serve = timed_serve  # type: ignore[assignment]
+    cli.serve = timed_serve
 
 
 def main() -> int:

@@ -1,17 +1,19 @@
 """The HTTP interface. Each route validates, calls the sessions of its key, and answers.
 
-Answers are built as plain dicts and sent as JSONResponse: the models in
+Answers are built as plain dicts and sent as :class:`Answer`: the models in
 ``schemas`` document them, but validating our own output again on every step
 would cost more than the step.
 """
 
 from __future__ import annotations
 
+import json
 from typing import Any, Literal
 
 import numpy as np
+import pydantic_core
 from fastapi import APIRouter, Body, Depends, Header, Query, Request, Response
-from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi.responses import PlainTextResponse
 
 from .. import __version__, export
 from ..config import Config
@@ -35,6 +37,35 @@ from .schemas import (
 )
 
 router = APIRouter()
+
+# Starlette's Answer encoding, for an answer that holds NaN or Infinity: it refuses them (a 500),
+# as no JSON parser reads them
+_strict = json.JSONEncoder(ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode
+
+
+def encode(body: Any) -> bytes:
+    """``body`` as compact UTF-8 JSON, each float written so that it reads back as the same float.
+
+    pydantic-core's encoder (Rust), about six times Python's json on an answer of floats (36 µs
+    against 210 µs for 60 landmarks), which made it the largest part of a step's own cost. It writes
+    NaN and Infinity as bare words, which are not JSON: should those words appear, the answer is
+    encoded again as Starlette's Answer does, which refuses a real one and leaves a landmark
+    named "NaN" as it is.
+    """
+    text = pydantic_core.to_json(body, inf_nan_mode="constants")
+    if b"NaN" in text or b"Infinity" in text:
+        return _strict(body).encode()
+    return text
+
+
+class Answer(Response):
+    """A JSON answer, encoded by :func:`encode` (Answer's bytes, up to how an exponent is written)."""
+
+    media_type = "application/json"
+
+    def render(self, content: Any) -> bytes:
+        return encode(content)
+
 
 # Every data route: its key, and the limits every request is under (body size, a busy session).
 GUARDED: dict[int | str, dict[str, Any]] = {
@@ -116,7 +147,7 @@ async def post_step(
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
     landmarks: Landmarks = LANDMARKS,
     sessions: TenantSessions = Depends(deps.sessions),
-) -> JSONResponse:
+) -> Answer:
     """Apply one step (sense at the current pose, then move); answer with the estimate.
 
     A retry (a seq already applied, with the same step) gets the first answer again.
@@ -126,7 +157,7 @@ async def post_step(
     result = await deps.in_pool(
         request.app.state, sessions.step, session_id, body.seq, raw, include == "poses", landmarks
     )
-    return JSONResponse(step_answer(result))
+    return Answer(step_answer(result))
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])
@@ -162,23 +193,23 @@ def metrics(registry: Registry = Depends(deps.registry)) -> PlainTextResponse:
 )
 def create_session(
     body: SessionIn, idempotency_key: str | None = IDEMPOTENCY_KEY, sessions: TenantSessions = Depends(deps.sessions)
-) -> JSONResponse:
+) -> Answer:
     live = sessions.create(body.model_dump(exclude={"name"}, exclude_unset=True), body.name, idempotency_key)
-    return JSONResponse(_detail(live, 0, 0), status_code=201)  # a retry's answer too: the session as it was made
+    return Answer(_detail(live, 0, 0), status_code=201)  # a retry's answer too: the session as it was made
 
 
 @router.get("/sessions", response_model=list[SessionOut], responses=GUARDED, tags=["sessions"])
-def list_sessions(sessions: TenantSessions = Depends(deps.sessions)) -> JSONResponse:
-    return JSONResponse([_session(listed.record, listed.settings) for listed in sessions.records()])
+def list_sessions(sessions: TenantSessions = Depends(deps.sessions)) -> Answer:
+    return Answer([_session(listed.record, listed.settings) for listed in sessions.records()])
 
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail, responses=NOT_FOUND, tags=["sessions"])
 def get_session(
     session_id: str, sessions: TenantSessions = Depends(deps.sessions)
-) -> JSONResponse:
+) -> Answer:
     live = sessions.get(session_id)
     counts = live.counts()
-    return JSONResponse(_detail(live, counts.steps, counts.landmarks))
+    return Answer(_detail(live, counts.steps, counts.landmarks))
 
 
 @router.delete("/sessions/{session_id}", status_code=204, responses=NOT_FOUND, tags=["sessions"])
@@ -206,7 +237,7 @@ def post_data(
     landmarks: Landmarks = LANDMARKS,
     idempotency_key: str | None = IDEMPOTENCY_KEY,
     sessions: TenantSessions = Depends(deps.sessions),
-) -> JSONResponse:
+) -> Answer:
     """Append all the steps of a data list at once, all or none."""
     live = sessions.get(session_id)
     sessions.limits.too_large("max_data_steps", "steps in a data request", len(data))
@@ -220,7 +251,7 @@ def post_data(
             steps.append(live.parse_step(entry))
         except InvalidInput as error:
             raise InvalidInput(f"data[{i}].{error}") from None
-    return JSONResponse(_estimate(live.append(steps, landmarks, idempotency_key), live.model.closes_loops))
+    return Answer(_estimate(live.append(steps, landmarks, idempotency_key), live.model.closes_loops))
 
 
 @router.get(
@@ -234,9 +265,9 @@ def get_estimate(
     session_id: str,
     covariance: bool = Query(False, description="add the exact 2x2 covariances of the newest pose and landmarks"),
     sessions: TenantSessions = Depends(deps.sessions),
-) -> JSONResponse:
+) -> Answer:
     live = sessions.get(session_id)
-    return JSONResponse(_estimate(live.estimate(covariance), live.model.closes_loops))
+    return Answer(_estimate(live.estimate(covariance), live.model.closes_loops))
 
 
 @router.get(
@@ -254,11 +285,11 @@ def get_information(
     session_id: str,
     config: Config = Depends(deps.config),
     sessions: TenantSessions = Depends(deps.sessions),
-) -> JSONResponse:
+) -> Answer:
     """Ω and ξ in the notebook's layout, for point sessions small enough to draw."""
     live = sessions.get(session_id)
     omega, xi, ids = live.information(config.information_limit)
-    return JSONResponse({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})
+    return Answer({"omega": np.asarray(omega.todense()).tolist(), "xi": xi.tolist(), "landmark_ids": ids})
 
 
 # response_class Response: with PlainTextResponse FastAPI would document the errors (JSON) as text/plain too

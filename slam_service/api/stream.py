@@ -27,7 +27,6 @@ that the server stops reading, and TCP holds the client back.
 from __future__ import annotations
 
 import asyncio
-import json
 import time
 from collections import defaultdict
 from typing import Any
@@ -40,12 +39,16 @@ from ..sessions import Landmarks, LiveSession, StepResult
 from .deps import in_pool
 from .errors import invalid, problem_body
 from .observe import observed
-from .routes import step_answer
+from .routes import encode, step_answer
 from .schemas import StepIn
 
 router = APIRouter()
-# as Starlette's JSONResponse encodes, so that a message is byte for byte the POST's body
-_encode = json.JSONEncoder(ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode
+
+
+def _encode(body: Any) -> str:
+    """As the routes encode an answer, so that a message is byte for byte the POST's body."""
+    return encode(body).decode()
+
 
 ROUTE = "/sessions/{session_id}/stream"
 PROTOCOL = "slam.v1"

@@ -114,14 +114,18 @@ class LiveSession:
             self._lock.release()
         return True
 
-    def _engine(self) -> SLAM:
-        """The engine with every stored step, replayed or caught up from the store. Call with the lock held."""
+    def _engine(self, current: bool = True) -> SLAM:
+        """The engine with every stored step, replayed or caught up from the store. Call with the lock held.
+
+        ``current`` False: an engine already held is taken as it is, even where another writer may
+        have stored steps since (PostgreSQL), for a caller whose commit finds that out.
+        """
         if self._deleted:
             raise SessionNotFound(self.id)
         if self._slam is None:
             self._slam, self._pose = self._restore()
             self._catch_up(self._slam)
-        elif not self._store.exclusive:
+        elif current and not self._store.exclusive:
             self._catch_up(self._slam)
         return self._slam
 
@@ -221,19 +225,38 @@ class LiveSession:
         return result or self._older(seq, include_poses, landmarks)  # type: ignore[arg-type]
 
     def _step(self, seq: int | None, step: Step, include_poses: bool, landmarks: Landmarks) -> StepResult | None:
-        """``step``'s answer, or None for a retry of an older step (checked): see :meth:`_older`. Call locked."""
-        slam = self._engine()
+        """``step``'s answer, or None for a retry of an older step (checked): see :meth:`_older`. Call locked.
+
+        The next step goes to the store without asking first whether another writer stored steps
+        since this engine last looked: the store takes a step only at the next free seq, and a
+        session's seqs have no gaps, so a step it takes proves the engine current (one round trip to
+        PostgreSQL, not two). Refused (SeqTaken, or a check that a staler engine may fail), the
+        engine catches up and the step is judged again.
+        """
+        slam = self._engine(current=False)
+        behind = not self._store.exclusive  # other writers' steps may be missing from it: not asked yet
         n = slam.steps
-        if seq is None or seq == n:
+        if behind and seq is not None and seq > n:  # ahead of this engine, perhaps not of the store
+            self._catch_up(slam)
+            n, behind = slam.steps, False
+        while seq is None or seq == n:
             try:
                 done: list[Resolved[Any]] = []
                 self._append(slam, [step], applied=done.append)
                 assert self._pose is not None
                 return step_result(slam, self._pose, n, done[0], landmarks, include_poses)
-            except SeqTaken:  # another replica stored step n first: ours may be its retry, else a conflict
-                if seq is None:
+            except SeqTaken:  # another writer stored step n first (caught up now): ours may be its retry
+                if seq is None and not behind:
                     raise SeqConflict(n, slam.steps, "was taken by another writer meanwhile") from None
-                n = slam.steps
+            except (InvalidInput, LimitExceeded):  # judged against this engine, which may lack steps
+                if not behind:
+                    raise
+                self._catch_up(slam)
+                if slam.steps == n:
+                    raise
+            n, behind = slam.steps, False
+            if seq is not None:
+                break
         if seq > n:
             raise SeqConflict(seq, n, "is ahead of the session")
         stored = self._journal.get(seq)
