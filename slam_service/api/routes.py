@@ -147,17 +147,24 @@ async def post_step(
     include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
     landmarks: Landmarks = LANDMARKS,
     sessions: TenantSessions = Depends(deps.sessions),
-) -> Answer:
+) -> Response:
     """Apply one step (sense at the current pose, then move); answer with the estimate.
 
     A retry (a seq already applied, with the same step) gets the first answer again.
     """
-    raw = body.model_dump(exclude={"seq"}, exclude_unset=True)
-    # In the pool: a step may wait for the session's lock, a replay or a commit, and the event loop must not.
-    result = await deps.in_pool(
-        request.app.state, sessions.step, session_id, body.seq, raw, include == "poses", landmarks
+    raw = {field: getattr(body, field) for field in body.model_fields_set if field != "seq"}  # as the client sent
+    # In the pool, in one hop: a step may wait for the session's lock, a replay or a commit, and the event
+    # loop must not; its answer is encoded there too, so that a large one holds up no other request.
+    text = await deps.in_pool(
+        request.app.state, _step, sessions, session_id, body.seq, raw, include == "poses", landmarks
     )
-    return Answer(step_answer(result))
+    return Response(text, media_type=Answer.media_type)
+
+
+def _step(
+    sessions: TenantSessions, session_id: str, seq: int | None, raw: dict[str, Any], poses: bool, landmarks: Landmarks
+) -> bytes:
+    return encode(step_answer(sessions.step(session_id, seq, raw, poses, landmarks)))
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])
