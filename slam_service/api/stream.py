@@ -35,7 +35,7 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
 from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized, UnsupportedMediaType
-from ..sessions import Landmarks, LiveSession, StepResult
+from ..sessions import Landmarks, LiveSession
 from .deps import in_pool
 from .errors import invalid, problem_body
 from .observe import observed
@@ -71,22 +71,29 @@ def _read(text: str | bytes, max_bytes: int) -> tuple[int | None, Any]:
     """A message as (its seq, its step object) or (None, the error that refuses it)."""
     if isinstance(text, bytes):
         return None, UnsupportedMediaType(BINARY)
-    if len(text.encode()) > max_bytes:
-        size = len(text.encode())
+    size = len(text.encode())
+    if size > max_bytes:
         return None, LimitExceeded("max_body_bytes", f"bytes in the message: {size}, above the limit of {max_bytes}")
     try:
         body = StepIn.model_validate_json(text)
     except ValidationError as error:  # its locations lack FastAPI's leading "body"
         return None, invalid([{**e, "loc": ("body", *e["loc"])} for e in error.errors()], "message")
-    return body.seq, body.model_dump(exclude={"seq"}, exclude_unset=True)
+    return body.seq, {field: getattr(body, field) for field in body.model_fields_set if field != "seq"}
+
+
+# An answer as sent: its text, its status, and the limit that refused its step (None: none did)
+Answered = tuple[str, int, str | None]
 
 
 def _answer(
-    live: LiveSession, read: list[tuple[int | None, Any]], landmarks: Landmarks
-) -> list[StepResult | SlamError]:
-    """Parse the steps (in the thread pool, as a POST's), then answer them together."""
+    live: LiveSession, messages: list[str | bytes], landmarks: Landmarks, max_bytes: int
+) -> tuple[list[Answered], bool]:
+    """Read, parse and answer a batch of messages, each answer encoded; and whether the session is gone.
+
+    All in the thread pool, in one hop, as a POST's step: the event loop only receives and sends.
+    """
     items: list[tuple[int | None, Any]] = []
-    for seq, raw in read:
+    for seq, raw in (_read(text, max_bytes) for text in messages):
         if isinstance(raw, SlamError):
             items.append((seq, raw))
             continue
@@ -94,7 +101,16 @@ def _answer(
             items.append((seq, live.parse_step(raw)))
         except SlamError as error:
             items.append((seq, error))
-    return live.stream(items, landmarks)
+    answers: list[Answered] = []
+    gone = False
+    for result in live.stream(items, landmarks):
+        if isinstance(result, SlamError):
+            body = _error_answer(result)
+            answers.append((_encode(body), body["status"], result.limit if isinstance(result, LimitExceeded) else None))
+            gone = gone or isinstance(result, SessionNotFound)
+        else:
+            answers.append((_encode(step_answer(result)), 200, None))
+    return answers, gone
 
 
 # (when it arrived, the message: text, or a binary frame's bytes); None: the client is gone
@@ -240,22 +256,16 @@ async def _serve(websocket: WebSocket, live: LiveSession, queue: Queue, landmark
                 done = True
                 break
             batch.append(item)
-        read = [_read(text, config.limits.max_body_bytes) for _, text in batch]
-        results = await in_pool(websocket.app.state, _answer, live, read, landmarks)
+        answers, gone = await in_pool(
+            websocket.app.state, _answer, live, [text for _, text in batch], landmarks, config.limits.max_body_bytes
+        )
         answered = time.perf_counter()
-        texts, counted = [], []
-        for (arrived, _), result in zip(batch, results, strict=True):
-            if isinstance(result, SlamError):
-                body = _error_answer(result)
-                limit = result.limit if isinstance(result, LimitExceeded) else None
-            else:
-                body, limit = step_answer(result), None
-            texts.append(_encode(body))
-            counted.append((body.get("status", 200), answered - arrived, limit))
+        counted = [(status, answered - arrived, limit) for (arrived, _), (_, status, limit) in zip(batch, answers,
+                                                                                                  strict=True)]
         observed(metrics, config.access_log, "WS", ROUTE, counted, tenant)  # the batch at once: one take of the lock
-        for text in texts:
+        for text, _, _ in answers:
             await websocket.send_text(text)
-        if any(isinstance(r, SessionNotFound) for r in results):
+        if gone:
             await websocket.close(CLOSE["not_found"], f"no session {live.id!r}")
             return
         if any(isinstance(text, bytes) for _, text in batch):
