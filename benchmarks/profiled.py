@@ -21,7 +21,9 @@ phases, nested as a step runs them:
 - serialization: the answer built and encoded as JSON.
 
 The time outside ``app`` (uvicorn, the sockets, the client) is the client's
-round trip less ``app``, computed by the caller.
+round trip less ``app``, computed by the caller. With ``SLAM_PROFILED_CODE``
+naming another checkout (an earlier commit's files), that one's service is
+timed, so that one run profiles the code before a change and after it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import atexit
 import functools
 import inspect
 import json
+import os
 import sys
 import threading
 import time
@@ -40,7 +43,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+# SLAM_PROFILED_CODE: another checkout's service (and trivial endpoint) to time, as an earlier commit's
+CODE = Path(os.environ.get("SLAM_PROFILED_CODE", ROOT))
+sys.path.insert(0, str(CODE))
 
 PHASES = ("app", "body", "validation", "pool", "sessions", "store", "engine", "serialization")
 _spent: defaultdict[str, float] = defaultdict(float)  # this request's seconds per phase (requests come one at a time)
@@ -131,7 +136,7 @@ def install(records: list[dict[str, Any]]) -> None:
         (postgres.PostgresStore, ("append_steps",), "store"),
         (PointModel, ("resolve", "check"), "engine"),
         (PointSLAM, ("apply", "landmarks", "nbytes", "poses"), "engine"),
-        (routes, ("step_answer",), "serialization"),
+        (routes, ("step_answer", "encode"), "serialization"),
         (JSONResponse, ("render",), "serialization"),
         (Response, ("render",), "serialization"),
     ):

@@ -15,10 +15,14 @@ sees them. Then W4 (40,000 steps, 10,000 landmarks: benchmarks/engine.py's) with
 in a 100 m world), where a POST is cheap and the stream's own cost per message
 shows, POSTed and then streamed with ``?landmarks=sighted`` to one service (not
 W1: its 200 landmarks make the engine's step most of either's time). Then the
-restart: a database
+profile (benchmarks/profiled.py): where a POSTed step's time goes, phase by
+phase, on SQLite and on PostgreSQL beside the trivial endpoint, for this code
+and for an earlier commit's (``--profile-before``), so that one run shows both.
+Then the restart: a database
 with N sessions of M steps each, the service killed with SIGKILL and started
 again, timed from the start of the process to the first answer; and one session
-of 100,000 steps, whose rebuild loads a snapshot and replays its tail.
+of 100,000 steps, whose rebuild loads a snapshot and replays its tail. Last,
+issue 24's rows for the service, each with its target, met or not.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import argparse
 import json
 import random
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -45,7 +50,8 @@ from slam_service.testing_pg import PostgresCluster  # noqa: E402
 
 VICTORIA_PARK = ROOT / "data" / "victoria_park_linear.jsonl"
 TARGET_P50, TARGET_P99, TARGET_RESTART = 1.25, 2.0, 5.0
-TARGET_POSTGRES, TARGET_W4, TARGET_REBUILD = 1.5, 1.5, 1.0
+TARGET_POSTGRES, TARGET_W4, TARGET_REBUILD, TARGET_STREAM = 1.5, 1.5, 1.0, 5.0
+BEFORE = "095236c"  # the commit before issue 24's work on the service's own cost
 SIGHTED = "?landmarks=sighted"
 TRIVIAL, SQLITE, FULL, POSTGRES = ("trivial FastAPI endpoint", "slam-service", "slam-service SLAM_SYNC=full",
                                    "slam-service on PostgreSQL")
@@ -111,17 +117,19 @@ PHASE_NAMES = {
 
 def profile(
     steps: list[dict[str, Any]], settings: dict[str, Any], databases: dict[str, str | Path], folder: Path,
-    query: str = "",
+    query: str = "", code: Path | None = None,
 ) -> dict[str, dict[str, list[float]]]:
     """Seconds per phase of each POSTed step (benchmarks/profiled.py), the client's round trip less the
     app's time as "outside": of the trivial endpoint and of the service on each of ``databases``, posted
-    to in turn."""
+    to in turn; ``code``: the checkout whose service is timed (default this one)."""
     script = [sys.executable, str(ROOT / "benchmarks" / "profiled.py")]
+    env = {} if code is None else {"SLAM_PROFILED_CODE": str(code), "PYTHONPATH": str(code)}
     outs = {name: folder / f"phases-{i}.json" for i, name in enumerate([TRIVIAL, *databases])}
-    servers = {TRIVIAL: ServerProcess([*script, "--out", str(outs[TRIVIAL]), "--trivial"])}
+    servers = {TRIVIAL: ServerProcess([*script, "--out", str(outs[TRIVIAL]), "--trivial"], env=env)}
     try:
         for name, db in databases.items():
-            servers[name] = ServerProcess([*script, "--out", str(outs[name]), "--host", "127.0.0.1", "--db", str(db)])
+            argv = [*script, "--out", str(outs[name]), "--host", "127.0.0.1", "--db", str(db)]
+            servers[name] = ServerProcess(argv, env=env)
         results = drive(steps, settings, servers, query)
     finally:
         for server in servers.values():
@@ -157,6 +165,14 @@ def print_profile(title: str, profiles: dict[str, dict[str, list[float]]]) -> No
     steps = [statistics.median([sum(r) for r in zip(*phases.values(), strict=True)]) for phases in profiles.values()]
     print("| the step, as the client sees it | " + " | ".join(f"{s * 1e6:.0f} | {totals[n] * 1e6:.0f} | 100%"
                                                          for s, n in zip(steps, profiles, strict=True)) + " |")
+
+
+def checkout(rev: str, folder: Path) -> Path:
+    """The files of commit ``rev`` of this repository, in ``folder``."""
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
+    folder.mkdir(parents=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder
 
 
 def streamed(
@@ -264,6 +280,10 @@ def main() -> None:
     p.add_argument("--w4-steps", type=int, default=40_000, help="steps of W4 with landmarks=sighted (0: none)")
     p.add_argument("--small-steps", type=int, default=2000, help="steps of the small map (0: none)")
     p.add_argument("--long-session", type=int, default=100_000, help="steps of the session rebuilt (0: none)")
+    p.add_argument("--profile-steps", type=int, default=2000, help="steps of the profile, where a step's time goes "
+                   "(0: none)")
+    p.add_argument("--profile-before", default=BEFORE, help="the commit whose service is profiled too, as the "
+                   "code before (empty: none)")
     args = p.parse_args()
 
     run = recording.load(args.data)
@@ -302,6 +322,16 @@ def main() -> None:
                 for server in pair.values():
                     server.kill()
         small = small_map(folder, args.small_steps) if args.small_steps else None
+        profiles = {}
+        if args.profile_steps:
+            codes = {"before": checkout(args.profile_before, folder / "before")} if args.profile_before else {}
+            for when, checked_out in {**codes, "after": None}.items():
+                databases: dict[str, str | Path] = {SQLITE: folder / f"profile-{when}.db",
+                                                    POSTGRES: postgres.create_database()}
+                out = folder / f"profile-{when}"
+                out.mkdir()
+                profiles[when] = profile(steps[: args.profile_steps], run.settings, databases, out,
+                                         code=checked_out)
         timing = restart(run.steps, run.settings, args.sessions, args.per_session, folder)
         rebuilt = rebuild(args.long_session, folder) if args.long_session else None
 
@@ -348,6 +378,27 @@ def main() -> None:
               f"p99 {ms(percentile(ours, 0.99)).strip()} ms, {size / len(ours):.0f} bytes/answer; trivial p50 "
               f"{ms(statistics.median(trivial_times)).strip()} ms: "
               f"{statistics.median(ours) / statistics.median(trivial_times):.2f}x (target <= {TARGET_W4}x)")
+    for when, phases in profiles.items():
+        code = f"commit {args.profile_before}" if when == "before" else "this code"
+        print_profile(f"where a POSTed step's time goes, {when} ({code}; {args.profile_steps} steps of "
+                      f"{args.data.name}, wall clock per phase, posted to in turn):", phases)
+    rows = [
+        ("HTTP step p50 / the trivial endpoint's", statistics.median(normal) / statistics.median(base), TARGET_P50),
+        ("PostgreSQL p50 / SQLite's", statistics.median(pg) / statistics.median(normal), TARGET_POSTGRES),
+        (f"stream 32 in flight / one POST per step, {args.data.name}", -len(steps) / window_s / posted_rate,
+         -TARGET_STREAM),
+    ]
+    if small is not None:
+        rows.append(("stream 32 in flight / one POST per step, a small map", -small[1] / small[0], -TARGET_STREAM))
+    if w4 is not None:
+        rows.append((f"W4 ({len(w4[SQLITE][0])} steps) ?landmarks=sighted p50 / the trivial endpoint's",
+                     statistics.median(w4[SQLITE][0]) / statistics.median(w4[TRIVIAL][0]), TARGET_W4))
+    print("issue 24, the service's rows:")
+    print("| row | measured | target | |")
+    print("|---|---|---|---|")
+    for name, value, target in rows:  # a negative value and target: at least, not at most
+        bound = f">= {-target:g}x" if target < 0 else f"<= {target:g}x"
+        print(f"| {name} | {abs(value):.2f}x | {bound} | {'met' if value <= target else 'NOT met'} |")
     if rebuilt is not None:
         print(f"a session of {args.long_session} steps after kill -9: first answer {rebuilt[0]:.2f} s with its "
               f"snapshot (target <= {TARGET_REBUILD} s), {rebuilt[1]:.2f} s replaying every step")
