@@ -116,18 +116,19 @@ PHASE_NAMES = {
 
 
 def profile(
-    steps: list[dict[str, Any]], settings: dict[str, Any], databases: dict[str, str | Path], folder: Path,
-    query: str = "", code: Path | None = None,
+    steps: list[dict[str, Any]], settings: dict[str, Any], services: dict[str, tuple[str | Path, Path | None]],
+    folder: Path, query: str = "",
 ) -> dict[str, dict[str, list[float]]]:
     """Seconds per phase of each POSTed step (benchmarks/profiled.py), the client's round trip less the
-    app's time as "outside": of the trivial endpoint and of the service on each of ``databases``, posted
-    to in turn; ``code``: the checkout whose service is timed (default this one)."""
+    app's time as "outside": of the trivial endpoint and of each of ``services`` (its database, and the
+    checkout whose service it runs: None, this one), all posted to in turn, step by step, so that a
+    load that comes and goes weighs on each alike."""
     script = [sys.executable, str(ROOT / "benchmarks" / "profiled.py")]
-    env = {} if code is None else {"SLAM_PROFILED_CODE": str(code), "PYTHONPATH": str(code)}
-    outs = {name: folder / f"phases-{i}.json" for i, name in enumerate([TRIVIAL, *databases])}
-    servers = {TRIVIAL: ServerProcess([*script, "--out", str(outs[TRIVIAL]), "--trivial"], env=env)}
+    outs = {name: folder / f"phases-{i}.json" for i, name in enumerate([TRIVIAL, *services])}
+    servers = {TRIVIAL: ServerProcess([*script, "--out", str(outs[TRIVIAL]), "--trivial"])}
     try:
-        for name, db in databases.items():
+        for name, (db, code) in services.items():
+            env = {} if code is None else {"SLAM_PROFILED_CODE": str(code), "PYTHONPATH": str(code)}
             argv = [*script, "--out", str(outs[name]), "--host", "127.0.0.1", "--db", str(db)]
             servers[name] = ServerProcess(argv, env=env)
         results = drive(steps, settings, servers, query)
@@ -149,22 +150,19 @@ def profile(
 
 
 def print_profile(title: str, profiles: dict[str, dict[str, list[float]]]) -> None:
-    """One row a phase, per backend: its median and mean (µs) and its share of the mean step."""
+    """One row a phase, a column a server: the phase's median and (mean) in µs; last, the whole step's."""
     print(title)
-    header = " | ".join(f"{name} p50 µs | mean µs | share" for name in profiles)
-    print(f"| phase | {header} |")
-    print("|---|" + "---|---|---|" * len(profiles))
-    totals = {name: sum(statistics.fmean(v) for v in phases.values()) for name, phases in profiles.items()}
+    print(f"| phase, p50 (mean) µs | {' | '.join(profiles)} |")
+    print("|---|" + "---|" * len(profiles))
     for phase, label in PHASE_NAMES.items():
-        cells = []
-        for name, phases in profiles.items():
-            mean = statistics.fmean(phases[phase])
-            cells.append(f"{statistics.median(phases[phase]) * 1e6:.0f} | {mean * 1e6:.0f} | "
-                         f"{mean / totals[name]:.1%}")
+        cells = [f"{statistics.median(p[phase]) * 1e6:.0f} ({statistics.fmean(p[phase]) * 1e6:.0f})"
+                 for p in profiles.values()]
         print(f"| {label} | {' | '.join(cells)} |")
-    steps = [statistics.median([sum(r) for r in zip(*phases.values(), strict=True)]) for phases in profiles.values()]
-    print("| the step, as the client sees it | " + " | ".join(f"{s * 1e6:.0f} | {totals[n] * 1e6:.0f} | 100%"
-                                                         for s, n in zip(steps, profiles, strict=True)) + " |")
+    cells = []
+    for phases in profiles.values():
+        steps = [sum(r) for r in zip(*phases.values(), strict=True)]
+        cells.append(f"{statistics.median(steps) * 1e6:.0f} ({statistics.fmean(steps) * 1e6:.0f})")
+    print(f"| the step, as the client sees it | {' | '.join(cells)} |")
 
 
 def checkout(rev: str, folder: Path) -> Path:
@@ -322,16 +320,19 @@ def main() -> None:
                 for server in pair.values():
                     server.kill()
         small = small_map(folder, args.small_steps) if args.small_steps else None
-        profiles = {}
+        phases = None
         if args.profile_steps:
-            codes = {"before": checkout(args.profile_before, folder / "before")} if args.profile_before else {}
-            for when, checked_out in {**codes, "after": None}.items():
-                databases: dict[str, str | Path] = {SQLITE: folder / f"profile-{when}.db",
-                                                    POSTGRES: postgres.create_database()}
-                out = folder / f"profile-{when}"
-                out.mkdir()
-                profiles[when] = profile(steps[: args.profile_steps], run.settings, databases, out,
-                                         code=checked_out)
+            services: dict[str, tuple[str | Path, Path | None]] = {}
+            before = checkout(args.profile_before, folder / "before") if args.profile_before else None
+            for name, when, code in ((SQLITE, "after", None), (POSTGRES, "after", None),
+                                     (f"{SQLITE}, before", "before", before),
+                                     (f"{POSTGRES}, before", "before", before)):
+                if when == "after" or before is not None:
+                    db = folder / f"profile-{len(services)}.db" if POSTGRES not in name else postgres.create_database()
+                    services[name] = (db, code)
+            out = folder / "profile"
+            out.mkdir()
+            phases = profile(steps[: args.profile_steps], run.settings, services, out)
         timing = restart(run.steps, run.settings, args.sessions, args.per_session, folder)
         rebuilt = rebuild(args.long_session, folder) if args.long_session else None
 
@@ -378,10 +379,10 @@ def main() -> None:
               f"p99 {ms(percentile(ours, 0.99)).strip()} ms, {size / len(ours):.0f} bytes/answer; trivial p50 "
               f"{ms(statistics.median(trivial_times)).strip()} ms: "
               f"{statistics.median(ours) / statistics.median(trivial_times):.2f}x (target <= {TARGET_W4}x)")
-    for when, phases in profiles.items():
-        code = f"commit {args.profile_before}" if when == "before" else "this code"
-        print_profile(f"where a POSTed step's time goes, {when} ({code}; {args.profile_steps} steps of "
-                      f"{args.data.name}, wall clock per phase, posted to in turn):", phases)
+    if phases is not None:
+        earlier = f", and of commit {args.profile_before} (before)" if args.profile_before else ""
+        print_profile(f"where a POSTed step's time goes: {args.profile_steps} steps of {args.data.name} to each "
+                      f"server in turn, this code's service{earlier}; wall clock per phase:", phases)
     rows = [
         ("HTTP step p50 / the trivial endpoint's", statistics.median(normal) / statistics.median(base), TARGET_P50),
         ("PostgreSQL p50 / SQLite's", statistics.median(pg) / statistics.median(normal), TARGET_POSTGRES),

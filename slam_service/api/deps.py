@@ -30,45 +30,57 @@ class Pool:
     ``threads`` are and none is idle), and its result comes back to the loop's future with
     ``call_soon_threadsafe``. asyncio's ``run_in_executor`` with a ThreadPoolExecutor adds a
     concurrent Future (a Condition of its own), a work item and a second future chained to the first:
-    by this pool the hop took 23 µs there and 45 µs back against 45 and 57 (a step's commit and
-    engine in between, 2 cores shared), a tenth of a step's own cost.
+    by this pool the hop took 23 µs there and 45 µs back against 45 and 57 (in process, a step's commit
+    and engine in between, 2 cores shared).
+
+    A thread counts itself idle before it answers, so that the caller's next call finds it so (else a
+    call that came at once would start a thread, the loop waiting for it to start). The loop never
+    waits on a lock a thread of the pool holds: the idle threads are a queue of tokens, and the lock
+    is only between :meth:`run` and :meth:`shutdown`.
     """
 
     def __init__(self, threads: int = POOL_THREADS, name: str = "slam-step") -> None:
         self._calls: queue.SimpleQueue[_Call | None] = queue.SimpleQueue()
+        self._idle: queue.SimpleQueue[None] = queue.SimpleQueue()  # a token per idle thread
         self._most = threads
         self._name = name
         self._threads: list[threading.Thread] = []
-        self._idle = 0
-        self._lock = threading.Lock()  # guards the two counts
+        self._admit = threading.Lock()  # so that no call is queued after a shutdown's last ones
         self._closed = False
 
     async def run(self, call: Callable[[*Args], T], *args: *Args) -> T:
         """``call(*args)`` in one of the threads; the loop is free until it returns or raises."""
         loop = asyncio.get_running_loop()
         done: asyncio.Future[T] = loop.create_future()
-        with self._lock:
+        with self._admit:
             if self._closed:
                 raise RuntimeError("the pool is shut down")
-            if self._idle:
-                self._idle -= 1
-            elif len(self._threads) < self._most:
-                thread = threading.Thread(target=self._serve, name=f"{self._name}-{len(self._threads)}", daemon=True)
-                self._threads.append(thread)
-                thread.start()
-            self._calls.put((loop, done, call, args))  # before a shutdown's last calls, which end the threads
+            try:
+                self._idle.get_nowait()
+            except queue.Empty:
+                if len(self._threads) < self._most:
+                    thread = threading.Thread(target=self._serve, name=f"{self._name}-{len(self._threads)}",
+                                              daemon=True)
+                    self._threads.append(thread)
+                    thread.start()
+            self._calls.put((loop, done, call, args))
         return await done
 
     def _serve(self) -> None:
         while (taken := self._calls.get()) is not None:
-            _answer(*taken)
-            del taken  # hold no call while idle
-            with self._lock:
-                self._idle += 1
+            loop, done, call, args = taken
+            answer: Callable[[asyncio.Future[Any], Any], None]
+            try:
+                answer, value = _succeed, call(*args)
+            except BaseException as error:  # the caller's to raise, as its own call would
+                answer, value = _fail, error
+            self._idle.put(None)
+            loop.call_soon_threadsafe(answer, done, value)
+            del taken, done, call, args, value  # hold no call or answer while idle
 
     def shutdown(self, wait: bool = True) -> None:
         """Take no more calls; the threads end once the calls already queued are done."""
-        with self._lock:
+        with self._admit:
             self._closed = True
             threads = list(self._threads)
         for _ in threads:
@@ -79,17 +91,6 @@ class Pool:
 
 
 _Call = tuple[asyncio.AbstractEventLoop, "asyncio.Future[Any]", Callable[..., Any], tuple[Any, ...]]
-
-
-def _answer(
-    loop: asyncio.AbstractEventLoop, done: asyncio.Future[T], call: Callable[..., T], args: tuple[Any, ...]
-) -> None:
-    try:
-        result = call(*args)
-    except BaseException as error:  # the caller's to raise, as its own call would
-        loop.call_soon_threadsafe(_fail, done, error)
-    else:
-        loop.call_soon_threadsafe(_succeed, done, result)
 
 
 def _succeed(done: asyncio.Future[T], result: T) -> None:

@@ -114,3 +114,17 @@ def test_shutdown_lets_the_calls_under_way_end_and_takes_no_more() -> None:
 
     asyncio.run(start(Pool(2)))
     assert sorted(done) == list(range(6))
+
+
+def test_calls_one_after_another_are_all_run_by_one_thread() -> None:
+    """A thread is idle again by the time its caller has the answer: the next call starts no thread (which
+    the loop would wait for)."""
+
+    async def main(pool: Pool) -> set[str]:
+        return {await pool.run(lambda: threading.current_thread().name) for _ in range(200)}
+
+    pool = Pool(40, name="sequential")
+    try:
+        assert asyncio.run(main(pool)) == {"sequential-0"}
+    finally:
+        pool.shutdown()
