@@ -210,6 +210,7 @@ def test_labels_thin_out_when_zoomed_out_and_come_back_when_zoomed_in(
         estimate = http.get(f"/sessions/{sid}/estimate", headers=AUTH).json()
     page = open_page(browser, f"{svc.url}/sessions/{sid}/view", errors)
     page.wait_for_selector('#landmarks [data-landmark="39"]')
+    settled(page)  # the labels are thinned for the view the page settles on
     shown = shown_label_boxes(page)
     assert 0 < len(shown) < 40 and int(cast(str, page.get_attribute("#landmarks", "data-labels"))) == len(shown)
     assert overlapping(shown) == []
