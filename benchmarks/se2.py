@@ -260,6 +260,20 @@ def benchmark(name: str, limit: int | None) -> None:
     table(name, runs, ratios, best_at[n], n, g)
     print(f"(checkpoints every {CHECKPOINT} steps and at the end: {len(best_at)}; "
           f"LM for the best known took {lm_time:.0f} s)")
+    targets(name, runs[0], runs[1], ratios[runs[0].peer][0])
+
+
+def targets(name: str, ours: Run, isam2: Run, worst: float) -> None:
+    """The SE(2) engine's targets (issues 20 and 24), each with what this run measured."""
+    rows = [("time / iSAM2 default's (aim)", ours.total / isam2.total, 0.5, "x"),
+            ("time / iSAM2 default's", ours.total / isam2.total, 1.0, "x"),
+            ("worst error / best known at every checkpoint", worst, 1.01, "x"),
+            ("p99 per step", ours.ms(99), 50.0, " ms")]
+    print(f"\n| {name}: target | measured | target | |\n|---|---|---|---|")
+    for what, value, bound, unit in rows:
+        print(f"| {what} | {value:.{4 if bound == 1.01 else 2}f}{unit} | <= {bound:g}{unit} | "
+              f"{'met' if value <= bound else 'NOT met'} |")
+    sys.stdout.flush()
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> float:
