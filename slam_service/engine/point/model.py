@@ -108,9 +108,10 @@ class PointModel:
             )
             chosen = [known[c] for c in at.tolist()]
             if chosen:
+                joint = graph.joint_covariance(chosen)
+                slam.tighten(chosen, np.diag(joint)[2::2])
                 problem = association.Linearized.build(
-                    association.LINEAR, pose, np.array([means[j] for j in chosen]),
-                    graph.joint_covariance(chosen), z, noise,
+                    association.LINEAR, pose, np.array([means[j] for j in chosen]), joint, z, noise,
                 )
                 taken = [c for c, j in enumerate(chosen) if j in named]
                 decision = association.associate(problem, s.association_probability, s.new_landmark_probability,
@@ -190,13 +191,17 @@ class PointSLAM:
         return [list(ids) for ids in self._associations]
 
     def variance_bounds(self) -> dict[str, float]:
-        """Each landmark's marginal variance per axis, or a bound above it: exact over a dense prior
-        (O(L |a|)); over a sparse one, where exact costs a factorization of the whole problem, the
-        variance as last known (exact at the last dense read, else at the landmark's first sighting),
-        since a marginal variance only shrinks as constraints are added."""
-        if not self.graph.sparse:
-            self._bounds = {i: float(c[0, 0]) for i, c in self.landmark_covariances().items()}
+        """Each landmark's marginal variance per axis as last known, a bound above the exact one: a
+        marginal variance only shrinks as constraints are added. Known at a landmark's first sighting
+        (p_k's variance plus the sighting's) and made exact whenever the landmark is a candidate
+        (:meth:`tighten`), so nothing here grows with the map (the exact read over a dense prior costs
+        O(L |a|) a step, over a sparse one a factorization of the whole problem)."""
         return self._bounds
+
+    def tighten(self, ids: Sequence[str], variances: np.ndarray) -> None:
+        """Record the exact marginal variances of these landmarks (read at the same estimate)."""
+        for i, v in zip(ids, variances.tolist(), strict=True):
+            self._bounds[i] = min(self._bounds[i], v)
 
     def poses(self) -> np.ndarray:
         return self.graph.poses()
