@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
+from scipy.sparse.csgraph import connected_components
 from sksparse.cholmod import cholesky_AAt
 from threadpoolctl import threadpool_limits
 
@@ -341,6 +342,48 @@ def engine_path(world: World) -> Run:
     return run
 
 
+def isolated(world: World, base: Run) -> Run:
+    """The point model's decisions without the cascade: each step decided from the estimate of the run with
+    ids known (``decide``), then applied with the reference ids (spurious sightings left out, as they are
+    no landmark). What errs here errs from one step's information alone; the trajectory is that run's."""
+    slam = cast(PointSLAM, create({**world.settings, **GATES}))
+    run = Run("isolated (ids-known estimate)", poses=base.poses)
+    for s in world.steps:
+        unnamed = {**s, "measurements": [[None, *m[1:]] for m in s["measurements"]]}
+        t = time.perf_counter()
+        run.labels.extend(slam.model.decide(slam, slam.model.parse_step(unnamed)) if s["measurements"] else ())
+        run.times.append(time.perf_counter() - t)
+        slam.step({**s, "measurements": [m for m in s["measurements"] if not str(m[0]).startswith("s")]
+                   if world.truth is not None else s["measurements"]})
+    return run
+
+
+def scatter(world: World, base: Run, links: tuple[float, ...] = (1.5, 2.7, 4.0, 6.0)) -> str:
+    """How far the reference's own landmarks hold together at the estimate with ids known: each reference
+    landmark's sightings put in the world from that run's poses, split into groups linked by at most
+    ``link`` m (single linkage). A gate at σ 0.632 m cannot join sightings of one id that lie in two groups
+    apart by more than its reach, so the recall of these groups against the reference bounds any method's."""
+    assert base.poses is not None
+    points: dict[str, list[np.ndarray]] = {}
+    for k, s in enumerate(world.steps):
+        for m in s["measurements"]:
+            points.setdefault(str(m[0]), []).append(base.poses[k, :2] + np.array(m[1:3], dtype=float))
+    total = sum(pairs(len(v)) for v in points.values())
+    lines = ["\nthe reference's own sightings, grouped by single linkage at the estimate with ids known",
+             f"| link m | groups (reference landmarks: {len(points)}) | pairwise recall of the groups |",
+             "|---|---|---|"]
+    for link in links:
+        groups = kept = 0
+        for v in points.values():
+            xy = np.array(v)
+            close = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1)) <= link
+            count, label = connected_components(close, directed=False)
+            groups += count
+            kept += sum(pairs(int(c)) for c in np.bincount(label))
+        lines.append(f"| {link} | {groups} | {kept / total:.2%} |")
+    return "\n".join(lines)
+
+
 GATES: dict[str, float] = {}  # the point model's association settings, if not the defaults (--gates)
 
 
@@ -447,6 +490,10 @@ def row(world: World, peers: list[str]) -> list[tuple[str, dict[str, Any]]]:
     base = known(world)
     out = [("ids known", metrics(base, reference, spurious, base, world.truth))]
     for peer in peers:
+        if peer == "isolated":
+            out.append(("isolated (ids-known estimate)", metrics(isolated(world, base), reference, spurious, base,
+                                                                  world.truth)))
+            continue
         run = unknown(world, joint=peer == "jcbb")
         out.append((run.peer, metrics(run, reference, spurious, base, world.truth)))
     return out
@@ -499,31 +546,43 @@ def targets(world: World, results: list[tuple[str, dict[str, Any]]]) -> str:
     return "\n".join(f"  {world.name}: {line}" for line in out)
 
 
-def decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int = 300, seed: int = 5) -> str:
-    """p50 of one decision (candidates over the whole map, then JCBB) against the map's size, the
-    map's density and the sightings per step fixed: what grows is the map, not what is near."""
-    rng = np.random.default_rng(seed)
-    model = Linear()
-    lines = ["\ndecision cost against the map's size (point model, density 1 per 100 m², field 8 m)",
-             "| landmarks | p50 ms | p99 ms | candidates per step (mean) |", "|---|---|---|---|"]
-    for size in sizes:
-        side = math.sqrt(size * 100.0)
-        means = rng.uniform(0, side, (size, 2))
-        sd = np.full(size, 0.1)
-        times, counts = [], []
-        for _ in range(steps):
-            pose = rng.uniform(10, side - 10, 2)
-            seen = np.flatnonzero(np.hypot(*(means - pose).T) <= 8.0)
-            z = means[seen] - pose + rng.normal(0, 0.5, (len(seen), 2))
-            noise = np.tile(np.eye(2) * 0.25, (len(z), 1, 1))
+def decision_cost(names: tuple[str, ...] = ("W2", "W3", "W4"), window: int = 200) -> str:
+    """p50 per step through the engine at 500, 2,000 and 10,000 landmarks: benchmarks/engine.py's
+    W2, W3, W4 sent with ids until ``window`` steps before the end, the last ``window`` steps with every
+    id removed (``slam.step``: resolve, then apply), beside the ``window`` steps before them with ids."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from engine import WORKLOADS
+
+    lines = ["\ndecision cost through the engine against the map's size (the last steps of each workload with "
+             f"ids removed, the {window} before them with ids)",
+             "| workload | landmarks | ids known p50 ms | ids removed p50 ms | p99 ms | decided as the ids say |",
+             "|---|---|---|---|---|---|"]
+    for name in names:
+        w = WORKLOADS[name]()
+        slam = cast(PointSLAM, create({"model": "point", "world_size": w.world_size, "initial_pose": list(w.start),
+                                       "motion_noise": w.motion_noise, "measurement_noise": w.measurement_noise,
+                                       "noise_model": w.noise_model}))
+        n = len(w.data)
+        with_ids: list[float] = []
+        without: list[float] = []
+        right = seen = 0
+        for k, (measurements, motion) in enumerate(w.data):
+            raw = {"measurements": measurements, "motion": motion}
+            if k < n - 2 * window:
+                slam.step(raw)
+                continue
+            if k >= n - window:
+                raw = {"measurements": [[None, *m[1:]] for m in measurements], "motion": motion}
             t = time.perf_counter()
-            near = candidates(model, pose, np.eye(2) * 0.01, means, sd, z, noise)
-            cov = np.eye(2 + 2 * len(near)) * 0.01
-            associate(Linearized.build(model, pose, means[near], cov, z, noise))
-            times.append(time.perf_counter() - t)
-            counts.append(len(near))
-        lines.append(f"| {size:,} | {np.percentile(times, 50) * 1e3:.3f} | {np.percentile(times, 99) * 1e3:.3f} |"
-                     f" {np.mean(counts):.1f} |")
+            slam.step(raw)
+            (without if k >= n - window else with_ids).append(time.perf_counter() - t)
+        for given, (measurements, _) in zip(slam.associations()[-window:], w.data[-window:], strict=True):
+            right += sum(g == str(m[0]) for g, m in zip(given, measurements, strict=True))
+            seen += len(measurements)
+        lines.append(f"| {name} | {len(slam.landmark_ids):,} | {np.percentile(with_ids, 50) * 1e3:.3f} |"
+                     f" {np.percentile(without, 50) * 1e3:.3f} | {np.percentile(without, 99) * 1e3:.3f} |"
+                     f" {right / seen:.2%} of {seen} |")
+        print(lines[-1], flush=True)
     return "\n".join(lines)
 
 
@@ -534,7 +593,9 @@ ROWS = {"vp-point": lambda: victoria_park("point"), "vp-se2": lambda: victoria_p
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rows", default=",".join([*ROWS, "cost"]))
-    parser.add_argument("--peers", default="jcbb,nn")
+    parser.add_argument("--peers", default="jcbb,nn",
+                        help="jcbb, nn, and isolated (the point model's decisions from the estimate with ids known, "
+                             "each step then applied with the reference ids: the errors without the cascade)")
     parser.add_argument("--worlds", type=Path, default=Path("/tmp/association-worlds"))
     parser.add_argument("--vp-sigma", default=",".join(map(str, VP_SIGMA)),
                         help="Victoria Park's σ (m, rad) in both runs; the issue's is the default")
@@ -557,6 +618,8 @@ def main() -> None:
                 write(world, args.worlds)
             results = row(world, peers)
             print(show(world, results), flush=True)
+            if name == "vp-point":
+                print(scatter(world, known(world)), flush=True)
             summary.append(targets(world, results))
     print("\nTargets of issue 21 (JCBB):")
     print("\n".join(s for s in summary if s))
