@@ -300,3 +300,38 @@ def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_ev
         sparse_slam.step(raw)
     assert sparse_slam.graph.sparse and sparse_slam.associations() == dense_slam.associations()
     assert True not in calls  # never the whole problem's variances over the sparse prior
+
+
+@pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
+def test_the_variance_bounds_lie_above_the_dense_inverse_and_a_decided_candidates_are_exact(sparse_above: int) -> None:
+    """The candidate bound's variances (as last known, made exact for the candidates of each decision) never
+    fall below a landmark's marginal variance from a dense inverse of Ω, and equal it for the landmarks that
+    were candidates of the last decision (read at the estimate before that step)."""
+    model = cast(PointModel, parse_settings(SETTINGS))
+    slam = model.new()
+    s = model.settings
+    slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
+                           noise_model=s.noise_model, active_limit=6, sparse_above=sparse_above)
+    rng = np.random.default_rng(5)
+    truth = rng.uniform(-8, 8, (9, 2))
+    pose = np.zeros(2)
+    tightened = 0
+    for _ in range(40):
+        seen = rng.choice(9, 3, replace=False)
+        raw = {"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
+               "motion": list(map(float, rng.normal(0, 0.5, 2)))}
+        ids = slam.landmark_ids
+        before = dict(slam.variance_bounds())
+        if ids:
+            _, sigma = dense(slam)
+            exact = {i: sigma[r, r] for i, r in zip(ids, blocks(slam, sigma, ids)[1:], strict=True)}
+            assert all(before[i] >= exact[i] - 1e-9 for i in ids)
+        slam.step(raw)
+        after = slam.variance_bounds()
+        for i in ids:
+            if after[i] < before[i]:  # tightened by this decision: the exact variance before the step
+                assert abs(after[i] - exact[i]) < 1e-9
+                tightened += 1
+        pose = pose + np.array(raw["motion"])
+    assert tightened > 10
+    assert slam.graph.sparse == (sparse_above == 0)
