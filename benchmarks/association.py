@@ -20,7 +20,12 @@ Rows: Victoria Park with every id removed (both models; σ 0.632 m, 0.05 rad, in
 runs), and a synthetic world per model that this script writes (twin landmarks 2 to 3
 sighting σ apart, detection probability 0.95, on average one spurious sighting per step,
 uniform in the sensor's field). Peers: the run with ids known, JCBB, and nearest
-neighbour with the same gates (no joint compatibility). BLAS runs on one thread.
+neighbour with the same gates (no joint compatibility); ``--peers ...,isolated`` adds the
+point model's decisions made from the estimate of the run with ids known (the errors of
+one step without the cascade). The Victoria Park point row also prints how far the
+reference's own landmarks hold together at that estimate (``scatter``). Row ``cost``:
+p50 per step through the engine at 500, 2,000 and 10,000 landmarks (benchmarks/engine.py's
+W2, W3, W4, the last steps with ids removed). BLAS runs on one thread.
 
 Metrics, each sighting having a reference id (the file's or the truth; a spurious
 sighting its own): pairwise precision and recall over pairs of sightings (same landmark
