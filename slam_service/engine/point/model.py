@@ -100,19 +100,16 @@ class PointModel:
             z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
             noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
             pose = np.array(graph.pose())
-            means = slam.landmarks(known)
-            variances = slam.variance_bounds()
+            means = np.array(list(graph.landmarks().values()))  # in first-sighting order, as ``known``
             at = association.candidates(
-                association.LINEAR, pose, graph.pose_covariance(), np.array([means[j] for j in known]),
-                np.sqrt([variances[j] for j in known]), z, noise, s.new_landmark_probability, slack=1.0,
+                association.LINEAR, pose, graph.pose_covariance(), means, np.sqrt(slam.variance_bound), z, noise,
+                s.new_landmark_probability, slack=1.0,
             )
             chosen = [known[c] for c in at.tolist()]
             if chosen:
                 joint = graph.joint_covariance(chosen)
-                slam.tighten(chosen, np.diag(joint)[2::2])
-                problem = association.Linearized.build(
-                    association.LINEAR, pose, np.array([means[j] for j in chosen]), joint, z, noise,
-                )
+                slam.tighten(at, np.diag(joint)[2::2])
+                problem = association.Linearized.build(association.LINEAR, pose, means[at], joint, z, noise)
                 taken = [c for c, j in enumerate(chosen) if j in named]
                 decision = association.associate(problem, s.association_probability, s.new_landmark_probability,
                                                  taken=taken)
@@ -159,7 +156,8 @@ class PointSLAM:
             s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose, noise_model=s.noise_model
         )
         self._associations: list[list[str | None]] = []
-        self._bounds: dict[str, float] = {}  # each landmark's marginal variance as last known: it only shrinks
+        # per landmark (first-sighting order) its marginal variance per axis as last known: it only shrinks
+        self.variance_bound = np.empty(0)
 
     @property
     def steps(self) -> int:
@@ -173,12 +171,12 @@ class PointSLAM:
         """Apply a parsed step; its sightings without ids are decided first (the model's resolve)."""
         if step.unnamed:
             step = self.model.resolve(self, [step])[0].step
-        made = [m for m in step.measurements if m.landmark not in self._bounds]
-        if made:  # a new landmark's variance now: p_k's and the sighting's
-            pose = self.graph.pose_variance()
-            for m in made:
-                self._bounds.setdefault(m.landmark, pose + m.variance)  # type: ignore[arg-type]  # text ids
+        before, pose = len(self.graph.landmark_ids), self.graph.pose_variance()
         pose_k1 = self.graph.apply(step)
+        made = self.graph.landmark_ids[before:]
+        if made:  # a new landmark's variance now: p_k's and that of its first sighting in the step
+            first = {m.landmark: m.variance for m in reversed(step.measurements)}
+            self.variance_bound = np.concatenate([self.variance_bound, [pose + first[i] for i in made]])
         self._associations.append(step.associations())  # type: ignore[arg-type]  # text ids
         return pose_k1
 
@@ -191,17 +189,16 @@ class PointSLAM:
         return [list(ids) for ids in self._associations]
 
     def variance_bounds(self) -> dict[str, float]:
-        """Each landmark's marginal variance per axis as last known, a bound above the exact one: a
-        marginal variance only shrinks as constraints are added. Known at a landmark's first sighting
-        (p_k's variance plus the sighting's) and made exact whenever the landmark is a candidate
+        """Each landmark's marginal variance per axis as last known (``variance_bound``), a bound above the
+        exact one: a marginal variance only shrinks as constraints are added. Known at a landmark's first
+        sighting (p_k's variance plus the sighting's) and made exact whenever the landmark is a candidate
         (:meth:`tighten`), so nothing here grows with the map (the exact read over a dense prior costs
         O(L |a|) a step, over a sparse one a factorization of the whole problem)."""
-        return self._bounds
+        return dict(zip(self.landmark_ids, self.variance_bound.tolist(), strict=True))
 
-    def tighten(self, ids: Sequence[str], variances: np.ndarray) -> None:
-        """Record the exact marginal variances of these landmarks (read at the same estimate)."""
-        for i, v in zip(ids, variances.tolist(), strict=True):
-            self._bounds[i] = min(self._bounds[i], v)
+    def tighten(self, landmarks: np.ndarray, variances: np.ndarray) -> None:
+        """Record the exact marginal variances of these landmarks (indices in first-sighting order)."""
+        self.variance_bound[landmarks] = np.minimum(self.variance_bound[landmarks], variances)
 
     def poses(self) -> np.ndarray:
         return self.graph.poses()
