@@ -559,7 +559,7 @@ def decision_cost(names: tuple[str, ...] = ("W2", "W3", "W4"), window: int = 200
     from engine import WORKLOADS
 
     lines = ["\ndecision cost through the engine against the map's size (the last steps of each workload with "
-             f"ids removed, the {window} before them with ids)",
+             f"ids removed, the {window} before them with ids; CPU time per step)",
              "| workload | landmarks | ids known p50 ms | ids removed p50 ms | p99 ms | decided as the ids say |",
              "|---|---|---|---|---|---|"]
     for name in names:
@@ -578,9 +578,9 @@ def decision_cost(names: tuple[str, ...] = ("W2", "W3", "W4"), window: int = 200
                 continue
             if k >= n - window:
                 raw = {"measurements": [[None, *m[1:]] for m in measurements], "motion": motion}
-            t = time.perf_counter()
+            t = time.process_time()  # CPU time: on a shared machine wall time mostly measures the others
             slam.step(raw)
-            (without if k >= n - window else with_ids).append(time.perf_counter() - t)
+            (without if k >= n - window else with_ids).append(time.process_time() - t)
         for given, (measurements, _) in zip(slam.associations()[-window:], w.data[-window:], strict=True):
             right += sum(g == str(m[0]) for g, m in zip(given, measurements, strict=True))
             seen += len(measurements)
