@@ -335,3 +335,39 @@ def test_the_variance_bounds_lie_above_the_dense_inverse_and_a_decided_candidate
         pose = pose + np.array(raw["motion"])
     assert tightened > 10
     assert slam.graph.sparse == (sparse_above == 0)
+
+
+@pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
+def test_an_engine_rebuilt_from_the_decided_steps_decides_the_next_ones_alike(sparse_above: int) -> None:
+    """Replay decides nothing, so a rebuilt engine's variance bounds are looser (never tightened): it must
+    still give the next steps the same ids and the same floats as the engine that decided the first ones."""
+    model = cast(PointModel, parse_settings(SETTINGS))
+    s = model.settings
+    engines = []
+    for _ in range(2):
+        slam = model.new()
+        slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
+                               noise_model=s.noise_model, active_limit=6, sparse_above=sparse_above)
+        engines.append(slam)
+    deciding, rebuilt = engines
+    rng = np.random.default_rng(8)
+    truth = rng.uniform(-8, 8, (10, 2))
+    pose = np.zeros(2)
+    raws = []
+    for _ in range(60):
+        seen = rng.choice(10, 3, replace=False)
+        raws.append({"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
+                     "motion": list(map(float, rng.normal(0, 0.5, 2)))})
+        pose = pose + np.array(raws[-1]["motion"])
+    for raw in raws[:40]:
+        [resolved] = model.resolve(deciding, [model.parse_step(raw)])
+        deciding.apply(resolved.step)
+        rebuilt.apply(resolved.step)  # as a replay applies a stored decision
+    assert (rebuilt.variance_bound >= deciding.variance_bound).all()
+    assert (rebuilt.variance_bound > deciding.variance_bound).any()  # looser: the case under test
+    for raw in raws[40:]:
+        deciding.step(raw)
+        rebuilt.step(raw)
+    assert rebuilt.associations()[40:] == deciding.associations()[40:]
+    assert np.array_equal(rebuilt.poses(), deciding.poses())
+    assert rebuilt.landmarks() == deciding.landmarks()
