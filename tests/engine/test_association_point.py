@@ -39,6 +39,26 @@ def blocks(slam: GraphSLAM | PointSLAM, sigma: np.ndarray, ids: Sequence[Hashabl
     return [2 * (n - 1)] + [2 * (n + order.index(i)) for i in ids]
 
 
+def engine(model: PointModel, sparse_above: int) -> PointSLAM:
+    """The model's engine over a small active set, its prior sparse past ``sparse_above`` landmarks."""
+    slam, s = model.new(), model.settings
+    slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
+                           noise_model=s.noise_model, active_limit=6, sparse_above=sparse_above)
+    return slam
+
+
+def walk(rng: np.random.Generator, truth: np.ndarray, steps: int) -> list[dict[str, Any]]:
+    """Steps of a random walk that sights 3 of the landmarks ``truth`` each step, every id null."""
+    pose, raws = np.zeros(2), []
+    for _ in range(steps):
+        seen = rng.choice(len(truth), 3, replace=False)
+        motion = rng.normal(0, 0.5, 2)
+        raws.append({"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
+                     "motion": list(map(float, motion))})
+        pose = pose + motion
+    return raws
+
+
 @pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
 def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_nothing(sparse_above: int) -> None:
     rng = np.random.default_rng(3)
@@ -272,20 +292,9 @@ def test_over_a_sparse_prior_the_decisions_are_the_dense_ones_without_reading_ev
     """Past SPARSE_ABOVE landmarks the candidates' σ is a bound (the variance as last known): a true bound
     lets through every landmark the exact one does, so the decisions are the same."""
     model = cast(PointModel, parse_settings(SETTINGS))
-    dense_slam, sparse_slam = model.new(), model.new()
-    s = model.settings
-    sparse_slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
-                                  noise_model=s.noise_model, active_limit=6, sparse_above=0)
+    dense_slam, sparse_slam = model.new(), engine(model, 0)
     rng = np.random.default_rng(11)
-    truth = rng.uniform(-6, 6, (7, 2))
-    pose = np.zeros(2)
-    raws = []
-    for _ in range(40):
-        seen = rng.choice(7, 3, replace=False)
-        motion = rng.normal(0, 0.5, 2)
-        raws.append({"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
-                     "motion": list(map(float, motion))})
-        pose = pose + motion
+    raws = walk(rng, rng.uniform(-6, 6, (7, 2)), 40)
     for raw in raws:
         dense_slam.step(raw)
     calls = []
@@ -308,18 +317,10 @@ def test_the_variance_bounds_lie_above_the_dense_inverse_and_a_decided_candidate
     fall below a landmark's marginal variance from a dense inverse of Ω, and equal it for the landmarks that
     were candidates of the last decision (read at the estimate before that step)."""
     model = cast(PointModel, parse_settings(SETTINGS))
-    slam = model.new()
-    s = model.settings
-    slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
-                           noise_model=s.noise_model, active_limit=6, sparse_above=sparse_above)
+    slam = engine(model, sparse_above)
     rng = np.random.default_rng(5)
-    truth = rng.uniform(-8, 8, (9, 2))
-    pose = np.zeros(2)
     tightened = 0
-    for _ in range(40):
-        seen = rng.choice(9, 3, replace=False)
-        raw = {"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
-               "motion": list(map(float, rng.normal(0, 0.5, 2)))}
+    for raw in walk(rng, rng.uniform(-8, 8, (9, 2)), 40):
         ids = slam.landmark_ids
         before = dict(slam.variance_bounds())
         if ids:
@@ -332,7 +333,6 @@ def test_the_variance_bounds_lie_above_the_dense_inverse_and_a_decided_candidate
             if after[i] < before[i]:  # tightened by this decision: the exact variance before the step
                 assert abs(after[i] - exact[i]) < 1e-9
                 tightened += 1
-        pose = pose + np.array(raw["motion"])
     assert tightened > 10
     assert slam.graph.sparse == (sparse_above == 0)
 
@@ -342,23 +342,9 @@ def test_an_engine_rebuilt_from_the_decided_steps_decides_the_next_ones_alike(sp
     """Replay decides nothing, so a rebuilt engine's variance bounds are looser (never tightened): it must
     still give the next steps the same ids and the same floats as the engine that decided the first ones."""
     model = cast(PointModel, parse_settings(SETTINGS))
-    s = model.settings
-    engines = []
-    for _ in range(2):
-        slam = model.new()
-        slam.graph = GraphSLAM(s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose,
-                               noise_model=s.noise_model, active_limit=6, sparse_above=sparse_above)
-        engines.append(slam)
-    deciding, rebuilt = engines
+    deciding, rebuilt = engine(model, sparse_above), engine(model, sparse_above)
     rng = np.random.default_rng(8)
-    truth = rng.uniform(-8, 8, (10, 2))
-    pose = np.zeros(2)
-    raws = []
-    for _ in range(60):
-        seen = rng.choice(10, 3, replace=False)
-        raws.append({"measurements": [[None, *map(float, truth[j] - pose + rng.normal(0, SIGMA, 2))] for j in seen],
-                     "motion": list(map(float, rng.normal(0, 0.5, 2)))})
-        pose = pose + np.array(raws[-1]["motion"])
+    raws = walk(rng, rng.uniform(-8, 8, (10, 2)), 60)
     for raw in raws[:40]:
         [resolved] = model.resolve(deciding, [model.parse_step(raw)])
         deciding.apply(resolved.step)
