@@ -463,7 +463,7 @@ def identify(
     z: np.ndarray,
     noise: np.ndarray,
     new: Sequence[str],
-    joint_covariance: Callable[[list[str]], np.ndarray],
+    joint_covariance: Callable[[np.ndarray], np.ndarray],
     named: Collection[str] = (),
     probability: float = GATE_PROBABILITY,
     new_probability: float = NEW_PROBABILITY,
@@ -475,10 +475,11 @@ def identify(
 
     ``known``: the landmarks' ids in the order of first sighting, with their ``means`` (L, 2) and a
     bound ``sd`` (L,) above each one's largest marginal σ, the candidates :func:`gated` (``slack`` 0)
-    or :func:`candidates` with that ``slack``; ``joint_covariance``
-    (ids) the covariance of (x_r, l_ids), read only for the candidates, so that the decision grows with
-    the landmarks near the sightings. ``named``: landmarks another sighting of the step names (mutual
-    exclusion: never paired, yet counted for the aside rule). ``joint=False``: nearest neighbour.
+    or :func:`candidates` with that ``slack``; ``joint_covariance(at)`` the covariance of (x_r, the
+    landmarks at positions ``at`` of ``known``), read only for the candidates, so that the decision
+    grows with the landmarks near the sightings. ``named``: landmarks another sighting of the step
+    names (mutual exclusion: never paired, yet counted for the aside rule). ``joint=False``: nearest
+    neighbour.
     """
     if not len(known) or not len(z):
         return list(new)
@@ -487,7 +488,7 @@ def identify(
     chosen = [known[c] for c in at.tolist()]
     if not chosen:
         return list(new)
-    problem = Linearized.build(model, pose, means[at], joint_covariance(chosen), z, noise)
+    problem = Linearized.build(model, pose, means[at], joint_covariance(at), z, noise)
     taken = [c for c, j in enumerate(chosen) if j in named]
     decision = associate(problem, probability, new_probability, joint, taken)
     return [made if j is None and not kept else None if j is None else chosen[j]

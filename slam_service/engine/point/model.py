@@ -79,12 +79,18 @@ class PointModel:
         if known:
             z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
             noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
-            means = slam.landmarks(known)
-            variances = slam.variance_bounds()
+            pose = np.array(graph.pose())
+            means = np.array(list(graph.landmarks().values()))  # in first-sighting order, as ``known``
+
+            def joint_covariance(at: np.ndarray) -> np.ndarray:
+                """The exact covariance of (p_k, the candidates ``at``), which also makes their bounds exact."""
+                joint = graph.joint_covariance([known[c] for c in at.tolist()])
+                slam.tighten(at, np.diag(joint)[2::2])
+                return joint
+
             decided = association.identify(
-                association.LINEAR, np.array(graph.pose()), graph.pose_covariance(), known,
-                np.array([means[j] for j in known]), np.sqrt([variances[j] for j in known]), z, noise,
-                decided, graph.joint_covariance, named,  # type: ignore[arg-type]  # text ids
+                association.LINEAR, pose, graph.pose_covariance(), known, means, np.sqrt(slam.variance_bound),
+                z, noise, decided, joint_covariance, named,  # type: ignore[arg-type]  # text ids
                 s.association_probability, s.new_landmark_probability, slack=1.0,
             )
         for i, given in zip(unnamed, decided, strict=True):
@@ -127,7 +133,8 @@ class PointSLAM:
             s.world_size, s.motion_noise, s.measurement_noise, initial_pose=s.initial_pose, noise_model=s.noise_model
         )
         self._associations: list[list[str | None]] = []
-        self._bounds: dict[str, float] = {}  # each landmark's marginal variance as last known: it only shrinks
+        # per landmark (first-sighting order) its marginal variance per axis as last known: it only shrinks
+        self.variance_bound = np.empty(0)
 
     @property
     def steps(self) -> int:
@@ -141,12 +148,12 @@ class PointSLAM:
         """Apply a parsed step; its sightings without ids are decided first (the model's resolve)."""
         if step.unnamed:
             step = self.model.resolve(self, [step])[0].step
-        made = [m for m in step.measurements if m.landmark not in self._bounds]
-        if made:  # a new landmark's variance now: p_k's and the sighting's
-            pose = self.graph.pose_variance()
-            for m in made:
-                self._bounds.setdefault(m.landmark, pose + m.variance)  # type: ignore[arg-type]  # text ids
+        before, pose = len(self.graph.landmark_ids), self.graph.pose_variance()
         pose_k1 = self.graph.apply(step)
+        made = self.graph.landmark_ids[before:]
+        if made:  # a new landmark's variance now: p_k's and that of its first sighting in the step
+            first = {m.landmark: m.variance for m in reversed(step.measurements)}
+            self.variance_bound = np.concatenate([self.variance_bound, [pose + first[i] for i in made]])
         self._associations.append(step.associations())  # type: ignore[arg-type]  # text ids
         return pose_k1
 
@@ -159,13 +166,16 @@ class PointSLAM:
         return [list(ids) for ids in self._associations]
 
     def variance_bounds(self) -> dict[str, float]:
-        """Each landmark's marginal variance per axis, or a bound above it: exact over a dense prior
-        (O(L |a|)); over a sparse one, where exact costs a factorization of the whole problem, the
-        variance as last known (exact at the last dense read, else at the landmark's first sighting),
-        since a marginal variance only shrinks as constraints are added."""
-        if not self.graph.sparse:
-            self._bounds = {i: float(c[0, 0]) for i, c in self.landmark_covariances().items()}
-        return self._bounds
+        """Each landmark's marginal variance per axis as last known (``variance_bound``), a bound above the
+        exact one: a marginal variance only shrinks as constraints are added. Known at a landmark's first
+        sighting (p_k's variance plus the sighting's) and made exact whenever the landmark is a candidate
+        (:meth:`tighten`), so nothing here grows with the map (the exact read over a dense prior costs
+        O(L |a|) a step, over a sparse one a factorization of the whole problem)."""
+        return dict(zip(self.landmark_ids, self.variance_bound.tolist(), strict=True))
+
+    def tighten(self, landmarks: np.ndarray, variances: np.ndarray) -> None:
+        """Record the exact marginal variances of these landmarks (indices in first-sighting order)."""
+        self.variance_bound[landmarks] = np.minimum(self.variance_bound[landmarks], variances)
 
     def poses(self) -> np.ndarray:
         return self.graph.poses()

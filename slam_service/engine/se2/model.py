@@ -91,7 +91,8 @@ class SE2Model:
             decided = association.identify(
                 RANGE_BEARING, slam.graph.poses[slam.steps].copy(), slam.pose_covariance(), known,
                 slam.graph.landmarks.copy(), slam.landmark_sd(), z, noise, decided,  # type: ignore[arg-type]
-                slam.joint_covariance, named, s.association_probability, s.new_landmark_probability, joint=joint,
+                lambda at: slam.joint_covariance([known[c] for c in at.tolist()]), named,
+                s.association_probability, s.new_landmark_probability, joint=joint,
             )
         for i, given in zip(unnamed, decided, strict=True):
             ids[i] = given
