@@ -528,7 +528,7 @@ def decision_cost(names: tuple[str, ...] = ("W2", "W3", "W4"), window: int = 200
     W2, W3, W4 sent with ids until ``window`` steps before the end, the last ``window`` steps with every
     id removed (``slam.step``: resolve, then apply), beside the ``window`` steps before them with ids."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from engine import WORKLOADS
+    from engine import WORKLOADS  # type: ignore[import-not-found]  # beside this file, put on the path above
 
     lines = ["\ndecision cost through the engine against the map's size (the last steps of each workload with "
              f"ids removed, the {window} before them with ids; CPU time per step)",
