@@ -13,20 +13,30 @@ always, every candidate whenever the solver has evaluated the error at the estim
 check (each relinearization, and every 1st to 4th solve: between those the estimate is the
 quadratic model's, which the solver vouched for). When none contradicts its gate (an inlier above
 it, an outlier below) nothing more is done: on clean data, every step, so that ``tls`` there is
-the computation without a kernel plus a pass over the residuals when the solver made one. Else
-graduated non-convexity (Yang, Antonante, Tzoumas, Carlone 2020, TLS case) decides an *active
-set* jointly on the engine's own solver: the step's new candidates, the candidates that crossed
-their gate, and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure
-rejected alone must be able to come back with the next closures of its loop). With every active
-weight 1 first, μ₀ = min c̄²/(2u − c̄²) over the active ones above their gate, then rounds of the
-surrogate's weights
+the computation without a kernel plus a pass over the residuals when the solver made one. Else an
+*active set* A is decided jointly: the step's new candidates, the candidates that crossed their
+gate, and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure
+rejected alone must be able to come back with the next closures of its loop).
+
+A is decided in its innovation space, the rest of the graph held by the solver's kept factor. With
+J the whitened rows of A's factors at the linearization point, H the model's information (A's
+factors in it at their present weights w⁰) and δ = J Δx, the model's minimum at weights w is
+
+    δ(w) = −S (I + D S)⁻¹ D r,   S = J H⁻¹ Jᵀ,   D = diag(w − w⁰)   (Woodbury)
+
+with r A's residuals at the estimate (the model's minimum at w⁰): S costs one forward solve a row
+of J, and a round of GNC on it O(|A|³). Graduated non-convexity (Yang, Antonante, Tzoumas,
+Carlone 2020, TLS case) runs on that problem: every weight 1 first, μ₀ = min c̄²/(2u − c̄²) over
+those above their gate (u_i = ‖r_i + δ_i‖²), then rounds of the surrogate's weights
 
     s = 1 if u ≤ μ/(μ+1) c̄²,   s = 0 if u ≥ (μ+1)/μ c̄²,   s = c̄ √(μ(μ+1)/u) − μ between,
 
-a Gauss-Newton solve, μ ← 1.4 μ, until the weights are binary and the same as the round before.
-The others keep their weights. Decisions are re-checked at the new estimate, at most ``PASSES``
-times a step. A landmark left with no inlier sighting keeps its best one: alone, a sighting of a
-landmark is fitted exactly (u = 0), so it is an inlier at the optimum.
+μ ← 1.4 μ, until the weights are binary and the same as the round before. The decided weights
+change the solver's factor by rank updates and downdates (``Solver.amend``), and A's residuals
+are re-checked at the new estimate: where linearization misled (a decision against its gate), A
+is decided again from there, at most ``PASSES`` times a step. A landmark left with no inlier
+sighting keeps its best one: alone, a sighting of a landmark is fitted exactly (u = 0), so it is
+an inlier at the optimum.
 
 Everything is a function of the steps: no clock, no randomness, rounds bounded by count.
 """
@@ -34,10 +44,12 @@ Everything is a function of the steps: no clock, no randomness, rounds bounded b
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.stats import chi2
 
 from .factors import FactorKind
-from .graph import Checkpoint, FactorGraph
+from .geometry import wrap
+from .graph import Checkpoint, FactorGraph, Values
 from .rows import Rows
 from .solver import Solver
 
@@ -94,30 +106,69 @@ class Decisions:
             if not any((kind.robust.view[kind.n - len(uk):, 0] & (uk > gate)).any()
                        for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)):
                 return
-        for _ in range(PASSES):
-            u = self._squared(graph)
-            self.checked = solver.checks
-            crossed, active = [], []
-            for kind, gate, changed, fresh, uk in zip(self.kinds, self.gates, self.changed, new, u, strict=True):
-                candidate = kind.robust.view[:, 0]
-                inlier = kind.weights.view[:, 0] >= 0.5
-                cross = candidate & np.where(inlier, uk > gate, uk <= gate)
-                recent = candidate & ~inlier & (changed.view[:, 0] >= step - REVIEW)
-                crossed.append(cross)
-                active.append(cross | (candidate & fresh) | recent)
-            if not any(c.any() for c in crossed):
-                return
-            self._gnc(graph, solver, [np.flatnonzero(a) for a in active], step)
+        u = self._squared(graph)
+        self.checked = solver.checks
+        crossed, active = [], []
+        for kind, gate, changed, fresh, uk in zip(self.kinds, self.gates, self.changed, new, u, strict=True):
+            candidate = kind.robust.view[:, 0]
+            inlier = kind.weights.view[:, 0] >= 0.5
+            cross = candidate & np.where(inlier, uk > gate, uk <= gate)
+            recent = candidate & ~inlier & (changed.view[:, 0] >= step - REVIEW)
+            crossed.append(cross)
+            active.append(np.flatnonzero(cross | (candidate & fresh) | recent))
+        if not any(c.any() for c in crossed):
+            return
+        solver.flush(graph)
+        self._jointly(graph, solver, active, step)
         self.checked = solver.checks
 
-    def _set(self, rows: list[np.ndarray], weights: list[np.ndarray], u: list[np.ndarray]) -> None:
-        for kind, r, w in zip(self.kinds, rows, weights, strict=True):
-            if len(r):
-                kind.set_weights(r, w)
-        self._hold_landmarks(u[1])
+    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], step: int) -> None:
+        """GNC-TLS over the ``active`` rows of each candidate kind in their innovation space, the other
+        weights held; applied, re-checked, and decided again where linearization misled."""
+        before = [kind.weights.view[rows, 0].copy() for kind, rows in zip(self.kinds, active, strict=True)]
+        gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
+        # the base: the map without A (a wrong closure accepted by the step's solve may have bent it far
+        # from where A's linearization tells anything), A then decided from there
+        self._apply(graph, solver, active, [np.zeros(len(rows)) for rows in active])
+        for _ in range(PASSES):
+            now = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
+            b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
+            r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # the model's, at the estimate
+            weights = reduced_gnc(r, solver.innovation(jacobian), owner, gates, now, self)
+            self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
+            if self._consistent(graph, active, gates):
+                break
+            solver.reweigh(graph)  # the model misled (the map moved far): relinearized, then A decided again
+            if self._consistent(graph, active, gates):
+                break
+        for kind, rows, was, changed in zip(self.kinds, active, before, self.changed, strict=True):
+            changed.view[rows[kind.weights.view[rows, 0] != was], 0] = step
 
-    def _hold_landmarks(self, u: np.ndarray) -> None:
-        """A landmark whose every sighting has weight 0 gets its best one back at weight 1."""
+    def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
+        """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""
+        held = [kind.weights.view[:, 0].copy() for kind in self.kinds]
+        for kind, rows, w in zip(self.kinds, active, weights, strict=True):
+            if len(rows):
+                kind.set_weights(rows, w)
+        self._hold_landmarks(graph)
+        changes = [np.flatnonzero(kind.weights.view[:, 0] != w) for kind, w in zip(self.kinds, held, strict=True)]
+        if not any(len(c) for c in changes):
+            return
+        b, a, row_of = _stacked(graph, self.kinds, changes, solver.linearization_point)
+        change = np.concatenate([kind.weights.view[c, 0] - w[c] for kind, c, w in
+                                 zip(self.kinds, changes, held, strict=True)])[row_of]
+        solver.amend(graph, a, b, change)
+
+    def _consistent(self, graph: FactorGraph, active: list[np.ndarray], gates: np.ndarray) -> bool:
+        """Whether every factor of ``active`` is on its side of its gate at the estimate."""
+        r, _, owner = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)
+        u = np.bincount(owner, r * r, minlength=len(gates))
+        inlier = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
+        return not np.any(np.where(inlier >= 0.5, u > gates, u <= gates))
+
+    def _hold_landmarks(self, graph: FactorGraph) -> None:
+        """A landmark whose every sighting has weight 0 gets its best one (least u at the estimate) back
+        at weight 1."""
         sightings = self.kinds[1]
         if not sightings.n:
             return
@@ -127,40 +178,87 @@ class Decisions:
         if not free.any():
             return
         rows = np.flatnonzero(free)
-        rows = rows[np.lexsort((u[rows], landmark[rows]))]
+        r, _, owner = _stacked(graph, (sightings,), [rows], graph.variables.values(), jacobians=False)
+        u = np.bincount(owner, r * r, minlength=len(rows))
+        rows = rows[np.lexsort((u, landmark[rows]))]
         first = np.concatenate([[True], landmark[rows][1:] != landmark[rows][:-1]])
         sightings.set_weights(rows[first], np.ones(int(first.sum())))
 
-    def _gnc(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], step: int) -> None:
-        """GNC-TLS over the ``active`` rows of each candidate kind, the other weights held."""
-        before = [kind.weights.view[rows, 0] >= 0.5 for kind, rows in zip(self.kinds, active, strict=True)]
-        weights = [np.ones(len(rows)) for rows in active]
-        self._set(active, weights, self._squared(graph))
-        solver.reweigh(graph)
-        u = self._squared(graph)
-        gates = [np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)]
-        ua, ga = np.concatenate([uk[rows] for uk, rows in zip(u, active, strict=True)]), np.concatenate(gates)
-        above = ua > ga
-        if above.any():
-            mu = float(np.min(ga[above] / (2.0 * ua[above] - ga[above])))
-            previous: np.ndarray | None = None
-            for _ in range(MAX_ROUNDS):
-                self.rounds += 1
-                w = surrogate_weights(ua, ga, mu)
-                split = np.split(w, [len(active[0])])
-                self._set(active, split, u)
-                solver.reweigh(graph)
-                u = self._squared(graph)
-                ua = np.concatenate([uk[rows] for uk, rows in zip(u, active, strict=True)])
-                if (previous is not None and _binary(w) and _binary(previous)
-                        and np.array_equal(np.round(w), np.round(previous))):
-                    break
-                previous = w
-                mu *= MU_STEP
-            binary = [np.round(s) for s in split]
-            if any(not np.array_equal(b, s) for b, s in zip(binary, split, strict=True)):
-                self._set(active, binary, u)
-                solver.reweigh(graph)
-        for kind, rows, was, changed in zip(self.kinds, active, before, self.changed, strict=True):
-            flipped = rows[(kind.weights.view[rows, 0] >= 0.5) != was]
-            changed.view[flipped, 0] = step
+
+def reduced_gnc(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
+                count: Decisions | None = None) -> np.ndarray:
+    """GNC-TLS's binary weights of the factors of an active set in its innovation space (see the
+    module's docstring): ``r`` their whitened residuals stacked, ``s`` = J H⁻¹ Jᵀ, ``owner`` the
+    factor of each row, ``gates`` c̄², ``now`` the weights H holds them at."""
+    eye = np.eye(len(r))
+
+    def squared(w: np.ndarray) -> np.ndarray:
+        d = (w - now)[owner]
+        system = eye + d[:, None] * s
+        try:
+            delta = -s @ np.linalg.solve(system, d * r)
+        except np.linalg.LinAlgError:  # a variable left free by these weights: any of its minima
+            delta = -s @ np.linalg.lstsq(system, d * r, rcond=None)[0]
+        e = r + delta
+        return np.bincount(owner, e * e, minlength=len(gates))
+
+    w = np.ones(len(gates))
+    u = squared(w)
+    above = u > gates
+    if not above.any():
+        return w
+    mu = float(np.min(gates[above] / (2.0 * u[above] - gates[above])))
+    previous: np.ndarray | None = None
+    for _ in range(MAX_ROUNDS):
+        if count is not None:
+            count.rounds += 1
+        w = surrogate_weights(u, gates, mu)
+        u = squared(w)
+        if (previous is not None and _binary(w) and _binary(previous)
+                and np.array_equal(np.round(w), np.round(previous))):
+            break
+        previous = w
+        mu *= MU_STEP
+    return np.round(w)
+
+
+def _offset(graph: FactorGraph, base: Values) -> np.ndarray:
+    """The estimate less ``base`` (headings as angles), by state offset."""
+    out = np.zeros(graph.dim)
+    for block, at in zip(graph.variables.blocks, base, strict=True):
+        d = block.values.view - at
+        for i in block.angles:
+            d[:, i] = wrap(d[:, i])
+        out[block.columns(slice(None))] = d
+    return out
+
+
+def _stacked(graph: FactorGraph, kinds: tuple[FactorKind, ...], rows: list[np.ndarray], values: Values,
+             jacobians: bool = True) -> tuple[np.ndarray, sp.csc_matrix, np.ndarray]:
+    """The whitened residuals of the factors at ``rows`` of each of ``kinds`` at ``values``, stacked
+    (one entry a residual row), A = Jᵀ (state order, a column per residual row; empty without
+    ``jacobians``) and the factor (its place in the stack of ``rows``) of each residual row."""
+    v = graph.variables
+    rs, datas, indices, counts, owners = [], [], [], [], []
+    placed = 0
+    for kind, at in zip(kinds, rows, strict=True):
+        index = kind.index.view[at]
+        args = [values[v.position(key)][index[:, j]] for j, key in enumerate(kind.keys)]
+        info = kind.info.view[at]
+        r, parts = kind.evaluate(args, kind.measured.view[at], jacobians)
+        rs.append((r * info).ravel())
+        owners.append(np.repeat(placed + np.arange(len(at)), kind.residual_width))
+        placed += len(at)
+        if jacobians:
+            assert parts is not None
+            blocks = np.concatenate(parts, axis=2) * info[:, :, None]
+            cols = np.concatenate([v.block(key).columns(index[:, j]) for j, key in enumerate(kind.keys)], axis=1)
+            datas.append(blocks.ravel())
+            indices.append(np.broadcast_to(cols[:, None, :], blocks.shape).ravel())
+            counts.append(np.full(len(at) * kind.residual_width, blocks.shape[2]))
+    r = np.concatenate(rs)
+    if not jacobians:
+        return r, sp.csc_matrix((graph.dim, 0)), np.concatenate(owners)
+    indptr = np.concatenate([[0], np.cumsum(np.concatenate(counts))])
+    a = sp.csc_matrix((np.concatenate(datas), np.concatenate(indices), indptr), shape=(graph.dim, len(r)))
+    return r, a, np.concatenate(owners)

@@ -97,11 +97,14 @@ class Solver:
             self.relinearize(graph)
             return
         self.pending = None
-        delta = -self.factor(self.gradient)
-        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
+        delta = self._solve(graph)
         self.unverified += 1
-        if self.unverified < self.interval:
-            return
+        if self.unverified >= self.interval:
+            self._verify(graph, delta)
+
+    def _verify(self, graph: FactorGraph, delta: np.ndarray) -> None:
+        """The error at the estimate x̄ ⊕ δ against the bound: relinearized beyond 1 + τ of it; the
+        interval to the next evaluation doubled or halved by the slack."""
         model = self.model_error + 0.5 * float(self.gradient @ delta)
         # IRLS's model lies above a robust loss (its majorizer): then only L bounds the optimum
         bound = self.lower_bound if graph.robust else max(self.lower_bound, model)
@@ -115,6 +118,52 @@ class Solver:
             self.interval = min(2 * self.interval, MAX_INTERVAL)
         elif slack > 0.75 * self.tolerance:  # the margin is going: look sooner
             self.interval = max(self.interval // 2, 1)
+
+    def flush(self, graph: FactorGraph) -> None:
+        """The factors of steps of leaves only into the factor, so that it holds every factor and the
+        estimate is its model's minimum (what ``innovation`` and ``amend`` assume)."""
+        if self.pending is None:
+            return
+        try:
+            self._add(graph, self.pending)
+        except CholmodError:
+            self.relinearize(graph)
+            return
+        self.pending = None
+        self._solve(graph)
+
+    def innovation(self, a: sp.csc_matrix) -> np.ndarray:
+        """S = Aᵀ H⁻¹ A for A = Jᵀ (state order, a column per row of J) at the kept factor: with
+        H = P'ᵀ L D Lᵀ P', S = Bᵀ D⁻¹ B where B = L⁻¹ P' A (forward solves only, one per column)."""
+        b = self.factor.solve_L(self.factor.apply_P(self._ordered(a).toarray()), use_LDLt_decomposition=True)
+        s: np.ndarray = b.T @ self.factor.solve_D(b)
+        return 0.5 * (s + s.T)
+
+    def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray) -> None:
+        """Rows of the model (A = Jᵀ in state order and b, whitened, at x̄) have their weights changed by
+        Δw (after the factor kinds' weights were set): H += A ΔW Aᵀ (cholmod_updown, the increases
+        first so that H stays positive definite), g += A ΔW b, Σρ(x̄) += ½ Σ Δw b²; the estimate
+        becomes the model's minimum. A lower weight lowers the optimum: F*' ≥ F* − Σ |Δw| ½ ‖r_i(x*')‖²
+        over the lowered rows, so L drops by that at the new estimate (the model's rows there); the
+        error is evaluated there, as after a step's solve. If CHOLMOD refuses (H no longer positive definite), H is
+        relinearized with the new weights."""
+        ordered = self._ordered(a)
+        try:
+            for rows, subtract in ((np.flatnonzero(change > 0.0), False), (np.flatnonzero(change < 0.0), True)):
+                if len(rows):
+                    root = sp.diags(np.sqrt(np.abs(change[rows])))
+                    self.factor.update_inplace((ordered[:, rows] @ root).tocsc(), subtract=subtract)
+        except CholmodError:
+            self.reweigh(graph)
+            return
+        self.gradient += ordered @ (change * b)
+        self.model_error += 0.5 * float(change @ (b * b))
+        delta = self._solve(graph)
+        lowered = np.flatnonzero(change < 0.0)
+        model = b[lowered] + a[:, lowered].T @ delta[self.position[: graph.dim]]
+        self.lower_bound = max(0.0, self.lower_bound - 0.5 * float(-change[lowered] @ (model * model)))
+        self.interval = 1
+        self._verify(graph, delta)
 
     def reweigh(self, graph: FactorGraph) -> None:
         """After factors' weights s_i changed: a lower weight lowers the optimum, so L bounds it no
@@ -137,6 +186,17 @@ class Solver:
 
     def _lin(self) -> Values:
         return tuple(rows.view for rows in self.lin)
+
+    @property
+    def linearization_point(self) -> Values:
+        """x̄: where every factor of the model is linearized."""
+        return self._lin()
+
+    def _solve(self, graph: FactorGraph) -> np.ndarray:
+        """δ = -H⁻¹g, the estimate x̄ ⊕ δ; δ (in the factor's order) returned."""
+        delta: np.ndarray = -self.factor(self.gradient)
+        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
+        return delta
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
         """The factors after ``since`` into the model at x̄, and the new variables' placeholders out."""
