@@ -57,6 +57,7 @@ MU_STEP = 1.4
 MAX_ROUNDS = 100
 PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 20  # steps an outlier stays in the active set after its decision changed
+CONTESTED = 4  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -108,24 +109,41 @@ class Decisions:
                 return
         u = self._squared(graph)
         self.checked = solver.checks
-        crossed, active = [], []
-        for kind, gate, changed, fresh, uk in zip(self.kinds, self.gates, self.changed, new, u, strict=True):
-            candidate = kind.robust.view[:, 0]
-            inlier = kind.weights.view[:, 0] >= 0.5
-            cross = candidate & np.where(inlier, uk > gate, uk <= gate)
-            recent = candidate & ~inlier & (changed.view[:, 0] >= step - REVIEW)
-            crossed.append(cross)
-            active.append(np.flatnonzero(cross | (candidate & fresh) | recent))
-        if not any(c.any() for c in crossed):
+        bent = self._crossed(u)
+        if not any(c.any() for c in bent):
             return
         solver.flush(graph)
-        self._jointly(graph, solver, active, step)
+        before = [kind.weights.view[:, 0].copy() for kind in self.kinds]
+        fresh = [kind.robust.view[:, 0] & f for kind, f in zip(self.kinds, new, strict=True)]
+        # the step's new candidates out first: a wrong closure accepted by the step's solve bends the map,
+        # and what crossed its gate is judged on the map without them
+        self._apply(graph, solver, [np.flatnonzero(f) for f in fresh], [np.zeros(int(f.sum())) for f in fresh])
+        active = []
+        for kind, changed, cross, f, b, uk in zip(self.kinds, self.changed, self._crossed(self._squared(graph)),
+                                                  fresh, bent, u, strict=True):
+            outlier = kind.weights.view[:, 0] < 0.5
+            recent = kind.robust.view[:, 0] & outlier & (changed.view[:, 0] >= step - REVIEW)
+            # the old inliers the new candidates push furthest beyond their gates: they contest them
+            pushed = np.flatnonzero(b & ~f & ~outlier)
+            contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
+            active.append(np.union1d(np.flatnonzero(cross | f | recent), contested))
+        self._jointly(graph, solver, active)
+        for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
+            changed.view[kind.weights.view[:, 0] != was, 0] = step
         self.checked = solver.checks
 
-    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], step: int) -> None:
+    def _crossed(self, u: list[np.ndarray]) -> list[np.ndarray]:
+        """Per candidate kind, the candidates on the wrong side of their gate at squared residuals ``u``:
+        an inlier above it, an outlier within it."""
+        out = []
+        for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True):
+            inlier = kind.weights.view[:, 0] >= 0.5
+            out.append(kind.robust.view[:, 0] & np.where(inlier, uk > gate, uk <= gate))
+        return out
+
+    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray]) -> None:
         """GNC-TLS over the ``active`` rows of each candidate kind in their innovation space, the other
         weights held; applied, re-checked, and decided again where linearization misled."""
-        before = [kind.weights.view[rows, 0].copy() for kind, rows in zip(self.kinds, active, strict=True)]
         gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
         # the base: the map without A (a wrong closure accepted by the step's solve may have bent it far
         # from where A's linearization tells anything), A then decided from there
@@ -141,8 +159,6 @@ class Decisions:
             solver.reweigh(graph)  # the model misled (the map moved far): relinearized, then A decided again
             if self._consistent(graph, active, gates):
                 break
-        for kind, rows, was, changed in zip(self.kinds, active, before, self.changed, strict=True):
-            changed.view[rows[kind.weights.view[rows, 0] != was], 0] = step
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""

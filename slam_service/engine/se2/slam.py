@@ -103,6 +103,7 @@ class SE2SLAM:
             self.solver.settle(g, checkpoint, leaves)
             if self.tls is not None:
                 self.tls.decide(g, self.solver, k, checkpoint)
+            self.solver.verify(g)
         except BaseException:  # nothing of the step stays (e.g. CHOLMOD gave up, or an interrupt)
             self.solver.forget(checkpoint)
             self._undo(checkpoint)

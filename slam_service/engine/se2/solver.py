@@ -68,6 +68,8 @@ class Solver:
         self.lin: list[Rows] = []  # x̄, one block of rows a variable kind
         self.pending: Checkpoint | None = None  # where the factors and variables not in the factor yet begin
         self.unverified = 0  # solves since the error was last evaluated
+        self.due: np.ndarray | None = None  # δ of a solve whose error is to be evaluated (``verify``)
+        self.amended = False  # whether weights changed since the last relinearization
         self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
         self.checks = 0  # evaluations of the error at the estimate (each relinearization's included)
@@ -100,6 +102,14 @@ class Solver:
         delta = self._solve(graph)
         self.unverified += 1
         if self.unverified >= self.interval:
+            self.due = delta
+
+    def verify(self, graph: FactorGraph) -> None:
+        """The error evaluated at the estimate if the interval says so (``settle`` leaves it due, so that
+        the outlier decisions can change the weights first: a wrong closure in the model would
+        otherwise be relinearized into the map before it is rejected)."""
+        if self.due is not None:
+            delta, self.due = self.due, None
             self._verify(graph, delta)
 
     def _verify(self, graph: FactorGraph, delta: np.ndarray) -> None:
@@ -112,7 +122,11 @@ class Solver:
         self.checks += 1
         self.unverified = 0
         slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
-        if self.error > (1.0 + self.tolerance) * bound + FLOOR:
+        # after weights changed (``amend``) L bounds the optimum no more and the model's minimum does only
+        # where the model predicts the error: a model that misses it by τ/2 is relinearized
+        missed = self.amended and abs(self.error - model) > 0.5 * self.tolerance * model + FLOOR
+        self.amended = False
+        if missed or self.error > (1.0 + self.tolerance) * bound + FLOOR:
             self.relinearize(graph)
         elif slack < 0.5 * self.tolerance:  # as good as a relinearization leaves it: look again later
             self.interval = min(2 * self.interval, MAX_INTERVAL)
@@ -130,7 +144,9 @@ class Solver:
             self.relinearize(graph)
             return
         self.pending = None
-        self._solve(graph)
+        delta = self._solve(graph)
+        if self.due is not None:
+            self.due = delta
 
     def innovation(self, a: sp.csc_matrix) -> np.ndarray:
         """S = Aᵀ H⁻¹ A for A = Jᵀ (state order, a column per row of J) at the kept factor: with
@@ -145,7 +161,7 @@ class Solver:
         first so that H stays positive definite), g += A ΔW b, Σρ(x̄) += ½ Σ Δw b²; the estimate
         becomes the model's minimum. A lower weight lowers the optimum: F*' ≥ F* − Σ |Δw| ½ ‖r_i(x*')‖²
         over the lowered rows, so L drops by that at the new estimate (the model's rows there); the
-        error is evaluated there, as after a step's solve. If CHOLMOD refuses (H no longer positive definite), H is
+        error is due there, as after a step's solve. If CHOLMOD refuses (H no longer positive definite), H is
         relinearized with the new weights."""
         ordered = self._ordered(a)
         try:
@@ -163,7 +179,8 @@ class Solver:
         model = b[lowered] + a[:, lowered].T @ delta[self.position[: graph.dim]]
         self.lower_bound = max(0.0, self.lower_bound - 0.5 * float(-change[lowered] @ (model * model)))
         self.interval = 1
-        self._verify(graph, delta)
+        self.due = delta
+        self.amended = True
 
     def reweigh(self, graph: FactorGraph) -> None:
         """After factors' weights s_i changed: a lower weight lowers the optimum, so L bounds it no
@@ -183,6 +200,7 @@ class Solver:
             rows.truncate(n)
         self.factor = None
         self.pending = None
+        self.due = None
 
     def _lin(self) -> Values:
         return tuple(rows.view for rows in self.lin)
@@ -334,6 +352,8 @@ class Solver:
         self.error = error
         self.lower_bound = bound
         self.pending = None
+        self.due = None
+        self.amended = False
         self.unverified = 0
         self.interval = 1
 
