@@ -109,24 +109,20 @@ class Decisions:
                 return
         u = self._squared(graph)
         self.checked = solver.checks
-        bent = self._crossed(u)
-        if not any(c.any() for c in bent):
+        crossed = self._crossed(u)
+        if not any(c.any() for c in crossed):
             return
         solver.flush(graph)
         before = [kind.weights.view[:, 0].copy() for kind in self.kinds]
-        fresh = [kind.robust.view[:, 0] & f for kind, f in zip(self.kinds, new, strict=True)]
-        # the step's new candidates out first: a wrong closure accepted by the step's solve bends the map,
-        # and what crossed its gate is judged on the map without them
-        self._apply(graph, solver, [np.flatnonzero(f) for f in fresh], [np.zeros(int(f.sum())) for f in fresh])
         active = []
-        for kind, changed, cross, f, b, uk in zip(self.kinds, self.changed, self._crossed(self._squared(graph)),
-                                                  fresh, bent, u, strict=True):
+        for kind, changed, cross, fresh, uk in zip(self.kinds, self.changed, crossed, new, u, strict=True):
+            fresh = fresh & kind.robust.view[:, 0]
             outlier = kind.weights.view[:, 0] < 0.5
-            recent = kind.robust.view[:, 0] & outlier & (changed.view[:, 0] >= step - REVIEW)
-            # the old inliers the new candidates push furthest beyond their gates: they contest them
-            pushed = np.flatnonzero(b & ~f & ~outlier)
+            recent = outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW)
+            # of the old inliers pushed beyond their gates (by the new candidates, mostly), the furthest
+            pushed = np.flatnonzero(cross & ~fresh & ~outlier)
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
-            active.append(np.union1d(np.flatnonzero(cross | f | recent), contested))
+            active.append(np.union1d(np.flatnonzero(fresh | recent | (cross & outlier)), contested))
         self._jointly(graph, solver, active)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
             changed.view[kind.weights.view[:, 0] != was, 0] = step
@@ -145,9 +141,6 @@ class Decisions:
         """GNC-TLS over the ``active`` rows of each candidate kind in their innovation space, the other
         weights held; applied, re-checked, and decided again where linearization misled."""
         gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
-        # the base: the map without A (a wrong closure accepted by the step's solve may have bent it far
-        # from where A's linearization tells anything), A then decided from there
-        self._apply(graph, solver, active, [np.zeros(len(rows)) for rows in active])
         for _ in range(PASSES):
             now = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
@@ -173,7 +166,11 @@ class Decisions:
         b, a, row_of = _stacked(graph, self.kinds, changes, solver.linearization_point)
         change = np.concatenate([kind.weights.view[c, 0] - w[c] for kind, c, w in
                                  zip(self.kinds, changes, held, strict=True)])[row_of]
-        solver.amend(graph, a, b, change)
+        seen = solver.bounded
+        assert seen is not None  # the solver has a factor: it relinearized once
+        bounded = np.concatenate([c < seen.factors[graph.kinds.index(kind)]
+                                  for kind, c in zip(self.kinds, changes, strict=True)])[row_of]
+        solver.amend(graph, a, b, change, bounded)
 
     def _consistent(self, graph: FactorGraph, active: list[np.ndarray], gates: np.ndarray) -> bool:
         """Whether every factor of ``active`` is on its side of its gate at the estimate."""

@@ -70,6 +70,7 @@ class Solver:
         self.unverified = 0  # solves since the error was last evaluated
         self.due: np.ndarray | None = None  # δ of a solve whose error is to be evaluated (``verify``)
         self.amended = False  # whether weights changed since the last relinearization
+        self.bounded: Checkpoint | None = None  # the graph as the last relinearization saw it (L bounds it)
         self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
         self.checks = 0  # evaluations of the error at the estimate (each relinearization's included)
@@ -155,14 +156,21 @@ class Solver:
         s: np.ndarray = b.T @ self.factor.solve_D(b)
         return 0.5 * (s + s.T)
 
-    def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray) -> None:
+    def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray,
+              bounded: np.ndarray) -> None:
         """Rows of the model (A = Jᵀ in state order and b, whitened, at x̄) have their weights changed by
         Δw (after the factor kinds' weights were set): H += A ΔW Aᵀ (cholmod_updown, the increases
         first so that H stays positive definite), g += A ΔW b, Σρ(x̄) += ½ Σ Δw b²; the estimate
-        becomes the model's minimum. A lower weight lowers the optimum: F*' ≥ F* − Σ |Δw| ½ ‖r_i(x*')‖²
-        over the lowered rows, so L drops by that at the new estimate (the model's rows there); the
-        error is due there, as after a step's solve. If CHOLMOD refuses (H no longer positive definite), H is
-        relinearized with the new weights."""
+        becomes the model's minimum.
+
+        A lower weight lowers the optimum, where L was taken with the row in the graph (``bounded``:
+        its factor is older than the last relinearization; L bounds the graph of then, and a row
+        added since, at whatever weight, only raises the optimum above it). For those rows
+        F*' ≥ F* − Σ |Δw| ½ ‖r_i(x*')‖², so L drops by that at the new estimate (the model's rows
+        there). The error is due there, and the model must predict it (``_verify``): a large change
+        of the map by a change of weights is where the model's minimum, which the check takes as a
+        bound beside L, is furthest from the optimum. If CHOLMOD refuses (H no longer positive
+        definite), H is relinearized with the new weights."""
         ordered = self._ordered(a)
         try:
             for rows, subtract in ((np.flatnonzero(change > 0.0), False), (np.flatnonzero(change < 0.0), True)):
@@ -175,7 +183,7 @@ class Solver:
         self.gradient += ordered @ (change * b)
         self.model_error += 0.5 * float(change @ (b * b))
         delta = self._solve(graph)
-        lowered = np.flatnonzero(change < 0.0)
+        lowered = np.flatnonzero((change < 0.0) & bounded)
         model = b[lowered] + a[:, lowered].T @ delta[self.position[: graph.dim]]
         self.lower_bound = max(0.0, self.lower_bound - 0.5 * float(-change[lowered] @ (model * model)))
         self.interval = 1
@@ -297,6 +305,7 @@ class Solver:
         """Gauss-Newton on everything at the estimate, reordered; the last linearization is kept."""
         self.solves += 1
         self.checks += 1
+        self.bounded = graph.checkpoint()
         damping = base = 0.0
         bound = self.lower_bound
         robust = graph.robust
