@@ -53,6 +53,7 @@ import json
 import math
 import sys
 import time
+import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,7 +65,8 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from se2 import (  # type: ignore[import-not-found]  # put on the path above
+import se2  # type: ignore[import-not-found]  # put on the path above
+from se2 import (  # type: ignore[import-not-found]
     CAUCHY,
     Gtsam,
     Run,
@@ -292,9 +294,9 @@ def online_row(run: Run, g: Gtsam, steps: list[dict[str, Any]], ref: Reference) 
 def batch_row(peer: str, g: Gtsam, steps: list[dict[str, Any]], ref: Reference, optimize: Optimizer) -> Row:
     """``optimize(graph, dead reckoning)`` -> (values, rejected) timed; the plain graph of ``g``."""
     graph, dead_reckoning = g.prefix(len(steps))
-    t = time.perf_counter()
+    t = se2.time.perf_counter()
     values, rejected = optimize(graph, dead_reckoning)
-    row = Row(peer, len(steps), time.perf_counter() - t)
+    row = Row(peer, len(steps), se2.time.perf_counter() - t)
     row.rms = rms(g.poses(values, len(steps) + 1), ref.poses)
     row.landmark_rms = landmark_rms(g, values, ref)
     row.rejected = rejected
@@ -513,8 +515,13 @@ def main() -> None:
     parser.add_argument("--sightings", action="store_true", help="Victoria Park with wrong landmark ids instead")
     parser.add_argument("--probability", type=float, default=0.99,
                         help="the gate's χ² probability, for GNC-TLS and for judging the others")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="what a step's time is: wall-clock, or the process's CPU time (on a shared machine)")
     args = parser.parse_args()
     PROBABILITY = args.probability
+    if args.clock == "cpu":  # every run (se2.py's too) reads its clock as se2's ``time.perf_counter``
+        se2.time = types.SimpleNamespace(perf_counter=time.process_time)
+        print("times are the process's CPU time")
     quick = args.quick
     args.steps = args.steps or (3000 if quick else None)
     args.noise = args.noise or ("scaled" if quick else "scaled,declared")

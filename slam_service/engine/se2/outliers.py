@@ -141,17 +141,21 @@ class Decisions:
         """GNC-TLS over the ``active`` rows of each candidate kind in their innovation space, the other
         weights held; applied, re-checked, and decided again where linearization misled."""
         gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
-        for _ in range(PASSES):
+        for attempt in range(PASSES):
             now = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
-            r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # the model's, at the estimate
+            if attempt == 0:  # the model's residuals at the estimate, the model's own minimum
+                r = b + jacobian.T @ _offset(graph, solver.linearization_point)
+            else:  # the model misled (a large move): the true residuals where its decisions took the map
+                r = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)[0]
             weights = reduced_gnc(r, solver.innovation(jacobian), owner, gates, now, self)
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
-            solver.reweigh(graph)  # the model misled (the map moved far): relinearized, then A decided again
-            if self._consistent(graph, active, gates):
-                break
+            if attempt == PASSES - 2:  # misled twice: relinearized at the estimate before the last pass
+                solver.reweigh(graph)
+                if self._consistent(graph, active, gates):
+                    break
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""
