@@ -66,7 +66,7 @@ from threadpoolctl import threadpool_limits
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import se2  # type: ignore[import-not-found]  # put on the path above
-from se2 import (  # type: ignore[import-not-found]
+from se2 import (
     CAUCHY,
     Gtsam,
     Run,

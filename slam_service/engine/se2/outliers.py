@@ -202,22 +202,28 @@ class Decisions:
         sightings.set_weights(rows[first], np.ones(int(first.sum())))
 
 
+def predicted_squared(r: np.ndarray, s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
+    """u_i = ‖r_i + δ_i‖² per factor of an active set at the model's minimum after its weights change
+    by ``change`` (Δw per factor; ``owner``: the factor of each stacked residual row), with
+    δ = −S (I + D S)⁻¹ D r, D = diag(Δw) on the rows (see the module's docstring)."""
+    d = change[owner]
+    system = np.eye(len(r)) + d[:, None] * s
+    try:
+        delta = -s @ np.linalg.solve(system, d * r)
+    except np.linalg.LinAlgError:  # a variable left free by these weights: any of its minima
+        delta = -s @ np.linalg.lstsq(system, d * r, rcond=None)[0]
+    e = r + delta
+    return np.bincount(owner, e * e, minlength=len(change))
+
+
 def reduced_gnc(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
                 count: Decisions | None = None) -> np.ndarray:
     """GNC-TLS's binary weights of the factors of an active set in its innovation space (see the
     module's docstring): ``r`` their whitened residuals stacked, ``s`` = J H⁻¹ Jᵀ, ``owner`` the
     factor of each row, ``gates`` c̄², ``now`` the weights H holds them at."""
-    eye = np.eye(len(r))
 
     def squared(w: np.ndarray) -> np.ndarray:
-        d = (w - now)[owner]
-        system = eye + d[:, None] * s
-        try:
-            delta = -s @ np.linalg.solve(system, d * r)
-        except np.linalg.LinAlgError:  # a variable left free by these weights: any of its minima
-            delta = -s @ np.linalg.lstsq(system, d * r, rcond=None)[0]
-        e = r + delta
-        return np.bincount(owner, e * e, minlength=len(gates))
+        return predicted_squared(r, s, owner, w - now)
 
     w = np.ones(len(gates))
     u = squared(w)
