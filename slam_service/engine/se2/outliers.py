@@ -56,8 +56,8 @@ from .solver import Solver
 MU_STEP = 1.4
 MAX_ROUNDS = 100
 PASSES = 3  # gate checks and GNC runs a step, at most
-REVIEW = 20  # steps an outlier stays in the active set after its decision changed
-CONTESTED = 4  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
+REVIEW = 10  # steps an outlier stays in the active set after its decision changed
+CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -114,9 +114,12 @@ class Decisions:
             return
         solver.flush(graph)
         before = [kind.weights.view[:, 0].copy() for kind in self.kinds]
+        # the new candidates beyond their gates, or, when none is, every new one (one within its gate
+        # may be what pushed old inliers out); a new one within its gate is held as the rest is
+        beyond = any((c & f).any() for c, f in zip(crossed, new, strict=True))
         active = []
         for kind, changed, cross, fresh, uk in zip(self.kinds, self.changed, crossed, new, u, strict=True):
-            fresh = fresh & kind.robust.view[:, 0]
+            fresh = fresh & kind.robust.view[:, 0] & (cross | (not beyond))
             outlier = kind.weights.view[:, 0] < 0.5
             recent = outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW)
             # of the old inliers pushed beyond their gates (by the new candidates, mostly), the furthest
@@ -152,10 +155,6 @@ class Decisions:
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
-            if attempt == PASSES - 2:  # misled twice: relinearized at the estimate before the last pass
-                solver.reweigh(graph)
-                if self._consistent(graph, active, gates):
-                    break
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""

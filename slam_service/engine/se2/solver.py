@@ -310,6 +310,7 @@ class Solver:
         bound = self.lower_bound
         robust = graph.robust
         a, b, error = graph.linearize()
+        a = _weighed_out(a)
         self._reorder(graph, a)
         factor: Any = None
         for _ in range(MAX_ITERATIONS):
@@ -352,8 +353,10 @@ class Solver:
                 break
             damping = damping / 10.0 if damping > base else 0.0
             a, b, _ = graph.linearize()
+            a = _weighed_out(a)
         else:  # out of iterations: keep an undamped model at the estimate reached
             a, b, error = graph.linearize()
+            a = _weighed_out(a)
             system = self._system(a)
             factor.cholesky_AAt_inplace(system)
             gradient = self._ordered(a) @ b
@@ -381,3 +384,16 @@ class Solver:
             rows = Rows(block.dim)
             rows.append(block.values.view)
             self.lin.append(rows)
+
+
+def _weighed_out(a: sp.csc_matrix) -> sp.csc_matrix:
+    """A without the entries of its columns that are all zero (the rows of factors at weight 0): a
+    rejected factor then leaves no pattern, hence no fill, in the factor made from A."""
+    count = np.diff(a.indptr)
+    column = np.repeat(np.arange(a.shape[1]), count)
+    empty = np.bincount(column, np.abs(a.data), minlength=a.shape[1]) == 0.0
+    if not empty.any():
+        return a
+    keep = ~empty[column]
+    indptr = np.concatenate([[0], np.cumsum(np.where(empty, 0, count))])
+    return sp.csc_matrix((a.data[keep], a.indices[keep], indptr), shape=a.shape)
