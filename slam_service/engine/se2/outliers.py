@@ -155,11 +155,6 @@ class Decisions:
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
-        else:  # still misled: an inlier of A beyond its gate is out until evidence brings it back
-            r, _, owner = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)
-            beyond = np.split(np.bincount(owner, r * r, minlength=len(gates)) > gates, [len(active[0])])
-            self._apply(graph, solver, active, [np.where(b, 0.0, kind.weights.view[rows, 0])
-                                                for kind, rows, b in zip(self.kinds, active, beyond, strict=True)])
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""
