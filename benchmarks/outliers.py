@@ -31,7 +31,7 @@ iSAM2's answer and from ours, on the graph without the wrong sightings) and the 
 at every 1,000th step. RMS = √mean ‖t - t*‖² over every pose (pose 0 held by the prior, no
 alignment) and, for sightings, over the landmarks of the reference.
 
-Decisions: a peer with its own (GNC-TLS: a weight below 0.5; this engine once it has
+Decisions: a peer with its own (GNC-TLS: a weight below 0.5; this engine by its
 ``outliers()``) is judged by them; the others by the gate the contract states: a loop closure or a
 sighting whose whitened squared residual at the final estimate exceeds the χ² quantile of its
 dimension at ``--probability`` (0.99: 11.34 for 3, 9.21 for 2), on the declared-or-scaled σ of the run.
