@@ -8,15 +8,18 @@ inliers: the truncated least-squares problem
 
     min_x  Σ_known ½‖r_i(x)‖² + Σ_candidates ½ min(‖r_i(x)‖², c̄²_i).
 
-After each step's solve the decisions are checked against their gates: the step's new candidates
-always, every candidate whenever the solver has evaluated the error at the estimate since the last
+After each step's solve, before its error check (``Solver.verify``: a wrong closure is judged before
+it can be relinearized into the map), the decisions are checked against their gates: the step's new
+candidates always, every candidate whenever the solver has evaluated the error at the estimate since the last
 check (each relinearization, and every 1st to 4th solve: between those the estimate is the
 quadratic model's, which the solver vouched for). When none contradicts its gate (an inlier above
 it, an outlier below) nothing more is done: on clean data, every step, so that ``tls`` there is
 the computation without a kernel plus a pass over the residuals when the solver made one. Else an
-*active set* A is decided jointly: the step's new candidates, the candidates that crossed their
-gate, and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure
-rejected alone must be able to come back with the next closures of its loop).
+*active set* A is decided jointly: the step's new candidates beyond their gates (all of them when
+none is), the outliers back within their gates, the ``CONTESTED`` old inliers pushed furthest beyond
+theirs (an old wrong closure accepted alone must be able to lose to the true ones that come later),
+and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure rejected alone
+must be able to come back with the next closures of its loop).
 
 A is decided in its innovation space, the rest of the graph held by the solver's kept factor. With
 J the whitened rows of A's factors at the linearization point, H the model's information (A's
@@ -24,7 +27,7 @@ factors in it at their present weights w⁰) and δ = J Δx, the model's minimum
 
     δ(w) = −S (I + D S)⁻¹ D r,   S = J H⁻¹ Jᵀ,   D = diag(w − w⁰)   (Woodbury)
 
-with r A's residuals at the estimate (the model's minimum at w⁰): S costs one forward solve a row
+with r A's residuals in the model at the estimate (its minimum at w⁰): S costs one forward solve a row
 of J, and a round of GNC on it O(|A|³). Graduated non-convexity (Yang, Antonante, Tzoumas,
 Carlone 2020, TLS case) runs on that problem: every weight 1 first, μ₀ = min c̄²/(2u − c̄²) over
 those above their gate (u_i = ‖r_i + δ_i‖²), then rounds of the surrogate's weights
@@ -34,7 +37,7 @@ those above their gate (u_i = ‖r_i + δ_i‖²), then rounds of the surrogate'
 μ ← 1.4 μ, until the weights are binary and the same as the round before. The decided weights
 change the solver's factor by rank updates and downdates (``Solver.amend``), and A's residuals
 are re-checked at the new estimate: where linearization misled (a decision against its gate), A
-is decided again from there, at most ``PASSES`` times a step. A landmark left with no inlier
+is decided again from the true residuals there, at most ``PASSES`` times a step. A landmark left with no inlier
 sighting keeps its best one: alone, a sighting of a landmark is fitted exactly (u = 0), so it is
 an inlier at the optimum.
 
