@@ -68,6 +68,9 @@ class Solver:
         self.lin: list[Rows] = []  # x̄, one block of rows a variable kind
         self.pending: Checkpoint | None = None  # where the factors and variables not in the factor yet begin
         self.unverified = 0  # solves since the error was last evaluated
+        self.due: np.ndarray | None = None  # δ of a solve whose error is to be evaluated (``verify``)
+        self.amended = False  # whether weights changed since the last relinearization
+        self.bounded: Checkpoint | None = None  # the graph as the last relinearization saw it (L bounds it)
         self.interval = 1  # solves between evaluations of the error
         self.solves = 0  # relinearizations, for the benchmark
         self.checks = 0  # evaluations of the error at the estimate (each relinearization's included)
@@ -97,11 +100,22 @@ class Solver:
             self.relinearize(graph)
             return
         self.pending = None
-        delta = -self.factor(self.gradient)
-        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
+        delta = self._solve(graph)
         self.unverified += 1
-        if self.unverified < self.interval:
-            return
+        if self.unverified >= self.interval:
+            self.due = delta
+
+    def verify(self, graph: FactorGraph) -> None:
+        """The error evaluated at the estimate if the interval says so (``settle`` leaves it due, so that
+        the outlier decisions can change the weights first: a wrong closure in the model would
+        otherwise be relinearized into the map before it is rejected)."""
+        if self.due is not None:
+            delta, self.due = self.due, None
+            self._verify(graph, delta)
+
+    def _verify(self, graph: FactorGraph, delta: np.ndarray) -> None:
+        """The error at the estimate x̄ ⊕ δ against the bound: relinearized beyond 1 + τ of it; the
+        interval to the next evaluation doubled or halved by the slack."""
         model = self.model_error + 0.5 * float(self.gradient @ delta)
         # IRLS's model lies above a robust loss (its majorizer): then only L bounds the optimum
         bound = self.lower_bound if graph.robust else max(self.lower_bound, model)
@@ -109,12 +123,72 @@ class Solver:
         self.checks += 1
         self.unverified = 0
         slack = self.error / bound - 1.0 if bound > 0.0 else 0.0
-        if self.error > (1.0 + self.tolerance) * bound + FLOOR:
+        # after weights changed (``amend``) L bounds the optimum no more and the model's minimum does only
+        # where the model predicts the error: a model that misses it by τ/2 is relinearized
+        missed = self.amended and abs(self.error - model) > 0.5 * self.tolerance * model + FLOOR
+        self.amended = False
+        if missed or self.error > (1.0 + self.tolerance) * bound + FLOOR:
             self.relinearize(graph)
         elif slack < 0.5 * self.tolerance:  # as good as a relinearization leaves it: look again later
             self.interval = min(2 * self.interval, MAX_INTERVAL)
         elif slack > 0.75 * self.tolerance:  # the margin is going: look sooner
             self.interval = max(self.interval // 2, 1)
+
+    def flush(self, graph: FactorGraph) -> None:
+        """The factors of steps of leaves only into the factor, so that it holds every factor and the
+        estimate is its model's minimum (what ``innovation`` and ``amend`` assume)."""
+        if self.pending is None:
+            return
+        try:
+            self._add(graph, self.pending)
+        except CholmodError:
+            self.relinearize(graph)
+            return
+        self.pending = None
+        delta = self._solve(graph)
+        if self.due is not None:
+            self.due = delta
+
+    def innovation(self, a: sp.csc_matrix) -> np.ndarray:
+        """S = Aᵀ H⁻¹ A for A = Jᵀ (state order, a column per row of J) at the kept factor: with
+        H = P'ᵀ L D Lᵀ P', S = Bᵀ D⁻¹ B where B = L⁻¹ P' A (forward solves only, one per column)."""
+        b = self.factor.solve_L(self.factor.apply_P(self._ordered(a).toarray()), use_LDLt_decomposition=True)
+        s: np.ndarray = b.T @ self.factor.solve_D(b)
+        return 0.5 * (s + s.T)
+
+    def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray,
+              bounded: np.ndarray) -> None:
+        """Rows of the model (A = Jᵀ in state order and b, whitened, at x̄) have their weights changed by
+        Δw (after the factor kinds' weights were set): H += A ΔW Aᵀ (cholmod_updown, the increases
+        first so that H stays positive definite), g += A ΔW b, Σρ(x̄) += ½ Σ Δw b²; the estimate
+        becomes the model's minimum.
+
+        A lower weight lowers the optimum, where L was taken with the row in the graph (``bounded``:
+        its factor is older than the last relinearization; L bounds the graph of then, and a row
+        added since, at whatever weight, only raises the optimum above it). For those rows
+        F*' ≥ F* − Σ |Δw| ½ ‖r_i(x*')‖², so L drops by that at the new estimate (the model's rows
+        there). The error is due there, and the model must predict it (``_verify``): a large change
+        of the map by a change of weights is where the model's minimum, which the check takes as a
+        bound beside L, is furthest from the optimum. If CHOLMOD refuses (H no longer positive
+        definite), H is relinearized with the new weights."""
+        ordered = self._ordered(a)
+        try:
+            for rows, subtract in ((np.flatnonzero(change > 0.0), False), (np.flatnonzero(change < 0.0), True)):
+                if len(rows):
+                    root = sp.diags(np.sqrt(np.abs(change[rows])))
+                    self.factor.update_inplace((ordered[:, rows] @ root).tocsc(), subtract=subtract)
+        except CholmodError:
+            self.reweigh(graph)
+            return
+        self.gradient += ordered @ (change * b)
+        self.model_error += 0.5 * float(change @ (b * b))
+        delta = self._solve(graph)
+        lowered = np.flatnonzero((change < 0.0) & bounded)
+        model = b[lowered] + a[:, lowered].T @ delta[self.position[: graph.dim]]
+        self.lower_bound = max(0.0, self.lower_bound - 0.5 * float(-change[lowered] @ (model * model)))
+        self.interval = 1
+        self.due = delta
+        self.amended = True
 
     def reweigh(self, graph: FactorGraph) -> None:
         """After factors' weights s_i changed: a lower weight lowers the optimum, so L bounds it no
@@ -134,9 +208,21 @@ class Solver:
             rows.truncate(n)
         self.factor = None
         self.pending = None
+        self.due = None
 
     def _lin(self) -> Values:
         return tuple(rows.view for rows in self.lin)
+
+    @property
+    def linearization_point(self) -> Values:
+        """x̄: where every factor of the model is linearized."""
+        return self._lin()
+
+    def _solve(self, graph: FactorGraph) -> np.ndarray:
+        """δ = -H⁻¹g, the estimate x̄ ⊕ δ; δ (in the factor's order) returned."""
+        delta: np.ndarray = -self.factor(self.gradient)
+        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
+        return delta
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
         """The factors after ``since`` into the model at x̄, and the new variables' placeholders out."""
@@ -219,10 +305,12 @@ class Solver:
         """Gauss-Newton on everything at the estimate, reordered; the last linearization is kept."""
         self.solves += 1
         self.checks += 1
+        self.bounded = graph.checkpoint()
         damping = base = 0.0
         bound = self.lower_bound
         robust = graph.robust
         a, b, error = graph.linearize()
+        a = _weighed_out(a)
         self._reorder(graph, a)
         factor: Any = None
         for _ in range(MAX_ITERATIONS):
@@ -265,8 +353,10 @@ class Solver:
                 break
             damping = damping / 10.0 if damping > base else 0.0
             a, b, _ = graph.linearize()
+            a = _weighed_out(a)
         else:  # out of iterations: keep an undamped model at the estimate reached
             a, b, error = graph.linearize()
+            a = _weighed_out(a)
             system = self._system(a)
             factor.cholesky_AAt_inplace(system)
             gradient = self._ordered(a) @ b
@@ -274,6 +364,8 @@ class Solver:
         self.error = error
         self.lower_bound = bound
         self.pending = None
+        self.due = None
+        self.amended = False
         self.unverified = 0
         self.interval = 1
 
@@ -292,3 +384,16 @@ class Solver:
             rows = Rows(block.dim)
             rows.append(block.values.view)
             self.lin.append(rows)
+
+
+def _weighed_out(a: sp.csc_matrix) -> sp.csc_matrix:
+    """A without the entries of its columns that are all zero (the rows of factors at weight 0): a
+    rejected factor then leaves no pattern, hence no fill, in the factor made from A."""
+    count = np.diff(a.indptr)
+    column = np.repeat(np.arange(a.shape[1]), count)
+    empty = np.bincount(column, np.abs(a.data), minlength=a.shape[1]) == 0.0
+    if not empty.any():
+        return a
+    keep = ~empty[column]
+    indptr = np.concatenate([[0], np.cumsum(np.where(empty, 0, count))])
+    return sp.csc_matrix((a.data[keep], a.indices[keep], indptr), shape=a.shape)
