@@ -143,7 +143,7 @@ class SE2SessionIn(Gates):
     robust: Any = Field(
         None, description="a robust kernel for sightings and loop closures, as GTSAM's noiseModel.Robust; or tls: "
         "a loop closure or sighting whose whitened squared residual exceeds the χ² quantile of its dimension at "
-        "probability (default 0.99) is an outlier and pulls nothing (the estimate's outliers, a step's rejected)",
+        "probability (default 0.999) is an outlier and pulls nothing (the estimate's outliers, a step's rejected)",
         json_schema_extra={"anyOf": [{"type": "object", "additionalProperties": False, "required": ["kernel", "scale"],
                                       "properties": {"kernel": {"enum": ["huber", "cauchy"]},
                                                      "scale": {"type": "number", "exclusiveMinimum": 0}}},

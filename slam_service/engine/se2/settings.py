@@ -152,6 +152,9 @@ class RobustKernel:
 
 
 TLS = "tls"  # truncated least squares (issue 20): outliers decided and left out (outliers.py)
+# The gate's default: at 0.99 about 1% of real factors lie beyond it by definition, which caps the
+# precision of the rejection (w10000: 142 real closures at the clean optimum, 9 at 0.999; docs/outliers.md)
+TLS_PROBABILITY = 0.999
 
 
 @dataclass(frozen=True)
@@ -159,7 +162,7 @@ class TruncatedLeastSquares:
     """``{"kernel": "tls", "probability": p}``: a loop closure or sighting whose whitened squared
     residual exceeds χ²_d(p) at the estimate is an outlier and pulls nothing."""
 
-    probability: float = 0.99
+    probability: float = TLS_PROBABILITY
 
     def to_dict(self) -> dict[str, Any]:
         return {"kernel": TLS, "probability": self.probability}
@@ -182,10 +185,10 @@ def _robust(value: object) -> RobustKernel | TruncatedLeastSquares | None:
 
 
 def _tls_probability(value: Mapping[str, Any]) -> float:
-    """p of ``{"kernel": "tls", "probability": p}``, 0 < p < 1 (default 0.99): a factor whose whitened
+    """p of ``{"kernel": "tls", "probability": p}``, 0 < p < 1 (default ``TLS_PROBABILITY``): a factor whose whitened
     squared residual exceeds χ²_d(p) is an outlier."""
     unknown(value, ("kernel", "probability"), "robust (with kernel 'tls')")
-    p = number(value.get("probability", 0.99), "robust.probability")
+    p = number(value.get("probability", TLS_PROBABILITY), "robust.probability")
     if not 0.0 < p < 1.0:
         raise InvalidInput(f"robust.probability must be between 0 and 1 (exclusive), got {p!r}")
     return p
