@@ -1,6 +1,6 @@
 """The engine against its peers, side by side in one process, on the same data.
 
-    python3 benchmarks/engine.py                     # every workload
+    python3 benchmarks/engine.py                     # every workload, every row of issue 24
     python3 benchmarks/engine.py --workloads VP,W2   # some of them
     python3 benchmarks/engine.py --workloads W3,W4,W5 --peers ours   # the big maps
 
@@ -15,6 +15,12 @@ pose after every step, as ours is) and the notebook's dense solve repeated after
 every step. A peer that exceeds ``--budget`` seconds on a workload is stopped
 there and reported with the steps it did. Peak memory is the process's resident
 set above what it held when the run began (the kernel's high-water mark).
+
+Time is measured twice: wall clock (what the targets are stated in) and CPU time
+(``time.thread_time`` of the stepping thread per step, ``time.process_time`` of
+every thread for a total), which on a shared machine says what a step costs
+rather than how long it waited for a core. The big maps (``--big``, W4 and W5)
+run ours alone unless ``--big-peers`` says otherwise: iSAM2 would take hours.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ import random
 import sys
 import time
 from collections.abc import Callable, Generator, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -157,6 +163,7 @@ WORKLOADS: dict[str, Callable[[], Workload]] = {
     "W5": lambda: big("W5", 100_000, 50_000, 7100.0, every_landmark_seen=False),
 }
 CHECKED = {"W4", "W5"}  # exactness checked every CHECK_EVERY steps as they run
+BIG = {"W4", "W5"}  # run by --big-peers alone
 
 
 # -- peers: each yields the newest pose after every step -----------------------
@@ -327,31 +334,46 @@ class Result:
     poses_ms: float | None = None
     exact: float | None = None  # worst |engine - batch| / world size at the checkpoints
     stopped: str = ""  # "budget" or "memory" when the peer was stopped before the end
+    total_cpu: float = math.nan  # CPU seconds of every thread
+    cpu: np.ndarray = field(default_factory=lambda: np.empty(0))  # CPU seconds of the stepping thread, per step
 
     def pct(self, q: float) -> float:
         return float(np.percentile(self.times, q) * 1e3) if len(self.times) else math.nan
+
+    def cpu_pct(self, q: float) -> float:
+        return float(np.percentile(self.cpu, q) * 1e3) if len(self.cpu) else math.nan
+
+    @property
+    def max_ms(self) -> float:
+        return float(self.times.max() * 1e3) if len(self.times) else math.nan
+
+    @property
+    def cpu_max_ms(self) -> float:
+        return float(self.cpu.max() * 1e3) if len(self.cpu) else math.nan
 
 
 def run(peer: str, w: Workload, budget: float, memory_limit: float = math.inf) -> Result:
     """Step ``peer`` through ``w`` until it ends, or ``budget`` seconds, or ``memory_limit``
     MB above the start (checked every 100 steps: a design that cannot hold the map
     is stopped before it takes the machine)."""
-    times, last, final = [], None, None
+    times, cpu, last, final = [], [], None, None
     check = Exactness(w) if peer == "ours" and w.name in CHECKED else None
     gc.collect()  # no peer pays for the garbage of the one before
     stopped = ""
     with PeakMemory() as memory:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         steps = ours(w, check) if check is not None else PEERS[peer](w)
         while True:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             spent = check.spent if check is not None else 0.0
             try:
                 last = next(steps)
             except StopIteration as stop:
                 final = stop.value
                 break
-            times.append(time.perf_counter() - t - ((check.spent - spent) if check is not None else 0.0))
+            checked = (check.spent - spent) if check is not None else 0.0
+            times.append(time.perf_counter() - t - checked)
+            cpu.append(time.thread_time() - c - checked)
             if time.perf_counter() - start > budget:
                 stopped = "budget"
                 break
@@ -359,36 +381,39 @@ def run(peer: str, w: Workload, budget: float, memory_limit: float = math.inf) -
                 stopped = "memory"
                 break
         total = time.perf_counter() - start - (check.spent if check is not None else 0.0)
+        total_cpu = time.process_time() - start_cpu - (check.spent if check is not None else 0.0)
         poses_ms = None
         if isinstance(final, GraphSLAM):
             t = time.perf_counter()
             final.poses()
             poses_ms = (time.perf_counter() - t) * 1e3
     return Result(w.name, peer, len(times), len(w.data), total, np.array(times), memory.megabytes,
-                  last, poses_ms, check.worst if check is not None else None, stopped)
+                  last, poses_ms, check.worst if check is not None else None, stopped, total_cpu, np.array(cpu))
 
 
 def table(results: list[Result]) -> str:
-    head = ("workload", "peer", "steps", "total s", "p50 ms", "p99 ms", "max ms", "peak MB",
-            "time / ours", "poses() ms", "|newest - ours|", "max err / world")
+    head = ("workload", "peer", "steps", "total s", "CPU s", "p50 ms", "p99 ms", "max ms", "CPU p99 ms",
+            "CPU max ms", "peak MB", "time / ours", "CPU / ours", "poses() ms", "|newest - ours|",
+            "max err / world")
     rows = [head]
     mine = {r.workload: r for r in results if r.peer == "ours"}
     for r in results:
         ref = mine.get(r.workload)
         done = r.steps == r.of
         # a peer stopped by the budget: per step time over ours on the same steps
-        ratio = "—"
+        ratio = cpu_ratio = "—"
         if ref is not None and r.peer != "ours" and r.steps:
-            ours_same = ref.times[: r.steps].sum()
-            ratio = f"{r.total / ours_same:,.1f}×" + ("" if done else " (partial)")
+            partial = "" if done else " (partial)"
+            ratio = f"{r.total / ref.times[: r.steps].sum():,.1f}×" + partial
+            cpu_ratio = f"{r.total_cpu / ref.cpu[: r.steps].sum():,.1f}×" + partial
         diff = "—"
         if ref is not None and r.peer != "ours" and done and r.last is not None and ref.last is not None:
             diff = f"{np.abs(np.subtract(r.last, ref.last)).max():.1e}"
         rows.append((
             r.workload, r.peer, f"{r.steps}" + ("" if done else f"/{r.of} ({r.stopped or 'budget'})"),
-            f"{r.total:.3f}",
-            f"{r.pct(50):.3f}", f"{r.pct(99):.3f}", f"{r.times.max() * 1e3:.1f}" if r.steps else "—",
-            f"{r.peak_mb:.1f}", ratio, f"{r.poses_ms:.1f}" if r.poses_ms is not None else "—", diff,
+            f"{r.total:.3f}", f"{r.total_cpu:.3f}",
+            f"{r.pct(50):.3f}", f"{r.pct(99):.3f}", f"{r.max_ms:.1f}", f"{r.cpu_pct(99):.3f}", f"{r.cpu_max_ms:.1f}",
+            f"{r.peak_mb:.1f}", ratio, cpu_ratio, f"{r.poses_ms:.1f}" if r.poses_ms is not None else "—", diff,
             f"{r.exact:.1e}" if r.exact is not None else "—",
         ))
     widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
@@ -399,6 +424,7 @@ def table(results: list[Result]) -> str:
 
 
 def targets(results: list[Result]) -> list[str]:
+    """Issue 24's engine rows (and the earlier ones), each with its target; wall clock, CPU time beside it."""
     by = {(r.workload, r.peer): r for r in results}
     out = []
 
@@ -406,25 +432,27 @@ def targets(results: list[Result]) -> list[str]:
         o, i = by.get((name, "ours")), by.get((name, "iSAM2"))
         if o and i and i.steps:
             speedup = i.total / o.times[: i.steps].sum()
+            cpu = i.total_cpu / o.cpu[: i.steps].sum()
             partial = "" if i.steps == i.of else f" (iSAM2 stopped by the budget at {i.steps} steps)"
-            ok = "met" if speedup >= factor else "NOT met"
-            out.append(f"{name}: total at most 1/{factor:g} of iSAM2's: ours is 1/{speedup:.1f} -> {ok}{partial}")
+            out.append(f"{name}: total at most 1/{factor:g} of iSAM2's: ours is 1/{speedup:.1f} "
+                       f"(CPU 1/{cpu:.1f}) -> {_met(speedup >= factor)}{partial}")
 
     for name in ("W1", "W2", "W3"):
         vs_isam(name, 50)
     vs_isam("VP", 20)
     o = by.get(("W3", "ours"))
     if o:
-        out.append(f"W3: per-step p99 at most 5 ms: {o.pct(99):.2f} ms -> {'met' if o.pct(99) <= 5 else 'NOT met'}"
-                   f" (p99.9 {o.pct(99.9):.1f} ms, max {o.times.max() * 1e3:.1f} ms)")
-        out.append(f"W3: memory under 100 MB: peak {o.peak_mb:.1f} MB above the start -> "
-                   f"{'met' if o.peak_mb < 100 else 'NOT met'}")
+        out.append(f"W3: per-step p99 at most 5 ms: {o.pct(99):.2f} ms (CPU {o.cpu_pct(99):.2f} ms) -> "
+                   f"{_met(o.pct(99) <= 5)} (p99.9 {o.pct(99.9):.1f} ms, max {o.max_ms:.1f} ms)")
+        out.append(f"W3: memory under 100 MB: peak {o.peak_mb:.1f} MB above the start -> {_met(o.peak_mb < 100)}")
         if o.poses_ms is not None:
             out.append(f"W3: poses() for the whole trajectory: {o.poses_ms:.1f} ms")
     o = by.get(("W4", "ours"))
     if o and o.steps:
-        out.append(f"W4: per-step p99 at most 10 ms: {o.pct(99):.2f} ms -> {_met(o.pct(99) <= 10)}")
-        out.append(f"W4: no step over 250 ms: max {o.times.max() * 1e3:.1f} ms -> {_met(o.times.max() <= 0.25)}")
+        out.append(f"W4: per-step p99 at most 10 ms: {o.pct(99):.2f} ms (CPU {o.cpu_pct(99):.2f} ms) -> "
+                   f"{_met(o.pct(99) <= 10)}")
+        out.append(f"W4: no step over 250 ms: max {o.max_ms:.1f} ms (CPU {o.cpu_max_ms:.1f} ms) -> "
+                   f"{_met(o.max_ms <= 250)}")
         out.append(f"W4: memory at most 300 MB above the start: {o.peak_mb:.1f} MB -> {_met(o.peak_mb <= 300)}")
     o = by.get(("W5", "ours"))
     if o and o.steps:
@@ -432,7 +460,8 @@ def targets(results: list[Result]) -> list[str]:
         out.append(f"W5: runs to the end in at most 30 minutes: {o.steps}/{o.of} steps in {o.total:.0f} s -> "
                    f"{_met(done and o.total <= 1800)}" + ("" if done else f" (stopped by the {o.stopped})"))
         out.append(f"W5: memory at most 1.5 GB above the start: {o.peak_mb:.1f} MB -> {_met(o.peak_mb <= 1536)}")
-        out.append(f"W5: no step over 500 ms: max {o.times.max() * 1e3:.1f} ms -> {_met(o.times.max() <= 0.5)}")
+        out.append(f"W5: no step over 500 ms: max {o.max_ms:.1f} ms (CPU {o.cpu_max_ms:.1f} ms) -> "
+                   f"{_met(o.max_ms <= 500)}")
     for name in sorted(CHECKED):
         o = by.get((name, "ours"))
         if o and o.exact is not None and math.isnan(o.exact):
@@ -467,8 +496,11 @@ def growth(results: list[Result]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--workloads", default="notebook,W1,W2,W3,VP")
+    parser.add_argument("--workloads", default="notebook,W1,W2,W3,VP,W4,W5")
     parser.add_argument("--peers", default="ours,iSAM2,notebook")
+    parser.add_argument("--big-peers", default="ours", help=f"peers on {', '.join(sorted(BIG))}")
+    parser.add_argument("--big-budget", type=float, default=3600.0,
+                        help=f"seconds per peer on {', '.join(sorted(BIG))}")
     parser.add_argument("--budget", type=float, default=300.0, help="seconds per peer and workload")
     parser.add_argument("--memory-limit", type=float, default=4096.0,
                         help="MB above the start at which a peer is stopped (the machine is shared)")
@@ -490,8 +522,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for name in args.workloads.split(","):
         w = WORKLOADS[name]()
-        for peer in peers:
-            budget = args.budget if peer != "notebook" else min(args.budget, 30.0)
+        for peer in peers if name not in BIG else [p for p in args.big_peers.split(",") if p in peers]:
+            budget = args.big_budget if name in BIG else args.budget if peer != "notebook" else min(args.budget, 30.0)
             results.append(run(peer, w, budget, args.memory_limit))
             r = results[-1]
             print(f"  {name:8s} {peer:8s} {r.steps}/{r.of} steps in {r.total:.2f} s", file=sys.stderr)

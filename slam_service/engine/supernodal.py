@@ -1,6 +1,6 @@
 """A sparse Cholesky factor Ω = P'ᵀ L Lᵀ P' held in supernodes, for solves along a path.
 
-CHOLMOD factors Ω once (nested-dissection order, METIS); what is kept is L as
+CHOLMOD factors Ω once (nested-dissection order: METIS's, or one found beforehand); what is kept is L as
 dense blocks, one per supernode: columns F (its frontal variables) over rows
 F ∪ S, S being the ancestors they are coupled to. That is all a frontier over a
 sparse prior needs:
@@ -33,11 +33,21 @@ class Supernodal:
     the tree), and only their supernodes are kept.
     """
 
-    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray, wanted: int = 0) -> None:
-        factor = cholesky(omega, ordering_method="metis")
-        self.solution = factor(rhs)
+    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray, wanted: int = 0,
+                 ordering: np.ndarray | None = None) -> None:
+        """``ordering``: the variables in a fill-reducing elimination order, found beforehand; None: METIS's,
+        found here."""
+        if ordering is None:
+            factor = cholesky(omega, ordering_method="metis")
+            self.solution = factor(rhs)
+            order = factor.P()
+        else:  # Ω permuted symmetrically: CHOLMOD keeps the order (up to a postorder of its tree)
+            factor = cholesky(omega.tocsr()[ordering][:, ordering].tocsc(), ordering_method="natural")
+            self.solution = np.empty_like(rhs)
+            self.solution[ordering] = factor(rhs[ordering])
+            order = ordering[factor.P()]
         self.iperm = np.empty(omega.shape[0], dtype=np.intp)  # variable -> its column of L
-        self.iperm[factor.P()] = np.arange(omega.shape[0])
+        self.iperm[order] = np.arange(omega.shape[0])
         lower = factor.L().tocsc()
         del factor
         self.wanted = wanted

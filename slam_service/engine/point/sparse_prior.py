@@ -13,7 +13,9 @@ same as of the dense one, and exact:
 - every landmark's mean, ``m₀ + Σ₀[:, a] shift``: one backward pass over L.
 
 A fold does not update Σ₀: it factors Ω anew with everything so far (the active
-set's data included), so nothing is owed, and the frontier starts anew over it.
+set's data included), so nothing is owed, and the frontier starts anew over it. Its
+fill-reducing order was found after the fold before, off the step's path
+(:mod:`.ordering`); the fold itself assembles Ω, factors it numerically and splits L.
 
 Indices are the dense prior's (0: the pose at the fold, i + 1: landmark i);
 in Ω they are offset by the poses before the fold.
@@ -28,6 +30,7 @@ from ..supernodal import Supernodal
 from .constraints import Constraints
 from .frontier import Frontier
 from .gaussian import Gaussian
+from .ordering import PlannedOrdering, plan
 
 
 def active_limit(variables: int) -> int:
@@ -41,25 +44,29 @@ def active_limit(variables: int) -> int:
 
 class SparsePrior:
     def __init__(self, omega: sp.csc_matrix, xi: np.ndarray, poses: int, landmarks: int,
-                 limit: int | None = None) -> None:
+                 limit: int | None = None, ordering: PlannedOrdering | None = None) -> None:
         """``omega`` and ``xi`` over ``poses`` poses then ``landmarks`` landmarks; the last pose is the newest.
         ``limit``: active variables before a fold (default: :func:`active_limit` of Ω's size), this
-        fold's and the next ones'."""
+        fold's and the next ones'. ``ordering``: the order planned at the fold before (None: METIS's, found
+        now); the next fold's is planned from this Ω."""
         self._limit = limit
         self.active_limit = active_limit(omega.shape[0]) if limit is None else limit
         self._offset = poses - 1  # Ω index of the pose at the fold: frontier index 0
-        self._factor = Supernodal(omega, xi, wanted=self._offset)
+        order = None if ordering is None else ordering.extended(poses, landmarks)
+        self._factor = Supernodal(omega, xi, wanted=self._offset, ordering=order)
         self.mean = self._factor.solution[self._offset :]
         del self._factor.solution
+        self._next = plan(omega, poses, landmarks)  # after the factor: their memory peaks apart
         self.size = landmarks + 1
         self._anchors: dict[int, _Through] = {}  # supernode -> the anchors whose paths pass through it
         self._anchor_bytes = 0  # what they hold, kept as they grow (nbytes() is asked every step)
 
     @classmethod
-    def of(cls, problem: Constraints, landmarks: int, limit: int | None = None) -> SparsePrior:
+    def of(cls, problem: Constraints, landmarks: int, limit: int | None = None,
+           ordering: PlannedOrdering | None = None) -> SparsePrior:
         """The prior over the whole ``problem`` (its ``landmarks`` landmarks), the newest pose as index 0."""
         omega, xi = problem.axis_information(landmarks)
-        return cls(omega.tocsc(), xi, problem.steps + 1, landmarks, limit)
+        return cls(omega.tocsc(), xi, problem.steps + 1, landmarks, limit, ordering)
 
     def clear_anchors(self) -> None:
         self._anchors = {}
@@ -103,8 +110,9 @@ class SparsePrior:
         """Nothing is owed: a fold factors Ω anew."""
 
     def fold(self, frontier: Frontier, problem: Constraints) -> Frontier:
-        """A new frontier over the whole problem factored anew (the active set's data is in it)."""
-        return Frontier(SparsePrior.of(problem, frontier.landmarks, self._limit))
+        """A new frontier over the whole problem factored anew (the active set's data is in it), in the order
+        planned at this prior's own fold."""
+        return Frontier(SparsePrior.of(problem, frontier.landmarks, self._limit, self._next))
 
     def landmark_variances(self, frontier: Frontier, problem: Constraints) -> np.ndarray:
         """``(Ω⁻¹)_jj = |L⁻¹ e_j|²`` from a factorization of the whole problem (once per call):
@@ -116,12 +124,14 @@ class SparsePrior:
         return np.array([sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(landmarks)])
 
     def nbytes(self) -> int:
-        return self._factor.nbytes() + self._anchor_bytes + self.mean.nbytes
+        """The factor, the anchors' paths, m₀ and the planned order (a variable's index each)."""
+        return self._factor.nbytes() + self._anchor_bytes + self.mean.nbytes + 8 * self._factor.size
 
     def nbytes_grown(self, landmarks: int, ceiling: int, sightings: int, active: int) -> int:
         """Ω's factor does not grow between folds: the anchors' paths and the Σ₀ block do."""
         grown = 8 * 4 * active * active  # the anchors' Σ₀ block and its inverse, doubled
-        path = 8 * self._factor.longest_path * sightings
+        # a sighting's path: on each of its supernodes, at most a new _Through (4 columns, 132 bytes more)
+        path = (8 * 4 + 132) * self._factor.longest_path * sightings
         return grown + path + 16 * (landmarks + 1 - self.size)
 
     @staticmethod
@@ -134,7 +144,7 @@ class SparsePrior:
         """
         factor = 8 * 8 * variables * max(1.0, float(np.log2(variables)))
         room = (active_limit(variables) if limit is None else limit) + 1
-        return int(factor + 8 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
+        return int(factor + 16 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
 
     def block(self, i: list[int], anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Σ₀[i, anchors], Σ₀[i, i]), read only: Σ₀[u, v] = Σ over shared supernodes of g_uᵀ g_v."""
