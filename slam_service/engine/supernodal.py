@@ -17,12 +17,18 @@ engine restored from its bytes continues bit for bit.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg.lapack import dtrtri
 from sksparse.cholmod import cholesky
 
 Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf to the root
+# libmetis draws from one random state for the whole process: two orderings found at once (a thread that
+# calls it without the GIL, CHOLMOD beside it) would draw each other's numbers and differ run to run.
+# Whoever asks METIS for an order holds this.
+METIS = threading.Lock()
 
 
 class Supernodal:
@@ -38,7 +44,8 @@ class Supernodal:
         """``ordering``: the variables in a fill-reducing elimination order, found beforehand; None: METIS's,
         found here."""
         if ordering is None:
-            factor = cholesky(omega, ordering_method="metis")
+            with METIS:
+                factor = cholesky(omega, ordering_method="metis")
             self.solution = factor(rhs)
             order = factor.P()
         else:  # Ω permuted symmetrically: CHOLMOD keeps the order (up to a postorder of its tree)

@@ -130,7 +130,7 @@ class GraphSLAM:
         frontier.move(step.dx, step.dy, step.variance)
         constraints.add_motion(step.dx, step.dy, 1.0 / step.variance)
         frontier.maintain()
-        folded = frontier.full
+        folded = self._folds(frontier)
         if folded:
             self._frontier = self._folded()
         if folded or step.measurements:
@@ -147,6 +147,13 @@ class GraphSLAM:
         """Whether a fold with this many landmarks leaves a sparse prior. Landmarks are never
         removed, so from the first such fold on every fold does: sparse for good."""
         return landmarks > self.sparse_above
+
+    def _folds(self, frontier: Frontier) -> bool:
+        """Whether to fold now. Past its bound the active set is folded, but into a dense prior only once
+        the map holds more than twice the bound's landmarks: until then the whole frontier (at most 2 |a| + 2
+        variables) is cheaper kept active, an EKF, than folded into a prior it would refill from."""
+        landmarks = len(self._ids)
+        return frontier.full and (self._folds_sparse(landmarks) or landmarks > 2 * frontier.active_limit)
 
     def _folded(self) -> Frontier:
         """The frontier with its active set folded into the prior: the first fold past

@@ -7,11 +7,15 @@ after fold f, the landmarks first seen after it) eliminated last. Between two fo
 hundred of tens of thousands, and measured at W4's end that order fills L no more than a fresh METIS
 order does (3.29 M nonzeros against CHOLMOD's own 3.75 M).
 
+When the new variables are more than 1.5 % of all (small maps, fold after fold), the planned order fills
+L up to half as much again, and the fold finds a fresh one itself, as before.
+
 So after a fold a thread orders its Ω (``METIS_NodeND`` of libmetis through ctypes, which releases the
 GIL for the call: the steps go on meanwhile), and the next fold takes that order, waiting only if it is
-not ready. The order is a function of Ω at fold f alone (METIS with its fixed default seed), so every
-later float is a function of the steps: the thread's timing can make a fold wait, never change what it
-computes. A pending order pickles as the order itself (the pickle waits for it).
+not ready. The order is a function of Ω at fold f alone (METIS with its fixed default seed, one call at a
+time in the process: its random state is global), so every later float is a function of the steps: the
+thread's timing can make a fold wait, never change what it computes. A pending order pickles as the order
+itself (the pickle waits for it).
 
 Where libmetis cannot be loaded, ``plan`` answers None and every fold lets CHOLMOD find its own METIS
 order, as before: exact all the same, other floats at rounding level.
@@ -27,8 +31,13 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..supernodal import METIS
+
 METIS_OK = 1
 METIS_NOPTIONS = 40
+# New variables beyond this share of Ω's and the planned order is left for a fresh one: measured, the planned
+# order fills L 0.85-1.1 times as much as METIS's within it, 1.25-1.56 times with 2.7-4.5 % new.
+PLANNED_SHARE = 0.015
 
 
 def _metis() -> Any:
@@ -60,8 +69,9 @@ def nested_dissection(adjacency: sp.csr_matrix) -> np.ndarray:
     options = np.full(METIS_NOPTIONS, -1, dtype=np.int32)
     vertices = ctypes.c_int32(n)
     at = ctypes.c_void_p
-    status = _LIB.METIS_NodeND(ctypes.byref(vertices), xadj.ctypes.data_as(at), adjncy.ctypes.data_as(at), None,
-                               options.ctypes.data_as(at), perm.ctypes.data_as(at), iperm.ctypes.data_as(at))
+    with METIS:  # one ordering at a time in the process: see ..supernodal.METIS
+        status = _LIB.METIS_NodeND(ctypes.byref(vertices), xadj.ctypes.data_as(at), adjncy.ctypes.data_as(at), None,
+                                   options.ctypes.data_as(at), perm.ctypes.data_as(at), iperm.ctypes.data_as(at))
     if status != METIS_OK:  # METIS_ERROR_MEMORY and the like: nothing the caller can act on but to know
         raise MemoryError(f"METIS_NodeND failed (status {status})")
     return perm.astype(np.intp)
@@ -107,9 +117,12 @@ class PlannedOrdering:
         assert self._order is not None
         return self._order
 
-    def extended(self, poses: int, landmarks: int) -> np.ndarray:
+    def extended(self, poses: int, landmarks: int) -> np.ndarray | None:
         """The order for Ω of ``poses`` poses and ``landmarks`` landmarks: this one's variables in its order
-        (a landmark's index moved by the poses added before it), then the new poses, then the new landmarks."""
+        (a landmark's index moved by the poses added before it), then the new poses, then the new landmarks;
+        None if the new ones are more than :data:`PLANNED_SHARE` of all (a fresh order would fill less)."""
+        if (poses + landmarks) - (self.poses + self.landmarks) > PLANNED_SHARE * (poses + landmarks):
+            return None
         old = self.order()
         moved = np.where(old < self.poses, old, old + (poses - self.poses))
         new_poses = np.arange(self.poses, poses)

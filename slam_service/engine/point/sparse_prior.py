@@ -52,7 +52,7 @@ class SparsePrior:
         self._limit = limit
         self.active_limit = active_limit(omega.shape[0]) if limit is None else limit
         self._offset = poses - 1  # Ω index of the pose at the fold: frontier index 0
-        order = None if ordering is None else ordering.extended(poses, landmarks)
+        order = None if ordering is None else ordering.extended(poses, landmarks)  # None: METIS's, found now
         self._factor = Supernodal(omega, xi, wanted=self._offset, ordering=order)
         self.mean = self._factor.solution[self._offset :]
         del self._factor.solution
