@@ -24,7 +24,7 @@ from slam_service.engine.point.sparse_prior import SparsePrior
 
 WORLD = 200.0
 # sparse from the first fold on, a fold every few steps
-SPARSE = {"active_limit": 4, "sparse_above": 0, "sparse_active_limit": 6}
+SPARSE: dict[str, Any] = {"active_limit": 4, "sparse_above": 0, "sparse_active_limit": 6}
 needs_metis = pytest.mark.skipif(ordering._LIB is None, reason="libmetis cannot be loaded: no order is planned")
 
 
@@ -57,6 +57,13 @@ def dense_reference(data: Any, start: tuple[float, float], weight: float = 0.5) 
             xi[b] += np.multiply(weight, d)
     mu = np.linalg.solve(omega, xi)
     return mu[:poses], {i: mu[poses + j] for i, j in ids.items()}
+
+
+def planned(slam: GraphSLAM) -> ordering.PlannedOrdering | None:
+    """The order the sparse prior planned for its next fold."""
+    prior = slam._frontier.prior
+    assert isinstance(prior, SparsePrior)
+    return prior._next
 
 
 def world(steps: int = 260, landmarks: int = 40, seed: int = 4) -> list[Any]:
@@ -109,7 +116,7 @@ def test_without_libmetis_every_fold_finds_its_own_order_and_is_exact(monkeypatc
     monkeypatch.setattr(ordering, "_LIB", None)
     data = world(steps=120)
     for slam, _ in run(data):
-        assert not slam.sparse or slam._frontier.prior._next is None
+        assert not slam.sparse or planned(slam) is None
     poses, landmarks = dense_reference(data, slam.settings.start)
     np.testing.assert_allclose(slam.poses(), poses, rtol=0, atol=1e-9 * WORLD)
     for i, value in landmarks.items():
@@ -146,12 +153,15 @@ def test_an_engine_pickled_while_its_next_order_is_being_found_continues_bit_for
     slam = GraphSLAM(world_size=WORLD, **SPARSE)
     for measurements, motion in data[:100]:
         slam.step(measurements, motion)
-        if slam.sparse and slam._frontier.prior._next._thread is not None:
+        pending = planned(slam) if slam.sparse else None
+        if pending is not None and pending._thread is not None:
             break  # a fold has just planned the next order: its thread sleeps for half a second yet
-    pending = slam._frontier.prior._next
+    assert slam.sparse
+    pending = planned(slam)
     assert pending is not None and pending._thread is not None and pending._thread.is_alive()
     copy = pickle.loads(pickle.dumps(slam))  # waits for the order, and pickles the order itself
-    assert copy._frontier.prior._next._thread is None
+    again = planned(copy)
+    assert again is not None and again._thread is None
     monkeypatch.undo()
     for measurements, motion in data[slam.steps :]:
         assert slam.step(measurements, motion) == copy.step(measurements, motion)
