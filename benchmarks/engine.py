@@ -509,7 +509,13 @@ def main(argv: list[str] | None = None) -> int:
         # glibc raises its mmap threshold as big blocks are freed, after which large
         # arrays come from a heap a previous peer left resident and are not seen in
         # the resident set; a fixed threshold keeps each peer's large blocks visible.
-        os.environ["MALLOC_MMAP_THRESHOLD_"] = str(128 * 1024)
+        # 4 MiB, and the heap trimmed only past 8 MiB: a fixed threshold leaves the trim
+        # threshold at 128 KiB, and every temporary of a few hundred KB (W1's covariance)
+        # then grew and trimmed the heap, page faults and all (W1: 0.22 s of CPU became
+        # 0.39 s with both at 128 KiB). What a peer reuses of an earlier one's heap is
+        # at most those 8 MiB.
+        os.environ["MALLOC_MMAP_THRESHOLD_"] = str(4 << 20)
+        os.environ.setdefault("MALLOC_TRIM_THRESHOLD_", str(8 << 20))
         os.execv(sys.executable, [sys.executable, __file__, *(argv if argv is not None else sys.argv[1:])])
     threadpool_limits(1, "blas")  # as the service runs the engine (see slam_service/cli.py)
     peers = args.peers.split(",")
