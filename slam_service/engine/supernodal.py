@@ -49,9 +49,13 @@ class Supernodal:
             self.solution = factor(rhs)
             order = factor.P()
         else:  # Ω permuted symmetrically: CHOLMOD keeps the order (up to a postorder of its tree)
-            factor = cholesky(omega.tocsr()[ordering][:, ordering].tocsc(), ordering_method="natural")
+            permuted = omega.tocsr()[ordering][:, ordering].tocsc()
+            factor = cholesky(permuted, ordering_method="natural")
+            b = rhs[ordering]
+            x = factor(b)
+            x += factor(b - permuted @ x)  # one refinement: a planned order's root holds the newest chain
             self.solution = np.empty_like(rhs)
-            self.solution[ordering] = factor(rhs[ordering])
+            self.solution[ordering] = x
             order = ordering[factor.P()]
         self.iperm = np.empty(omega.shape[0], dtype=np.intp)  # variable -> its column of L
         self.iperm[order] = np.arange(omega.shape[0])
