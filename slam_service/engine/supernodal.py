@@ -1,6 +1,6 @@
 """A sparse Cholesky factor Ω = P'ᵀ L Lᵀ P' held in supernodes, for solves along a path.
 
-CHOLMOD factors Ω once (nested-dissection order, METIS); what is kept is L as
+CHOLMOD factors Ω once (nested-dissection order: METIS's, or one found beforehand); what is kept is L as
 dense blocks, one per supernode: columns F (its frontal variables) over rows
 F ∪ S, S being the ancestors they are coupled to. That is all a frontier over a
 sparse prior needs:
@@ -17,12 +17,18 @@ engine restored from its bytes continues bit for bit.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg.lapack import dtrtri
 from sksparse.cholmod import cholesky
 
 Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf to the root
+# libmetis draws from one random state for the whole process: two orderings found at once (a thread that
+# calls it without the GIL, CHOLMOD beside it) would draw each other's numbers and differ run to run.
+# Whoever asks METIS for an order holds this.
+METIS = threading.Lock()
 
 
 class Supernodal:
@@ -33,11 +39,26 @@ class Supernodal:
     the tree), and only their supernodes are kept.
     """
 
-    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray, wanted: int = 0) -> None:
-        factor = cholesky(omega, ordering_method="metis")
-        self.solution = factor(rhs)
+    def __init__(self, omega: sp.csc_matrix, rhs: np.ndarray, wanted: int = 0,
+                 ordering: np.ndarray | None = None) -> None:
+        """``ordering``: the variables in a fill-reducing elimination order, found beforehand; None: METIS's,
+        found here."""
+        if ordering is None:
+            with METIS:
+                factor = cholesky(omega, ordering_method="metis")
+            self.solution = factor(rhs)
+            order = factor.P()
+        else:  # Ω permuted symmetrically: CHOLMOD keeps the order (up to a postorder of its tree)
+            permuted = omega.tocsr()[ordering][:, ordering].tocsc()
+            factor = cholesky(permuted, ordering_method="natural")
+            b = rhs[ordering]
+            x = factor(b)
+            x += factor(b - permuted @ x)  # one refinement: a planned order's root holds the newest chain
+            self.solution = np.empty_like(rhs)
+            self.solution[ordering] = x
+            order = ordering[factor.P()]
         self.iperm = np.empty(omega.shape[0], dtype=np.intp)  # variable -> its column of L
-        self.iperm[factor.P()] = np.arange(omega.shape[0])
+        self.iperm[order] = np.arange(omega.shape[0])
         lower = factor.L().tocsc()
         del factor
         self.wanted = wanted
