@@ -40,6 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 from sksparse.cholmod import CholmodError, Factor, analyze_AAt, cholesky_AAt
 
+from ..supernodal import METIS
 from .graph import Checkpoint, FactorGraph, Values
 from .rows import Rows
 
@@ -275,7 +276,8 @@ class Solver:
                 except CholmodError:
                     factor, place, size = None, columns, graph.dim
         if factor is None:
-            factor = cholesky_AAt(graph.linearize()[0])
+            with METIS:  # CHOLMOD's default may order by METIS
+                factor = cholesky_AAt(graph.linearize()[0])
         unit = np.zeros((size, len(columns)))
         unit[place, np.arange(len(columns))] = 1.0
         solved = factor(unit)[place]
@@ -287,7 +289,8 @@ class Solver:
         """A fill-reducing order of the graph as it is (METIS: nested dissection keeps the
         elimination tree shallow, so a rank update's path to the root is short; AMD's tall
         tree made updates 1.5-2x dearer on w10000), the room's slots after it in creation order."""
-        order = analyze_AAt(a, ordering_method="metis").P()
+        with METIS:  # one METIS call at a time in the process: its random state is global (supernodal.py)
+            order = analyze_AAt(a, ordering_method="metis").P()
         self.capacity = graph.dim + ROOM
         self.position = np.arange(self.capacity, dtype=np.int64)
         self.position[order] = np.arange(graph.dim)
