@@ -53,7 +53,7 @@ import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
@@ -170,6 +170,17 @@ class RangeBearing:
 
 
 LINEAR = Linear()  # the point model's (stateless)
+
+T = TypeVar("T")  # a landmark id
+
+
+def as_given(landmarks: Sequence[T], aside: Sequence[int]) -> list[T | None]:
+    """Per sighting as sent, in order, the landmark it was given: a decided step's ``landmarks`` (the
+    sightings used) with None put back at the indices kept ``aside`` (ascending)."""
+    given: list[T | None] = list(landmarks)
+    for i in aside:  # ascending: each goes back where it was sent
+        given.insert(i, None)
+    return given
 
 
 def candidates(

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 from ...errors import InvalidInput
-from ..association import GATE_PROBABILITY, NEW_PROBABILITY
+from ..association import GATE_PROBABILITY, NEW_PROBABILITY, as_given
 from ..validation import (
     UNBOUNDED,
     Bounds,
@@ -63,10 +63,7 @@ class Step(NamedTuple):
 
     def associations(self) -> list[LandmarkId | None]:
         """Per sighting as sent, in order, the landmark it was given; None: kept aside."""
-        given: list[LandmarkId | None] = [m.landmark for m in self.measurements]
-        for i in self.aside:  # ascending: each goes back where it was sent
-            given.insert(i, None)
-        return given
+        return as_given([m.landmark for m in self.measurements], self.aside)
 
     def to_json(self) -> str:
         """The step as the service stores it: ``[measurements, [dx, dy], motion_noise]``."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ...errors import InvalidInput
-from ..association import GATE_PROBABILITY, NEW_PROBABILITY
+from ..association import GATE_PROBABILITY, NEW_PROBABILITY, as_given
 from ..validation import MAX_LANDMARK_ID, association_probabilities, is_list, landmark_id, number, positive, unknown
 from .kernels import KERNELS, Kernel
 
@@ -114,10 +114,7 @@ class SE2Step:
 
     def associations(self) -> list[str | None]:
         """Per sighting as sent, in order, the landmark it was given; None: kept aside."""
-        given: list[str | None] = [m.landmark for m in self.measurements]
-        for i in self.aside:  # ascending: each goes back where it was sent
-            given.insert(i, None)
-        return given
+        return as_given([m.landmark for m in self.measurements], self.aside)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
