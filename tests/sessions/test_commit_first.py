@@ -127,12 +127,14 @@ def test_a_check_an_engine_behind_fails_is_judged_again_once_caught_up(tmp_path:
 
 @pytest.fixture
 def executes(monkeypatch: pytest.MonkeyPatch) -> list[str]:
-    """Every statement psycopg sends, as the store's connections send them."""
+    """Every statement psycopg sends, as the store's connections send them, but a new connection's settings
+    (``SET ...``): the pool opens connections in a thread of its own, whenever it grows, not for a step."""
     sent: list[str] = []
     execute = psycopg.Connection.execute
 
     def counted(self: psycopg.Connection[Any], query: Any, *args: Any, **kwargs: Any) -> Any:
-        sent.append(str(query))
+        if not str(query).startswith("SET "):
+            sent.append(str(query))
         return execute(self, query, *args, **kwargs)
 
     monkeypatch.setattr(psycopg.Connection, "execute", counted)
