@@ -73,6 +73,14 @@ DATA = Path(os.environ.get("SLAM_DATA", ROOT.parent / "shared" / "data"))
 if not DATA.exists():
     DATA = Path("/work/shared/data")
 VP_SIGMA = [0.632, 0.05]  # m and rad: the file's Cartesian σ, and that at its mean range of 12.4 m
+# The motion σ the data's odometry has over the spans between revisits (``drift`` prints the measurement):
+# the spread of k-step odometry errors at the optimum with ids known, as a white-noise σ per √step, at the
+# revisits' spans (re-sightings after more than 100 steps: quartiles 350, 650, 940 steps). The point
+# model: 0.47-0.57 m per axis from 300 to 2,000 steps (whatever σ the optimum is computed with, 0.1-0.7),
+# against the header's 0.1 (the 1-step rms, lag-1 autocorrelation 0.97). SE(2): the heading's 0.023 rad at
+# 300 steps, 0.037 at 1,000 (0.03 at the median span), against the header's 0.002; x and y stay within
+# the header's 0.01 and 0.002.
+VP_MOTION = {"point": 0.5, "se2": [0.01, 0.002, 0.03]}
 
 
 # -- the worlds ------------------------------------------------------------------
@@ -92,7 +100,17 @@ class World:
         return [str(m[0]) for s in self.steps for m in s["measurements"]]
 
 
-def victoria_park(model: str) -> World:
+def victoria_park(model: str, motion: str = "declared") -> World:
+    """The shared file, with its header's motion σ (``declared``) or the one its odometry has over the
+    spans between revisits (``stated``: ``VP_MOTION``), the same in the run with ids known and without."""
+    world = _victoria_park(model)
+    if motion == "stated":
+        world.settings["motion_noise"] = VP_MOTION[model]
+        world.name = f"Victoria Park ({model}, motion σ {VP_MOTION[model]} stated)"
+    return world
+
+
+def _victoria_park(model: str) -> World:
     if model == "point":
         header, *lines = (DATA / "victoria_park_linear.jsonl").read_text().splitlines()
         h = json.loads(header)
@@ -333,6 +351,43 @@ def isolated(world: World, base: Run) -> Run:
         slam.step({**s, "measurements": [m for m in s["measurements"] if not str(m[0]).startswith("s")]
                    if world.truth is not None else s["measurements"]})
     return run
+
+
+def drift(world: World, base: Run, spans: tuple[int, ...] = (1, 10, 100, 300, 650, 1000, 2000)) -> str:
+    """What the odometry's errors are over k steps, at the optimum with ids known: e_i = u_i - (p_{i+1} ⊖ p_i)
+    (SE(2): in p_i's frame, per component), summed over every window of k steps, as a white-noise σ per √step
+    (rms(Σ e) / √k: constant in k for white noise, growing for coloured). The spans between revisits are
+    the steps since each re-sighted landmark was last sighted, over those re-sighted after more than 100."""
+    assert base.poses is not None
+    u, p = np.array([s["motion"] for s in world.steps], dtype=float), base.poses
+    if world.model == "point":
+        e, names = u - (p[1:] - p[:-1]), ["x", "y"]
+    else:
+        d, theta = p[1:, :2] - p[:-1, :2], p[:-1, 2]
+        c, s_ = np.cos(theta), np.sin(theta)
+        rel = np.stack([c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1], p[1:, 2] - p[:-1, 2]], axis=1)
+        e, names = u - rel, ["x", "y", "θ"]
+        e[:, 2] = np.remainder(e[:, 2] + np.pi, 2 * np.pi) - np.pi
+    cumulative = np.concatenate([np.zeros((1, e.shape[1])), np.cumsum(e, axis=0)])
+    last: dict[str, int] = {}
+    gaps = []
+    for k, s in enumerate(world.steps):
+        for m in s["measurements"]:
+            if str(m[0]) in last:
+                gaps.append(k - last[str(m[0])])
+            last[str(m[0])] = k
+    revisits = np.array([g for g in gaps if g > 100])
+    lag1 = [float(np.corrcoef(e[:-1, a], e[1:, a])[0, 1]) for a in range(e.shape[1])]
+    quartiles = ", ".join(f"{v:.0f}" for v in np.percentile(revisits, [25, 50, 75]))
+    lines = [f"\nthe odometry's errors over k steps at the optimum with ids known (motion σ "
+             f"{world.settings['motion_noise']} declared; lag-1 autocorrelation {', '.join(f'{v:.2f}' for v in lag1)});"
+             f" {len(revisits)} re-sightings after more than 100 steps, spans p25/p50/p75 {quartiles}",
+             "| k steps | " + " | ".join(f"σ {n} per √step" for n in names) + " |", "|---|" + "---|" * len(names)]
+    for k in spans:
+        windows = cumulative[k:] - cumulative[:-k]
+        lines.append(f"| {k} | " + " | ".join(f"{math.sqrt(float(np.mean(windows[:, a] ** 2)) / k):.4f}"
+                                               for a in range(e.shape[1])) + " |")
+    return "\n".join(lines)
 
 
 def scatter(world: World, base: Run, links: tuple[float, ...] = (1.5, 2.7, 4.0, 6.0)) -> str:
@@ -604,6 +659,8 @@ def se2_decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int 
 
 
 ROWS = {"vp-point": lambda: victoria_park("point"), "vp-se2": lambda: victoria_park("se2"),
+        "vp-point-stated": lambda: victoria_park("point", "stated"),
+        "vp-se2-stated": lambda: victoria_park("se2", "stated"),
         "synthetic-point": lambda: synthetic("point"), "synthetic-se2": lambda: synthetic("se2")}
 
 
@@ -638,8 +695,11 @@ def main() -> None:
                 write(world, args.worlds)
             results = row(world, peers)
             print(show(world, results), flush=True)
-            if name == "vp-point":
-                print(scatter(world, known(world)), flush=True)
+            if name in ("vp-point", "vp-se2"):
+                base = known(world)
+                print(drift(world, base), flush=True)
+                if name == "vp-point":
+                    print(scatter(world, base), flush=True)
             summary.append(targets(world, results))
     print("\nTargets of issue 21 (JCBB):")
     print("\n".join(s for s in summary if s))
