@@ -216,6 +216,58 @@ def candidates(
     return np.flatnonzero((d2 <= radius * radius).any(axis=0))
 
 
+class SpatialIndex:
+    """Points p_j (L, 2), each with a spread s_j ≥ 0, binned so that a query finds, for centres x_i with
+    radii r_i and a factor g, every j with |x_i - p_j| ≤ r_i + g s_j for some i, at a cost that grows with
+    the points near the centres, not with L.
+
+    The points are split into classes by spread (s_j ≤ U_q, U_q = base 2^q), each a grid of square cells of
+    side h_q = max(4 U_q, ``cell``), sorted by cell. A query scans, per class, the cells within r_i + g U_q
+    of x_i (a range of rows per cell column, by binary search): it answers a superset of the points asked
+    for (those in the cells scanned), which the caller filters exactly.
+    """
+
+    def __init__(self, points: np.ndarray, spread: np.ndarray, cell: float) -> None:
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        spread = np.maximum(np.asarray(spread, dtype=float), 0.0)
+        self.size = len(points)
+        base = max(float(spread[spread > 0].min()) if (spread > 0).any() else 1.0, 1e-9)
+        klass = np.ceil(np.log2(np.maximum(spread / base, 1.0))).astype(int)
+        self.classes: list[tuple[float, float, np.ndarray, np.ndarray, tuple[int, int, int, int]]] = []
+        for q in np.unique(klass).tolist():
+            members = np.flatnonzero(klass == q)
+            upper = base * 2.0 ** q
+            side = max(4.0 * upper, cell, 1e-9)
+            xy = np.floor(points[members] / side).astype(np.int64)
+            low = xy.min(axis=0)
+            high = xy.max(axis=0)
+            width = int(high[1] - low[1]) + 1
+            keys = (xy[:, 0] - low[0]) * width + (xy[:, 1] - low[1])
+            order = np.argsort(keys, kind="stable")
+            self.classes.append((upper, side, keys[order], members[order],
+                                 (int(low[0]), int(low[1]), int(high[0]), int(high[1]))))
+
+    def near(self, centres: np.ndarray, radii: np.ndarray, factor: float) -> np.ndarray:
+        """Indices (ascending, into the points) of a superset of {j : |x_i - p_j| ≤ r_i + factor s_j, some i}."""
+        found: list[np.ndarray] = []
+        for upper, side, keys, members, (x0, y0, x1, y1) in self.classes:
+            width = y1 - y0 + 1
+            for (x, y), r in zip(np.asarray(centres, dtype=float).reshape(-1, 2).tolist(),
+                                 np.asarray(radii, dtype=float).tolist(), strict=True):
+                reach = r + factor * upper
+                lo_x, hi_x = max(math.floor((x - reach) / side), x0), min(math.floor((x + reach) / side), x1)
+                lo_y, hi_y = max(math.floor((y - reach) / side), y0), min(math.floor((y + reach) / side), y1)
+                if lo_x > hi_x or lo_y > hi_y:
+                    continue
+                if (hi_x - lo_x + 1) * (hi_y - lo_y + 1) >= len(members):  # as many cells as points: all
+                    found.append(members)
+                    continue
+                for cx in range(lo_x - x0, hi_x - x0 + 1):
+                    start, stop = np.searchsorted(keys, [cx * width + lo_y - y0, cx * width + hi_y - y0 + 1])
+                    found.append(members[start:stop])
+        return np.unique(np.concatenate(found)) if found else np.empty(0, dtype=np.intp)
+
+
 @dataclass(frozen=True)
 class Linearized:
     """One step's association problem after linearization.

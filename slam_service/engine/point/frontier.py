@@ -29,6 +29,7 @@ Index 0 of the prior is the pose; landmark i (0-based, by first sighting) is i +
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -181,6 +182,21 @@ class Frontier:
         """W (μ_a - m₀_a): what the data since the fold moved the anchors by, through W."""
         return self.anchor_inverse @ (self.active.mean[self.anchor_at] - self.prior.mean[self.anchors])
 
+    def drift(self) -> float:
+        """How far every passive landmark's mean can have moved from its prior mean, per unit of its prior σ:
+        with Δ = μ_a - m₀_a per axis and W = Σ₀[a, a]⁻¹, a passive b's mean is m₀_b + Σ₀[b, a] W Δ, and by
+        Cauchy-Schwarz in W's metric (Σ₀[b, a] W Σ₀[a, b] ≤ Σ₀_bb, a Schur complement)
+
+            |mean_b - m₀_b| ≤ √Σ₀_bb · √(Σ_axes Δᵀ W Δ)
+
+        which this answers the second factor of, in O(|a|²). Read only."""
+        delta = self.active.mean[self.anchor_at] - self.prior.mean[self.anchors]
+        return math.sqrt(max(float(np.einsum("ij,ij->", delta, self.anchor_inverse @ delta)), 0.0))
+
+    def prior_landmarks(self) -> int:
+        """Landmarks held by the prior (indices below it): the passive ones, and those activated since."""
+        return self.prior.size - 1
+
     def landmark_means(self) -> np.ndarray:
         """(L, 2): every landmark's mean, passive ones from the conditional on a."""
         means = np.empty((self.landmarks, 2))
@@ -195,16 +211,14 @@ class Frontier:
         The same conditional as :meth:`landmark_means`, row by row: equal to it up
         to the order in which a matrix product adds its terms.
         """
-        a = self.active
         means = np.empty((len(landmarks), 2))
-        passive = []
-        for row, j in enumerate(landmarks.tolist()):
-            at = self._at.get(j)
-            if at is None:
-                passive.append(row)
-            else:
-                means[row] = a.mean[at]
-        if passive:
+        active, positions = self.active_index()
+        order = np.argsort(active, kind="stable")
+        slot = np.minimum(np.searchsorted(active[order], landmarks), max(len(active) - 1, 0))
+        held = active[order][slot] == landmarks if len(active) else np.zeros(len(landmarks), dtype=bool)
+        means[held] = self.active.mean[positions[order[slot[held]]]]
+        passive = np.flatnonzero(~held)
+        if len(passive):
             j = landmarks[passive] + 1
             assert (j < self.prior.size).all()  # a passive landmark is in the prior
             means[passive] = self.prior.shifted_of(j, self._shift())

@@ -8,6 +8,7 @@ so that 5 and "5" are one landmark.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -17,6 +18,7 @@ import scipy.sparse as sp
 from .. import association
 from ..interface import SLAM, Outliers, Resolved, decoded, in_turn
 from ..validation import MADE_UP, UNBOUNDED, Bounds, fields
+from .frontier import Frontier
 from .graph_slam import CONSTRAINT_BYTES, GraphSLAM
 from .settings import Settings, Step
 
@@ -79,17 +81,18 @@ class PointModel:
         if known:
             z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
             noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
-            pose = np.array(graph.pose())
-            means = np.array(list(graph.landmarks().values()))  # in first-sighting order, as ``known``
+            pose, pose_covariance = np.array(graph.pose()), graph.pose_covariance()
+            near = slam.near(pose, pose_covariance, z, noise, s.new_landmark_probability)
 
             def joint_covariance(at: np.ndarray) -> np.ndarray:
                 """The exact covariance of (p_k, the candidates ``at``), which also makes their bounds exact."""
-                joint = graph.joint_covariance([known[c] for c in at.tolist()])
-                slam.tighten(at, np.diag(joint)[2::2])
+                joint = graph.joint_covariance([known[c] for c in near[at].tolist()])
+                slam.tighten(near[at], np.diag(joint)[2::2])
                 return joint
 
             decided = association.identify(
-                association.LINEAR, pose, graph.pose_covariance(), known, means, np.sqrt(slam.variance_bound),
+                association.LINEAR, pose, pose_covariance, [known[c] for c in near.tolist()],
+                slam.frontier.landmark_means_of(near), np.sqrt(slam.variance_bound[near]),
                 z, noise, decided, joint_covariance, named,  # type: ignore[arg-type]  # text ids
                 s.association_probability, s.new_landmark_probability, slack=1.0,
             )
@@ -135,6 +138,12 @@ class PointSLAM:
         self._associations: list[list[str | None]] = []
         # per landmark (first-sighting order) its marginal variance per axis as last known: it only shrinks
         self.variance_bound = np.empty(0)
+        # the prior's landmarks by their prior means m₀, from the first decision after a fold (None: not yet)
+        self._index: association.SpatialIndex | None = None
+
+    @property
+    def frontier(self) -> Frontier:
+        return self.graph._frontier  # read only: GraphSLAM has no public accessor for it
 
     @property
     def steps(self) -> int:
@@ -150,6 +159,8 @@ class PointSLAM:
             step = self.model.resolve(self, [step])[0].step
         before, pose = len(self.graph.landmark_ids), self.graph.pose_variance()
         pose_k1 = self.graph.apply(step)
+        if self.frontier.active.size <= 2:  # a fold (or nothing seen since one): the prior's means are new
+            self._index = None
         made = self.graph.landmark_ids[before:]
         if made:  # a new landmark's variance now: p_k's and that of its first sighting in the step
             first = {m.landmark: m.variance for m in reversed(step.measurements)}
@@ -172,6 +183,32 @@ class PointSLAM:
         (:meth:`tighten`), so nothing here grows with the map (the exact read over a dense prior costs
         O(L |a|) a step, over a sparse one a factorization of the whole problem)."""
         return dict(zip(self.landmark_ids, self.variance_bound.tolist(), strict=True))
+
+    def near(self, pose: np.ndarray, pose_covariance: np.ndarray, z: np.ndarray, noise: np.ndarray,
+             probability: float) -> np.ndarray:
+        """Indices (ascending, first-sighting order) of the landmarks that pass the candidate bound of
+        sightings z (m, 2) from ``pose``, |p + z_i - l_j| ≤ k (reach_i + σ_j), k = √χ²₂(probability)
+        (``association.candidates``, slack 1: a true bound), found without reading every landmark.
+
+        Active landmarks (at most the active set's bound) are read as they are. A passive landmark's mean
+        lies within s_j d of its prior mean m₀_j (``Frontier.drift``: d; s_j its σ bound when the index was
+        built, at least √Σ₀_jj since a marginal only shrinks and no bound is tightened between a fold and
+        the decision after it), so it can pass only when |p + z_i - m₀_j| ≤ k reach_i + (k + d) s_j: the
+        index over m₀ (``association.SpatialIndex``, built once per fold) finds those, and the bound
+        itself, on their means now, keeps exactly the landmarks the full pass keeps."""
+        frontier, k = self.frontier, math.sqrt(association.gate(2, probability))
+        held = frontier.prior_landmarks()
+        if self._index is None:
+            sd = np.sqrt(self.variance_bound[:held])
+            self._index = association.SpatialIndex(frontier.prior.mean[1:held + 1], sd,
+                                                   k * self.model.settings.measurement_noise)
+        centres = association.LINEAR.place(pose, z)
+        radii = k * association.LINEAR.reach(z, noise, pose_covariance)
+        active, _ = frontier.active_index()
+        pool = np.union1d(self._index.near(centres, radii, k + frontier.drift()), active)
+        at = association.candidates(association.LINEAR, pose, pose_covariance, frontier.landmark_means_of(pool),
+                                    np.sqrt(self.variance_bound[pool]), z, noise, probability, slack=1.0)
+        return pool[at]
 
     def tighten(self, landmarks: np.ndarray, variances: np.ndarray) -> None:
         """Record the exact marginal variances of these landmarks (indices in first-sighting order)."""
