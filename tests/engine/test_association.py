@@ -21,6 +21,7 @@ from slam_service.engine.association import (
     Linear,
     Linearized,
     RangeBearing,
+    SpatialIndex,
     associate,
     candidates,
     gate,
@@ -362,3 +363,23 @@ def test_range_bearing_candidates_hold_every_landmark_that_can_pass(seed: int) -
 def test_the_same_step_gives_the_same_decision() -> None:
     first = associate(random_problem(7)[1])
     assert all(associate(random_problem(7)[1]) == first for _ in range(3))
+
+
+@given(st.integers(0, 10_000))
+@settings(max_examples=40, deadline=None)
+def test_the_spatial_index_finds_every_point_a_brute_force_finds(seed: int) -> None:
+    """Every j with |x_i - p_j| ≤ r_i + g s_j for some i (brute force over all pairs) is in the index's
+    answer, with spreads over several orders of magnitude (several classes) and queries inside and outside."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 300))
+    points = rng.uniform(-100, 100, (n, 2))
+    spread = np.exp(rng.uniform(-4, 3, n)) * (rng.uniform(size=n) > 0.05)  # some exactly 0
+    index = SpatialIndex(points, spread, float(rng.uniform(0.1, 10)))
+    centres = rng.uniform(-130, 130, (int(rng.integers(1, 6)), 2))
+    radii = rng.uniform(0, 15, len(centres))
+    factor = float(rng.uniform(0, 8))
+    found = index.near(centres, radii, factor)
+    gap = np.hypot(*(centres[:, None, :] - points[None, :, :]).transpose(2, 0, 1)).reshape(len(centres), n)
+    wanted = np.flatnonzero((gap <= radii[:, None] + factor * spread[None, :]).any(axis=0))
+    assert set(wanted.tolist()) <= set(found.tolist())
+    assert found.tolist() == sorted(set(found.tolist())) and (found < n).all()

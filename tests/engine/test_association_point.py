@@ -357,3 +357,59 @@ def test_an_engine_rebuilt_from_the_decided_steps_decides_the_next_ones_alike(sp
     assert rebuilt.associations()[40:] == deciding.associations()[40:]
     assert np.array_equal(rebuilt.poses(), deciding.poses())
     assert rebuilt.landmarks() == deciding.landmarks()
+
+
+@pytest.mark.parametrize("sparse_above", [10**6, 0], ids=["dense prior", "sparse prior"])
+def test_the_candidates_found_through_the_index_are_the_full_pass_over_the_dense_inverse_s_means(
+    sparse_above: int
+) -> None:
+    """``PointSLAM.near`` (a spatial index over the prior's means, built once per fold) finds exactly the
+    landmarks that the candidate bound |p + z_i - l_j| ≤ k (reach_i + σ_j), written out here, keeps over
+    every landmark with its mean from a dense solve of Ω μ = ξ, step after step through folds and loops (the
+    means move: a loop pulls the passive ones with the anchors); and it reads fewer than all of them."""
+    model = cast(PointModel, parse_settings({**SETTINGS, "world_size": 200.0}))
+    slam = engine(model, sparse_above)
+    rng = np.random.default_rng(21)
+    truth = rng.uniform(-40, 40, (70, 2))
+    k = float(np.sqrt(chi2.ppf(model.settings.new_landmark_probability, 2)))
+    pose, pruned, compared, tight = np.array([30.0, 0.0]), 0, 0, 0.0
+    slam.graph = GraphSLAM(200.0, 0.2, SIGMA, initial_pose=(30.0, 0.0), noise_model="gaussian", active_limit=6,
+                           sparse_above=sparse_above)
+    for t in range(160):  # two laps of a circle of radius 30, seeing within 12 m
+        angle = 2 * np.pi * (t + 1) / 80
+        target = 30.0 * np.array([np.cos(angle), np.sin(angle)])
+        seen = np.flatnonzero(np.hypot(*(truth - pose).T) <= 12.0)
+        z = np.array([truth[j] - pose + rng.normal(0, SIGMA, 2) for j in seen]).reshape(-1, 2)
+        if slam.landmark_ids and len(z):
+            p, pose_cov = np.array(slam.graph.pose()), slam.graph.pose_covariance()
+            noise = np.tile(SIGMA**2 * np.eye(2), (len(z), 1, 1))
+            mu, _ = dense(slam)
+            n = slam.steps + 1
+            means = mu[2 * n:].reshape(-1, 2)
+            sd = np.sqrt(slam.variance_bound)
+            reach = SIGMA + np.sqrt(pose_cov[0, 0])
+            gap = np.hypot(*((p + z)[:, None, :] - means[None, :, :]).transpose(2, 0, 1))
+            expected = np.flatnonzero((gap <= k * (reach + sd[None, :]) + 1e-9).any(axis=0))
+            found = slam.near(p, pose_cov, z, noise, model.settings.new_landmark_probability)
+            assert found.tolist() == expected.tolist()
+            compared += 1
+            # the bound the index rests on, against the dense means: a passive landmark's mean within
+            # √Σ₀_bb · drift of its prior mean
+            frontier = slam.frontier
+            active, _ = frontier.active_index()
+            passive = np.setdiff1d(np.arange(frontier.prior_landmarks()), active)
+            if len(passive):
+                _, own = frontier.prior.block((passive + 1).tolist(), frontier.anchors)
+                moved = np.hypot(*(means[passive] - frontier.prior.mean[passive + 1]).T)
+                allowed = np.sqrt(np.diag(own)) * frontier.drift()
+                assert (moved <= allowed * (1 + 1e-9) + 1e-9).all()
+                tight = max(tight, float((moved / np.maximum(allowed, 1e-12)).max()))
+            index = slam._index
+            if index is not None and index.size:
+                pruned += len(index.near(p + z, k * reach * np.ones(len(z)), k + slam.frontier.drift())) < index.size
+        motion = target - pose
+        slam.step({"measurements": [[f"t{j}", *map(float, zj)] for j, zj in zip(seen, z, strict=True)],
+                   "motion": list(map(float, motion + rng.normal(0, 0.2, 2)))})
+        pose = target
+    assert compared > 100 and pruned > 50 and tight > 0.05
+    assert slam.graph.sparse == (sparse_above == 0)
