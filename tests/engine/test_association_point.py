@@ -390,8 +390,9 @@ def test_the_candidates_found_through_the_index_are_the_full_pass_over_the_dense
             reach = SIGMA + np.sqrt(pose_cov[0, 0])
             gap = np.hypot(*((p + z)[:, None, :] - means[None, :, :]).transpose(2, 0, 1))
             expected = np.flatnonzero((gap <= k * (reach + sd[None, :]) + 1e-9).any(axis=0))
-            found = slam.near(p, pose_cov, z, noise, model.settings.new_landmark_probability)
+            found, found_means = slam.near(p, pose_cov, z, noise, model.settings.new_landmark_probability)
             assert found.tolist() == expected.tolist()
+            assert np.allclose(found_means, means[found], atol=1e-8)
             compared += 1
             # the bound the index rests on, against the dense means: a passive landmark's mean within
             # √Σ₀_bb · drift of its prior mean

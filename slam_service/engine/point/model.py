@@ -82,7 +82,7 @@ class PointModel:
             z = np.array([[step.measurements[i].dx, step.measurements[i].dy] for i in unnamed])
             noise = np.array([step.measurements[i].variance * np.eye(2) for i in unnamed])
             pose, pose_covariance = np.array(graph.pose()), graph.pose_covariance()
-            near = slam.near(pose, pose_covariance, z, noise, s.new_landmark_probability)
+            near, means = slam.near(pose, pose_covariance, z, noise, s.new_landmark_probability)
 
             def joint_covariance(at: np.ndarray) -> np.ndarray:
                 """The exact covariance of (p_k, the candidates ``at``), which also makes their bounds exact."""
@@ -92,7 +92,7 @@ class PointModel:
 
             decided = association.identify(
                 association.LINEAR, pose, pose_covariance, [known[c] for c in near.tolist()],
-                slam.frontier.landmark_means_of(near), np.sqrt(slam.variance_bound[near]),
+                means, np.sqrt(slam.variance_bound[near]),
                 z, noise, decided, joint_covariance, named,  # type: ignore[arg-type]  # text ids
                 s.association_probability, s.new_landmark_probability, slack=1.0,
             )
@@ -140,6 +140,7 @@ class PointSLAM:
         self.variance_bound = np.empty(0)
         # the prior's landmarks by their prior means m₀, from the first decision after a fold (None: not yet)
         self._index: association.SpatialIndex | None = None
+        self._index_sd = np.empty(0)  # the σ bounds the index was built with: at least the prior's √Σ₀_jj
 
     @property
     def frontier(self) -> Frontier:
@@ -185,30 +186,38 @@ class PointSLAM:
         return dict(zip(self.landmark_ids, self.variance_bound.tolist(), strict=True))
 
     def near(self, pose: np.ndarray, pose_covariance: np.ndarray, z: np.ndarray, noise: np.ndarray,
-             probability: float) -> np.ndarray:
-        """Indices (ascending, first-sighting order) of the landmarks that pass the candidate bound of
-        sightings z (m, 2) from ``pose``, |p + z_i - l_j| ≤ k (reach_i + σ_j), k = √χ²₂(probability)
-        (``association.candidates``, slack 1: a true bound), found without reading every landmark.
+             probability: float) -> tuple[np.ndarray, np.ndarray]:
+        """The landmarks that pass the candidate bound of sightings z (m, 2) from ``pose``,
+        |p + z_i - l_j| ≤ k (reach_i + σ_j), k = √χ²₂(probability) (``association.candidates``, slack 1: a
+        true bound), found without reading every landmark: their indices (ascending, first-sighting order)
+        and their means (n, 2).
 
         Active landmarks (at most the active set's bound) are read as they are. A passive landmark's mean
         lies within s_j d of its prior mean m₀_j (``Frontier.drift``: d; s_j its σ bound when the index was
         built, at least √Σ₀_jj since a marginal only shrinks and no bound is tightened between a fold and
-        the decision after it), so it can pass only when |p + z_i - m₀_j| ≤ k reach_i + (k + d) s_j: the
-        index over m₀ (``association.SpatialIndex``, built once per fold) finds those, and the bound
-        itself, on their means now, keeps exactly the landmarks the full pass keeps."""
+        the decision after it), so it can pass only when |p + z_i - m₀_j| ≤ k (reach_i + σ_j) + d s_j: the
+        index over m₀ (``association.SpatialIndex``, built once per fold) finds a superset of those, the
+        inequality itself keeps them, and the bound on their means now keeps exactly the landmarks the full
+        pass over every landmark keeps."""
         frontier, k = self.frontier, math.sqrt(association.gate(2, probability))
-        held = frontier.prior_landmarks()
         if self._index is None:
-            sd = np.sqrt(self.variance_bound[:held])
-            self._index = association.SpatialIndex(frontier.prior.mean[1:held + 1], sd,
+            held = frontier.prior_landmarks()
+            self._index_sd = np.sqrt(self.variance_bound[:held])
+            self._index = association.SpatialIndex(frontier.prior.mean[1:held + 1], self._index_sd,
                                                    k * self.model.settings.measurement_noise)
         centres = association.LINEAR.place(pose, z)
-        radii = k * association.LINEAR.reach(z, noise, pose_covariance)
+        reach = association.LINEAR.reach(z, noise, pose_covariance)
+        drift = frontier.drift()
         active, _ = frontier.active_index()
-        pool = np.union1d(self._index.near(centres, radii, k + frontier.drift()), active)
-        at = association.candidates(association.LINEAR, pose, pose_covariance, frontier.landmark_means_of(pool),
+        passive = np.setdiff1d(self._index.near(centres, k * reach, k + drift), active, assume_unique=True)
+        gap = np.hypot(*(centres[:, None, :] - frontier.prior.mean[passive + 1][None, :, :]).transpose(2, 0, 1))
+        slack = k * np.sqrt(self.variance_bound[passive]) + drift * self._index_sd[passive]
+        passive = passive[(gap.reshape(len(z), -1) <= k * reach[:, None] + slack[None, :]).any(axis=0)]
+        pool = np.union1d(passive, active)
+        means = frontier.landmark_means_of(pool)
+        at = association.candidates(association.LINEAR, pose, pose_covariance, means,
                                     np.sqrt(self.variance_bound[pool]), z, noise, probability, slack=1.0)
-        return pool[at]
+        return pool[at], means[at]
 
     def tighten(self, landmarks: np.ndarray, variances: np.ndarray) -> None:
         """Record the exact marginal variances of these landmarks (indices in first-sighting order)."""
