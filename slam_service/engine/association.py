@@ -172,6 +172,16 @@ class RangeBearing:
 LINEAR = Linear()  # the point model's (stateless)
 
 T = TypeVar("T")  # a landmark id
+T_co = TypeVar("T_co", covariant=True)
+
+
+class Indexed(Protocol[T_co]):
+    """What a decision reads of the known landmarks' ids: how many, and the one at a position (so that a
+    model need not build the list of every id to answer a few)."""
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, position: int) -> T_co: ...
 
 
 def as_given(landmarks: Sequence[T], aside: Sequence[int]) -> list[T | None]:
@@ -520,7 +530,7 @@ def identify(
     model: MeasurementModel,
     pose: np.ndarray,
     pose_covariance: np.ndarray,
-    known: Sequence[str],
+    known: Indexed[str],
     means: np.ndarray,
     sd: np.ndarray,
     z: np.ndarray,

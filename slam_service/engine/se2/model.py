@@ -19,6 +19,7 @@ from ..interface import SLAM, LinearSLAM, Outliers, Resolved, decoded, in_turn
 from ..validation import MADE_UP, UNBOUNDED, Bounds
 from .settings import SE2Settings, SE2Step, TruncatedLeastSquares
 from .slam import SE2SLAM, check
+from .variables import Key, LandmarkKey
 
 
 class SE2Model:
@@ -83,8 +84,8 @@ class SE2Model:
         named = {m.landmark for m in step.measurements if m.landmark is not None}
         ids: list[str | None] = [m.landmark for m in step.measurements]
         decided: list[str | None] = [f"{MADE_UP}{slam.steps}.{i}" for i in unnamed]
-        known = slam.landmark_ids
-        if known and unnamed:
+        known = _Ids(slam.graph.variables.landmarks.keys)  # ``landmark_ids`` builds every id: O(L) a step
+        if len(known) and unnamed:
             sightings = [step.measurements[i] for i in unnamed]
             z = np.array([(m.range, m.bearing) for m in sightings])
             noise = np.array([np.diag(np.square(m.sigmas or s.measurement_noise)) for m in sightings])
@@ -136,6 +137,21 @@ class SE2Model:
 
 
 RANGE_BEARING = association.RangeBearing()  # stateless
+
+
+class _Ids:
+    """The landmarks' ids in first-sighting order, each read when asked (``association.Indexed``)."""
+
+    def __init__(self, keys: Sequence[Key]) -> None:
+        self.keys = keys
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __getitem__(self, position: int) -> str:
+        key = self.keys[position]
+        assert isinstance(key, LandmarkKey)
+        return key.id
 
 
 def _bounded(step: SE2Step, bounds: Bounds) -> None:
