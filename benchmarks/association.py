@@ -19,9 +19,10 @@ aside is left out).
 Rows: Victoria Park with every id removed (both models; σ 0.632 m, 0.05 rad, in both
 runs; ``vp-point``, ``vp-se2`` with the header's motion σ, each printed with ``drift``, the
 odometry's k-step errors; ``vp-point-stated``, ``vp-se2-stated`` with the motion σ those
-errors have over the spans between revisits, ``VP_MOTION``), and a synthetic world per model that this script writes (twin landmarks 2 to 3
-sighting σ apart, detection probability 0.95, on average one spurious sighting per step,
-uniform in the sensor's field). Peers: the run with ids known, JCBB, and nearest
+errors have over the spans between revisits, ``VP_MOTION``), and a synthetic world per
+model that this script writes (twin landmarks 2 to 3 sighting σ apart, detection
+probability 0.95, on average one spurious sighting per step, uniform in the sensor's
+field). Peers: the run with ids known, JCBB, and nearest
 neighbour with the same gates (no joint compatibility); ``--peers ...,isolated`` adds the
 point model's decisions made from the estimate of the run with ids known (the errors of
 one step without the cascade). The Victoria Park point row also prints how far the
