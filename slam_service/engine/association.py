@@ -586,14 +586,22 @@ def gated(
              ⪯ 2 H_r P_rr H_rᵀ + 2 σ_j² H_j H_jᵀ + R_i = S'_ij        (Cov(a + b) ⪯ 2 Cov a + 2 Cov b)
 
     so D²_ij ≥ ν_ijᵀ S'_ij⁻¹ ν_ij, and a landmark beyond the gate with S' is beyond it with S: the
-    candidates are exactly the ones the decision can use, at the same linearization. O(m L) 2x2 solves,
-    vectorized, from the means and σ bounds only.
+    candidates are exactly the ones the decision can use, at the same linearization. The 2x2 solves are
+    made only for the landmarks that pass the gate's first coordinate alone, ν₀² ≤ χ² S'₀₀ (for any
+    S ≻ 0, νᵀ S⁻¹ ν ≥ ν₀² / S₀₀ by Cauchy-Schwarz: a range for range-bearing, x for the point
+    model): O(m L) subtractions and comparisons over the map, vectorized, from the means and σ bounds only.
     """
     if len(landmarks) == 0 or len(z) == 0:
         return np.empty(0, dtype=np.intp)
     h, dp, dl = model.predict(pose, landmarks)
-    bound = 2.0 * (np.einsum("jdr,rs,jes->jde", dp, pose_covariance, dp)
-                   + (landmark_sd**2)[:, None, None] * np.einsum("jdf,jef->jde", dl, dl))
     nu = model.innovation(z[:, None, :], h[None, :, :])
-    d2 = mahalanobis2(nu, bound[None, :, :, :] + noise[:, None, :, :])
-    return np.flatnonzero((d2 <= gate(model.dim, probability)).any(axis=0))
+    limit = gate(model.dim, probability)
+    variance = landmark_sd**2
+    first = 2.0 * (np.einsum("jr,rs,js->j", dp[:, 0], pose_covariance, dp[:, 0])
+                   + variance * np.einsum("jf,jf->j", dl[:, 0], dl[:, 0]))
+    maybe = np.flatnonzero((nu[..., 0] ** 2 <= limit * (first[None, :] + noise[:, None, 0, 0])).any(axis=0))
+    dp, dl = dp[maybe], dl[maybe]
+    bound = 2.0 * (np.einsum("jdr,rs,jes->jde", dp, pose_covariance, dp)
+                   + variance[maybe][:, None, None] * np.einsum("jdf,jef->jde", dl, dl))
+    d2 = mahalanobis2(nu[:, maybe], bound[None, :, :, :] + noise[:, None, :, :])
+    return maybe[(d2 <= limit).any(axis=0)]

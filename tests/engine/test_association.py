@@ -25,6 +25,7 @@ from slam_service.engine.association import (
     associate,
     candidates,
     gate,
+    gated,
     jcbb,
     nearest_neighbour,
 )
@@ -383,3 +384,53 @@ def test_the_spatial_index_finds_every_point_a_brute_force_finds(seed: int) -> N
     wanted = np.flatnonzero((gap <= radii[:, None] + factor * spread[None, :]).any(axis=0))
     assert set(wanted.tolist()) <= set(found.tolist())
     assert found.tolist() == sorted(set(found.tolist())) and (found < n).all()
+
+
+@pytest.mark.parametrize("bearing", [False, True], ids=["point", "range-bearing"])
+@given(seed=st.integers(0, 10_000))
+@settings(max_examples=30, deadline=None)
+def test_gated_keeps_exactly_the_landmarks_within_the_bounded_gate_written_out(bearing: bool, seed: int) -> None:
+    """``gated`` (its 2x2 solves only for the landmarks its first-coordinate test keeps) against the bound it
+    states, written out here for every pair: S'_ij = 2 H_r P_rr H_rᵀ + 2 σ_j² H_j H_jᵀ + R_i from
+    finite-difference Jacobians, kept when ν_ijᵀ S'_ij⁻¹ ν_ij ≤ χ²₂(p) (bisection) for some sighting."""
+    rng = np.random.default_rng(seed)
+    n, m, r = int(rng.integers(1, 40)), int(rng.integers(1, 5)), 3 if bearing else 2
+    pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-math.pi, math.pi)][:r])
+    landmarks = pose[:2] + rng.uniform(-20, 20, (n, 2))
+    a = rng.normal(0, 0.3, (r, r))
+    pose_cov = a @ a.T + 1e-3 * np.eye(r)
+    sd = rng.uniform(0.05, 1.5, n)
+    noise = np.array([np.diag([rng.uniform(0.05, 1.0), rng.uniform(1e-3, 0.05) if bearing else rng.uniform(0.05, 1.0)])
+                      for _ in range(m)])
+    x = np.concatenate([pose, landmarks.ravel()])
+    seen = rng.choice(n, m)
+    h = h_range_bearing if bearing else h_point
+    z = np.array([h(x, int(j)) + rng.normal(0, 0.5, 2) * np.sqrt(np.diag(noise[i])) * 4 for i, j in enumerate(seen)])
+    p = float(rng.choice([0.5, 0.99, 0.9999]))
+    limit = chi2_quantile(2, p)
+    kept = set()
+    for j in range(n):
+        jac = numeric_jacobian(h, x, j)
+        hr, hj = jac[:, :r], jac[:, r + 2 * j:r + 2 * j + 2]
+        for i in range(m):
+            nu = z[i] - h(x, j)
+            if bearing:
+                nu[1] = angle(nu[1])
+            s = 2 * hr @ pose_cov @ hr.T + 2 * sd[j] ** 2 * hj @ hj.T + noise[i]
+            if nu @ np.linalg.solve(s, nu) <= limit * (1 - 1e-6):
+                kept.add(j)
+    model = RangeBearing() if bearing else Linear()
+    found = set(gated(model, pose, pose_cov, landmarks, sd, z, noise, p).tolist())
+    assert kept <= found
+    loose = set()  # the reference with a slightly larger gate: whatever gated keeps is within it
+    for j in found:
+        jac = numeric_jacobian(h, x, j)
+        hr, hj = jac[:, :r], jac[:, r + 2 * j:r + 2 * j + 2]
+        for i in range(m):
+            nu = z[i] - h(x, j)
+            if bearing:
+                nu[1] = angle(nu[1])
+            s = 2 * hr @ pose_cov @ hr.T + 2 * sd[j] ** 2 * hj @ hj.T + noise[i]
+            if nu @ np.linalg.solve(s, nu) <= limit * (1 + 1e-6):
+                loose.add(j)
+    assert found == loose
