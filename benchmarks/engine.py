@@ -170,10 +170,11 @@ BIG = {"W4", "W5"}  # run by --big-peers alone
 
 
 def ours(
-    w: Workload, check: Callable[[int, GraphSLAM], None] | None = None
+    w: Workload, check: Callable[[int, GraphSLAM], None] | None = None, **tuning: Any
 ) -> Generator[tuple[float, float], None, GraphSLAM]:
+    """``tuning``: GraphSLAM's speed-and-memory settings (``sparse_active_limit``), never its answer."""
     slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise,
-                     initial_pose=w.start, noise_model=w.noise_model)
+                     initial_pose=w.start, noise_model=w.noise_model, **tuning)
     for k, (measurements, motion) in enumerate(w.data, 1):
         pose = slam.step(measurements, motion)
         if check is not None and (k % CHECK_EVERY == 0 or k == len(w.data)):
@@ -352,17 +353,17 @@ class Result:
         return float(self.cpu.max() * 1e3) if len(self.cpu) else math.nan
 
 
-def run(peer: str, w: Workload, budget: float, memory_limit: float = math.inf) -> Result:
+def run(peer: str, w: Workload, budget: float, memory_limit: float = math.inf, **tuning: Any) -> Result:
     """Step ``peer`` through ``w`` until it ends, or ``budget`` seconds, or ``memory_limit``
     MB above the start (checked every 100 steps: a design that cannot hold the map
-    is stopped before it takes the machine)."""
+    is stopped before it takes the machine). ``tuning`` goes to ours (see :func:`ours`)."""
     times, cpu, last, final = [], [], None, None
     check = Exactness(w) if peer == "ours" and w.name in CHECKED else None
     gc.collect()  # no peer pays for the garbage of the one before
     stopped = ""
     with PeakMemory() as memory:
         start, start_cpu = time.perf_counter(), time.process_time()
-        steps = ours(w, check) if check is not None else PEERS[peer](w)
+        steps = ours(w, check, **tuning) if peer == "ours" else PEERS[peer](w)
         while True:
             t, c = time.perf_counter(), time.thread_time()
             spent = check.spent if check is not None else 0.0
@@ -504,6 +505,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget", type=float, default=300.0, help="seconds per peer and workload")
     parser.add_argument("--memory-limit", type=float, default=4096.0,
                         help="MB above the start at which a peer is stopped (the machine is shared)")
+    parser.add_argument("--sparse-active-limit", type=int, default=None,
+                        help="ours: active variables before a sparse fold (default: the engine's, 384 at 50,000 "
+                             "variables): fewer, costlier folds against dearer steps")
     args = parser.parse_args(argv)
     if "MALLOC_MMAP_THRESHOLD_" not in os.environ:
         # glibc raises its mmap threshold as big blocks are freed, after which large
@@ -530,7 +534,8 @@ def main(argv: list[str] | None = None) -> int:
         w = WORKLOADS[name]()
         for peer in peers if name not in BIG else [p for p in args.big_peers.split(",") if p in peers]:
             budget = args.big_budget if name in BIG else args.budget if peer != "notebook" else min(args.budget, 30.0)
-            results.append(run(peer, w, budget, args.memory_limit))
+            tuning = {} if args.sparse_active_limit is None else {"sparse_active_limit": args.sparse_active_limit}
+            results.append(run(peer, w, budget, args.memory_limit, **tuning))
             r = results[-1]
             print(f"  {name:8s} {peer:8s} {r.steps}/{r.of} steps in {r.total:.2f} s", file=sys.stderr)
     print(table(results))
