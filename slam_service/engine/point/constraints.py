@@ -108,7 +108,7 @@ class Constraints:
         size = n + landmarks
         pose = np.arange(n - 1)
         lm = n + j
-        diagonal = np.bincount(k, weights=sw, minlength=size)
+        diagonal = np.bincount(k, weights=sw, minlength=size).astype(np.float64)  # integers when k is empty
         diagonal[n:] += np.bincount(j, weights=sw, minlength=landmarks)
         diagonal[: n - 1] += w
         diagonal[1:n] += w

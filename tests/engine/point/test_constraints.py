@@ -42,3 +42,11 @@ def test_omega_and_xi_are_the_sum_of_every_constraints_block() -> None:
     np.testing.assert_allclose(omega.toarray(), want, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(xi, want_xi, rtol=1e-13, atol=1e-12)
     assert omega.has_canonical_format  # a repeated pair is one entry
+
+
+def test_before_any_step_omega_is_the_prior_on_the_first_pose() -> None:
+    slam = GraphSLAM(world_size=10.0, initial_pose=(3.0, 4.0))
+    omega, xi = slam._constraints.axis_information(0)
+    assert omega.toarray().tolist() == [[1.0]]
+    assert omega.dtype == np.float64
+    assert xi.tolist() == [[3.0, 4.0]]
