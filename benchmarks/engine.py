@@ -495,6 +495,131 @@ def growth(results: list[Result]) -> list[str]:
     return ["p50 per step: " + ", ".join(cells) + f" -> grows at most like the square root: {_met(worst <= 1.0)}"]
 
 
+# -- a fold prepared ahead: what it would face ------------------------------------
+
+
+def replay(frontier: Any, problem: Any, first: int, last: int) -> None:
+    """Steps ``first``..``last - 1`` applied to ``frontier`` from the stored constraints, as GraphSLAM.apply
+    applies a step (first sightings and activations in the step's order, then the re-sightings, the motion)."""
+    pose, landmark = np.array(problem.sight_pose), problem.sight_landmark
+    at = np.searchsorted(pose, np.arange(first, last + 1)).tolist()
+    dx, dy, w = problem.sight_dx, problem.sight_dy, problem.sight_w
+    for k in range(first, last):
+        seen, z, variance = [], [], []
+        for i in range(at[k - first], at[k - first + 1]):
+            if landmark[i] == frontier.landmarks:
+                frontier.new_landmark(dx[i], dy[i], 1.0 / w[i])
+            else:
+                seen.append(frontier.position(landmark[i]))
+                z.append((dx[i], dy[i]))
+                variance.append(1.0 / w[i])
+        if seen:
+            frontier.observe(seen, z, variance)
+        frontier.move(problem.motion_dx[k], problem.motion_dy[k], 1.0 / problem.motion_w[k])
+        frontier.maintain()
+
+
+def gil_held(call: Callable[[], Any]) -> tuple[float, float]:
+    """(CPU seconds of ``call``, the longest a thread sleeping 1 ms at a time waited meanwhile): how long
+    ``call`` keeps the GIL from the others."""
+    import threading
+
+    gaps, done = [0.0], threading.Event()
+
+    def sleeper() -> None:
+        t = time.perf_counter()
+        while not done.is_set():
+            time.sleep(0.001)
+            now = time.perf_counter()
+            gaps.append(now - t)
+            t = now
+
+    thread = threading.Thread(target=sleeper)
+    thread.start()
+    time.sleep(0.01)
+    c = time.thread_time()
+    call()
+    cpu = time.thread_time() - c
+    done.set()
+    thread.join()
+    return cpu, max(gaps)
+
+
+def fold_ahead(w: Workload, at: int, after: int) -> list[str]:
+    """A fold prepared ahead on a second core, at its best: at the first sparse fold after step ``at`` (k0),
+    its CPU time W; the steps after k0 go on over the old prior, unfolded, for ``after`` steps; a fold started
+    at k0 on a free core would be ready after the steps whose CPU adds up to W (no GIL shared: the best case).
+    Printed: W, those steps and the active set they reach, the steps' CPU by active-set size, the replay of
+    the steps since k0 on a frontier over the prior of k0, and how long each factorization holds the GIL."""
+    import scipy.sparse.linalg as spla
+    from sksparse.cholmod import cholesky
+
+    from slam_service.engine.point.frontier import Frontier
+    from slam_service.engine.point.sparse_prior import SparsePrior
+
+    slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise, initial_pose=w.start,
+                     noise_model=w.noise_model)
+    for measurements, motion in w.data[:at]:
+        slam.step(measurements, motion)
+    k = at
+    while True:
+        before = slam._frontier
+        c = time.thread_time()
+        slam.step(*w.data[k])
+        k += 1
+        if slam._frontier is not before and slam.sparse:
+            fold = time.thread_time() - c
+            break
+    k0, prior = k, slam._frontier.prior
+    assert isinstance(prior, SparsePrior)
+    omega, _ = slam._constraints.axis_information(len(slam.landmark_ids))
+    planned = prior._next.extended(slam.steps + 1, len(slam.landmark_ids)) if prior._next is not None else None
+    slam._frontier.active_limit = 1 << 30  # no fold from here on: the old prior serves while the new is made
+    cpu, size = [], []
+    for measurements, motion in w.data[k0 : k0 + after]:
+        c = time.thread_time()
+        slam.step(measurements, motion)
+        cpu.append(time.thread_time() - c)
+        size.append(slam._frontier.active.size)
+    spent = np.cumsum(cpu)
+    ready = int(np.searchsorted(spent, fold)) + 1  # steps done when a fold started at k0 is
+    out = [f"{w.name}: a sparse fold at step {k0} ({omega.shape[0]} variables): {fold * 1e3:.0f} ms of CPU on the "
+           "step's path; on a free core it would be ready "
+           + (f"after {ready} steps (their CPU: {spent[ready - 1] * 1e3:.0f} ms), the active set then "
+              f"{size[ready - 1]} variables" if ready <= len(cpu) else f"after more than {len(cpu)} steps")
+           + f" (the bound: {prior.active_limit})"]
+    out.append("| steps after k0 | active variables | CPU p50 ms | CPU p99 ms | CPU max ms |")
+    out.append("|----------------|------------------|------------|------------|------------|")
+    for a in range(0, len(cpu), 100):
+        band = np.array(cpu[a : a + 100]) * 1e3
+        out.append(f"| {a + 1}-{a + len(band)} | {size[a]}-{size[a + len(band) - 1]} | {np.median(band):.2f} | "
+                   f"{np.percentile(band, 99):.2f} | {band.max():.1f} |")
+    fresh = Frontier(prior)  # the prior of k0 again (its anchors cleared): the steps since k0 replayed on it
+    c, done = time.thread_time(), k0
+    for m in (50, 100, 200, 300, 400):
+        if m > after:
+            break
+        replay(fresh, slam._constraints, done, k0 + m)
+        done = k0 + m
+        out.append(f"replay of {m} steps since k0: {(time.thread_time() - c) * 1e3:.0f} ms of CPU, "
+                   f"active {fresh.active.size}")
+    if planned is not None:  # the fold's own factorization, as the engine does it and by SuperLU
+        permuted = omega.tocsr()[planned][:, planned].tocsc()
+        del slam, fresh, prior
+        for name, factor in (
+            ("CHOLMOD (scikit-sparse) with L()", lambda: cholesky(permuted, ordering_method="natural").L()),
+            ("SuperLU (splu) alone", lambda: spla.splu(permuted, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                                                       options={"SymmetricMode": True})),
+        ):
+            held, gap = gil_held(factor)
+            out.append(f"{name}: {held * 1e3:.0f} ms of CPU, the GIL held up to {gap * 1e3:.0f} ms at a time")
+        lu = spla.splu(permuted, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        held, gap = gil_held(lambda: (lu.L, lu.U))
+        out.append(f"SuperLU's factor read out (L, U as CSC): {held * 1e3:.0f} ms of CPU, the GIL held up to "
+                   f"{gap * 1e3:.0f} ms at a time")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workloads", default="notebook,W1,W2,W3,VP,W4,W5")
@@ -508,6 +633,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sparse-active-limit", type=int, default=None,
                         help="ours: active variables before a sparse fold (default: the engine's, 384 at 50,000 "
                              "variables): fewer, costlier folds against dearer steps")
+    parser.add_argument("--fold-ahead", type=int, default=None, metavar="STEP",
+                        help="instead of the table: at the first sparse fold after STEP of the first workload, what "
+                             "a fold prepared ahead on a second core would face (see fold_ahead)")
+    parser.add_argument("--fold-ahead-steps", type=int, default=400, help="steps after that fold, unfolded")
     args = parser.parse_args(argv)
     if "MALLOC_MMAP_THRESHOLD_" not in os.environ:
         # glibc raises its mmap threshold as big blocks are freed, after which large
@@ -529,6 +658,9 @@ def main(argv: list[str] | None = None) -> int:
         except ImportError:
             print("gtsam is not installed (pip install -e '.[bench]'): iSAM2 left out", file=sys.stderr)
             peers.remove("iSAM2")
+    if args.fold_ahead is not None:
+        print("\n".join(fold_ahead(WORKLOADS[args.workloads.split(",")[0]](), args.fold_ahead, args.fold_ahead_steps)))
+        return 0
     results = []
     for name in args.workloads.split(","):
         w = WORKLOADS[name]()
