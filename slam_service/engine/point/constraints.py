@@ -101,7 +101,7 @@ class Constraints:
 
         Ω's diagonal is summed by ``bincount`` and each constraint gives its off-diagonal pair once
         (a repeated one is summed by the conversion): about half the entries of one 2 x 2 block a
-        constraint, and a fifth of the time at W4's size (50 ms against 160-360 ms).
+        constraint, and at W4's end 50-80 ms of CPU against 160-830 ms (W5's: 160-190 against 280-3,100).
         """
         (w, d), (k, j, sw, sd) = self._arrays()
         n = self.steps + 1
