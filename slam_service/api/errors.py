@@ -14,6 +14,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import ValidationError
 from starlette.exceptions import HTTPException
 
 from ..errors import (
@@ -107,13 +108,18 @@ def _is_json(content_type: str) -> bool:
     return media in JSON_TYPES or media.endswith("+json")
 
 
+def not_json(content_type: str | None) -> UnsupportedMediaType | None:
+    """The refusal of a body sent with ``content_type`` (a header's value, None: none), unless it says JSON."""
+    if _is_json(content_type or ""):
+        return None
+    came = f"it came as {content_type!r}" if content_type else "it came with none"
+    return UnsupportedMediaType(f"send the body as JSON with the header 'content-type: application/json' ({came})")
+
+
 async def _invalid_request(request: Request, error: RequestValidationError) -> JSONResponse:
-    content_type = request.headers.get("content-type")
-    if not _is_json(content_type or "") and any(e["loc"][:1] == ("body",) for e in error.errors()):
-        came = f"it came as {content_type!r}" if content_type else "it came with none"
-        return problem(request, UnsupportedMediaType(
-            f"send the body as JSON with the header 'content-type: application/json' ({came})"
-        ))
+    refused = not_json(request.headers.get("content-type"))
+    if refused is not None and any(e["loc"][:1] == ("body",) for e in error.errors()):
+        return problem(request, refused)
     return problem(request, invalid(error.errors()))
 
 
@@ -124,6 +130,12 @@ def invalid(errors: Sequence[Any], what: str = "body") -> InvalidInput:
         else f"{field_of(tuple(e['loc']))}: {e['msg']}"
         for e in errors
     ))
+
+
+def invalid_in(error: ValidationError, where: str, what: str = "body") -> InvalidInput:
+    """pydantic's errors of a model read by hand from the request's ``where`` ("body", "query"), named as
+    FastAPI's own are (its locations begin with ``where``)."""
+    return invalid([{**e, "loc": (where, *e["loc"])} for e in error.errors()], what)
 
 
 async def _slam_error(request: Request, error: SlamError) -> JSONResponse:

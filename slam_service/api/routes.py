@@ -8,12 +8,15 @@ would cost more than the step.
 from __future__ import annotations
 
 import json
-from typing import Any, Literal
+from collections.abc import Callable, Coroutine
+from typing import Annotated, Any
 
 import numpy as np
 import pydantic_core
 from fastapi import APIRouter, Body, Depends, Header, Query, Request, Response
 from fastapi.responses import PlainTextResponse
+from fastapi.routing import APIRoute
+from pydantic import ValidationError
 
 from .. import __version__, export
 from ..config import Config
@@ -21,8 +24,10 @@ from ..errors import InvalidInput
 from ..sessions import Estimate, Landmarks, LiveSession, Registry, StepResult, TenantSessions
 from ..store import SessionRecord
 from . import deps
+from .errors import invalid_in, not_json
 from .schemas import (
     DATA_EXAMPLE,
+    LANDMARKS_CHOICE,
     Conflict,
     EstimateOut,
     Health,
@@ -33,6 +38,7 @@ from .schemas import (
     SessionIn,
     SessionOut,
     StepIn,
+    StepOptions,
     StepOut,
 )
 
@@ -103,7 +109,7 @@ IDEMPOTENCY_KEY = Header(
     None, alias="Idempotency-Key", min_length=1, max_length=200,
     description="a key of the client's choosing: a retry with the same key answers the first answer and makes nothing",
 )
-LANDMARKS = Query("all", description="which landmarks the answer carries: all, those sighted in the new steps, none")
+LANDMARKS = Query("all", description=LANDMARKS_CHOICE)
 
 
 def _estimate(estimate: Estimate, loop_closures: bool) -> dict[str, Any]:
@@ -134,22 +140,11 @@ def step_answer(result: StepResult) -> dict[str, Any]:
     return body
 
 
-# The hot route first: a request is matched against the routes in order.
-@router.post(
-    "/sessions/{session_id}/steps",
-    response_model=StepOut,
-    response_model_exclude_none=True,
-    responses={
-        **NOT_FOUND, **BODY, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
-    },
-    tags=["steps"],
-)
 async def post_step(
     request: Request,
     session_id: str,
     body: StepIn,
-    include: Literal["poses"] | None = Query(None, description="poses: add the whole trajectory"),
-    landmarks: Landmarks = LANDMARKS,
+    options: Annotated[StepOptions, Query()],
     sessions: TenantSessions = Depends(deps.sessions),
 ) -> Response:
     """Apply one step (sense at the current pose, then move); answer with the estimate.
@@ -160,7 +155,7 @@ async def post_step(
     # In the pool, in one hop: a step may wait for the session's lock, a replay or a commit, and the event
     # loop must not; its answer is encoded there too, so that a large one holds up no other request.
     text = await deps.in_pool(
-        request.app.state, _step, sessions, session_id, body.seq, raw, include == "poses", landmarks
+        request.app.state, _step, sessions, session_id, body.seq, raw, options.include == "poses", options.landmarks
     )
     return Response(text, media_type=Answer.media_type)
 
@@ -169,6 +164,54 @@ def _step(
     sessions: TenantSessions, session_id: str, seq: int | None, raw: dict[str, Any], poses: bool, landmarks: Landmarks
 ) -> bytes:
     return encode(step_answer(sessions.step(session_id, seq, raw, poses, landmarks)))
+
+
+async def serve_step(request: Request) -> Response:
+    """:func:`post_step` called with its arguments as FastAPI would give them, each read in one pass: the
+    body's JSON parsed and validated at once by pydantic-core (not ``json.loads`` then the model), the query
+    as one model, the key by its dependency called directly. FastAPI's own handler solves the route's
+    dependencies anew on every request, the key's nested in the route's, each for path, query, header and
+    cookie parameters: as much CPU as the step's commit, on the event loop.
+
+    The answers are FastAPI's, in its order: the body is read first (413 or 408 whoever sends it), then the
+    key (401), then a body not sent as JSON (415), then a query or body that is not valid (422 naming the field).
+    """
+    raw = await request.body()
+    sessions = await deps.sessions(request)
+    refused = not_json(request.headers.get("content-type"))
+    if refused is not None:
+        raise refused
+    try:
+        options = StepOptions.model_validate(dict(request.query_params))  # a repeated parameter: its last value
+    except ValidationError as error:
+        raise invalid_in(error, "query") from None
+    try:
+        body = StepIn.model_validate_json(raw)
+    except ValidationError as error:
+        raise invalid_in(error, "body") from None
+    return await post_step(request, request.path_params["session_id"], body, options, sessions)
+
+
+class StepRoute(APIRoute):
+    """The step route: documented from :func:`post_step`'s signature like every route, served by :func:`serve_step`."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        return serve_step
+
+
+# The hot route first: a request is matched against the routes in order.
+router.add_api_route(
+    "/sessions/{session_id}/steps",
+    post_step,
+    methods=["POST"],
+    response_model=StepOut,
+    response_model_exclude_none=True,
+    responses={
+        **NOT_FOUND, **BODY, **QUOTA, 409: {"model": Conflict, "description": "seq ahead, or taken by another step"}
+    },
+    tags=["steps"],
+    route_class_override=StepRoute,
+)
 
 
 @router.get("/healthz", response_model=Health, tags=["service"])

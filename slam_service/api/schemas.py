@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from ..engine.validation import MAX_LANDMARK_ID
 from ..limits import Limits
+from ..sessions import Landmarks
 from .errors import ALL_CODES
 
 Pair = list[float]
@@ -196,6 +197,16 @@ class StepIn(Strict):
     )
 
     model_config = ConfigDict(json_schema_extra={"examples": [STEP_EXAMPLE, SE2_STEP_EXAMPLE]})
+
+
+LANDMARKS_CHOICE = "which landmarks the answer carries: all, those sighted in the new steps, none"
+
+
+class StepOptions(BaseModel):
+    """POST /steps's query parameters, read as one model: one validation a request."""
+
+    include: Literal["poses"] | None = Field(None, description="poses: add the whole trajectory")
+    landmarks: Landmarks = Field("all", description=LANDMARKS_CHOICE)
 
 
 class Counts(BaseModel):

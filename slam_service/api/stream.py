@@ -37,7 +37,7 @@ from pydantic import ValidationError
 from ..errors import LimitExceeded, SessionNotFound, SlamError, Unauthorized, UnsupportedMediaType
 from ..sessions import Landmarks, LiveSession
 from .deps import in_pool
-from .errors import invalid, problem_body
+from .errors import invalid_in, problem_body
 from .observe import observed
 from .routes import encode, step_answer
 from .schemas import StepIn
@@ -76,8 +76,8 @@ def _read(text: str | bytes, max_bytes: int) -> tuple[int | None, Any]:
         return None, LimitExceeded("max_body_bytes", f"bytes in the message: {size}, above the limit of {max_bytes}")
     try:
         body = StepIn.model_validate_json(text)
-    except ValidationError as error:  # its locations lack FastAPI's leading "body"
-        return None, invalid([{**e, "loc": ("body", *e["loc"])} for e in error.errors()], "message")
+    except ValidationError as error:
+        return None, invalid_in(error, "body", "message")
     return body.seq, {field: getattr(body, field) for field in body.model_fields_set if field != "seq"}
 
 
