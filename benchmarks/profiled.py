@@ -12,7 +12,8 @@ phases, nested as a step runs them:
   uvicorn's HTTP parsing, nor the socket);
 - body: reading the body and parsing its JSON;
 - validation: FastAPI's dependencies (the key) and the body's, query's and
-  path's validation;
+  path's validation (the step route's own reading of them, ``routes.step_arguments``,
+  where the code has it: FastAPI's ``solve_dependencies`` otherwise);
 - pool: the hop to the app's thread pool and back (the call there excluded);
 - sessions: what runs in the pool, store and engine excluded: the session's
   lock, the step's parse and checks, the journal's encoding, the limits;
@@ -131,6 +132,8 @@ def install(records: list[dict[str, Any]]) -> None:
     for owner, names, phase in (
         (Request, ("body", "json"), "body"),
         (routing, ("solve_dependencies",), "validation"),
+        (routes, ("step_arguments",), "validation"),  # the step route's own (routes.serve_step), where it has one
+        (deps.Key, ("__call__",), "validation"),
         (sql.SQLStore, ("load_steps", "get_step", "count_steps", "latest_snapshot", "put_snapshot"), "store"),
         (sqlite.SQLiteStore, ("append_steps",), "store"),
         (postgres.PostgresStore, ("append_steps",), "store"),

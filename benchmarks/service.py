@@ -17,8 +17,9 @@ shows, POSTed and then streamed with ``?landmarks=sighted`` to one service (not
 W1: its 200 landmarks make the engine's step most of either's time). Then the
 profile (benchmarks/profiled.py): where a POSTed step's time goes, phase by
 phase, on SQLite and on PostgreSQL beside the trivial endpoint, for this code
-and for an earlier commit's (``--profile-before``), so that one run shows both.
-Then the restart: a database
+and for an earlier commit's (``--profile-before``), so that one run shows both;
+and this code on a PostgreSQL with fsync off, only to show how much of
+PostgreSQL's store is its commit's flush. Then the restart: a database
 with N sessions of M steps each, the service killed with SIGKILL and started
 again, timed from the start of the process to the first answer; and one session
 of 100,000 steps, whose rebuild loads a snapshot and replays its tail. Last,
@@ -55,6 +56,9 @@ BEFORE = "095236c"  # the commit before issue 24's work on the service's own cos
 SIGHTED = "?landmarks=sighted"
 TRIVIAL, SQLITE, FULL, POSTGRES = ("trivial FastAPI endpoint", "slam-service", "slam-service SLAM_SYNC=full",
                                    "slam-service on PostgreSQL")
+# Profiled only, to show what of PostgreSQL's store is its commit's flush: a server with fsync off, which keeps
+# nothing through a power cut (the service is never benchmarked against it, nor meant to run on one).
+UNFLUSHED = "PostgreSQL, fsync off (the flush left out)"
 
 
 def percentile(times: list[float], q: float) -> float:
@@ -105,8 +109,8 @@ STEP_ROUTE = "/sessions/{session_id}/steps"
 PHASE_NAMES = {
     "outside": "HTTP outside the app (uvicorn, sockets, the client)",
     "app": "the app's own (middleware, routing, answer sent)",
-    "body": "body read, JSON parsed",
-    "validation": "validation and dependencies",
+    "body": "body read (JSON parsed too, where FastAPI parses it)",
+    "validation": "validation and dependencies (the step route's own: JSON parsed and validated at once)",
     "pool": "hop to the thread pool and back",
     "sessions": "sessions (lock, parse, checks, journal)",
     "store": "store",
@@ -286,7 +290,8 @@ def main() -> None:
 
     run = recording.load(args.data)
     steps = run.steps[: args.steps]
-    with tempfile.TemporaryDirectory(prefix="slam-bench-") as tmp, PostgresCluster(fsync=True) as postgres:
+    with (tempfile.TemporaryDirectory(prefix="slam-bench-") as tmp, PostgresCluster(fsync=True) as postgres,
+          PostgresCluster(fsync=False) as unflushed):
         folder = Path(tmp)
         servers = {
             TRIVIAL: trivial(),
@@ -324,12 +329,13 @@ def main() -> None:
         if args.profile_steps:
             services: dict[str, tuple[str | Path, Path | None]] = {}
             before = checkout(args.profile_before, folder / "before") if args.profile_before else None
-            for name, when, code in ((SQLITE, "after", None), (POSTGRES, "after", None),
-                                     (f"{SQLITE}, before", "before", before),
-                                     (f"{POSTGRES}, before", "before", before)):
-                if when == "after" or before is not None:
-                    db = folder / f"profile-{len(services)}.db" if POSTGRES not in name else postgres.create_database()
-                    services[name] = (db, code)
+            sqlite_db = lambda: folder / f"profile-{len(services)}.db"  # noqa: E731
+            for name, db_of, code in ((SQLITE, sqlite_db, None), (POSTGRES, postgres.create_database, None),
+                                      (UNFLUSHED, unflushed.create_database, None),
+                                      (f"{SQLITE}, before", sqlite_db, before),
+                                      (f"{POSTGRES}, before", postgres.create_database, before)):
+                if "before" not in name or before is not None:
+                    services[name] = (db_of(), code)
             out = folder / "profile"
             out.mkdir()
             phases = profile(steps[: args.profile_steps], run.settings, services, out)

@@ -178,6 +178,12 @@ async def serve_step(request: Request) -> Response:
     """
     raw = await request.body()
     sessions = await deps.sessions(request)
+    body, options = step_arguments(request, raw)
+    return await post_step(request, request.path_params["session_id"], body, options, sessions)
+
+
+def step_arguments(request: Request, raw: bytes) -> tuple[StepIn, StepOptions]:
+    """The step and the options of a POST /steps whose body is ``raw``; 415 or 422 as :func:`serve_step` says."""
     refused = not_json(request.headers.get("content-type"))
     if refused is not None:
         raise refused
@@ -186,10 +192,9 @@ async def serve_step(request: Request) -> Response:
     except ValidationError as error:
         raise invalid_in(error, "query") from None
     try:
-        body = StepIn.model_validate_json(raw)
+        return StepIn.model_validate_json(raw), options
     except ValidationError as error:
         raise invalid_in(error, "body") from None
-    return await post_step(request, request.path_params["session_id"], body, options, sessions)
 
 
 class StepRoute(APIRoute):
