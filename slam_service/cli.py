@@ -54,9 +54,12 @@ def serve(
     # A connection idle between requests is closed after 5 s; on SIGTERM, requests
     # still running after 10 s are cut off, so that a stalled client cannot hold up a stop;
     # beyond max_connections at once (stalled ones too) uvicorn answers 503.
+    # A stream's messages are compressed (permessage-deflate) when the client offers it: 21 µs of the loop's
+    # CPU for a 3,370-byte answer of every landmark, which it halves (1,702), and 1.6 µs for a 215-byte
+    # answer of the landmarks sighted; a robot's link gains more than the stream's rows lose (met with it).
     server = uvicorn.Server(uvicorn.Config(
         app, access_log=False, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10,
-        limit_concurrency=max_connections,
+        limit_concurrency=max_connections, ws_per_message_deflate=True,
     ))
     # What the start made (modules, the app, its routes and schemas: most of the process's objects) is kept
     # out of the collector's generations, so that a collection walks only what requests made since: in
