@@ -54,12 +54,13 @@ def serve(
     # A connection idle between requests is closed after 5 s; on SIGTERM, requests
     # still running after 10 s are cut off, so that a stalled client cannot hold up a stop;
     # beyond max_connections at once (stalled ones too) uvicorn answers 503.
-    # A stream's messages are compressed (permessage-deflate) when the client offers it: 21 µs of the loop's
-    # CPU for a 3,370-byte answer of every landmark, which it halves (1,702), and 1.6 µs for a 215-byte
-    # answer of the landmarks sighted; a robot's link gains more than the stream's rows lose (met with it).
+    # A stream's messages go uncompressed (no permessage-deflate, which uvicorn would agree to): deflating
+    # costs the one event loop 21 µs for a 3,370-byte answer of every landmark, and the client as much
+    # again; the stream went from 3,228 to 4,532 steps/s on Victoria Park without it, from 2,126 to 2,465
+    # on a small map's sighted answers (medians of 4, loopback). A robot's 2.5 KB at 100 Hz is 250 KB/s.
     server = uvicorn.Server(uvicorn.Config(
         app, access_log=False, log_level="warning", timeout_keep_alive=5, timeout_graceful_shutdown=10,
-        limit_concurrency=max_connections, ws_per_message_deflate=True,
+        limit_concurrency=max_connections, ws_per_message_deflate=False,
     ))
     # What the start made (modules, the app, its routes and schemas: most of the process's objects) is kept
     # out of the collector's generations, so that a collection walks only what requests made since: in

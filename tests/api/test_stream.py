@@ -194,3 +194,15 @@ def test_ordinary_disconnects_leave_no_traceback_in_the_server_log(service: Serv
     log = svc.output()
     for fault in ("Traceback", "Task exception was never retrieved", "Exception in ASGI application"):
         assert fault not in log, log
+
+
+def test_a_client_that_offers_compression_gets_the_messages_uncompressed(service: ServiceFactory) -> None:
+    """permessage-deflate is declined (serve says why): the client's offer, websockets' default, finds no extension
+    agreed, and the messages read as sent."""
+    svc = service()
+    sid = new_session(svc)
+    steps = steps_of(make_data(N=3, num_landmarks=4, seed=5).data)
+    with connect(ws_url(svc, sid), compression="deflate") as ws:
+        assert ws.protocol.extensions == []
+        ws.send(json.dumps({"seq": 0, **steps[0]}))
+        assert json.loads(ws.recv(timeout=60))["seq"] == 0
