@@ -173,8 +173,9 @@ async def serve_step(request: Request) -> Response:
     dependencies anew on every request, the key's nested in the route's, each for path, query, header and
     cookie parameters: as much CPU as the step's commit, on the event loop.
 
-    The answers are FastAPI's, in its order: the body is read first (413 or 408 whoever sends it), then the
-    key (401), then a body not sent as JSON (415), then a query or body that is not valid (422 naming the field).
+    The answers are FastAPI's: the body is read first (413 or 408 whoever sends it), then the key (401), then
+    a body not sent as JSON (415), then a query or body that is not valid (422 naming the field). Only a body
+    that is not JSON at all is a 401 without a key now, as any other body is: FastAPI parsed it before the key.
     """
     raw = await request.body()
     sessions = await deps.sessions(request)

@@ -78,6 +78,28 @@ def test_no_key_or_a_wrong_one_is_401_on_every_data_route(
     assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 0
 
 
+def test_a_step_is_judged_in_order_key_then_media_type_then_query_then_body(keyed: InProcess, alice: Client) -> None:
+    """POST /steps reads its own arguments (routes.serve_step): without a key any body is a 401, even one that
+    is not JSON; with one, a body not sent as JSON is a 415, then a bad query and a bad body are 422s naming
+    their field. Nothing is stored by any of them."""
+    sid = new_session(alice)
+    anyone = keyed.client()
+    path = f"/sessions/{sid}/steps"
+    json_type = {"content-type": "application/json"}
+    assert anyone.post(path, content=b"{not json", headers=json_type).status_code == 401
+    refused = alice.post(f"{path}?landmarks=bogus", content=b"{not json", headers={"content-type": "text/plain"})
+    assert refused.status_code == 415 and refused.json()["code"] == "unsupported_media_type"
+    bad_query = alice.post(f"{path}?landmarks=bogus", content=b"{not json", headers=json_type)
+    assert bad_query.status_code == 422 and bad_query.json()["detail"].startswith("landmarks: ")
+    not_json = alice.post(path, content=b"{not json", headers=json_type)
+    assert not_json.status_code == 422 and "body is not valid JSON" in not_json.json()["detail"]
+    bad_seq = alice.post(path, json={**STEP, "seq": "0"})
+    assert bad_seq.status_code == 422 and bad_seq.json()["detail"].startswith("seq: ")
+    assert alice.get(f"/sessions/{sid}").json()["counts"]["steps"] == 0
+    taken = alice.post(f"{path}?landmarks=none", json={**STEP, "seq": 0}).json()
+    assert taken["seq"] == 0 and "landmarks" not in taken  # the query as sent, read by the same handler
+
+
 def test_what_holds_no_data_needs_no_key(keyed: InProcess, alice: Client) -> None:
     sid = new_session(alice)
     anyone = keyed.client()
