@@ -19,7 +19,12 @@ the computation without a kernel plus a pass over the residuals when the solver 
 none is), the outliers back within their gates, the ``CONTESTED`` old inliers pushed furthest beyond
 theirs (an old wrong closure accepted alone must be able to lose to the true ones that come later),
 and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure rejected alone
-must be able to come back with the next closures of its loop).
+must be able to come back with the next closures of its loop) while they could: alone at weight 1,
+an outlier's residual at the model's minimum would be (I + S_ii)⁻¹ r_i, at least
+‖r_i‖ / (1 + tr S_ii) in norm, so one with ‖r_i‖² > ``SLACK`` (1 + tr S_ii)² c̄²_i stays out of A
+(S_ii kept from its decision, H without it then; H has gained information since, which only shrinks
+S_ii, except where weights were lowered or the map relinearized: ``SLACK`` covers those). A wrong
+closure lies tens of gates beyond, so this keeps the review for the borderline ones it is for.
 
 A is decided in its innovation space, the rest of the graph held by the solver's kept factor. With
 J the whitened rows of A's factors at the linearization point, H the model's information (A's
@@ -61,6 +66,7 @@ MAX_ROUNDS = 100
 PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 10  # steps an outlier stays in the active set after its decision changed
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
+SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -77,12 +83,13 @@ def _binary(w: np.ndarray) -> bool:
 
 class Decisions:
     """The decisions: the candidate kinds' weights (0 or 1 between steps) and, per candidate, the
-    step at which its decision last changed."""
+    step at which its decision last changed and tr S_ii at the weights then decided (∞ before)."""
 
     def __init__(self, graph: FactorGraph, probability: float) -> None:
         self.kinds: tuple[FactorKind, ...] = (graph.between, graph.bearing_range)
         self.gates = tuple(float(chi2.ppf(probability, kind.residual_width)) for kind in self.kinds)
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
+        self.spread = [Rows(1) for _ in self.kinds]
         self.rounds = 0  # GNC rounds run, for the benchmark
         self.checked = 0  # the solver's count of error evaluations at the last full check
 
@@ -91,8 +98,10 @@ class Decisions:
         return kind.robust.view[:, 0] & (kind.weights.view[:, 0] < 0.5)
 
     def truncate(self, checkpoint: Checkpoint, graph: FactorGraph) -> None:
-        for kind, changed in zip(self.kinds, self.changed, strict=True):
-            changed.truncate(min(changed.n, checkpoint.factors[graph.kinds.index(kind)]))
+        for kind, changed, spread in zip(self.kinds, self.changed, self.spread, strict=True):
+            n = checkpoint.factors[graph.kinds.index(kind)]
+            changed.truncate(min(changed.n, n))
+            spread.truncate(min(spread.n, n))
 
     def _squared(self, graph: FactorGraph, since: Checkpoint | None = None) -> list[np.ndarray]:
         """u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``, all without) at the
@@ -102,8 +111,9 @@ class Decisions:
     def decide(self, graph: FactorGraph, solver: Solver, step: int, since: Checkpoint) -> None:
         """After step ``step``'s solve: its new candidates decided, old decisions revisited (see above)."""
         new = []
-        for kind, changed in zip(self.kinds, self.changed, strict=True):
+        for kind, changed, spread in zip(self.kinds, self.changed, self.spread, strict=True):
             changed.append(np.full(kind.n - changed.n, step))
+            spread.append(np.full(kind.n - spread.n, np.inf))
             new.append(np.arange(kind.n) >= since.factors[graph.kinds.index(kind)])
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
             u = self._squared(graph, since)
@@ -121,10 +131,13 @@ class Decisions:
         # may be what pushed old inliers out); a new one within its gate is held as the rest is
         beyond = any((c & f).any() for c, f in zip(crossed, new, strict=True))
         active = []
-        for kind, changed, cross, fresh, uk in zip(self.kinds, self.changed, crossed, new, u, strict=True):
+        for kind, changed, spread, gate, cross, fresh, uk in zip(self.kinds, self.changed, self.spread, self.gates,
+                                                                 crossed, new, u, strict=True):
             fresh = fresh & kind.robust.view[:, 0] & (cross | (not beyond))
             outlier = kind.weights.view[:, 0] < 0.5
-            recent = outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW)
+            # the outliers under review that could come back (see the module's docstring)
+            recent = (outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW)
+                      & (uk <= SLACK * np.square(1.0 + spread.view[:, 0]) * gate))
             # of the old inliers pushed beyond their gates (by the new candidates, mostly), the furthest
             pushed = np.flatnonzero(cross & ~fresh & ~outlier)
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
@@ -154,7 +167,11 @@ class Decisions:
                 r = b + jacobian.T @ _offset(graph, solver.linearization_point)
             else:  # the model misled (a large move): the true residuals where its decisions took the map
                 r = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)[0]
-            weights = reduced_gnc(r, solver.innovation(jacobian), owner, gates, now, self)
+            s = solver.innovation(jacobian)
+            weights = reduced_gnc(r, s, owner, gates, now, self)
+            trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
+            for spread, rows, t in zip(self.spread, active, np.split(trace, [len(active[0])]), strict=True):
+                spread.view[rows, 0] = t
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
@@ -216,6 +233,16 @@ def predicted_squared(r: np.ndarray, s: np.ndarray, owner: np.ndarray, change: n
         delta = -s @ np.linalg.lstsq(system, d * r, rcond=None)[0]
     e = r + delta
     return np.bincount(owner, e * e, minlength=len(change))
+
+
+def decided_innovation(s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
+    """S after an active set's weights change by ``change`` (Δw per factor): with H' = H + Jᵀ D J,
+    J H'⁻¹ Jᵀ = S (I + D S)⁻¹ (Woodbury), solved as (I + S D)⁻¹ S transposed (S is symmetric)."""
+    d = change[owner]
+    try:
+        return np.linalg.solve(np.eye(len(s)) + s * d[None, :], s).T
+    except np.linalg.LinAlgError:  # a variable left free by these weights: its S is unbounded
+        return np.full_like(s, np.inf)
 
 
 def reduced_gnc(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from slam_service.engine.se2 import SE2SLAM, SE2Settings
-from slam_service.engine.se2.outliers import _stacked, predicted_squared
+from slam_service.engine.se2.outliers import _stacked, decided_innovation, predicted_squared
 
 from .gnc_reference import CASES, Problem
 
@@ -61,6 +61,9 @@ def test_reduced_step_is_the_dense_weighted_solve(name: str) -> None:
     expected = np.bincount(owner, (at_x + jacobian @ stepw) ** 2)
     got = predicted_squared(r, s, owner, (w - w0)[candidates])
     np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-9)
+    # and S at the new weights, what the review's bound keeps: J Hw⁻¹ Jᵀ
+    np.testing.assert_allclose(decided_innovation(s, owner, (w - w0)[candidates]),
+                               jacobian @ np.linalg.solve(hw, jacobian.T), rtol=1e-7, atol=1e-10)
 
 
 @pytest.mark.parametrize("name", ["grouped_outlier", "wrong_sighting", "flips_with_evidence"])
