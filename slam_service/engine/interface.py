@@ -196,9 +196,10 @@ class Model(Protocol):
     def loop_closures(self, step: Step) -> tuple[int, ...]:
         """The earlier pose j of each of the step's loop closures (pose j to the step's pose)."""
 
-    def outliers(self, slam: SLAM) -> Outliers | None:
+    def outliers(self, slam: SLAM, step: int | None = None) -> Outliers | None:
         """``{"loop_closures": [[j, k], ...], "measurements": [[k, id], ...]}``: the factors ``slam`` judges
-        outliers now; None when this model, with these settings, decides no outliers."""
+        outliers now (with ``step`` = k, only those step k brought: its loop closures [j, k], its sightings
+        [k, id]); None when this model, with these settings, decides no outliers."""
 
     def linear(self, slam: SLAM) -> LinearSLAM:
         """``slam`` as the linear system Ω μ = ξ it is; UnsupportedByModel if this model's is not linear."""

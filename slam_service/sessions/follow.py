@@ -7,7 +7,6 @@ from typing import Any
 
 from ..engine import SLAM, Model
 from ..engine.interface import Resolved
-from .results import of_step
 
 Follower = Callable[[dict[str, Any]], None]
 
@@ -42,7 +41,7 @@ class Followers:
         k = slam.steps - 1  # the pose the step's sightings and loop closures were taken at
         update = {"steps": slam.steps, "pose": list(pose), "landmarks": slam.landmarks(sorted(step.landmarks)),
                   "loop_closures": [[j, k] for j in self._model.loop_closures(step.step)]}
-        rejected = of_step(self._model.outliers(slam), k)
+        rejected = self._model.outliers(slam, k)
         if rejected is not None:  # a session that decides outliers: which of the step's own it rejected
             update["rejected"] = rejected
         for follower in self._told:

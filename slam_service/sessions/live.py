@@ -244,7 +244,7 @@ class LiveSession:
                 done: list[Resolved[Any]] = []
                 self._append(slam, [step], applied=done.append)
                 assert self._pose is not None
-                return step_result(slam, self._pose, n, done[0], landmarks, include_poses, self.model.outliers(slam))
+                return step_result(slam, self._pose, n, done[0], landmarks, include_poses, self.model.outliers(slam, n))
             except SeqTaken:  # another writer stored step n first (caught up now): ours may be its retry
                 if seq is None and not behind:
                     raise SeqConflict(n, slam.steps, "was taken by another writer meanwhile") from None
@@ -264,14 +264,14 @@ class LiveSession:
             raise SeqConflict(seq, n, "is taken by a different step")
         if seq == n - 1:
             assert self._pose is not None
-            return step_result(slam, self._pose, seq, stored, landmarks, include_poses, self.model.outliers(slam))
+            return step_result(slam, self._pose, seq, stored, landmarks, include_poses, self.model.outliers(slam, seq))
         return None
 
     def _older(self, seq: int, include_poses: bool, landmarks: Landmarks) -> StepResult:
         """The answer to a retry of step ``seq``: a function of steps 0..seq only, and the engine is
         deterministic, so replaying them gives it again exactly."""
         old, pose, steps = self._journal.replay(seq + 1)
-        return step_result(old, pose, seq, steps[seq], landmarks, include_poses, self.model.outliers(old))
+        return step_result(old, pose, seq, steps[seq], landmarks, include_poses, self.model.outliers(old, seq))
 
     def stream(
         self, items: Sequence[tuple[int | None, Step | SlamError]], landmarks: Landmarks = "all"

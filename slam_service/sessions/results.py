@@ -65,22 +65,15 @@ def _landmarks(slam: SLAM, which: Landmarks, steps: Sequence[Resolved[Any]]) -> 
     return slam.landmarks(sorted(set().union(*(step.landmarks for step in steps))))
 
 
-def of_step(outliers: Outliers | None, k: int) -> Outliers | None:
-    """Those of ``outliers`` that step ``k`` brought: its loop closures [j, k] and its sightings [k, id]."""
-    if outliers is None:
-        return None
-    return {"loop_closures": [pair for pair in outliers["loop_closures"] if pair[1] == k],
-            "measurements": [pair for pair in outliers["measurements"] if pair[0] == k]}
-
-
 def step_result(
     slam: SLAM, pose: tuple[float, ...], seq: int, step: Resolved[Any], which: Landmarks, poses: bool,
-    outliers: Outliers | None = None,
+    rejected: Outliers | None = None,
 ) -> StepResult:
-    """The answer to step ``seq`` once ``slam`` has applied it (and nothing after it); ``outliers``, what
-    ``slam``'s model judges outliers now (None: it decides none), gives the step's own ``rejected``."""
+    """The answer to step ``seq`` once ``slam`` has applied it (and nothing after it); ``rejected``: which of
+    the step's own factors ``slam``'s model judges outliers now (``Model.outliers(slam, seq)``; None: it
+    decides none)."""
     return StepResult(seq, pose, _landmarks(slam, which, [step]), slam.poses() if poses else None, step.ids,
-                      of_step(outliers, seq))
+                      rejected)
 
 
 def estimate(

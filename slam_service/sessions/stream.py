@@ -46,7 +46,7 @@ def answer(
             ) -> None:
                 assert live._pose is not None
                 answers.append(step_result(slam, live._pose, n + len(answers), step, landmarks, False,
-                                           live.model.outliers(slam)))
+                                           live.model.outliers(slam, n + len(answers))))
 
             try:
                 live._append(slam, run, applied=answered)

@@ -111,7 +111,7 @@ class PointModel:
     def loop_closures(self, step: Step) -> tuple[int, ...]:
         return ()  # revisiting is re-sighting a landmark
 
-    def outliers(self, slam: SLAM) -> Outliers | None:
+    def outliers(self, slam: SLAM, step: int | None = None) -> Outliers | None:
         return None  # every factor pulls: no robust setting
 
     def linear(self, slam: SLAM) -> PointSLAM:

@@ -112,12 +112,12 @@ class SE2Model:
     def loop_closures(self, step: SE2Step) -> tuple[int, ...]:
         return tuple(c.pose for c in step.loop_closures)
 
-    def outliers(self, slam: SLAM) -> Outliers | None:
-        """``slam.outliers()`` with ``robust: {"kernel": "tls"}``; None with another kernel or none."""
+    def outliers(self, slam: SLAM, step: int | None = None) -> Outliers | None:
+        """``slam.outliers(step)`` with ``robust: {"kernel": "tls"}``; None with another kernel or none."""
         if not isinstance(self.settings.robust, TruncatedLeastSquares):
             return None
         assert isinstance(slam, SE2SLAM)
-        return slam.outliers()
+        return slam.outliers(step)
 
     def linear(self, slam: SLAM) -> LinearSLAM:
         raise UnsupportedByModel(

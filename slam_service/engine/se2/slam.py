@@ -193,18 +193,23 @@ class SE2SLAM:
     def loop_closures(self) -> list[tuple[int, int]]:
         return list(self._closures)
 
-    def outliers(self) -> dict[str, list[list[int | str]]]:
+    def outliers(self, step: int | None = None) -> dict[str, list[list[int | str]]]:
         """The factors judged outliers now (none without ``tls``): loop closures as [j, k] (pose j seen
-        from pose k), sightings as [k, landmark id], each in the order the factors arrived."""
+        from pose k), sightings as [k, landmark id], each in the order the factors arrived. With
+        ``step`` = k, only those step k brought (its loop closures [j, k] and its sightings [k, id]),
+        selected over the factors' index arrays, not from the whole list."""
         out: dict[str, list[list[int | str]]] = {"loop_closures": [], "measurements": []}
-        if self.tls is None:
+        if self.tls is None or (step is not None and not 0 <= step < self.steps):
             return out
         g = self.graph
         poses = g.variables.poses.keys
-        for j, k in g.between.index.view[self.tls.outlier(g.between)]:
+        at = None if step is None else g.variables.row(PoseKey(step))
+        closures = g.between.index.view
+        for j, k in closures[self.tls.outlier(g.between) & (True if at is None else closures[:, 1] == at)]:
             out["loop_closures"].append([_number(poses[j]), _number(poses[k])])
         names = g.variables.landmarks.keys
-        for k, i in g.bearing_range.index.view[self.tls.outlier(g.bearing_range)]:
+        sightings = g.bearing_range.index.view
+        for k, i in sightings[self.tls.outlier(g.bearing_range) & (True if at is None else sightings[:, 0] == at)]:
             out["measurements"].append([_number(poses[k]), _name(names[i])])
         return out
 

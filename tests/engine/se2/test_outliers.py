@@ -128,3 +128,25 @@ def test_a_failed_step_leaves_the_decisions_as_they_were() -> None:
         slam.step(bad)
     assert slam.outliers() == before[0]
     assert np.array_equal(slam.poses(), before[1])
+
+
+@pytest.mark.parametrize("make", [c for c in CASES if c.__name__ in ("grouped_outlier", "wrong_sighting",
+                                                                     "outliers_on_one_pose")],
+                         ids=lambda make: make.__name__)
+def test_a_steps_own_outliers_are_the_whole_lists_filtered(make: type) -> None:
+    """``outliers(step=k)`` is the whole answer's loop closures [j, k] and sightings [k, id], in order, after
+    every step (the fixture's own outliers seen by some step), and empty for a step not in the graph."""
+    case = make()
+    slam = SE2SLAM(SE2Settings.parse({**case.header, "robust": TLS}))
+    seen = set()
+    for step in case.steps:
+        slam.step(step)
+        every = slam.outliers()
+        for k in range(slam.steps):
+            own = slam.outliers(k)
+            assert own == {"loop_closures": [p for p in every["loop_closures"] if p[1] == k],
+                           "measurements": [p for p in every["measurements"] if p[0] == k]}
+            seen |= {(int(j), int(i)) for j, i in own["loop_closures"]} | {(int(i), str(m)) for i, m in
+                                                                        own["measurements"]}
+    assert case.outliers <= seen
+    assert slam.outliers(slam.steps) == slam.outliers(-1) == {"loop_closures": [], "measurements": []}
