@@ -3,6 +3,7 @@
     python3 benchmarks/outliers.py --quick                  # w10000's first 3,000 steps, 5% near, σ × 0.05
     python3 benchmarks/outliers.py --policies near --rates 0.05,0.2 --noise scaled
     python3 benchmarks/outliers.py --sightings              # Victoria Park, 5% and 20% of sightings wrong
+    python3 benchmarks/outliers.py --quick --profile --rates 0.05,0.2   # where tls's time goes (cProfile)
 
 The generator follows vertigo's policies (Sünderhauf's ``generateDataset.py``), seeded, each
 wrong loop closure added (the real ones all stay) and sent with the step of its later pose k:
@@ -363,6 +364,54 @@ def peers_rows(
     return rows
 
 
+# -- where the time goes ----------------------------------------------------------
+
+# (phase, the function whose cumulative time it is); sub-phases are indented: they are part of the one above
+PHASES = (
+    ("step (SE2SLAM.apply)", "slam.py", "apply"),
+    ("settle: the step's factors in, a solve", "solver.py", "settle"),
+    ("decide (Decisions.decide)", "outliers.py", "decide"),
+    ("  gate checks: u of the candidates", "outliers.py", "_squared"),
+    ("  joint decision (_jointly)", "outliers.py", "_jointly"),
+    ("    S = J H⁻¹ Jᵀ (Solver.innovation)", "solver.py", "innovation"),
+    ("    GNC rounds (reduced_gnc)", "outliers.py", "reduced_gnc"),
+    ("    apply: weights into the factor (_apply)", "outliers.py", "_apply"),
+    ("      of which Solver.amend (up/downdates, a solve)", "solver.py", "amend"),
+    ("    re-check at the true residuals (_consistent)", "outliers.py", "_consistent"),
+    ("verify: the error check", "solver.py", "verify"),
+    ("relinearize (every caller)", "solver.py", "relinearize"),
+)
+
+
+def profile_phases(settings: dict[str, Any], steps: list[dict[str, Any]], label: str) -> None:
+    """This engine's tls on ``steps`` under cProfile on the process clock: a table of the phases' CPU time
+    (cProfile's own overhead inflates every figure alike; compare the rows, not with the timed tables)."""
+    import cProfile
+    import pstats
+
+    from slam_service.engine.se2 import SE2SLAM, SE2Settings
+
+    s = SE2Settings.parse({**settings, "robust": tls()})
+    parsed = [s.parse_step(raw) for raw in steps]
+    slam = SE2SLAM(s)
+    profiler = cProfile.Profile(time.process_time)
+    profiler.enable()
+    for step in parsed:
+        slam.apply(step)
+    profiler.disable()
+    stats: dict[tuple[str, int, str], Any] = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    total = {(Path(f).name, name): (calls, cumulative) for (f, _, name), (calls, _, _, cumulative, _)
+             in stats.items()}
+    whole = total[("slam.py", "apply")][1]
+    print(f"\n{label}: {slam.solver.solves} relinearizations, {slam.tls.rounds if slam.tls else 0} GNC rounds")
+    print("| phase | calls | CPU s | share of the steps |")
+    print("|---|---|---|---|")
+    for phase, file, name in PHASES:
+        calls, seconds = total.get((file, name), (0, 0.0))
+        print(f"| {phase} | {calls} | {seconds:.2f} | {seconds / whole:.0%} |")
+    sys.stdout.flush()
+
+
 # -- the table -------------------------------------------------------------------
 
 _context: dict[str, object] = {}
@@ -515,6 +564,8 @@ def main() -> None:
     parser.add_argument("--sightings", action="store_true", help="Victoria Park with wrong landmark ids instead")
     parser.add_argument("--probability", type=float, default=0.99,
                         help="the gate's χ² probability, for GNC-TLS and for judging the others")
+    parser.add_argument("--profile", action="store_true",
+                        help="instead: where tls's time goes, per phase (cProfile, CPU), clean and per policy and rate")
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                         help="what a step's time is: wall-clock, or the process's CPU time (on a shared machine)")
     args = parser.parse_args()
@@ -531,6 +582,17 @@ def main() -> None:
     with threadpool_limits(1):
         if args.clean:
             clean_table(tuple(args.clean.split(",")), args.steps)
+            return
+        if args.profile:
+            settings, steps = load(args.data)
+            steps = steps[: args.steps] if args.steps else steps
+            settings = with_noise(settings, args.noise.split(",")[0], args.data)
+            ref = reference(settings, steps, f"{args.data}-{len(steps)}")
+            profile_phases(settings, steps, f"{args.data}, {len(steps)} steps, clean")
+            for policy in args.policies.split(","):
+                for rate in (float(r) for r in args.rates.split(",")):
+                    bad = false_closures(steps, policy, rate, ref.poses)
+                    profile_phases(settings, bad.steps, f"{args.data}, {len(steps)} steps, {rate:.0%} {policy}")
             return
         if args.sightings:
             sightings_table(args.steps, SIGHTING_SHARES, peers, args.budget)

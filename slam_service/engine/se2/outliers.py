@@ -41,8 +41,11 @@ those above their gate (u_i = ‖r_i + δ_i‖²), then rounds of the surrogate'
 
 μ ← 1.4 μ, until the weights are binary and the same as the round before. The decided weights
 change the solver's factor by rank updates and downdates (``Solver.amend``), and A's residuals
-are re-checked at the new estimate: where linearization misled (a decision against its gate), A
-is decided again from the true residuals there, at most ``PASSES`` times a step. A landmark left with no inlier
+are re-checked at the new estimate: where linearization misled (a decision against its gate: the
+model's x̄ is stale for a large move, a long loop's closing), the solver relinearizes where the
+decisions took the map and A is decided again in that fresh model, at most ``PASSES`` times a step
+(deciding again from the true residuals with the stale model's S rejected true closures that close
+a long loop, one after another). A landmark left with no inlier
 sighting keeps its best one: alone, a sighting of a landmark is fitted exactly (u = 0), so it is
 an inlier at the optimum.
 
@@ -161,12 +164,11 @@ class Decisions:
         weights held; applied, re-checked, and decided again where linearization misled."""
         gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
         for attempt in range(PASSES):
+            if attempt:  # the model misled (its linearization is stale for a large move): a fresh one, where
+                solver.relinearize(graph)  # its decisions took the map, as the error check would make it
             now = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
-            if attempt == 0:  # the model's residuals at the estimate, the model's own minimum
-                r = b + jacobian.T @ _offset(graph, solver.linearization_point)
-            else:  # the model misled (a large move): the true residuals where its decisions took the map
-                r = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)[0]
+            r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # at the estimate, the model's minimum
             s = solver.innovation(jacobian)
             weights = reduced_gnc(r, s, owner, gates, now, self)
             trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
