@@ -8,7 +8,7 @@ model checks them against :attr:`Limits.bounds` as it parses.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -69,17 +69,17 @@ class Limits:
                 f"the session's engine would hold about {bound} bytes, above the limit of {self.max_session_bytes}",
             )
 
-    def growth(self, poses: int, known: Sequence[str], steps: Sequence[Resolved[Any]]) -> None:
+    def growth(self, poses: int, landmarks: int, known: Callable[[str], bool], steps: Sequence[Resolved[Any]]) -> None:
         """429 if appending ``steps`` (resolved: their landmarks as decided) would take a session of ``poses``
-        past its poses or landmarks."""
+        and ``landmarks`` (``known``: whether an id is one of them) past its poses or landmarks."""
         after = poses + len(steps)
         if after > self.max_poses:
             raise QuotaExceeded(
                 "max_poses", f"the session would have {after} poses, above the limit of {self.max_poses}"
             )
         ids = set().union(*(step.landmarks for step in steps))
-        if len(known) + len(ids) > self.max_landmarks:  # only then is it worth looking at which are new
-            after = len(known) + len(ids.difference(known))
+        if landmarks + len(ids) > self.max_landmarks:  # only then is it worth looking at which are new
+            after = landmarks + sum(not known(i) for i in ids)
             if after > self.max_landmarks:
                 raise QuotaExceeded(
                     "max_landmarks",

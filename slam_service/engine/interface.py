@@ -131,7 +131,14 @@ class SLAM(Protocol):
 
     @property
     def landmark_ids(self) -> Sequence[str]:
-        """In the order of first sighting."""
+        """In the order of first sighting (built anew: O(L))."""
+
+    @property
+    def landmark_count(self) -> int:
+        """``len(landmark_ids)`` in O(1), for what is asked every step."""
+
+    def knows(self, landmark: str) -> bool:
+        """Whether ``landmark`` was sighted, in O(1)."""
 
     def apply(self, step: Any) -> tuple[float, ...]:
         """Apply step k (what was sensed at p_k, then the motion to p_{k+1}); the newest pose p_{k+1}."""

@@ -184,7 +184,7 @@ class LiveSession:
             except InvalidInput as error:
                 raise InvalidInput(f"data[{i}].{error}" if len(steps) > 1 else str(error)) from None
         resolved = self.model.resolve(slam, steps)
-        self._limits.growth(first + 1, slam.landmark_ids, resolved)
+        self._limits.growth(first + 1, slam.landmark_count, slam.knows, resolved)
         self._limits.memory(slam.nbytes([step.step for step in resolved]))
         try:
             earlier = self._journal.commit(first, resolved, key)
@@ -324,7 +324,7 @@ class LiveSession:
     def counts(self) -> Counts:
         with self.locked():
             slam = self._engine()
-            return Counts(slam.steps, len(slam.landmark_ids))
+            return Counts(slam.steps, slam.landmark_count)
 
     def information(self, limit: int) -> tuple[sp.csr_matrix, np.ndarray, list[str]]:
         """(Ω, ξ, landmark ids in their order), unless the session's model has none or it is above ``limit``."""

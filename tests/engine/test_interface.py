@@ -73,3 +73,16 @@ def test_the_step_answer_and_the_trajectory_agree_to_the_bit() -> None:
     for k in range(40):
         pose = slam.step({"measurements": [[k % 7, 3.0 + k % 3, -2.0], [k % 5 + 10, -1.5, 4.0]], "motion": [1.5, -0.5]})
         assert tuple(slam.poses()[-1].tolist()) == pose
+
+
+@pytest.mark.parametrize("settings", [{"world_size": 100.0}, {"model": "se2"}])
+def test_the_landmark_count_and_membership_agree_with_the_ids(settings: dict[str, Any]) -> None:
+    slam = create(settings)
+    sighting = [4.0, 0.5] if settings.get("model") == "se2" else [3.0, -2.0]
+    motion = [1.0, 0.0, 0.1] if settings.get("model") == "se2" else [1.5, -0.5]
+    for k in range(12):
+        slam.step({"measurements": [[f"t{k % 5}", *sighting], [f"u{k}", *sighting]], "motion": motion})
+        ids = list(slam.landmark_ids)
+        assert slam.landmark_count == len(ids) == min(k + 1, 5) + k + 1
+        assert all(slam.knows(i) for i in ids)
+        assert not slam.knows(f"u{k + 1}") and not slam.knows("t5")

@@ -94,6 +94,14 @@ class GraphSLAM:
         """Landmark ids in the order they were first seen."""
         return list(self._ids)
 
+    @property
+    def landmark_count(self) -> int:
+        return len(self._ids)
+
+    def knows(self, landmark: LandmarkId) -> bool:
+        """Whether ``landmark`` was sighted."""
+        return landmark in self._index
+
     def step(
         self,
         measurements: Iterable[Sequence[Any]],

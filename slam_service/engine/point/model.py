@@ -154,6 +154,13 @@ class PointSLAM:
     def landmark_ids(self) -> list[str]:
         return self.graph.landmark_ids  # type: ignore[return-value]  # text: every step came through parse_step
 
+    @property
+    def landmark_count(self) -> int:
+        return self.graph.landmark_count
+
+    def knows(self, landmark: str) -> bool:
+        return self.graph.knows(landmark)
+
     def apply(self, step: Step) -> tuple[float, float]:
         """Apply a parsed step; its sightings without ids are decided first (the model's resolve)."""
         if step.unnamed:

@@ -81,6 +81,13 @@ class SE2SLAM:
         """The landmarks' ids in the order they were first seen."""
         return [key.id for key in self.graph.variables.landmarks.keys if isinstance(key, LandmarkKey)]
 
+    @property
+    def landmark_count(self) -> int:
+        return self.graph.variables.landmarks.n
+
+    def knows(self, landmark: str) -> bool:
+        return LandmarkKey(landmark) in self.graph.variables
+
     def step(self, raw: Mapping[str, Any]) -> tuple[float, float, float]:
         return self.apply(self.settings.parse_step(raw))
 
