@@ -95,6 +95,12 @@ class GraphSLAM:
         return list(self._ids)
 
     @property
+    def frontier(self) -> Frontier:
+        """The exact Gaussian over the newest pose and the landmarks, to read (data association's
+        candidates): a caller that changes it changes the answer."""
+        return self._frontier
+
+    @property
     def landmark_count(self) -> int:
         return len(self._ids)
 

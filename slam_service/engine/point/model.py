@@ -144,7 +144,7 @@ class PointSLAM:
 
     @property
     def frontier(self) -> Frontier:
-        return self.graph._frontier  # read only: GraphSLAM has no public accessor for it
+        return self.graph.frontier
 
     @property
     def steps(self) -> int:
