@@ -10,6 +10,8 @@ sparse prior needs:
   O(nnz L); and ``Σ[i, j] = (Ω⁻¹)_ij = g_iᵀ g_j``, summed over the supernodes the
   two paths share.
 - ``Σ h`` for a whole vector is a full forward and backward pass.
+- for a set V of variables, ``G = L⁻¹ P' E_V`` is one walk over the union of their
+  paths (:meth:`Supernodal.walk`), a column per variable, and ``Σ[V, V] = Gᵀ G``.
 
 Only numpy arrays are kept (no CHOLMOD object), so a factor pickles, and an
 engine restored from its bytes continues bit for bit.
@@ -18,6 +20,7 @@ engine restored from its bytes continues bit for bit.
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -29,6 +32,35 @@ Path = list[tuple[int, np.ndarray]]  # (supernode, g on its columns) from a leaf
 # calls it without the GIL, CHOLMOD beside it) would draw each other's numbers and differ run to run.
 # Whoever asks METIS for an order holds this.
 METIS = threading.Lock()
+
+
+@dataclass(frozen=True)
+class Walk:
+    """G = L⁻¹ P' E_V for variables V, supernode by supernode, children before parents.
+
+    Column k of G is the path of ``V[order[k]]`` (the variables sorted by the supernode each starts at).
+    ``steps`` holds, per supernode s of the union of their paths, (s, a, b, G_s): G on s's frontal rows
+    and columns a..b-1, which are all the columns that can be nonzero there (G is zero elsewhere).
+    """
+
+    order: np.ndarray
+    steps: list[tuple[int, int, int, np.ndarray]]
+
+    @property
+    def rank(self) -> np.ndarray:
+        """Where each variable of V went: its column of G."""
+        rank = np.empty_like(self.order)
+        rank[self.order] = np.arange(len(self.order))
+        return rank
+
+    def gram(self) -> np.ndarray:
+        """Σ[V, V] = Gᵀ G = Σ_s G_sᵀ G_s, in V's order."""
+        m = len(self.order)
+        own = np.zeros((m, m))
+        for _, a, b, g in self.steps:
+            own[a:b, a:b] += g.T @ g
+        rank = self.rank
+        return own[np.ix_(rank, rank)]
 
 
 class Supernodal:
@@ -66,7 +98,7 @@ class Supernodal:
         del lower
         held = sum(b.size for b in self.blocks.values()) * 8 + sum(r.nbytes for r in self.rows.values())
         held += sum(i.nbytes for i in self.inverses.values())
-        self._nbytes = held + self.iperm.nbytes + self.of.nbytes + self._scratch.nbytes + 72 * len(self.widths)
+        self._nbytes = held + self.iperm.nbytes + self.of.nbytes + self.first.nbytes + 72 * len(self.widths)
 
     def _split(self, lower: sp.csc_matrix) -> None:
         """L's columns grouped into supernodes (nested patterns), each a dense block.
@@ -88,6 +120,7 @@ class Supernodal:
         widths = np.diff(np.append(first, n))
         heights = counts[first]
         self.of = np.repeat(np.arange(len(first)), widths)  # column -> supernode
+        self.first = first  # supernode -> its first column
         # a supernode's parent is that of its last column, whose pattern is the first's less the frontal rows
         up = parent[first + widths - 1]
         self.parent = np.where(up >= 0, self.of[np.maximum(up, 0)], -1).tolist()
@@ -118,7 +151,6 @@ class Supernodal:
         # L_FF⁻¹ of each block, so that a step along a path is two products (a triangular
         # solve through scipy costs tens of microseconds in its checks alone)
         self.inverses = {s: _inverse(b[: self.widths[s]]) for s, b in self.blocks.items()}
-        self._scratch = np.zeros(n)
         # the most columns a path can have: what one more anchor may keep
         reach = [0] * len(first)
         for s in range(len(first) - 1, -1, -1):
@@ -137,23 +169,57 @@ class Supernodal:
     def path(self, variable: int) -> Path:
         """g = L⁻¹ P' e_variable, supernode by supernode from the variable's up to the root
         (a wanted variable: the others' supernodes are not kept)."""
-        if variable < self.wanted:
-            raise IndexError(f"variable {variable} is below the wanted ones ({self.wanted} on)")
-        x = self._scratch  # zero outside a call: every entry set below is consumed on the way up
-        column = int(self.iperm[variable])
-        x[column] = 1.0
-        s = int(self.of[column])
-        path: Path = []
-        while s != -1:
-            block, rows, w = self.blocks[s], self.rows[s], self.widths[s]
-            frontal = rows[:w]
-            g = self.inverses[s] @ x[frontal]
-            x[frontal] = 0.0
+        return [(s, g[:, 0]) for s, _, _, g in self.walk([variable]).steps]
+
+    def walk(self, variables: list[int] | np.ndarray) -> Walk:
+        """G = L⁻¹ P' E_V: the union of the variables' paths walked once, root-ward, a column per variable
+        (repeats allowed). At supernode s, with X = E_V less what the supernodes below took,
+
+            G_s = L_FF⁻¹ X[F_s],    X[S_s] -= L_SF G_s,
+
+        over the columns whose path can reach s: sorted by their starting supernode, the starts in s's
+        subtree are those from the lowest supernode below s to s, a contiguous range (exactly the subtree's
+        starts when the tree is postordered, as CHOLMOD's is; a column outside it is zero at s either way).
+        """
+        v = np.asarray(variables, dtype=np.intp)
+        if len(v) and int(v.min()) < self.wanted:
+            raise IndexError(f"variable {int(v.min())} is below the wanted ones ({self.wanted} on)")
+        columns = self.iperm[v]
+        order = np.argsort(self.of[columns], kind="stable")
+        columns = columns[order]
+        start = self.of[columns]
+        parent, widths = self.parent, self.widths
+        union: set[int] = set()
+        for s in np.unique(start).tolist():
+            while s != -1 and s not in union:
+                union.add(s)
+                s = parent[s]
+        nodes = sorted(union)  # children before parents: a parent's number is above its children's
+        low = {s: s for s in nodes}  # the lowest supernode in s's subtree that is on a path
+        for s in nodes:
+            p = parent[s]
+            if p != -1 and low[s] < low[p]:
+                low[p] = low[s]
+        at = np.array(nodes, dtype=np.intp)
+        begins = np.searchsorted(start, [low[s] for s in nodes], side="left").tolist()
+        ends = np.searchsorted(start, at, side="right").tolist()
+        # X over the union's frontal rows alone, stacked in the order of ``nodes``: L's column c is row
+        # base[of c] + c - first[of c] of it
+        top = np.concatenate(([0], np.cumsum([widths[s] for s in nodes])))
+        shift = np.zeros(len(self.widths), dtype=np.intp)
+        shift[at] = top[:-1] - self.first[at]
+        x = np.zeros((int(top[-1]), len(v)))
+        x[shift[start] + columns, np.arange(len(v))] = 1.0
+        steps = []
+        for s, t, a, b in zip(nodes, top[:-1].tolist(), begins, ends, strict=True):
+            block, rows, w = self.blocks[s], self.rows[s], widths[s]
+            g = x[t : t + w, a:b]
+            g[...] = self.inverses[s] @ g
             if len(rows) > w:
-                x[rows[w:]] -= block[w:] @ g
-            path.append((s, g))
-            s = self.parent[s]
-        return path
+                below = rows[w:]
+                x[shift[self.of[below]] + below, a:b] -= block[w:] @ g
+            steps.append((s, a, b, g))
+        return Walk(order, steps)
 
     def backward(self, h: dict[int, np.ndarray]) -> np.ndarray:
         """(n - wanted, 2): P'ᵀ L⁻ᵀ y for y given on some supernodes' columns (zero elsewhere),

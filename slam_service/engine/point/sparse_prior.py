@@ -97,14 +97,14 @@ class SparsePrior:
         return self.mean[1:n] + self._factor.backward(self._gathered(shift))[1:n]
 
     def shifted_of(self, i: np.ndarray, shift: np.ndarray) -> np.ndarray:
-        """Σ₀[i, a] shift = g_iᵀ (L⁻¹ E_a shift), along i's path alone."""
-        out = self.mean[i].copy()
-        for row, j in enumerate(i.tolist()):
-            for s, g in self._factor.path(self._offset + j):
-                t = self._anchors.get(s)
-                if t is not None:
-                    out[row] += (g @ t.paths[:, : t.count]) @ shift[t.numbers[: t.count]]
-        return out
+        """Σ₀[i, a] shift = G_iᵀ (L⁻¹ E_a shift), along i's paths alone (walked at once)."""
+        walk = self._factor.walk(self._offset + np.asarray(i, dtype=np.intp))
+        out = np.zeros((len(walk.order), shift.shape[1]))
+        for s, a, b, g in walk.steps:
+            t = self._anchors.get(s)
+            if t is not None and t.count:
+                out[a:b] += g.T @ (t.paths[:, : t.count] @ shift[t.numbers[: t.count]])
+        return self.mean[i] + out[walk.rank]
 
     def maintain(self) -> None:
         """Nothing is owed: a fold factors Ω anew."""
@@ -147,20 +147,15 @@ class SparsePrior:
         return int(factor + 16 * variables + 16 * (landmarks + 1) + 16 * room * room + Gaussian().nbytes())
 
     def block(self, i: list[int], anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(Σ₀[i, anchors], Σ₀[i, i]), read only: Σ₀[u, v] = Σ over shared supernodes of g_uᵀ g_v."""
-        paths = [dict(self._factor.path(self._offset + v)) for v in i]
-        k = len(anchors)
-        cross, own = np.zeros((len(i), k)), np.zeros((len(i), len(i)))
-        for row, path in enumerate(paths):
-            for s, g in path.items():
-                t = self._anchors.get(s)
-                if t is not None and t.count:
-                    cross[row, t.numbers[: t.count]] += g @ t.paths[:, : t.count]
-            for col in range(row + 1):
-                other = paths[col]
-                own[row, col] = own[col, row] = sum(float(g @ other[s]) for s, g in path.items() if s in other)
-        return cross, own
-
+        """(Σ₀[i, anchors], Σ₀[i, i]), read only, from one walk G = L⁻¹ E_i: Σ₀[i, i] = Gᵀ G, and
+        Σ₀[i, anchors] the sum over the supernodes the anchors' paths share with it of G_sᵀ g_a."""
+        walk = self._factor.walk(self._offset + np.asarray(i, dtype=np.intp))
+        cross = np.zeros((len(i), len(anchors)))
+        for s, a, b, g in walk.steps:
+            t = self._anchors.get(s)
+            if t is not None and t.count:
+                cross[a:b, t.numbers[: t.count]] += g.T @ t.paths[:, : t.count]
+        return cross[walk.rank], walk.gram()
 
 
 class _Through:
