@@ -99,3 +99,28 @@ def test_a_factor_for_some_variables_keeps_their_paths_alone_and_they_are_exact(
     with pytest.raises(IndexError, match="below the wanted"):
         factor.path(wanted - 1)
     assert factor.nbytes() < Supernodal(omega, np.zeros((n, 2))).nbytes()
+
+
+@pytest.mark.parametrize(("n", "seed", "wanted"), [(1, 10, 0), (50, 11, 0), (400, 12, 150)])
+def test_a_walk_over_several_variables_gives_their_block_of_the_dense_inverse(n: int, seed: int, wanted: int) -> None:
+    """One walk for V (random sets sharing most of their paths, neighbours in Ω, one variable, repeats):
+    Gᵀ G is Σ[V, V] in V's order, and each column of G is that variable's own path."""
+    omega = information(n, seed)
+    factor = Supernodal(omega, np.zeros((n, 2)), wanted=wanted)
+    sigma = np.linalg.inv(omega.toarray())
+    rng = np.random.default_rng(seed)
+    sets = [[n - 1], [wanted], list(range(wanted, n)), rng.integers(wanted, n, min(n, 25)).tolist(),
+            [n - 1, wanted, n - 1, wanted], rng.permutation(np.arange(wanted, n))[: max(1, (n - wanted) // 3)].tolist()]
+    for v in sets:
+        walk = factor.walk(v)
+        np.testing.assert_allclose(walk.gram(), sigma[np.ix_(v, v)], rtol=0, atol=1e-9)
+        rank = walk.rank
+        for k in {0, len(v) // 2, len(v) - 1}:
+            own = dict(factor.path(v[k]))
+            column = {s: g[:, rank[k] - a] for s, a, b, g in walk.steps if a <= rank[k] < b}
+            assert set(own) <= set(column)  # the supernodes off a path may hold its column, as zeros
+            for s, g in column.items():
+                np.testing.assert_allclose(g, own.get(s, np.zeros_like(g)), rtol=0, atol=1e-12)
+    assert factor.walk([]).gram().shape == (0, 0)
+    with pytest.raises(IndexError, match="below the wanted"):
+        factor.walk([n - 1, wanted - 1] if wanted else [-1])
