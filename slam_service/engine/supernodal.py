@@ -62,6 +62,13 @@ class Walk:
         rank = self.rank
         return own[np.ix_(rank, rank)]
 
+    def variances(self) -> np.ndarray:
+        """Σ[v, v] = |g_v|² for each v of V, in V's order."""
+        out = np.zeros(len(self.order))
+        for _, a, b, g in self.steps:
+            out[a:b] += np.einsum("ij,ij->j", g, g)
+        return out[self.rank]
+
 
 class Supernodal:
     """L of Ω (symmetric positive definite, CSC), with Ω's solution for ``rhs``.
@@ -220,6 +227,15 @@ class Supernodal:
                 x[shift[self.of[below]] + below, a:b] -= block[w:] @ g
             steps.append((s, a, b, g))
         return Walk(order, steps)
+
+    def variances(self, variables: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """Σ[v, v] for many variables: walked ``chunk`` at a time, neighbours in the tree together (their
+        paths share most supernodes)."""
+        order = np.argsort(self.of[self.iperm[variables]], kind="stable")
+        out = np.empty(len(variables))
+        for part in np.array_split(order, max(1, -(-len(order) // chunk))):
+            out[part] = self.walk(variables[part]).variances()
+        return out
 
     def backward(self, h: dict[int, np.ndarray]) -> np.ndarray:
         """(n - wanted, 2): P'ᵀ L⁻ᵀ y for y given on some supernodes' columns (zero elsewhere),

@@ -124,3 +124,14 @@ def test_a_walk_over_several_variables_gives_their_block_of_the_dense_inverse(n:
     assert factor.walk([]).gram().shape == (0, 0)
     with pytest.raises(IndexError, match="below the wanted"):
         factor.walk([n - 1, wanted - 1] if wanted else [-1])
+
+
+def test_the_variances_of_many_variables_walked_in_chunks_are_the_dense_inverse_s_diagonal() -> None:
+    n = 300
+    omega = information(n, 13)
+    factor = Supernodal(omega, np.zeros((n, 2)), wanted=40)
+    sigma = np.linalg.inv(omega.toarray())
+    v = np.random.default_rng(13).permutation(np.arange(40, n))
+    for chunk in (1, 7, 1000):
+        np.testing.assert_allclose(factor.variances(v, chunk), np.diag(sigma)[v], rtol=0, atol=1e-9)
+    assert len(factor.variances(np.empty(0, dtype=np.intp))) == 0

@@ -116,12 +116,12 @@ class SparsePrior:
 
     def landmark_variances(self, frontier: Frontier, problem: Constraints) -> np.ndarray:
         """``(Ω⁻¹)_jj = |L⁻¹ e_j|²`` from a factorization of the whole problem (once per call):
-        O(L path), seconds for tens of thousands."""
+        O(L path), walked a few hundred landmarks at a time."""
         landmarks = frontier.landmarks
         omega, xi = problem.axis_information(landmarks)
         first = problem.steps + 1
         factor = Supernodal(omega.tocsc(), xi[:, :1], wanted=first)
-        return np.array([sum(float(g @ g) for _, g in factor.path(first + j)) for j in range(landmarks)])
+        return factor.variances(first + np.arange(landmarks))
 
     def nbytes(self) -> int:
         """The factor, the anchors' paths, m₀ and the planned order (a variable's index each)."""
