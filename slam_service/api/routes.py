@@ -40,6 +40,7 @@ from .schemas import (
     StepIn,
     StepOptions,
     StepOut,
+    step_of_json,
 )
 
 router = APIRouter()
@@ -193,7 +194,7 @@ def step_arguments(request: Request, raw: bytes) -> tuple[StepIn, StepOptions]:
     except ValidationError as error:
         raise invalid_in(error, "query") from None
     try:
-        return StepIn.model_validate_json(raw), options
+        return step_of_json(raw), options
     except ValidationError as error:
         raise invalid_in(error, "body") from None
 

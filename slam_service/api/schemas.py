@@ -7,9 +7,11 @@ messages for every entry point), so the step fields accept any JSON here.
 
 from __future__ import annotations
 
+import json
+import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
 from ..engine.validation import MAX_LANDMARK_ID
 from ..limits import Limits
@@ -197,6 +199,36 @@ class StepIn(Strict):
     )
 
     model_config = ConfigDict(json_schema_extra={"examples": [STEP_EXAMPLE, SE2_STEP_EXAMPLE]})
+
+
+def step_of_json(raw: str | bytes) -> StepIn:
+    """A step from JSON text, parsed and validated in one pass by pydantic-core.
+
+    Its parser refuses one thing JSON allows, a lone surrogate escape ("\\ud800"), as not JSON at all;
+    Python's json reads it, so the text is read again by json and validated, for the error that names
+    the field. Only on that path: what json reads beyond JSON (NaN, Infinity, 1e400) stays refused as
+    pydantic-core refused it."""
+    try:
+        return StepIn.model_validate_json(raw)
+    except ValidationError as error:
+        if not any(e["type"] == "json_invalid" for e in error.errors()):
+            raise
+        try:
+            value = json.loads(raw, parse_constant=_not_json, parse_float=_finite)
+        except (ValueError, RecursionError):  # not JSON to json either (or nested past its depth)
+            raise error from None
+        return StepIn.model_validate(value)
+
+
+def _not_json(constant: str) -> float:
+    raise ValueError(f"{constant} is not JSON")
+
+
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{text} overflows a float")
+    return value
 
 
 LANDMARKS_CHOICE = "which landmarks the answer carries: all, those sighted in the new steps, none"

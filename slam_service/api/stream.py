@@ -40,7 +40,7 @@ from .deps import in_pool
 from .errors import invalid_in, problem_body
 from .observe import observed
 from .routes import encode, step_answer
-from .schemas import StepIn
+from .schemas import step_of_json
 
 router = APIRouter()
 
@@ -75,7 +75,7 @@ def _read(text: str | bytes, max_bytes: int) -> tuple[int | None, Any]:
     if size > max_bytes:
         return None, LimitExceeded("max_body_bytes", f"bytes in the message: {size}, above the limit of {max_bytes}")
     try:
-        body = StepIn.model_validate_json(text)
+        body = step_of_json(text)
     except ValidationError as error:
         return None, invalid_in(error, "body", "message")
     return body.seq, {field: getattr(body, field) for field in body.model_fields_set if field != "seq"}
