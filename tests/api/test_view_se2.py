@@ -16,7 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.api.map_page import map_size, pixel_of, view_box, wheel
+from tests.api.map_page import map_size, pixel_of, settled, view_box, wheel
 from tests.api.stand_in import SID, StandIn
 from tests.conftest import ServiceFactory
 
@@ -75,6 +75,7 @@ def test_an_se2_session_is_drawn_with_its_headings_and_loop_closures(
     estimate = stand_in.estimate
     page = open_map(browser, stand_in.url, errors)
     page.wait_for_selector('#trajectory[data-poses="400"]')
+    settled(page)  # the view may still fit itself to the layout: the screen positions below are read after
     x, y, theta = estimate["poses"][-1]
     assert list(map(float, cast(str, page.get_attribute("#robot", "data-pose")).split())) == pytest.approx(
         [x, y, theta])
