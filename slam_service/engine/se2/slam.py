@@ -223,7 +223,7 @@ class SE2SLAM:
     def error(self) -> float:
         return self.graph.error()
 
-    def covariance(self, keys: Sequence[Key]) -> np.ndarray:
+    def covariance(self, keys: Sequence[Key], keep: bool = False) -> np.ndarray:
         """The joint marginal covariance of the variables ``keys`` (PoseKey: x, y, θ; LandmarkKey:
         x, y), (Σ dims × Σ dims) in the order of the keys.
 
@@ -231,15 +231,16 @@ class SE2SLAM:
         inverse of the information Σ JᵢᵀWᵢJᵢ with every factor linearized at the solver's
         linearization point x̄ (robust rows weighted at x̄ too), not at the estimate x̄ ⊕ δ; the
         two differ by O(‖δ‖), which the solver keeps small (x's error within 1 + τ of a bound
-        of the optimum, else it relinearizes). KeyError for a key not in the graph.
+        of the optimum, else it relinearizes). With ``keep`` the keys' part of the solve is kept
+        for the later reads of the same factor. KeyError for a key not in the graph.
         """
         columns = [offset + np.arange(dim) for offset, dim in map(self.graph.variables.offset, keys)]
-        return self.solver.covariance(self.graph, np.concatenate(columns) if columns else np.zeros(0, np.int64))
+        return self.solver.covariance(self.graph, np.concatenate(columns) if columns else np.zeros(0, np.int64), keep)
 
     def pose_covariance(self) -> np.ndarray:
         """The newest pose's covariance (3 × 3), see ``covariance``; read once a step (resolve's read is
-        apply's)."""
-        return self._once("pose", lambda: self.covariance([PoseKey(self.steps)]))
+        apply's), its solve kept for ``joint_covariance``."""
+        return self._once("pose", lambda: self.covariance([PoseKey(self.steps)], keep=True))
 
     def _once(self, name: str, read: Callable[[], np.ndarray]) -> np.ndarray:
         """``read()`` once a step: resolve's read is apply's (the same floats, read once)."""
@@ -250,8 +251,9 @@ class SE2SLAM:
 
     def joint_covariance(self, ids: Sequence[str]) -> np.ndarray:
         """The joint covariance of (p_k, l_ids), p_k the newest pose, see ``covariance``: what a decision
-        on step k's sightings without ids reads (its cost: one solve with the kept factor per column,
-        3 + 2 len(ids) columns, after a copy of the factor when steps of leaves only are pending)."""
+        on step k's sightings without ids reads (its cost: one forward solve with the kept factor per
+        candidate's column, 2 len(ids), p_k's kept from ``pose_covariance``; the factors of steps of
+        leaves only pending add p_k's old ancestor's 3 columns, kept as well, and no copy of the factor)."""
         return self.covariance([PoseKey(self.steps), *(LandmarkKey(i) for i in ids)])
 
     def landmark_sd(self, chunk: int = 256) -> np.ndarray:

@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import splu
 from sksparse.cholmod import CholmodError, Factor, analyze_AAt, cholesky_AAt
 
 from ..supernodal import METIS
@@ -62,6 +63,7 @@ class Solver:
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
         self.factor: Any = None  # a sksparse.cholmod.Factor
+        self.kept: dict[int, np.ndarray] = {}  # L⁻¹ e_p of the factor as it is, by place p (``covariance``)
         self.gradient = np.zeros(0)  # g, in the factor's order
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
@@ -153,9 +155,7 @@ class Solver:
     def innovation(self, a: sp.csc_matrix) -> np.ndarray:
         """S = Aᵀ H⁻¹ A for A = Jᵀ (state order, a column per row of J) at the kept factor: with
         H = P'ᵀ L D Lᵀ P', S = Bᵀ D⁻¹ B where B = L⁻¹ P' A (forward solves only, one per column)."""
-        b = self.factor.solve_L(self.factor.apply_P(self._ordered(a).toarray()), use_LDLt_decomposition=True)
-        s: np.ndarray = b.T @ self.factor.solve_D(b)
-        return 0.5 * (s + s.T)
+        return _gram(self.factor, _forward(self.factor, self._ordered(a).toarray()))
 
     def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray,
               bounded: np.ndarray) -> None:
@@ -172,6 +172,7 @@ class Solver:
         of the map by a change of weights is where the model's minimum, which the check takes as a
         bound beside L, is furthest from the optimum. If CHOLMOD refuses (H no longer positive
         definite), H is relinearized with the new weights."""
+        self.kept.clear()
         ordered = self._ordered(a)
         try:
             for rows, subtract in ((np.flatnonzero(change > 0.0), False), (np.flatnonzero(change < 0.0), True)):
@@ -208,6 +209,7 @@ class Solver:
         for rows, n in zip(self.lin, checkpoint.variables, strict=False):
             rows.truncate(n)
         self.factor = None
+        self.kept.clear()
         self.pending = None
         self.due = None
 
@@ -227,21 +229,16 @@ class Solver:
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
         """The factors after ``since`` into the model at x̄, and the new variables' placeholders out."""
-        a, b, error = self._update(self.factor, graph, since)
-        self.gradient += a @ b
-        self.model_error += error
-
-    def _update(self, factor: Factor, graph: FactorGraph, since: Checkpoint) -> tuple[sp.csc_matrix, np.ndarray, float]:
-        """``factor`` updated with the factors after ``since`` at x̄ (A, in the factor's order, b and their
-        error returned), and the new variables' placeholders taken out."""
+        self.kept.clear()
         a, b, error = graph.linearize(since, self._lin())
         a = self._ordered(a)
-        factor.update_inplace(a)
+        self.factor.update_inplace(a)
         new = self.position[since.dim:graph.dim]
         placeholder = sp.csc_matrix((np.full(len(new), np.sqrt(self.placeholder)), new, np.arange(len(new) + 1)),
                                     shape=(self.capacity, len(new)))
-        factor.update_inplace(placeholder, subtract=True)
-        return a, b, error
+        self.factor.update_inplace(placeholder, subtract=True)
+        self.gradient += a @ b
+        self.model_error += error
 
     def _ordered(self, a: sp.csc_matrix) -> sp.csc_matrix:
         """A's rows (state offsets) moved to their places in the factor's order, with the room."""
@@ -253,35 +250,78 @@ class Solver:
 
     # -- reading ----------------------------------------------------------------
 
-    def covariance(self, graph: FactorGraph, columns: np.ndarray) -> np.ndarray:
+    def covariance(self, graph: FactorGraph, columns: np.ndarray, keep: bool = False) -> np.ndarray:
         """Σ = (H⁻¹)[columns, columns], the joint marginal covariance of the state's ``columns``.
 
-        H = L Lᵀ is the kept factor: the information Σ JᵢᵀWᵢJᵢ of every factor at the
-        linearization point x̄ of its variables (the estimate is x̄ ⊕ δ; as in iSAM, the
-        covariance is not relinearized at it). With E the unit columns of ``columns`` in the
-        factor's order, L Lᵀ X = E is solved for X (CHOLMOD applies its permutation P, and
-        ``position`` maps a state index to its place in the order the system was built in),
-        and Σ is X's rows at ``columns``, symmetrized. The factors of steps of leaves only,
-        not in the factor yet, join a copy of it first. Without a factor (before the first
-        step, after a failed one) or when the copy cannot take them, H is factored afresh,
-        at the estimate.
+        H is the kept factor: the information Σ JᵢᵀWᵢJᵢ of every factor at the linearization
+        point x̄ of its variables (the estimate is x̄ ⊕ δ; as in iSAM, the covariance is not
+        relinearized at it). With H = P'ᵀ L D Lᵀ P' (CHOLMOD's LDLᵀ; P' its permutation after
+        ``position``'s) and E the unit columns asked, Σ = Bᵀ D⁻¹ B for B = L⁻¹ P' E: forward
+        solves only, one per column, and B is nonzero only on each column's path in the
+        elimination tree, so the product runs over those rows. With ``keep`` the columns' B is
+        kept until the factor changes, and later reads solve only the columns not kept (a step's
+        decisions read the newest pose, then the pose with its candidates).
+
+        The factors of steps of leaves only, not in the factor yet, are taken exactly without
+        touching it (``_leaves``). Without a factor (before the first step, after a failed one)
+        or when those factors leave a new variable undetermined, H is factored afresh, at the
+        estimate.
         """
-        factor, place, size = None, columns, graph.dim
         if self.factor is not None:
-            factor, place, size = self.factor, self.position[columns], self.capacity
-            if self.pending is not None:
-                try:
-                    factor = factor.copy()
-                    self._update(factor, graph, self.pending)
-                except CholmodError:
-                    factor, place, size = None, columns, graph.dim
-        if factor is None:
-            with METIS:  # CHOLMOD's default may order by METIS
-                factor = cholesky_AAt(graph.linearize()[0])
-        unit = np.zeros((size, len(columns)))
-        unit[place, np.arange(len(columns))] = 1.0
-        solved = factor(unit)[place]
-        return 0.5 * (solved + solved.T)
+            try:
+                old, gain, noise = self._leaves(graph, columns)
+            except RuntimeError:  # a leaf's rows do not determine it (e.g. at weight 0): H afresh
+                pass
+            else:
+                out = gain @ _gram(self.factor, self._basis(self.position[old], keep)) @ gain.T + noise
+                return 0.5 * (out + out.T)
+        with METIS:  # CHOLMOD's default may order by METIS
+            factor = cholesky_AAt(graph.linearize()[0], mode="simplicial")
+        return _gram(factor, _forward(factor, _unit(graph.dim, columns)))
+
+    def _basis(self, places: np.ndarray, keep: bool) -> np.ndarray:
+        """B = L⁻¹ P' E for the kept factor's unit columns at ``places`` (its order): the columns in
+        ``kept`` reused, the others solved (and kept with ``keep``)."""
+        missing = np.array([p for p in dict.fromkeys(places.tolist()) if p not in self.kept], dtype=np.int64)
+        fresh = dict(zip(missing.tolist(), _forward(self.factor, _unit(self.capacity, missing)).T, strict=True))
+        if keep:
+            self.kept.update(fresh)
+        b = np.empty((self.capacity, len(places)))
+        for i, p in enumerate(places.tolist()):
+            b[:, i] = fresh[p] if p in fresh else self.kept[p]
+        return b
+
+    def _leaves(self, graph: FactorGraph, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pending factors of steps of leaves only, taken exactly: x_c = G x_u + ε, ε ~ N(0, Σ_ε).
+
+        Their rows A = Jᵀ (in state order, whitened, at x̄) split over the variables already in
+        the factor (A_o) and the new ones (A_n). Each new variable has exactly its own rows (a
+        pose its motion, a landmark its first sighting: |n| = |rows|), so M = A_nᵀ is square and
+        the linearized rows say δ_n = -M⁻¹ A_oᵀ δ_o + ε with cov ε = (A_n A_nᵀ)⁻¹ = M⁻¹ M⁻ᵀ: the
+        old variables' marginal is the factor's, unchanged, and a new one's follows from its
+        old ancestors'. Answered: u, the old columns to read from the factor (the asked old ones,
+        then the old variables the rows touch), G (|columns| × |u|) and Σ_ε (zero but at
+        new × new); RuntimeError where M is singular.
+        """
+        new = columns >= (graph.dim if self.pending is None else self.pending.dim)
+        if not new.any():
+            old = np.unique(columns)
+            return old, (columns[:, None] == old).astype(float), np.zeros((len(columns), len(columns)))
+        assert self.pending is not None
+        a = graph.linearize(self.pending, self._lin())[0]
+        at = self.pending.dim
+        m = splu(a[at:].T.tocsc())  # M = A_nᵀ; RuntimeError where exactly singular
+        touched = a[:at]
+        anchors = np.unique(touched.indices)
+        old = np.unique(np.concatenate([columns[~new], anchors]))
+        gain = np.zeros((len(columns), len(old)))
+        gain[np.flatnonzero(~new), np.searchsorted(old, columns[~new])] = 1.0
+        # Z = M⁻ᵀ E_c over the asked new columns: their rows of M⁻¹ are Zᵀ
+        z = m.solve(_unit(graph.dim - at, columns[new] - at), trans="T")
+        gain[np.ix_(np.flatnonzero(new), np.searchsorted(old, anchors))] = -(touched[anchors] @ z).T
+        noise = np.zeros((len(columns), len(columns)))
+        noise[np.ix_(new, new)] = z.T @ z
+        return old, gain, noise
 
     # -- relinearizing ----------------------------------------------------------
 
@@ -380,6 +420,7 @@ class Solver:
     def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
         self.factor = factor
+        self.kept.clear()
         self.gradient = gradient
         self.model_error = error
         self.lin = []
@@ -400,3 +441,25 @@ def _weighed_out(a: sp.csc_matrix) -> sp.csc_matrix:
     keep = ~empty[column]
     indptr = np.concatenate([[0], np.cumsum(np.where(empty, 0, count))])
     return sp.csc_matrix((a.data[keep], a.indices[keep], indptr), shape=a.shape)
+
+
+def _unit(size: int, places: np.ndarray) -> np.ndarray:
+    """The unit columns e_p (size × len(places)) at ``places``."""
+    unit = np.zeros((size, len(places)))
+    unit[places, np.arange(len(places))] = 1.0
+    return unit
+
+
+def _forward(factor: Factor, rhs: np.ndarray) -> np.ndarray:
+    """B = L⁻¹ P' rhs, L of ``factor``'s LDLᵀ (P' = P P_position, with ``rhs`` in the factor's order)."""
+    b: np.ndarray = factor.solve_L(factor.apply_P(rhs), use_LDLt_decomposition=True)
+    return b
+
+
+def _gram(factor: Factor, b: np.ndarray) -> np.ndarray:
+    """Bᵀ D⁻¹ B, symmetrized, over ``b``'s rows where any column is nonzero (L⁻¹ e_p is nonzero only
+    on p's path to the root of the elimination tree: the other rows add nothing)."""
+    rows = np.flatnonzero(b.any(axis=1))
+    b = b[rows]
+    s: np.ndarray = b.T @ (b / factor.D()[rows, None])
+    return 0.5 * (s + s.T)
