@@ -63,7 +63,9 @@ class Solver:
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
         self.factor: Any = None  # a sksparse.cholmod.Factor
-        self.kept: dict[int, np.ndarray] = {}  # L⁻¹ e_p of the factor as it is, by place p (``covariance``)
+        # of the factor as it is (``covariance``): L⁻¹ e_p by place p (its nonzero rows and their values), D
+        self.kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.diagonal: np.ndarray | None = None
         self.gradient = np.zeros(0)  # g, in the factor's order
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
@@ -155,7 +157,8 @@ class Solver:
     def innovation(self, a: sp.csc_matrix) -> np.ndarray:
         """S = Aᵀ H⁻¹ A for A = Jᵀ (state order, a column per row of J) at the kept factor: with
         H = P'ᵀ L D Lᵀ P', S = Bᵀ D⁻¹ B where B = L⁻¹ P' A (forward solves only, one per column)."""
-        return _gram(self.factor, _forward(self.factor, self._ordered(a).toarray()))
+        rows, b = _compact(_forward(self.factor, self._ordered(a).toarray()))
+        return _gram(b, self._diagonal()[rows])
 
     def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray,
               bounded: np.ndarray) -> None:
@@ -172,7 +175,7 @@ class Solver:
         of the map by a change of weights is where the model's minimum, which the check takes as a
         bound beside L, is furthest from the optimum. If CHOLMOD refuses (H no longer positive
         definite), H is relinearized with the new weights."""
-        self.kept.clear()
+        self._changed()
         ordered = self._ordered(a)
         try:
             for rows, subtract in ((np.flatnonzero(change > 0.0), False), (np.flatnonzero(change < 0.0), True)):
@@ -209,7 +212,7 @@ class Solver:
         for rows, n in zip(self.lin, checkpoint.variables, strict=False):
             rows.truncate(n)
         self.factor = None
-        self.kept.clear()
+        self._changed()
         self.pending = None
         self.due = None
 
@@ -229,7 +232,7 @@ class Solver:
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
         """The factors after ``since`` into the model at x̄, and the new variables' placeholders out."""
-        self.kept.clear()
+        self._changed()
         a, b, error = graph.linearize(since, self._lin())
         a = self._ordered(a)
         self.factor.update_inplace(a)
@@ -268,45 +271,59 @@ class Solver:
         estimate.
         """
         if self.factor is not None:
+            new = columns >= (graph.dim if self.pending is None else self.pending.dim)
+            if not new.any():
+                old, at = np.unique(columns, return_inverse=True)
+                return self._marginal(old, keep)[np.ix_(at, at)]
             try:
-                old, gain, noise = self._leaves(graph, columns)
+                old, gain, noise = self._leaves(graph, columns, new)
             except RuntimeError:  # a leaf's rows do not determine it (e.g. at weight 0): H afresh
                 pass
             else:
-                out = gain @ _gram(self.factor, self._basis(self.position[old], keep)) @ gain.T + noise
+                out = gain @ self._marginal(old, keep) @ gain.T + noise
                 return 0.5 * (out + out.T)
         with METIS:  # CHOLMOD's default may order by METIS
             factor = cholesky_AAt(graph.linearize()[0], mode="simplicial")
-        return _gram(factor, _forward(factor, _unit(graph.dim, columns)))
+        rows, b = _compact(_forward(factor, _unit(graph.dim, columns)))
+        return _gram(b, factor.D()[rows])
 
-    def _basis(self, places: np.ndarray, keep: bool) -> np.ndarray:
-        """B = L⁻¹ P' E for the kept factor's unit columns at ``places`` (its order): the columns in
-        ``kept`` reused, the others solved (and kept with ``keep``)."""
-        missing = np.array([p for p in dict.fromkeys(places.tolist()) if p not in self.kept], dtype=np.int64)
-        fresh = dict(zip(missing.tolist(), _forward(self.factor, _unit(self.capacity, missing)).T, strict=True))
+    def _marginal(self, old: np.ndarray, keep: bool) -> np.ndarray:
+        """Σ over the state's columns ``old`` (distinct, all in the factor) from the kept factor:
+        Bᵀ D⁻¹ B with B's columns in ``kept`` reused, the others solved (and kept with ``keep``),
+        each held as its nonzero rows."""
+        places = self.position[old].tolist()
+        missing = [p for p in places if p not in self.kept]
+        solved = _forward(self.factor, _unit(self.capacity, np.array(missing, dtype=np.int64)))
+        fresh = {p: _compact(column[:, None]) for p, column in zip(missing, solved.T, strict=True)}
         if keep:
             self.kept.update(fresh)
-        b = np.empty((self.capacity, len(places)))
-        for i, p in enumerate(places.tolist()):
-            b[:, i] = fresh[p] if p in fresh else self.kept[p]
-        return b
+        parts = [fresh[p] if p in fresh else self.kept[p] for p in places]
+        rows = np.unique(np.concatenate([r for r, _ in parts])) if parts else np.zeros(0, np.int64)
+        b = np.zeros((len(rows), len(parts)))
+        for i, (r, values) in enumerate(parts):
+            b[np.searchsorted(rows, r), i] = values[:, 0]
+        return _gram(b, self._diagonal()[rows])
 
-    def _leaves(self, graph: FactorGraph, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _diagonal(self) -> np.ndarray:
+        """D of the kept factor's LDLᵀ, read once per state of the factor."""
+        if self.diagonal is None:
+            self.diagonal = self.factor.D()
+        return self.diagonal
+
+    def _leaves(self, graph: FactorGraph, columns: np.ndarray, new: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The pending factors of steps of leaves only, taken exactly: x_c = G x_u + ε, ε ~ N(0, Σ_ε).
 
         Their rows A = Jᵀ (in state order, whitened, at x̄) split over the variables already in
-        the factor (A_o) and the new ones (A_n). Each new variable has exactly its own rows (a
-        pose its motion, a landmark its first sighting: |n| = |rows|), so M = A_nᵀ is square and
-        the linearized rows say δ_n = -M⁻¹ A_oᵀ δ_o + ε with cov ε = (A_n A_nᵀ)⁻¹ = M⁻¹ M⁻ᵀ: the
-        old variables' marginal is the factor's, unchanged, and a new one's follows from its
-        old ancestors'. Answered: u, the old columns to read from the factor (the asked old ones,
-        then the old variables the rows touch), G (|columns| × |u|) and Σ_ε (zero but at
-        new × new); RuntimeError where M is singular.
+        the factor (A_o) and the new ones (A_n, ``new`` marks the asked ones). Each new variable
+        has exactly its own rows (a pose its motion, a landmark its first sighting: |n| = |rows|),
+        so M = A_nᵀ is square and the linearized rows say δ_n = -M⁻¹ A_oᵀ δ_o + ε with
+        cov ε = (A_n A_nᵀ)⁻¹ = M⁻¹ M⁻ᵀ: the old variables' marginal is the factor's, unchanged
+        (the leaves marginalize out exactly), and a new one's follows from its old ancestors'.
+        Answered: u, the old columns to read from the factor (the asked old ones and the old
+        variables the rows touch), G (|columns| × |u|) and Σ_ε (zero but at new × new);
+        RuntimeError where M is singular.
         """
-        new = columns >= (graph.dim if self.pending is None else self.pending.dim)
-        if not new.any():
-            old = np.unique(columns)
-            return old, (columns[:, None] == old).astype(float), np.zeros((len(columns), len(columns)))
         assert self.pending is not None
         a = graph.linearize(self.pending, self._lin())[0]
         at = self.pending.dim
@@ -322,6 +339,11 @@ class Solver:
         noise = np.zeros((len(columns), len(columns)))
         noise[np.ix_(new, new)] = z.T @ z
         return old, gain, noise
+
+    def _changed(self) -> None:
+        """The factor changes: what ``covariance`` kept of it is dropped."""
+        self.kept = {}
+        self.diagonal = None
 
     # -- relinearizing ----------------------------------------------------------
 
@@ -420,7 +442,7 @@ class Solver:
     def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
         self.factor = factor
-        self.kept.clear()
+        self._changed()
         self.gradient = gradient
         self.model_error = error
         self.lin = []
@@ -456,10 +478,14 @@ def _forward(factor: Factor, rhs: np.ndarray) -> np.ndarray:
     return b
 
 
-def _gram(factor: Factor, b: np.ndarray) -> np.ndarray:
-    """Bᵀ D⁻¹ B, symmetrized, over ``b``'s rows where any column is nonzero (L⁻¹ e_p is nonzero only
-    on p's path to the root of the elimination tree: the other rows add nothing)."""
+def _compact(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``b``'s rows where any column is nonzero, and those rows (L⁻¹ e_p is nonzero only on p's path
+    to the root of the elimination tree: the other rows add nothing to Bᵀ D⁻¹ B)."""
     rows = np.flatnonzero(b.any(axis=1))
-    b = b[rows]
-    s: np.ndarray = b.T @ (b / factor.D()[rows, None])
+    return rows, b[rows]
+
+
+def _gram(b: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Bᵀ D⁻¹ B for D = diag(d), symmetrized."""
+    s: np.ndarray = b.T @ (b / d[:, None])
     return 0.5 * (s + s.T)
