@@ -111,3 +111,35 @@ def test_an_unknown_key_is_a_key_error() -> None:
         slam.covariance([LandmarkKey("nowhere")])
     assert slam.covariance([]).shape == (0, 0)
     assert math.isfinite(float(slam.covariance([PoseKey(2)]).sum()))
+
+
+def test_a_step_s_pose_read_then_its_joint_read_reuse_the_pose_s_solve_across_pending_leaves() -> None:
+    """A decision's two reads (the newest pose, then the pose with candidates) against the dense inverse:
+    with every factor in the factor, with two steps of leaves pending (a pose and a landmark seen from
+    it not in the factor yet, chained to an old pose), and after a step that changes the factor."""
+    steps = square()
+    leaves: list[dict[str, Any]] = [{"measurements": [["far", 3.0, 0.4]], "motion": [0.5, 0.0, 0.1]},
+                                    {"measurements": [["farther", 2.0, -0.3]], "motion": [0.5, 0.1, 0.0]}]
+    solving: list[dict[str, Any]] = [{"measurements": [["far", 2.6, 0.5], ["a", 1.0, 2.0]], "motion": [0.4, 0.0, 0.2]}]
+
+    def reads(slam: SE2SLAM, graph: Graph, candidates: list[str], kept: int) -> None:
+        k = slam.steps
+        expected = dense_covariance(graph, linearization_point(slam), [PoseKey(k), *map(LandmarkKey, candidates)])
+        np.testing.assert_allclose(slam.pose_covariance(), expected[:3, :3], rtol=1e-7, atol=1e-12)
+        assert len(slam.solver.kept) == kept  # the solve that the joint read reuses
+        joint = slam.joint_covariance(candidates)
+        np.testing.assert_allclose(joint, expected, rtol=1e-7, atol=1e-12)
+        np.testing.assert_array_equal(joint[:3, :3], slam.pose_covariance())
+        np.testing.assert_array_equal(joint, joint.T)
+
+    slam = run(SQUARE, steps)
+    assert slam.solver.pending is None
+    reads(slam, Graph(SQUARE, steps), ["7", "a"], kept=3)
+    for step in leaves:
+        slam.step(step)
+    assert slam.solver.pending is not None
+    # p_14 and p_13 are pending, p_12 the old pose they hang from: its 3 columns are what is solved
+    reads(slam, Graph(SQUARE, steps + leaves), ["far", "a", "farther", "7"], kept=3)
+    slam.step(solving[0])
+    assert slam.solver.pending is None  # the factor changed: what was kept of it is dropped
+    reads(slam, Graph(SQUARE, steps + leaves + solving), ["farther", "far"], kept=3)
