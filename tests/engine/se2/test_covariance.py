@@ -133,13 +133,14 @@ def test_a_step_s_pose_read_then_its_joint_read_reuse_the_pose_s_solve_across_pe
         np.testing.assert_array_equal(joint, joint.T)
 
     slam = run(SQUARE, steps)
-    assert slam.solver.pending is None
+    pending = [slam.solver.pending is not None]
     reads(slam, Graph(SQUARE, steps), ["7", "a"], kept=3)
     for step in leaves:
         slam.step(step)
-    assert slam.solver.pending is not None
+    pending.append(slam.solver.pending is not None)
     # p_14 and p_13 are pending, p_12 the old pose they hang from: its 3 columns are what is solved
     reads(slam, Graph(SQUARE, steps + leaves), ["far", "a", "farther", "7"], kept=3)
-    slam.step(solving[0])
-    assert slam.solver.pending is None  # the factor changed: what was kept of it is dropped
+    slam.step(solving[0])  # the factor changes: what was kept of it is dropped
+    pending.append(slam.solver.pending is not None)
     reads(slam, Graph(SQUARE, steps + leaves + solving), ["farther", "far"], kept=3)
+    assert pending == [False, True, False]
