@@ -66,6 +66,8 @@ class Solver:
         # of the factor as it is (``covariance``): L⁻¹ e_p by place p (its nonzero rows and their values), D
         self.kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.diagonal: np.ndarray | None = None
+        # the pending leaves' rows (``_leaves``): where they were read, M = A_nᵀ, the old columns they touch, A_o there
+        self.leaves: tuple[tuple[Checkpoint, Checkpoint], sp.csc_matrix, np.ndarray, np.ndarray] | None = None
         self.gradient = np.zeros(0)  # g, in the factor's order
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
@@ -325,17 +327,20 @@ class Solver:
         RuntimeError where M is singular.
         """
         assert self.pending is not None
-        a = graph.linearize(self.pending, self._lin())[0]
         at = self.pending.dim
-        m = splu(a[at:].T.tocsc())  # M = A_nᵀ; RuntimeError where exactly singular
-        touched = a[:at]
-        anchors = np.unique(touched.indices)
+        since = (self.pending, graph.checkpoint())
+        if self.leaves is None or self.leaves[0] != since:  # linearized once for a step's reads
+            a = graph.linearize(self.pending, self._lin())[0]
+            touched = a[:at]
+            anchors = np.unique(touched.indices)
+            self.leaves = (since, a[at:].T.tocsc(), anchors, touched[anchors].toarray())
+        _, m, anchors, touched = self.leaves
         old = np.unique(np.concatenate([columns[~new], anchors]))
         gain = np.zeros((len(columns), len(old)))
         gain[np.flatnonzero(~new), np.searchsorted(old, columns[~new])] = 1.0
-        # Z = M⁻ᵀ E_c over the asked new columns: their rows of M⁻¹ are Zᵀ
-        z = m.solve(_unit(graph.dim - at, columns[new] - at), trans="T")
-        gain[np.ix_(np.flatnonzero(new), np.searchsorted(old, anchors))] = -(touched[anchors] @ z).T
+        # Z = M⁻ᵀ E_c over the asked new columns: their rows of M⁻¹ are Zᵀ (splu: RuntimeError if M is singular)
+        z = splu(m).solve(_unit(graph.dim - at, columns[new] - at), trans="T")
+        gain[np.ix_(np.flatnonzero(new), np.searchsorted(old, anchors))] = -(touched @ z).T
         noise = np.zeros((len(columns), len(columns)))
         noise[np.ix_(new, new)] = z.T @ z
         return old, gain, noise
@@ -344,6 +349,7 @@ class Solver:
         """The factor changes: what ``covariance`` kept of it is dropped."""
         self.kept = {}
         self.diagonal = None
+        self.leaves = None
 
     # -- relinearizing ----------------------------------------------------------
 
