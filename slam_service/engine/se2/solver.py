@@ -63,9 +63,7 @@ class Solver:
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
         self.factor: Any = None  # a sksparse.cholmod.Factor
-        # of the factor as it is (``covariance``): L⁻¹ e_p by place p (its nonzero rows and their values), D
-        self.kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self.diagonal: np.ndarray | None = None
+        self.kept: dict[int, np.ndarray] = {}  # H⁻¹ e_p of the factor as it is, by place p (``covariance``)
         # the pending leaves' rows (``_leaves``): where they were read, M = A_nᵀ, the old columns they touch, A_o there
         self.leaves: tuple[tuple[Checkpoint, Checkpoint], sp.csc_matrix, np.ndarray, np.ndarray] | None = None
         self.gradient = np.zeros(0)  # g, in the factor's order
@@ -159,8 +157,9 @@ class Solver:
     def innovation(self, a: sp.csc_matrix) -> np.ndarray:
         """S = Aᵀ H⁻¹ A for A = Jᵀ (state order, a column per row of J) at the kept factor: with
         H = P'ᵀ L D Lᵀ P', S = Bᵀ D⁻¹ B where B = L⁻¹ P' A (forward solves only, one per column)."""
-        rows, b = _compact(_forward(self.factor, self._ordered(a).toarray()))
-        return _gram(b, self._diagonal()[rows])
+        b = self.factor.solve_L(self.factor.apply_P(self._ordered(a).toarray()), use_LDLt_decomposition=True)
+        s: np.ndarray = b.T @ self.factor.solve_D(b)
+        return 0.5 * (s + s.T)
 
     def amend(self, graph: FactorGraph, a: sp.csc_matrix, b: np.ndarray, change: np.ndarray,
               bounded: np.ndarray) -> None:
@@ -260,12 +259,14 @@ class Solver:
 
         H is the kept factor: the information Σ JᵢᵀWᵢJᵢ of every factor at the linearization
         point x̄ of its variables (the estimate is x̄ ⊕ δ; as in iSAM, the covariance is not
-        relinearized at it). With H = P'ᵀ L D Lᵀ P' (CHOLMOD's LDLᵀ; P' its permutation after
-        ``position``'s) and E the unit columns asked, Σ = Bᵀ D⁻¹ B for B = L⁻¹ P' E: forward
-        solves only, one per column, and B is nonzero only on each column's path in the
-        elimination tree, so the product runs over those rows. With ``keep`` the columns' B is
-        kept until the factor changes, and later reads solve only the columns not kept (a step's
-        decisions read the newest pose, then the pose with its candidates).
+        relinearized at it). With E the unit columns asked in the factor's order, H X = E is
+        solved for X (CHOLMOD applies its permutation P, and ``position`` maps a state index to
+        its place in the order the system was built in), and Σ is X's rows at the columns,
+        symmetrized. With ``keep`` the columns of X are kept until the factor changes, and later
+        reads solve only the columns not kept (a step's decisions read the newest pose, then the
+        pose with its candidates). Forward solves only (Σ = Bᵀ D⁻¹ B, B = L⁻¹ P E) answer the
+        same, but sksparse's ``solve_L`` converts a factor that was just updated before it solves
+        (0.48 against 0.25 ms at 10,000 landmarks) while CHOLMOD's full solve does not (0.30 ms).
 
         The factors of steps of leaves only, not in the factor yet, are taken exactly without
         touching it (``_leaves``). Without a factor (before the first step, after a failed one)
@@ -285,32 +286,23 @@ class Solver:
                 out = gain @ self._marginal(old, keep) @ gain.T + noise
                 return 0.5 * (out + out.T)
         with METIS:  # CHOLMOD's default may order by METIS
-            factor = cholesky_AAt(graph.linearize()[0], mode="simplicial")
-        rows, b = _compact(_forward(factor, _unit(graph.dim, columns)))
-        return _gram(b, factor.D()[rows])
+            factor = cholesky_AAt(graph.linearize()[0])
+        solved = factor(_unit(graph.dim, columns))[columns]
+        return 0.5 * (solved + solved.T)
 
     def _marginal(self, old: np.ndarray, keep: bool) -> np.ndarray:
-        """Σ over the state's columns ``old`` (distinct, all in the factor) from the kept factor:
-        Bᵀ D⁻¹ B with B's columns in ``kept`` reused, the others solved (and kept with ``keep``),
-        each held as its nonzero rows."""
-        places = self.position[old].tolist()
-        missing = [p for p in places if p not in self.kept]
-        solved = _forward(self.factor, _unit(self.capacity, np.array(missing, dtype=np.int64)))
-        fresh = {p: _compact(column[:, None]) for p, column in zip(missing, solved.T, strict=True)}
+        """Σ over the state's columns ``old`` (distinct, all in the factor) from the kept factor: X's
+        columns in ``kept`` reused, the others solved (and kept with ``keep``)."""
+        places = self.position[old]
+        missing = [p for p in places.tolist() if p not in self.kept]
+        fresh = dict(zip(missing, self.factor(_unit(self.capacity, np.array(missing, dtype=np.int64))).T,
+                         strict=True))
         if keep:
             self.kept.update(fresh)
-        parts = [fresh[p] if p in fresh else self.kept[p] for p in places]
-        rows = np.unique(np.concatenate([r for r, _ in parts])) if parts else np.zeros(0, np.int64)
-        b = np.zeros((len(rows), len(parts)))
-        for i, (r, values) in enumerate(parts):
-            b[np.searchsorted(rows, r), i] = values[:, 0]
-        return _gram(b, self._diagonal()[rows])
-
-    def _diagonal(self) -> np.ndarray:
-        """D of the kept factor's LDLᵀ, read once per state of the factor."""
-        if self.diagonal is None:
-            self.diagonal = self.factor.D()
-        return self.diagonal
+        x = np.empty((len(places), len(places)))
+        for i, p in enumerate(places.tolist()):
+            x[:, i] = (fresh[p] if p in fresh else self.kept[p])[places]
+        return 0.5 * (x + x.T)
 
     def _leaves(self, graph: FactorGraph, columns: np.ndarray, new: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -348,7 +340,6 @@ class Solver:
     def _changed(self) -> None:
         """The factor changes: what ``covariance`` kept of it is dropped."""
         self.kept = {}
-        self.diagonal = None
         self.leaves = None
 
     # -- relinearizing ----------------------------------------------------------
@@ -476,22 +467,3 @@ def _unit(size: int, places: np.ndarray) -> np.ndarray:
     unit = np.zeros((size, len(places)))
     unit[places, np.arange(len(places))] = 1.0
     return unit
-
-
-def _forward(factor: Factor, rhs: np.ndarray) -> np.ndarray:
-    """B = L⁻¹ P' rhs, L of ``factor``'s LDLᵀ (P' = P P_position, with ``rhs`` in the factor's order)."""
-    b: np.ndarray = factor.solve_L(factor.apply_P(rhs), use_LDLt_decomposition=True)
-    return b
-
-
-def _compact(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``b``'s rows where any column is nonzero, and those rows (L⁻¹ e_p is nonzero only on p's path
-    to the root of the elimination tree: the other rows add nothing to Bᵀ D⁻¹ B)."""
-    rows = np.flatnonzero(b.any(axis=1))
-    return rows, b[rows]
-
-
-def _gram(b: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Bᵀ D⁻¹ B for D = diag(d), symmetrized."""
-    s: np.ndarray = b.T @ (b / d[:, None])
-    return 0.5 * (s + s.T)
