@@ -251,7 +251,7 @@ class SE2SLAM:
 
     def joint_covariance(self, ids: Sequence[str]) -> np.ndarray:
         """The joint covariance of (p_k, l_ids), p_k the newest pose, see ``covariance``: what a decision
-        on step k's sightings without ids reads (its cost: one forward solve with the kept factor per
+        on step k's sightings without ids reads (its cost: one solve with the kept factor per
         candidate's column, 2 len(ids), p_k's kept from ``pose_covariance``; the factors of steps of
         leaves only pending add p_k's old ancestor's 3 columns, kept as well, and no copy of the factor)."""
         return self.covariance([PoseKey(self.steps), *(LandmarkKey(i) for i in ids)])
