@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import splu
 from sksparse.cholmod import CholmodError, Factor, analyze_AAt, cholesky_AAt
 
 from ..supernodal import METIS
@@ -62,6 +63,9 @@ class Solver:
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
         self.factor: Any = None  # a sksparse.cholmod.Factor
+        self.kept: dict[int, np.ndarray] = {}  # H⁻¹ e_p of the factor as it is, by place p (``covariance``)
+        # the pending leaves' rows (``_leaves``): where they were read, M = A_nᵀ, the old columns they touch, A_o there
+        self.leaves: tuple[tuple[Checkpoint, Checkpoint], sp.csc_matrix, np.ndarray, np.ndarray] | None = None
         self.gradient = np.zeros(0)  # g, in the factor's order
         self.position = np.zeros(0, dtype=np.int64)  # state offset -> place in the factor's order
         self.capacity = 0
@@ -172,6 +176,7 @@ class Solver:
         of the map by a change of weights is where the model's minimum, which the check takes as a
         bound beside L, is furthest from the optimum. If CHOLMOD refuses (H no longer positive
         definite), H is relinearized with the new weights."""
+        self._changed()
         ordered = self._ordered(a)
         try:
             for rows, subtract in ((np.flatnonzero(change > 0.0), False), (np.flatnonzero(change < 0.0), True)):
@@ -208,6 +213,7 @@ class Solver:
         for rows, n in zip(self.lin, checkpoint.variables, strict=False):
             rows.truncate(n)
         self.factor = None
+        self._changed()
         self.pending = None
         self.due = None
 
@@ -227,21 +233,16 @@ class Solver:
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
         """The factors after ``since`` into the model at x̄, and the new variables' placeholders out."""
-        a, b, error = self._update(self.factor, graph, since)
-        self.gradient += a @ b
-        self.model_error += error
-
-    def _update(self, factor: Factor, graph: FactorGraph, since: Checkpoint) -> tuple[sp.csc_matrix, np.ndarray, float]:
-        """``factor`` updated with the factors after ``since`` at x̄ (A, in the factor's order, b and their
-        error returned), and the new variables' placeholders taken out."""
+        self._changed()
         a, b, error = graph.linearize(since, self._lin())
         a = self._ordered(a)
-        factor.update_inplace(a)
+        self.factor.update_inplace(a)
         new = self.position[since.dim:graph.dim]
         placeholder = sp.csc_matrix((np.full(len(new), np.sqrt(self.placeholder)), new, np.arange(len(new) + 1)),
                                     shape=(self.capacity, len(new)))
-        factor.update_inplace(placeholder, subtract=True)
-        return a, b, error
+        self.factor.update_inplace(placeholder, subtract=True)
+        self.gradient += a @ b
+        self.model_error += error
 
     def _ordered(self, a: sp.csc_matrix) -> sp.csc_matrix:
         """A's rows (state offsets) moved to their places in the factor's order, with the room."""
@@ -253,35 +254,93 @@ class Solver:
 
     # -- reading ----------------------------------------------------------------
 
-    def covariance(self, graph: FactorGraph, columns: np.ndarray) -> np.ndarray:
+    def covariance(self, graph: FactorGraph, columns: np.ndarray, keep: bool = False) -> np.ndarray:
         """Σ = (H⁻¹)[columns, columns], the joint marginal covariance of the state's ``columns``.
 
-        H = L Lᵀ is the kept factor: the information Σ JᵢᵀWᵢJᵢ of every factor at the
-        linearization point x̄ of its variables (the estimate is x̄ ⊕ δ; as in iSAM, the
-        covariance is not relinearized at it). With E the unit columns of ``columns`` in the
-        factor's order, L Lᵀ X = E is solved for X (CHOLMOD applies its permutation P, and
-        ``position`` maps a state index to its place in the order the system was built in),
-        and Σ is X's rows at ``columns``, symmetrized. The factors of steps of leaves only,
-        not in the factor yet, join a copy of it first. Without a factor (before the first
-        step, after a failed one) or when the copy cannot take them, H is factored afresh,
-        at the estimate.
+        H is the kept factor: the information Σ JᵢᵀWᵢJᵢ of every factor at the linearization
+        point x̄ of its variables (the estimate is x̄ ⊕ δ; as in iSAM, the covariance is not
+        relinearized at it). With E the unit columns asked in the factor's order, H X = E is
+        solved for X (CHOLMOD applies its permutation P, and ``position`` maps a state index to
+        its place in the order the system was built in), and Σ is X's rows at the columns,
+        symmetrized. With ``keep`` the columns of X are kept until the factor changes, and later
+        reads solve only the columns not kept (a step's decisions read the newest pose, then the
+        pose with its candidates). Forward solves only (Σ = Bᵀ D⁻¹ B, B = L⁻¹ P E) answer the
+        same, but sksparse's ``solve_L`` converts a factor that was just updated before it solves
+        (0.48 against 0.25 ms at 10,000 landmarks) while CHOLMOD's full solve does not (0.30 ms).
+
+        The factors of steps of leaves only, not in the factor yet, are taken exactly without
+        touching it (``_leaves``). Without a factor (before the first step, after a failed one)
+        or when those factors leave a new variable undetermined, H is factored afresh, at the
+        estimate.
         """
-        factor, place, size = None, columns, graph.dim
         if self.factor is not None:
-            factor, place, size = self.factor, self.position[columns], self.capacity
-            if self.pending is not None:
-                try:
-                    factor = factor.copy()
-                    self._update(factor, graph, self.pending)
-                except CholmodError:
-                    factor, place, size = None, columns, graph.dim
-        if factor is None:
-            with METIS:  # CHOLMOD's default may order by METIS
-                factor = cholesky_AAt(graph.linearize()[0])
-        unit = np.zeros((size, len(columns)))
-        unit[place, np.arange(len(columns))] = 1.0
-        solved = factor(unit)[place]
+            new = columns >= (graph.dim if self.pending is None else self.pending.dim)
+            if not new.any():
+                old, at = np.unique(columns, return_inverse=True)
+                return self._marginal(old, keep)[np.ix_(at, at)]
+            try:
+                old, gain, noise = self._leaves(graph, columns, new)
+            except RuntimeError:  # a leaf's rows do not determine it (e.g. at weight 0): H afresh
+                pass
+            else:
+                out = gain @ self._marginal(old, keep) @ gain.T + noise
+                return 0.5 * (out + out.T)
+        with METIS:  # CHOLMOD's default may order by METIS
+            factor = cholesky_AAt(graph.linearize()[0])
+        solved = factor(_unit(graph.dim, columns))[columns]
         return 0.5 * (solved + solved.T)
+
+    def _marginal(self, old: np.ndarray, keep: bool) -> np.ndarray:
+        """Σ over the state's columns ``old`` (distinct, all in the factor) from the kept factor: X's
+        columns in ``kept`` reused, the others solved (and kept with ``keep``)."""
+        places = self.position[old]
+        missing = [p for p in places.tolist() if p not in self.kept]
+        fresh = dict(zip(missing, self.factor(_unit(self.capacity, np.array(missing, dtype=np.int64))).T,
+                         strict=True))
+        if keep:
+            self.kept.update(fresh)
+        x = np.empty((len(places), len(places)))
+        for i, p in enumerate(places.tolist()):
+            x[:, i] = (fresh[p] if p in fresh else self.kept[p])[places]
+        return 0.5 * (x + x.T)
+
+    def _leaves(self, graph: FactorGraph, columns: np.ndarray, new: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pending factors of steps of leaves only, taken exactly: x_c = G x_u + ε, ε ~ N(0, Σ_ε).
+
+        Their rows A = Jᵀ (in state order, whitened, at x̄) split over the variables already in
+        the factor (A_o) and the new ones (A_n, ``new`` marks the asked ones). Each new variable
+        has exactly its own rows (a pose its motion, a landmark its first sighting: |n| = |rows|),
+        so M = A_nᵀ is square and the linearized rows say δ_n = -M⁻¹ A_oᵀ δ_o + ε with
+        cov ε = (A_n A_nᵀ)⁻¹ = M⁻¹ M⁻ᵀ: the old variables' marginal is the factor's, unchanged
+        (the leaves marginalize out exactly), and a new one's follows from its old ancestors'.
+        Answered: u, the old columns to read from the factor (the asked old ones and the old
+        variables the rows touch), G (|columns| × |u|) and Σ_ε (zero but at new × new);
+        RuntimeError where M is singular.
+        """
+        assert self.pending is not None
+        at = self.pending.dim
+        since = (self.pending, graph.checkpoint())
+        if self.leaves is None or self.leaves[0] != since:  # linearized once for a step's reads
+            a = graph.linearize(self.pending, self._lin())[0]
+            touched = a[:at]
+            anchors = np.unique(touched.indices)
+            self.leaves = (since, a[at:].T.tocsc(), anchors, touched[anchors].toarray())
+        _, m, anchors, touched = self.leaves
+        old = np.unique(np.concatenate([columns[~new], anchors]))
+        gain = np.zeros((len(columns), len(old)))
+        gain[np.flatnonzero(~new), np.searchsorted(old, columns[~new])] = 1.0
+        # Z = M⁻ᵀ E_c over the asked new columns: their rows of M⁻¹ are Zᵀ (splu: RuntimeError if M is singular)
+        z = splu(m).solve(_unit(graph.dim - at, columns[new] - at), trans="T")
+        gain[np.ix_(np.flatnonzero(new), np.searchsorted(old, anchors))] = -(touched @ z).T
+        noise = np.zeros((len(columns), len(columns)))
+        noise[np.ix_(new, new)] = z.T @ z
+        return old, gain, noise
+
+    def _changed(self) -> None:
+        """The factor changes: what ``covariance`` kept of it is dropped."""
+        self.kept = {}
+        self.leaves = None
 
     # -- relinearizing ----------------------------------------------------------
 
@@ -380,6 +439,7 @@ class Solver:
     def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
         """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
         self.factor = factor
+        self._changed()
         self.gradient = gradient
         self.model_error = error
         self.lin = []
@@ -400,3 +460,10 @@ def _weighed_out(a: sp.csc_matrix) -> sp.csc_matrix:
     keep = ~empty[column]
     indptr = np.concatenate([[0], np.cumsum(np.where(empty, 0, count))])
     return sp.csc_matrix((a.data[keep], a.indices[keep], indptr), shape=a.shape)
+
+
+def _unit(size: int, places: np.ndarray) -> np.ndarray:
+    """The unit columns e_p (size × len(places)) at ``places``."""
+    unit = np.zeros((size, len(places)))
+    unit[places, np.arange(len(places))] = 1.0
+    return unit
