@@ -53,16 +53,18 @@ def test_a_bad_step_or_a_conflict_is_a_message_and_the_stream_goes_on(service: S
     svc = service()
     steps = steps_of(make_data(N=6, num_landmarks=4, seed=2).data)
     sid = new_session(svc)
-    bodies = [{"seq": 0, **steps[0]}, {"seq": 1, **steps[1], "motion": [1.0]}, "not json",
+    surrogate = {"seq": 1, **steps[1], "measurements": [["\ud800", 1.0, 2.0]]}  # JSON, which pydantic-core refuses
+    bodies = [{"seq": 0, **steps[0]}, {"seq": 1, **steps[1], "motion": [1.0]}, "not json", surrogate,
               {"seq": 1, **steps[1]}, {"seq": 5, **steps[2]}, {"seq": 0, **steps[0]}, {"seq": 2, **steps[2]}]
     with connect(ws_url(svc, sid)) as ws:
         for body in bodies:
             ws.send(body if isinstance(body, str) else json.dumps(body))
         answers = [json.loads(ws.recv(timeout=60)) for _ in bodies]
-    assert [a.get("status", 200) for a in answers] == [200, 422, 422, 200, 409, 200, 200]
+    assert [a.get("status", 200) for a in answers] == [200, 422, 422, 422, 200, 409, 200, 200]
     assert "motion" in answers[1]["detail"] and answers[1]["code"] == "invalid_input"
-    assert answers[4]["expected_seq"] == 2 and answers[4]["code"] == "seq_conflict"
-    assert answers[5] == answers[0]  # a retry: the first answer again
+    assert "measurements[0][0]" in answers[3]["detail"]  # named, not "not valid JSON"
+    assert answers[5]["expected_seq"] == 2 and answers[5]["code"] == "seq_conflict"
+    assert answers[6] == answers[0]  # a retry: the first answer again
     assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == 3
 
 
