@@ -70,6 +70,7 @@ PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 10  # steps an outlier stays in the active set after its decision changed
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
 SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
+MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -170,7 +171,7 @@ class Decisions:
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
             r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # at the estimate, the model's minimum
             s = solver.innovation(jacobian)
-            weights = reduced_gnc(r, s, owner, gates, now, self)
+            weights = tls_descent(r, s, owner, gates, now, reduced_gnc(r, s, owner, gates, now, self))
             trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
             for spread, rows, t in zip(self.spread, active, np.split(trace, [len(active[0])]), strict=True):
                 spread.view[rows, 0] = t
@@ -235,6 +236,47 @@ def predicted_squared(r: np.ndarray, s: np.ndarray, owner: np.ndarray, change: n
         delta = -s @ np.linalg.lstsq(system, d * r, rcond=None)[0]
     e = r + delta
     return np.bincount(owner, e * e, minlength=len(change))
+
+
+def tls_cost(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, change: np.ndarray,
+             weights: np.ndarray) -> float:
+    """The truncated least-squares objective's change, in the model, when an active set's weights change
+    by ``change`` to ``weights``: the model's minimum moves by ½ rᵀ z, z = (I + D S)⁻¹ D r (Woodbury:
+    ½ rᵀ (D⁻¹ + S)⁻¹ r, the rest of the graph's pull included), and each factor left out costs ½ c̄².
+    ∞ where I + D S is singular or nearly (a variable left free by these weights)."""
+    d = change[owner]
+    system = np.eye(len(r)) + d[:, None] * s
+    if np.linalg.cond(system) > 1e10:
+        return np.inf
+    z = np.linalg.solve(system, d * r)
+    return 0.5 * float(r @ z) + 0.5 * float((1.0 - weights) @ gates)
+
+
+def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
+                weights: np.ndarray) -> np.ndarray:
+    """GNC's binary ``weights`` improved by single flips while one lowers the TLS objective (``tls_cost``)
+    by more than ``MARGIN`` gates: the flip that lowers it most, at most 2|A| times.
+
+    GNC weighs each factor by its own residual after the fit, so a wrong closure that an open chain (a
+    large S) can absorb fits within its gate once the map bends to it, ‖(I + S)⁻¹ r‖² small, while
+    the pull it puts on the rest, ½ rᵀ (I + S)⁻¹ r less that, is thousands of gates: a local minimum
+    of the TLS objective that GNC stops in. The objective itself sees it."""
+    w = weights.copy()
+    if not len(w):
+        return w
+    best = tls_cost(r, s, owner, gates, w - now, w)
+    for _ in range(2 * len(w)):
+        trials = []
+        for i in range(len(w)):
+            flipped = w.copy()
+            flipped[i] = 1.0 - flipped[i]
+            trials.append(tls_cost(r, s, owner, gates, flipped - now, flipped))
+        i = int(np.argmin(trials))
+        if not trials[i] < best - MARGIN * 0.5 * gates[i]:
+            break
+        w[i] = 1.0 - w[i]
+        best = trials[i]
+    return w
 
 
 def decided_innovation(s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
