@@ -71,6 +71,7 @@ REVIEW = 10  # steps an outlier stays in the active set after its decision chang
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
 SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
 MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``)
+FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -95,6 +96,7 @@ class Decisions:
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
         self.spread = [Rows(1) for _ in self.kinds]
         self.rounds = 0  # GNC rounds run, for the benchmark
+        self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
         self.checked = 0  # the solver's count of error evaluations at the last full check
 
     def outlier(self, kind: FactorKind) -> np.ndarray:
@@ -146,7 +148,9 @@ class Decisions:
             pushed = np.flatnonzero(cross & ~fresh & ~outlier)
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
             active.append(np.union1d(np.flatnonzero(fresh | recent | (cross & outlier)), contested))
+        start = tuple(x.copy() for x in solver.linearization_point)  # x̄: no pull of this step's factors
         self._jointly(graph, solver, active)
+        self._basins(graph, solver, start, before, new)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
             changed.view[kind.weights.view[:, 0] != was, 0] = step
         self.checked = solver.checks
@@ -178,6 +182,44 @@ class Decisions:
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
+
+    def _basins(self, graph: FactorGraph, solver: Solver, start: Values, before: list[np.ndarray],
+                new: list[np.ndarray]) -> None:
+        """The joint decision's acceptances of candidates ``FAR`` gates beyond their gates at x̄ (``start``,
+        the map before they pulled it) checked by the true objective: Gauss-Newton with them in, from
+        the estimate, against Gauss-Newton with them out, from ``start``; the lower TLS objective
+        (error + ½ c̄² per candidate out) is kept.
+
+        A wrong closure whose pull an open chain can absorb bends the map to a minimum where every
+        factor lies within its gate, and the model linearized in the bent map sees little gain in
+        taking it out (its rotation of a long chain is far from linear): only the two minima,
+        compared, show that the bend costs hundreds of gates."""
+        accepted = [np.flatnonzero(kind.robust.view[:, 0] & (kind.weights.view[:, 0] >= 0.5) & (fresh | (was < 0.5)))
+                    for kind, fresh, was in zip(self.kinds, new, before, strict=True)]
+        far = []
+        for kind, rows, gate in zip(self.kinds, accepted, self.gates, strict=True):
+            if len(rows):
+                r, _, owner = _stacked(graph, (kind,), [rows], start, jacobians=False)
+                rows = rows[np.bincount(owner, r * r, minlength=len(rows)) > FAR * gate]
+            far.append(rows)
+        if not any(len(rows) for rows in far):
+            return
+        self.basins += 1
+        solver.relinearize(graph)
+        inside = solver.error
+        kept = tuple(x.copy() for x in graph.variables.values())
+        held = [kind.weights.view[:, 0].copy() for kind in self.kinds]
+        for kind, rows in zip(self.kinds, far, strict=True):
+            kind.set_weights(rows, np.zeros(len(rows)))
+        self._hold_landmarks(graph)
+        graph.set_estimate(tuple(np.concatenate([s, x[len(s):]]) for s, x in zip(start, kept, strict=True)))
+        solver.reweigh(graph)
+        if solver.error + 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True)) < inside:
+            return
+        for kind, w in zip(self.kinds, held, strict=True):
+            kind.set_weights(np.arange(kind.n), w)
+        graph.set_estimate(kept)
+        solver.reweigh(graph)
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""

@@ -53,8 +53,8 @@ def test_tls_cost_is_the_dense_objective_difference() -> None:
         now = rng.integers(0, 2, len(widths)).astype(float)
         r, s, owner = _reduced(h, x0, js, bs, now)
         base = _dense(h, x0, js, bs, now, gates)
-        for w in itertools.product((0.0, 1.0), repeat=len(widths)):
-            w = np.array(w)
+        for ws in itertools.product((0.0, 1.0), repeat=len(widths)):
+            w = np.array(ws)
             assert np.isclose(tls_cost(r, s, owner, gates, w - now, w) - 0.5 * (1.0 - now) @ gates,
                               _dense(h, x0, js, bs, w, gates) - base, rtol=1e-8, atol=1e-8)
 
