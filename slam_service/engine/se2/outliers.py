@@ -70,7 +70,7 @@ PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 10  # steps an outlier stays in the active set after its decision changed
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
 SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
-MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``)
+MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``, ``_basins``)
 FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
@@ -188,7 +188,9 @@ class Decisions:
         """The joint decision's acceptances of candidates ``FAR`` gates beyond their gates at x̄ (``start``,
         the map before they pulled it) checked by the true objective: Gauss-Newton with them in, from
         the estimate, against Gauss-Newton with them out, from ``start``; the lower TLS objective
-        (error + ½ c̄² per candidate out) is kept.
+        (error + ½ c̄² per candidate out) is kept, a tie within ``MARGIN`` of the cut going to the map
+        they did not bend (on w10000 a wrong closure 1,273 poses long bent the map 45 m for 8 units
+        of error, the cut's ½ c̄² less 0.05).
 
         A wrong closure whose pull an open chain can absorb bends the map to a minimum where every
         factor lies within its gate, and the model linearized in the bent map sees little gain in
@@ -214,12 +216,13 @@ class Decisions:
         self._hold_landmarks(graph)
         graph.set_estimate(tuple(np.concatenate([s, x[len(s):]]) for s, x in zip(start, kept, strict=True)))
         solver.reweigh(graph)
-        if solver.error + 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True)) < inside:
+        cut = 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True))
+        if solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
             return
         for kind, w in zip(self.kinds, held, strict=True):
             kind.set_weights(np.arange(kind.n), w)
-        graph.set_estimate(kept)
-        solver.reweigh(graph)
+        graph.set_estimate(kept)  # the minimum found with them in; raised weights leave L a bound
+        solver.relinearize(graph)
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""
@@ -297,7 +300,7 @@ def tls_cost(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray,
 def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:
     """GNC's binary ``weights`` improved by single flips while one lowers the TLS objective (``tls_cost``)
-    by more than ``MARGIN`` gates: the flip that lowers it most, at most 2|A| times.
+    by more than ``MARGIN`` × ½ c̄²: the flip that lowers it most, at most 2|A| times.
 
     GNC weighs each factor by its own residual after the fit, so a wrong closure that an open chain (a
     large S) can absorb fits within its gate once the map bends to it, ‖(I + S)⁻¹ r‖² small, while
