@@ -4,6 +4,7 @@
     python3 benchmarks/outliers.py --policies near --rates 0.05,0.2 --noise scaled
     python3 benchmarks/outliers.py --sightings              # Victoria Park, 5% and 20% of sightings wrong
     python3 benchmarks/outliers.py --quick --profile --rates 0.05,0.2   # where tls's time goes (cProfile)
+    python3 benchmarks/outliers.py --quick --trace --policies random     # which wrong closures stayed accepted, when
 
 The generator follows vertigo's policies (Sünderhauf's ``generateDataset.py``), seeded, each
 wrong loop closure added (the real ones all stay) and sent with the step of its later pose k:
@@ -412,6 +413,53 @@ def profile_phases(settings: dict[str, Any], steps: list[dict[str, Any]], label:
     sys.stdout.flush()
 
 
+def trace_decisions(settings: dict[str, Any], bad: Corrupted, ref: Reference, label: str) -> None:
+    """This engine's tls step by step: each stretch of steps a wrong closure stayed accepted, with the
+    trajectory's RMS to the clean optimum (its prefix) when it was accepted and when rejected; then
+    whether the final estimate is a worse local minimum of its own inlier set (LM on that set from the
+    clean optimum against LM from ours)."""
+    from slam_service.engine.se2 import SE2SLAM, SE2Settings
+
+    s = SE2Settings.parse({**settings, "robust": tls()})
+    slam = SE2SLAM(s)
+    wrong = {(int(j), int(i)) for j, i in bad.wrong}
+    since: dict[tuple[int, int], tuple[int, float]] = {}  # a wrong closure accepted now -> (step, RMS then)
+    spans: list[tuple[tuple[int, int], int, float, int | None, float]] = []
+    worst = 0.0
+    for k, raw in enumerate(bad.steps):
+        slam.apply(s.parse_step(raw))
+        error = rms(slam.poses(), ref.poses[: k + 2])
+        worst = max(worst, error)
+        rejected = {(int(j), int(i)) for j, i in slam.outliers()["loop_closures"]}
+        accepted = {w for w in wrong if w[1] <= k and w not in rejected}
+        for w in accepted - since.keys():
+            since[w] = (k, error)
+        for w in since.keys() - accepted:
+            spans.append((w, *since.pop(w), k, error))
+    spans += [(w, a, e, None, math.nan) for w, (a, e) in since.items()]
+    print(f"\n{label}: {len(spans)} stretches of a wrong closure accepted; worst RMS at any step {worst:.3f} m")
+    print("| wrong closure (j, k) | k − j | accepted at step | RMS then m | rejected at step | RMS then m |")
+    print("|---|---|---|---|---|---|")
+    for w, a, e, z, f in sorted(spans, key=lambda x: x[1]):
+        print(f"| {w} | {w[1] - w[0]} | {a} | {e:.2f} | {'never' if z is None else z} | {f:.2f} |")
+    g = Gtsam(settings, bad.steps)
+    graph, _ = g.prefix(len(bad.steps))
+    rejected = {(int(j), int(i)) for j, i in slam.outliers()["loop_closures"]}
+    inliers = g.g.NonlinearFactorGraph()
+    for i, key in enumerate(factor_keys(bad.steps)):
+        if key not in rejected:
+            inliers.add(graph.at(i))
+    n = len(bad.steps) + 1
+    ours = g.values(slam.poses(), {})
+    for name, start in (("ours", ours), ("LM on our inliers from ours", g.lm(inliers, ours)),
+                        ("LM on our inliers from the clean optimum", g.lm(inliers, g.values(ref.poses, {})))):
+        print(f"{name}: RMS {rms(g.poses(start, n), ref.poses):.3f} m, "
+              f"error over our inliers {inliers.error(start):.1f}")
+    print(f"wrong closures accepted at the end: {len(wrong - rejected)}; real ones rejected: {len(rejected - wrong)}; "
+          f"acceptances checked by both minima: {slam.tls.basins if slam.tls else 0}")
+    sys.stdout.flush()
+
+
 # -- the table -------------------------------------------------------------------
 
 _context: dict[str, object] = {}
@@ -566,6 +614,8 @@ def main() -> None:
                         help="the gate's χ² probability, for GNC-TLS and for judging the others")
     parser.add_argument("--profile", action="store_true",
                         help="instead: where tls's time goes, per phase (cProfile, CPU), clean and per policy and rate")
+    parser.add_argument("--trace", action="store_true",
+                        help="ours-tls step by step: which wrong closures stayed accepted, when, and the RMS then")
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                         help="what a step's time is: wall-clock, or the process's CPU time (on a shared machine)")
     args = parser.parse_args()
@@ -593,6 +643,16 @@ def main() -> None:
                 for rate in (float(r) for r in args.rates.split(",")):
                     bad = false_closures(steps, policy, rate, ref.poses)
                     profile_phases(settings, bad.steps, f"{args.data}, {len(steps)} steps, {rate:.0%} {policy}")
+            return
+        if args.trace:
+            settings, steps = load(args.data)
+            steps = steps[: args.steps] if args.steps else steps
+            settings = with_noise(settings, args.noise.split(",")[0], args.data)
+            ref = reference(settings, steps, f"{args.data}-{len(steps)}")
+            for policy in args.policies.split(","):
+                for rate in (float(r) for r in args.rates.split(",")):
+                    bad = false_closures(steps, policy, rate, ref.poses)
+                    trace_decisions(settings, bad, ref, f"{args.data}, {len(steps)} steps, {rate:.0%} {policy}")
             return
         if args.sightings:
             sightings_table(args.steps, SIGHTING_SHARES, peers, args.budget)
