@@ -124,7 +124,8 @@ class Decisions:
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
             u = self._squared(graph, since)
             if not any((kind.robust.view[kind.n - len(uk):, 0] & (uk > gate)).any()
-                       for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)):
+                       for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)) \
+                    and not any(len(f) for f in self._far(graph, solver.linearization_point, new)):
                 return
         u = self._squared(graph)
         self.checked = solver.checks
@@ -198,12 +199,7 @@ class Decisions:
         compared, show that the bend costs hundreds of gates."""
         accepted = [np.flatnonzero(kind.robust.view[:, 0] & (kind.weights.view[:, 0] >= 0.5) & (fresh | (was < 0.5)))
                     for kind, fresh, was in zip(self.kinds, new, before, strict=True)]
-        far = []
-        for kind, rows, gate in zip(self.kinds, accepted, self.gates, strict=True):
-            if len(rows):
-                r, _, owner = _stacked(graph, (kind,), [rows], start, jacobians=False)
-                rows = rows[np.bincount(owner, r * r, minlength=len(rows)) > FAR * gate]
-            far.append(rows)
+        far = self._far(graph, start, accepted)
         if not any(len(rows) for rows in far):
             return
         self.basins += 1
@@ -223,6 +219,19 @@ class Decisions:
             kind.set_weights(np.arange(kind.n), w)
         graph.set_estimate(kept)  # the minimum found with them in; raised weights leave L a bound
         solver.relinearize(graph)
+
+    def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
+        their gates at ``start``. A new one that fits its gate after the step's solve but was far
+        beyond it before bent the map to fit: what it pushed is checked (``decide``)."""
+        far = []
+        for kind, at, gate in zip(self.kinds, rows, self.gates, strict=True):
+            at = np.flatnonzero(at & kind.robust.view[:, 0]) if at.dtype == bool else at
+            if len(at):
+                r, _, owner = _stacked(graph, (kind,), [at], start, jacobians=False)
+                at = at[np.bincount(owner, r * r, minlength=len(at)) > FAR * gate]
+            far.append(at)
+        return far
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""
