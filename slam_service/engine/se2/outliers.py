@@ -45,9 +45,13 @@ are re-checked at the new estimate: where linearization misled (a decision again
 model's x̄ is stale for a large move, a long loop's closing), the solver relinearizes where the
 decisions took the map and A is decided again in that fresh model, at most ``PASSES`` times a step
 (deciding again from the true residuals with the stale model's S rejected true closures that close
-a long loop, one after another). A landmark left with no inlier
-sighting keeps its best one: alone, a sighting of a landmark is fitted exactly (u = 0), so it is
-an inlier at the optimum.
+a long loop, one after another). GNC's binary weights are then improved by single flips on the reduced
+problem's TLS objective (``tls_descent``: GNC weighs a factor by its own residual after the fit, not
+by the pull it puts on the rest), and an acceptance of a candidate ``FAR`` gates beyond its gate at x̄
+is checked by both converged minima, with it and without it (``_basins``): a wrong closure that a
+long chain absorbs fits its gate once the map bends, and the model linearized there cannot see it.
+A landmark left with no inlier sighting keeps its best one: alone, a sighting of a landmark is fitted
+exactly (u = 0), so it is an inlier at the optimum.
 
 Everything is a function of the steps: no clock, no randomness, rounds bounded by count.
 """
