@@ -45,9 +45,13 @@ are re-checked at the new estimate: where linearization misled (a decision again
 model's x̄ is stale for a large move, a long loop's closing), the solver relinearizes where the
 decisions took the map and A is decided again in that fresh model, at most ``PASSES`` times a step
 (deciding again from the true residuals with the stale model's S rejected true closures that close
-a long loop, one after another). A landmark left with no inlier
-sighting keeps its best one: alone, a sighting of a landmark is fitted exactly (u = 0), so it is
-an inlier at the optimum.
+a long loop, one after another). GNC's binary weights are then improved by single flips on the reduced
+problem's TLS objective (``tls_descent``: GNC weighs a factor by its own residual after the fit, not
+by the pull it puts on the rest), and an acceptance of a candidate ``FAR`` gates beyond its gate at x̄
+is checked by both converged minima, with it and without it (``_basins``): a wrong closure that a
+long chain absorbs fits its gate once the map bends, and the model linearized there cannot see it.
+A landmark left with no inlier sighting keeps its best one: alone, a sighting of a landmark is fitted
+exactly (u = 0), so it is an inlier at the optimum.
 
 Everything is a function of the steps: no clock, no randomness, rounds bounded by count.
 """
@@ -70,6 +74,8 @@ PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 10  # steps an outlier stays in the active set after its decision changed
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
 SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
+MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``, ``_basins``)
+FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -94,6 +100,7 @@ class Decisions:
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
         self.spread = [Rows(1) for _ in self.kinds]
         self.rounds = 0  # GNC rounds run, for the benchmark
+        self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
         self.checked = 0  # the solver's count of error evaluations at the last full check
 
     def outlier(self, kind: FactorKind) -> np.ndarray:
@@ -121,7 +128,8 @@ class Decisions:
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
             u = self._squared(graph, since)
             if not any((kind.robust.view[kind.n - len(uk):, 0] & (uk > gate)).any()
-                       for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)):
+                       for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)) \
+                    and not any(len(f) for f in self._far(graph, solver.linearization_point, new)):
                 return
         u = self._squared(graph)
         self.checked = solver.checks
@@ -145,7 +153,9 @@ class Decisions:
             pushed = np.flatnonzero(cross & ~fresh & ~outlier)
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
             active.append(np.union1d(np.flatnonzero(fresh | recent | (cross & outlier)), contested))
+        start = tuple(x.copy() for x in solver.linearization_point)  # x̄: no pull of this step's factors
         self._jointly(graph, solver, active)
+        self._basins(graph, solver, start, before, new)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
             changed.view[kind.weights.view[:, 0] != was, 0] = step
         self.checked = solver.checks
@@ -170,13 +180,62 @@ class Decisions:
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
             r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # at the estimate, the model's minimum
             s = solver.innovation(jacobian)
-            weights = reduced_gnc(r, s, owner, gates, now, self)
+            weights = tls_descent(r, s, owner, gates, now, reduced_gnc(r, s, owner, gates, now, self))
             trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
             for spread, rows, t in zip(self.spread, active, np.split(trace, [len(active[0])]), strict=True):
                 spread.view[rows, 0] = t
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
+
+    def _basins(self, graph: FactorGraph, solver: Solver, start: Values, before: list[np.ndarray],
+                new: list[np.ndarray]) -> None:
+        """The joint decision's acceptances of candidates ``FAR`` gates beyond their gates at x̄ (``start``,
+        the map before they pulled it) checked by the true objective: Gauss-Newton with them in, from
+        the estimate, against Gauss-Newton with them out, from ``start``; the lower TLS objective
+        (error + ½ c̄² per candidate out) is kept, a tie within ``MARGIN`` of the cut going to the map
+        they did not bend (on w10000 a wrong closure 1,273 poses long bent the map 45 m for 8 units
+        of error, the cut's ½ c̄² less 0.05).
+
+        A wrong closure whose pull an open chain can absorb bends the map to a minimum where every
+        factor lies within its gate, and the model linearized in the bent map sees little gain in
+        taking it out (its rotation of a long chain is far from linear): only the two minima,
+        compared, show that the bend costs hundreds of gates."""
+        accepted = [np.flatnonzero(kind.robust.view[:, 0] & (kind.weights.view[:, 0] >= 0.5) & (fresh | (was < 0.5)))
+                    for kind, fresh, was in zip(self.kinds, new, before, strict=True)]
+        far = self._far(graph, start, accepted)
+        if not any(len(rows) for rows in far):
+            return
+        self.basins += 1
+        solver.relinearize(graph)
+        inside = solver.error
+        kept = tuple(x.copy() for x in graph.variables.values())
+        held = [kind.weights.view[:, 0].copy() for kind in self.kinds]
+        for kind, rows in zip(self.kinds, far, strict=True):
+            kind.set_weights(rows, np.zeros(len(rows)))
+        self._hold_landmarks(graph)
+        graph.set_estimate(tuple(np.concatenate([s, x[len(s):]]) for s, x in zip(start, kept, strict=True)))
+        solver.reweigh(graph)
+        cut = 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True))
+        if solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
+            return
+        for kind, w in zip(self.kinds, held, strict=True):
+            kind.set_weights(np.arange(kind.n), w)
+        graph.set_estimate(kept)  # the minimum found with them in; raised weights leave L a bound
+        solver.relinearize(graph)
+
+    def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
+        their gates at ``start``. A new one that fits its gate after the step's solve but was far
+        beyond it before bent the map to fit: what it pushed is checked (``decide``)."""
+        far = []
+        for kind, at, gate in zip(self.kinds, rows, self.gates, strict=True):
+            at = np.flatnonzero(at & kind.robust.view[:, 0]) if at.dtype == bool else at
+            if len(at):
+                r, _, owner = _stacked(graph, (kind,), [at], start, jacobians=False)
+                at = at[np.bincount(owner, r * r, minlength=len(at)) > FAR * gate]
+            far.append(at)
+        return far
 
     def _apply(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], weights: list[np.ndarray]) -> None:
         """The ``active`` rows of each kind at ``weights`` (landmarks held), into the solver's factor."""
@@ -235,6 +294,47 @@ def predicted_squared(r: np.ndarray, s: np.ndarray, owner: np.ndarray, change: n
         delta = -s @ np.linalg.lstsq(system, d * r, rcond=None)[0]
     e = r + delta
     return np.bincount(owner, e * e, minlength=len(change))
+
+
+def tls_cost(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, change: np.ndarray,
+             weights: np.ndarray) -> float:
+    """The truncated least-squares objective's change, in the model, when an active set's weights change
+    by ``change`` to ``weights``: the model's minimum moves by ½ rᵀ z, z = (I + D S)⁻¹ D r (Woodbury:
+    ½ rᵀ (D⁻¹ + S)⁻¹ r, the rest of the graph's pull included), and each factor left out costs ½ c̄².
+    ∞ where I + D S is singular or nearly (a variable left free by these weights)."""
+    d = change[owner]
+    system = np.eye(len(r)) + d[:, None] * s
+    if np.linalg.cond(system) > 1e10:
+        return np.inf
+    z = np.linalg.solve(system, d * r)
+    return 0.5 * float(r @ z) + 0.5 * float((1.0 - weights) @ gates)
+
+
+def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
+                weights: np.ndarray) -> np.ndarray:
+    """GNC's binary ``weights`` improved by single flips while one lowers the TLS objective (``tls_cost``)
+    by more than ``MARGIN`` × ½ c̄²: the flip that lowers it most, at most 2|A| times.
+
+    GNC weighs each factor by its own residual after the fit, so a wrong closure that an open chain (a
+    large S) can absorb fits within its gate once the map bends to it, ‖(I + S)⁻¹ r‖² small, while
+    the pull it puts on the rest, ½ rᵀ (I + S)⁻¹ r less that, is thousands of gates: a local minimum
+    of the TLS objective that GNC stops in. The objective itself sees it."""
+    w = weights.copy()
+    if not len(w):
+        return w
+    best = tls_cost(r, s, owner, gates, w - now, w)
+    for _ in range(2 * len(w)):
+        trials = []
+        for i in range(len(w)):
+            flipped = w.copy()
+            flipped[i] = 1.0 - flipped[i]
+            trials.append(tls_cost(r, s, owner, gates, flipped - now, flipped))
+        i = int(np.argmin(trials))
+        if not trials[i] < best - MARGIN * 0.5 * gates[i]:
+            break
+        w[i] = 1.0 - w[i]
+        best = trials[i]
+    return w
 
 
 def decided_innovation(s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
