@@ -227,10 +227,17 @@ class Decisions:
     def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
         """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
         their gates at ``start``. A new one that fits its gate after the step's solve but was far
-        beyond it before bent the map to fit: what it pushed is checked (``decide``)."""
+        beyond it before bent the map to fit: what it pushed is checked (``decide``).
+
+        Loop closures only. A sighting is far beyond its gate at x̄ whenever the landmark's estimate moves
+        with the map, and testing its acceptance by both minima cut true sightings: on Victoria Park with
+        5% wrong ids the landmarks ended 10.6 m from the reference (0.038 m without), at 20% the
+        trajectory 67.5 m (0.029 m)."""
         far = []
         for kind, at, gate in zip(self.kinds, rows, self.gates, strict=True):
             at = np.flatnonzero(at & kind.robust.view[:, 0]) if at.dtype == bool else at
+            if kind is not graph.between:  # loop closures only: see the docstring
+                at = at[:0]
             if len(at):
                 r, _, owner = _stacked(graph, (kind,), [at], start, jacobians=False)
                 at = at[np.bincount(owner, r * r, minlength=len(at)) > FAR * gate]
