@@ -408,8 +408,9 @@ def test_gated_keeps_exactly_the_landmarks_within_the_bounded_gate_written_out(b
     z = np.array([h(x, int(j)) + rng.normal(0, 0.5, 2) * np.sqrt(np.diag(noise[i])) * 4 for i, j in enumerate(seen)])
     p = float(rng.choice([0.5, 0.99, 0.9999]))
     limit = chi2_quantile(2, p)
-    kept = set()
-    for j in range(n):
+
+    def passes(j: int, gate: float) -> bool:
+        """Whether some sighting of the step lies within ``gate`` of landmark j, the bound written out."""
         jac = numeric_jacobian(h, x, j)
         hr, hj = jac[:, :r], jac[:, r + 2 * j:r + 2 * j + 2]
         for i in range(m):
@@ -417,20 +418,13 @@ def test_gated_keeps_exactly_the_landmarks_within_the_bounded_gate_written_out(b
             if bearing:
                 nu[1] = angle(nu[1])
             s = 2 * hr @ pose_cov @ hr.T + 2 * sd[j] ** 2 * hj @ hj.T + noise[i]
-            if nu @ np.linalg.solve(s, nu) <= limit * (1 - 1e-6):
-                kept.add(j)
+            if nu @ np.linalg.solve(s, nu) <= gate:
+                return True
+        return False
+
+    kept = {j for j in range(n) if passes(j, limit * (1 - 1e-6))}
     model = RangeBearing() if bearing else Linear()
     found = set(gated(model, pose, pose_cov, landmarks, sd, z, noise, p).tolist())
     assert kept <= found
-    loose = set()  # the reference with a slightly larger gate: whatever gated keeps is within it
-    for j in found:
-        jac = numeric_jacobian(h, x, j)
-        hr, hj = jac[:, :r], jac[:, r + 2 * j:r + 2 * j + 2]
-        for i in range(m):
-            nu = z[i] - h(x, j)
-            if bearing:
-                nu[1] = angle(nu[1])
-            s = 2 * hr @ pose_cov @ hr.T + 2 * sd[j] ** 2 * hj @ hj.T + noise[i]
-            if nu @ np.linalg.solve(s, nu) <= limit * (1 + 1e-6):
-                loose.add(j)
-    assert found == loose
+    # the reference with a slightly larger gate: whatever gated keeps is within it
+    assert found == {j for j in found if passes(j, limit * (1 + 1e-6))}
