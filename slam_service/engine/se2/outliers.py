@@ -76,6 +76,7 @@ CONTESTED = 2  # of the old inliers a step's new candidates push beyond their ga
 SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
 MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``, ``_basins``)
 FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
+RUN = 10  # closures (j + i, k + i) with |i| ≤ RUN are one sequence match (``_contradicted``)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -208,6 +209,13 @@ class Decisions:
             return
         self.basins += 1
         solver.relinearize(graph)
+        vetoed = self._contradicted(graph, far)
+        if any(len(rows) for rows in vetoed):  # their runs' bend is contradicted: out, the rest judged without them
+            for kind, rows in zip(self.kinds, vetoed, strict=True):
+                kind.set_weights(rows, np.zeros(len(rows)))
+            far = [np.setdiff1d(rows, out) for rows, out in zip(far, vetoed, strict=True)]
+            if any(len(rows) for rows in far):
+                solver.reweigh(graph)
         inside = solver.error
         kept = tuple(x.copy() for x in graph.variables.values())
         held = [kind.weights.view[:, 0].copy() for kind in self.kinds]
@@ -217,12 +225,44 @@ class Decisions:
         graph.set_estimate(tuple(np.concatenate([s, x[len(s):]]) for s, x in zip(start, kept, strict=True)))
         solver.reweigh(graph)
         cut = 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True))
-        if solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
+        if not cut or solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
             return
         for kind, w in zip(self.kinds, held, strict=True):
             kind.set_weights(np.arange(kind.n), w)
         graph.set_estimate(kept)  # the minimum found with them in; raised weights leave L a bound
         solver.relinearize(graph)
+
+    def _contradicted(self, graph: FactorGraph, far: list[np.ndarray]) -> list[np.ndarray]:
+        """Of the accepted far closures ``far`` (rows per kind), at the minimum with them in (the estimate),
+        those with a run-mate ``FAR`` gates beyond its gate: a closure (j', k') not in ``far`` on the same
+        diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``.
+
+        Consecutive closures (j + i, k + i) are one sequence match of a front end (vertigo's ``grouped``;
+        a place recognizer matching a stretch of poses): the odometry of both stretches, a known inlier,
+        ties them together, so if the match is right every member fits where the map bends to it. A
+        subset that fits a bend its own mates contradict by tens of gates is a wrong match whose members
+        happen to agree where both stretches run alike: on w10000 (σ × 0.05, 20% ``grouped``) three of a
+        group of ten, (66, 1281) .. (68, 1283), bent the map 36 m for 10.5 units of error against the
+        24.4 of their cut (the map hinges on odometry alone, whose heading σ is 2.8 × what the data
+        has), while the bend left their mates (59, 1274) .. (65, 1280) 240 to 4,000 gates beyond theirs.
+        TLS alone prefers that bend at every prefix (by 12 to 14 units up to 3,000 steps); the mates are
+        the evidence it truncates. A true closure beyond its gate lies within a few gates of it."""
+        closures = graph.between
+        out = [rows[:0] for rows in far]
+        rows = far[self.kinds.index(closures)]
+        if not len(rows):
+            return out
+        index = closures.index.view
+        span, k = index[:, 1] - index[:, 0], index[:, 1]
+        others = np.setdiff1d(np.flatnonzero(closures.robust.view[:, 0]), rows)
+        mates = (span[others][None, :] == span[rows][:, None]) & (np.abs(k[others][None, :] - k[rows][:, None]) <= RUN)
+        near = others[mates.any(axis=0)]
+        if not len(near):
+            return out
+        r, _, owner = _stacked(graph, (closures,), [near], graph.variables.values(), jacobians=False)
+        beyond = np.bincount(owner, r * r, minlength=len(near)) > FAR * self.gates[self.kinds.index(closures)]
+        out[self.kinds.index(closures)] = rows[(mates[:, np.isin(others, near[beyond])]).any(axis=1)]
+        return out
 
     def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
         """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
