@@ -100,6 +100,7 @@ class Decisions:
         self.gates = tuple(float(chi2.ppf(probability, kind.residual_width)) for kind in self.kinds)
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
         self.spread = [Rows(1) for _ in self.kinds]
+        self.bent = [Rows(1, bool) for _ in self.kinds]  # accepted by both minima (``_basins``) once
         self.rounds = 0  # GNC rounds run, for the benchmark
         self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
         self.checked = 0  # the solver's count of error evaluations at the last full check
@@ -109,10 +110,10 @@ class Decisions:
         return kind.robust.view[:, 0] & (kind.weights.view[:, 0] < 0.5)
 
     def truncate(self, checkpoint: Checkpoint, graph: FactorGraph) -> None:
-        for kind, changed, spread in zip(self.kinds, self.changed, self.spread, strict=True):
+        for kind, *kept in zip(self.kinds, self.changed, self.spread, self.bent, strict=True):
             n = checkpoint.factors[graph.kinds.index(kind)]
-            changed.truncate(min(changed.n, n))
-            spread.truncate(min(spread.n, n))
+            for rows in kept:
+                rows.truncate(min(rows.n, n))
 
     def _squared(self, graph: FactorGraph, since: Checkpoint | None = None) -> list[np.ndarray]:
         """u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``, all without) at the
@@ -122,9 +123,10 @@ class Decisions:
     def decide(self, graph: FactorGraph, solver: Solver, step: int, since: Checkpoint) -> None:
         """After step ``step``'s solve: its new candidates decided, old decisions revisited (see above)."""
         new = []
-        for kind, changed, spread in zip(self.kinds, self.changed, self.spread, strict=True):
+        for kind, changed, spread, bent in zip(self.kinds, self.changed, self.spread, self.bent, strict=True):
             changed.append(np.full(kind.n - changed.n, step))
             spread.append(np.full(kind.n - spread.n, np.inf))
+            bent.append(np.zeros(kind.n - bent.n, dtype=bool))
             new.append(np.arange(kind.n) >= since.factors[graph.kinds.index(kind)])
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
             u = self._squared(graph, since)
@@ -157,6 +159,7 @@ class Decisions:
         start = tuple(x.copy() for x in solver.linearization_point)  # x̄: no pull of this step's factors
         self._jointly(graph, solver, active)
         self._basins(graph, solver, start, before, new)
+        self._revisit(graph, solver, new)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
             changed.view[kind.weights.view[:, 0] != was, 0] = step
         self.checked = solver.checks
@@ -209,11 +212,11 @@ class Decisions:
             return
         self.basins += 1
         solver.relinearize(graph)
-        vetoed = self._contradicted(graph, far)
-        if any(len(rows) for rows in vetoed):  # their runs' bend is contradicted: out, the rest judged without them
-            for kind, rows in zip(self.kinds, vetoed, strict=True):
-                kind.set_weights(rows, np.zeros(len(rows)))
-            far = [np.setdiff1d(rows, out) for rows, out in zip(far, vetoed, strict=True)]
+        at = self.kinds.index(graph.between)
+        vetoed = self._contradicted(graph, far[at], np.flatnonzero(graph.between.robust.view[:, 0]))
+        if len(vetoed):  # their runs' bend is contradicted: out, the rest judged without them
+            graph.between.set_weights(vetoed, np.zeros(len(vetoed)))
+            far[at] = np.setdiff1d(far[at], vetoed)
             if any(len(rows) for rows in far):
                 solver.reweigh(graph)
         inside = solver.error
@@ -227,15 +230,36 @@ class Decisions:
         cut = 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True))
         if not cut or solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
             return
-        for kind, w in zip(self.kinds, held, strict=True):
+        for kind, w, bent, rows in zip(self.kinds, held, self.bent, far, strict=True):
             kind.set_weights(np.arange(kind.n), w)
+            bent.view[rows, 0] = True
         graph.set_estimate(kept)  # the minimum found with them in; raised weights leave L a bound
         solver.relinearize(graph)
 
-    def _contradicted(self, graph: FactorGraph, far: list[np.ndarray]) -> list[np.ndarray]:
-        """Of the accepted far closures ``far`` (rows per kind), at the minimum with them in (the estimate),
-        those with a run-mate ``FAR`` gates beyond its gate: a closure (j', k') not in ``far`` on the same
-        diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``.
+    def _revisit(self, graph: FactorGraph, solver: Solver, new: list[np.ndarray]) -> None:
+        """The accepted closures of the runs of those accepted by both minima (``bent``: on their diagonal,
+        within ``RUN`` poses) whose run-mates among the step's new candidates lie ``FAR`` gates beyond
+        their gates at the estimate are rejected, and the map solved without them: a wrong sequence
+        match whose agreeing members came first is contradicted by the mates that come after
+        (``_contradicted``: the same test as at the acceptance, the other order). The members accepted
+        after the first need no check of their own: the map already bent to them."""
+        at = self.kinds.index(graph.between)
+        closures = graph.between
+        accepted = np.flatnonzero(closures.robust.view[:, 0] & (closures.weights.view[:, 0] >= 0.5))
+        bent = accepted[self.bent[at].view[accepted, 0]]
+        if not len(bent):
+            return
+        rows = accepted[run_mates(closures.index.view, bent, accepted).any(axis=0)]
+        vetoed = self._contradicted(graph, rows, np.flatnonzero(new[at] & closures.robust.view[:, 0]))
+        if not len(vetoed):
+            return
+        closures.set_weights(vetoed, np.zeros(len(vetoed)))
+        solver.reweigh(graph)
+
+    def _contradicted(self, graph: FactorGraph, rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
+        """Of the accepted closures at ``rows``, at the minimum with them in (the estimate), those with a
+        run-mate among the closures at ``pool`` ``FAR`` gates beyond its gate: a closure (j', k') not at
+        ``rows``, on the same diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``.
 
         Consecutive closures (j + i, k + i) are one sequence match of a front end (vertigo's ``grouped``;
         a place recognizer matching a stretch of poses): the odometry of both stretches, a known inlier,
@@ -248,21 +272,16 @@ class Decisions:
         TLS alone prefers that bend at every prefix (by 12 to 14 units up to 3,000 steps); the mates are
         the evidence it truncates. A true closure beyond its gate lies within a few gates of it."""
         closures = graph.between
-        out = [rows[:0] for rows in far]
-        rows = far[self.kinds.index(closures)]
-        if not len(rows):
-            return out
-        index = closures.index.view
-        span, k = index[:, 1] - index[:, 0], index[:, 1]
-        others = np.setdiff1d(np.flatnonzero(closures.robust.view[:, 0]), rows)
-        mates = (span[others][None, :] == span[rows][:, None]) & (np.abs(k[others][None, :] - k[rows][:, None]) <= RUN)
+        others = np.setdiff1d(pool, rows)
+        if not len(rows) or not len(others):
+            return rows[:0]
+        mates = run_mates(closures.index.view, rows, others)
         near = others[mates.any(axis=0)]
         if not len(near):
-            return out
+            return rows[:0]
         r, _, owner = _stacked(graph, (closures,), [near], graph.variables.values(), jacobians=False)
-        beyond = np.bincount(owner, r * r, minlength=len(near)) > FAR * self.gates[self.kinds.index(closures)]
-        out[self.kinds.index(closures)] = rows[(mates[:, np.isin(others, near[beyond])]).any(axis=1)]
-        return out
+        beyond = near[np.bincount(owner, r * r, minlength=len(near)) > FAR * self.gates[self.kinds.index(closures)]]
+        return rows[mates[:, np.isin(others, beyond)].any(axis=1)]
 
     def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
         """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
@@ -327,6 +346,13 @@ class Decisions:
         rows = rows[np.lexsort((u, landmark[rows]))]
         first = np.concatenate([[True], landmark[rows][1:] != landmark[rows][:-1]])
         sightings.set_weights(rows[first], np.ones(int(first.sum())))
+
+
+def run_mates(index: np.ndarray, rows: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Whether closure ``others[b]`` is on the run of closure ``rows[a]`` (``index``: the closures' (j, k)):
+    the same diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``; (len(rows), len(others))."""
+    span, k = index[:, 1] - index[:, 0], index[:, 1]
+    return (span[others][None, :] == span[rows][:, None]) & (np.abs(k[others][None, :] - k[rows][:, None]) <= RUN)
 
 
 def predicted_squared(r: np.ndarray, s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:

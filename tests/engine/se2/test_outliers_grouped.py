@@ -17,6 +17,7 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 
 from slam_service.engine.se2 import SE2SLAM, SE2Settings
 
@@ -37,12 +38,12 @@ def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([c * dx + s * dy, c * dy - s * dx, math.remainder(b[2] - a[2], 2.0 * math.pi)])
 
 
-def hinged_squares() -> tuple[dict[str, Any], list[dict[str, Any]], list[tuple[int, int]]]:
+def hinged_squares(first: int) -> tuple[dict[str, Any], list[dict[str, Any]], list[tuple[int, int]]]:
     """A square (poses 0..16, tight), a loop back to the origin along the same square with a loose heading
-    (16..32), the square again (32.., tight) up to two steps after the last of six wrong closures
-    (3 + i, 34 + i) of identity. In truth pose 34 + i is at pose 2 + i: the match is off by one pose,
-    so the three at i = 2, 3, 4 (both squares straight there) agree with one another and the others
-    do not."""
+    (16..32), the square again (32..42, tight), and six wrong closures (first + i, first + 31 + i) of
+    identity. In truth pose first + 31 + i is at pose first − 1 + i: the match is off by one pose, so
+    (5, 36), (6, 37), (7, 38) (both squares straight there) agree with one another and the others do
+    not; from ``first`` = 3 two contradicting mates come before them, from 5 every mate after."""
     straight, turn = [1.0, 0.0, 0.0], [1.0, 0.0, math.pi / 2]
     square = ([straight] * (SIDE - 1) + [turn]) * 4
     n = len(square)
@@ -56,7 +57,7 @@ def hinged_squares() -> tuple[dict[str, Any], list[dict[str, Any]], list[tuple[i
         sigmas = LOOSE if n <= k < 2 * n else TIGHT
         steps.append({"measurements": [], "loop_closures": [], "motion_noise": sigmas,
                       "motion": list(_relative(truth[k], truth[k + 1]) + rng.normal(0.0, sigmas))})
-    wrong = [(3 + i, 2 * n + 2 + i) for i in range(6)]
+    wrong = [(first + i, 2 * n - 1 + first + i) for i in range(6)]
     for j, k in wrong:
         steps[k]["loop_closures"].append([j, 0.0, 0.0, 0.0])
     header = {"model": "se2", "initial_pose": [0.0, 0.0, 0.0], "prior_noise": [1e-3] * 3, "motion_noise": TIGHT,
@@ -110,8 +111,11 @@ def run_brute_force(problem: Problem) -> tuple[frozenset[Key], np.ndarray]:
     return best[1], best[2]
 
 
-def test_a_group_whose_mates_contradict_it_is_rejected_whole() -> None:
-    header, steps, wrong = hinged_squares()
+@pytest.mark.parametrize("first", [3, 5], ids=["mates before", "mates after"])
+def test_a_group_whose_mates_contradict_it_is_rejected_whole(first: int) -> None:
+    """TLS alone keeps the three that agree (the engine before this test did, in either order); the engine
+    rejects the six, as the brute force over run-shared decisions, and its estimate is that minimum."""
+    header, steps, wrong = hinged_squares(first)
     problem = Problem(header, steps)
     agreeing = [(5, 36), (6, 37), (7, 38)]
     index = {key: i for i, key in enumerate(problem.keys) if key is not None}
