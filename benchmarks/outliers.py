@@ -456,7 +456,8 @@ def trace_decisions(settings: dict[str, Any], bad: Corrupted, ref: Reference, la
         print(f"{name}: RMS {rms(g.poses(start, n), ref.poses):.3f} m, "
               f"error over our inliers {inliers.error(start):.1f}")
     print(f"wrong closures accepted at the end: {len(wrong - rejected)}; real ones rejected: {len(rejected - wrong)}; "
-          f"acceptances checked by both minima: {slam.tls.basins if slam.tls else 0}")
+          f"acceptances checked by both minima: {slam.tls.basins if slam.tls else 0}; closures refused or taken "
+          f"back for their run-mates: {slam.tls.contradicted if slam.tls else 0}")
     sys.stdout.flush()
 
 

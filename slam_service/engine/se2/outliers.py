@@ -50,6 +50,11 @@ problem's TLS objective (``tls_descent``: GNC weighs a factor by its own residua
 by the pull it puts on the rest), and an acceptance of a candidate ``FAR`` gates beyond its gate at x̄
 is checked by both converged minima, with it and without it (``_basins``): a wrong closure that a
 long chain absorbs fits its gate once the map bends, and the model linearized there cannot see it.
+Such an acceptance is refused when a closure on the same diagonal (k' − j' = k − j, within ``RUN``
+poses: one sequence match of a front end) lies ``FAR`` gates beyond its gate at the bent minimum
+(``_contradicted``), and taken back when such a mate arrives later (``_revisit``): a wrong match
+whose members agree where both stretches run alike bends a loosely hinged map for less than their
+gates, so TLS alone keeps it, while its own mates contradict the bend by hundreds of gates.
 A landmark left with no inlier sighting keeps its best one: alone, a sighting of a landmark is fitted
 exactly (u = 0), so it is an inlier at the optimum.
 
@@ -103,6 +108,7 @@ class Decisions:
         self.bent = [Rows(1, bool) for _ in self.kinds]  # accepted by both minima (``_basins``) once
         self.rounds = 0  # GNC rounds run, for the benchmark
         self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
+        self.contradicted = 0  # closures refused or taken back for their run-mates (``_contradicted``), likewise
         self.checked = 0  # the solver's count of error evaluations at the last full check
 
     def outlier(self, kind: FactorKind) -> np.ndarray:
@@ -214,6 +220,7 @@ class Decisions:
         solver.relinearize(graph)
         at = self.kinds.index(graph.between)
         vetoed = self._contradicted(graph, far[at], np.flatnonzero(graph.between.robust.view[:, 0]))
+        self.contradicted += len(vetoed)
         if len(vetoed):  # their runs' bend is contradicted: out, the rest judged without them
             graph.between.set_weights(vetoed, np.zeros(len(vetoed)))
             far[at] = np.setdiff1d(far[at], vetoed)
@@ -253,6 +260,7 @@ class Decisions:
         vetoed = self._contradicted(graph, rows, np.flatnonzero(new[at] & closures.robust.view[:, 0]))
         if not len(vetoed):
             return
+        self.contradicted += len(vetoed)
         closures.set_weights(vetoed, np.zeros(len(vetoed)))
         solver.reweigh(graph)
 
