@@ -244,20 +244,21 @@ class Decisions:
         solver.relinearize(graph)
 
     def _revisit(self, graph: FactorGraph, solver: Solver, new: list[np.ndarray]) -> None:
-        """The accepted closures of the runs of those accepted by both minima (``bent``: on their diagonal,
-        within ``RUN`` poses) whose run-mates among the step's new candidates lie ``FAR`` gates beyond
-        their gates at the estimate are rejected, and the map solved without them: a wrong sequence
-        match whose agreeing members came first is contradicted by the mates that come after
-        (``_contradicted``: the same test as at the acceptance, the other order). The members accepted
-        after the first need no check of their own: the map already bent to them."""
+        """The accepted members of runs that once bent the map (a member accepted by both minima, ``bent``),
+        judged again (``_contradicted``) when the step brings them a new mate; those refused are rejected
+        and the map solved without them: a wrong sequence match whose agreeing members came first is
+        contradicted by the mates that come after. (The members accepted after the first needed no check
+        of their own: the map had bent to them already.)"""
         at = self.kinds.index(graph.between)
         closures = graph.between
+        index = closures.index.view
         accepted = np.flatnonzero(closures.robust.view[:, 0] & (closures.weights.view[:, 0] >= 0.5))
         bent = accepted[self.bent[at].view[accepted, 0]]
         if not len(bent):
             return
-        rows = accepted[run_mates(closures.index.view, bent, accepted).any(axis=0)]
-        vetoed = self._contradicted(graph, rows, np.flatnonzero(new[at] & closures.robust.view[:, 0]))
+        rows = accepted[run_mates(index, bent, accepted).any(axis=0)]
+        rows = rows[run_mates(index, rows, np.flatnonzero(new[at] & closures.robust.view[:, 0])).any(axis=1)]
+        vetoed = self._contradicted(graph, rows, np.flatnonzero(closures.robust.view[:, 0]))
         if not len(vetoed):
             return
         self.contradicted += len(vetoed)
@@ -265,9 +266,9 @@ class Decisions:
         solver.reweigh(graph)
 
     def _contradicted(self, graph: FactorGraph, rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
-        """Of the accepted closures at ``rows``, at the minimum with them in (the estimate), those with a
-        run-mate among the closures at ``pool`` ``FAR`` gates beyond its gate: a closure (j', k') not at
-        ``rows``, on the same diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``.
+        """Of the accepted closures at ``rows``, at the minimum with them in (the estimate), those whose run,
+        the closures (j', k') on the same diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``, has at least
+        as many members ``FAR`` gates beyond their gates (among ``pool``) as accepted ones.
 
         Consecutive closures (j + i, k + i) are one sequence match of a front end (vertigo's ``grouped``;
         a place recognizer matching a stretch of poses): the odometry of both stretches, a known inlier,
@@ -276,20 +277,24 @@ class Decisions:
         happen to agree where both stretches run alike: on w10000 (σ × 0.05, 20% ``grouped``) three of a
         group of ten, (66, 1281) .. (68, 1283), bent the map 36 m for 10.5 units of error against the
         24.4 of their cut (the map hinges on odometry alone, whose heading σ is 2.8 × what the data
-        has), while the bend left their mates (59, 1274) .. (65, 1280) 240 to 4,000 gates beyond theirs.
+        has), while the bend left their mates (60, 1275) .. (65, 1280) 240 to 4,000 gates beyond theirs.
         TLS alone prefers that bend at every prefix (by 12 to 14 units up to 3,000 steps); the mates are
-        the evidence it truncates. A true closure beyond its gate lies within a few gates of it."""
+        the evidence it truncates. A true closure beyond its gate lies within a few gates of it, and a
+        wrong closure that lands on a true run's diagonal by chance is one against the run's many."""
         closures = graph.between
+        if not len(rows):
+            return rows
+        index = closures.index.view
         others = np.setdiff1d(pool, rows)
-        if not len(rows) or not len(others):
-            return rows[:0]
-        mates = run_mates(closures.index.view, rows, others)
+        mates = run_mates(index, rows, others)
         near = others[mates.any(axis=0)]
         if not len(near):
             return rows[:0]
         r, _, owner = _stacked(graph, (closures,), [near], graph.variables.values(), jacobians=False)
         beyond = near[np.bincount(owner, r * r, minlength=len(near)) > FAR * self.gates[self.kinds.index(closures)]]
-        return rows[mates[:, np.isin(others, beyond)].any(axis=1)]
+        against = mates[:, np.isin(others, beyond)].sum(axis=1)
+        accepted = np.flatnonzero(closures.robust.view[:, 0] & (closures.weights.view[:, 0] >= 0.5))
+        return rows[(against > 0) & (against >= run_mates(index, rows, accepted).sum(axis=1))]
 
     def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
         """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
