@@ -220,9 +220,8 @@ class Decisions:
         solver.relinearize(graph)
         at = self.kinds.index(graph.between)
         vetoed = self._contradicted(graph, far[at], np.flatnonzero(graph.between.robust.view[:, 0]))
-        self.contradicted += len(vetoed)
         if len(vetoed):  # their runs' bend is contradicted: out, the rest judged without them
-            graph.between.set_weights(vetoed, np.zeros(len(vetoed)))
+            self._refuse(graph, vetoed)
             far[at] = np.setdiff1d(far[at], vetoed)
             if any(len(rows) for rows in far):
                 solver.reweigh(graph)
@@ -261,9 +260,17 @@ class Decisions:
         vetoed = self._contradicted(graph, rows, np.flatnonzero(closures.robust.view[:, 0]))
         if not len(vetoed):
             return
-        self.contradicted += len(vetoed)
-        closures.set_weights(vetoed, np.zeros(len(vetoed)))
+        self._refuse(graph, vetoed)
         solver.reweigh(graph)
+
+    def _refuse(self, graph: FactorGraph, rows: np.ndarray) -> None:
+        """The closures at ``rows`` out for their runs (``_contradicted``), and out of the review until they
+        come back within their gates: their S_ii is taken as 0 (``decide``'s bound), since the review
+        would take them back into the bent map only for their run to refuse them again (on w10000's 20%
+        ``grouped``, 32 more both-minima checks and p99 138.8 → 325.6 ms before this)."""
+        self.contradicted += len(rows)
+        graph.between.set_weights(rows, np.zeros(len(rows)))
+        self.spread[self.kinds.index(graph.between)].view[rows, 0] = 0.0
 
     def _contradicted(self, graph: FactorGraph, rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
         """Of the accepted closures at ``rows``, at the minimum with them in (the estimate), those whose run,
