@@ -50,9 +50,10 @@ problem's TLS objective (``tls_descent``: GNC weighs a factor by its own residua
 by the pull it puts on the rest), and an acceptance of a candidate ``FAR`` gates beyond its gate at x̄
 is checked by both converged minima, with it and without it (``_basins``): a wrong closure that a
 long chain absorbs fits its gate once the map bends, and the model linearized there cannot see it.
-Such an acceptance is refused when a closure on the same diagonal (k' − j' = k − j, within ``RUN``
-poses: one sequence match of a front end) lies ``FAR`` gates beyond its gate at the bent minimum
-(``_contradicted``), and taken back when such a mate arrives later (``_revisit``): a wrong match
+Such an acceptance is refused when at least as many closures on the same diagonal (k' − j' = k − j,
+within ``RUN`` poses: one sequence match of a front end) lie ``FAR`` gates beyond their gates at the
+bent minimum as are accepted (``_contradicted``), and taken back when such mates arrive later
+(``_revisit``): a wrong match
 whose members agree where both stretches run alike bends a loosely hinged map for less than their
 gates, so TLS alone keeps it, while its own mates contradict the bend by hundreds of gates.
 A landmark left with no inlier sighting keeps its best one: alone, a sighting of a landmark is fitted
@@ -264,13 +265,9 @@ class Decisions:
         solver.reweigh(graph)
 
     def _refuse(self, graph: FactorGraph, rows: np.ndarray) -> None:
-        """The closures at ``rows`` out for their runs (``_contradicted``), and out of the review until they
-        come back within their gates: their S_ii is taken as 0 (``decide``'s bound), since the review
-        would take them back into the bent map only for their run to refuse them again (on w10000's 20%
-        ``grouped``, 32 more both-minima checks and p99 138.8 → 325.6 ms before this)."""
+        """The closures at ``rows`` out for their runs (``_contradicted``), counted for the benchmark."""
         self.contradicted += len(rows)
         graph.between.set_weights(rows, np.zeros(len(rows)))
-        self.spread[self.kinds.index(graph.between)].view[rows, 0] = 0.0
 
     def _contradicted(self, graph: FactorGraph, rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
         """Of the accepted closures at ``rows``, at the minimum with them in (the estimate), those whose run,
