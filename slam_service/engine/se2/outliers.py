@@ -50,6 +50,12 @@ problem's TLS objective (``tls_descent``: GNC weighs a factor by its own residua
 by the pull it puts on the rest), and an acceptance of a candidate ``FAR`` gates beyond its gate at x̄
 is checked by both converged minima, with it and without it (``_basins``): a wrong closure that a
 long chain absorbs fits its gate once the map bends, and the model linearized there cannot see it.
+Such an acceptance is refused when at least as many closures on the same diagonal (k' − j' = k − j,
+within ``RUN`` poses: one sequence match of a front end) lie ``FAR`` gates beyond their gates at the
+bent minimum as are accepted (``_contradicted``), and taken back when such mates arrive later
+(``_revisit``): a wrong match
+whose members agree where both stretches run alike bends a loosely hinged map for less than their
+gates, so TLS alone keeps it, while its own mates contradict the bend by hundreds of gates.
 A landmark left with no inlier sighting keeps its best one: alone, a sighting of a landmark is fitted
 exactly (u = 0), so it is an inlier at the optimum.
 
@@ -76,6 +82,7 @@ CONTESTED = 2  # of the old inliers a step's new candidates push beyond their ga
 SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
 MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``, ``_basins``)
 FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
+RUN = 10  # closures (j + i, k + i) with |i| ≤ RUN are one sequence match (``_contradicted``)
 BINARY = 1e-4  # a weight this close to 0 or 1 is decided
 
 
@@ -99,8 +106,10 @@ class Decisions:
         self.gates = tuple(float(chi2.ppf(probability, kind.residual_width)) for kind in self.kinds)
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
         self.spread = [Rows(1) for _ in self.kinds]
+        self.bent = [Rows(1, bool) for _ in self.kinds]  # accepted by both minima (``_basins``) once
         self.rounds = 0  # GNC rounds run, for the benchmark
         self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
+        self.contradicted = 0  # closures refused or taken back for their run-mates (``_contradicted``), likewise
         self.checked = 0  # the solver's count of error evaluations at the last full check
 
     def outlier(self, kind: FactorKind) -> np.ndarray:
@@ -108,10 +117,10 @@ class Decisions:
         return kind.robust.view[:, 0] & (kind.weights.view[:, 0] < 0.5)
 
     def truncate(self, checkpoint: Checkpoint, graph: FactorGraph) -> None:
-        for kind, changed, spread in zip(self.kinds, self.changed, self.spread, strict=True):
+        for kind, *kept in zip(self.kinds, self.changed, self.spread, self.bent, strict=True):
             n = checkpoint.factors[graph.kinds.index(kind)]
-            changed.truncate(min(changed.n, n))
-            spread.truncate(min(spread.n, n))
+            for rows in kept:
+                rows.truncate(min(rows.n, n))
 
     def _squared(self, graph: FactorGraph, since: Checkpoint | None = None) -> list[np.ndarray]:
         """u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``, all without) at the
@@ -121,9 +130,10 @@ class Decisions:
     def decide(self, graph: FactorGraph, solver: Solver, step: int, since: Checkpoint) -> None:
         """After step ``step``'s solve: its new candidates decided, old decisions revisited (see above)."""
         new = []
-        for kind, changed, spread in zip(self.kinds, self.changed, self.spread, strict=True):
+        for kind, changed, spread, bent in zip(self.kinds, self.changed, self.spread, self.bent, strict=True):
             changed.append(np.full(kind.n - changed.n, step))
             spread.append(np.full(kind.n - spread.n, np.inf))
+            bent.append(np.zeros(kind.n - bent.n, dtype=bool))
             new.append(np.arange(kind.n) >= since.factors[graph.kinds.index(kind)])
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
             u = self._squared(graph, since)
@@ -156,6 +166,7 @@ class Decisions:
         start = tuple(x.copy() for x in solver.linearization_point)  # x̄: no pull of this step's factors
         self._jointly(graph, solver, active)
         self._basins(graph, solver, start, before, new)
+        self._revisit(graph, solver, new)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
             changed.view[kind.weights.view[:, 0] != was, 0] = step
         self.checked = solver.checks
@@ -208,6 +219,13 @@ class Decisions:
             return
         self.basins += 1
         solver.relinearize(graph)
+        at = self.kinds.index(graph.between)
+        vetoed = self._contradicted(graph, far[at], np.flatnonzero(graph.between.robust.view[:, 0]))
+        if len(vetoed):  # their runs' bend is contradicted: out, the rest judged without them
+            self._refuse(graph, vetoed)
+            far[at] = np.setdiff1d(far[at], vetoed)
+            if any(len(rows) for rows in far):
+                solver.reweigh(graph)
         inside = solver.error
         kept = tuple(x.copy() for x in graph.variables.values())
         held = [kind.weights.view[:, 0].copy() for kind in self.kinds]
@@ -217,12 +235,70 @@ class Decisions:
         graph.set_estimate(tuple(np.concatenate([s, x[len(s):]]) for s, x in zip(start, kept, strict=True)))
         solver.reweigh(graph)
         cut = 0.5 * sum(len(rows) * gate for rows, gate in zip(far, self.gates, strict=True))
-        if solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
+        if not cut or solver.error + cut < inside + MARGIN * cut:  # a near tie goes to the map they did not bend
             return
-        for kind, w in zip(self.kinds, held, strict=True):
+        for kind, w, bent, rows in zip(self.kinds, held, self.bent, far, strict=True):
             kind.set_weights(np.arange(kind.n), w)
+            bent.view[rows, 0] = True
         graph.set_estimate(kept)  # the minimum found with them in; raised weights leave L a bound
         solver.relinearize(graph)
+
+    def _revisit(self, graph: FactorGraph, solver: Solver, new: list[np.ndarray]) -> None:
+        """The accepted members of runs that once bent the map (a member accepted by both minima, ``bent``),
+        judged again (``_contradicted``) when the step brings them a new mate; those refused are rejected
+        and the map solved without them: a wrong sequence match whose agreeing members came first is
+        contradicted by the mates that come after. (The members accepted after the first needed no check
+        of their own: the map had bent to them already.)"""
+        at = self.kinds.index(graph.between)
+        closures = graph.between
+        index = closures.index.view
+        accepted = np.flatnonzero(closures.robust.view[:, 0] & (closures.weights.view[:, 0] >= 0.5))
+        bent = accepted[self.bent[at].view[accepted, 0]]
+        if not len(bent):
+            return
+        rows = accepted[run_mates(index, bent, accepted).any(axis=0)]
+        rows = rows[run_mates(index, rows, np.flatnonzero(new[at] & closures.robust.view[:, 0])).any(axis=1)]
+        vetoed = self._contradicted(graph, rows, np.flatnonzero(closures.robust.view[:, 0]))
+        if not len(vetoed):
+            return
+        self._refuse(graph, vetoed)
+        solver.reweigh(graph)
+
+    def _refuse(self, graph: FactorGraph, rows: np.ndarray) -> None:
+        """The closures at ``rows`` out for their runs (``_contradicted``), counted for the benchmark."""
+        self.contradicted += len(rows)
+        graph.between.set_weights(rows, np.zeros(len(rows)))
+
+    def _contradicted(self, graph: FactorGraph, rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
+        """Of the accepted closures at ``rows``, at the minimum with them in (the estimate), those whose run,
+        the closures (j', k') on the same diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``, has at least
+        as many members ``FAR`` gates beyond their gates (among ``pool``) as accepted ones.
+
+        Consecutive closures (j + i, k + i) are one sequence match of a front end (vertigo's ``grouped``;
+        a place recognizer matching a stretch of poses): the odometry of both stretches, a known inlier,
+        ties them together, so if the match is right every member fits where the map bends to it. A
+        subset that fits a bend its own mates contradict by tens of gates is a wrong match whose members
+        happen to agree where both stretches run alike: on w10000 (σ × 0.05, 20% ``grouped``) three of a
+        group of ten, (66, 1281) .. (68, 1283), bent the map 36 m for 10.5 units of error against the
+        24.4 of their cut (the map hinges on odometry alone, whose heading σ is 2.8 × what the data
+        has), while the bend left their mates (60, 1275) .. (65, 1280) 240 to 4,000 gates beyond theirs.
+        TLS alone prefers that bend at every prefix (by 12 to 14 units up to 3,000 steps); the mates are
+        the evidence it truncates. A true closure beyond its gate lies within a few gates of it, and a
+        wrong closure that lands on a true run's diagonal by chance is one against the run's many."""
+        closures = graph.between
+        if not len(rows):
+            return rows
+        index = closures.index.view
+        others = np.setdiff1d(pool, rows)
+        mates = run_mates(index, rows, others)
+        near = others[mates.any(axis=0)]
+        if not len(near):
+            return rows[:0]
+        r, _, owner = _stacked(graph, (closures,), [near], graph.variables.values(), jacobians=False)
+        beyond = near[np.bincount(owner, r * r, minlength=len(near)) > FAR * self.gates[self.kinds.index(closures)]]
+        against = mates[:, np.isin(others, beyond)].sum(axis=1)
+        accepted = np.flatnonzero(closures.robust.view[:, 0] & (closures.weights.view[:, 0] >= 0.5))
+        return rows[(against > 0) & (against >= run_mates(index, rows, accepted).sum(axis=1))]
 
     def _far(self, graph: FactorGraph, start: Values, rows: list[np.ndarray]) -> list[np.ndarray]:
         """Of the candidates at ``rows`` (indices or masks per kind), those more than ``FAR`` gates beyond
@@ -287,6 +363,13 @@ class Decisions:
         rows = rows[np.lexsort((u, landmark[rows]))]
         first = np.concatenate([[True], landmark[rows][1:] != landmark[rows][:-1]])
         sightings.set_weights(rows[first], np.ones(int(first.sum())))
+
+
+def run_mates(index: np.ndarray, rows: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Whether closure ``others[b]`` is on the run of closure ``rows[a]`` (``index``: the closures' (j, k)):
+    the same diagonal, k' − j' = k − j, with |k' − k| ≤ ``RUN``; (len(rows), len(others))."""
+    span, k = index[:, 1] - index[:, 0], index[:, 1]
+    return (span[others][None, :] == span[rows][:, None]) & (np.abs(k[others][None, :] - k[rows][:, None]) <= RUN)
 
 
 def predicted_squared(r: np.ndarray, s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
