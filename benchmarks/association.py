@@ -62,6 +62,9 @@ sys.path.insert(0, str(ROOT))
 
 from slam_service.engine import create  # noqa: E402
 from slam_service.engine.association import (  # noqa: E402
+    CONFIDENCE,
+    GATE_PROBABILITY,
+    NEW_PROBABILITY,
     Linear,
     Linearized,
     MeasurementModel,
@@ -447,9 +450,9 @@ def unknown(world: World, joint: bool) -> Run:
         cov = engine.joint(near) if len(near) else np.eye(model.pose_dim)
         t3 = time.perf_counter()
         decision = associate(Linearized.build(model, pose, means[near], cov, z, noise), joint=joint,
-                             **cast(dict[str, Any], {"probability": GATES["association_probability"],
-                                                     "new_probability": GATES["new_landmark_probability"]}
-                                    if GATES else {}))
+                             probability=GATES.get("association_probability", GATE_PROBABILITY),
+                             new_probability=GATES.get("new_landmark_probability", NEW_PROBABILITY),
+                             confidence=GATES.get("association_confidence", CONFIDENCE))
         given: list[str | None] = []
         for i, (j, aside) in enumerate(zip(decision.pairs, decision.aside, strict=True)):
             if j is not None:
@@ -678,11 +681,15 @@ def main() -> None:
                         help="Victoria Park's σ (m, rad) in both runs; the issue's is the default")
     parser.add_argument("--gates", default="",
                         help="association_probability,new_landmark_probability (default: the sessions' defaults)")
+    parser.add_argument("--confidence", type=float, default=None,
+                        help="association_confidence (default: the sessions' 0.9; 0.5: rivals never contest)")
     args = parser.parse_args()
     VP_SIGMA[:] = [float(v) for v in args.vp_sigma.split(",")]
     if args.gates:
         GATES.update(zip(("association_probability", "new_landmark_probability"),
                          map(float, args.gates.split(",")), strict=True))
+    if args.confidence is not None:
+        GATES["association_confidence"] = args.confidence
     peers = args.peers.split(",")
     summary = []
     with threadpool_limits(1):

@@ -99,6 +99,11 @@ class Gates(Strict):
         0.9999, description="a sighting paired with none but within χ²₂ of this probability of a known landmark is "
         "kept aside, not made new (at least association_probability)", json_schema_extra=PROBABILITY,
     )
+    association_confidence: Any = Field(
+        0.9, description="a pairing is made only when its hypothesis is c/(1-c) times as likely as any other with "
+        "as many pairings that pairs the sighting otherwise; else the sighting is kept aside (0.5 or less: off)",
+        json_schema_extra=PROBABILITY,
+    )
 
 
 class PointSessionIn(Gates):
@@ -262,6 +267,7 @@ class PointSessionOut(Listed):
     initial_pose: Pair
     association_probability: float
     new_landmark_probability: float
+    association_confidence: float
 
 
 class Robust(BaseModel):
@@ -285,6 +291,7 @@ class SE2SessionOut(Listed):
     world_size: float | None
     association_probability: float
     new_landmark_probability: float
+    association_confidence: float
 
 
 SessionOut = Annotated[PointSessionOut | SE2SessionOut, Field(discriminator="model")]

@@ -43,6 +43,22 @@ uncertain, and the synthetic benchmark makes six times the duplicates when such 
 sighting is made new instead. The price: a landmark first seen beside a known one, in
 its gate, is made only once it is seen apart from it (or both first in one step).
 
+**Unambiguous.** The best hypothesis H* can have a rival: another one with as many
+pairings whose D²_H is nearly as small (two twins seen together, paired either way; a
+sighting between two landmarks). A pairing of H* is made only when every rival that
+pairs that sighting otherwise lies at least
+
+    Δ = 2 ln(c / (1 - c))    beyond D²_H*,      c = 0.9 by default (Δ = 4.39),
+
+that is, when H* is at least c/(1-c) times as likely as each such rival (the likelihood
+ratio exp(-(D²_H' - D²_H*)/2), the determinants of S aside). Otherwise the sighting is
+kept aside, like one near a known landmark: a wrong pairing corrupts a landmark, and a
+corrupted twin makes every later sighting of the pair a coin's toss (on the synthetic
+SE(2) world the trajectory ends 9 times as far from the truth without this rule). The
+rivals are found by a second search over the same tree, bounded by (|H*|, D²_H* + Δ),
+that collects every hypothesis within the bound instead of keeping the best. c ≤ 0.5
+turns the rule off (Δ ≤ 0: no rival can be within it).
+
 The search is deterministic: sightings in the caller's order, each one's candidates
 by increasing D²_ij (ties by index), strict improvement only; no randomness.
 """
@@ -61,6 +77,7 @@ from scipy.stats import chi2
 
 GATE_PROBABILITY = 0.99  # a pairing's gate, χ²_d(p)
 NEW_PROBABILITY = 0.9999  # a new landmark lies beyond χ²_d(p_new) of every known one
+CONFIDENCE = 0.9  # a pairing is made when its hypothesis is c/(1-c) times as likely as any rival
 MAX_NODES = 200_000  # nodes of the interpretation tree searched at most; then the best found
 
 
@@ -363,7 +380,10 @@ class Hypothesis:
 class _Search:
     """JCBB's depth-first search, with the incremental Cholesky factor of S_H along the path."""
 
-    def __init__(self, problem: Linearized, compatible: list[list[int]], probability: float, max_nodes: int):
+    def __init__(self, problem: Linearized, compatible: list[list[int]], probability: float, max_nodes: int,
+                 within: tuple[int, float] | None = None):
+        """``within`` (pairings, D²): collect every hypothesis with at least as many pairings and a smaller
+        D²_H in ``rivals``, instead of searching for the best (which then stays that bound)."""
         self.problem, self.compatible, self.probability = problem, compatible, probability
         m, _, d = problem.shape
         self.d = d
@@ -375,7 +395,8 @@ class _Search:
         self.rows: list[int] = []  # rows of H P Hᵀ of the landmarks on the path
         self.taken: set[int] = set()
         self.best: tuple[tuple[int, int], ...] = ()
-        self.best_distance = math.inf
+        self.best_count, self.best_distance = within or (0, math.inf)
+        self.rivals: list[tuple[tuple[int, int], ...]] | None = None if within is None else []
         self.nodes, self.max_nodes = 0, max_nodes
 
     def extend(self, i: int, j: int, distance: float) -> float | None:
@@ -409,13 +430,15 @@ class _Search:
         self.nodes += 1
         pairings = len(self.path)
         reach = pairings + int(self.left[i])
-        best = len(self.best)
+        best = self.best_count
         if self.nodes > self.max_nodes or reach < best or (reach == best and distance >= self.best_distance):
             return
         m = self.problem.shape[0]
         if i == m or self.left[i] == 0:
-            if pairings > best or distance < self.best_distance:
-                self.best, self.best_distance = tuple(self.path), distance
+            if self.rivals is not None:  # within the bound, by the cut above
+                self.rivals.append(tuple(self.path))
+            elif pairings > best or distance < self.best_distance:
+                self.best, self.best_count, self.best_distance = tuple(self.path), pairings, distance
             return
         for j in self.compatible[i]:
             if j in self.taken:
@@ -433,16 +456,24 @@ class _Search:
         self.run(i + 1, distance)  # sighting i unpaired
 
 
+def margin(confidence: float) -> float:
+    """Δ = 2 ln(c / (1 - c)): how far beyond D²_H* a rival must lie for H*'s pairings to be made."""
+    return 2.0 * math.log(confidence / (1.0 - confidence))
+
+
 def jcbb(
     problem: Linearized,
     probability: float = GATE_PROBABILITY,
     max_nodes: int = MAX_NODES,
     individual: np.ndarray | None = None,
+    confidence: float = CONFIDENCE,
 ) -> Hypothesis:
-    """The largest jointly compatible, mutually exclusive hypothesis (ties: the smallest D²_H).
+    """The largest jointly compatible, mutually exclusive hypothesis (ties: the smallest D²_H), less
+    the pairings a rival contests (another hypothesis with as many pairings within ``margin(confidence)``
+    of its D²_H that pairs the sighting otherwise): those sightings are left unpaired.
 
-    ``max_nodes`` bounds the search (the tree is exponential in the worst case): past it
-    the best hypothesis found so far is answered, deterministically.
+    ``max_nodes`` bounds each search (the tree is exponential in the worst case): past it the best
+    hypothesis found so far is answered, and the rivals found so far contest, deterministically.
     """
     m, _, d = problem.shape
     d2 = problem.individual() if individual is None else individual
@@ -453,10 +484,17 @@ def jcbb(
         compatible.append([int(j) for j in js[np.argsort(d2[i, js], kind="stable")]])
     search = _Search(problem, compatible, probability, max_nodes)
     search.run(0, 0.0)
-    pairs: list[int | None] = [None] * m
-    for i, j in search.best:
-        pairs[i] = j
-    return Hypothesis(tuple(pairs), search.best_distance)
+    chosen = dict(search.best)
+    delta = margin(confidence)
+    if chosen and delta > 0:
+        rivals = _Search(problem, compatible, probability, max_nodes, (len(chosen), search.best_distance + delta))
+        rivals.run(0, 0.0)
+        assert rivals.rivals is not None
+        contested = {i for rival in rivals.rivals for i, j in chosen.items() if dict(rival).get(i) != j}
+        if contested:
+            chosen = {i: j for i, j in chosen.items() if i not in contested}
+            return Hypothesis(tuple(chosen.get(i) for i in range(m)), problem.joint(list(chosen.items())))
+    return Hypothesis(tuple(chosen.get(i) for i in range(m)), search.best_distance)
 
 
 def nearest_neighbour(problem: Linearized, probability: float = GATE_PROBABILITY,
@@ -508,12 +546,14 @@ def associate(
     new_probability: float = NEW_PROBABILITY,
     joint: bool = True,
     taken: Sequence[int] = (),
+    confidence: float = CONFIDENCE,
 ) -> Decision:
     """Decide a step's sightings against its candidate landmarks (``Linearized.build``).
 
     ``joint=False`` is the nearest-neighbour peer (same gates, no joint compatibility).
     ``taken``: candidates another sighting of the step names (mutual exclusion): never paired,
-    yet a sighting near one is kept aside like one near a candidate a pairing took.
+    yet a sighting near one is kept aside like one near a candidate a pairing took. ``confidence``:
+    JCBB's rivals (:func:`margin`); a contested sighting is kept aside.
     """
     if not 0.0 < probability <= new_probability < 1.0:
         raise ValueError(f"probabilities must satisfy 0 < probability ({probability}) <= new_probability "
@@ -521,7 +561,7 @@ def associate(
     d2 = problem.individual()
     free = d2.copy()
     free[:, list(taken)] = math.inf
-    hypothesis = (jcbb(problem, probability, individual=free) if joint
+    hypothesis = (jcbb(problem, probability, individual=free, confidence=confidence) if joint
                   else nearest_neighbour(problem, probability, individual=free))
     return Decision(hypothesis.pairs, aside(hypothesis, d2, problem.shape[2], new_probability), hypothesis.distance)
 
@@ -542,6 +582,7 @@ def identify(
     new_probability: float = NEW_PROBABILITY,
     slack: float = 0.0,
     joint: bool = True,
+    confidence: float = CONFIDENCE,
 ) -> list[str | None]:
     """A step's sightings z (m, d) without ids, decided from the estimate before the step: per sighting
     the known landmark it is, None (kept aside), or ``new[i]`` (a new landmark).
@@ -552,7 +593,7 @@ def identify(
     landmarks at positions ``at`` of ``known``), read only for the candidates, so that the decision
     grows with the landmarks near the sightings. ``named``: landmarks another sighting of the step
     names (mutual exclusion: never paired, yet counted for the aside rule). ``joint=False``: nearest
-    neighbour.
+    neighbour; ``confidence``: JCBB's rivals (:func:`margin`).
     """
     if not len(known) or not len(z):
         return list(new)
@@ -563,7 +604,7 @@ def identify(
         return list(new)
     problem = Linearized.build(model, pose, means[at], joint_covariance(at), z, noise)
     taken = [c for c, j in enumerate(chosen) if j in named]
-    decision = associate(problem, probability, new_probability, joint, taken)
+    decision = associate(problem, probability, new_probability, joint, taken, confidence)
     return [made if j is None and not kept else None if j is None else chosen[j]
             for j, kept, made in zip(decision.pairs, decision.aside, new, strict=True)]
 

@@ -103,16 +103,18 @@ def probability(value: object, field: str) -> float:
     return result
 
 
-def association_probabilities(gate: object, near: object) -> tuple[float, float]:
+def association_probabilities(gate: object, near: object, confidence: object) -> tuple[float, float, float]:
     """The gates of sightings without ids (:mod:`.association`), each strictly between 0 and 1:
     ``association_probability`` (a pairing's) and ``new_landmark_probability`` (within it of a known
-    landmark, an unpaired sighting is kept aside), which must be at least the first."""
+    landmark, an unpaired sighting is kept aside), which must be at least the first; and
+    ``association_confidence`` (a pairing is made when its hypothesis is c/(1-c) times as likely as any
+    rival's)."""
     p = probability(gate, "association_probability")
     p_new = probability(near, "new_landmark_probability")
     if p_new < p:
         raise InvalidInput(f"new_landmark_probability must be at least association_probability ({p!r}), "
                            f"got {p_new!r}")
-    return p, p_new
+    return p, p_new, probability(confidence, "association_confidence")
 
 
 def landmark_id(value: object, field: str) -> LandmarkId:

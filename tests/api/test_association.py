@@ -70,7 +70,7 @@ def test_posted_and_streamed_steps_answer_the_ids_given_and_bad_input_is_refused
         assert refused.status_code == 422 and field in refused.json()["detail"], refused.text
     for settings, field in [({"association_probability": 1.5}, "association_probability"),
                             ({"association_probability": 0.9, "new_landmark_probability": 0.5},
-                             "new_landmark_probability")]:
+                             "new_landmark_probability"), ({"association_confidence": 1.0}, "association_confidence")]:
         refused = httpx.post(f"{svc.url}/sessions", json={**SETTINGS, **settings})
         assert refused.status_code == 422 and field in refused.json()["detail"], refused.text
     assert httpx.get(f"{svc.url}/sessions/{sid}").json()["counts"]["steps"] == len(STEPS) + 1
@@ -90,11 +90,14 @@ def test_an_se2_session_answers_the_ids_given_posted_streamed_or_sent_at_once_an
 ) -> None:
     svc = service()
     want = expected(SE2, SE2_STEPS)
-    assert want[1:] == [["~0.1", "~0.0", None], ["k", "~0.0", "~2.2"]]  # re-seen across ±π, aside, new: telling
+    # re-seen across ±π; two sightings of one tree, either of which may be it (a rival within the
+    # confidence's margin): both aside; new: telling
+    assert want[1:] == [["~0.1", None, None], ["k", "~0.0", "~2.2"]]
     created = httpx.post(f"{svc.url}/sessions", json=SE2)
     assert created.status_code == 201, created.text
     sid = created.json()["id"]
     assert created.json()["association_probability"] == 0.995 and created.json()["new_landmark_probability"] == 0.9999
+    assert created.json()["association_confidence"] == 0.9
     answers = [httpx.post(f"{svc.url}/sessions/{sid}/steps", json={"seq": i, **s}).json()
                for i, s in enumerate(SE2_STEPS)]
     assert [a["associations"] for a in answers] == want

@@ -166,7 +166,7 @@ def random_problem(seed: int) -> tuple[Reference, Linearized]:
 @given(st.integers(0, 2**32 - 1))
 def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed: int) -> None:
     ref, problem = random_problem(seed)
-    found = jcbb(problem, 0.99)
+    found = jcbb(problem, 0.99, confidence=0.5)  # rivals never contest: the search's best alone
     everything = ref.brute_force(0.99)
     pairings, best, pairs = everything[0]
     assert found.pairings == pairings
@@ -177,6 +177,47 @@ def test_jcbb_is_the_best_hypothesis_of_a_brute_force(seed: int) -> None:
         assert found.pairs == pairs
     chosen = [j for j in found.pairs if j is not None]
     assert len(chosen) == len(set(chosen))  # mutual exclusion
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.6, 0.9, 0.99]))
+def test_a_pairing_a_rival_contests_is_left_unpaired(seed: int, confidence: float) -> None:
+    """Against the brute force: a pairing of the best hypothesis is kept only when every other one with
+    as many pairings and a D²_H below the best's + 2 ln(c / (1 - c)) pairs that sighting alike."""
+    ref, problem = random_problem(seed)
+    everything = ref.brute_force(0.99)
+    pairings, best, pairs = everything[0]
+    delta = 2 * math.log(confidence / (1 - confidence))
+    same = [t for t in everything if t[0] == pairings]
+    if pairings == 0 or (len(same) > 1 and same[1][1] <= best * (1 + 1e-6) + 1e-9):
+        return  # nothing to contest, or a tie for the best (which one is best is rounding's)
+    if any(abs(t[1] - best - delta) < 1e-6 * (1 + best) for t in same):
+        return  # a rival on the margin's edge
+    rivals = [t[2] for t in same if t[1] < best + delta]
+    expected = tuple(j if all(r[i] == j for r in rivals) else None for i, j in enumerate(pairs))
+    found = jcbb(problem, 0.99, confidence=confidence)
+    assert found.pairs == expected
+    assert found.distance == pytest.approx(ref.d2([(i, j) for i, j in enumerate(expected) if j is not None]),
+                                           rel=1e-6, abs=1e-9)
+
+
+def test_twins_seen_together_either_way_are_kept_aside() -> None:
+    """Two sightings between twins, each pairing order nearly as likely as the other: at c = 0.9 (a
+    margin of 2 ln 9 = 4.39 in D²_H) neither pairing is made, and both sightings are kept aside; with
+    the rule off (c = 0.5) JCBB pairs them the nearer way."""
+    model = Linear()
+    landmarks = np.array([[10.0, 0.0], [11.0, 0.0]])
+    cov = _known(2, 1e-6, 1e-6)
+    z = np.array([[10.4, 0.0], [10.6, 0.0]])  # D²: (0.16, 0.36) against (0.36, 0.16) swapped
+    noise = np.tile(np.eye(2) * 0.25, (2, 1, 1))  # σ 0.5: the twins are 2 σ apart
+    problem = Linearized.build(model, np.zeros(2), landmarks, cov, z, noise)
+    straight, swapped = (0.4**2 + 0.4**2) / 0.25, (0.6**2 + 0.6**2) / 0.25  # 1.28 and 2.88
+    assert problem.joint([(0, 0), (1, 1)]) == pytest.approx(straight, rel=1e-5)
+    assert problem.joint([(0, 1), (1, 0)]) == pytest.approx(swapped, rel=1e-5)
+    assert associate(problem, confidence=0.5).pairs == (0, 1)
+    decision = associate(problem, confidence=0.9)  # 2.88 - 1.28 = 1.6 < 4.39
+    assert decision.pairs == (None, None) and decision.aside == (True, True)
+    assert associate(problem, confidence=0.6).pairs == (0, 1)  # 2 ln 1.5 = 0.81 < 1.6: no rival
 
 
 @settings(max_examples=200, deadline=None)
@@ -283,9 +324,12 @@ def test_mutual_exclusion_two_sightings_one_landmark() -> None:
     cov = _known(1, 0.01, 0.01)
     z = np.array([[5.05, 5.0], [4.98, 5.01]])
     noise = np.tile(np.eye(2) * 0.04, (2, 1, 1))
-    decision = associate(Linearized.build(model, pose, landmarks, cov, z, noise))
+    problem = Linearized.build(model, pose, landmarks, cov, z, noise)
+    decision = associate(problem, confidence=0.5)
     assert decision.pairs == (None, 0)  # the nearer one
     assert decision.aside == (True, False)  # the other: which of the two is the landmark is uncertain
+    decision = associate(problem)  # and either is nearly as likely the landmark: neither is paired
+    assert decision.pairs == (None, None) and decision.aside == (True, True)
 
 
 def test_too_near_to_be_new_is_kept_aside() -> None:

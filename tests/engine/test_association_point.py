@@ -86,10 +86,11 @@ def test_the_joint_covariance_is_the_dense_inverse_block_and_reading_it_changes_
 
 def brute_force(
     mu: np.ndarray, sigma: np.ndarray, rows: list[int], z: list[np.ndarray], variance: list[float], p: float,
-    p_new: float, taken: Sequence[int] = ()
+    p_new: float, taken: Sequence[int] = (), confidence: float = 0.9
 ) -> list[int | str | None]:
     """Per sighting: the index (into the landmarks of ``rows[1:]``) it is, None aside, or "new"; never one of
-    ``taken`` (named by another sighting of the step), which still counts for the aside rule."""
+    ``taken`` (named by another sighting of the step), which still counts for the aside rule. A pairing of the
+    best that a hypothesis with as many pairings within 2 ln(c / (1 - c)) of its D² pairs otherwise: aside."""
     m, n = len(z), len(rows) - 1
     pose = mu[rows[0]:rows[0] + 2]
     means = [mu[r:r + 2] for r in rows[1:]]
@@ -107,9 +108,7 @@ def brute_force(
         return float(nu @ np.linalg.solve(s, nu))
 
     single = np.array([[joint([(i, j)]) for j in range(n)] for i in range(m)]).reshape(m, n)
-    best: tuple[int | None, ...] | None
-    best_key: tuple[int, float] | None
-    best, best_key = None, None
+    admissible = []
     for hyp in itertools.product([None, *range(n)], repeat=m):
         pairs = [(i, j) for i, j in enumerate(hyp) if j is not None]
         if len({j for _, j in pairs}) < len(pairs) or any(single[i, j] > chi2.ppf(p, 2) or j in taken
@@ -117,12 +116,13 @@ def brute_force(
             continue
         if any(joint(pairs[:t]) > chi2.ppf(p, 2 * t) for t in range(1, len(pairs) + 1)):
             continue
-        key = (-len(pairs), joint(pairs))
-        if best_key is None or key < best_key:
-            best, best_key = hyp, key
+        admissible.append((-len(pairs), joint(pairs), hyp))
+    key, distance, best = min(admissible, key=lambda t: t[:2])
+    margin = 2 * np.log(confidence / (1 - confidence))
+    rivals = [hyp for k, d, hyp in admissible if k == key and d < distance + margin]
+    kept = [j if all(r[i] == j for r in rivals) else None for i, j in enumerate(best)]
     near = (single <= chi2.ppf(p_new, 2)).any(axis=1) if n else np.zeros(m, bool)
-    return [j if j is not None else (None if near[i] else "new")
-            for i, j in enumerate(cast(tuple[int | None, ...], best))]
+    return [j if j is not None else (None if near[i] else "new") for i, j in enumerate(kept)]
 
 
 def check_step(model: PointModel, slam: PointSLAM, raw: dict[str, Any]) -> tuple[str | None, ...]:
@@ -137,7 +137,8 @@ def check_step(model: PointModel, slam: PointSLAM, raw: dict[str, Any]) -> tuple
     if known:
         mu, sigma = dense(slam)
         taken = [j for j, i in enumerate(known) if i in named]
-        want = brute_force(mu, sigma, blocks(slam, sigma, known), z, [SIGMA**2] * len(z), 0.99, 0.9999, taken)
+        want = brute_force(mu, sigma, blocks(slam, sigma, known), z, [SIGMA**2] * len(z), 0.99, 0.9999, taken,
+                           model.settings.association_confidence)
     else:
         want = ["new"] * len(z)
     expected = [None if m[0] is None else str(m[0]) for m in raw["measurements"]]
@@ -170,7 +171,8 @@ def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landma
 
 
 def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_twice() -> None:
-    model = cast(PointModel, parse_settings(SETTINGS))
+    # rivals not contesting (c = 0.5): the swap is a rival within the default margin, which keeps both aside
+    model = cast(PointModel, parse_settings({**SETTINGS, "association_confidence": 0.5}))
     slam = model.new()
     twins = np.array([[3.0, 1.0], [3.0 + 2.5 * SIGMA, 1.0]])  # 2.5 σ apart
     rng = np.random.default_rng(5)
@@ -263,6 +265,8 @@ def test_graph_slam_s_own_steps_still_name_every_landmark() -> None:
     ({"new_landmark_probability": 0.0}, "new_landmark_probability must be between 0 and 1"),
     ({"association_probability": 0.999, "new_landmark_probability": 0.99},
      "new_landmark_probability must be at least association_probability"),
+    ({"association_confidence": 1.0}, "association_confidence must be between 0 and 1"),
+    ({"association_confidence": [0.9]}, "association_confidence must be a number"),
 ])
 def test_bad_association_settings_are_refused_naming_the_field(settings: dict[str, Any], field: str) -> None:
     with pytest.raises(InvalidInput, match=field):

@@ -95,6 +95,7 @@ class PointModel:
                 means, np.sqrt(slam.variance_bound[near]),
                 z, noise, decided, joint_covariance, named,  # type: ignore[arg-type]  # text ids
                 s.association_probability, s.new_landmark_probability, slack=1.0,
+                confidence=s.association_confidence,
             )
         for i, given in zip(unnamed, decided, strict=True):
             ids[i] = given

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 from ...errors import InvalidInput
-from ..association import GATE_PROBABILITY, NEW_PROBABILITY, as_given
+from ..association import CONFIDENCE, GATE_PROBABILITY, NEW_PROBABILITY, as_given
 from ..validation import (
     UNBOUNDED,
     Bounds,
@@ -73,7 +73,7 @@ class Step(NamedTuple):
 
 
 SETTINGS_FIELDS = ("world_size", "motion_noise", "measurement_noise", "initial_pose", "noise_model",
-                   "association_probability", "new_landmark_probability")
+                   "association_probability", "new_landmark_probability", "association_confidence")
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,8 @@ class Settings:
     Sightings without ids are decided with the gates of :mod:`..association`:
     ``association_probability`` p pairs a sighting with a landmark within χ²₂(p),
     and one that pairs with none but lies within χ²₂(``new_landmark_probability``)
-    of a known landmark is kept aside rather than made new.
+    of a known landmark is kept aside rather than made new; a pairing that a rival hypothesis
+    nearly as likely contests (``association_confidence``) is kept aside too.
     """
 
     world_size: float = 100.0
@@ -96,6 +97,7 @@ class Settings:
     noise_model: str = "seed"
     association_probability: float = GATE_PROBABILITY
     new_landmark_probability: float = NEW_PROBABILITY
+    association_confidence: float = CONFIDENCE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "world_size", positive(self.world_size, "world_size"))
@@ -107,9 +109,11 @@ class Settings:
             raise InvalidInput(
                 f"noise_model must be one of {', '.join(NOISE_MODELS)}, got {self.noise_model!r}"
             )
-        gate, near = association_probabilities(self.association_probability, self.new_landmark_probability)
+        gate, near, confidence = association_probabilities(
+            self.association_probability, self.new_landmark_probability, self.association_confidence)
         object.__setattr__(self, "association_probability", gate)
         object.__setattr__(self, "new_landmark_probability", near)
+        object.__setattr__(self, "association_confidence", confidence)
         centre = self.world_size / 2.0
         pose = (centre, centre) if self.initial_pose is None else pair(self.initial_pose, "initial_pose")
         object.__setattr__(self, "initial_pose", pose)

@@ -94,6 +94,7 @@ class SE2Model:
                 slam.graph.landmarks.copy(), slam.landmark_sd(), z, noise, decided,  # type: ignore[arg-type]
                 lambda at: slam.joint_covariance([known[c] for c in at.tolist()]), named,
                 s.association_probability, s.new_landmark_probability, joint=joint,
+                confidence=s.association_confidence,
             )
         for i, given in zip(unnamed, decided, strict=True):
             ids[i] = given

@@ -8,7 +8,8 @@ a bearing of 10 rad is one of 10 - 4π. A range must be positive.
 
 A sighting may come without its id (``[null, range, bearing]``): the model's resolve
 phase decides which landmark it is (:mod:`..association`), with the session's gates
-``association_probability`` (0.99) and ``new_landmark_probability`` (0.9999).
+``association_probability`` (0.99), ``new_landmark_probability`` (0.9999) and
+``association_confidence`` (0.9).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ...errors import InvalidInput
-from ..association import GATE_PROBABILITY, NEW_PROBABILITY, as_given
+from ..association import CONFIDENCE, GATE_PROBABILITY, NEW_PROBABILITY, as_given
 from ..validation import MAX_LANDMARK_ID, association_probabilities, is_list, landmark_id, number, positive, unknown
 from .kernels import KERNELS, Kernel
 
@@ -28,7 +29,8 @@ Sigmas = tuple[float, ...]
 
 
 SETTINGS_KEYS = ("model", "initial_pose", "prior_noise", "motion_noise", "measurement_noise",
-                 "loop_closure_noise", "robust", "world_size", "association_probability", "new_landmark_probability")
+                 "loop_closure_noise", "robust", "world_size", "association_probability", "new_landmark_probability",
+                 "association_confidence")
 STEP_KEYS = ("measurements", "loop_closures", "motion", "motion_noise")
 
 
@@ -204,6 +206,7 @@ class SE2Settings:
     world_size: float | None = None
     association_probability: float = GATE_PROBABILITY  # the gates of sightings without ids (association.py)
     new_landmark_probability: float = NEW_PROBABILITY
+    association_confidence: float = CONFIDENCE
 
     @classmethod
     def parse(cls, raw: Mapping[str, Any]) -> SE2Settings:
@@ -216,8 +219,10 @@ class SE2Settings:
         motion = _sigmas(raw["motion_noise"], "motion_noise", POSE) if "motion_noise" in raw else d.motion_noise
         closure = raw.get("loop_closure_noise")
         size = raw.get("world_size")
-        gate, near = association_probabilities(raw.get("association_probability", d.association_probability),
-                                               raw.get("new_landmark_probability", d.new_landmark_probability))
+        gate, near, confidence = association_probabilities(
+            raw.get("association_probability", d.association_probability),
+            raw.get("new_landmark_probability", d.new_landmark_probability),
+            raw.get("association_confidence", d.association_confidence))
         return cls(
             initial_pose=_pose(raw["initial_pose"], "initial_pose") if "initial_pose" in raw else d.initial_pose,
             prior_noise=_sigmas(raw["prior_noise"], "prior_noise", POSE) if "prior_noise" in raw else d.prior_noise,
@@ -229,6 +234,7 @@ class SE2Settings:
             world_size=None if size is None else positive(size, "world_size"),
             association_probability=gate,
             new_landmark_probability=near,
+            association_confidence=confidence,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -243,6 +249,7 @@ class SE2Settings:
             "world_size": self.world_size,
             "association_probability": self.association_probability,
             "new_landmark_probability": self.new_landmark_probability,
+            "association_confidence": self.association_confidence,
         }
 
     @property

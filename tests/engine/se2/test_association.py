@@ -96,12 +96,13 @@ class Problem:
         s = h @ self.sigma @ h.T + np.kron(np.eye(len(pairs)), R)
         return float(nu @ np.linalg.solve(s, nu))
 
-    def brute_force(self, p: float, p_new: float, taken: Sequence[int]) -> list[int | str | None]:
-        """Per sighting: the landmark (index) it is, None aside, or "new"; never one of ``taken``."""
+    def brute_force(self, p: float, p_new: float, taken: Sequence[int], confidence: float) -> list[int | str | None]:
+        """Per sighting: the landmark (index) it is, None aside, or "new"; never one of ``taken``. A pairing
+        of the best that a hypothesis with as many pairings within 2 ln(c / (1 - c)) of its D² pairs
+        otherwise is aside."""
         m, n = len(self.z), len(self.known)
         single = np.array([[self.joint([(i, j)]) for j in range(n)] for i in range(m)]).reshape(m, n)
-        best: tuple[int | None, ...] = (None,) * m
-        best_key = (0, 0.0)
+        admissible = []
         for hyp in itertools.product([None, *range(n)], repeat=m):
             pairs = [(i, j) for i, j in enumerate(hyp) if j is not None]
             if len({j for _, j in pairs}) < len(pairs) or any(
@@ -109,11 +110,13 @@ class Problem:
                 continue
             if any(self.joint(pairs[:t]) > chi2.ppf(p, 2 * t) for t in range(1, len(pairs) + 1)):
                 continue
-            key = (-len(pairs), self.joint(pairs))
-            if key < best_key:
-                best, best_key = hyp, key
+            admissible.append((-len(pairs), self.joint(pairs), hyp))
+        key, distance, best = min(admissible, key=lambda t: t[:2])
+        margin = 2 * np.log(confidence / (1 - confidence))
+        rivals = [hyp for k, d, hyp in admissible if k == key and d < distance + margin]
+        kept = [j if all(r[i] == j for r in rivals) else None for i, j in enumerate(best)]
         near = (single <= chi2.ppf(p_new, 2)).any(axis=1) if n else np.zeros(m, bool)
-        return [j if j is not None else (None if near[i] else "new") for i, j in enumerate(best)]
+        return [j if j is not None else (None if near[i] else "new") for i, j in enumerate(kept)]
 
 
 class Session:
@@ -141,7 +144,7 @@ class Session:
                 problem = Problem(self.settings, self.applied, slam,
                                   [np.array(raw["measurements"][i][1:3], float) for i in unnamed])
                 taken = [j for j, i in enumerate(problem.known) if i in named]
-                want = problem.brute_force(0.99, 0.9999, taken)
+                want = problem.brute_force(0.99, 0.9999, taken, self.model.settings.association_confidence)
             for i, w in zip(unnamed, want, strict=True):
                 expected[i] = f"~{slam.steps}.{i}" if w == "new" else None if w is None else slam.landmark_ids[
                     cast(int, w)]
@@ -218,7 +221,8 @@ def test_each_decision_is_the_brute_force_over_every_hypothesis_and_every_landma
 
 
 def test_two_sightings_of_twin_landmarks_in_one_step_are_both_twins_never_one_twice() -> None:
-    session = Session()
+    # rivals not contesting (c = 0.5): the swap is a rival within the default margin, which keeps both aside
+    session = Session({**SETTINGS, "association_confidence": 0.5})
     twins = np.array([[4.0, 1.0], [4.0, 1.0 + 0.25]])  # 2.5 σ of the range apart, across the ray
     rng = np.random.default_rng(5)
     pose = np.zeros(3)
@@ -360,6 +364,7 @@ def test_a_bad_step_is_refused_naming_the_field_and_changes_nothing(
 @pytest.mark.parametrize("gates", [
     {"association_probability": 1.0}, {"association_probability": "high"}, {"new_landmark_probability": 0.0},
     {"association_probability": 0.999, "new_landmark_probability": 0.99},
+    {"association_confidence": 0.0}, {"association_confidence": None},
 ])
 def test_bad_gates_are_refused_naming_the_field_in_the_point_model_s_words(gates: dict[str, Any]) -> None:
     with pytest.raises(InvalidInput) as se2:
@@ -382,6 +387,7 @@ def test_the_settings_change_the_gates_and_come_back() -> None:
     assert model_of(json.loads(json.dumps(loose.to_dict()))) == loose
     assert loose.to_dict()["association_probability"] == 0.9999999
     assert model_of().to_dict()["new_landmark_probability"] == 0.9999
+    assert model_of().to_dict()["association_confidence"] == 0.9
 
 
 def largest_sd(slam: SE2SLAM) -> np.ndarray:
