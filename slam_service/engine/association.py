@@ -56,7 +56,8 @@ kept aside, like one near a known landmark: a wrong pairing corrupts a landmark,
 corrupted twin makes every later sighting of the pair a coin's toss (on the synthetic
 SE(2) world the trajectory ends 9 times as far from the truth without this rule). The
 rivals are found by a second search over the same tree, bounded by (|H*|, D²_H* + Δ),
-that collects every hypothesis within the bound instead of keeping the best. c ≤ 0.5
+that marks the sightings each hypothesis within the bound pairs otherwise (and stops once
+every pairing of H* is contested) instead of keeping the best. c ≤ 0.5
 turns the rule off (Δ ≤ 0: no rival can be within it).
 
 The search is deterministic: sightings in the caller's order, each one's candidates
@@ -381,9 +382,10 @@ class _Search:
     """JCBB's depth-first search, with the incremental Cholesky factor of S_H along the path."""
 
     def __init__(self, problem: Linearized, compatible: list[list[int]], probability: float, max_nodes: int,
-                 within: tuple[int, float] | None = None):
-        """``within`` (pairings, D²): collect every hypothesis with at least as many pairings and a smaller
-        D²_H in ``rivals``, instead of searching for the best (which then stays that bound)."""
+                 rivals_of: tuple[dict[int, int], float] | None = None):
+        """``rivals_of`` (H* as {sighting: landmark}, a bound on D²): instead of searching for the best, mark
+        in ``contested`` each sighting of H* that a hypothesis with as many pairings and a smaller D²_H pairs
+        otherwise."""
         self.problem, self.compatible, self.probability = problem, compatible, probability
         m, _, d = problem.shape
         self.d = d
@@ -395,8 +397,9 @@ class _Search:
         self.rows: list[int] = []  # rows of H P Hᵀ of the landmarks on the path
         self.taken: set[int] = set()
         self.best: tuple[tuple[int, int], ...] = ()
-        self.best_count, self.best_distance = within or (0, math.inf)
-        self.rivals: list[tuple[tuple[int, int], ...]] | None = None if within is None else []
+        self.chosen = None if rivals_of is None else rivals_of[0]
+        self.best_count, self.best_distance = (0, math.inf) if rivals_of is None else (len(rivals_of[0]), rivals_of[1])
+        self.contested: set[int] = set()
         self.nodes, self.max_nodes = 0, max_nodes
 
     def extend(self, i: int, j: int, distance: float) -> float | None:
@@ -435,8 +438,11 @@ class _Search:
             return
         m = self.problem.shape[0]
         if i == m or self.left[i] == 0:
-            if self.rivals is not None:  # within the bound, by the cut above
-                self.rivals.append(tuple(self.path))
+            if self.chosen is not None:  # a rival: within the bound, by the cut above
+                path = dict(self.path)
+                self.contested.update(s for s, j in self.chosen.items() if path.get(s) != j)
+                if len(self.contested) == len(self.chosen):
+                    self.nodes = self.max_nodes  # nothing left to learn: the next node stops
             elif pairings > best or distance < self.best_distance:
                 self.best, self.best_count, self.best_distance = tuple(self.path), pairings, distance
             return
@@ -487,10 +493,9 @@ def jcbb(
     chosen = dict(search.best)
     delta = margin(confidence)
     if chosen and delta > 0:
-        rivals = _Search(problem, compatible, probability, max_nodes, (len(chosen), search.best_distance + delta))
+        rivals = _Search(problem, compatible, probability, max_nodes, (chosen, search.best_distance + delta))
         rivals.run(0, 0.0)
-        assert rivals.rivals is not None
-        contested = {i for rival in rivals.rivals for i, j in chosen.items() if dict(rival).get(i) != j}
+        contested = rivals.contested
         if contested:
             chosen = {i: j for i, j in chosen.items() if i not in contested}
             return Hypothesis(tuple(chosen.get(i) for i in range(m)), problem.joint(list(chosen.items())))
