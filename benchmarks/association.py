@@ -196,7 +196,8 @@ def synthetic(model: str, seed: int = 3) -> World:
         settings = {"model": "se2", "initial_pose": poses[0].tolist(), "prior_noise": [1e-3] * 3,
                     "motion_noise": motion_sd.tolist(), "measurement_noise": [sigma, 0.05]}
         truth = poses
-    return World(f"synthetic ({model})", model, settings, steps, truth)
+    name = f"synthetic ({model})" if seed == 3 else f"synthetic ({model}, seed {seed})"
+    return World(name, model, settings, steps, truth)
 
 
 def write(world: World, folder: Path) -> None:
@@ -667,7 +668,8 @@ def se2_decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int 
 ROWS = {"vp-point": lambda: victoria_park("point"), "vp-se2": lambda: victoria_park("se2"),
         "vp-point-stated": lambda: victoria_park("point", "stated"),
         "vp-se2-stated": lambda: victoria_park("se2", "stated"),
-        "synthetic-point": lambda: synthetic("point"), "synthetic-se2": lambda: synthetic("se2")}
+        "synthetic-point": lambda: synthetic("point", SEED[0]), "synthetic-se2": lambda: synthetic("se2", SEED[0])}
+SEED = [3]  # the synthetic worlds' (--seed)
 
 
 def main() -> None:
@@ -681,6 +683,7 @@ def main() -> None:
                         help="Victoria Park's σ (m, rad) in both runs; the issue's is the default")
     parser.add_argument("--gates", default="",
                         help="association_probability,new_landmark_probability (default: the sessions' defaults)")
+    parser.add_argument("--seed", type=int, default=SEED[0], help="the synthetic worlds' seed")
     parser.add_argument("--confidence", type=float, default=None,
                         help="association_confidence (default: the sessions' 0.9; 0.5: rivals never contest)")
     args = parser.parse_args()
@@ -688,6 +691,7 @@ def main() -> None:
     if args.gates:
         GATES.update(zip(("association_probability", "new_landmark_probability"),
                          map(float, args.gates.split(",")), strict=True))
+    SEED[0] = args.seed
     if args.confidence is not None:
         GATES["association_confidence"] = args.confidence
     peers = args.peers.split(",")
