@@ -140,21 +140,26 @@ class Supernodal:
                 needed[self.parent[s]] = True
         kept = np.flatnonzero(needed)
         self._needed = kept[::-1].tolist()
-        local = np.arange(n) - first[self.of]  # column's place within its supernode
-        # block s is heights[s] x widths[s], stored column-major at offsets[s] of one buffer (empty if not kept)
+        # block s is heights[s] x widths[s], stored column-major at offsets[s] of one buffer (kept ones alone).
+        # Column c of a supernode holds its rows from c on (the patterns are nested), so the supernode's CSC
+        # entries, column after column, are its block's lower trapezoid read column-major: the upper trapezoid
+        # of the block's transpose read row-major. One copy a block, in cache-sized pieces.
         sizes = np.where(needed, heights * widths, 0)
-        offsets = np.concatenate(([0], np.cumsum(sizes)))
-        dest = offsets[self.of] + local * heights[self.of] + local  # where a column's diagonal goes
-        trash = offsets[-1]  # one slot past the blocks, for the entries of the columns not kept
-        flat = np.zeros(trash + 1)
-        at = np.repeat(dest - indptr[:-1], counts)
-        at += np.arange(indptr[-1])
-        at[np.repeat(~needed[self.of], counts)] = trash  # in place: no copies of L's entries
-        flat[at] = lower.data
-        del at
+        offsets = np.concatenate(([0], np.cumsum(sizes))).tolist()
+        flat = np.zeros(offsets[-1])
+        data = lower.data
         self.widths = widths.tolist()
-        self.blocks = {s: flat[offsets[s] : offsets[s + 1]].reshape(widths[s], heights[s]).T for s in kept.tolist()}
-        self.rows = {s: indices[indptr[first[s]] : indptr[first[s]] + heights[s]].copy() for s in kept.tolist()}
+        self.blocks, self.rows = {}, {}
+        for s in kept.tolist():
+            c, w, h = first[s], self.widths[s], heights[s]
+            entries = data[indptr[c] : indptr[c + w]]
+            transposed = flat[offsets[s] : offsets[s + 1]].reshape(w, h)
+            if w == 1:
+                transposed[0] = entries
+            else:
+                transposed[~np.tri(w, h, -1, dtype=bool)] = entries
+            self.blocks[s] = transposed.T
+            self.rows[s] = indices[indptr[c] : indptr[c] + h].copy()
         # L_FF⁻¹ of each block, so that a step along a path is two products (a triangular
         # solve through scipy costs tens of microseconds in its checks alone)
         self.inverses = {s: _inverse(b[: self.widths[s]]) for s, b in self.blocks.items()}

@@ -135,3 +135,28 @@ def test_the_variances_of_many_variables_walked_in_chunks_are_the_dense_inverse_
     for chunk in (1, 7, 1000):
         np.testing.assert_allclose(factor.variances(v, chunk), np.diag(sigma)[v], rtol=0, atol=1e-9)
     assert len(factor.variances(np.empty(0, dtype=np.intp))) == 0
+
+
+@pytest.mark.parametrize(("n", "seed", "wanted"), [(2, 14, 0), (80, 15, 0), (300, 16, 120)])
+def test_each_kept_block_is_its_supernode_s_columns_of_the_dense_factor(n: int, seed: int, wanted: int) -> None:
+    """The blocks against numpy's Cholesky factor of Ω permuted into the factor's order (L is unique): a kept
+    supernode's block holds its columns on its rows, zeros above the diagonal, and the columns have nothing
+    off those rows (the random graph's separators make supernodes several columns wide)."""
+    omega = information(n, seed)
+    factor = Supernodal(omega, np.zeros((n, 2)), wanted=wanted)
+    order = np.argsort(factor.iperm)  # column of L -> variable
+    lower = np.linalg.cholesky(omega.toarray()[np.ix_(order, order)])
+    assert set(factor.of[factor.iperm[wanted:]].tolist()) <= set(factor.blocks)  # the wanted ones' are kept
+    wide = 0
+    for s, block in factor.blocks.items():
+        first, w, rows = int(factor.first[s]), factor.widths[s], factor.rows[s]
+        assert block.shape == (len(rows), w)
+        assert (rows[:w] == np.arange(first, first + w)).all()
+        scale = float(np.abs(lower).max())
+        np.testing.assert_allclose(block, lower[rows, first : first + w], rtol=0, atol=1e-12 * scale)
+        off = np.ones(n, dtype=bool)
+        off[rows] = False
+        assert not lower[off, first : first + w].any()
+        assert (np.triu(block[:w], 1) == 0).all()
+        wide += w > 1 and len(rows) > w
+    assert n < 80 or wide  # supernodes wider than a column, with rows below them, were checked
