@@ -620,6 +620,116 @@ def fold_ahead(w: Workload, at: int, after: int) -> list[str]:
     return out
 
 
+# -- the factor updated between folds instead of made anew: what it would cost ------------------------------
+
+
+def fold_update(w: Workload, at: int, folds: int) -> list[str]:
+    """From the first sparse fold after step ``at`` (the base), the next ``folds`` folds measured as the
+    alternatives to factoring Ω anew would make them (CPU of this thread, each once).
+
+    Kept order: the base factor's columns, the variables new since (the tail) last. Ω_f over the base's
+    variables is Ω_b + D: D's support and rank, and CHOLMOD's rank-r update of the base factor by it
+    (``update_inplace``, C Cᵀ = D), on the supernodal factor (converted to simplicial by CHOLMOD) and on a
+    simplicial one; W = L⁻¹ Ω_on (the tail's coupling, sparse along the anchors' paths) and the tail's dense
+    Schur complement S = Ω_nn - Wᵀ W; the columns of L a change reaches (the paths to the root from the
+    changed ones: what a partial re-factorization recomputes) and their share of the factorization's flops
+    (Σ count²); and Ω_f factored anew in the kept order against the order planned as today."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    from sksparse.cholmod import cholesky
+
+    from slam_service.engine.point.sparse_prior import SparsePrior
+
+    slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise, initial_pose=w.start,
+                     noise_model=w.noise_model)
+    for measurements, motion in w.data[:at]:
+        slam.step(measurements, motion)
+    caught: list[tuple[int, float, Any, int, np.ndarray]] = []  # per fold: step, its CPU, Ω, poses, L's order
+    k = at
+    while len(caught) <= folds:
+        before = slam._frontier
+        c = time.thread_time()
+        slam.step(*w.data[k])
+        k += 1
+        if slam._frontier is not before and slam.sparse:
+            cpu = time.thread_time() - c
+            prior = slam._frontier.prior
+            assert isinstance(prior, SparsePrior)
+            omega, _ = slam._constraints.axis_information(len(slam.landmark_ids))
+            caught.append((k, cpu, omega.tocsr(), slam.steps + 1, np.argsort(prior._factor.iperm)))
+    del slam, before
+
+    def ms(t: float) -> str:
+        return f"{(time.thread_time() - t) * 1e3:.0f}"
+
+    k0, _, omega0, poses0, order = caught[0]
+    n0 = len(order)
+    base = omega0[order][:, order].tocsc()
+    t = time.thread_time()
+    supernodal = cholesky(base, ordering_method="natural", mode="supernodal")
+    out = [f"{w.name}: the base fold at step {k0} ({n0} variables): CHOLMOD in its order {ms(t)} ms (supernodal)"]
+    t = time.thread_time()
+    simplicial = cholesky(base, ordering_method="natural", mode="simplicial")
+    out[-1] += f", {ms(t)} ms (simplicial); nnz(L) {supernodal.L().nnz}"
+    flops0 = float((np.diff(supernodal.L().indptr).astype(float) ** 2).sum())
+    out.append("| fold | step | today's fold ms | tail | D support | rank D | update, supernodal ms | update, "
+               "simplicial ms | L⁻¹ Ω_on ms | its nnz | S, chol ms | changed columns' paths | their flops | "
+               "kept order: nnz(L) | its factor ms | today's order: its factor ms |")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for f, (step, cpu, omega, poses, planned) in enumerate(caught[1:], 1):
+        n = omega.shape[0]
+        variable = np.arange(n0)
+        old = np.where(variable < poses0, variable, variable + (poses - poses0))[order]  # Ω_f index of each column
+        new = np.setdiff1d(np.arange(n), old)
+        d = (omega[old][:, old] - base).tocsc()
+        d.eliminate_zeros()
+        support = np.unique(d.nonzero()[0])
+        value, vector = np.linalg.eigh(d[support][:, support].toarray())
+        positive = value > 1e-12 * value.max()
+        update = np.zeros((n0, int(positive.sum())))
+        update[support] = vector[:, positive] * np.sqrt(value[positive])
+        update = sp.csc_matrix(update)
+        times = []
+        for factor in (supernodal.copy(), simplicial.copy()):
+            t = time.thread_time()
+            factor.update_inplace(update)
+            times.append(ms(t))
+        lower = factor.L()
+        lower.sort_indices()
+        coupling = omega[old][:, new].tocsc()
+        t = time.thread_time()
+        tail = factor.solve_L(coupling, use_LDLt_decomposition=False)
+        times.append(ms(t))
+        t = time.thread_time()
+        sla.cholesky(omega[new][:, new].toarray() - (tail.T @ tail).toarray(), lower=True)
+        times.append(ms(t))
+        counts = np.diff(lower.indptr)
+        parent = np.full(n0, -1)
+        below = counts > 1
+        parent[below] = lower.indices[lower.indptr[:-1][below] + 1]
+        reached = np.zeros(n0, dtype=bool)
+        for column in np.union1d(support, np.unique(coupling.nonzero()[0])).tolist():
+            while column != -1 and not reached[column]:
+                reached[column] = True
+                column = parent[column]
+        flops = counts.astype(float) ** 2
+        kept = omega[np.concatenate((old, new))][:, np.concatenate((old, new))].tocsc()
+        t = time.thread_time()
+        again = cholesky(kept, ordering_method="natural", mode="supernodal")
+        times.append(ms(t))
+        today = omega[planned][:, planned].tocsc()
+        t = time.thread_time()
+        cholesky(today, ordering_method="natural", mode="supernodal")
+        times.append(ms(t))
+        out.append(f"| {f} | {step} | {cpu * 1e3:.0f} | {len(new)} | {len(support)} | {update.shape[1]} | "
+                   f"{times[0]} | {times[1]} | {times[2]} | {tail.nnz} | {times[3]} | {int(reached.sum())} "
+                   f"({reached.mean():.1%}) | {flops[reached].sum() / flops.sum():.1%} | {again.L().nnz} | "
+                   f"{times[4]} | {times[5]} |")
+    out.append(f"(the base factor's flops, Σ count²: {flops0:.3g}; 'today's order': the one the engine's fold used, "
+               "planned at the fold before or METIS's; nnz(L) of supernodal factors, their zeros counted)")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workloads", default="notebook,W1,W2,W3,VP,W4,W5")
@@ -637,6 +747,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="instead of the table: at the first sparse fold after STEP of the first workload, what "
                              "a fold prepared ahead on a second core would face (see fold_ahead)")
     parser.add_argument("--fold-ahead-steps", type=int, default=400, help="steps after that fold, unfolded")
+    parser.add_argument("--fold-update", type=int, default=None, metavar="STEP",
+                        help="instead of the table: from the first sparse fold after STEP of the first workload, "
+                             "the next folds as a factor updated in a kept order would make them (see fold_update)")
+    parser.add_argument("--fold-update-folds", type=int, default=5, help="folds measured after the base")
     args = parser.parse_args(argv)
     if "MALLOC_MMAP_THRESHOLD_" not in os.environ:
         # glibc raises its mmap threshold as big blocks are freed, after which large
@@ -660,6 +774,10 @@ def main(argv: list[str] | None = None) -> int:
             peers.remove("iSAM2")
     if args.fold_ahead is not None:
         print("\n".join(fold_ahead(WORKLOADS[args.workloads.split(",")[0]](), args.fold_ahead, args.fold_ahead_steps)))
+        return 0
+    if args.fold_update is not None:
+        w = WORKLOADS[args.workloads.split(",")[0]]()
+        print("\n".join(fold_update(w, args.fold_update, args.fold_update_folds)))
         return 0
     results = []
     for name in args.workloads.split(","):
