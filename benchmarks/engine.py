@@ -631,9 +631,11 @@ def fold_update(w: Workload, at: int, folds: int) -> list[str]:
     variables is Ω_b + D: D's support and rank, and CHOLMOD's rank-r update of the base factor by it
     (``update_inplace``, C Cᵀ = D), on the supernodal factor (converted to simplicial by CHOLMOD) and on a
     simplicial one; W = L⁻¹ Ω_on (the tail's coupling, sparse along the anchors' paths) and the tail's dense
-    Schur complement S = Ω_nn - Wᵀ W; the columns of L a change reaches (the paths to the root from the
-    changed ones: what a partial re-factorization recomputes) and their share of the factorization's flops
-    (Σ count²); and Ω_f factored anew in the kept order against the order planned as today."""
+    Schur complement S = Ω_nn - Wᵀ W; the columns of L a change reaches (R, the paths to the root from the
+    changed ones: what a partial re-factorization recomputes), their share of the factorization's flops
+    (Σ count²) and that of the clean columns' updates onto them; that partial re-factorization, the reached
+    columns and the tail in an order of their own (METIS's), from Ω_f[R ∪ tail] less the clean columns'
+    updates; and Ω_f factored anew in the kept order against the order the engine's fold used."""
     import scipy.linalg as sla
     import scipy.sparse as sp
     from sksparse.cholmod import cholesky
@@ -674,8 +676,9 @@ def fold_update(w: Workload, at: int, folds: int) -> list[str]:
     flops0 = float((np.diff(supernodal.L().indptr).astype(float) ** 2).sum())
     out.append("| fold | step | today's fold ms | tail | D support | rank D | update, supernodal ms | update, "
                "simplicial ms | L⁻¹ Ω_on ms | its nnz | S, chol ms | changed columns' paths | their flops | "
-               "kept order: nnz(L) | its factor ms | today's order: its factor ms |")
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+               "clean columns' flops onto them | partial re-factorization ms | kept order: nnz(L) | its factor ms | "
+               "today's order: its factor ms |")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f, (step, cpu, omega, poses, planned) in enumerate(caught[1:], 1):
         n = omega.shape[0]
         variable = np.arange(n0)
@@ -713,6 +716,18 @@ def fold_update(w: Workload, at: int, folds: int) -> list[str]:
                 reached[column] = True
                 column = parent[column]
         flops = counts.astype(float) ** 2
+        # a partial re-factorization (its own order for what is reached and the tail): the clean columns'
+        # updates of the reached ones, U = L[R, clean] L[R, clean]ᵀ, then Ω_f[R ∪ tail] - U factored anew
+        column = np.repeat(np.arange(n0), counts)
+        cross = reached[lower.indices] & ~reached[column]
+        onto = np.bincount(column[cross], minlength=n0).astype(float)
+        t = time.thread_time()
+        clean = sp.csr_matrix((lower.data[cross], (lower.indices[cross], column[cross])), shape=(n0, n0))[reached]
+        schur = (clean @ clean.T).tocsc()
+        rest = np.concatenate((old[reached], new))
+        reduced = (omega[rest][:, rest] - sp.block_diag((schur, sp.csc_matrix((len(new), len(new)))))).tocsc()
+        cholesky(reduced, ordering_method="metis")
+        times.append(ms(t))
         kept = omega[np.concatenate((old, new))][:, np.concatenate((old, new))].tocsc()
         t = time.thread_time()
         again = cholesky(kept, ordering_method="natural", mode="supernodal")
@@ -723,8 +738,8 @@ def fold_update(w: Workload, at: int, folds: int) -> list[str]:
         times.append(ms(t))
         out.append(f"| {f} | {step} | {cpu * 1e3:.0f} | {len(new)} | {len(support)} | {update.shape[1]} | "
                    f"{times[0]} | {times[1]} | {times[2]} | {tail.nnz} | {times[3]} | {int(reached.sum())} "
-                   f"({reached.mean():.1%}) | {flops[reached].sum() / flops.sum():.1%} | {again.L().nnz} | "
-                   f"{times[4]} | {times[5]} |")
+                   f"({reached.mean():.1%}) | {flops[reached].sum() / flops.sum():.1%} | "
+                   f"{(onto ** 2).sum() / flops.sum():.1%} | {times[4]} | {again.L().nnz} | {times[5]} | {times[6]} |")
     out.append(f"(the base factor's flops, Σ count²: {flops0:.3g}; 'today's order': the one the engine's fold used, "
                "planned at the fold before or METIS's; nnz(L) of supernodal factors, their zeros counted)")
     return out
