@@ -545,6 +545,25 @@ def gil_held(call: Callable[[], Any]) -> tuple[float, float]:
     return cpu, max(gaps)
 
 
+def stepped(w: Workload, at: int) -> GraphSLAM:
+    """Ours after the first ``at`` steps of ``w``."""
+    slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise, initial_pose=w.start,
+                     noise_model=w.noise_model)
+    for measurements, motion in w.data[:at]:
+        slam.step(measurements, motion)
+    return slam
+
+
+def next_fold(slam: GraphSLAM, w: Workload) -> tuple[int, float]:
+    """``slam`` stepped on through its next sparse fold: (its steps then, the folding step's CPU seconds)."""
+    while True:
+        before = slam._frontier
+        c = time.thread_time()
+        slam.step(*w.data[slam.steps])
+        if slam._frontier is not before and slam.sparse:
+            return slam.steps, time.thread_time() - c
+
+
 def fold_ahead(w: Workload, at: int, after: int) -> list[str]:
     """A fold prepared ahead on a second core, at its best: at the first sparse fold after step ``at`` (k0),
     its CPU time W; the steps after k0 go on over the old prior, unfolded, for ``after`` steps; a fold started
@@ -557,19 +576,8 @@ def fold_ahead(w: Workload, at: int, after: int) -> list[str]:
     from slam_service.engine.point.frontier import Frontier
     from slam_service.engine.point.sparse_prior import SparsePrior
 
-    slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise, initial_pose=w.start,
-                     noise_model=w.noise_model)
-    for measurements, motion in w.data[:at]:
-        slam.step(measurements, motion)
-    k = at
-    while True:
-        before = slam._frontier
-        c = time.thread_time()
-        slam.step(*w.data[k])
-        k += 1
-        if slam._frontier is not before and slam.sparse:
-            fold = time.thread_time() - c
-            break
+    slam = stepped(w, at)
+    k, fold = next_fold(slam, w)
     k0, prior = k, slam._frontier.prior
     assert isinstance(prior, SparsePrior)
     omega, _ = slam._constraints.axis_information(len(slam.landmark_ids))
@@ -642,24 +650,15 @@ def fold_update(w: Workload, at: int, folds: int) -> list[str]:
 
     from slam_service.engine.point.sparse_prior import SparsePrior
 
-    slam = GraphSLAM(w.world_size, w.motion_noise, w.measurement_noise, initial_pose=w.start,
-                     noise_model=w.noise_model)
-    for measurements, motion in w.data[:at]:
-        slam.step(measurements, motion)
+    slam = stepped(w, at)
     caught: list[tuple[int, float, Any, int, np.ndarray]] = []  # per fold: step, its CPU, Ω, poses, L's order
-    k = at
     while len(caught) <= folds:
-        before = slam._frontier
-        c = time.thread_time()
-        slam.step(*w.data[k])
-        k += 1
-        if slam._frontier is not before and slam.sparse:
-            cpu = time.thread_time() - c
-            prior = slam._frontier.prior
-            assert isinstance(prior, SparsePrior)
-            omega, _ = slam._constraints.axis_information(len(slam.landmark_ids))
-            caught.append((k, cpu, omega.tocsr(), slam.steps + 1, np.argsort(prior._factor.iperm)))
-    del slam, before
+        k, cpu = next_fold(slam, w)
+        prior = slam._frontier.prior
+        assert isinstance(prior, SparsePrior)
+        omega, _ = slam._constraints.axis_information(len(slam.landmark_ids))
+        caught.append((k, cpu, omega.tocsr(), slam.steps + 1, np.argsort(prior._factor.iperm)))
+    del slam, prior
 
     def ms(t: float) -> str:
         return f"{(time.thread_time() - t) * 1e3:.0f}"
