@@ -665,11 +665,11 @@ def se2_decision_cost(sizes: tuple[int, ...] = (500, 2_000, 10_000), steps: int 
     return "\n".join(lines)
 
 
+SEED: list[int] = [3]  # the synthetic worlds' (--seed)
 ROWS = {"vp-point": lambda: victoria_park("point"), "vp-se2": lambda: victoria_park("se2"),
         "vp-point-stated": lambda: victoria_park("point", "stated"),
         "vp-se2-stated": lambda: victoria_park("se2", "stated"),
         "synthetic-point": lambda: synthetic("point", SEED[0]), "synthetic-se2": lambda: synthetic("se2", SEED[0])}
-SEED = [3]  # the synthetic worlds' (--seed)
 
 
 def main() -> None:
