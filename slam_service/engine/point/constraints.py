@@ -13,6 +13,7 @@ its conditional, so solving that system (O(N)) gives the exact poses.
 from __future__ import annotations
 
 from array import array
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,8 +40,8 @@ class Constraints:
                 self.sight_dx, self.sight_dy, self.sight_w)
         return sum(a.buffer_info()[1] * a.itemsize for a in held)
 
-    def add_sightings(self, pose: int, landmarks: list[int], dx: list[float], dy: list[float],
-                      weights: list[float]) -> None:
+    def add_sightings(self, pose: int, landmarks: Sequence[int], dx: Sequence[float], dy: Sequence[float],
+                      weights: Sequence[float]) -> None:
         """One step's sightings, all at ``pose``: a few calls a step rather than five a sighting."""
         self.sight_pose.extend([pose] * len(landmarks))
         self.sight_landmark.extend(landmarks)

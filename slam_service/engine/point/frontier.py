@@ -30,6 +30,7 @@ Index 0 of the prior is the pose; landmark i (0-based, by first sighting) is i +
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -205,22 +206,19 @@ class Frontier:
         means[landmarks] = self.active.mean[positions]
         return means
 
-    def landmark_means_of(self, landmarks: np.ndarray) -> np.ndarray:
+    def landmark_means_of(self, landmarks: Sequence[int]) -> np.ndarray:
         """(len(landmarks), 2): the means of just these landmarks, in O(|a|) each.
 
         The same conditional as :meth:`landmark_means`, row by row: equal to it up
         to the order in which a matrix product adds its terms.
         """
-        means = np.empty((len(landmarks), 2))
-        active, positions = self.active_index()
-        order = np.argsort(active, kind="stable")
-        slot = np.minimum(np.searchsorted(active[order], landmarks), max(len(active) - 1, 0))
-        held = active[order][slot] == landmarks if len(active) else np.zeros(len(landmarks), dtype=bool)
-        means[held] = self.active.mean[positions[order[slot[held]]]]
-        passive = np.flatnonzero(~held)
-        if len(passive):
-            j = landmarks[passive] + 1
-            assert (j < self.prior.size).all()  # a passive landmark is in the prior
+        at = self._at
+        held = [at.get(j, -1) for j in landmarks]  # positions in the active set; -1: passive
+        means = self.active.mean[held]  # a passive row's is overwritten below
+        passive = [r for r, p in enumerate(held) if p < 0]
+        if passive:
+            j = np.array([landmarks[r] + 1 for r in passive], dtype=np.intp)
+            assert j.max() < self.prior.size  # a passive landmark is in the prior
             means[passive] = self.prior.shifted_of(j, self._shift())
         return means
 

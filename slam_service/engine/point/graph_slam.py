@@ -125,20 +125,19 @@ class GraphSLAM:
         """Apply a step already validated by ``settings.parse_step``; return p_{k+1}."""
         frontier, constraints, index = self._frontier, self._constraints, self._index
         seen, z, variance, js = [], [], [], []
-        for m in step.measurements:
-            j = index.get(m.landmark)
+        for landmark, dx, dy, r, _ in step.measurements:  # unpacked: a field by name costs a call each
+            j = index.get(landmark)
             if j is None:
-                j = index[m.landmark] = frontier.new_landmark(m.dx, m.dy, m.variance)
-                self._ids.append(m.landmark)
+                j = index[landmark] = frontier.new_landmark(dx, dy, r)
+                self._ids.append(landmark)
             else:
                 seen.append(frontier.position(j))
-                z.append((m.dx, m.dy))
-                variance.append(m.variance)
+                z.append((dx, dy))
+                variance.append(r)
             js.append(j)
         if js:
-            ms = step.measurements
-            constraints.add_sightings(constraints.steps, js, [m.dx for m in ms], [m.dy for m in ms],
-                                      [1.0 / m.variance for m in ms])
+            _, dxs, dys, variances, _ = zip(*step.measurements, strict=True)
+            constraints.add_sightings(constraints.steps, js, dxs, dys, [1.0 / r for r in variances])
         if seen:
             frontier.observe(seen, z, variance)
         frontier.move(step.dx, step.dy, step.variance)
@@ -199,13 +198,13 @@ class GraphSLAM:
         if ids is not None:
             wanted = list(dict.fromkeys(ids))
             index = self._index
-            missing = [i for i in wanted if i not in index]
-            if missing:
-                raise KeyError(f"landmark {missing[0]!r} was never sighted")
+            try:
+                at = [index[i] for i in wanted]
+            except KeyError as missing:
+                raise KeyError(f"landmark {missing.args[0]!r} was never sighted") from None
             if self._estimates is not None:
                 return {i: self._estimates[i] for i in wanted}
-            at = np.fromiter((index[i] for i in wanted), dtype=np.intp, count=len(wanted))
-            return dict(zip(wanted, map(tuple, self._frontier.landmark_means_of(at).tolist()), strict=False))
+            return dict(zip(wanted, map(tuple, self._frontier.landmark_means_of(at).tolist()), strict=True))
         if self._estimates is None:
             self._estimates = dict(zip(self._ids, map(tuple, self._frontier.landmark_means().tolist()), strict=False))
         return dict(self._estimates)  # a copy: the caller may change it

@@ -221,7 +221,7 @@ class PointSLAM:
         slack = k * np.sqrt(self.variance_bound[passive]) + drift * self._index_sd[passive]
         passive = passive[(gap.reshape(len(z), -1) <= k * reach[:, None] + slack[None, :]).any(axis=0)]
         pool = np.union1d(passive, active)
-        means = frontier.landmark_means_of(pool)
+        means = frontier.landmark_means_of(pool.tolist())
         at = association.candidates(association.LINEAR, pose, pose_covariance, means,
                                     np.sqrt(self.variance_bound[pool]), z, noise, probability, slack=1.0)
         return pool[at], means[at]
