@@ -94,6 +94,10 @@ class GraphSLAM:
         """Landmark ids in the order they were first seen."""
         return list(self._ids)
 
+    def landmark_ids_since(self, count: int) -> list[LandmarkId]:
+        """The ids of the landmarks first seen after the first ``count``, in that order."""
+        return self._ids[count:]
+
     @property
     def frontier(self) -> Frontier:
         """The exact Gaussian over the newest pose and the landmarks, to read (data association's

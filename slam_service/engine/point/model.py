@@ -165,11 +165,11 @@ class PointSLAM:
         """Apply a parsed step; its sightings without ids are decided first (the model's resolve)."""
         if step.unnamed:
             step = self.model.resolve(self, [step])[0].step
-        before, pose = len(self.graph.landmark_ids), self.graph.pose_variance()
+        before, pose = self.graph.landmark_count, self.graph.pose_variance()
         pose_k1 = self.graph.apply(step)
         if self.frontier.active.size <= 2:  # a fold (or nothing seen since one): the prior's means are new
             self._index = None
-        made = self.graph.landmark_ids[before:]
+        made = self.graph.landmark_ids_since(before)  # not landmark_ids: a copy of every id, each step
         if made:  # a new landmark's variance now: p_k's and that of its first sighting in the step
             first = {m.landmark: m.variance for m in reversed(step.measurements)}
             self.variance_bound = np.concatenate([self.variance_bound, [pose + first[i] for i in made]])
@@ -251,6 +251,8 @@ class PointSLAM:
     def nbytes(self, steps: Sequence[Step] = ()) -> int:
         if not steps:
             return self.graph.nbytes()
+        if len(steps) == 1 and len(steps[0].landmarks) == len(steps[0].measurements):
+            return self.graph.nbytes(steps[0])  # no landmark sighted twice: the step is its own merge
         # The steps as one: a sighting of each landmark they see (what the active set and the prior grow by),
         # and the constraints of the other sightings and motions on top.
         sightings = [m for step in steps for m in step.measurements]
