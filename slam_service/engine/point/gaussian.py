@@ -17,6 +17,7 @@ read, so the same steps give the same floats.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import blas
 
 RANK = 16  # columns of U and V before they are applied to P₀
 
@@ -80,7 +81,11 @@ class Gaussian:
         """P₀ ← P₀ - U Vᵀ, then U and V are empty."""
         n, r = self.size, self._rank
         if r:
-            self._cov[:n, :n] -= self._u[:n, :r] @ self._v[:n, :r].T
+            # in place by BLAS, one pass and no temporary (numpy's -= of a product makes both, half the
+            # cost of a small map's step): P₀'s first n rows in full width are one C-ordered block, so
+            # their transpose is a Fortran one dgemm overwrites, P₀[:n]ᵀ ← P₀[:n]ᵀ - V Uᵀ. The columns past
+            # n it writes too are unused: ``append`` writes a variable's row and column whole.
+            blas.dgemm(-1.0, self._v[:, :r], self._u[:n, :r], 1.0, self._cov[:n].T, trans_b=True, overwrite_c=True)
             self._rank = 0
 
     def clear(self) -> None:
