@@ -120,6 +120,8 @@ def association_probabilities(gate: object, near: object, confidence: object) ->
 def landmark_id(value: object, field: str) -> LandmarkId:
     """An int (not a bool) or a non-empty str not starting with ``~`` (the engine's own, :data:`MADE_UP`);
     ints are normalized to ``int``."""
+    if type(value) is int:  # the common case, without the slower ABC check below (a bool's type is bool)
+        return value
     if isinstance(value, str):
         if not value:
             raise InvalidInput(f"{field} must not be empty")
@@ -140,7 +142,7 @@ def landmark_id(value: object, field: str) -> LandmarkId:
 
 def is_list(value: object) -> TypeGuard[Sequence[Any]]:
     """A list, tuple or array; not a str, bytes or mapping (which also have a length)."""
-    return hasattr(value, "__len__") and not isinstance(value, (str, bytes, dict))
+    return type(value) is list or (hasattr(value, "__len__") and not isinstance(value, (str, bytes, dict)))
 
 
 def pair(value: object, field: str) -> tuple[float, float]:

@@ -185,15 +185,9 @@ class Settings:
                 landmark = landmark_id(ident, f"{field}[0] (landmark id)")
                 if text_ids and not isinstance(landmark, str):
                     landmark = landmark_id(str(landmark), f"{field}[0] (landmark id)")
-            parsed.append(
-                Measurement(
-                    landmark,
-                    bounds.coordinate(number(dx, f"{field}[1] (dx)"), f"{field}[1] (dx)"),
-                    bounds.coordinate(number(dy, f"{field}[2] (dy)"), f"{field}[2] (dy)"),
-                    variance,
-                    noise,
-                )
-            )
+            x_field, y_field = f"{field}[1] (dx)", f"{field}[2] (dy)"
+            parsed.append(Measurement(landmark, bounds.coordinate(number(dx, x_field), x_field),
+                                      bounds.coordinate(number(dy, y_field), y_field), variance, noise))
         mdx, mdy = pair(motion, "motion")
         bounds.coordinate(mdx, "motion[0]")
         bounds.coordinate(mdy, "motion[1]")

@@ -38,12 +38,12 @@ def test_every_operation_agrees_with_a_dense_kalman_filter(seed: int) -> None:
             k = int(rng.integers(1, min(n - 1, RANK + 3) + 1))
             index = [int(i) for i in rng.choice(np.arange(1, n), size=k, replace=False)]
             z = rng.normal(0, 3, (k, 2))
-            variance = rng.uniform(0.05, 1.0, k)
-            gaussian.observe(index, [tuple(map(float, row)) for row in z], variance.tolist())
+            variances = rng.uniform(0.05, 1.0, k)
+            gaussian.observe(index, [(float(x), float(y)) for x, y in z], variances.tolist())
             h = np.zeros((k, n))
             h[np.arange(k), index] = 1.0
             h[:, 0] -= 1.0
-            s = h @ cov @ h.T + np.diag(variance)
+            s = h @ cov @ h.T + np.diag(variances)
             gain = cov @ h.T @ np.linalg.inv(s)
             mean = mean + gain @ (z - h @ mean)
             cov = cov - gain @ h @ cov
