@@ -69,7 +69,6 @@ import scipy.sparse as sp
 from scipy.stats import chi2
 
 from .factors import FactorKind
-from .geometry import wrap
 from .graph import Checkpoint, FactorGraph, Values
 from .rows import Rows
 from .solver import Solver
@@ -105,7 +104,8 @@ class Decisions:
         self.kinds: tuple[FactorKind, ...] = (graph.between, graph.bearing_range)
         self.gates = tuple(float(chi2.ppf(probability, kind.residual_width)) for kind in self.kinds)
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
-        self.spread = [Rows(1) for _ in self.kinds]
+        # S_ii at the weights then decided, flattened (NaN before its first joint decision)
+        self.spread = [Rows(kind.residual_width ** 2) for kind in self.kinds]
         self.bent = [Rows(1, bool) for _ in self.kinds]  # accepted by both minima (``_basins``) once
         self.rounds = 0  # GNC rounds run, for the benchmark
         self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
@@ -122,26 +122,28 @@ class Decisions:
             for rows in kept:
                 rows.truncate(min(rows.n, n))
 
-    def _squared(self, graph: FactorGraph, since: Checkpoint | None = None) -> list[np.ndarray]:
-        """u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``, all without) at the
-        estimate, weights aside."""
-        return [np.einsum("ij,ij->i", r, r) for r in graph.whitened(self.kinds, since)]
+    def _squared(self, graph: FactorGraph, since: Checkpoint | None = None
+                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The whitened residuals r_i and u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``,
+        all without) at the estimate, weights aside."""
+        r = graph.whitened(self.kinds, since)
+        return r, [np.einsum("ij,ij->i", rk, rk) for rk in r]
 
     def decide(self, graph: FactorGraph, solver: Solver, step: int, since: Checkpoint) -> None:
         """After step ``step``'s solve: its new candidates decided, old decisions revisited (see above)."""
         new = []
         for kind, changed, spread, bent in zip(self.kinds, self.changed, self.spread, self.bent, strict=True):
             changed.append(np.full(kind.n - changed.n, step))
-            spread.append(np.full(kind.n - spread.n, np.inf))
+            spread.append(np.full((kind.n - spread.n, kind.residual_width ** 2), np.nan))
             bent.append(np.zeros(kind.n - bent.n, dtype=bool))
             new.append(np.arange(kind.n) >= since.factors[graph.kinds.index(kind)])
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
-            u = self._squared(graph, since)
+            _, u = self._squared(graph, since)
             if not any((kind.robust.view[kind.n - len(uk):, 0] & (uk > gate)).any()
                        for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)) \
                     and not any(len(f) for f in self._far(graph, solver.linearization_point, new)):
                 return
-        u = self._squared(graph)
+        r, u = self._squared(graph)
         self.checked = solver.checks
         crossed = self._crossed(u)
         if not any(c.any() for c in crossed):
@@ -152,13 +154,15 @@ class Decisions:
         # may be what pushed old inliers out); a new one within its gate is held as the rest is
         beyond = any((c & f).any() for c, f in zip(crossed, new, strict=True))
         active = []
-        for kind, changed, spread, gate, cross, fresh, uk in zip(self.kinds, self.changed, self.spread, self.gates,
-                                                                 crossed, new, u, strict=True):
+        for kind, changed, spread, gate, cross, fresh, rk, uk in zip(self.kinds, self.changed, self.spread, self.gates,
+                                                                     crossed, new, r, u, strict=True):
             fresh = fresh & kind.robust.view[:, 0] & (cross | (not beyond))
             outlier = kind.weights.view[:, 0] < 0.5
             # the outliers under review that could come back (see the module's docstring)
-            recent = (outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW)
-                      & (uk <= SLACK * np.square(1.0 + spread.view[:, 0]) * gate))
+            review = np.flatnonzero(outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW))
+            width = kind.residual_width
+            near = innovation_squared(rk[review], spread.view[review].reshape(-1, width, width)) <= SLACK * gate
+            recent = np.isin(np.arange(kind.n), review[near])
             # of the old inliers pushed beyond their gates (by the new candidates, mostly), the furthest
             pushed = np.flatnonzero(cross & ~fresh & ~outlier)
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
@@ -189,12 +193,16 @@ class Decisions:
                 solver.relinearize(graph)  # its decisions took the map, as the error check would make it
             now = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
-            r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # at the estimate, the model's minimum
+            r = b + jacobian.T @ solver.offset(graph.dim)  # at the estimate, the model's minimum x̄ ⊕ δ
             s = solver.innovation(jacobian)
             weights = tls_descent(r, s, owner, gates, now, reduced_gnc(r, s, owner, gates, now, self))
-            trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
-            for spread, rows, t in zip(self.spread, active, np.split(trace, [len(active[0])]), strict=True):
-                spread.view[rows, 0] = t
+            decided = decided_innovation(s, owner, weights - now)
+            at = 0
+            for kind, spread, rows in zip(self.kinds, self.spread, active, strict=True):
+                width = kind.residual_width
+                place = at + width * np.arange(len(rows))[:, None] + np.arange(width)
+                spread.view[rows] = decided[place[:, :, None], place[:, None, :]].reshape(len(rows), width * width)
+                at += width * len(rows)
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active, gates):
                 break
@@ -427,6 +435,18 @@ def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarr
     return w
 
 
+def innovation_squared(r: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """ν_iᵀ (I + S_ii)⁻¹ ν_i per factor (rows of ``r``; ``s``: their S_ii blocks, (n, d, d)): the innovation's
+    squared Mahalanobis length, by which TLS takes a factor alone back in (its cost then, below ½ c̄²).
+    0 where S_ii is unknown or unbounded (NaN, ∞: nothing bounds it)."""
+    known = np.isfinite(s).all(axis=(1, 2))
+    out = np.zeros(len(r))
+    if known.any():
+        system = np.eye(r.shape[1]) + s[known]
+        out[known] = np.einsum("ij,ij->i", r[known], np.linalg.solve(system, r[known][:, :, None])[:, :, 0])
+    return out
+
+
 def decided_innovation(s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
     """S after an active set's weights change by ``change`` (Δw per factor): with H' = H + Jᵀ D J,
     J H'⁻¹ Jᵀ = S (I + D S)⁻¹ (Woodbury), solved as (I + S D)⁻¹ S transposed (S is symmetric)."""
@@ -464,17 +484,6 @@ def reduced_gnc(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarr
         previous = w
         mu *= MU_STEP
     return np.round(w)
-
-
-def _offset(graph: FactorGraph, base: Values) -> np.ndarray:
-    """The estimate less ``base`` (headings as angles), by state offset."""
-    out = np.zeros(graph.dim)
-    for block, at in zip(graph.variables.blocks, base, strict=True):
-        d = block.values.view - at
-        for i in block.angles:
-            d[:, i] = wrap(d[:, i])
-        out[block.columns(slice(None))] = d
-    return out
 
 
 def _stacked(graph: FactorGraph, kinds: tuple[FactorKind, ...], rows: list[np.ndarray], values: Values,

@@ -71,6 +71,7 @@ class Solver:
         self.capacity = 0
         self.placeholder = 1.0
         self.lin: list[Rows] = []  # x̄, one block of rows a variable kind
+        self.delta = np.zeros(0)  # δ of the last solve, by state offset: the estimate is x̄ ⊕ δ (``offset``)
         self.pending: Checkpoint | None = None  # where the factors and variables not in the factor yet begin
         self.unverified = 0  # solves since the error was last evaluated
         self.due: np.ndarray | None = None  # δ of a solve whose error is to be evaluated (``verify``)
@@ -220,6 +221,14 @@ class Solver:
     def _lin(self) -> Values:
         return tuple(rows.view for rows in self.lin)
 
+    def offset(self, dim: int) -> np.ndarray:
+        """δ with the estimate x̄ ⊕ δ, by state offset up to ``dim`` (variables placed since the last solve: 0,
+        their x̄ is where they were placed). Not the estimate less x̄: a heading that the model turned by
+        more than π differs from its x̄ by the turn less 2π, and the model's residuals b + J δ need the turn."""
+        out = np.zeros(dim)
+        out[: len(self.delta)] = self.delta[:dim]
+        return out
+
     @property
     def linearization_point(self) -> Values:
         """x̄: where every factor of the model is linearized."""
@@ -228,7 +237,8 @@ class Solver:
     def _solve(self, graph: FactorGraph) -> np.ndarray:
         """δ = -H⁻¹g, the estimate x̄ ⊕ δ; δ (in the factor's order) returned."""
         delta: np.ndarray = -self.factor(self.gradient)
-        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
+        self.delta = delta[self.position[: graph.dim]]
+        graph.set_estimate(graph.retract(self.delta, base=self._lin()))
         return delta
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
@@ -388,8 +398,8 @@ class Solver:
             predicted = -0.5 * float(gradient @ delta)  # F - min of the (damped) quadratic model
             if predicted <= CONVERGED * error:  # at a minimum already
                 bound = max(bound, error - predicted)
-                if damping == 0.0:
-                    self._keep(graph, factor, gradient, error, delta)
+                if damping == 0.0:  # the estimate stays at x̄
+                    self._keep(graph, factor, gradient, error, np.zeros(graph.dim))
                     break
                 damping = 0.0
                 continue
@@ -408,7 +418,7 @@ class Solver:
                 bound = max(bound, trial)
             done = damping == 0.0 and trial <= (1.0 + 0.5 * self.tolerance) * bound + FLOOR
             if done:  # the model at x̄ (this linearization) with its step δ is the state kept
-                self._keep(graph, factor, gradient, error, delta)
+                self._keep(graph, factor, gradient, error, delta[self.position[: graph.dim]])
             graph.set_estimate(moved)
             error = trial
             if done:
@@ -422,7 +432,7 @@ class Solver:
             system = self._system(a)
             factor.cholesky_AAt_inplace(system)
             gradient = self._ordered(a) @ b
-            self._keep(graph, factor, gradient, error, np.zeros(len(gradient)))
+            self._keep(graph, factor, gradient, error, np.zeros(graph.dim))
         self.error = error
         self.lower_bound = bound
         self.pending = None
@@ -437,11 +447,12 @@ class Solver:
         return sum(rows.nbytes for rows in self.lin) + self.gradient.nbytes + self.position.nbytes
 
     def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
-        """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
+        """x̄ = the estimate the model was linearized at; the estimate will be x̄ ⊕ δ (by state offset)."""
         self.factor = factor
         self._changed()
         self.gradient = gradient
         self.model_error = error
+        self.delta = delta
         self.lin = []
         for block in graph.variables.blocks:
             rows = Rows(block.dim)
