@@ -168,7 +168,10 @@ class Decisions:
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
             active.append(np.union1d(np.flatnonzero(fresh | recent | (cross & outlier)), contested))
         start = tuple(x.copy() for x in solver.linearization_point)  # x̄: no pull of this step's factors
-        self._jointly(graph, solver, active)
+        # of A, those whose acceptance both minima would judge (``_basins``): new or out before, FAR beyond at x̄
+        bending = self._far(graph, start, [rows[fresh[rows] | (was[rows] < 0.5)]
+                                           for rows, fresh, was in zip(active, new, before, strict=True)])
+        self._jointly(graph, solver, active, bending)
         self._basins(graph, solver, start, before, new)
         self._revisit(graph, solver, new)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
@@ -184,10 +187,21 @@ class Decisions:
             out.append(kind.robust.view[:, 0] & np.where(inlier, uk > gate, uk <= gate))
         return out
 
-    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray]) -> None:
+    def _gates(self, active: list[np.ndarray]) -> np.ndarray:
+        """c̄² of each factor of ``active`` (rows of each candidate kind), stacked."""
+        return np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
+
+    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], bending: list[np.ndarray]
+                 ) -> None:
         """GNC-TLS over the ``active`` rows of each candidate kind in their innovation space, the other
-        weights held; applied, re-checked, and decided again where linearization misled."""
-        gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
+        weights held; applied, re-checked, and decided again where linearization misled.
+
+        Where the decision accepts one of ``bending`` (``FAR`` gates beyond at x̄) and the re-check fails,
+        no more passes: the model absorbed a bend the map does not fit, and a model relinearized in the
+        bent map fits it and accepts it again (random 20%: 44 of 46 such acceptances, taken back by both
+        minima after 2 or 3 passes). Both minima judge it (``_basins``); what is then against its gate is
+        left to the next steps' checks, as after the last pass."""
+        gates = self._gates(active)
         for attempt in range(PASSES):
             if attempt:  # the model misled (its linearization is stale for a large move): a fresh one, where
                 solver.relinearize(graph)  # its decisions took the map, as the error check would make it
@@ -204,7 +218,8 @@ class Decisions:
                 spread.view[rows] = decided[place[:, :, None], place[:, None, :]].reshape(len(rows), width * width)
                 at += width * len(rows)
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
-            if self._consistent(graph, active, gates):
+            if self._consistent(graph, active) or any((kind.weights.view[rows, 0] >= 0.5).any()
+                                                      for kind, rows in zip(self.kinds, bending, strict=True)):
                 break
 
     def _basins(self, graph: FactorGraph, solver: Solver, start: Values, before: list[np.ndarray],
@@ -347,8 +362,9 @@ class Decisions:
                                   for kind, c in zip(self.kinds, changes, strict=True)])[row_of]
         solver.amend(graph, a, b, change, bounded)
 
-    def _consistent(self, graph: FactorGraph, active: list[np.ndarray], gates: np.ndarray) -> bool:
+    def _consistent(self, graph: FactorGraph, active: list[np.ndarray]) -> bool:
         """Whether every factor of ``active`` is on its side of its gate at the estimate."""
+        gates = self._gates(active)
         r, _, owner = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)
         u = np.bincount(owner, r * r, minlength=len(gates))
         inlier = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
