@@ -416,12 +416,22 @@ def tls_cost(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray,
     by ``change`` to ``weights``: the model's minimum moves by ½ rᵀ z, z = (I + D S)⁻¹ D r (Woodbury:
     ½ rᵀ (D⁻¹ + S)⁻¹ r, the rest of the graph's pull included), and each factor left out costs ½ c̄².
     ∞ where I + D S is singular or nearly (a variable left free by these weights)."""
-    d = change[owner]
-    system = np.eye(len(r)) + d[:, None] * s
-    if np.linalg.cond(system) > 1e10:
-        return np.inf
-    z = np.linalg.solve(system, d * r)
-    return 0.5 * float(r @ z) + 0.5 * float((1.0 - weights) @ gates)
+    return float(tls_costs(r, s, owner, gates, change[None], weights[None])[0])
+
+
+def tls_costs(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, change: np.ndarray,
+              weights: np.ndarray) -> np.ndarray:
+    """``tls_cost`` for each row of ``change`` and ``weights`` (trials × factors), the systems solved as
+    one stack (a descent's trials in one LAPACK call each, not one Python round a trial)."""
+    d = change[:, owner]
+    system = np.eye(len(r)) + d[:, :, None] * s[None]
+    out = np.full(len(d), np.inf)
+    solvable = ~(np.linalg.cond(system) > 1e10)
+    if solvable.any():
+        z = np.linalg.solve(system[solvable], (d[solvable] * r)[:, :, None])[:, :, 0]
+        out[solvable] = [0.5 * float(r @ zi) + 0.5 * float((1.0 - w) @ gates)
+                         for zi, w in zip(z, weights[solvable], strict=True)]
+    return out
 
 
 def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
@@ -437,12 +447,11 @@ def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarr
     if not len(w):
         return w
     best = tls_cost(r, s, owner, gates, w - now, w)
+    every = np.arange(len(w))
     for _ in range(2 * len(w)):
-        trials = []
-        for i in range(len(w)):
-            flipped = w.copy()
-            flipped[i] = 1.0 - flipped[i]
-            trials.append(tls_cost(r, s, owner, gates, flipped - now, flipped))
+        flipped = np.repeat(w[None], len(w), axis=0)
+        flipped[every, every] = 1.0 - w
+        trials = tls_costs(r, s, owner, gates, flipped - now, flipped)
         i = int(np.argmin(trials))
         if not trials[i] < best - MARGIN * 0.5 * gates[i]:
             break
