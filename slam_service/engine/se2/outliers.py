@@ -19,12 +19,14 @@ the computation without a kernel plus a pass over the residuals when the solver 
 none is), the outliers back within their gates, the ``CONTESTED`` old inliers pushed furthest beyond
 theirs (an old wrong closure accepted alone must be able to lose to the true ones that come later),
 and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure rejected alone
-must be able to come back with the next closures of its loop) while they could: alone at weight 1,
-an outlier's residual at the model's minimum would be (I + S_ii)⁻¹ r_i, at least
-‖r_i‖ / (1 + tr S_ii) in norm, so one with ‖r_i‖² > ``SLACK`` (1 + tr S_ii)² c̄²_i stays out of A
-(S_ii kept from its decision, H without it then; H has gained information since, which only shrinks
-S_ii, except where weights were lowered or the map relinearized: ``SLACK`` covers those). A wrong
-closure lies tens of gates beyond, so this keeps the review for the borderline ones it is for.
+must be able to come back with the next closures of its loop) while TLS could take them back: alone
+at weight 1 an outlier would cost ½ r_iᵀ (I + S_ii)⁻¹ r_i (r_i, its residual with it out, is its
+innovation; ``innovation_squared``) against the ½ c̄²_i it costs out, so one with
+r_iᵀ (I + S_ii)⁻¹ r_i > ``SLACK`` c̄²_i stays out of A (S_ii, the 3 × 3 block, kept from its decision, H
+without it then; H has gained information since, which only shrinks S_ii and so lengthens the
+innovation, except where weights were lowered or the map relinearized: ``SLACK`` covers those). A wrong
+closure lies thousands of gates beyond, so this keeps the review for the borderline ones it is for (a
+bound on ‖r_i‖ by tr S_ii kept every wrong closure joining far poses: tr S_ii is in the thousands there).
 
 A is decided in its innovation space, the rest of the graph held by the solver's kept factor. With
 J the whitened rows of A's factors at the linearization point, H the model's information (A's
@@ -78,7 +80,7 @@ MAX_ROUNDS = 100
 PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 10  # steps an outlier stays in the active set after its decision changed
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
-SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
+SLACK = 4.0  # gates of innovation χ² up to which a recent outlier is reviewed (see the module's docstring)
 MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``, ``_basins``)
 FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
 RUN = 10  # closures (j + i, k + i) with |i| ≤ RUN are one sequence match (``_contradicted``)
