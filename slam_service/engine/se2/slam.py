@@ -48,9 +48,9 @@ class SE2SLAM:
         robust = settings.robust
         kernel = robust.function if isinstance(robust, RobustKernel) else None
         self.graph = FactorGraph(np.array(settings.initial_pose), np.array(settings.prior_noise), kernel)
-        self.solver = Solver()
         self.tls = (Decisions(self.graph, robust.probability)
                     if isinstance(robust, TruncatedLeastSquares) else None)
+        self.solver = Solver(judged=self.tls is not None)
         self._closures: list[tuple[int, int]] = []
         self._associations: list[list[str | None]] = []
         # a bound above each landmark's largest marginal σ (``_reach``), kept from the first step whose ids

@@ -57,8 +57,10 @@ ROOM = 600  # slots for new variables' dimensions after a relinearization (200 p
 class Solver:
     """The linear system (factor, g, Σρ(x̄)), the linearization points, the bound L."""
 
-    def __init__(self, tolerance: float = TOLERANCE) -> None:
+    def __init__(self, tolerance: float = TOLERANCE, judged: bool = False) -> None:
         self.tolerance = tolerance
+        # the robust factors are candidates judged after each step's solve (tls): see ``_renew``
+        self.judged = judged
         self.lower_bound = 0.0
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
@@ -96,20 +98,53 @@ class Solver:
         if self.pending is None:
             self.pending = since
         if self.factor is None or graph.dim > self.capacity:
-            self.relinearize(graph)
+            self._renew(graph, since)
             return
         if leaves_only:  # no error at the estimate, no other variable moves: nothing to solve
             return
         try:
             self._add(graph, self.pending)
         except CholmodError:  # a placeholder not replaced by enough information: start over
-            self.relinearize(graph)
+            self._renew(graph, since)
             return
         self.pending = None
         delta = self._solve(graph)
         self.unverified += 1
         if self.unverified >= self.interval:
             self.due = delta
+
+    def _renew(self, graph: FactorGraph, since: Checkpoint) -> None:
+        """The relinearization a step asks for (no factor yet, the room used up, CHOLMOD refusing an update).
+
+        With ``judged`` candidates, the step's own robust factors (after ``since``) are held out of it at
+        weight 0 and then added by a rank update at x̄, as any step's are, and solved: a wrong candidate
+        is judged before it is relinearized into the map (with one in, Gauss-Newton ran out of its 30
+        iterations, about 1 s a step at 3,000 steps of w10000). L, taken without them, stays a bound:
+        a factor added only raises the optimum."""
+        firsts = [since.factors[i] for i in range(len(graph.kinds))]
+        held = [kind.weights.view[first:, 0].copy() for kind, first in zip(graph.kinds, firsts, strict=True)]
+        robust = [kind.robust.view[first:, 0] & (w > 0.0)
+                  for kind, first, w in zip(graph.kinds, firsts, held, strict=True)]
+        if not self.judged or self.factor is None or not any(r.any() for r in robust):
+            self.relinearize(graph)
+            return
+        rows = [np.arange(first, kind.n) for kind, first in zip(graph.kinds, firsts, strict=True)]
+        for kind, at, r, w in zip(graph.kinds, rows, robust, held, strict=True):
+            kind.set_weights(at, np.where(r, 0.0, w))
+        try:
+            self.relinearize(graph)
+            for kind, at, r, w in zip(graph.kinds, rows, robust, held, strict=True):
+                kind.set_weights(at, np.where(r, w, 0.0))  # the held rows alone: the rest is in the factor
+            a, b, error = graph.linearize(since, self._lin())
+        finally:
+            for kind, at, w in zip(graph.kinds, rows, held, strict=True):
+                kind.set_weights(at, w)
+        self._changed()
+        a = self._ordered(_weighed_out(a))
+        self.factor.update_inplace(a)
+        self.gradient += a @ b
+        self.model_error += error
+        self.due = self._solve(graph)
 
     def verify(self, graph: FactorGraph) -> None:
         """The error evaluated at the estimate if the interval says so (``settle`` leaves it due, so that
