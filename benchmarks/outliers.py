@@ -376,9 +376,11 @@ PHASES = (
     ("  joint decision (_jointly)", "outliers.py", "_jointly"),
     ("    S = J H⁻¹ Jᵀ (Solver.innovation)", "solver.py", "innovation"),
     ("    GNC rounds (reduced_gnc)", "outliers.py", "reduced_gnc"),
+    ("    single flips (tls_descent)", "outliers.py", "tls_descent"),
     ("    apply: weights into the factor (_apply)", "outliers.py", "_apply"),
     ("      of which Solver.amend (up/downdates, a solve)", "solver.py", "amend"),
     ("    re-check at the true residuals (_consistent)", "outliers.py", "_consistent"),
+    ("  both minima (_basins)", "outliers.py", "_basins"),
     ("verify: the error check", "solver.py", "verify"),
     ("relinearize (every caller)", "solver.py", "relinearize"),
 )
