@@ -19,14 +19,12 @@ the computation without a kernel plus a pass over the residuals when the solver 
 none is), the outliers back within their gates, the ``CONTESTED`` old inliers pushed furthest beyond
 theirs (an old wrong closure accepted alone must be able to lose to the true ones that come later),
 and the outliers whose decision changed in the last ``REVIEW`` steps (a true closure rejected alone
-must be able to come back with the next closures of its loop) while TLS could take them back: alone
-at weight 1 an outlier would cost ½ r_iᵀ (I + S_ii)⁻¹ r_i (r_i, its residual with it out, is its
-innovation; ``innovation_squared``) against the ½ c̄²_i it costs out, so one with
-r_iᵀ (I + S_ii)⁻¹ r_i > ``SLACK`` c̄²_i stays out of A (S_ii, the 3 × 3 block, kept from its decision, H
-without it then; H has gained information since, which only shrinks S_ii and so lengthens the
-innovation, except where weights were lowered or the map relinearized: ``SLACK`` covers those). A wrong
-closure lies thousands of gates beyond, so this keeps the review for the borderline ones it is for (a
-bound on ‖r_i‖ by tr S_ii kept every wrong closure joining far poses: tr S_ii is in the thousands there).
+must be able to come back with the next closures of its loop) while they could: alone at weight 1,
+an outlier's residual at the model's minimum would be (I + S_ii)⁻¹ r_i, at least
+‖r_i‖ / (1 + tr S_ii) in norm, so one with ‖r_i‖² > ``SLACK`` (1 + tr S_ii)² c̄²_i stays out of A
+(S_ii kept from its decision, H without it then; H has gained information since, which only shrinks
+S_ii, except where weights were lowered or the map relinearized: ``SLACK`` covers those). A wrong
+closure lies tens of gates beyond, so this keeps the review for the borderline ones it is for.
 
 A is decided in its innovation space, the rest of the graph held by the solver's kept factor. With
 J the whitened rows of A's factors at the linearization point, H the model's information (A's
@@ -80,7 +78,7 @@ MAX_ROUNDS = 100
 PASSES = 3  # gate checks and GNC runs a step, at most
 REVIEW = 10  # steps an outlier stays in the active set after its decision changed
 CONTESTED = 2  # of the old inliers a step's new candidates push beyond their gates, the furthest join A
-SLACK = 4.0  # gates of innovation χ² up to which a recent outlier is reviewed (see the module's docstring)
+SLACK = 4.0  # on the review's bound of how near its gate an outlier could come (see the module's docstring)
 MARGIN = 0.5  # gates by which a flip must lower the TLS objective (``tls_descent``, ``_basins``)
 FAR = 25.0  # gates beyond at x̄ from which an acceptance is checked by both minima (``_basins``)
 RUN = 10  # closures (j + i, k + i) with |i| ≤ RUN are one sequence match (``_contradicted``)
@@ -106,8 +104,7 @@ class Decisions:
         self.kinds: tuple[FactorKind, ...] = (graph.between, graph.bearing_range)
         self.gates = tuple(float(chi2.ppf(probability, kind.residual_width)) for kind in self.kinds)
         self.changed = [Rows(1, np.int64) for _ in self.kinds]
-        # S_ii at the weights then decided, flattened (NaN before its first joint decision)
-        self.spread = [Rows(kind.residual_width ** 2) for kind in self.kinds]
+        self.spread = [Rows(1) for _ in self.kinds]
         self.bent = [Rows(1, bool) for _ in self.kinds]  # accepted by both minima (``_basins``) once
         self.rounds = 0  # GNC rounds run, for the benchmark
         self.basins = 0  # acceptances checked by both minima (``_basins``), for the benchmark
@@ -124,28 +121,26 @@ class Decisions:
             for rows in kept:
                 rows.truncate(min(rows.n, n))
 
-    def _squared(self, graph: FactorGraph, since: Checkpoint | None = None
-                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """The whitened residuals r_i and u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``,
-        all without) at the estimate, weights aside."""
-        r = graph.whitened(self.kinds, since)
-        return r, [np.einsum("ij,ij->i", rk, rk) for rk in r]
+    def _squared(self, graph: FactorGraph, since: Checkpoint | None = None) -> list[np.ndarray]:
+        """u_i = ‖r_i‖² of the factors of each candidate kind (after ``since``, all without) at the
+        estimate, weights aside."""
+        return [np.einsum("ij,ij->i", r, r) for r in graph.whitened(self.kinds, since)]
 
     def decide(self, graph: FactorGraph, solver: Solver, step: int, since: Checkpoint) -> None:
         """After step ``step``'s solve: its new candidates decided, old decisions revisited (see above)."""
         new = []
         for kind, changed, spread, bent in zip(self.kinds, self.changed, self.spread, self.bent, strict=True):
             changed.append(np.full(kind.n - changed.n, step))
-            spread.append(np.full((kind.n - spread.n, kind.residual_width ** 2), np.nan))
+            spread.append(np.full(kind.n - spread.n, np.inf))
             bent.append(np.zeros(kind.n - bent.n, dtype=bool))
             new.append(np.arange(kind.n) >= since.factors[graph.kinds.index(kind)])
         if solver.checks == self.checked:  # the estimate is the model's: the new candidates alone are checked
-            _, u = self._squared(graph, since)
+            u = self._squared(graph, since)
             if not any((kind.robust.view[kind.n - len(uk):, 0] & (uk > gate)).any()
                        for kind, gate, uk in zip(self.kinds, self.gates, u, strict=True)) \
                     and not any(len(f) for f in self._far(graph, solver.linearization_point, new)):
                 return
-        r, u = self._squared(graph)
+        u = self._squared(graph)
         self.checked = solver.checks
         crossed = self._crossed(u)
         if not any(c.any() for c in crossed):
@@ -156,15 +151,13 @@ class Decisions:
         # may be what pushed old inliers out); a new one within its gate is held as the rest is
         beyond = any((c & f).any() for c, f in zip(crossed, new, strict=True))
         active = []
-        for kind, changed, spread, gate, cross, fresh, rk, uk in zip(self.kinds, self.changed, self.spread, self.gates,
-                                                                     crossed, new, r, u, strict=True):
+        for kind, changed, spread, gate, cross, fresh, uk in zip(self.kinds, self.changed, self.spread, self.gates,
+                                                                 crossed, new, u, strict=True):
             fresh = fresh & kind.robust.view[:, 0] & (cross | (not beyond))
             outlier = kind.weights.view[:, 0] < 0.5
             # the outliers under review that could come back (see the module's docstring)
-            review = np.flatnonzero(outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW))
-            width = kind.residual_width
-            near = innovation_squared(rk[review], spread.view[review].reshape(-1, width, width)) <= SLACK * gate
-            recent = np.isin(np.arange(kind.n), review[near])
+            recent = (outlier & kind.robust.view[:, 0] & (changed.view[:, 0] >= step - REVIEW)
+                      & (uk <= SLACK * np.square(1.0 + spread.view[:, 0]) * gate))
             # of the old inliers pushed beyond their gates (by the new candidates, mostly), the furthest
             pushed = np.flatnonzero(cross & ~fresh & ~outlier)
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
@@ -212,13 +205,9 @@ class Decisions:
             r = b + jacobian.T @ solver.offset(graph.dim)  # at the estimate, the model's minimum x̄ ⊕ δ
             s = solver.innovation(jacobian)
             weights = tls_descent(r, s, owner, gates, now, reduced_gnc(r, s, owner, gates, now, self))
-            decided = decided_innovation(s, owner, weights - now)
-            at = 0
-            for kind, spread, rows in zip(self.kinds, self.spread, active, strict=True):
-                width = kind.residual_width
-                place = at + width * np.arange(len(rows))[:, None] + np.arange(width)
-                spread.view[rows] = decided[place[:, :, None], place[:, None, :]].reshape(len(rows), width * width)
-                at += width * len(rows)
+            trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
+            for spread, rows, t in zip(self.spread, active, np.split(trace, [len(active[0])]), strict=True):
+                spread.view[rows, 0] = t
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
             if self._consistent(graph, active) or any((kind.weights.view[rows, 0] >= 0.5).any()
                                                       for kind, rows in zip(self.kinds, bending, strict=True)):
@@ -460,18 +449,6 @@ def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarr
         w[i] = 1.0 - w[i]
         best = trials[i]
     return w
-
-
-def innovation_squared(r: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """ν_iᵀ (I + S_ii)⁻¹ ν_i per factor (rows of ``r``; ``s``: their S_ii blocks, (n, d, d)): the innovation's
-    squared Mahalanobis length, by which TLS takes a factor alone back in (its cost then, below ½ c̄²).
-    0 where S_ii is unknown or unbounded (NaN, ∞: nothing bounds it)."""
-    known = np.isfinite(s).all(axis=(1, 2))
-    out = np.zeros(len(r))
-    if known.any():
-        system = np.eye(r.shape[1]) + s[known]
-        out[known] = np.einsum("ij,ij->i", r[known], np.linalg.solve(system, r[known][:, :, None])[:, :, 0])
-    return out
 
 
 def decided_innovation(s: np.ndarray, owner: np.ndarray, change: np.ndarray) -> np.ndarray:
