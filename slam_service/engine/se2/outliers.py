@@ -69,7 +69,6 @@ import scipy.sparse as sp
 from scipy.stats import chi2
 
 from .factors import FactorKind
-from .geometry import wrap
 from .graph import Checkpoint, FactorGraph, Values
 from .rows import Rows
 from .solver import Solver
@@ -164,7 +163,10 @@ class Decisions:
             contested = pushed[np.argsort(-uk[pushed], kind="stable")[:CONTESTED]]
             active.append(np.union1d(np.flatnonzero(fresh | recent | (cross & outlier)), contested))
         start = tuple(x.copy() for x in solver.linearization_point)  # x̄: no pull of this step's factors
-        self._jointly(graph, solver, active)
+        # of A, those whose acceptance both minima would judge (``_basins``): new or out before, FAR beyond at x̄
+        bending = self._far(graph, start, [rows[fresh[rows] | (was[rows] < 0.5)]
+                                           for rows, fresh, was in zip(active, new, before, strict=True)])
+        self._jointly(graph, solver, active, bending)
         self._basins(graph, solver, start, before, new)
         self._revisit(graph, solver, new)
         for kind, was, changed in zip(self.kinds, before, self.changed, strict=True):
@@ -180,23 +182,35 @@ class Decisions:
             out.append(kind.robust.view[:, 0] & np.where(inlier, uk > gate, uk <= gate))
         return out
 
-    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray]) -> None:
+    def _gates(self, active: list[np.ndarray]) -> np.ndarray:
+        """c̄² of each factor of ``active`` (rows of each candidate kind), stacked."""
+        return np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
+
+    def _jointly(self, graph: FactorGraph, solver: Solver, active: list[np.ndarray], bending: list[np.ndarray]
+                 ) -> None:
         """GNC-TLS over the ``active`` rows of each candidate kind in their innovation space, the other
-        weights held; applied, re-checked, and decided again where linearization misled."""
-        gates = np.concatenate([np.full(len(rows), gate) for rows, gate in zip(active, self.gates, strict=True)])
+        weights held; applied, re-checked, and decided again where linearization misled.
+
+        Where the decision accepts one of ``bending`` (``FAR`` gates beyond at x̄) and the re-check fails,
+        no more passes: the model absorbed a bend the map does not fit, and a model relinearized in the
+        bent map fits it and accepts it again (random 20%: 44 of 46 such acceptances, taken back by both
+        minima after 2 or 3 passes). Both minima judge it (``_basins``); what is then against its gate is
+        left to the next steps' checks, as after the last pass."""
+        gates = self._gates(active)
         for attempt in range(PASSES):
             if attempt:  # the model misled (its linearization is stale for a large move): a fresh one, where
                 solver.relinearize(graph)  # its decisions took the map, as the error check would make it
             now = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
             b, jacobian, owner = _stacked(graph, self.kinds, active, solver.linearization_point)
-            r = b + jacobian.T @ _offset(graph, solver.linearization_point)  # at the estimate, the model's minimum
+            r = b + jacobian.T @ solver.offset(graph.dim)  # at the estimate, the model's minimum x̄ ⊕ δ
             s = solver.innovation(jacobian)
             weights = tls_descent(r, s, owner, gates, now, reduced_gnc(r, s, owner, gates, now, self))
             trace = np.bincount(owner, np.diag(decided_innovation(s, owner, weights - now)), minlength=len(gates))
             for spread, rows, t in zip(self.spread, active, np.split(trace, [len(active[0])]), strict=True):
                 spread.view[rows, 0] = t
             self._apply(graph, solver, active, np.split(weights, [len(active[0])]))
-            if self._consistent(graph, active, gates):
+            if self._consistent(graph, active) or any((kind.weights.view[rows, 0] >= 0.5).any()
+                                                      for kind, rows in zip(self.kinds, bending, strict=True)):
                 break
 
     def _basins(self, graph: FactorGraph, solver: Solver, start: Values, before: list[np.ndarray],
@@ -339,8 +353,9 @@ class Decisions:
                                   for kind, c in zip(self.kinds, changes, strict=True)])[row_of]
         solver.amend(graph, a, b, change, bounded)
 
-    def _consistent(self, graph: FactorGraph, active: list[np.ndarray], gates: np.ndarray) -> bool:
+    def _consistent(self, graph: FactorGraph, active: list[np.ndarray]) -> bool:
         """Whether every factor of ``active`` is on its side of its gate at the estimate."""
+        gates = self._gates(active)
         r, _, owner = _stacked(graph, self.kinds, active, graph.variables.values(), jacobians=False)
         u = np.bincount(owner, r * r, minlength=len(gates))
         inlier = np.concatenate([kind.weights.view[rows, 0] for kind, rows in zip(self.kinds, active, strict=True)])
@@ -392,12 +407,22 @@ def tls_cost(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray,
     by ``change`` to ``weights``: the model's minimum moves by ½ rᵀ z, z = (I + D S)⁻¹ D r (Woodbury:
     ½ rᵀ (D⁻¹ + S)⁻¹ r, the rest of the graph's pull included), and each factor left out costs ½ c̄².
     ∞ where I + D S is singular or nearly (a variable left free by these weights)."""
-    d = change[owner]
-    system = np.eye(len(r)) + d[:, None] * s
-    if np.linalg.cond(system) > 1e10:
-        return np.inf
-    z = np.linalg.solve(system, d * r)
-    return 0.5 * float(r @ z) + 0.5 * float((1.0 - weights) @ gates)
+    return float(tls_costs(r, s, owner, gates, change[None], weights[None])[0])
+
+
+def tls_costs(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, change: np.ndarray,
+              weights: np.ndarray) -> np.ndarray:
+    """``tls_cost`` for each row of ``change`` and ``weights`` (trials × factors), the systems solved as
+    one stack (a descent's trials in one LAPACK call each, not one Python round a trial)."""
+    d = change[:, owner]
+    system = np.eye(len(r)) + d[:, :, None] * s[None]
+    out = np.full(len(d), np.inf)
+    solvable = ~(np.linalg.cond(system) > 1e10)
+    if solvable.any():
+        z = np.linalg.solve(system[solvable], (d[solvable] * r)[:, :, None])[:, :, 0]
+        out[solvable] = [0.5 * float(r @ zi) + 0.5 * float((1.0 - w) @ gates)
+                         for zi, w in zip(z, weights[solvable], strict=True)]
+    return out
 
 
 def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarray, now: np.ndarray,
@@ -413,12 +438,11 @@ def tls_descent(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarr
     if not len(w):
         return w
     best = tls_cost(r, s, owner, gates, w - now, w)
+    every = np.arange(len(w))
     for _ in range(2 * len(w)):
-        trials = []
-        for i in range(len(w)):
-            flipped = w.copy()
-            flipped[i] = 1.0 - flipped[i]
-            trials.append(tls_cost(r, s, owner, gates, flipped - now, flipped))
+        flipped = np.repeat(w[None], len(w), axis=0)
+        flipped[every, every] = 1.0 - w
+        trials = tls_costs(r, s, owner, gates, flipped - now, flipped)
         i = int(np.argmin(trials))
         if not trials[i] < best - MARGIN * 0.5 * gates[i]:
             break
@@ -464,17 +488,6 @@ def reduced_gnc(r: np.ndarray, s: np.ndarray, owner: np.ndarray, gates: np.ndarr
         previous = w
         mu *= MU_STEP
     return np.round(w)
-
-
-def _offset(graph: FactorGraph, base: Values) -> np.ndarray:
-    """The estimate less ``base`` (headings as angles), by state offset."""
-    out = np.zeros(graph.dim)
-    for block, at in zip(graph.variables.blocks, base, strict=True):
-        d = block.values.view - at
-        for i in block.angles:
-            d[:, i] = wrap(d[:, i])
-        out[block.columns(slice(None))] = d
-    return out
 
 
 def _stacked(graph: FactorGraph, kinds: tuple[FactorKind, ...], rows: list[np.ndarray], values: Values,

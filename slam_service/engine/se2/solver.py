@@ -57,8 +57,10 @@ ROOM = 600  # slots for new variables' dimensions after a relinearization (200 p
 class Solver:
     """The linear system (factor, g, Σρ(x̄)), the linearization points, the bound L."""
 
-    def __init__(self, tolerance: float = TOLERANCE) -> None:
+    def __init__(self, tolerance: float = TOLERANCE, judged: bool = False) -> None:
         self.tolerance = tolerance
+        # the robust factors are candidates judged after each step's solve (tls): see ``_renew``
+        self.judged = judged
         self.lower_bound = 0.0
         self.error = 0.0
         self.model_error = 0.0  # Σ ρ_i(x̄) of the model's factors
@@ -71,6 +73,7 @@ class Solver:
         self.capacity = 0
         self.placeholder = 1.0
         self.lin: list[Rows] = []  # x̄, one block of rows a variable kind
+        self.delta = np.zeros(0)  # δ of the last solve, by state offset: the estimate is x̄ ⊕ δ (``offset``)
         self.pending: Checkpoint | None = None  # where the factors and variables not in the factor yet begin
         self.unverified = 0  # solves since the error was last evaluated
         self.due: np.ndarray | None = None  # δ of a solve whose error is to be evaluated (``verify``)
@@ -95,20 +98,53 @@ class Solver:
         if self.pending is None:
             self.pending = since
         if self.factor is None or graph.dim > self.capacity:
-            self.relinearize(graph)
+            self._renew(graph, since)
             return
         if leaves_only:  # no error at the estimate, no other variable moves: nothing to solve
             return
         try:
             self._add(graph, self.pending)
         except CholmodError:  # a placeholder not replaced by enough information: start over
-            self.relinearize(graph)
+            self._renew(graph, since)
             return
         self.pending = None
         delta = self._solve(graph)
         self.unverified += 1
         if self.unverified >= self.interval:
             self.due = delta
+
+    def _renew(self, graph: FactorGraph, since: Checkpoint) -> None:
+        """The relinearization a step asks for (no factor yet, the room used up, CHOLMOD refusing an update).
+
+        With ``judged`` candidates, the step's own robust factors (after ``since``) are held out of it at
+        weight 0 and then added by a rank update at x̄, as any step's are, and solved: a wrong candidate
+        is judged before it is relinearized into the map (with one in, Gauss-Newton ran out of its 30
+        iterations, about 1 s a step at 3,000 steps of w10000). L, taken without them, stays a bound:
+        a factor added only raises the optimum."""
+        firsts = [since.factors[i] for i in range(len(graph.kinds))]
+        held = [kind.weights.view[first:, 0].copy() for kind, first in zip(graph.kinds, firsts, strict=True)]
+        robust = [kind.robust.view[first:, 0] & (w > 0.0)
+                  for kind, first, w in zip(graph.kinds, firsts, held, strict=True)]
+        if not self.judged or self.factor is None or not any(r.any() for r in robust):
+            self.relinearize(graph)
+            return
+        rows = [np.arange(first, kind.n) for kind, first in zip(graph.kinds, firsts, strict=True)]
+        for kind, at, r, w in zip(graph.kinds, rows, robust, held, strict=True):
+            kind.set_weights(at, np.where(r, 0.0, w))
+        try:
+            self.relinearize(graph)
+            for kind, at, r, w in zip(graph.kinds, rows, robust, held, strict=True):
+                kind.set_weights(at, np.where(r, w, 0.0))  # the held rows alone: the rest is in the factor
+            a, b, error = graph.linearize(since, self._lin())
+        finally:
+            for kind, at, w in zip(graph.kinds, rows, held, strict=True):
+                kind.set_weights(at, w)
+        self._changed()
+        a = self._ordered(_weighed_out(a))
+        self.factor.update_inplace(a)
+        self.gradient += a @ b
+        self.model_error += error
+        self.due = self._solve(graph)
 
     def verify(self, graph: FactorGraph) -> None:
         """The error evaluated at the estimate if the interval says so (``settle`` leaves it due, so that
@@ -220,6 +256,14 @@ class Solver:
     def _lin(self) -> Values:
         return tuple(rows.view for rows in self.lin)
 
+    def offset(self, dim: int) -> np.ndarray:
+        """δ with the estimate x̄ ⊕ δ, by state offset up to ``dim`` (variables placed since the last solve: 0,
+        their x̄ is where they were placed). Not the estimate less x̄: a heading that the model turned by
+        more than π differs from its x̄ by the turn less 2π, and the model's residuals b + J δ need the turn."""
+        out = np.zeros(dim)
+        out[: len(self.delta)] = self.delta[:dim]
+        return out
+
     @property
     def linearization_point(self) -> Values:
         """x̄: where every factor of the model is linearized."""
@@ -228,7 +272,8 @@ class Solver:
     def _solve(self, graph: FactorGraph) -> np.ndarray:
         """δ = -H⁻¹g, the estimate x̄ ⊕ δ; δ (in the factor's order) returned."""
         delta: np.ndarray = -self.factor(self.gradient)
-        graph.set_estimate(graph.retract(delta[self.position[: graph.dim]], base=self._lin()))
+        self.delta = delta[self.position[: graph.dim]]
+        graph.set_estimate(graph.retract(self.delta, base=self._lin()))
         return delta
 
     def _add(self, graph: FactorGraph, since: Checkpoint) -> None:
@@ -388,8 +433,8 @@ class Solver:
             predicted = -0.5 * float(gradient @ delta)  # F - min of the (damped) quadratic model
             if predicted <= CONVERGED * error:  # at a minimum already
                 bound = max(bound, error - predicted)
-                if damping == 0.0:
-                    self._keep(graph, factor, gradient, error, delta)
+                if damping == 0.0:  # the estimate stays at x̄
+                    self._keep(graph, factor, gradient, error, np.zeros(graph.dim))
                     break
                 damping = 0.0
                 continue
@@ -408,7 +453,7 @@ class Solver:
                 bound = max(bound, trial)
             done = damping == 0.0 and trial <= (1.0 + 0.5 * self.tolerance) * bound + FLOOR
             if done:  # the model at x̄ (this linearization) with its step δ is the state kept
-                self._keep(graph, factor, gradient, error, delta)
+                self._keep(graph, factor, gradient, error, delta[self.position[: graph.dim]])
             graph.set_estimate(moved)
             error = trial
             if done:
@@ -422,7 +467,7 @@ class Solver:
             system = self._system(a)
             factor.cholesky_AAt_inplace(system)
             gradient = self._ordered(a) @ b
-            self._keep(graph, factor, gradient, error, np.zeros(len(gradient)))
+            self._keep(graph, factor, gradient, error, np.zeros(graph.dim))
         self.error = error
         self.lower_bound = bound
         self.pending = None
@@ -437,11 +482,12 @@ class Solver:
         return sum(rows.nbytes for rows in self.lin) + self.gradient.nbytes + self.position.nbytes
 
     def _keep(self, graph: FactorGraph, factor: Factor, gradient: np.ndarray, error: float, delta: np.ndarray) -> None:
-        """x̄ = the estimate the model was linearized at; the estimate will be x̄ + δ."""
+        """x̄ = the estimate the model was linearized at; the estimate will be x̄ ⊕ δ (by state offset)."""
         self.factor = factor
         self._changed()
         self.gradient = gradient
         self.model_error = error
+        self.delta = delta
         self.lin = []
         for block in graph.variables.blocks:
             rows = Rows(block.dim)
