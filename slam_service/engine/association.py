@@ -53,8 +53,9 @@ pairs that sighting otherwise lies at least
 that is, when H* is at least c/(1-c) times as likely as each such rival (the likelihood
 ratio exp(-(D²_H' - D²_H*)/2), the determinants of S aside). Otherwise the sighting is
 kept aside, like one near a known landmark: a wrong pairing corrupts a landmark, and a
-corrupted twin makes every later sighting of the pair a coin's toss (on the synthetic
-SE(2) world the trajectory ends 9 times as far from the truth without this rule). The
+corrupted twin makes every later sighting of the pair a coin's toss (on the benchmark's
+synthetic worlds it cuts false pairings by a third to a half, on every seed tried:
+docs/association.md). The
 rivals are found by a second search over the same tree, bounded by (|H*|, D²_H* + Δ),
 that marks the sightings each hypothesis within the bound pairs otherwise (and stops once
 every pairing of H* is contested) instead of keeping the best. c ≤ 0.5
